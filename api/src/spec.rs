@@ -1,0 +1,235 @@
+//! The job spec: what a client submits.
+
+use oga_engine::axis::{Axis, PerAxis};
+use oga_engine::drive::Gains;
+use oga_engine::kinematics::Joints;
+use oga_engine::plan::Toolpath;
+use oga_engine::profile::{FieldError, MachineProfile};
+use oga_engine::search::SearchOptions;
+use oga_engine::tool::Tool;
+use serde::{Deserialize, Serialize};
+
+/// Largest number of IPO samples or tool-path poses a job may carry.
+pub const MAX_SAMPLES: usize = 2_000_000;
+
+/// A complete optimisation job.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct JobSpec {
+    /// A name for people, shown in listings.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub name: Option<String>,
+    /// The machine: a built-in profile by name or a whole profile.
+    pub machine: MachineSpec,
+    /// The cutting tool.
+    pub tool: Tool,
+    /// What the machine runs: a CL tool path to plan, or setpoints already at `Ts`.
+    pub trajectory: TrajectorySpec,
+    /// Search options.
+    #[serde(default)]
+    pub search: SearchOptions,
+    /// Gains to use as the reference instead of calibrating `K*` (a shop's current gains); axes
+    /// not named keep their profile's default gains when untuned, or are calibrated when tuned.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub reference_gains: Option<PartialAxes<Gains>>,
+}
+
+/// The machine of a job.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case", deny_unknown_fields)]
+pub enum MachineSpec {
+    /// `{"builtin": "mikron-ucp710"}`.
+    Builtin(String),
+    /// `{"profile": {…}}`: a whole machine profile.
+    Profile(Box<MachineProfile>),
+}
+
+/// The trajectory of a job.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case", deny_unknown_fields)]
+pub enum TrajectorySpec {
+    /// `{"toolpath": {"blocks": […]}}`: CL poses with programmed feeds, planned by the engine.
+    Toolpath(Toolpath),
+    /// `{"setpoints": {…}}`: axis positions at `Ts`, as a CNC interpolator emits them.
+    Setpoints(SetpointSpec),
+}
+
+/// Axis setpoints sampled at the profile's `Ts`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SetpointSpec {
+    /// `[X, Y, Z, A, C]` per sample: mm for X Y Z, rad for A C.
+    pub samples: Vec<Joints>,
+    /// Cutting flag per sample; every sample cuts when absent.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub cutting: Option<Vec<bool>>,
+}
+
+/// Some axes' values, as an object with optional keys `x y z a c`.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, bound(deserialize = "T: Deserialize<'de>"))]
+pub struct PartialAxes<T> {
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub x: Option<T>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub y: Option<T>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub z: Option<T>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub a: Option<T>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub c: Option<T>,
+}
+
+impl<T: Copy> PartialAxes<T> {
+    pub fn get(&self, axis: Axis) -> Option<T> {
+        match axis {
+            Axis::X => self.x,
+            Axis::Y => self.y,
+            Axis::Z => self.z,
+            Axis::A => self.a,
+            Axis::C => self.c,
+        }
+    }
+
+    /// Every axis's value, where given, else `fallback`'s.
+    pub fn or(&self, fallback: &PerAxis<T>) -> PerAxis<T> {
+        PerAxis::from_fn(|a| self.get(a).unwrap_or(fallback[a]))
+    }
+
+    /// Builds the object from complete per-axis values.
+    pub fn from_all(values: &PerAxis<T>) -> Self {
+        PartialAxes {
+            x: Some(values.x),
+            y: Some(values.y),
+            z: Some(values.z),
+            a: Some(values.a),
+            c: Some(values.c),
+        }
+    }
+}
+
+impl JobSpec {
+    /// Parses a job spec from JSON text; a malformed document's error names the field path.
+    pub fn from_json(text: &str) -> Result<JobSpec, FieldError> {
+        let de = &mut serde_json::Deserializer::from_str(text);
+        let spec: JobSpec = serde_path_to_error::deserialize(de).map_err(|e| {
+            let path = e.path().to_string();
+            let field = if path == "." || path.is_empty() {
+                "body".to_string()
+            } else {
+                path
+            };
+            FieldError::new(field, e.into_inner().to_string())
+        })?;
+        Ok(spec)
+    }
+
+    /// The machine profile, resolved and validated.
+    pub fn machine_profile(&self) -> Result<MachineProfile, FieldError> {
+        let profile = match &self.machine {
+            MachineSpec::Builtin(name) => MachineProfile::builtin(name).ok_or_else(|| {
+                FieldError::new(
+                    "machine.builtin",
+                    format!(
+                        "unknown machine `{name}`; built-in: {}",
+                        oga_engine::profile::MIKRON_UCP710
+                    ),
+                )
+            })?,
+            MachineSpec::Profile(p) => {
+                p.validate().map_err(|e| e.within("machine.profile"))?;
+                (**p).clone()
+            }
+        };
+        Ok(profile)
+    }
+
+    /// Checks every value of the spec; the error names the field.
+    pub fn validate(&self) -> Result<MachineProfile, FieldError> {
+        let profile = self.machine_profile()?;
+        if let Some(name) = &self.name {
+            if name.len() > 200 {
+                return Err(FieldError::new("name", "must be at most 200 characters"));
+            }
+        }
+        self.tool.validate().map_err(|e| e.within("tool"))?;
+        match &self.trajectory {
+            TrajectorySpec::Toolpath(tp) => {
+                tp.validate().map_err(|e| e.within("trajectory.toolpath"))?;
+                let poses: usize = tp.blocks.iter().map(|b| b.poses.len()).sum();
+                if poses > MAX_SAMPLES {
+                    return Err(FieldError::new(
+                        "trajectory.toolpath.blocks",
+                        format!("{poses} poses exceed the limit of {MAX_SAMPLES}"),
+                    ));
+                }
+            }
+            TrajectorySpec::Setpoints(sp) => {
+                let at = |f: &str| format!("trajectory.setpoints.{f}");
+                if sp.samples.len() < 2 {
+                    return Err(FieldError::new(at("samples"), "needs at least two samples"));
+                }
+                if sp.samples.len() > MAX_SAMPLES {
+                    return Err(FieldError::new(
+                        at("samples"),
+                        format!(
+                            "{} samples exceed the limit of {MAX_SAMPLES}",
+                            sp.samples.len()
+                        ),
+                    ));
+                }
+                if let Some(c) = &sp.cutting {
+                    if c.len() != sp.samples.len() {
+                        return Err(FieldError::new(
+                            at("cutting"),
+                            format!("has {} flags for {} samples", c.len(), sp.samples.len()),
+                        ));
+                    }
+                }
+                for (k, q) in sp.samples.iter().enumerate() {
+                    if let Some(v) = q.iter().find(|v| !v.is_finite()) {
+                        return Err(FieldError::new(
+                            at(&format!("samples[{k}]")),
+                            format!("values must be finite numbers, got {v}"),
+                        ));
+                    }
+                }
+            }
+        }
+        self.search.validate().map_err(|e| e.within("search"))?;
+        if let Some(gains) = &self.reference_gains {
+            for axis in Axis::ALL {
+                if let Some(g) = gains.get(axis) {
+                    let p = &profile.axes[axis];
+                    g.validate_in(p.kp_range, p.kf_range)
+                        .map_err(|e| e.within(&format!("reference_gains.{}", axis.name())))?;
+                }
+            }
+        }
+        Ok(profile)
+    }
+}
+
+impl JobSpec {
+    /// The trajectory at `Ts`: the tool path planned on `profile`, or the setpoints as given,
+    /// each followed by the settling tail.
+    pub fn prepare_trajectory(
+        &self,
+        profile: &MachineProfile,
+    ) -> Result<oga_engine::trajectory::Trajectory, FieldError> {
+        use oga_engine::trajectory::Trajectory;
+        match &self.trajectory {
+            TrajectorySpec::Toolpath(tp) => oga_engine::plan::plan(profile, tp)
+                .map(Trajectory::from_plan)
+                .map_err(|e| e.within("trajectory.toolpath")),
+            TrajectorySpec::Setpoints(sp) => {
+                let cutting = sp
+                    .cutting
+                    .clone()
+                    .unwrap_or_else(|| vec![true; sp.samples.len()]);
+                Ok(Trajectory::from_setpoints(sp.samples.clone(), cutting))
+            }
+        }
+    }
+}

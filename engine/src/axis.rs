@@ -1,0 +1,121 @@
+//! The five machine axes of a table-table five-axis machine and a container holding one value per
+//! axis.
+
+use serde::{Deserialize, Serialize};
+use std::fmt;
+use std::ops::{Index, IndexMut};
+
+/// A machine axis. `X Y Z` are linear (positions in mm), `A C` rotary (positions in rad).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Axis {
+    X,
+    Y,
+    Z,
+    A,
+    C,
+}
+
+impl Axis {
+    /// All axes in the fixed order used for arrays of axis positions `[X, Y, Z, A, C]`.
+    pub const ALL: [Axis; 5] = [Axis::X, Axis::Y, Axis::Z, Axis::A, Axis::C];
+
+    /// Position of the axis in `[X, Y, Z, A, C]`.
+    pub fn index(self) -> usize {
+        self as usize
+    }
+
+    /// Whether the axis turns (positions in rad) rather than translates (positions in mm).
+    pub fn is_rotary(self) -> bool {
+        matches!(self, Axis::A | Axis::C)
+    }
+
+    /// Lower-case name, as used in JSON keys and CSV headers.
+    pub fn name(self) -> &'static str {
+        match self {
+            Axis::X => "x",
+            Axis::Y => "y",
+            Axis::Z => "z",
+            Axis::A => "a",
+            Axis::C => "c",
+        }
+    }
+
+    /// Parses `x`/`X` … `c`/`C`.
+    pub fn parse(s: &str) -> Option<Axis> {
+        Axis::ALL
+            .into_iter()
+            .find(|a| a.name().eq_ignore_ascii_case(s))
+    }
+}
+
+impl fmt::Display for Axis {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(match self {
+            Axis::X => "X",
+            Axis::Y => "Y",
+            Axis::Z => "Z",
+            Axis::A => "A",
+            Axis::C => "C",
+        })
+    }
+}
+
+/// One value per machine axis, serialised as an object with keys `x y z a c`.
+#[derive(Clone, Copy, Debug, PartialEq, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PerAxis<T> {
+    pub x: T,
+    pub y: T,
+    pub z: T,
+    pub a: T,
+    pub c: T,
+}
+
+impl<T> PerAxis<T> {
+    /// Builds the container from a function of the axis.
+    pub fn from_fn(mut f: impl FnMut(Axis) -> T) -> Self {
+        PerAxis {
+            x: f(Axis::X),
+            y: f(Axis::Y),
+            z: f(Axis::Z),
+            a: f(Axis::A),
+            c: f(Axis::C),
+        }
+    }
+
+    /// Applies `f` to every value.
+    pub fn map<U>(&self, mut f: impl FnMut(Axis, &T) -> U) -> PerAxis<U> {
+        PerAxis::from_fn(|a| f(a, &self[a]))
+    }
+
+    /// Axis and value pairs in `[X, Y, Z, A, C]` order.
+    pub fn iter(&self) -> impl Iterator<Item = (Axis, &T)> {
+        Axis::ALL.into_iter().map(move |a| (a, &self[a]))
+    }
+}
+
+impl<T> Index<Axis> for PerAxis<T> {
+    type Output = T;
+    fn index(&self, axis: Axis) -> &T {
+        match axis {
+            Axis::X => &self.x,
+            Axis::Y => &self.y,
+            Axis::Z => &self.z,
+            Axis::A => &self.a,
+            Axis::C => &self.c,
+        }
+    }
+}
+
+impl<T> IndexMut<Axis> for PerAxis<T> {
+    fn index_mut(&mut self, axis: Axis) -> &mut T {
+        match axis {
+            Axis::X => &mut self.x,
+            Axis::Y => &mut self.y,
+            Axis::Z => &mut self.z,
+            Axis::A => &mut self.a,
+            Axis::C => &mut self.c,
+        }
+    }
+}

@@ -1,0 +1,369 @@
+//! Contour errors at the tool contact point against the reference contact path (Eqs. 1–4, 13).
+//!
+//! The reference contact path is built from the reference poses (FKT of the setpoints); the
+//! simulated contact points from FKT of the simulated axis positions, both with the same
+//! [`crate::tool`] formulas. The distance of a simulated point to a reference polyline is searched
+//! in the index window `[k − N_b, k + N]` (Eq. 13) by walking from the time-aligned segment to the
+//! nearest local minimum, which keeps the lookup to a few segments and never jumps to a
+//! neighbouring pass of a zig-zag path.
+
+use crate::kinematics::{fkt_joints, Joints};
+use crate::tool::{feed_direction, Tool};
+use nalgebra::Vector3;
+use serde::{Deserialize, Serialize};
+
+/// The index window of the distance search: `[k − behind, k + ahead]` (Eq. 13).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Window {
+    /// `N_b`, samples behind `k`.
+    pub behind: usize,
+    /// `N`, samples ahead of `k` (the horizon).
+    pub ahead: usize,
+}
+
+/// A polyline with its segment vectors precomputed for point projection.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Polyline {
+    points: Vec<Vector3<f64>>,
+    /// `points[i+1] − points[i]`.
+    edges: Vec<Vector3<f64>>,
+    /// `1/‖edge‖²`, 0 for a zero-length edge.
+    inv_len2: Vec<f64>,
+}
+
+/// The nearest point of a polyline to a query point.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Nearest {
+    /// Squared distance, mm².
+    pub distance2: f64,
+    /// Segment index `i` (between vertices `i` and `i+1`).
+    pub segment: usize,
+    /// Position along the segment, 0 … 1.
+    pub t: f64,
+    /// The nearest point, mm.
+    pub point: Vector3<f64>,
+}
+
+impl Polyline {
+    pub fn new(points: Vec<Vector3<f64>>) -> Self {
+        let edges: Vec<_> = points.windows(2).map(|w| w[1] - w[0]).collect();
+        let inv_len2 = edges
+            .iter()
+            .map(|e| {
+                let l2 = e.norm_squared();
+                if l2 > 0.0 {
+                    1.0 / l2
+                } else {
+                    0.0
+                }
+            })
+            .collect();
+        Polyline {
+            points,
+            edges,
+            inv_len2,
+        }
+    }
+
+    pub fn points(&self) -> &[Vector3<f64>] {
+        &self.points
+    }
+
+    #[inline(always)]
+    fn project(&self, p: &Vector3<f64>, i: usize) -> Nearest {
+        let d = p - self.points[i];
+        let e = &self.edges[i];
+        let t = (d.dot(e) * self.inv_len2[i]).clamp(0.0, 1.0);
+        let r = d - t * e;
+        Nearest {
+            distance2: r.norm_squared(),
+            segment: i,
+            t,
+            point: p - r,
+        }
+    }
+
+    /// Nearest point to `p` among the segments of vertices `[k − behind, k + ahead]`, found by
+    /// descending from the segment ending at `k`.
+    #[inline]
+    pub fn nearest(&self, p: &Vector3<f64>, k: usize, window: Window) -> Nearest {
+        let last_vertex = self.points.len() - 1;
+        if last_vertex == 0 {
+            let r = p - self.points[0];
+            return Nearest {
+                distance2: r.norm_squared(),
+                segment: 0,
+                t: 0.0,
+                point: self.points[0],
+            };
+        }
+        let lo = k.saturating_sub(window.behind);
+        let hi = (k + window.ahead).min(last_vertex).max(lo + 1) - 1; // last segment index
+        let lo = lo.min(hi);
+        let start = k.saturating_sub(1).clamp(lo, hi);
+        let mut best = self.project(p, start);
+        let mut i = start;
+        while i > lo {
+            let c = self.project(p, i - 1);
+            if c.distance2 < best.distance2 {
+                best = c;
+                i -= 1;
+            } else {
+                break;
+            }
+        }
+        if i == start {
+            while i < hi {
+                let c = self.project(p, i + 1);
+                if c.distance2 < best.distance2 {
+                    best = c;
+                    i += 1;
+                } else {
+                    break;
+                }
+            }
+        }
+        best
+    }
+}
+
+/// The reference path of a trajectory: poses, feed directions, normals and contact points per IPO
+/// sample, with the contact and tool-tip polylines.
+#[derive(Clone, Debug)]
+pub struct ReferencePath {
+    /// Tool-tip points `C_L^r`, mm.
+    pub cl: Polyline,
+    /// Tool axes `u^r`.
+    pub u: Vec<Vector3<f64>>,
+    /// Unit feed directions `f^r` (Eq. 6).
+    pub f: Vec<Vector3<f64>>,
+    /// Surface normals `n^r`.
+    pub n: Vec<Vector3<f64>>,
+    /// Contact points `C_C^r` (Eq. 5), mm.
+    pub cc: Polyline,
+    /// Tool displacement `s^k = Σ‖C_L^{r,i} − C_L^{r,i−1}‖`, mm.
+    pub s_mm: Vec<f64>,
+}
+
+impl ReferencePath {
+    /// Builds the reference path of `setpoints` (one joint vector per IPO sample).
+    pub fn new(table_height: f64, tool: &Tool, setpoints: &[Joints]) -> Self {
+        let poses: Vec<_> = setpoints
+            .iter()
+            .map(|q| fkt_joints(table_height, q))
+            .collect();
+        let cl: Vec<_> = poses.iter().map(|p| p.cl).collect();
+        let u: Vec<_> = poses.iter().map(|p| p.u).collect();
+        let n_samples = cl.len();
+        // Feed direction by central differences, one-sided at the ends; samples at rest take the
+        // direction of the nearest moving sample (before, else after).
+        let mut f: Vec<Option<Vector3<f64>>> = (0..n_samples)
+            .map(|k| {
+                let before = &cl[k.saturating_sub(1)];
+                let after = &cl[(k + 1).min(n_samples - 1)];
+                feed_direction(before, after)
+            })
+            .collect();
+        let mut last = None;
+        for d in f.iter_mut() {
+            match d {
+                Some(v) => last = Some(*v),
+                None => *d = last,
+            }
+        }
+        let mut next = None;
+        for d in f.iter_mut().rev() {
+            match d {
+                Some(v) => next = Some(*v),
+                None => *d = next,
+            }
+        }
+        let f: Vec<_> = f
+            .into_iter()
+            .map(|d| d.unwrap_or_else(|| Vector3::new(1.0, 0.0, 0.0)))
+            .collect();
+        let n: Vec<_> = f.iter().zip(&u).map(|(f, u)| Tool::normal(f, u)).collect();
+        let cc: Vec<_> = (0..n_samples)
+            .map(|k| tool.contact_point(&cl[k], &u[k], &n[k]))
+            .collect();
+        let mut s_mm = Vec::with_capacity(n_samples);
+        let mut s = 0.0;
+        for k in 0..n_samples {
+            if k > 0 {
+                s += (cl[k] - cl[k - 1]).norm();
+            }
+            s_mm.push(s);
+        }
+        ReferencePath {
+            cl: Polyline::new(cl),
+            u,
+            f,
+            n,
+            cc: Polyline::new(cc),
+            s_mm,
+        }
+    }
+
+    pub fn len(&self) -> usize {
+        self.u.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.u.is_empty()
+    }
+
+    /// Simulated contact point at sample `k` from the simulated tool tips before, at and after it
+    /// and the simulated tool axis; the reference feed direction stands in while the tool rests.
+    #[inline]
+    pub fn simulated_contact(
+        &self,
+        tool: &Tool,
+        k: usize,
+        cl_before: &Vector3<f64>,
+        cl: &Vector3<f64>,
+        cl_after: &Vector3<f64>,
+        u: &Vector3<f64>,
+    ) -> Vector3<f64> {
+        let f = feed_direction(cl_before, cl_after).unwrap_or(self.f[k]);
+        let n = Tool::normal(&f, u);
+        tool.contact_point(cl, u, &n)
+    }
+
+    /// Signed contour error `ε_C` (Eq. 4) of a simulated contact point at sample `k`, mm:
+    /// positive = material left (undercut), negative = gouge (overcut), by the reference normal.
+    #[inline]
+    pub fn contour_error(&self, cc: &Vector3<f64>, k: usize, window: Window) -> f64 {
+        let nearest = self.cc.nearest(cc, k, window);
+        let vertex = nearest.segment + usize::from(nearest.t >= 0.5);
+        let side = (cc - nearest.point).dot(&self.n[vertex]);
+        let distance = nearest.distance2.sqrt();
+        if side < 0.0 {
+            -distance
+        } else {
+            distance
+        }
+    }
+}
+
+/// Per-sample errors of a simulated run against its reference.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct RunErrors {
+    /// Signed contact-point contour error `ε_C` (Eq. 4), mm.
+    pub eps_c: Vec<f64>,
+    /// Tool-tip tracking error `e_t` (Eq. 1), mm.
+    pub e_t: Vec<f64>,
+    /// Tool-tip contour error `ε_L` (Eq. 2), mm.
+    pub eps_l: Vec<f64>,
+    /// Tool orientation error `ε_u` (Eq. 3), rad.
+    pub eps_u: Vec<f64>,
+    /// Simulated contact points `C_C^s`, mm.
+    pub cc: Vec<Vector3<f64>>,
+    /// Simulated tool tips `C_L^s`, mm.
+    pub cl: Vec<Vector3<f64>>,
+}
+
+/// Evaluates every error of a simulated run (`positions`: one joint vector per IPO sample).
+pub fn evaluate(
+    reference: &ReferencePath,
+    table_height: f64,
+    tool: &Tool,
+    positions: &[Joints],
+    window: Window,
+) -> RunErrors {
+    let poses: Vec<_> = positions
+        .iter()
+        .map(|q| fkt_joints(table_height, q))
+        .collect();
+    let n = poses.len();
+    let mut out = RunErrors::default();
+    for k in 0..n {
+        let p = &poses[k];
+        let cc = reference.simulated_contact(
+            tool,
+            k,
+            &poses[k.saturating_sub(1)].cl,
+            &p.cl,
+            &poses[(k + 1).min(n - 1)].cl,
+            &p.u,
+        );
+        out.eps_c.push(reference.contour_error(&cc, k, window));
+        out.e_t.push((reference.cl.points()[k] - p.cl).norm());
+        out.eps_l
+            .push(reference.cl.nearest(&p.cl, k, window).distance2.sqrt());
+        out.eps_u.push(p.u.angle(&reference.u[k]));
+        out.cc.push(cc);
+        out.cl.push(p.cl);
+    }
+    out
+}
+
+/// Summary statistics of an error over the cutting samples, µm.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct ErrorSummary {
+    /// Number of cutting samples counted.
+    pub samples: usize,
+    /// Mean of |ε|, µm.
+    pub mean_abs_um: f64,
+    /// Root mean square, µm.
+    pub rms_um: f64,
+    /// Largest |ε|, µm.
+    pub max_abs_um: f64,
+    /// 95th percentile of |ε| (nearest rank), µm.
+    pub p95_abs_um: f64,
+}
+
+impl ErrorSummary {
+    /// Statistics of `values_mm` over the samples where `cutting` is set.
+    pub fn of(values_mm: &[f64], cutting: &[bool]) -> Self {
+        let mut abs: Vec<f64> = values_mm
+            .iter()
+            .zip(cutting)
+            .filter(|(_, &c)| c)
+            .map(|(v, _)| v.abs() * 1000.0)
+            .collect();
+        if abs.is_empty() {
+            return ErrorSummary::default();
+        }
+        let n = abs.len() as f64;
+        let mean = abs.iter().sum::<f64>() / n;
+        let rms = (abs.iter().map(|v| v * v).sum::<f64>() / n).sqrt();
+        abs.sort_by(f64::total_cmp);
+        let rank = ((0.95 * n).ceil() as usize).clamp(1, abs.len());
+        ErrorSummary {
+            samples: abs.len(),
+            mean_abs_um: mean,
+            rms_um: rms,
+            max_abs_um: abs[abs.len() - 1],
+            p95_abs_um: abs[rank - 1],
+        }
+    }
+}
+
+/// A histogram of signed values over equal bins.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Histogram {
+    /// Bin edges, `bins + 1` values, in the unit of the data.
+    pub edges: Vec<f64>,
+    /// Count per bin; values outside the edges fall in the end bins.
+    pub counts: Vec<u64>,
+}
+
+impl Histogram {
+    /// Histogram of `values` over the cutting samples with `bins` equal bins on `[lo, hi]`.
+    pub fn new(values: &[f64], cutting: &[bool], lo: f64, hi: f64, bins: usize) -> Self {
+        let bins = bins.max(1);
+        let width = (hi - lo) / bins as f64;
+        let edges = (0..=bins).map(|i| lo + width * i as f64).collect();
+        let mut counts = vec![0; bins];
+        for (v, _) in values.iter().zip(cutting).filter(|(_, &c)| c) {
+            let i = ((v - lo) / width).floor();
+            let i = if i.is_finite() {
+                i.clamp(0.0, (bins - 1) as f64) as usize
+            } else {
+                0
+            };
+            counts[i] += 1;
+        }
+        Histogram { edges, counts }
+    }
+}

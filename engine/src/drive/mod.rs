@@ -1,0 +1,281 @@
+//! Feed-drive simulator of one axis (DESIGN §3).
+//!
+//! The cascade runs at three rates: the IPO setpoint arrives every `Ts`; the position loop
+//! (P + velocity feed-forward) runs every `Tp` on a linearly interpolated setpoint and its output
+//! takes effect one `Tp` later; the velocity PI, the current loop and the mechanics run every `Tv`.
+//! Axes are independent: an axis's response depends only on its own setpoints and gains, which is
+//! what lets the search evaluate combinations exactly from per-axis responses (DESIGN §8).
+//!
+//! The whole state of a drive is the small `Copy` struct [`DriveState`], so any instant can be
+//! captured, serialised and resumed bit for bit.
+
+use crate::axis::Axis;
+use crate::kv_from_kp;
+use crate::profile::{FieldError, MachineProfile};
+use serde::{Deserialize, Serialize};
+
+/// Position-loop gains of one axis.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Gains {
+    /// Proportional gain `KP`, (m/min)/mm for linear axes, (rad/min)/mrad for rotary axes.
+    pub kp: f64,
+    /// Velocity feed-forward gain `KF`, dimensionless (1 = full feed-forward).
+    pub kf: f64,
+}
+
+impl Gains {
+    /// Checks both gains against admissible ranges (Eq. 20); the error names `kp` or `kf`.
+    pub fn validate_in(&self, kp_range: [f64; 2], kf_range: [f64; 2]) -> Result<(), FieldError> {
+        for (field, v, r) in [("kp", self.kp, kp_range), ("kf", self.kf, kf_range)] {
+            if !v.is_finite() {
+                return Err(FieldError::new(
+                    field,
+                    format!("must be a finite number, got {v}"),
+                ));
+            }
+            if v < r[0] - 1e-12 || v > r[1] + 1e-12 {
+                return Err(FieldError::new(
+                    field,
+                    format!("{v} lies outside the admissible range [{}, {}]", r[0], r[1]),
+                ));
+            }
+        }
+        Ok(())
+    }
+}
+
+/// Maximum current-loop transport delay, in velocity-loop cycles, that the state can hold.
+const MAX_DELAY_CYCLES: usize = 4;
+
+/// Precomputed constants of one drive; immutable configuration of the simulator.
+#[derive(Clone, Copy, Debug)]
+pub struct DriveParams {
+    /// Motor rad per axis unit (mm or rad).
+    c: f64,
+    inv_c: f64,
+    inv_inertia: f64,
+    viscous: f64,
+    coulomb: f64,
+    inv_omega_s: f64,
+    load: f64,
+    kt: f64,
+    /// Velocity PI proportional gain in A·s/rad (`Kpv / kT`).
+    kpv: f64,
+    /// Velocity PI integral gain in A/rad (`Kpv / (kT · Tn)`).
+    kiv: f64,
+    i_max: f64,
+    /// Exact discretisation of the first-order current lag: `1 − exp(−Tv/τi)`.
+    lag_alpha: f64,
+    delay_whole: usize,
+    delay_frac: f64,
+    ts: f64,
+    tv: f64,
+    position_cycles: usize,
+    velocity_cycles: usize,
+    mech_substeps: usize,
+}
+
+impl DriveParams {
+    /// Drive constants of `axis` of a validated profile.
+    pub fn new(profile: &MachineProfile, axis: Axis) -> Self {
+        let p = &profile.axes[axis];
+        let c = p.motor_rad_per_unit();
+        let kpv = p.velocity_kp_nms_per_rad / p.torque_constant_nm_per_a;
+        let delay = profile.current_delay_cycles;
+        DriveParams {
+            c,
+            inv_c: 1.0 / c,
+            inv_inertia: 1.0 / p.inertia_kg_m2,
+            viscous: p.viscous_nms_per_rad,
+            coulomb: p.coulomb_nm,
+            inv_omega_s: 1.0 / profile.coulomb_smoothing_rad_s,
+            load: p.load_torque_nm,
+            kt: p.torque_constant_nm_per_a,
+            kpv,
+            kiv: kpv / p.velocity_tn_s,
+            i_max: p.max_current_a,
+            lag_alpha: 1.0 - (-profile.velocity_period_s / profile.current_lag_s).exp(),
+            delay_whole: delay.floor() as usize,
+            delay_frac: delay - delay.floor(),
+            ts: profile.ipo_period_s,
+            tv: profile.velocity_period_s,
+            position_cycles: profile.position_cycles_per_ipo(),
+            velocity_cycles: profile.velocity_cycles_per_position(),
+            mech_substeps: 1,
+        }
+    }
+
+    /// Integrates the mechanics with `n` sub-steps per velocity cycle (1 by default); used to show
+    /// that the integration is converged.
+    pub fn with_mech_substeps(mut self, n: usize) -> Self {
+        self.mech_substeps = n.max(1);
+        self
+    }
+
+    /// IPO period `Ts`, s.
+    pub fn ipo_period(&self) -> f64 {
+        self.ts
+    }
+
+    /// The state of the drive at rest at `position`, holding its load torque.
+    pub fn at_rest(&self, position: f64) -> DriveState {
+        let current = self.load / self.kt;
+        DriveState {
+            theta: position * self.c,
+            omega: 0.0,
+            integral: current / self.kiv,
+            current,
+            current_cmd_history: [current; MAX_DELAY_CYCLES + 2],
+            velocity_cmd: 0.0,
+            velocity_cmd_next: 0.0,
+            setpoint: position,
+            prev_position: position,
+            prev_velocity: 0.0,
+            prev_acceleration: 0.0,
+            prev_current: current,
+        }
+    }
+
+    /// Advances the drive by one IPO sample towards `setpoint` with `gains`, and returns the
+    /// simulated quantities at the end of the sample.
+    #[inline]
+    pub fn step(&self, s: &mut DriveState, setpoint: f64, gains: Gains) -> DriveSample {
+        let start = s.setpoint;
+        let delta = setpoint - start;
+        // Velocity feed-forward uses the slope of the current IPO interval.
+        let feed_forward = gains.kf * delta / self.ts;
+        let kv = kv_from_kp(gains.kp);
+        let n = self.position_cycles as f64;
+        for m in 0..self.position_cycles {
+            // Fine interpolation: the setpoint at the instant the position loop samples.
+            let reference = start + delta * (m as f64 / n);
+            let position = s.theta * self.inv_c;
+            // One-cycle delay: the command computed now is applied from the next cycle on.
+            s.velocity_cmd = s.velocity_cmd_next;
+            s.velocity_cmd_next = kv * (reference - position) + feed_forward;
+            let omega_ref = self.c * s.velocity_cmd;
+            for _ in 0..self.velocity_cycles {
+                self.velocity_cycle(s, omega_ref);
+            }
+        }
+        s.setpoint = setpoint;
+
+        let position = s.theta * self.inv_c;
+        let velocity = (position - s.prev_position) / self.ts;
+        let acceleration = (velocity - s.prev_velocity) / self.ts;
+        let jerk = (acceleration - s.prev_acceleration) / self.ts;
+        let sample = DriveSample {
+            position,
+            velocity,
+            acceleration,
+            jerk,
+            current: s.current,
+            current_change: s.current - s.prev_current,
+        };
+        s.prev_position = position;
+        s.prev_velocity = velocity;
+        s.prev_acceleration = acceleration;
+        s.prev_current = s.current;
+        sample
+    }
+
+    /// Velocity PI with clamp and anti-windup, current loop (delay + lag), mechanics: one `Tv`.
+    #[inline(always)]
+    fn velocity_cycle(&self, s: &mut DriveState, omega_ref: f64) {
+        let error = omega_ref - s.omega;
+        let integral = s.integral + error * self.tv;
+        let unclamped = self.kpv * error + self.kiv * integral;
+        let command = unclamped.clamp(-self.i_max, self.i_max);
+        // Anti-windup by conditional integration: stop integrating while the clamp is active.
+        if command == unclamped {
+            s.integral = integral;
+        }
+        let h = &mut s.current_cmd_history;
+        h.copy_within(0..MAX_DELAY_CYCLES + 1, 1);
+        h[0] = command;
+        // Transport delay of `delay_whole + delay_frac` cycles, linearly interpolated.
+        let delayed = (1.0 - self.delay_frac) * h[self.delay_whole]
+            + self.delay_frac * h[self.delay_whole + 1];
+        s.current += self.lag_alpha * (delayed - s.current);
+
+        // Mechanics J·ω̇ = kT·i − B·ω − Tc·tanh(ω/ωs) − T_load, Heun's method, current held.
+        let drive_torque = self.kt * s.current - self.load;
+        let dt = self.tv / self.mech_substeps as f64;
+        for _ in 0..self.mech_substeps {
+            let acc = |w: f64| {
+                (drive_torque - self.viscous * w - self.coulomb * (w * self.inv_omega_s).tanh())
+                    * self.inv_inertia
+            };
+            let k1 = acc(s.omega);
+            let k2 = acc(s.omega + dt * k1);
+            let omega = s.omega + 0.5 * dt * (k1 + k2);
+            s.theta += 0.5 * dt * (s.omega + omega);
+            s.omega = omega;
+        }
+    }
+
+    /// Simulates `setpoints` from `state` with the gains `gains(i)` for sample `i`, writing one
+    /// sample per setpoint into `out` (which must have the same length).
+    pub fn run(
+        &self,
+        state: &mut DriveState,
+        setpoints: &[f64],
+        mut gains: impl FnMut(usize) -> Gains,
+        out: &mut [DriveSample],
+    ) {
+        debug_assert_eq!(setpoints.len(), out.len());
+        for (i, (&q, o)) in setpoints.iter().zip(out.iter_mut()).enumerate() {
+            *o = self.step(state, q, gains(i));
+        }
+    }
+}
+
+/// Complete state of one drive between two IPO samples (DESIGN §3). `Copy`, so capture and resume
+/// are exact.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct DriveState {
+    /// Motor angle `θ`, rad.
+    pub theta: f64,
+    /// Motor speed `ω`, rad/s.
+    pub omega: f64,
+    /// Integral of the velocity error, rad.
+    pub integral: f64,
+    /// Motor current `i`, A.
+    pub current: f64,
+    /// Last current commands, newest first, A (for the transport delay).
+    pub current_cmd_history: [f64; MAX_DELAY_CYCLES + 2],
+    /// Velocity command applied in the present position cycle, unit/s.
+    pub velocity_cmd: f64,
+    /// Velocity command computed, applied from the next position cycle, unit/s.
+    pub velocity_cmd_next: f64,
+    /// Last IPO setpoint received, unit.
+    pub setpoint: f64,
+    /// Simulated position at the last IPO sample, unit (for backward differences).
+    pub prev_position: f64,
+    /// Backward-difference velocity at the last IPO sample, unit/s.
+    pub prev_velocity: f64,
+    /// Backward-difference acceleration at the last IPO sample, unit/s².
+    pub prev_acceleration: f64,
+    /// Motor current at the last IPO sample, A.
+    pub prev_current: f64,
+}
+
+/// Simulated quantities of one axis at one IPO sample. Velocity, acceleration and jerk are
+/// backward differences of the simulated position at `Ts` (DESIGN §7).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct DriveSample {
+    /// Axis position, unit.
+    pub position: f64,
+    /// Axis velocity, unit/s.
+    pub velocity: f64,
+    /// Axis acceleration, unit/s².
+    pub acceleration: f64,
+    /// Axis jerk, unit/s³.
+    pub jerk: f64,
+    /// Motor current, A.
+    pub current: f64,
+    /// Change of motor current over the IPO sample, A.
+    pub current_change: f64,
+}

@@ -1,0 +1,40 @@
+//! # OGA engine
+//!
+//! Pure, deterministic numerics of the Off-line Gain Adjustment (Duong et al., 2018). No I/O, no
+//! async, no SQL: every function takes its inputs and returns its outputs, so that a worker, a
+//! test or a benchmark can drive it and the same inputs always give bit-identical results.
+//!
+//! ## Layout
+//! - [`axis`]: the five machine axes and per-axis containers.
+//! - [`profile`]: the machine profile (every per-axis parameter of DESIGN §3) and its validation.
+//! - [`drive`]: the cascaded feed-drive simulator of one axis (DESIGN §3).
+//! - [`stability`]: gain and phase margins of the linearised position loop (DESIGN §4, Eq. 17).
+//! - [`kinematics`]: FKT and IKT of the table-table A/C machine (DESIGN §5).
+//! - [`tool`]: tool geometry and the contact point (Eqs. 5–6).
+//! - [`contour`]: contour errors against the reference contact path (Eqs. 1–4, 13).
+//! - [`plan`]: the feedrate planner, CL tool path → setpoints at `Ts` (DESIGN §10).
+//! - [`wave`]: the `wave` benchmark tool path (DESIGN §11).
+//! - [`trajectory`]: a planned trajectory with its reference path, and constant-gain simulation.
+
+pub mod axis;
+pub mod contour;
+pub mod kinematics;
+pub mod plan;
+pub mod tool;
+pub mod trajectory;
+pub mod wave;
+
+pub mod drive;
+
+pub mod profile;
+pub mod search;
+pub mod stability;
+
+pub use axis::{Axis, PerAxis};
+pub use nalgebra::Vector3;
+
+/// Conversion of a position-loop gain `KP` as CNCs display it, in (m/min)/mm or
+/// (rad/min)/mrad, to the loop gain `Kv` in 1/s (DESIGN §2): `Kv = KP · 1000/60`.
+pub fn kv_from_kp(kp: f64) -> f64 {
+    kp * 1000.0 / 60.0
+}

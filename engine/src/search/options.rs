@@ -1,0 +1,186 @@
+//! Options of the receding-horizon search (DESIGN §8, §12), with their defaults and limits.
+
+use crate::axis::Axis;
+use crate::profile::FieldError;
+use serde::{Deserialize, Serialize};
+
+/// Which gains the search tunes.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Case {
+    /// `KP` only (the paper's Case 1).
+    Kp,
+    /// `KF` only (Case 2).
+    Kf,
+    /// Both gains (Case 3).
+    Both,
+}
+
+impl Case {
+    /// Number of tuned gains per axis.
+    pub fn gains_per_axis(self) -> usize {
+        match self {
+            Case::Kp | Case::Kf => 1,
+            Case::Both => 2,
+        }
+    }
+
+    pub fn name(self) -> &'static str {
+        match self {
+            Case::Kp => "kp",
+            Case::Kf => "kf",
+            Case::Both => "both",
+        }
+    }
+}
+
+/// Largest horizon `N` accepted, samples.
+pub const MAX_HORIZON: usize = 100;
+/// Largest number of levels per gain.
+pub const MAX_LEVELS: usize = 9;
+/// Largest number of combinations scored per step.
+pub const MAX_COMBINATIONS: usize = 2_000_000;
+
+/// Search options; every field has the default of DESIGN §8/§12.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SearchOptions {
+    /// Gains tuned: `kp`, `kf` or `both`.
+    pub case: Case,
+    /// Tuned axes; by default the axes that move while cutting.
+    pub axes: Option<Vec<Axis>>,
+    /// Horizon `N`, IPO samples (Eq. 15); 1 … 100.
+    pub horizon: usize,
+    /// Gain step `δ0`, in gain units (Eq. 21).
+    pub delta0: f64,
+    /// Candidate changes as multiples of `δ0`; must contain 0 (holding).
+    pub levels: Vec<i32>,
+    /// Current-change limit as a share of the nominal current (Eq. 19), 0 … 1.
+    pub k0: f64,
+    /// `N_b`: samples behind `k` searched for the nearest reference contact point (Eq. 13).
+    pub n_b: usize,
+    /// Samples each chosen change is applied before the next search; 1 … N/2.
+    pub receding_step: usize,
+    /// Steps per segment task (DESIGN §12).
+    pub segment_steps: usize,
+    /// Warm-up steps searched before a segment's first step (DESIGN §12).
+    pub warmup_steps: usize,
+    /// Re-run segments from the true stitched state until the schedule stops changing.
+    pub reconcile: bool,
+}
+
+impl Default for SearchOptions {
+    fn default() -> Self {
+        SearchOptions {
+            case: Case::Both,
+            axes: None,
+            horizon: 25,
+            delta0: 0.001,
+            levels: vec![-2, -1, 0, 1, 2],
+            k0: 0.02,
+            n_b: 50,
+            receding_step: 1,
+            segment_steps: 500,
+            warmup_steps: 100,
+            reconcile: false,
+        }
+    }
+}
+
+impl SearchOptions {
+    /// Combinations per step for `tuned_axes` axes.
+    pub fn combinations(&self, tuned_axes: usize) -> usize {
+        let per_axis = self.levels.len().pow(self.case.gains_per_axis() as u32);
+        per_axis.saturating_pow(tuned_axes as u32)
+    }
+
+    /// Checks every option against its limits; the error names the field.
+    pub fn validate(&self) -> Result<(), FieldError> {
+        if !(1..=MAX_HORIZON).contains(&self.horizon) {
+            return Err(FieldError::new(
+                "horizon",
+                format!(
+                    "must lie in 1 … {MAX_HORIZON} samples, got {}",
+                    self.horizon
+                ),
+            ));
+        }
+        if !self.delta0.is_finite() || self.delta0 <= 0.0 || self.delta0 > 0.1 {
+            return Err(FieldError::new(
+                "delta0",
+                format!("must lie in (0, 0.1], got {}", self.delta0),
+            ));
+        }
+        if self.levels.is_empty() || self.levels.len() > MAX_LEVELS {
+            return Err(FieldError::new(
+                "levels",
+                format!("needs 1 … {MAX_LEVELS} levels, got {}", self.levels.len()),
+            ));
+        }
+        if !self.levels.windows(2).all(|w| w[0] < w[1]) {
+            return Err(FieldError::new("levels", "must be strictly increasing"));
+        }
+        if !self.levels.contains(&0) {
+            return Err(FieldError::new(
+                "levels",
+                "must contain 0 (holding the gains)",
+            ));
+        }
+        if self.levels.iter().any(|l| l.abs() > 100) {
+            return Err(FieldError::new(
+                "levels",
+                "each level must lie in −100 … 100",
+            ));
+        }
+        if !self.k0.is_finite() || self.k0 <= 0.0 || self.k0 > 1.0 {
+            return Err(FieldError::new(
+                "k0",
+                format!("must lie in (0, 1], got {}", self.k0),
+            ));
+        }
+        if self.n_b > 10_000 {
+            return Err(FieldError::new(
+                "n_b",
+                format!("must be at most 10000, got {}", self.n_b),
+            ));
+        }
+        let max_step = (self.horizon / 2).max(1);
+        if !(1..=max_step).contains(&self.receding_step) {
+            return Err(FieldError::new(
+                "receding_step",
+                format!(
+                    "must lie in 1 … {max_step} (half the horizon), got {}",
+                    self.receding_step
+                ),
+            ));
+        }
+        if !(1..=1_000_000).contains(&self.segment_steps) {
+            return Err(FieldError::new(
+                "segment_steps",
+                format!("must lie in 1 … 1000000, got {}", self.segment_steps),
+            ));
+        }
+        if self.warmup_steps > 100_000 {
+            return Err(FieldError::new(
+                "warmup_steps",
+                format!("must be at most 100000, got {}", self.warmup_steps),
+            ));
+        }
+        if let Some(axes) = &self.axes {
+            if axes.is_empty() {
+                return Err(FieldError::new("axes", "name at least one axis to tune"));
+            }
+            if (1..axes.len()).any(|i| axes[..i].contains(&axes[i])) {
+                return Err(FieldError::new("axes", "an axis is named twice"));
+            }
+            let combos = self.combinations(axes.len());
+            if combos > MAX_COMBINATIONS {
+                return Err(FieldError::new(
+                    "levels",
+                    format!("{combos} combinations per step exceed the limit {MAX_COMBINATIONS}"),
+                ));
+            }
+        }
+        Ok(())
+    }
+}

@@ -1,0 +1,221 @@
+//! A prepared trajectory (setpoints at `Ts` with cutting flags), its reference path, and the
+//! simulation of the whole machine along it with a gain schedule.
+
+use crate::axis::{Axis, PerAxis};
+use crate::contour::{evaluate, ErrorSummary, ReferencePath, RunErrors, Window};
+use crate::drive::{DriveParams, DriveSample, DriveState, Gains};
+use crate::kinematics::Joints;
+use crate::plan::PlannedTrajectory;
+use crate::profile::{FieldError, MachineProfile};
+use crate::tool::Tool;
+use serde::{Deserialize, Serialize};
+
+/// Samples at rest appended after the planned motion so the drives settle inside the run.
+pub const SETTLE_SAMPLES: usize = 25;
+
+/// Axis setpoints per IPO sample, as a CNC interpolator emits them.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Trajectory {
+    /// `[X, Y, Z, A, C]` per sample (mm, rad). Sample 0 is the start at rest.
+    pub setpoints: Vec<Joints>,
+    /// Whether each sample cuts; only cutting samples count in the contour error.
+    pub cutting: Vec<bool>,
+    /// Programmed feed of each sample, mm/s (0 where unknown).
+    pub programmed_feed_mm_s: Vec<f64>,
+}
+
+impl Trajectory {
+    /// The planner's output followed by [`SETTLE_SAMPLES`] non-cutting samples at rest.
+    pub fn from_plan(plan: PlannedTrajectory) -> Self {
+        let mut t = Trajectory {
+            setpoints: plan.setpoints,
+            cutting: plan.cutting,
+            programmed_feed_mm_s: plan.programmed_feed_mm_s,
+        };
+        t.append_settling();
+        t
+    }
+
+    /// Setpoints given directly (already at `Ts`), with the same settling tail.
+    pub fn from_setpoints(setpoints: Vec<Joints>, cutting: Vec<bool>) -> Self {
+        let n = setpoints.len();
+        let mut t = Trajectory {
+            setpoints,
+            cutting,
+            programmed_feed_mm_s: vec![0.0; n],
+        };
+        t.append_settling();
+        t
+    }
+
+    fn append_settling(&mut self) {
+        if let Some(&last) = self.setpoints.last() {
+            for _ in 0..SETTLE_SAMPLES {
+                self.setpoints.push(last);
+                self.cutting.push(false);
+                self.programmed_feed_mm_s.push(0.0);
+            }
+        }
+    }
+
+    pub fn len(&self) -> usize {
+        self.setpoints.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.setpoints.is_empty()
+    }
+
+    /// Setpoints of one axis.
+    pub fn axis(&self, axis: Axis) -> Vec<f64> {
+        self.setpoints.iter().map(|q| q[axis.index()]).collect()
+    }
+
+    /// Checks lengths and values; the error names the field and sample.
+    pub fn validate(&self) -> Result<(), FieldError> {
+        if self.setpoints.len() < 2 {
+            return Err(FieldError::new("setpoints", "needs at least two samples"));
+        }
+        if self.cutting.len() != self.setpoints.len() {
+            return Err(FieldError::new(
+                "cutting",
+                format!(
+                    "has {} flags for {} setpoints",
+                    self.cutting.len(),
+                    self.setpoints.len()
+                ),
+            ));
+        }
+        for (k, q) in self.setpoints.iter().enumerate() {
+            if let Some(v) = q.iter().find(|v| !v.is_finite()) {
+                return Err(FieldError::new(
+                    format!("setpoints[{k}]"),
+                    format!("values must be finite numbers, got {v}"),
+                ));
+            }
+        }
+        Ok(())
+    }
+}
+
+/// A machine ready to simulate one trajectory: drives, tool, reference path, error window.
+#[derive(Clone, Debug)]
+pub struct Machine {
+    pub profile: MachineProfile,
+    pub drives: PerAxis<DriveParams>,
+    pub tool: Tool,
+    pub window: Window,
+    pub trajectory: Trajectory,
+    pub reference: ReferencePath,
+}
+
+impl Machine {
+    pub fn new(
+        profile: MachineProfile,
+        tool: Tool,
+        window: Window,
+        trajectory: Trajectory,
+    ) -> Self {
+        let drives = PerAxis::from_fn(|a| DriveParams::new(&profile, a));
+        let reference = ReferencePath::new(profile.table_height_mm, &tool, &trajectory.setpoints);
+        Machine {
+            profile,
+            drives,
+            tool,
+            window,
+            trajectory,
+            reference,
+        }
+    }
+
+    /// Every drive at rest at the first setpoint.
+    pub fn initial_states(&self) -> PerAxis<DriveState> {
+        let q0 = self.trajectory.setpoints[0];
+        PerAxis::from_fn(|a| self.drives[a].at_rest(q0[a.index()]))
+    }
+
+    /// Simulates the whole trajectory; `gains(k)` gives the gains of every axis for the IPO
+    /// interval that ends at sample `k` (k ≥ 1).
+    pub fn simulate(&self, gains: impl Fn(usize) -> PerAxis<Gains>) -> Run {
+        let n = self.trajectory.len();
+        let states = self.initial_states();
+        let mut samples = PerAxis::from_fn(|a| {
+            let mut v = Vec::with_capacity(n);
+            v.push(DriveSample {
+                position: self.trajectory.setpoints[0][a.index()],
+                current: states[a].current,
+                ..DriveSample::default()
+            });
+            v
+        });
+        let mut states = states;
+        for k in 1..n {
+            let g = gains(k);
+            for axis in Axis::ALL {
+                let q = self.trajectory.setpoints[k][axis.index()];
+                let s = self.drives[axis].step(&mut states[axis], q, g[axis]);
+                samples[axis].push(s);
+            }
+        }
+        let positions: Vec<Joints> = (0..n)
+            .map(|k| Axis::ALL.map(|a| samples[a][k].position))
+            .collect();
+        let errors = evaluate(
+            &self.reference,
+            self.profile.table_height_mm,
+            &self.tool,
+            &positions,
+            self.window,
+        );
+        Run {
+            samples,
+            positions,
+            errors,
+        }
+    }
+
+    /// Simulates the whole trajectory with constant gains.
+    pub fn simulate_constant(&self, gains: PerAxis<Gains>) -> Run {
+        self.simulate(|_| gains)
+    }
+}
+
+/// A simulated run of the whole trajectory.
+#[derive(Clone, Debug)]
+pub struct Run {
+    /// Per axis, per IPO sample.
+    pub samples: PerAxis<Vec<DriveSample>>,
+    /// Simulated joint positions per sample.
+    pub positions: Vec<Joints>,
+    /// Errors against the reference.
+    pub errors: RunErrors,
+}
+
+impl Run {
+    /// Summary of `|ε_C|` over the cutting samples.
+    pub fn contour_summary(&self, cutting: &[bool]) -> ErrorSummary {
+        ErrorSummary::of(&self.errors.eps_c, cutting)
+    }
+}
+
+impl Trajectory {
+    /// Axes whose setpoints move during cutting samples (the default tuned axes).
+    pub fn moving_axes(&self) -> Vec<Axis> {
+        Axis::ALL
+            .into_iter()
+            .filter(|a| {
+                let i = a.index();
+                let mut range = (f64::INFINITY, f64::NEG_INFINITY);
+                for (q, _) in self.setpoints.iter().zip(&self.cutting).filter(|(_, &c)| c) {
+                    range = (range.0.min(q[i]), range.1.max(q[i]));
+                }
+                range.1 - range.0 > 1e-9
+            })
+            .collect()
+    }
+
+    /// Duration of the trajectory, s.
+    pub fn duration_s(&self, ts: f64) -> f64 {
+        (self.len().saturating_sub(1)) as f64 * ts
+    }
+}

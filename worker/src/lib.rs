@@ -1,0 +1,24 @@
+//! # OGA worker
+//!
+//! The compute process. Its offline subcommands run the engine on a job file in one process; the
+//! `main.rs` only parses arguments and calls [`offline`].
+//!
+//! ## Layout
+//! - [`offline`]: `example`, `stability`, `simulate`: load a job, run the engine, build reports.
+//! - [`trace`]: the per-sample CSV trace of a simulated run.
+
+pub mod offline;
+pub mod trace;
+
+/// A failure reported to the user as one line, naming the problem.
+#[derive(Debug, thiserror::Error)]
+pub enum CliError {
+    #[error("{path}: {message}")]
+    File { path: String, message: String },
+    #[error("{0}")]
+    Spec(#[from] oga_engine::profile::FieldError),
+    #[error("{0}")]
+    Io(#[from] std::io::Error),
+    #[error("{0}")]
+    Csv(#[from] csv::Error),
+}

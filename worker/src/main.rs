@@ -1,0 +1,116 @@
+//! `oga-worker`: the OGA compute process.
+
+use clap::{Parser, Subcommand};
+use oga_worker::offline;
+use oga_worker::CliError;
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+#[derive(Parser)]
+#[command(
+    name = "oga-worker",
+    version,
+    about = "OGA compute process: offline engine commands"
+)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Print a complete job spec JSON of a built-in benchmark.
+    Example {
+        #[command(subcommand)]
+        example: Example,
+    },
+    /// Gain and phase margins of every axis and its stable-admissible KP bound.
+    Stability {
+        /// Machine profile file (JSON, or TOML by extension); the built-in profile by default.
+        #[arg(long)]
+        machine: Option<PathBuf>,
+        /// Print JSON.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Plan a job's trajectory and simulate it with constant gains.
+    Simulate {
+        /// Job spec file (JSON).
+        job: PathBuf,
+        /// Print JSON.
+        #[arg(long)]
+        json: bool,
+        /// Write a per-sample CSV trace.
+        #[arg(long)]
+        trace: Option<PathBuf>,
+    },
+}
+
+#[derive(Subcommand)]
+enum Example {
+    /// The `wave` benchmark part (DESIGN §11).
+    Wave {
+        /// Number of zig-zag finishing passes.
+        #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u32).range(1..=200))]
+        passes: u32,
+    },
+}
+
+fn run(cli: Cli) -> Result<(), CliError> {
+    match cli.command {
+        Command::Example {
+            example: Example::Wave { passes },
+        } => {
+            let spec = offline::example_wave(passes as usize);
+            println!(
+                "{}",
+                serde_json::to_string_pretty(&spec).expect("spec serialises")
+            );
+        }
+        Command::Stability { machine, json } => {
+            let profile = match machine {
+                Some(path) => offline::load_profile(&path)?,
+                None => oga_engine::profile::MachineProfile::mikron_ucp710(),
+            };
+            let report = offline::stability_report(&profile);
+            if json {
+                println!(
+                    "{}",
+                    serde_json::to_string_pretty(&report).expect("report serialises")
+                );
+            } else {
+                print!("{report}");
+            }
+        }
+        Command::Simulate { job, json, trace } => {
+            let (spec, profile) = offline::load_job(&job)?;
+            let (machine, run, report) = offline::simulate(&spec, profile)?;
+            if let Some(path) = trace {
+                let file = std::fs::File::create(&path).map_err(|e| CliError::File {
+                    path: path.display().to_string(),
+                    message: e.to_string(),
+                })?;
+                oga_worker::trace::write_trace(&machine, &run, std::io::BufWriter::new(file))?;
+            }
+            if json {
+                println!(
+                    "{}",
+                    serde_json::to_string_pretty(&report).expect("report serialises")
+                );
+            } else {
+                println!("{report}");
+            }
+        }
+    }
+    Ok(())
+}
+
+fn main() -> ExitCode {
+    match run(Cli::parse()) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("oga-worker: error: {e}");
+            ExitCode::from(2)
+        }
+    }
+}

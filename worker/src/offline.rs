@@ -1,0 +1,317 @@
+//! The offline subcommands: build the `wave` job, analyse stability, simulate a job.
+
+use crate::CliError;
+use oga_api::spec::{JobSpec, MachineSpec, TrajectorySpec};
+use oga_engine::axis::{Axis, PerAxis};
+use oga_engine::contour::{ErrorSummary, Window};
+use oga_engine::drive::Gains;
+use oga_engine::kinematics::fkt_joints;
+use oga_engine::profile::{MachineProfile, MIKRON_UCP710};
+use oga_engine::search::SearchOptions;
+use oga_engine::stability::{self, AxisStability};
+use oga_engine::trajectory::{Machine, Run};
+use oga_engine::wave::{self, WaveOptions};
+use serde::Serialize;
+use std::collections::BTreeMap;
+use std::path::Path;
+
+/// The paper's fixed gains (Table 3) for Y, Z, A; the profile's defaults elsewhere.
+pub fn paper_gains(profile: &MachineProfile) -> PerAxis<Gains> {
+    let mut g = profile.axes.map(|_, p| p.default_gains);
+    g.y = Gains { kp: 1.2, kf: 0.9 };
+    g.z = Gains { kp: 1.8, kf: 0.8 };
+    g.a = Gains { kp: 1.0, kf: 0.9 };
+    g
+}
+
+/// The complete job spec of the `wave` benchmark with `passes` passes.
+pub fn example_wave(passes: usize) -> JobSpec {
+    let options = WaveOptions {
+        passes,
+        ..WaveOptions::default()
+    };
+    JobSpec {
+        name: Some(format!("wave --passes {passes}")),
+        machine: MachineSpec::Builtin(MIKRON_UCP710.to_string()),
+        tool: wave::tool(&options),
+        trajectory: TrajectorySpec::Toolpath(wave::toolpath(&options)),
+        search: SearchOptions::default(),
+        reference_gains: None,
+    }
+}
+
+/// Reads a file to text, naming it in the error.
+pub fn read_text(path: &Path) -> Result<String, CliError> {
+    std::fs::read_to_string(path).map_err(|e| CliError::File {
+        path: path.display().to_string(),
+        message: e.to_string(),
+    })
+}
+
+/// Loads and validates a job spec file.
+pub fn load_job(path: &Path) -> Result<(JobSpec, MachineProfile), CliError> {
+    let text = read_text(path)?;
+    let in_file = |e: oga_engine::profile::FieldError| CliError::File {
+        path: path.display().to_string(),
+        message: e.to_string(),
+    };
+    let spec = JobSpec::from_json(&text).map_err(in_file)?;
+    let profile = spec.validate().map_err(in_file)?;
+    Ok((spec, profile))
+}
+
+/// Loads a machine profile file: TOML by its `.toml` extension, else JSON.
+pub fn load_profile(path: &Path) -> Result<MachineProfile, CliError> {
+    let text = read_text(path)?;
+    let parsed = if path.extension().is_some_and(|e| e == "toml") {
+        MachineProfile::from_toml_str(&text)
+    } else {
+        MachineProfile::from_json_str(&text)
+    };
+    parsed.map_err(|e| CliError::File {
+        path: path.display().to_string(),
+        message: e.to_string(),
+    })
+}
+
+/// `stability` report: per axis margins at both ends of the KP range and the KP bound.
+#[derive(Debug, Serialize)]
+pub struct StabilityReport {
+    pub machine: String,
+    pub stability: BTreeMap<String, AxisStability>,
+}
+
+pub fn stability_report(profile: &MachineProfile) -> StabilityReport {
+    let analysis = stability::analyse(profile);
+    StabilityReport {
+        machine: profile.name.clone(),
+        stability: analysis
+            .iter()
+            .map(|(a, s)| (a.name().to_string(), *s))
+            .collect(),
+    }
+}
+
+impl std::fmt::Display for StabilityReport {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        writeln!(
+            f,
+            "Stability of the position loops of {} (Eq. 17: GM ≥ 15 dB, PM ≥ 70°)",
+            self.machine
+        )?;
+        writeln!(
+            f,
+            "axis  KP range      GM@min  PM@min  GM@max  PM@max  stable KP bound"
+        )?;
+        for (axis, s) in &self.stability {
+            writeln!(
+                f,
+                "{:<4}  [{:.2}, {:.2}]  {:5.1} dB {:5.1}°  {:5.1} dB {:5.1}°  {:.3}",
+                axis.to_uppercase(),
+                s.kp_range[0],
+                s.kp_range[1],
+                s.at_kp_min.gain_margin_db,
+                s.at_kp_min.phase_margin_deg,
+                s.at_kp_max.gain_margin_db,
+                s.at_kp_max.phase_margin_deg,
+                s.kp_max
+            )?;
+        }
+        Ok(())
+    }
+}
+
+/// The machine of a job with its planned trajectory.
+pub fn build_machine(spec: &JobSpec, profile: MachineProfile) -> Result<Machine, CliError> {
+    let trajectory = spec.prepare_trajectory(&profile)?;
+    trajectory.validate()?;
+    let window = Window {
+        behind: spec.search.n_b,
+        ahead: spec.search.horizon,
+    };
+    Ok(Machine::new(profile, spec.tool, window, trajectory))
+}
+
+/// Summary of a trajectory.
+#[derive(Debug, Serialize)]
+pub struct TrajectorySummary {
+    pub samples: usize,
+    pub cutting_samples: usize,
+    pub duration_s: f64,
+    pub path_length_mm: f64,
+    pub moving_axes: Vec<Axis>,
+}
+
+/// Programmed and planned feed statistics over the cutting samples.
+#[derive(Debug, Serialize)]
+pub struct FeedSummary {
+    pub programmed_mm_s: f64,
+    pub planned_mean_mm_s: f64,
+    pub planned_min_mm_s: f64,
+    pub planned_max_mm_s: f64,
+}
+
+/// Every error of a run, summarised over the cutting samples.
+#[derive(Debug, Serialize)]
+pub struct RunSummary {
+    pub mean_abs_um: f64,
+    pub rms_um: f64,
+    pub max_abs_um: f64,
+    pub p95_abs_um: f64,
+    /// Tool-tip tracking error `e_t` (Eq. 1).
+    pub tracking: ErrorSummary,
+    /// Tool-tip contour error `ε_L` (Eq. 2).
+    pub tool_tip_contour: ErrorSummary,
+    /// Orientation error `ε_u` (Eq. 3), summarised in µrad.
+    pub orientation_urad: ErrorSummary,
+}
+
+impl RunSummary {
+    pub fn of(run: &Run, cutting: &[bool]) -> Self {
+        let c = run.contour_summary(cutting);
+        RunSummary {
+            mean_abs_um: c.mean_abs_um,
+            rms_um: c.rms_um,
+            max_abs_um: c.max_abs_um,
+            p95_abs_um: c.p95_abs_um,
+            tracking: ErrorSummary::of(&run.errors.e_t, cutting),
+            tool_tip_contour: ErrorSummary::of(&run.errors.eps_l, cutting),
+            orientation_urad: ErrorSummary::of(&run.errors.eps_u, cutting),
+        }
+    }
+}
+
+pub fn trajectory_summary(machine: &Machine) -> TrajectorySummary {
+    let t = &machine.trajectory;
+    TrajectorySummary {
+        samples: t.len(),
+        cutting_samples: t.cutting.iter().filter(|&&c| c).count(),
+        duration_s: t.duration_s(machine.profile.ipo_period_s),
+        path_length_mm: *machine.reference.s_mm.last().unwrap_or(&0.0),
+        moving_axes: t.moving_axes(),
+    }
+}
+
+/// Planned tool-tip feed per sample, mm/s (backward difference of the reference tool tip).
+pub fn planned_feed(machine: &Machine) -> Vec<f64> {
+    let cl = machine.reference.cl.points();
+    let ts = machine.profile.ipo_period_s;
+    (0..cl.len())
+        .map(|k| {
+            if k == 0 {
+                0.0
+            } else {
+                (cl[k] - cl[k - 1]).norm() / ts
+            }
+        })
+        .collect()
+}
+
+pub fn feed_summary(machine: &Machine) -> FeedSummary {
+    let feed = planned_feed(machine);
+    let t = &machine.trajectory;
+    let cutting: Vec<f64> = feed
+        .iter()
+        .zip(&t.cutting)
+        .filter(|(_, &c)| c)
+        .map(|(f, _)| *f)
+        .collect();
+    let n = cutting.len().max(1) as f64;
+    FeedSummary {
+        programmed_mm_s: t.programmed_feed_mm_s.iter().cloned().fold(0.0, f64::max),
+        planned_mean_mm_s: cutting.iter().sum::<f64>() / n,
+        planned_min_mm_s: cutting.iter().cloned().fold(f64::INFINITY, f64::min),
+        planned_max_mm_s: cutting.iter().cloned().fold(0.0, f64::max),
+    }
+}
+
+/// `simulate` report.
+#[derive(Debug, Serialize)]
+pub struct SimulateReport {
+    pub machine: String,
+    pub gains: BTreeMap<String, Gains>,
+    pub trajectory: TrajectorySummary,
+    pub feed: FeedSummary,
+    #[serde(rename = "ref")]
+    pub reference: RunSummary,
+}
+
+/// The gains `simulate` uses: the job's reference gains, else the paper's fixed gains.
+pub fn simulate_gains(spec: &JobSpec, profile: &MachineProfile) -> PerAxis<Gains> {
+    let paper = paper_gains(profile);
+    spec.reference_gains.map_or(paper, |g| g.or(&paper))
+}
+
+/// Gains as a JSON object keyed by axis name.
+pub fn gains_map(g: &PerAxis<Gains>) -> BTreeMap<String, Gains> {
+    g.iter().map(|(a, g)| (a.name().to_string(), *g)).collect()
+}
+
+/// Plans and simulates a job with constant gains.
+pub fn simulate(
+    spec: &JobSpec,
+    profile: MachineProfile,
+) -> Result<(Machine, Run, SimulateReport), CliError> {
+    let gains = simulate_gains(spec, &profile);
+    let machine = build_machine(spec, profile)?;
+    let run = machine.simulate_constant(gains);
+    let report = SimulateReport {
+        machine: machine.profile.name.clone(),
+        gains: gains_map(&gains),
+        trajectory: trajectory_summary(&machine),
+        feed: feed_summary(&machine),
+        reference: RunSummary::of(&run, &machine.trajectory.cutting),
+    };
+    Ok((machine, run, report))
+}
+
+impl std::fmt::Display for SimulateReport {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let t = &self.trajectory;
+        writeln!(f, "machine      {}", self.machine)?;
+        writeln!(
+            f,
+            "trajectory   {} samples ({} cutting), {:.3} s, tool-tip path {:.1} mm",
+            t.samples, t.cutting_samples, t.duration_s, t.path_length_mm
+        )?;
+        writeln!(
+            f,
+            "feed         programmed {:.1} mm/s; planned while cutting mean {:.1}, min {:.1}, max {:.1} mm/s",
+            self.feed.programmed_mm_s,
+            self.feed.planned_mean_mm_s,
+            self.feed.planned_min_mm_s,
+            self.feed.planned_max_mm_s
+        )?;
+        let gains: Vec<String> = self
+            .gains
+            .iter()
+            .filter(|(a, _)| t.moving_axes.iter().any(|m| m.name() == a.as_str()))
+            .map(|(a, g)| format!("{} {:.2}/{:.2}", a.to_uppercase(), g.kp, g.kf))
+            .collect();
+        writeln!(f, "gains KP/KF  {}", gains.join(", "))?;
+        let r = &self.reference;
+        writeln!(
+            f,
+            "|ε_C| µm     mean {:.3}  rms {:.3}  max {:.3}  p95 {:.3}",
+            r.mean_abs_um, r.rms_um, r.max_abs_um, r.p95_abs_um
+        )?;
+        writeln!(
+            f,
+            "e_t µm       mean {:.3}  max {:.3}",
+            r.tracking.mean_abs_um, r.tracking.max_abs_um
+        )?;
+        write!(
+            f,
+            "ε_L µm       mean {:.3}  max {:.3}",
+            r.tool_tip_contour.mean_abs_um, r.tool_tip_contour.max_abs_um
+        )
+    }
+}
+
+/// Tool-tip points of a run, for traces.
+pub fn simulated_tool_tips(machine: &Machine, run: &Run) -> Vec<oga_engine::Vector3<f64>> {
+    run.positions
+        .iter()
+        .map(|q| fkt_joints(machine.profile.table_height_mm, q).cl)
+        .collect()
+}
