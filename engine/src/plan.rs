@@ -178,6 +178,7 @@ impl JointSpline {
     }
 
     /// Position and the first three derivatives with respect to `s` at `x`.
+    #[allow(clippy::needless_range_loop)] // four outputs indexed by the same axis
     fn eval(&self, x: f64) -> [Joints; 4] {
         let i = self.interval(x);
         let (x0, x1) = (self.s[i], self.s[i + 1]);

@@ -294,11 +294,15 @@ impl MachineProfile {
         positive("ipo_period_s", self.ipo_period_s)?;
         positive("position_period_s", self.position_period_s)?;
         positive("velocity_period_s", self.velocity_period_s)?;
-        whole_multiple("ipo_period_s", self.ipo_period_s, self.position_period_s)?;
-        whole_multiple(
+        divides(
             "position_period_s",
             self.position_period_s,
+            self.ipo_period_s,
+        )?;
+        divides(
+            "velocity_period_s",
             self.velocity_period_s,
+            self.position_period_s,
         )?;
         if self.ipo_period_s > 0.1 || self.velocity_period_s < 1e-6 {
             return Err(FieldError::new(
@@ -356,14 +360,15 @@ fn non_negative(field: &str, v: f64) -> Result<(), FieldError> {
     }
 }
 
-fn whole_multiple(field: &str, long: f64, short: f64) -> Result<(), FieldError> {
+/// Checks that the period `short` divides `long` a whole number of times.
+fn divides(field: &str, short: f64, long: f64) -> Result<(), FieldError> {
     let n = long / short;
     if n.round() >= 1.0 && (n - n.round()).abs() < 1e-9 {
         Ok(())
     } else {
         Err(FieldError::new(
             field,
-            format!("{long} s must be a whole multiple of {short} s"),
+            format!("{short} s must divide {long} s a whole number of times"),
         ))
     }
 }

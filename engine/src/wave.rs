@@ -70,7 +70,8 @@ pub fn steps_for_tolerance(tolerance_mm: f64) -> usize {
     for i in 0..=dense {
         let y = SPAN_MM * i as f64 / dense as f64;
         let (_, d1, _) = height(y);
-        let chord = (8.0 * tolerance_mm * curvature_radius(y)).sqrt();
+        // 5 % margin: the sag formula is exact only on a circle.
+        let chord = (8.0 * 0.95 * tolerance_mm * curvature_radius(y)).sqrt();
         dy_min = dy_min.min(chord / (1.0 + d1 * d1).sqrt());
     }
     (SPAN_MM / dy_min).ceil() as usize

@@ -199,16 +199,22 @@ impl DriveParams {
             + self.delay_frac * h[self.delay_whole + 1];
         s.current += self.lag_alpha * (delayed - s.current);
 
-        // Mechanics J·ω̇ = kT·i − B·ω − Tc·tanh(ω/ωs) − T_load, Heun's method, current held.
+        // Mechanics J·ω̇ = kT·i − B·ω − Tc·tanh(ω/ωs) − T_load with the current held over the
+        // cycle: Heun's method, the friction slope linearised at the start of the sub-step so
+        // that one tanh serves both stages (second order like Heun; converged, see the
+        // step-halving test).
         let drive_torque = self.kt * s.current - self.load;
         let dt = self.tv / self.mech_substeps as f64;
         for _ in 0..self.mech_substeps {
-            let acc = |w: f64| {
-                (drive_torque - self.viscous * w - self.coulomb * (w * self.inv_omega_s).tanh())
-                    * self.inv_inertia
-            };
-            let k1 = acc(s.omega);
-            let k2 = acc(s.omega + dt * k1);
+            let th = (s.omega * self.inv_omega_s).tanh();
+            let friction = self.coulomb * th;
+            // d/dω [Tc·tanh(ω/ωs)] = Tc/ωs·(1 − tanh²)
+            let friction_slope = self.coulomb * self.inv_omega_s * (1.0 - th * th);
+            let k1 = (drive_torque - self.viscous * s.omega - friction) * self.inv_inertia;
+            let w2 = s.omega + dt * k1;
+            let k2 =
+                (drive_torque - self.viscous * w2 - friction - friction_slope * (w2 - s.omega))
+                    * self.inv_inertia;
             let omega = s.omega + 0.5 * dt * (k1 + k2);
             s.theta += 0.5 * dt * (s.omega + omega);
             s.omega = omega;

@@ -1,0 +1,189 @@
+//! Feedrate planner (DESIGN §10) and the `wave` geometry (DESIGN §11).
+
+use oga_engine::kinematics::{ikt, Pose};
+use oga_engine::plan::{
+    axis_limits, check_limits, plan, PlannedTrajectory, Toolpath, ToolpathBlock,
+};
+use oga_engine::profile::MachineProfile;
+use oga_engine::wave::{self, WaveOptions};
+use oga_engine::Vector3;
+
+fn feed(p: &PlannedTrajectory, profile: &MachineProfile) -> Vec<f64> {
+    let ts = profile.ipo_period_s;
+    let table = profile.table_height_mm;
+    p.setpoints
+        .windows(2)
+        .map(|w| {
+            let a = oga_engine::kinematics::fkt_joints(table, &w[0]).cl;
+            let b = oga_engine::kinematics::fkt_joints(table, &w[1]).cl;
+            (b - a).norm() / ts
+        })
+        .collect()
+}
+
+fn assert_limits_and_rest(p: &PlannedTrajectory, profile: &MachineProfile) {
+    let lim = axis_limits(profile);
+    let violations = check_limits(&p.setpoints, profile.ipo_period_s, &lim);
+    assert!(
+        violations.is_empty(),
+        "limit violations: {:?}",
+        &violations[..violations.len().min(5)]
+    );
+    let f = feed(p, profile);
+    let programmed = p.programmed_feed_mm_s[0];
+    assert!(f[0] < 0.01 * programmed, "starts at {} mm/s", f[0]);
+    assert!(
+        f[f.len() - 1] < 0.01 * programmed,
+        "ends at {} mm/s",
+        f[f.len() - 1]
+    );
+}
+
+fn line(from: [f64; 3], to: [f64; 3], step: f64) -> Vec<[f64; 6]> {
+    let (a, b) = (Vector3::from(from), Vector3::from(to));
+    let n = ((b - a).norm() / step).ceil() as usize;
+    (0..=n)
+        .map(|i| {
+            let p = a + (b - a) * (i as f64 / n as f64);
+            [p.x, p.y, p.z, 0.0, 0.0, 1.0]
+        })
+        .collect()
+}
+
+#[test]
+fn wave_plan_meets_every_axis_limit_and_rests_at_both_ends() {
+    let profile = MachineProfile::mikron_ucp710();
+    for passes in [1, 3] {
+        let p = plan(
+            &profile,
+            &wave::toolpath(&WaveOptions {
+                passes,
+                ..Default::default()
+            }),
+        )
+        .unwrap();
+        assert_limits_and_rest(&p, &profile);
+    }
+}
+
+#[test]
+fn a_sharp_corner_meets_every_axis_limit() {
+    let profile = MachineProfile::mikron_ucp710();
+    let mut poses = line([0.0, 0.0, 0.0], [40.0, 0.0, 0.0], 0.5);
+    poses.extend(
+        line([40.0, 0.0, 0.0], [40.0, 40.0, 0.0], 0.5)
+            .into_iter()
+            .skip(1),
+    );
+    let path = Toolpath {
+        blocks: vec![ToolpathBlock {
+            cutting: true,
+            feed_mm_min: 3000.0,
+            poses,
+        }],
+    };
+    let p = plan(&profile, &path).unwrap();
+    assert_limits_and_rest(&p, &profile);
+}
+
+#[test]
+fn a_long_straight_line_reaches_the_programmed_feed() {
+    let profile = MachineProfile::mikron_ucp710();
+    let path = Toolpath {
+        blocks: vec![ToolpathBlock {
+            cutting: true,
+            feed_mm_min: 3000.0,
+            poses: line([0.0, 0.0, 0.0], [300.0, 0.0, 0.0], 5.0),
+        }],
+    };
+    let p = plan(&profile, &path).unwrap();
+    assert_limits_and_rest(&p, &profile);
+    let top = feed(&p, &profile).into_iter().fold(0.0, f64::max);
+    assert!((top - 50.0).abs() < 0.01 * 50.0, "top feed {top} mm/s");
+}
+
+#[test]
+fn wave_profile_has_the_design_curvature_radius() {
+    let r = (0..=100_000)
+        .map(|i| wave::curvature_radius(100.0 * i as f64 / 100_000.0))
+        .fold(f64::INFINITY, f64::min);
+    assert!((r - 20.7).abs() < 0.1, "smallest curvature radius {r} mm");
+}
+
+#[test]
+fn wave_forward_pass_has_the_design_a_span_and_length() {
+    let profile = MachineProfile::mikron_ucp710();
+    let path = wave::toolpath(&WaveOptions::default());
+    let poses = &path.blocks[0].poses;
+    let length: f64 = poses
+        .windows(2)
+        .map(|w| {
+            (Vector3::new(w[1][0], w[1][1], w[1][2]) - Vector3::new(w[0][0], w[0][1], w[0][2]))
+                .norm()
+        })
+        .sum();
+    assert!((length - 103.6).abs() < 0.1, "CL path length {length} mm");
+    let mut prev = (0.0, 0.0);
+    let a: Vec<f64> = poses
+        .iter()
+        .map(|p| {
+            let pose = Pose {
+                cl: Vector3::new(p[0], p[1], p[2]),
+                u: Vector3::new(p[3], p[4], p[5]),
+            };
+            let q = ikt(profile.table_height_mm, &pose, prev);
+            prev = (q[3], q[4]);
+            assert!(q[4].abs() < 1e-12, "C must stay 0 in the YZ plane");
+            q[3].to_degrees()
+        })
+        .collect();
+    let (lo, hi) = a
+        .iter()
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(l, h), &v| {
+            (l.min(v), h.max(v))
+        });
+    assert!(
+        (lo + 22.5).abs() < 0.2 && (hi - 33.7).abs() < 0.2,
+        "A spans {lo:.2}° … {hi:.2}°"
+    );
+    // The A speed limit holds the feed near 32 mm/s in the tightest zone.
+    let v_a = profile.axes.a.v_max;
+    let mut s_prev = 0.0;
+    let mut tightest = f64::INFINITY;
+    for (i, w) in poses.windows(2).enumerate() {
+        let ds = (Vector3::new(w[1][0], w[1][1], w[1][2])
+            - Vector3::new(w[0][0], w[0][1], w[0][2]))
+        .norm();
+        let da = (a[i + 1] - a[i]).to_radians().abs();
+        tightest = tightest.min(v_a * ds / da);
+        s_prev += ds;
+    }
+    assert!(s_prev > 0.0);
+    assert!(
+        (tightest - 32.0).abs() < 1.5,
+        "A-limited feed {tightest} mm/s"
+    );
+}
+
+#[test]
+fn wave_contact_points_meet_the_cam_tolerance() {
+    let steps = wave::steps_for_tolerance(1e-4);
+    // Largest sag of a chord between consecutive contact points.
+    let mut worst: f64 = 0.0;
+    for i in 0..steps {
+        let (y0, y1) = (
+            100.0 * i as f64 / steps as f64,
+            100.0 * (i + 1) as f64 / steps as f64,
+        );
+        let (z0, z1) = (wave::height(y0).0, wave::height(y1).0);
+        for j in 1..16 {
+            let t = j as f64 / 16.0;
+            let y = y0 + t * (y1 - y0);
+            // Perpendicular distance of the curve point to the chord.
+            let (dy, dz) = (y1 - y0, z1 - z0);
+            let (py, pz) = (y - y0, wave::height(y).0 - z0);
+            worst = worst.max((py * dz - pz * dy).abs() / (dy * dy + dz * dz).sqrt());
+        }
+    }
+    assert!(worst < 1e-4, "chordal error {worst} mm");
+}

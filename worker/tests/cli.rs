@@ -1,0 +1,131 @@
+//! The offline subcommands of `oga-worker`, run as a user would.
+
+use serde_json::Value;
+use std::path::PathBuf;
+use std::process::Command;
+
+fn worker() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_oga-worker"))
+}
+
+fn temp_file(name: &str, text: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("oga-cli-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let path = dir.join(name);
+    std::fs::write(&path, text).unwrap();
+    path
+}
+
+fn json_of(out: std::process::Output) -> Value {
+    assert!(
+        out.status.success(),
+        "stderr: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    serde_json::from_slice(&out.stdout).unwrap()
+}
+
+#[test]
+fn example_then_simulate_prints_the_contour_error_summary_and_a_trace() {
+    let spec = worker()
+        .args(["example", "wave", "--passes", "1"])
+        .output()
+        .unwrap();
+    assert!(spec.status.success());
+    let job = temp_file("wave1.json", &String::from_utf8(spec.stdout).unwrap());
+    let trace = job.with_file_name("trace.csv");
+    let out = worker()
+        .arg("simulate")
+        .arg(&job)
+        .arg("--json")
+        .arg("--trace")
+        .arg(&trace)
+        .output()
+        .unwrap();
+    let report = json_of(out);
+    let mean = report["ref"]["mean_abs_um"].as_f64().unwrap();
+    let max = report["ref"]["max_abs_um"].as_f64().unwrap();
+    let rms = report["ref"]["rms_um"].as_f64().unwrap();
+    assert!(mean > 0.0 && rms >= mean && max >= rms, "{report}");
+    let samples = report["trajectory"]["samples"].as_u64().unwrap() as usize;
+    let duration = report["trajectory"]["duration_s"].as_f64().unwrap();
+    assert!((duration - (samples - 1) as f64 * 0.006).abs() < 1e-9);
+    assert_eq!(
+        report["gains"]["y"]["kp"].as_f64(),
+        Some(1.2),
+        "paper gains by default"
+    );
+
+    let text = std::fs::read_to_string(&trace).unwrap();
+    let mut lines = text.lines();
+    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+    for column in [
+        "t_s",
+        "Y_set_mm",
+        "Y_sim_mm",
+        "Y_current_a",
+        "A_set_rad",
+        "cl_ref_x_mm",
+        "cc_sim_z_mm",
+        "eps_c_mm",
+        "cutting",
+    ] {
+        assert!(header.contains(&column), "missing column {column}");
+    }
+    assert_eq!(lines.count(), samples);
+}
+
+#[test]
+fn stability_json_gives_the_kp_bound_per_axis() {
+    let report = json_of(worker().args(["stability", "--json"]).output().unwrap());
+    let y = report["stability"]["y"]["kp_max"].as_f64().unwrap();
+    assert!((y - 3.44).abs() < 0.03, "{y}");
+    let text = worker().arg("stability").output().unwrap();
+    assert!(String::from_utf8(text.stdout)
+        .unwrap()
+        .contains("stable KP bound"));
+}
+
+#[test]
+fn stability_reads_a_toml_profile() {
+    let mut profile = oga_engine::profile::MachineProfile::mikron_ucp710();
+    profile.axes.y.inertia_kg_m2 *= 2.0;
+    let path = temp_file("heavy.toml", &toml::to_string(&profile).unwrap());
+    let report = json_of(
+        worker()
+            .arg("stability")
+            .arg("--machine")
+            .arg(&path)
+            .arg("--json")
+            .output()
+            .unwrap(),
+    );
+    let y = report["stability"]["y"]["kp_max"].as_f64().unwrap();
+    assert!(y < 3.3, "a heavier axis must have a lower bound, got {y}");
+}
+
+#[test]
+fn a_bad_job_file_exits_non_zero_with_one_line_naming_the_problem() {
+    let cases = [
+        ("missing.json", None, "No such file"),
+        ("garbage.json", Some("{not json"), "garbage.json"),
+        (
+            "unknown.json",
+            Some(
+                r#"{"machine":{"builtin":"mikron-ucp710"},"tool":{"torus_radius_mm":0,"tube_radius_mm":5},"trajectory":{"setpoints":{"samples":[[0,0,0,0,0],[0,1,0,0,0]]}},"search":{"horizon":0}}"#,
+            ),
+            "search.horizon",
+        ),
+    ];
+    for (name, body, expected) in cases {
+        let path = match body {
+            Some(text) => temp_file(name, text),
+            None => std::env::temp_dir().join("oga-does-not-exist").join(name),
+        };
+        let out = worker().arg("simulate").arg(&path).output().unwrap();
+        assert!(!out.status.success(), "{name}");
+        let err = String::from_utf8(out.stderr).unwrap();
+        assert_eq!(err.trim_end().lines().count(), 1, "{name}: {err}");
+        assert!(err.contains(expected), "{name}: {err}");
+    }
+}
