@@ -7,7 +7,7 @@
 //! nearest local minimum, which keeps the lookup to a few segments and never jumps to a
 //! neighbouring pass of a zig-zag path.
 
-use crate::kinematics::{fkt_joints, Joints};
+use crate::kinematics::{fkt_joints, Joints, Pose};
 use crate::tool::{feed_direction, Tool};
 use nalgebra::Vector3;
 use serde::{Deserialize, Serialize};
@@ -278,15 +278,8 @@ pub fn evaluate(
     let mut out = RunErrors::default();
     for k in 0..n {
         let p = &poses[k];
-        let cc = reference.simulated_contact(
-            tool,
-            k,
-            &poses[k.saturating_sub(1)].cl,
-            &p.cl,
-            &poses[(k + 1).min(n - 1)].cl,
-            &p.u,
-        );
-        out.eps_c.push(reference.contour_error(&cc, k, window));
+        let (cc, eps_c) = sample_contour_error(reference, tool, window, &poses, k);
+        out.eps_c.push(eps_c);
         out.e_t.push((reference.cl.points()[k] - p.cl).norm());
         out.eps_l
             .push(reference.cl.nearest(&p.cl, k, window).distance2.sqrt());
@@ -295,6 +288,52 @@ pub fn evaluate(
         out.cl.push(p.cl);
     }
     out
+}
+
+/// Simulated contact point and signed `ε_C` of sample `k` of a run given as poses.
+#[inline]
+fn sample_contour_error(
+    reference: &ReferencePath,
+    tool: &Tool,
+    window: Window,
+    poses: &[Pose],
+    k: usize,
+) -> (Vector3<f64>, f64) {
+    let n = poses.len();
+    let p = &poses[k];
+    let cc = reference.simulated_contact(
+        tool,
+        k,
+        &poses[k.saturating_sub(1)].cl,
+        &p.cl,
+        &poses[(k + 1).min(n - 1)].cl,
+        &p.u,
+    );
+    (cc, reference.contour_error(&cc, k, window))
+}
+
+/// Mean `|ε_C|` over the cutting samples of a run given as poses, mm; the same arithmetic as
+/// [`evaluate`], without keeping the per-sample errors.
+pub fn mean_abs_contour_error(
+    reference: &ReferencePath,
+    tool: &Tool,
+    window: Window,
+    poses: &[Pose],
+    cutting: &[bool],
+) -> f64 {
+    let mut sum = 0.0;
+    let mut count = 0usize;
+    for k in (0..poses.len()).filter(|&k| cutting[k]) {
+        sum += sample_contour_error(reference, tool, window, poses, k)
+            .1
+            .abs();
+        count += 1;
+    }
+    if count == 0 {
+        0.0
+    } else {
+        sum / count as f64
+    }
 }
 
 /// Summary statistics of an error over the cutting samples, µm.

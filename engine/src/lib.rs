@@ -6,6 +6,8 @@
 //!
 //! ## Layout
 //! - [`axis`]: the five machine axes and per-axis containers.
+//! - [`calibrate`]: the best fixed gains `K*` on the paper's grid (DESIGN §9).
+//! - [`search`]: the receding-horizon search, its evaluators, segments and verification.
 //! - [`profile`]: the machine profile (every per-axis parameter of DESIGN §3) and its validation.
 //! - [`drive`]: the cascaded feed-drive simulator of one axis (DESIGN §3).
 //! - [`stability`]: gain and phase margins of the linearised position loop (DESIGN §4, Eq. 17).
@@ -17,6 +19,7 @@
 //! - [`trajectory`]: a planned trajectory with its reference path, and constant-gain simulation.
 
 pub mod axis;
+pub mod calibrate;
 pub mod contour;
 pub mod kinematics;
 pub mod plan;

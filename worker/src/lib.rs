@@ -4,9 +4,11 @@
 //! `main.rs` only parses arguments and calls [`offline`].
 //!
 //! ## Layout
+//! - [`job`]: `run`: a whole job in one process (prepare → segments → verify).
 //! - [`offline`]: `example`, `stability`, `simulate`: load a job, run the engine, build reports.
 //! - [`trace`]: the per-sample CSV trace of a simulated run.
 
+pub mod job;
 pub mod offline;
 pub mod trace;
 
@@ -21,4 +23,6 @@ pub enum CliError {
     Io(#[from] std::io::Error),
     #[error("{0}")]
     Csv(#[from] csv::Error),
+    #[error("{0}")]
+    Threads(#[from] rayon::ThreadPoolBuildError),
 }

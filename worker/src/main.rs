@@ -1,8 +1,8 @@
 //! `oga-worker`: the OGA compute process.
 
 use clap::{Parser, Subcommand};
-use oga_worker::offline;
 use oga_worker::CliError;
+use oga_worker::{job, offline};
 use std::path::PathBuf;
 use std::process::ExitCode;
 
@@ -32,6 +32,20 @@ enum Command {
         /// Print JSON.
         #[arg(long)]
         json: bool,
+    },
+    /// Run a whole job in one process: prepare, search every segment, verify.
+    Run {
+        /// Job spec file (JSON).
+        job: PathBuf,
+        /// Worker threads for the combinations (all cores by default).
+        #[arg(long)]
+        threads: Option<usize>,
+        /// Print the JSON report.
+        #[arg(long)]
+        json: bool,
+        /// Write the gain schedule CSV.
+        #[arg(long)]
+        schedule: Option<PathBuf>,
     },
     /// Plan a job's trajectory and simulate it with constant gains.
     Simulate {
@@ -82,14 +96,52 @@ fn run(cli: Cli) -> Result<(), CliError> {
                 print!("{report}");
             }
         }
+        Command::Run {
+            job,
+            threads,
+            json,
+            schedule,
+        } => {
+            if let Some(n) = threads {
+                rayon::ThreadPoolBuilder::new()
+                    .num_threads(n.max(1))
+                    .build_global()?;
+            }
+            let (spec, profile) = offline::load_job(&job)?;
+            let bar = indicatif::ProgressBar::new(0);
+            bar.set_style(
+                indicatif::ProgressStyle::with_template(
+                    "{bar:40} {pos}/{len} steps  {elapsed} (eta {eta})",
+                )
+                .expect("valid template"),
+            );
+            let outcome = job::run_job(&spec, profile, &mut |done, total| {
+                bar.set_length(total as u64);
+                bar.set_position(done as u64);
+            })?;
+            bar.finish_and_clear();
+            if let Some(path) = schedule {
+                let file = create(&path)?;
+                job::write_schedule_csv(
+                    &outcome.prepared.machine,
+                    &outcome.schedule,
+                    std::io::BufWriter::new(file),
+                )?;
+            }
+            if json {
+                println!(
+                    "{}",
+                    serde_json::to_string_pretty(&outcome.report).expect("report serialises")
+                );
+            } else {
+                println!("{}", outcome.report);
+            }
+        }
         Command::Simulate { job, json, trace } => {
             let (spec, profile) = offline::load_job(&job)?;
             let (machine, run, report) = offline::simulate(&spec, profile)?;
             if let Some(path) = trace {
-                let file = std::fs::File::create(&path).map_err(|e| CliError::File {
-                    path: path.display().to_string(),
-                    message: e.to_string(),
-                })?;
+                let file = create(&path)?;
                 oga_worker::trace::write_trace(&machine, &run, std::io::BufWriter::new(file))?;
             }
             if json {
@@ -103,6 +155,13 @@ fn run(cli: Cli) -> Result<(), CliError> {
         }
     }
     Ok(())
+}
+
+fn create(path: &std::path::Path) -> Result<std::fs::File, CliError> {
+    std::fs::File::create(path).map_err(|e| CliError::File {
+        path: path.display().to_string(),
+        message: e.to_string(),
+    })
 }
 
 fn main() -> ExitCode {

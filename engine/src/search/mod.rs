@@ -1,5 +1,19 @@
-//! Receding-horizon gain search (DESIGN §8).
+//! Receding-horizon gain search (DESIGN §8, Eqs. 7–21).
+//!
+//! - [`options`]: the search options and their limits.
+//! - [`candidates`]: the fixed problem — tuned axes, candidate changes, constraint limits.
+//! - [`evaluate`]: the two evaluators of one step, separable and per-combination.
+//! - [`segment`]: a segment of steps as a resumable stepper, and its checkpoint.
+//! - [`verify`]: stitching segment schedules, repairing seams, checking the true stitched run.
 
+pub mod candidates;
+pub mod evaluate;
 pub mod options;
+pub mod segment;
+pub mod verify;
 
-pub use options::{Case, SearchOptions};
+pub use candidates::Problem;
+pub use evaluate::{Evaluator, PerCombination, SearchState, Separable, StepOutcome};
+pub use options::{Case, EvaluatorKind, SearchOptions};
+pub use segment::{plan_segments, Checkpoint, SegmentResult, SegmentRun, SegmentSpec};
+pub use verify::{repair_seams, stitch, verify, Schedule, SeamRepair, Verification};

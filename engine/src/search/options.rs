@@ -34,6 +34,27 @@ impl Case {
     }
 }
 
+/// How candidate combinations are evaluated; both give bit-identical costs and choices.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum EvaluatorKind {
+    /// One horizon simulation per axis per own candidate; combinations scored from the
+    /// per-axis responses (DESIGN §8).
+    #[default]
+    Separable,
+    /// Simulates every combination, the paper's way; the slow reference.
+    PerCombination,
+}
+
+impl EvaluatorKind {
+    pub fn name(self) -> &'static str {
+        match self {
+            EvaluatorKind::Separable => "separable",
+            EvaluatorKind::PerCombination => "per_combination",
+        }
+    }
+}
+
 /// Largest horizon `N` accepted, samples.
 pub const MAX_HORIZON: usize = 100;
 /// Largest number of levels per gain.
@@ -67,6 +88,8 @@ pub struct SearchOptions {
     pub warmup_steps: usize,
     /// Re-run segments from the true stitched state until the schedule stops changing.
     pub reconcile: bool,
+    /// How combinations are evaluated.
+    pub evaluator: EvaluatorKind,
 }
 
 impl Default for SearchOptions {
@@ -83,6 +106,7 @@ impl Default for SearchOptions {
             segment_steps: 500,
             warmup_steps: 100,
             reconcile: false,
+            evaluator: EvaluatorKind::Separable,
         }
     }
 }

@@ -1,0 +1,171 @@
+//! The search problem: tuned axes, candidate gain changes and the constraint limits (Eqs. 17–21).
+
+use super::options::{Case, SearchOptions};
+use crate::axis::{Axis, PerAxis};
+use crate::drive::Gains;
+use crate::profile::MachineProfile;
+
+/// Gain offsets of one axis from `K*`, in steps of `δ0`: the gains are `K* + offset·δ0`, computed
+/// afresh from the integers, so the same lattice point is the same f64 whatever path led there.
+pub type Offsets = [i32; 2];
+
+/// The candidate changes of one tuned axis: `[KP level, KF level]` pairs in level order (KP level
+/// major); the change is `level·δ0`.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Candidates {
+    /// Changes applied at `k+1` and held over the horizon (Eq. 21), in steps of `δ0`.
+    pub levels: Vec<Offsets>,
+    /// `Σ|level|` of each candidate, for the tie-break.
+    pub level_sum: Vec<u32>,
+    /// Index of the hold candidate (`δ = 0`).
+    pub hold: usize,
+}
+
+impl Candidates {
+    pub fn new(case: Case, levels: &[i32]) -> Self {
+        let zero = levels
+            .iter()
+            .position(|&l| l == 0)
+            .expect("validated: levels contain 0");
+        let mut out = Vec::new();
+        let mut level_sum = Vec::new();
+        let kp_levels: &[i32] = if case == Case::Kf { &[0] } else { levels };
+        let kf_levels: &[i32] = if case == Case::Kp { &[0] } else { levels };
+        for &lp in kp_levels {
+            for &lf in kf_levels {
+                out.push([lp, lf]);
+                level_sum.push(lp.unsigned_abs() + lf.unsigned_abs());
+            }
+        }
+        let hold = match case {
+            Case::Kp | Case::Kf => zero,
+            Case::Both => zero * levels.len() + zero,
+        };
+        Candidates {
+            levels: out,
+            level_sum,
+            hold,
+        }
+    }
+
+    pub fn len(&self) -> usize {
+        self.levels.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.levels.is_empty()
+    }
+}
+
+/// Per-axis limits of the constraints (Eqs. 18–19) and the gain ranges (Eq. 20).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct AxisLimits {
+    /// `[V, A, J, I_max, k0·I_n]` in unit/s, unit/s², unit/s³, A, A.
+    pub quantity: [f64; 5],
+    pub kp_range: [f64; 2],
+    pub kf_range: [f64; 2],
+}
+
+impl AxisLimits {
+    pub fn new(profile: &MachineProfile, axis: Axis, k0: f64) -> Self {
+        let p = &profile.axes[axis];
+        AxisLimits {
+            quantity: [
+                p.v_max,
+                p.a_max,
+                p.j_max,
+                p.max_current_a,
+                k0 * p.nominal_current_a,
+            ],
+            kp_range: p.kp_range,
+            kf_range: p.kf_range,
+        }
+    }
+
+    /// Whether gains lie in the admissible ranges (Eq. 20).
+    pub fn admits(&self, g: Gains) -> bool {
+        const EPS: f64 = 1e-12;
+        g.kp >= self.kp_range[0] - EPS
+            && g.kp <= self.kp_range[1] + EPS
+            && g.kf >= self.kf_range[0] - EPS
+            && g.kf <= self.kf_range[1] + EPS
+    }
+}
+
+/// Names of the constrained quantities, in [`AxisLimits::quantity`] order.
+pub const QUANTITY_NAMES: [&str; 5] = [
+    "velocity",
+    "acceleration",
+    "jerk",
+    "current",
+    "current_change",
+];
+
+/// The fixed part of a search: options, tuned axes, candidates and limits.
+#[derive(Clone, Debug)]
+pub struct Problem {
+    pub options: SearchOptions,
+    /// Tuned axes in `[X, Y, Z, A, C]` order.
+    pub tuned: Vec<Axis>,
+    pub candidates: Candidates,
+    pub limits: PerAxis<AxisLimits>,
+    /// `K*`, the origin of the gain lattice.
+    pub reference: PerAxis<Gains>,
+}
+
+impl Problem {
+    /// `tuned` is sorted into axis order; `reference` is `K*`.
+    pub fn new(
+        profile: &MachineProfile,
+        options: &SearchOptions,
+        tuned: &[Axis],
+        reference: PerAxis<Gains>,
+    ) -> Self {
+        let mut tuned = tuned.to_vec();
+        tuned.sort();
+        tuned.dedup();
+        Problem {
+            candidates: Candidates::new(options.case, &options.levels),
+            limits: PerAxis::from_fn(|a| AxisLimits::new(profile, a, options.k0)),
+            options: options.clone(),
+            tuned,
+            reference,
+        }
+    }
+
+    /// The gains of `axis` at lattice point `offsets`: `K* + offsets·δ0`.
+    #[inline]
+    pub fn gains_at(&self, axis: Axis, offsets: Offsets) -> Gains {
+        let r = self.reference[axis];
+        let d = self.options.delta0;
+        Gains {
+            kp: r.kp + offsets[0] as f64 * d,
+            kf: r.kf + offsets[1] as f64 * d,
+        }
+    }
+
+    /// The gains of every axis at `offsets`.
+    pub fn gains(&self, offsets: &PerAxis<Offsets>) -> PerAxis<Gains> {
+        PerAxis::from_fn(|a| self.gains_at(a, offsets[a]))
+    }
+
+    /// Combinations scored per step.
+    pub fn combinations(&self) -> usize {
+        self.candidates.len().pow(self.tuned.len() as u32)
+    }
+
+    pub fn is_tuned(&self, axis: Axis) -> bool {
+        self.tuned.contains(&axis)
+    }
+
+    /// Candidate index per tuned axis of combination `index` (first tuned axis most significant,
+    /// so index order is the lexicographic order of the levels).
+    #[inline]
+    pub fn decode(&self, mut index: usize, out: &mut [usize; 5]) {
+        let n = self.candidates.len();
+        for slot in (0..self.tuned.len()).rev() {
+            out[slot] = index % n;
+            index /= n;
+        }
+    }
+}

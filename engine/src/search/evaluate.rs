@@ -1,0 +1,529 @@
+//! Scoring the candidate combinations of one step (Eqs. 14–16), with two evaluators that share
+//! one contract and one scoring function:
+//!
+//! - [`Separable`]: axes are dynamically independent (DESIGN §3), so each axis is simulated once
+//!   per *own* candidate over the horizon, and every combination is scored from those per-axis
+//!   responses — FKT, contact point, distance — in parallel, in preallocated buffers.
+//! - [`PerCombination`]: simulates every axis for every combination, as the paper does. It
+//!   exists to prove the separable evaluator exact: both return bit-identical outcomes.
+
+use super::candidates::{AxisLimits, Offsets, Problem};
+use super::options::MAX_HORIZON;
+use crate::axis::{Axis, PerAxis};
+use crate::drive::{DriveState, Gains};
+use crate::kinematics::{fkt, RotaryTrig};
+use crate::trajectory::Machine;
+use nalgebra::Vector3;
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+use std::cmp::Ordering;
+
+/// Simulated samples per response: the current sample `k`, the horizon `k+1 … k+N`, and `k+N+1`
+/// for the central-difference feed direction at `k+N`.
+const SLOTS: usize = MAX_HORIZON + 2;
+
+/// The search state at step `k`: every drive's state after sample `k` and the gains in force, as
+/// lattice offsets from `K*`.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct SearchState {
+    /// Index of the last simulated sample.
+    pub k: usize,
+    pub drives: PerAxis<DriveState>,
+    pub offsets: PerAxis<Offsets>,
+}
+
+/// What one step decided.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct StepOutcome {
+    /// The step's sample `k`; the change applies from `k+1`.
+    pub k: usize,
+    /// Chosen change per axis, in steps of `δ0` (zero for untuned axes).
+    pub levels: PerAxis<Offsets>,
+    /// Cost `J = Σ ε_C²` of the choice over the horizon (Eq. 15), mm².
+    pub cost: f64,
+    /// Cost of holding the gains, mm².
+    pub hold_cost: f64,
+    /// Combinations scored.
+    pub scored: u64,
+    /// Combinations discarded by a constraint or a gain range.
+    pub discarded: u64,
+}
+
+/// One axis's response to one candidate over the horizon.
+#[derive(Clone, Debug)]
+struct Response {
+    gains: Gains,
+    /// Inside the gain ranges and not worse than holding on any constraint (DESIGN §7).
+    feasible: bool,
+    /// Positions at `k, k+1, …, k+N+1`.
+    position: [f64; SLOTS],
+    /// Sine and cosine of the position (rotary axes only).
+    sin: [f64; SLOTS],
+    cos: [f64; SLOTS],
+    /// `[|v|, |a|, |j|, |i|, |Δi|]` at `k+1 … k+N`.
+    quantity: [[f64; 5]; MAX_HORIZON],
+}
+
+impl Response {
+    fn new() -> Self {
+        Response {
+            gains: Gains { kp: 0.0, kf: 0.0 },
+            feasible: false,
+            position: [0.0; SLOTS],
+            sin: [0.0; SLOTS],
+            cos: [0.0; SLOTS],
+            quantity: [[0.0; 5]; MAX_HORIZON],
+        }
+    }
+
+    /// Simulates `axis` from `state` with `gains` held over the horizon after sample `k`.
+    fn simulate(
+        &mut self,
+        machine: &Machine,
+        axis: Axis,
+        state: &DriveState,
+        gains: Gains,
+        k: usize,
+        horizon: usize,
+    ) {
+        let drive = &machine.drives[axis];
+        let setpoints = &machine.trajectory.setpoints;
+        let last = setpoints.len() - 1;
+        let i = axis.index();
+        let mut s = *state;
+        self.gains = gains;
+        self.position[0] = s.prev_position;
+        for j in 1..=horizon + 1 {
+            let sample = drive.step(&mut s, setpoints[(k + j).min(last)][i], gains);
+            self.position[j] = sample.position;
+            if j <= horizon {
+                self.quantity[j - 1] = [
+                    sample.velocity.abs(),
+                    sample.acceleration.abs(),
+                    sample.jerk.abs(),
+                    sample.current.abs(),
+                    sample.current_change.abs(),
+                ];
+            }
+        }
+        if axis.is_rotary() {
+            for j in 0..=horizon + 1 {
+                let (sin, cos) = self.position[j].sin_cos();
+                self.sin[j] = sin;
+                self.cos[j] = cos;
+            }
+        }
+    }
+
+    /// DESIGN §7: discarded if some quantity exceeds its limit *and* what holding gives there.
+    fn check_against(&mut self, hold: &Response, limits: &AxisLimits, horizon: usize) {
+        self.feasible = limits.admits(self.gains)
+            && (0..horizon).all(|j| {
+                (0..5).all(|q| {
+                    let v = self.quantity[j][q];
+                    !(v > limits.quantity[q] && v > hold.quantity[j][q])
+                })
+            });
+    }
+}
+
+/// Whether `levels` moves `current` towards `target` in every gain (see [`Evaluator`]).
+#[inline]
+fn heads_for(current: Offsets, target: Offsets, levels: Offsets) -> bool {
+    (0..2).all(|g| {
+        let gap = target[g] - current[g];
+        let l = levels[g];
+        if gap == 0 {
+            l == 0
+        } else {
+            l.signum() == gap.signum() && l.abs() <= gap.abs()
+        }
+    })
+}
+
+/// Applies the `toward` restriction to one axis's candidates: keeps the feasible ones heading for
+/// the target, or only the hold if none does.
+fn restrict(feasible: &mut [bool], current: Offsets, target: Offsets, problem: &Problem) {
+    let levels = &problem.candidates.levels;
+    let any = (0..feasible.len()).any(|c| feasible[c] && heads_for(current, target, levels[c]));
+    for (c, f) in feasible.iter_mut().enumerate() {
+        *f = if any {
+            *f && heads_for(current, target, levels[c])
+        } else {
+            c == problem.candidates.hold
+        };
+    }
+}
+
+/// Cost of one combination (Eq. 15): `Σ ε_C²` over the cutting samples `k+1 … k+N`, from one
+/// response per axis. Both evaluators call this, so their costs are bit-identical.
+#[inline]
+fn score(machine: &Machine, k: usize, horizon: usize, picks: [&Response; 5]) -> f64 {
+    let table = machine.profile.table_height_mm;
+    let [x, y, z, a, c] = picks;
+    let mut cl = [Vector3::zeros(); SLOTS];
+    let mut u = [Vector3::zeros(); SLOTS];
+    for j in 0..=horizon + 1 {
+        let trig = RotaryTrig {
+            sin_a: a.sin[j],
+            cos_a: a.cos[j],
+            sin_c: c.sin[j],
+            cos_c: c.cos[j],
+        };
+        let pose = fkt(table, [x.position[j], y.position[j], z.position[j]], trig);
+        cl[j] = pose.cl;
+        u[j] = pose.u;
+    }
+    let reference = &machine.reference;
+    let cutting = &machine.trajectory.cutting;
+    let mut cost = 0.0;
+    for j in 1..=horizon {
+        let sample = k + j;
+        if sample >= cutting.len() || !cutting[sample] {
+            continue;
+        }
+        let cc = reference.simulated_contact(
+            &machine.tool,
+            sample,
+            &cl[j - 1],
+            &cl[j],
+            &cl[j + 1],
+            &u[j],
+        );
+        let e = reference.contour_error(&cc, sample, machine.window);
+        cost += e * e;
+    }
+    cost
+}
+
+/// Ranking of a scored combination: cost, then smallest `Σ|δ|`, then lexicographic order.
+#[derive(Clone, Copy, Debug)]
+struct Ranked {
+    cost: f64,
+    level_sum: u32,
+    index: usize,
+}
+
+fn rank(a: &Ranked, b: &Ranked) -> Ordering {
+    a.cost
+        .total_cmp(&b.cost)
+        .then(a.level_sum.cmp(&b.level_sum))
+        .then(a.index.cmp(&b.index))
+}
+
+/// The outcome of a step from the winning combination.
+fn outcome(
+    problem: &Problem,
+    k: usize,
+    best: Option<Ranked>,
+    hold_cost: f64,
+    scored: u64,
+) -> StepOutcome {
+    let mut levels = PerAxis::from_fn(|_| [0, 0]);
+    let best = best.expect("holding is always feasible");
+    let mut picks = [0; 5];
+    problem.decode(best.index, &mut picks);
+    for (slot, &axis) in problem.tuned.iter().enumerate() {
+        levels[axis] = problem.candidates.levels[picks[slot]];
+    }
+    StepOutcome {
+        k,
+        levels,
+        cost: best.cost,
+        hold_cost,
+        scored,
+        discarded: problem.combinations() as u64 - scored,
+    }
+}
+
+/// The contract of an evaluator: the best change at a state. With `toward`, only changes that
+/// move every gain of every tuned axis towards that lattice point (by at least one step where it
+/// differs, never past it; holding where it is reached) are candidates, and an axis with no such
+/// admissible change holds.
+pub trait Evaluator {
+    fn evaluate(
+        &mut self,
+        machine: &Machine,
+        problem: &Problem,
+        state: &SearchState,
+        toward: Option<&PerAxis<Offsets>>,
+    ) -> StepOutcome;
+    fn kind(&self) -> super::options::EvaluatorKind;
+}
+
+/// Lattice point of a candidate: the current offsets plus the candidate's levels.
+#[inline]
+pub fn shifted(current: Offsets, levels: Offsets) -> Offsets {
+    [current[0] + levels[0], current[1] + levels[1]]
+}
+
+/// The fast, exact evaluator (DESIGN §8).
+pub struct Separable {
+    /// Per axis: one response per own candidate (tuned) or the hold response only (untuned).
+    banks: PerAxis<Vec<Response>>,
+    /// Scratch for the `toward` restriction.
+    allowed: Vec<bool>,
+    level_sums: Vec<u32>,
+}
+
+impl Separable {
+    pub fn new(problem: &Problem) -> Self {
+        let n = problem.candidates.len();
+        Separable {
+            banks: PerAxis::from_fn(|a| {
+                let count = if problem.is_tuned(a) { n } else { 1 };
+                (0..count).map(|_| Response::new()).collect()
+            }),
+            allowed: vec![false; n],
+            level_sums: problem.candidates.level_sum.clone(),
+        }
+    }
+}
+
+impl Evaluator for Separable {
+    fn kind(&self) -> super::options::EvaluatorKind {
+        super::options::EvaluatorKind::Separable
+    }
+
+    fn evaluate(
+        &mut self,
+        machine: &Machine,
+        problem: &Problem,
+        state: &SearchState,
+        toward: Option<&PerAxis<Offsets>>,
+    ) -> StepOutcome {
+        let (k, horizon) = (state.k, problem.options.horizon);
+        let hold_index = problem.candidates.hold;
+        for axis in Axis::ALL {
+            let tuned = problem.is_tuned(axis);
+            let bank = &mut self.banks[axis];
+            bank.par_iter_mut().enumerate().for_each(|(c, r)| {
+                let levels = if tuned {
+                    problem.candidates.levels[c]
+                } else {
+                    [0, 0]
+                };
+                let gains = problem.gains_at(axis, shifted(state.offsets[axis], levels));
+                if problem.limits[axis].admits(gains) {
+                    r.simulate(machine, axis, &state.drives[axis], gains, k, horizon);
+                } else {
+                    r.gains = gains;
+                }
+            });
+            let hold = if tuned { hold_index } else { 0 };
+            let hold_response = bank[hold].clone();
+            for r in bank.iter_mut() {
+                r.check_against(&hold_response, &problem.limits[axis], horizon);
+            }
+            if let (true, Some(target)) = (tuned, toward) {
+                for (a, r) in self.allowed.iter_mut().zip(bank.iter()) {
+                    *a = r.feasible;
+                }
+                restrict(
+                    &mut self.allowed,
+                    state.offsets[axis],
+                    target[axis],
+                    problem,
+                );
+                for (a, r) in self.allowed.iter().zip(bank.iter_mut()) {
+                    r.feasible = *a;
+                }
+            }
+        }
+
+        let banks = &self.banks;
+        let level_sums = &self.level_sums;
+        let pick_of = |picks: &[usize; 5], axis: Axis, slot: &mut usize| -> &Response {
+            if problem.is_tuned(axis) {
+                let r = &banks[axis][picks[*slot]];
+                *slot += 1;
+                r
+            } else {
+                &banks[axis][0]
+            }
+        };
+        let evaluate = |index: usize| -> Option<Ranked> {
+            let mut picks = [0; 5];
+            problem.decode(index, &mut picks);
+            let mut slot = 0;
+            let chosen = Axis::ALL.map(|a| pick_of(&picks, a, &mut slot));
+            if !chosen.iter().all(|r| r.feasible) {
+                return None;
+            }
+            let level_sum = picks[..problem.tuned.len()]
+                .iter()
+                .map(|&c| level_sums[c])
+                .sum();
+            Some(Ranked {
+                cost: score(machine, k, horizon, chosen),
+                level_sum,
+                index,
+            })
+        };
+        let combos = problem.combinations();
+        let (best, scored) = (0..combos)
+            .into_par_iter()
+            .with_min_len(64)
+            .filter_map(evaluate)
+            .fold(
+                || (None::<Ranked>, 0u64),
+                |(best, n), r| {
+                    (
+                        Some(best.map_or(r, |b| if rank(&r, &b).is_lt() { r } else { b })),
+                        n + 1,
+                    )
+                },
+            )
+            .reduce(
+                || (None, 0),
+                |(a, na), (b, nb)| {
+                    let best = match (a, b) {
+                        (Some(a), Some(b)) => Some(if rank(&b, &a).is_lt() { b } else { a }),
+                        (a, b) => a.or(b),
+                    };
+                    (best, na + nb)
+                },
+            );
+        let hold_picks =
+            Axis::ALL.map(|a| &banks[a][if problem.is_tuned(a) { hold_index } else { 0 }]);
+        let hold_cost = score(machine, k, horizon, hold_picks);
+        outcome(problem, k, best, hold_cost, scored)
+    }
+}
+
+/// The paper's evaluator: every combination simulates every axis.
+pub struct PerCombination;
+
+impl Evaluator for PerCombination {
+    fn kind(&self) -> super::options::EvaluatorKind {
+        super::options::EvaluatorKind::PerCombination
+    }
+
+    fn evaluate(
+        &mut self,
+        machine: &Machine,
+        problem: &Problem,
+        state: &SearchState,
+        toward: Option<&PerAxis<Offsets>>,
+    ) -> StepOutcome {
+        let (k, horizon) = (state.k, problem.options.horizon);
+        // Which candidates the `toward` restriction leaves, from one simulation per axis candidate.
+        let allowed: PerAxis<Vec<bool>> = PerAxis::from_fn(|axis| {
+            let n = problem.candidates.len();
+            match (problem.is_tuned(axis), toward) {
+                (true, Some(target)) => {
+                    let mut hold = Response::new();
+                    hold.simulate(
+                        machine,
+                        axis,
+                        &state.drives[axis],
+                        problem.gains_at(axis, state.offsets[axis]),
+                        k,
+                        horizon,
+                    );
+                    let mut feasible: Vec<bool> = (0..n)
+                        .map(|c| {
+                            let mut r = Response::new();
+                            let gains = problem.gains_at(
+                                axis,
+                                shifted(state.offsets[axis], problem.candidates.levels[c]),
+                            );
+                            if !problem.limits[axis].admits(gains) {
+                                return false;
+                            }
+                            r.simulate(machine, axis, &state.drives[axis], gains, k, horizon);
+                            r.check_against(&hold, &problem.limits[axis], horizon);
+                            r.feasible
+                        })
+                        .collect();
+                    restrict(&mut feasible, state.offsets[axis], target[axis], problem);
+                    feasible
+                }
+                _ => vec![true; n],
+            }
+        });
+        // The hold responses are the reference of the constraint rule (DESIGN §7).
+        let holds: Vec<Response> = Axis::ALL
+            .iter()
+            .map(|&a| {
+                let mut r = Response::new();
+                r.simulate(
+                    machine,
+                    a,
+                    &state.drives[a],
+                    problem.gains_at(a, state.offsets[a]),
+                    k,
+                    horizon,
+                );
+                r
+            })
+            .collect();
+        let level_sums = &problem.candidates.level_sum;
+        let combos = problem.combinations();
+        let results: Vec<Option<Ranked>> = (0..combos)
+            .into_par_iter()
+            .map_init(
+                || {
+                    Box::new([
+                        Response::new(),
+                        Response::new(),
+                        Response::new(),
+                        Response::new(),
+                        Response::new(),
+                    ])
+                },
+                |scratch, index| {
+                    let mut picks = [0; 5];
+                    problem.decode(index, &mut picks);
+                    let mut slot = 0;
+                    let mut level_sum = 0;
+                    for (i, &axis) in Axis::ALL.iter().enumerate() {
+                        let levels = if problem.is_tuned(axis) {
+                            let c = picks[slot];
+                            slot += 1;
+                            if !allowed[axis][c] {
+                                return None;
+                            }
+                            level_sum += level_sums[c];
+                            problem.candidates.levels[c]
+                        } else {
+                            [0, 0]
+                        };
+                        let gains = problem.gains_at(axis, shifted(state.offsets[axis], levels));
+                        let r = &mut scratch[i];
+                        if problem.limits[axis].admits(gains) {
+                            r.simulate(machine, axis, &state.drives[axis], gains, k, horizon);
+                        } else {
+                            r.gains = gains;
+                        }
+                        r.check_against(&holds[i], &problem.limits[axis], horizon);
+                        if !r.feasible {
+                            return None;
+                        }
+                    }
+                    let picks = [
+                        &scratch[0],
+                        &scratch[1],
+                        &scratch[2],
+                        &scratch[3],
+                        &scratch[4],
+                    ];
+                    Some(Ranked {
+                        cost: score(machine, k, horizon, picks),
+                        level_sum,
+                        index,
+                    })
+                },
+            )
+            .collect();
+        let scored = results.iter().flatten().count() as u64;
+        let best = results.into_iter().flatten().min_by(rank);
+        let hold_cost = score(
+            machine,
+            k,
+            horizon,
+            [&holds[0], &holds[1], &holds[2], &holds[3], &holds[4]],
+        );
+        outcome(problem, k, best, hold_cost, scored)
+    }
+}

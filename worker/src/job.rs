@@ -1,0 +1,430 @@
+//! One whole job in one process: prepare (plan, calibrate, REF) → segments → verify.
+//!
+//! The same three phases are the server's `prepare`, `segment` and `verify` tasks; here they run
+//! one after the other, the segments sequentially, each using every thread for its combinations.
+
+use crate::offline::{build_machine, gains_map, trajectory_summary, TrajectorySummary};
+use crate::CliError;
+use oga_api::spec::JobSpec;
+use oga_engine::axis::{Axis, PerAxis};
+use oga_engine::calibrate::{calibrate, Calibration};
+use oga_engine::contour::ErrorSummary;
+use oga_engine::drive::Gains;
+use oga_engine::profile::{FieldError, MachineProfile};
+use oga_engine::search::options::MAX_COMBINATIONS;
+use oga_engine::search::verify::{Exceedances, Violation};
+use oga_engine::search::{
+    plan_segments, repair_seams, stitch, verify, Evaluator, EvaluatorKind, PerCombination, Problem,
+    Schedule, SeamRepair, SegmentResult, SegmentRun, SegmentSpec, Separable,
+};
+use oga_engine::trajectory::{Machine, Run};
+use serde::Serialize;
+use std::collections::BTreeMap;
+use std::time::Instant;
+
+/// The output of `prepare`: everything the segments and the verification need.
+pub struct Prepared {
+    pub machine: Machine,
+    pub problem: Problem,
+    /// `K*`: the reference gains of every axis.
+    pub reference_gains: PerAxis<Gains>,
+    /// Present when `K*` was calibrated rather than given.
+    pub calibration: Option<Calibration>,
+    pub reference_run: Run,
+}
+
+/// Plans the trajectory, finds `K*` (or takes the job's reference gains) and simulates REF.
+pub fn prepare(spec: &JobSpec, profile: MachineProfile) -> Result<Prepared, CliError> {
+    let machine = build_machine(spec, profile)?;
+    let tuned = match &spec.search.axes {
+        Some(axes) => axes.clone(),
+        None => machine.trajectory.moving_axes(),
+    };
+    if tuned.is_empty() {
+        return Err(FieldError::new(
+            "search.axes",
+            "no axis moves while cutting: nothing to tune",
+        )
+        .into());
+    }
+    let combos = spec.search.combinations(tuned.len());
+    if combos > MAX_COMBINATIONS {
+        return Err(FieldError::new(
+            "search.levels",
+            format!("{combos} combinations per step exceed the limit {MAX_COMBINATIONS}"),
+        )
+        .into());
+    }
+    let defaults = machine.profile.axes.map(|_, p| p.default_gains);
+    let start = spec.reference_gains.map_or(defaults, |g| g.or(&defaults));
+    let to_calibrate: Vec<Axis> = tuned
+        .iter()
+        .copied()
+        .filter(|&a| spec.reference_gains.and_then(|g| g.get(a)).is_none())
+        .collect();
+    oga_engine::stability::check_ranges(&machine.profile, &tuned)
+        .map_err(|e| e.within("machine"))?;
+    let calibration = if to_calibrate.is_empty() {
+        None
+    } else {
+        Some(calibrate(&machine, &to_calibrate, start)?)
+    };
+    let reference_gains = calibration.as_ref().map_or(start, |c| c.gains);
+    let reference_run = machine.simulate_constant(reference_gains);
+    let problem = Problem::new(&machine.profile, &spec.search, &tuned, reference_gains);
+    Ok(Prepared {
+        machine,
+        problem,
+        reference_gains,
+        calibration,
+        reference_run,
+    })
+}
+
+/// The evaluator a job asks for.
+pub fn evaluator(problem: &Problem) -> Box<dyn Evaluator> {
+    match problem.options.evaluator {
+        EvaluatorKind::Separable => Box::new(Separable::new(problem)),
+        EvaluatorKind::PerCombination => Box::new(PerCombination),
+    }
+}
+
+/// The segments of a prepared job.
+pub fn segments(prepared: &Prepared) -> Vec<SegmentSpec> {
+    let o = &prepared.problem.options;
+    plan_segments(
+        prepared.machine.trajectory.len(),
+        o.segment_steps,
+        o.warmup_steps,
+    )
+}
+
+/// Searches one segment from the prefix with `K*`, calling `on_step` after each step.
+pub fn run_segment(
+    prepared: &Prepared,
+    segment: SegmentSpec,
+    on_step: &mut dyn FnMut(),
+) -> SegmentResult {
+    let mut ev = evaluator(&prepared.problem);
+    let mut run = SegmentRun::start(&prepared.machine, &prepared.problem, segment);
+    while run.step(ev.as_mut()).is_some() {
+        on_step();
+    }
+    run.finish()
+}
+
+/// Repairs the seams between segments from the true stitched state (DESIGN §12); with
+/// `reconcile` every differing segment is searched again in full.
+pub fn repair(
+    prepared: &Prepared,
+    results: &mut [SegmentResult],
+    on_step: &mut dyn FnMut(),
+) -> Vec<SeamRepair> {
+    let mut ev = evaluator(&prepared.problem);
+    let merge = !prepared.problem.options.reconcile;
+    repair_seams(
+        &prepared.machine,
+        &prepared.problem,
+        results,
+        ev.as_mut(),
+        merge,
+        on_step,
+    )
+}
+
+/// Summary of |ε_C| in a report.
+#[derive(Debug, Serialize)]
+pub struct ContourMetrics {
+    pub mean_abs_um: f64,
+    pub rms_um: f64,
+    pub max_abs_um: f64,
+    pub p95_abs_um: f64,
+    /// Mean tool-tip tracking error `e_t`, µm.
+    pub tracking_mean_um: f64,
+}
+
+impl ContourMetrics {
+    fn of(summary: &ErrorSummary, run: &Run, cutting: &[bool]) -> Self {
+        ContourMetrics {
+            mean_abs_um: summary.mean_abs_um,
+            rms_um: summary.rms_um,
+            max_abs_um: summary.max_abs_um,
+            p95_abs_um: summary.p95_abs_um,
+            tracking_mean_um: ErrorSummary::of(&run.errors.e_t, cutting).mean_abs_um,
+        }
+    }
+}
+
+#[derive(Debug, Serialize)]
+pub struct OgaMetrics {
+    #[serde(flatten)]
+    pub contour: ContourMetrics,
+    pub improvement_pct: f64,
+    /// Constraint violations on the true stitched run (must be 0).
+    pub violations: usize,
+    /// The first violations, if any.
+    pub violation_samples: Vec<Violation>,
+    /// Samples over a limit where holding was no better (allowed by the rule of DESIGN §7).
+    pub limit_exceedances: Exceedances,
+}
+
+#[derive(Debug, Serialize)]
+pub struct SearchMetrics {
+    pub case: &'static str,
+    pub tuned_axes: Vec<Axis>,
+    pub evaluator: &'static str,
+    pub horizon: usize,
+    pub receding_step: usize,
+    /// Search steps, warm-up and reconcile re-runs included.
+    pub steps: usize,
+    pub combinations_per_step: usize,
+    pub scored_mean_per_step: f64,
+    pub discarded_total: u64,
+    pub threads: usize,
+    pub elapsed_s: f64,
+}
+
+#[derive(Debug, Serialize)]
+pub struct SegmentMetrics {
+    pub count: usize,
+    pub steps_per_segment: usize,
+    pub warmup_steps: usize,
+    pub reconcile: bool,
+    /// Samples steered (or searched again) at the seams.
+    pub seam_steps: usize,
+    /// Per seam: the gap between the segment's own start and the true run, and its repair.
+    pub seams: Vec<SeamRepair>,
+    /// Mean |ε_C| of REF and OGA over each segment's samples, µm.
+    pub per_segment: Vec<SegmentContour>,
+}
+
+/// Mean |ε_C| over one segment's samples.
+#[derive(Debug, Serialize)]
+pub struct SegmentContour {
+    pub start: usize,
+    pub end: usize,
+    pub ref_mean_abs_um: f64,
+    pub oga_mean_abs_um: f64,
+}
+
+/// The JSON report of `oga-worker run`.
+#[derive(Debug, Serialize)]
+pub struct Report {
+    pub job: Option<String>,
+    pub machine: String,
+    pub trajectory: TrajectorySummary,
+    pub reference_gains: BTreeMap<String, Gains>,
+    pub reference_gains_source: &'static str,
+    pub calibration: Option<Calibration>,
+    #[serde(rename = "ref")]
+    pub reference: ContourMetrics,
+    /// Samples of REF over a limit.
+    pub ref_limit_exceedances: Exceedances,
+    pub oga: OgaMetrics,
+    pub search: SearchMetrics,
+    pub segments: SegmentMetrics,
+    pub elapsed_s: BTreeMap<&'static str, f64>,
+}
+
+/// Everything `run` produces.
+pub struct Outcome {
+    pub report: Report,
+    pub schedule: Schedule,
+    pub prepared: Prepared,
+    pub run: Run,
+}
+
+/// Runs a whole job; `progress(done, total)` is called after each search step.
+pub fn run_job(
+    spec: &JobSpec,
+    profile: MachineProfile,
+    progress: &mut dyn FnMut(usize, usize),
+) -> Result<Outcome, CliError> {
+    let t0 = Instant::now();
+    let prepared = prepare(spec, profile)?;
+    let t_prepare = t0.elapsed().as_secs_f64();
+
+    let t1 = Instant::now();
+    let specs = segments(&prepared);
+    let total: usize = specs.iter().map(|s| s.end - s.origin()).sum();
+    let mut done = 0;
+    let mut tick = || {
+        done += 1;
+        progress(done, total);
+    };
+    let mut results: Vec<SegmentResult> = specs
+        .iter()
+        .map(|&s| run_segment(&prepared, s, &mut tick))
+        .collect();
+    let seams = repair(&prepared, &mut results, &mut tick);
+    let t_search = t1.elapsed().as_secs_f64();
+    let steps = done;
+
+    let t2 = Instant::now();
+    let n = prepared.machine.trajectory.len();
+    let schedule =
+        stitch(&prepared.problem, n, &results).map_err(|e| FieldError::new("segments", e))?;
+    let (run, verification) = verify(
+        &prepared.machine,
+        &prepared.problem,
+        &schedule,
+        &prepared.reference_run,
+    );
+    let t_verify = t2.elapsed().as_secs_f64();
+
+    let cutting = &prepared.machine.trajectory.cutting;
+    let logs = results.iter().flat_map(|r| r.log.iter());
+    let (mut scored, mut discarded, mut logged) = (0u64, 0u64, 0usize);
+    for o in logs {
+        scored += o.scored;
+        discarded += o.discarded;
+        logged += 1;
+    }
+    let o = &prepared.problem.options;
+    let report = Report {
+        job: spec.name.clone(),
+        machine: prepared.machine.profile.name.clone(),
+        trajectory: trajectory_summary(&prepared.machine),
+        reference_gains: gains_map(&prepared.reference_gains),
+        reference_gains_source: if prepared.calibration.is_some() {
+            "calibrated"
+        } else {
+            "job"
+        },
+        calibration: prepared.calibration.clone(),
+        reference: ContourMetrics::of(&verification.reference, &prepared.reference_run, cutting),
+        ref_limit_exceedances: verification.reference_exceedances.clone(),
+        oga: OgaMetrics {
+            contour: ContourMetrics::of(&verification.oga, &run, cutting),
+            improvement_pct: verification.improvement_pct,
+            violations: verification.violations.len(),
+            violation_samples: verification.violations.iter().take(20).cloned().collect(),
+            limit_exceedances: verification.oga_exceedances.clone(),
+        },
+        search: SearchMetrics {
+            case: o.case.name(),
+            tuned_axes: prepared.problem.tuned.clone(),
+            evaluator: o.evaluator.name(),
+            horizon: o.horizon,
+            receding_step: o.receding_step,
+            steps,
+            combinations_per_step: prepared.problem.combinations(),
+            scored_mean_per_step: scored as f64 / logged.max(1) as f64,
+            discarded_total: discarded,
+            threads: rayon::current_num_threads(),
+            elapsed_s: t_search,
+        },
+        segments: SegmentMetrics {
+            count: results.len(),
+            steps_per_segment: o.segment_steps,
+            warmup_steps: o.warmup_steps,
+            reconcile: o.reconcile,
+            seam_steps: seams.iter().map(|s| s.steps).sum(),
+            seams,
+            per_segment: results
+                .iter()
+                .map(|r| {
+                    let (a, b) = (r.segment.start + 1, r.segment.end + 1);
+                    let mean = |run: &Run| {
+                        ErrorSummary::of(&run.errors.eps_c[a..b], &cutting[a..b]).mean_abs_um
+                    };
+                    SegmentContour {
+                        start: r.segment.start,
+                        end: r.segment.end,
+                        ref_mean_abs_um: mean(&prepared.reference_run),
+                        oga_mean_abs_um: mean(&run),
+                    }
+                })
+                .collect(),
+        },
+        elapsed_s: BTreeMap::from([
+            ("prepare", t_prepare),
+            ("search", t_search),
+            ("verify", t_verify),
+        ]),
+    };
+    Ok(Outcome {
+        report,
+        schedule,
+        prepared,
+        run,
+    })
+}
+
+/// Writes the schedule CSV: one row per IPO sample, `t_s, s_mm, KP_<axis>, KF_<axis>…`.
+pub fn write_schedule_csv(
+    machine: &Machine,
+    schedule: &Schedule,
+    out: impl std::io::Write,
+) -> Result<(), CliError> {
+    let mut w = csv::Writer::from_writer(out);
+    let mut header = vec!["t_s".to_string(), "s_mm".to_string()];
+    for a in Axis::ALL {
+        header.push(format!("KP_{a}"));
+        header.push(format!("KF_{a}"));
+    }
+    w.write_record(&header)?;
+    let ts = machine.profile.ipo_period_s;
+    for (k, g) in schedule.iter().enumerate() {
+        let mut row = vec![
+            format!("{:.6}", k as f64 * ts),
+            machine.reference.s_mm[k].to_string(),
+        ];
+        for a in Axis::ALL {
+            row.push(g[a].kp.to_string());
+            row.push(g[a].kf.to_string());
+        }
+        w.write_record(&row)?;
+    }
+    w.flush()?;
+    Ok(())
+}
+
+impl std::fmt::Display for Report {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let gains: Vec<String> = self
+            .search
+            .tuned_axes
+            .iter()
+            .map(|a| {
+                let g = self.reference_gains[a.name()];
+                format!("{a} {:.2}/{:.2}", g.kp, g.kf)
+            })
+            .collect();
+        writeln!(f, "job          {}", self.job.as_deref().unwrap_or("-"))?;
+        writeln!(
+            f,
+            "K* (KP/KF)   {} ({})",
+            gains.join(", "),
+            self.reference_gains_source
+        )?;
+        writeln!(
+            f,
+            "search       case {}, {} steps, {} combinations/step, {} evaluator, {:.1} s on {} threads",
+            self.search.case,
+            self.search.steps,
+            self.search.combinations_per_step,
+            self.search.evaluator,
+            self.search.elapsed_s,
+            self.search.threads
+        )?;
+        writeln!(
+            f,
+            "             |ε_C| mean    rms       max       p95  (µm)"
+        )?;
+        let row = |name: &str, m: &ContourMetrics| {
+            format!(
+                "{name:<12} {:9.3} {:9.3} {:9.3} {:9.3}",
+                m.mean_abs_um, m.rms_um, m.max_abs_um, m.p95_abs_um
+            )
+        };
+        writeln!(f, "{}", row("REF", &self.reference))?;
+        writeln!(f, "{}", row("OGA", &self.oga.contour))?;
+        writeln!(f, "improvement  {:.2} %", self.oga.improvement_pct)?;
+        write!(
+            f,
+            "constraints  {} violations; {} segments, {} samples handed over at the seams",
+            self.oga.violations, self.segments.count, self.segments.seam_steps
+        )
+    }
+}
