@@ -139,15 +139,7 @@ pub fn repair_seams(
             if !merged {
                 let (mut run, met) = if merge {
                     let budget = problem.options.horizon;
-                    hand_over(
-                        machine,
-                        problem,
-                        truth,
-                        segment,
-                        budget,
-                        evaluator,
-                        on_step,
-                    )
+                    hand_over(machine, problem, truth, segment, budget, evaluator, on_step)
                 } else {
                     (
                         SegmentRun::from_state(
@@ -166,13 +158,7 @@ pub fn repair_seams(
                     let mut offsets = cp.schedule;
                     offsets.extend_from_slice(&segment.offsets[steps..]);
                     let mut log = cp.log;
-                    log.extend(
-                        segment
-                            .log
-                            .iter()
-                            .filter(|o| o.k >= cp.state.k)
-                            .copied(),
-                    );
+                    log.extend(segment.log.iter().filter(|o| o.k >= cp.state.k).copied());
                     (offsets, log)
                 } else {
                     // Search the rest of the segment freely from where the hand-over stands.

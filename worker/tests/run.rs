@@ -1,0 +1,152 @@
+//! A whole job in one process: prepare → segments → verify.
+
+use oga_api::spec::{JobSpec, PartialAxes};
+use oga_engine::search::Case;
+use oga_worker::job::{run_job, Outcome};
+use oga_worker::offline::example_wave;
+use std::sync::OnceLock;
+
+fn run(spec: &JobSpec) -> Outcome {
+    let profile = spec.validate().unwrap();
+    run_job(spec, profile, &mut |_, _| {}).unwrap()
+}
+
+/// `wave --passes 1`, case `kf`, with `K*` calibrated once and then given as reference gains.
+fn calibrated() -> &'static (JobSpec, Outcome) {
+    static CALIBRATED: OnceLock<(JobSpec, Outcome)> = OnceLock::new();
+    CALIBRATED.get_or_init(|| {
+        let mut spec = example_wave(1);
+        spec.search.case = Case::Kf;
+        let outcome = run(&spec);
+        (spec, outcome)
+    })
+}
+
+fn with_k_star(case: Case) -> JobSpec {
+    let (spec, outcome) = calibrated();
+    let mut spec = spec.clone();
+    spec.search.case = case;
+    spec.reference_gains = Some(PartialAxes::from_all(&outcome.prepared.reference_gains));
+    spec
+}
+
+#[test]
+fn oga_is_never_worse_than_ref_and_breaks_no_constraint_for_each_case() {
+    let (_, kf) = calibrated();
+    assert_eq!(kf.report.reference_gains_source, "calibrated");
+    let kp = run(&with_k_star(Case::Kp));
+    let both = run(&with_k_star(Case::Both));
+    for (name, o) in [("kp", &kp), ("kf", kf), ("both", &both)] {
+        let r = &o.report;
+        assert!(
+            r.oga.contour.mean_abs_um < r.reference.mean_abs_um,
+            "{name}: OGA {} vs REF {}",
+            r.oga.contour.mean_abs_um,
+            r.reference.mean_abs_um
+        );
+        assert!(r.oga.improvement_pct > 0.0, "{name}");
+        assert_eq!(r.oga.violations, 0, "{name}: {:?}", r.oga.violation_samples);
+        assert_eq!(r.search.case, name);
+        assert!(
+            r.segments.count >= 2,
+            "{name}: the default segmentation splits one pass"
+        );
+        // The same K* on every case.
+        assert_eq!(
+            r.reference.mean_abs_um.to_bits(),
+            kf.report.reference.mean_abs_um.to_bits()
+        );
+    }
+    assert_eq!(
+        kp.report.reference_gains_source, "job",
+        "given gains skip the calibration"
+    );
+    assert!(kp.report.calibration.is_none());
+}
+
+#[test]
+fn four_segments_stay_within_the_documented_gap_of_one() {
+    // Measured on `wave --passes 1`, case kf, calibrated K*: 0.3362 µm with one segment and
+    // 0.3430 µm with four (2 %); the tolerance below is 0.05 µm (15 %).
+    let mut one = with_k_star(Case::Kf);
+    one.search.segment_steps = 100_000;
+    let mut four = one.clone();
+    four.search.segment_steps = 184;
+    let (one, four) = (run(&one), run(&four));
+    assert_eq!(one.report.segments.count, 1);
+    assert_eq!(four.report.segments.count, 4);
+    assert_eq!(
+        four.report.segments.seams.len(),
+        3,
+        "every seam is reported"
+    );
+    let gap = (four.report.oga.contour.mean_abs_um - one.report.oga.contour.mean_abs_um).abs();
+    assert!(
+        gap < 0.05,
+        "1 segment {} µm vs 4 segments {} µm",
+        one.report.oga.contour.mean_abs_um,
+        four.report.oga.contour.mean_abs_um
+    );
+    assert_eq!(four.report.oga.violations, 0);
+}
+
+#[test]
+fn reconcile_makes_segments_equal_to_a_single_segment() {
+    let mut one = with_k_star(Case::Kf);
+    one.search.segment_steps = 100_000;
+    let mut many = one.clone();
+    many.search.segment_steps = 250;
+    many.search.reconcile = true;
+    let (one, many) = (run(&one), run(&many));
+    assert_eq!(
+        serde_json::to_string(&one.schedule).unwrap(),
+        serde_json::to_string(&many.schedule).unwrap()
+    );
+}
+
+#[test]
+fn run_prints_the_report_keys_and_writes_one_schedule_row_per_sample() {
+    let spec = with_k_star(Case::Kf);
+    let dir = std::env::temp_dir().join(format!("oga-run-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let job = dir.join("job.json");
+    std::fs::write(&job, serde_json::to_string(&spec).unwrap()).unwrap();
+    let csv = dir.join("schedule.csv");
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_oga-worker"))
+        .arg("run")
+        .arg(&job)
+        .args(["--json", "--threads", "2", "--schedule"])
+        .arg(&csv)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let r: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    for key in ["mean_abs_um", "rms_um", "max_abs_um"] {
+        assert!(r["ref"][key].is_f64() && r["oga"][key].is_f64(), "{key}");
+    }
+    assert!(r["oga"]["improvement_pct"].as_f64().unwrap() > 0.0);
+    assert_eq!(r["oga"]["violations"], 0);
+    assert_eq!(r["search"]["case"], "kf");
+    assert_eq!(r["search"]["evaluator"], "separable");
+    assert_eq!(r["search"]["combinations_per_step"], 125);
+    assert!(r["search"]["steps"].as_u64().unwrap() > 0 && r["search"]["elapsed_s"].is_f64());
+    assert!(r["segments"]["count"].as_u64().unwrap() >= 1);
+    assert_eq!(
+        r["reference_gains"]["y"]["kp"],
+        spec.reference_gains.unwrap().y.unwrap().kp
+    );
+    let text = std::fs::read_to_string(&csv).unwrap();
+    let mut lines = text.lines();
+    assert_eq!(
+        lines.next().unwrap().split(',').take(4).collect::<Vec<_>>(),
+        ["t_s", "s_mm", "KP_X", "KF_X"]
+    );
+    assert_eq!(
+        lines.count() as u64,
+        r["trajectory"]["samples"].as_u64().unwrap()
+    );
+}
