@@ -7,7 +7,11 @@
 //!
 //! ## Layout
 //! - [`spec`]: the job spec (machine, tool, trajectory, search options, reference gains).
+//! - [`wire`]: the HTTP API's bodies (jobs, leases, heartbeats, problems).
+//! - [`client`]: a blocking HTTP client of the API, for workers, tools and tests.
 
+pub mod client;
 pub mod spec;
+pub mod wire;
 
 pub use spec::{JobSpec, MachineSpec, PartialAxes, TrajectorySpec};

@@ -233,3 +233,22 @@ impl JobSpec {
         }
     }
 }
+
+impl JobSpec {
+    /// The complete job spec of the `wave` benchmark with `passes` passes (DESIGN §11).
+    pub fn wave_example(passes: usize) -> JobSpec {
+        use oga_engine::wave::{self, WaveOptions};
+        let options = WaveOptions {
+            passes,
+            ..WaveOptions::default()
+        };
+        JobSpec {
+            name: Some(format!("wave --passes {passes}")),
+            machine: MachineSpec::Builtin(oga_engine::profile::MIKRON_UCP710.to_string()),
+            tool: wave::tool(&options),
+            trajectory: TrajectorySpec::Toolpath(wave::toolpath(&options)),
+            search: SearchOptions::default(),
+            reference_gains: None,
+        }
+    }
+}

@@ -1,16 +1,14 @@
 //! The offline subcommands: build the `wave` job, analyse stability, simulate a job.
 
 use crate::CliError;
-use oga_api::spec::{JobSpec, MachineSpec, TrajectorySpec};
+use oga_api::spec::JobSpec;
 use oga_engine::axis::{Axis, PerAxis};
 use oga_engine::contour::{ErrorSummary, Window};
 use oga_engine::drive::Gains;
 use oga_engine::kinematics::fkt_joints;
-use oga_engine::profile::{MachineProfile, MIKRON_UCP710};
-use oga_engine::search::SearchOptions;
+use oga_engine::profile::MachineProfile;
 use oga_engine::stability::{self, AxisStability};
 use oga_engine::trajectory::{Machine, Run};
-use oga_engine::wave::{self, WaveOptions};
 use serde::Serialize;
 use std::collections::BTreeMap;
 use std::path::Path;
@@ -26,18 +24,7 @@ pub fn paper_gains(profile: &MachineProfile) -> PerAxis<Gains> {
 
 /// The complete job spec of the `wave` benchmark with `passes` passes.
 pub fn example_wave(passes: usize) -> JobSpec {
-    let options = WaveOptions {
-        passes,
-        ..WaveOptions::default()
-    };
-    JobSpec {
-        name: Some(format!("wave --passes {passes}")),
-        machine: MachineSpec::Builtin(MIKRON_UCP710.to_string()),
-        tool: wave::tool(&options),
-        trajectory: TrajectorySpec::Toolpath(wave::toolpath(&options)),
-        search: SearchOptions::default(),
-        reference_gains: None,
-    }
+    JobSpec::wave_example(passes)
 }
 
 /// Reads a file to text, naming it in the error.

@@ -1,0 +1,146 @@
+//! A blocking HTTP client of the OGA API, shared by the worker and the tests.
+
+use crate::wire::{ClaimRequest, Complete, Fail, Heartbeat, HeartbeatReply, JobView, Lease, Problem, Release};
+use serde::de::DeserializeOwned;
+use serde::Serialize;
+use std::time::Duration;
+
+/// A failed call.
+#[derive(Debug, thiserror::Error)]
+pub enum ClientError {
+    /// The server answered with a problem document.
+    #[error("{status}: {detail}")]
+    Problem { status: u16, detail: String, problem: Option<Problem> },
+    /// The server could not be reached or the body was unreadable.
+    #[error("{0}")]
+    Transport(#[from] reqwest::Error),
+}
+
+impl ClientError {
+    /// HTTP status of a problem answer.
+    pub fn status(&self) -> Option<u16> {
+        match self {
+            ClientError::Problem { status, .. } => Some(*status),
+            ClientError::Transport(e) => e.status().map(|s| s.as_u16()),
+        }
+    }
+}
+
+/// A client bound to one server and token.
+#[derive(Clone, Debug)]
+pub struct Client {
+    base: String,
+    token: Option<String>,
+    http: reqwest::blocking::Client,
+}
+
+impl Client {
+    pub fn new(base: &str, token: Option<String>) -> Self {
+        Client {
+            base: base.trim_end_matches('/').to_string(),
+            token,
+            http: reqwest::blocking::Client::builder()
+                .timeout(Duration::from_secs(60))
+                .build()
+                .expect("HTTP client builds"),
+        }
+    }
+
+    pub fn base(&self) -> &str {
+        &self.base
+    }
+
+    fn request(&self, method: reqwest::Method, path: &str) -> reqwest::blocking::RequestBuilder {
+        let r = self.http.request(method, format!("{}{path}", self.base));
+        match &self.token {
+            Some(t) => r.bearer_auth(t),
+            None => r,
+        }
+    }
+
+    fn decode<T: DeserializeOwned>(response: reqwest::blocking::Response) -> Result<Option<T>, ClientError> {
+        let status = response.status();
+        if status == reqwest::StatusCode::NO_CONTENT {
+            return Ok(None);
+        }
+        if status.is_success() {
+            return Ok(Some(response.json()?));
+        }
+        let text = response.text().unwrap_or_default();
+        let problem: Option<Problem> = serde_json::from_str(&text).ok();
+        Err(ClientError::Problem {
+            status: status.as_u16(),
+            detail: problem.as_ref().map_or(text, |p| p.detail.clone()),
+            problem,
+        })
+    }
+
+    fn post<B: Serialize, T: DeserializeOwned>(&self, path: &str, body: &B) -> Result<Option<T>, ClientError> {
+        Self::decode(self.request(reqwest::Method::POST, path).json(body).send()?)
+    }
+
+    fn get<T: DeserializeOwned>(&self, path: &str) -> Result<T, ClientError> {
+        Ok(Self::decode(self.request(reqwest::Method::GET, path).send()?)?.expect("GET answers with a body"))
+    }
+
+    /// `POST /v1/jobs` with a JSON spec (any serialisable value or raw text).
+    pub fn submit_json(&self, spec: &str, idempotency_key: Option<&str>) -> Result<JobView, ClientError> {
+        let mut r = self
+            .request(reqwest::Method::POST, "/v1/jobs")
+            .header("content-type", "application/json")
+            .body(spec.to_string());
+        if let Some(k) = idempotency_key {
+            r = r.header("idempotency-key", k);
+        }
+        Ok(Self::decode(r.send()?)?.expect("submit answers with the job"))
+    }
+
+    pub fn job(&self, id: &str) -> Result<JobView, ClientError> {
+        self.get(&format!("/v1/jobs/{id}"))
+    }
+
+    pub fn cancel(&self, id: &str) -> Result<JobView, ClientError> {
+        Ok(Self::decode(self.request(reqwest::Method::DELETE, &format!("/v1/jobs/{id}")).send()?)?
+            .expect("cancel answers with the job"))
+    }
+
+    /// `GET /v1/jobs/{id}/schedule` as JSON.
+    pub fn schedule(&self, id: &str) -> Result<serde_json::Value, ClientError> {
+        self.get(&format!("/v1/jobs/{id}/schedule"))
+    }
+
+    pub fn report(&self, id: &str) -> Result<serde_json::Value, ClientError> {
+        self.get(&format!("/v1/jobs/{id}/report"))
+    }
+
+    /// `POST /v1/leases`; `None` when there is no work.
+    pub fn claim(&self, request: &ClaimRequest) -> Result<Option<Lease>, ClientError> {
+        self.post("/v1/leases", request)
+    }
+
+    pub fn heartbeat(&self, token: &str, body: &Heartbeat) -> Result<HeartbeatReply, ClientError> {
+        Ok(self.post(&format!("/v1/leases/{token}/heartbeat"), body)?.expect("heartbeat answers"))
+    }
+
+    pub fn complete(&self, token: &str, body: &Complete) -> Result<(), ClientError> {
+        self.post::<_, serde_json::Value>(&format!("/v1/leases/{token}/complete"), body).map(|_| ())
+    }
+
+    pub fn fail(&self, token: &str, body: &Fail) -> Result<(), ClientError> {
+        self.post::<_, serde_json::Value>(&format!("/v1/leases/{token}/fail"), body).map(|_| ())
+    }
+
+    pub fn release(&self, token: &str, body: &Release) -> Result<(), ClientError> {
+        self.post::<_, serde_json::Value>(&format!("/v1/leases/{token}/release"), body).map(|_| ())
+    }
+
+    /// `GET /v1/artifacts/{hash}` as text.
+    pub fn artifact(&self, hash: &str) -> Result<String, ClientError> {
+        let response = self.request(reqwest::Method::GET, &format!("/v1/artifacts/{hash}")).send()?;
+        if response.status().is_success() {
+            Ok(response.text()?)
+        } else {
+            Self::decode::<serde_json::Value>(response).map(|_| String::new())
+        }
+    }
+}

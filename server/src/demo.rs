@@ -1,0 +1,123 @@
+//! `oga-server demo`: a server with an embedded SQLite file and local workers on loopback,
+//! submits `wave --passes N`, shows the progress and prints the REF vs OGA table.
+
+use crate::http::Tokens;
+use crate::store::Policy;
+use crate::Config;
+use oga_api::client::Client;
+use oga_api::spec::JobSpec;
+use oga_api::wire::JobStatus;
+use oga_engine::search::Case;
+use std::path::PathBuf;
+use std::time::Duration;
+
+/// Options of the demo.
+#[derive(Clone, Debug)]
+pub struct DemoOptions {
+    pub passes: usize,
+    pub case: Case,
+    pub workers: usize,
+    /// Database file; a fresh one in the temporary directory by default.
+    pub db: Option<PathBuf>,
+}
+
+/// Runs the demo; `Ok(true)` when the job finished.
+pub async fn run(options: DemoOptions) -> Result<bool, String> {
+    let db = options
+        .db
+        .clone()
+        .unwrap_or_else(|| std::env::temp_dir().join(format!("oga-demo-{}.db", std::process::id())));
+    let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.map_err(|e| e.to_string())?;
+    let addr = listener.local_addr().map_err(|e| e.to_string())?;
+    let config = Config {
+        db: db.clone(),
+        tokens: Tokens::default(),
+        policy: Policy { lease_ms: 10_000, ..Policy::default() },
+        local_workers: options.workers,
+        worker_threads: 1,
+    };
+    let (stop_tx, stop_rx) = tokio::sync::oneshot::channel::<()>();
+    let server = tokio::spawn(crate::serve(listener, config, async move {
+        let _ = stop_rx.await;
+    }));
+    let base = format!("http://{addr}");
+    let mut spec = JobSpec::wave_example(options.passes);
+    spec.search.case = options.case;
+    println!(
+        "OGA demo: server on {base}, database {}, {} local workers; submitting `wave --passes {}`, case {}",
+        db.display(),
+        options.workers,
+        options.passes,
+        options.case.name()
+    );
+    let client = Client::new(&base, None);
+    let outcome = tokio::task::spawn_blocking(move || follow(&client, &spec)).await.map_err(|e| e.to_string())?;
+    let _ = stop_tx.send(());
+    let _ = server.await;
+    let (job_id, status, report) = outcome?;
+    if status != JobStatus::Done {
+        return Err(format!("job {job_id} ended {}", status.as_str()));
+    }
+    print_table(&report);
+    println!("\nschedule  {base}/v1/jobs/{job_id}/schedule   (CSV with `Accept: text/csv`)");
+    println!("report    {base}/v1/jobs/{job_id}/report");
+    println!(
+        "The demo server has stopped; to browse again: oga-server serve --bind 127.0.0.1:8080 --db {}",
+        db.display()
+    );
+    Ok(true)
+}
+
+/// Submits and polls until the job is final; returns its id, status and report.
+fn follow(client: &Client, spec: &JobSpec) -> Result<(String, JobStatus, serde_json::Value), String> {
+    let body = serde_json::to_string(spec).expect("specs serialise");
+    // The server may still be opening its database.
+    let mut job = None;
+    for _ in 0..100 {
+        match client.submit_json(&body, Some("oga-demo")) {
+            Ok(j) => {
+                job = Some(j);
+                break;
+            }
+            Err(e) if e.status().is_none() => std::thread::sleep(Duration::from_millis(100)),
+            Err(e) => return Err(e.to_string()),
+        }
+    }
+    let job = job.ok_or("the server did not come up")?;
+    let bar = indicatif::ProgressBar::new(1);
+    bar.set_style(
+        indicatif::ProgressStyle::with_template("{spinner} {msg:<10} {bar:40} {pos}/{len} steps  eta {eta}")
+            .expect("valid template"),
+    );
+    loop {
+        let view = client.job(&job.id).map_err(|e| e.to_string())?;
+        bar.set_length(view.progress.steps_total.max(1));
+        bar.set_position(view.progress.steps_done);
+        bar.set_message(view.phase.clone());
+        if view.status.is_final() {
+            bar.finish_and_clear();
+            if view.status != JobStatus::Done {
+                return Err(format!("job {} {}: {}", view.id, view.status.as_str(), view.error.unwrap_or_default()));
+            }
+            let report = client.report(&view.id).map_err(|e| e.to_string())?;
+            return Ok((view.id, view.status, report));
+        }
+        std::thread::sleep(Duration::from_millis(250));
+    }
+}
+
+fn print_table(r: &serde_json::Value) {
+    let f = |v: &serde_json::Value| v.as_f64().map_or("-".into(), |x| format!("{x:9.3}"));
+    println!("\n             |ε_C| mean      rms      max      p95   (µm)");
+    for (name, key) in [("REF", "ref"), ("OGA", "oga")] {
+        let m = &r[key];
+        println!("{name:<12} {} {} {} {}", f(&m["mean_abs_um"]), f(&m["rms_um"]), f(&m["max_abs_um"]), f(&m["p95_abs_um"]));
+    }
+    println!(
+        "improvement  {} %   constraint violations {}   search {} s on {} segments",
+        f(&r["oga"]["improvement_pct"]).trim(),
+        r["oga"]["violations"],
+        f(&r["search"]["elapsed_s"]).trim(),
+        r["segments"]["count"]
+    );
+}
