@@ -1,6 +1,8 @@
 //! A blocking HTTP client of the OGA API, shared by the worker and the tests.
 
-use crate::wire::{ClaimRequest, Complete, Fail, Heartbeat, HeartbeatReply, JobView, Lease, Problem, Release};
+use crate::wire::{
+    ClaimRequest, Complete, Fail, Heartbeat, HeartbeatReply, JobView, Lease, Problem, Release,
+};
 use serde::de::DeserializeOwned;
 use serde::Serialize;
 use std::time::Duration;
@@ -10,7 +12,11 @@ use std::time::Duration;
 pub enum ClientError {
     /// The server answered with a problem document.
     #[error("{status}: {detail}")]
-    Problem { status: u16, detail: String, problem: Option<Problem> },
+    Problem {
+        status: u16,
+        detail: String,
+        problem: Option<Box<Problem>>,
+    },
     /// The server could not be reached or the body was unreadable.
     #[error("{0}")]
     Transport(#[from] reqwest::Error),
@@ -58,7 +64,9 @@ impl Client {
         }
     }
 
-    fn decode<T: DeserializeOwned>(response: reqwest::blocking::Response) -> Result<Option<T>, ClientError> {
+    fn decode<T: DeserializeOwned>(
+        response: reqwest::blocking::Response,
+    ) -> Result<Option<T>, ClientError> {
         let status = response.status();
         if status == reqwest::StatusCode::NO_CONTENT {
             return Ok(None);
@@ -67,7 +75,7 @@ impl Client {
             return Ok(Some(response.json()?));
         }
         let text = response.text().unwrap_or_default();
-        let problem: Option<Problem> = serde_json::from_str(&text).ok();
+        let problem: Option<Box<Problem>> = serde_json::from_str(&text).ok();
         Err(ClientError::Problem {
             status: status.as_u16(),
             detail: problem.as_ref().map_or(text, |p| p.detail.clone()),
@@ -75,16 +83,31 @@ impl Client {
         })
     }
 
-    fn post<B: Serialize, T: DeserializeOwned>(&self, path: &str, body: &B) -> Result<Option<T>, ClientError> {
-        Self::decode(self.request(reqwest::Method::POST, path).json(body).send()?)
+    fn post<B: Serialize, T: DeserializeOwned>(
+        &self,
+        path: &str,
+        body: &B,
+    ) -> Result<Option<T>, ClientError> {
+        Self::decode(
+            self.request(reqwest::Method::POST, path)
+                .json(body)
+                .send()?,
+        )
     }
 
     fn get<T: DeserializeOwned>(&self, path: &str) -> Result<T, ClientError> {
-        Ok(Self::decode(self.request(reqwest::Method::GET, path).send()?)?.expect("GET answers with a body"))
+        Ok(
+            Self::decode(self.request(reqwest::Method::GET, path).send()?)?
+                .expect("GET answers with a body"),
+        )
     }
 
     /// `POST /v1/jobs` with a JSON spec (any serialisable value or raw text).
-    pub fn submit_json(&self, spec: &str, idempotency_key: Option<&str>) -> Result<JobView, ClientError> {
+    pub fn submit_json(
+        &self,
+        spec: &str,
+        idempotency_key: Option<&str>,
+    ) -> Result<JobView, ClientError> {
         let mut r = self
             .request(reqwest::Method::POST, "/v1/jobs")
             .header("content-type", "application/json")
@@ -100,8 +123,11 @@ impl Client {
     }
 
     pub fn cancel(&self, id: &str) -> Result<JobView, ClientError> {
-        Ok(Self::decode(self.request(reqwest::Method::DELETE, &format!("/v1/jobs/{id}")).send()?)?
-            .expect("cancel answers with the job"))
+        Ok(Self::decode(
+            self.request(reqwest::Method::DELETE, &format!("/v1/jobs/{id}"))
+                .send()?,
+        )?
+        .expect("cancel answers with the job"))
     }
 
     /// `GET /v1/jobs/{id}/schedule` as JSON.
@@ -119,24 +145,31 @@ impl Client {
     }
 
     pub fn heartbeat(&self, token: &str, body: &Heartbeat) -> Result<HeartbeatReply, ClientError> {
-        Ok(self.post(&format!("/v1/leases/{token}/heartbeat"), body)?.expect("heartbeat answers"))
+        Ok(self
+            .post(&format!("/v1/leases/{token}/heartbeat"), body)?
+            .expect("heartbeat answers"))
     }
 
     pub fn complete(&self, token: &str, body: &Complete) -> Result<(), ClientError> {
-        self.post::<_, serde_json::Value>(&format!("/v1/leases/{token}/complete"), body).map(|_| ())
+        self.post::<_, serde_json::Value>(&format!("/v1/leases/{token}/complete"), body)
+            .map(|_| ())
     }
 
     pub fn fail(&self, token: &str, body: &Fail) -> Result<(), ClientError> {
-        self.post::<_, serde_json::Value>(&format!("/v1/leases/{token}/fail"), body).map(|_| ())
+        self.post::<_, serde_json::Value>(&format!("/v1/leases/{token}/fail"), body)
+            .map(|_| ())
     }
 
     pub fn release(&self, token: &str, body: &Release) -> Result<(), ClientError> {
-        self.post::<_, serde_json::Value>(&format!("/v1/leases/{token}/release"), body).map(|_| ())
+        self.post::<_, serde_json::Value>(&format!("/v1/leases/{token}/release"), body)
+            .map(|_| ())
     }
 
     /// `GET /v1/artifacts/{hash}` as text.
     pub fn artifact(&self, hash: &str) -> Result<String, ClientError> {
-        let response = self.request(reqwest::Method::GET, &format!("/v1/artifacts/{hash}")).send()?;
+        let response = self
+            .request(reqwest::Method::GET, &format!("/v1/artifacts/{hash}"))
+            .send()?;
         if response.status().is_success() {
             Ok(response.text()?)
         } else {

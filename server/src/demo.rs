@@ -23,16 +23,20 @@ pub struct DemoOptions {
 
 /// Runs the demo; `Ok(true)` when the job finished.
 pub async fn run(options: DemoOptions) -> Result<bool, String> {
-    let db = options
-        .db
-        .clone()
-        .unwrap_or_else(|| std::env::temp_dir().join(format!("oga-demo-{}.db", std::process::id())));
-    let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.map_err(|e| e.to_string())?;
+    let db = options.db.clone().unwrap_or_else(|| {
+        std::env::temp_dir().join(format!("oga-demo-{}.db", std::process::id()))
+    });
+    let listener = tokio::net::TcpListener::bind("127.0.0.1:0")
+        .await
+        .map_err(|e| e.to_string())?;
     let addr = listener.local_addr().map_err(|e| e.to_string())?;
     let config = Config {
         db: db.clone(),
         tokens: Tokens::default(),
-        policy: Policy { lease_ms: 10_000, ..Policy::default() },
+        policy: Policy {
+            lease_ms: 10_000,
+            ..Policy::default()
+        },
         local_workers: options.workers,
         worker_threads: 1,
     };
@@ -51,7 +55,10 @@ pub async fn run(options: DemoOptions) -> Result<bool, String> {
         options.case.name()
     );
     let client = Client::new(&base, None);
-    let outcome = tokio::task::spawn_blocking(move || follow(&client, &spec)).await.map_err(|e| e.to_string())?;
+    let started = std::time::Instant::now();
+    let outcome = tokio::task::spawn_blocking(move || follow(&client, &spec))
+        .await
+        .map_err(|e| e.to_string())?;
     let _ = stop_tx.send(());
     let _ = server.await;
     let (job_id, status, report) = outcome?;
@@ -59,6 +66,10 @@ pub async fn run(options: DemoOptions) -> Result<bool, String> {
         return Err(format!("job {job_id} ended {}", status.as_str()));
     }
     print_table(&report);
+    println!(
+        "wall time    {:.1} s (plan, calibrate, search, verify)",
+        started.elapsed().as_secs_f64()
+    );
     println!("\nschedule  {base}/v1/jobs/{job_id}/schedule   (CSV with `Accept: text/csv`)");
     println!("report    {base}/v1/jobs/{job_id}/report");
     println!(
@@ -69,7 +80,10 @@ pub async fn run(options: DemoOptions) -> Result<bool, String> {
 }
 
 /// Submits and polls until the job is final; returns its id, status and report.
-fn follow(client: &Client, spec: &JobSpec) -> Result<(String, JobStatus, serde_json::Value), String> {
+fn follow(
+    client: &Client,
+    spec: &JobSpec,
+) -> Result<(String, JobStatus, serde_json::Value), String> {
     let body = serde_json::to_string(spec).expect("specs serialise");
     // The server may still be opening its database.
     let mut job = None;
@@ -86,8 +100,10 @@ fn follow(client: &Client, spec: &JobSpec) -> Result<(String, JobStatus, serde_j
     let job = job.ok_or("the server did not come up")?;
     let bar = indicatif::ProgressBar::new(1);
     bar.set_style(
-        indicatif::ProgressStyle::with_template("{spinner} {msg:<10} {bar:40} {pos}/{len} steps  eta {eta}")
-            .expect("valid template"),
+        indicatif::ProgressStyle::with_template(
+            "{spinner} {msg:<10} {bar:40} {pos}/{len} steps  eta {eta}",
+        )
+        .expect("valid template"),
     );
     loop {
         let view = client.job(&job.id).map_err(|e| e.to_string())?;
@@ -97,7 +113,12 @@ fn follow(client: &Client, spec: &JobSpec) -> Result<(String, JobStatus, serde_j
         if view.status.is_final() {
             bar.finish_and_clear();
             if view.status != JobStatus::Done {
-                return Err(format!("job {} {}: {}", view.id, view.status.as_str(), view.error.unwrap_or_default()));
+                return Err(format!(
+                    "job {} {}: {}",
+                    view.id,
+                    view.status.as_str(),
+                    view.error.unwrap_or_default()
+                ));
             }
             let report = client.report(&view.id).map_err(|e| e.to_string())?;
             return Ok((view.id, view.status, report));
@@ -111,13 +132,18 @@ fn print_table(r: &serde_json::Value) {
     println!("\n             |ε_C| mean      rms      max      p95   (µm)");
     for (name, key) in [("REF", "ref"), ("OGA", "oga")] {
         let m = &r[key];
-        println!("{name:<12} {} {} {} {}", f(&m["mean_abs_um"]), f(&m["rms_um"]), f(&m["max_abs_um"]), f(&m["p95_abs_um"]));
+        println!(
+            "{name:<12} {} {} {} {}",
+            f(&m["mean_abs_um"]),
+            f(&m["rms_um"]),
+            f(&m["max_abs_um"]),
+            f(&m["p95_abs_um"])
+        );
     }
     println!(
-        "improvement  {} %   constraint violations {}   search {} s on {} segments",
+        "improvement  {} %   constraint violations {}   {} segments",
         f(&r["oga"]["improvement_pct"]).trim(),
         r["oga"]["violations"],
-        f(&r["search"]["elapsed_s"]).trim(),
         r["segments"]["count"]
     );
 }

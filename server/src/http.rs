@@ -9,8 +9,8 @@ use axum::routing::{get, post};
 use axum::Router;
 use oga_api::spec::JobSpec;
 use oga_api::wire::{
-    ClaimRequest, Complete, Fail, Heartbeat, HeartbeatReply, JobLinks, JobList, JobStatus, JobView, Lease, Problem,
-    Progress, Release, ScheduleDoc,
+    ClaimRequest, Complete, Fail, Heartbeat, HeartbeatReply, JobLinks, JobList, JobStatus, JobView,
+    Lease, Problem, Progress, Release, ScheduleDoc,
 };
 use serde::de::DeserializeOwned;
 use serde::Deserialize;
@@ -84,7 +84,9 @@ impl ApiError {
     fn status(&self) -> StatusCode {
         match self {
             ApiError::Malformed(_) => StatusCode::BAD_REQUEST,
-            ApiError::Invalid { .. } | ApiError::IdempotencyConflict => StatusCode::UNPROCESSABLE_ENTITY,
+            ApiError::Invalid { .. } | ApiError::IdempotencyConflict => {
+                StatusCode::UNPROCESSABLE_ENTITY
+            }
             ApiError::Unauthorized => StatusCode::UNAUTHORIZED,
             ApiError::Forbidden => StatusCode::FORBIDDEN,
             ApiError::NotFound(_) => StatusCode::NOT_FOUND,
@@ -116,7 +118,10 @@ impl From<StoreError> for ApiError {
             StoreError::StaleLease => ApiError::StaleLease,
             StoreError::IdempotencyConflict => ApiError::IdempotencyConflict,
             StoreError::NotFound => ApiError::NotFound("resource".into()),
-            StoreError::InvalidResult(m) => ApiError::Invalid { field: "result".into(), message: m },
+            StoreError::InvalidResult(m) => ApiError::Invalid {
+                field: "result".into(),
+                message: m,
+            },
             other => ApiError::Internal(other.to_string()),
         }
     }
@@ -124,7 +129,10 @@ impl From<StoreError> for ApiError {
 
 impl From<oga_engine::profile::FieldError> for ApiError {
     fn from(e: oga_engine::profile::FieldError) -> Self {
-        ApiError::Invalid { field: e.field, message: e.message }
+        ApiError::Invalid {
+            field: e.field,
+            message: e.message,
+        }
     }
 }
 
@@ -145,12 +153,19 @@ impl IntoResponse for ApiError {
             detail: self.to_string(),
             field,
         };
-        let mut response = (status, serde_json::to_string(&problem).expect("problems serialise")).into_response();
-        response
-            .headers_mut()
-            .insert(header::CONTENT_TYPE, HeaderValue::from_static("application/problem+json"));
+        let mut response = (
+            status,
+            serde_json::to_string(&problem).expect("problems serialise"),
+        )
+            .into_response();
+        response.headers_mut().insert(
+            header::CONTENT_TYPE,
+            HeaderValue::from_static("application/problem+json"),
+        );
         if status == StatusCode::UNAUTHORIZED {
-            response.headers_mut().insert(header::WWW_AUTHENTICATE, HeaderValue::from_static("Bearer"));
+            response
+                .headers_mut()
+                .insert(header::WWW_AUTHENTICATE, HeaderValue::from_static("Bearer"));
         }
         response
     }
@@ -180,7 +195,9 @@ async fn body_bytes<S: Send + Sync>(req: Request, state: &S) -> Result<Bytes, Ap
 
 fn parse_json<T: DeserializeOwned>(bytes: &[u8]) -> Result<T, ApiError> {
     if let Err(e) = serde_json::from_slice::<serde::de::IgnoredAny>(bytes) {
-        return Err(ApiError::Malformed(format!("the body is not valid JSON: {e}")));
+        return Err(ApiError::Malformed(format!(
+            "the body is not valid JSON: {e}"
+        )));
     }
     let de = &mut serde_json::Deserializer::from_slice(bytes);
     serde_path_to_error::deserialize(de).map_err(|e| {
@@ -210,7 +227,10 @@ fn authorize(state: &AppState, headers: &HeaderMap, role: Role) -> Result<(), Ap
         .ok_or(ApiError::Unauthorized)?;
     if constant_time_eq(presented, own) {
         Ok(())
-    } else if other.as_deref().is_some_and(|o| constant_time_eq(presented, o)) {
+    } else if other
+        .as_deref()
+        .is_some_and(|o| constant_time_eq(presented, o))
+    {
         Err(ApiError::Forbidden)
     } else {
         Err(ApiError::Unauthorized)
@@ -242,7 +262,8 @@ pub fn router(state: AppState) -> Router {
 pub async fn view(store: &Store, row: &JobRow) -> Result<JobView, ApiError> {
     let (done, total) = store.progress(&row.id).await?;
     let total = total.max(row.steps_total);
-    let status = JobStatus::parse(&row.status).ok_or_else(|| ApiError::Internal(format!("status {}", row.status)))?;
+    let status = JobStatus::parse(&row.status)
+        .ok_or_else(|| ApiError::Internal(format!("status {}", row.status)))?;
     let eta_s = match (row.started_ms, status) {
         (Some(started), JobStatus::Running) if done > 0 && total > done => {
             let elapsed = (crate::store::now_ms() - started) as f64 / 1000.0;
@@ -259,7 +280,10 @@ pub async fn view(store: &Store, row: &JobRow) -> Result<JobView, ApiError> {
         phase: row.phase.clone(),
         case: row.search_case.clone(),
         priority: row.priority,
-        progress: Progress { steps_done: done as u64, steps_total: total as u64 },
+        progress: Progress {
+            steps_done: done as u64,
+            steps_total: total as u64,
+        },
         eta_s,
         ref_mean_abs_um: row.ref_mean_um,
         oga_mean_abs_um: row.oga_mean_um,
@@ -305,11 +329,17 @@ pub(crate) async fn submit(
     let (spec, canonical) = validated_spec(&body)?;
     let key = headers.get("idempotency-key").and_then(|v| v.to_str().ok());
     if key.is_some_and(|k| k.is_empty() || k.len() > 200) {
-        return Err(ApiError::Invalid { field: "Idempotency-Key".into(), message: "must be 1 … 200 characters".into() });
+        return Err(ApiError::Invalid {
+            field: "Idempotency-Key".into(),
+            message: "must be 1 … 200 characters".into(),
+        });
     }
     let priority = query.priority.unwrap_or(0);
     if !(-1000..=1000).contains(&priority) {
-        return Err(ApiError::Invalid { field: "priority".into(), message: "must lie in −1000 … 1000".into() });
+        return Err(ApiError::Invalid {
+            field: "priority".into(),
+            message: "must lie in −1000 … 1000".into(),
+        });
     }
     let (row, created) = state
         .store
@@ -324,11 +354,16 @@ pub(crate) async fn submit(
         })
         .await?;
     let view = view(&state.store, &row).await?;
-    let status = if created { StatusCode::ACCEPTED } else { StatusCode::OK };
+    let status = if created {
+        StatusCode::ACCEPTED
+    } else {
+        StatusCode::OK
+    };
     let mut response = (status, axum::Json(&view)).into_response();
-    response
-        .headers_mut()
-        .insert(header::LOCATION, HeaderValue::from_str(&view.links.self_).expect("ids are ASCII"));
+    response.headers_mut().insert(
+        header::LOCATION,
+        HeaderValue::from_str(&view.links.self_).expect("ids are ASCII"),
+    );
     Ok(response)
 }
 
@@ -343,7 +378,11 @@ pub(crate) struct ListQuery {
 /// List jobs, newest first.
 #[utoipa::path(get, path = "/v1/jobs", params(("status" = Option<String>, Query, description = "queued | running | done | failed | cancelled"), ("limit" = Option<i64>, Query, description = "1 … 500"), ("cursor" = Option<String>, Query, description = "next_cursor of the previous page")),
     responses((status = 200, description = "A page of jobs")))]
-pub(crate) async fn list(State(state): State<AppState>, headers: HeaderMap, Query(q): Query<ListQuery>) -> Result<axum::Json<JobList>, ApiError> {
+pub(crate) async fn list(
+    State(state): State<AppState>,
+    headers: HeaderMap,
+    Query(q): Query<ListQuery>,
+) -> Result<axum::Json<JobList>, ApiError> {
     authorize(&state, &headers, Role::Client)?;
     if let Some(s) = &q.status {
         if JobStatus::parse(s).is_none() {
@@ -355,13 +394,25 @@ pub(crate) async fn list(State(state): State<AppState>, headers: HeaderMap, Quer
     }
     let limit = q.limit.unwrap_or(50);
     if !(1..=500).contains(&limit) {
-        return Err(ApiError::Invalid { field: "limit".into(), message: "must lie in 1 … 500".into() });
+        return Err(ApiError::Invalid {
+            field: "limit".into(),
+            message: "must lie in 1 … 500".into(),
+        });
     }
     let after = match &q.cursor {
         None => None,
         Some(c) => {
-            let (ms, id) = c.split_once('_').ok_or(ApiError::Invalid { field: "cursor".into(), message: "malformed cursor".into() })?;
-            Some((ms.parse().map_err(|_| ApiError::Invalid { field: "cursor".into(), message: "malformed cursor".into() })?, id.to_string()))
+            let (ms, id) = c.split_once('_').ok_or(ApiError::Invalid {
+                field: "cursor".into(),
+                message: "malformed cursor".into(),
+            })?;
+            Some((
+                ms.parse().map_err(|_| ApiError::Invalid {
+                    field: "cursor".into(),
+                    message: "malformed cursor".into(),
+                })?,
+                id.to_string(),
+            ))
         }
     };
     let rows = state.store.jobs(q.status.as_deref(), after, limit).await?;
@@ -377,12 +428,20 @@ pub(crate) async fn list(State(state): State<AppState>, headers: HeaderMap, Quer
 }
 
 async fn job_row_or_404(state: &AppState, id: &str) -> Result<JobRow, ApiError> {
-    state.store.job(id).await?.ok_or_else(|| ApiError::NotFound(format!("job {id}")))
+    state
+        .store
+        .job(id)
+        .await?
+        .ok_or_else(|| ApiError::NotFound(format!("job {id}")))
 }
 
 /// A job: status, phase, progress (steps done / total), ETA, REF and OGA metrics.
 #[utoipa::path(get, path = "/v1/jobs/{id}", params(("id" = String, Path)), responses((status = 200, description = "The job"), (status = 404, description = "No such job")))]
-pub(crate) async fn job(State(state): State<AppState>, headers: HeaderMap, Path(id): Path<String>) -> Result<axum::Json<JobView>, ApiError> {
+pub(crate) async fn job(
+    State(state): State<AppState>,
+    headers: HeaderMap,
+    Path(id): Path<String>,
+) -> Result<axum::Json<JobView>, ApiError> {
     authorize(&state, &headers, Role::Client)?;
     let row = job_row_or_404(&state, &id).await?;
     Ok(axum::Json(view(&state.store, &row).await?))
@@ -390,7 +449,11 @@ pub(crate) async fn job(State(state): State<AppState>, headers: HeaderMap, Path(
 
 /// Cancel a job; its workers stop at their next heartbeat.
 #[utoipa::path(delete, path = "/v1/jobs/{id}", params(("id" = String, Path)), responses((status = 200, description = "The job")))]
-pub(crate) async fn cancel(State(state): State<AppState>, headers: HeaderMap, Path(id): Path<String>) -> Result<axum::Json<JobView>, ApiError> {
+pub(crate) async fn cancel(
+    State(state): State<AppState>,
+    headers: HeaderMap,
+    Path(id): Path<String>,
+) -> Result<axum::Json<JobView>, ApiError> {
     authorize(&state, &headers, Role::Client)?;
     job_row_or_404(&state, &id).await?;
     state.store.cancel(&id).await?;
@@ -400,13 +463,18 @@ pub(crate) async fn cancel(State(state): State<AppState>, headers: HeaderMap, Pa
 
 async fn result_artifact(state: &AppState, id: &str, schedule: bool) -> Result<Vec<u8>, ApiError> {
     let row = job_row_or_404(state, id).await?;
-    let (report, sched) = state
-        .store
-        .result(id)
-        .await?
-        .ok_or_else(|| ApiError::NotReady(format!("job {id} is {}; its result is not ready", row.status)))?;
+    let (report, sched) = state.store.result(id).await?.ok_or_else(|| {
+        ApiError::NotReady(format!(
+            "job {id} is {}; its result is not ready",
+            row.status
+        ))
+    })?;
     let hash = if schedule { sched } else { report };
-    let (_, body) = state.store.artifact(&hash).await?.ok_or_else(|| ApiError::Internal(format!("artefact {hash} missing")))?;
+    let (_, body) = state
+        .store
+        .artifact(&hash)
+        .await?
+        .ok_or_else(|| ApiError::Internal(format!("artefact {hash} missing")))?;
     Ok(body)
 }
 
@@ -433,7 +501,11 @@ pub fn schedule_csv(doc: &ScheduleDoc) -> String {
 
 /// The gain schedule: JSON, or CSV with `Accept: text/csv`.
 #[utoipa::path(get, path = "/v1/jobs/{id}/schedule", params(("id" = String, Path)), responses((status = 200, description = "One row per IPO sample"), (status = 409, description = "Not ready")))]
-pub(crate) async fn schedule(State(state): State<AppState>, headers: HeaderMap, Path(id): Path<String>) -> Result<Response, ApiError> {
+pub(crate) async fn schedule(
+    State(state): State<AppState>,
+    headers: HeaderMap,
+    Path(id): Path<String>,
+) -> Result<Response, ApiError> {
     authorize(&state, &headers, Role::Client)?;
     let body = result_artifact(&state, &id, true).await?;
     let wants_csv = headers
@@ -441,15 +513,24 @@ pub(crate) async fn schedule(State(state): State<AppState>, headers: HeaderMap, 
         .and_then(|v| v.to_str().ok())
         .is_some_and(|v| v.contains("text/csv"));
     if wants_csv {
-        let doc: ScheduleDoc = serde_json::from_slice(&body).map_err(|e| ApiError::Internal(e.to_string()))?;
-        return Ok(([(header::CONTENT_TYPE, "text/csv; charset=utf-8")], schedule_csv(&doc)).into_response());
+        let doc: ScheduleDoc =
+            serde_json::from_slice(&body).map_err(|e| ApiError::Internal(e.to_string()))?;
+        return Ok((
+            [(header::CONTENT_TYPE, "text/csv; charset=utf-8")],
+            schedule_csv(&doc),
+        )
+            .into_response());
     }
     Ok(([(header::CONTENT_TYPE, "application/json")], body).into_response())
 }
 
 /// The report: metrics, constraint checks, per-step search log summary.
 #[utoipa::path(get, path = "/v1/jobs/{id}/report", params(("id" = String, Path)), responses((status = 200, description = "The report"), (status = 409, description = "Not ready")))]
-pub(crate) async fn report(State(state): State<AppState>, headers: HeaderMap, Path(id): Path<String>) -> Result<Response, ApiError> {
+pub(crate) async fn report(
+    State(state): State<AppState>,
+    headers: HeaderMap,
+    Path(id): Path<String>,
+) -> Result<Response, ApiError> {
     authorize(&state, &headers, Role::Client)?;
     let body = result_artifact(&state, &id, false).await?;
     Ok(([(header::CONTENT_TYPE, "application/json")], body).into_response())
@@ -457,14 +538,21 @@ pub(crate) async fn report(State(state): State<AppState>, headers: HeaderMap, Pa
 
 fn check_worker_name(name: &str, field: &str) -> Result<(), ApiError> {
     if name.is_empty() || name.len() > 200 {
-        return Err(ApiError::Invalid { field: field.into(), message: "must be 1 … 200 characters".into() });
+        return Err(ApiError::Invalid {
+            field: field.into(),
+            message: "must be 1 … 200 characters".into(),
+        });
     }
     Ok(())
 }
 
 /// Claim a task (worker token).
 #[utoipa::path(post, path = "/v1/leases", responses((status = 200, description = "A lease"), (status = 204, description = "Nothing to do")))]
-pub(crate) async fn claim(State(state): State<AppState>, headers: HeaderMap, Json(req): Json<ClaimRequest>) -> Result<Response, ApiError> {
+pub(crate) async fn claim(
+    State(state): State<AppState>,
+    headers: HeaderMap,
+    Json(req): Json<ClaimRequest>,
+) -> Result<Response, ApiError> {
     authorize(&state, &headers, Role::Worker)?;
     check_worker_name(&req.worker, "worker")?;
     check_worker_name(&req.host, "host")?;
@@ -506,14 +594,22 @@ pub(crate) async fn heartbeat(
     authorize(&state, &headers, Role::Worker)?;
     check_token(&token)?;
     if hb.steps_done > hb.steps_total {
-        return Err(ApiError::Invalid { field: "steps_done".into(), message: "exceeds steps_total".into() });
+        return Err(ApiError::Invalid {
+            field: "steps_done".into(),
+            message: "exceeds steps_total".into(),
+        });
     }
     if let Some(c) = &hb.checkpoint {
         oga_engine::search::Checkpoint::from_json(c)?;
     }
     let (expires_ms, cancel) = state
         .store
-        .heartbeat(&token, hb.attempt, (hb.steps_done as i64, hb.steps_total as i64), hb.checkpoint.as_deref())
+        .heartbeat(
+            &token,
+            hb.attempt,
+            (hb.steps_done as i64, hb.steps_total as i64),
+            hb.checkpoint.as_deref(),
+        )
         .await?;
     Ok(axum::Json(HeartbeatReply { expires_ms, cancel }))
 }
@@ -543,7 +639,10 @@ pub(crate) async fn fail(
     authorize(&state, &headers, Role::Worker)?;
     check_token(&token)?;
     let error: String = f.error.chars().take(4000).collect();
-    state.store.fail(&token, f.attempt, &error, f.retryable).await?;
+    state
+        .store
+        .fail(&token, f.attempt, &error, f.retryable)
+        .await?;
     Ok(axum::Json(serde_json::json!({"accepted": true})))
 }
 
@@ -560,20 +659,40 @@ pub(crate) async fn release(
     if let Some(c) = &r.checkpoint {
         oga_engine::search::Checkpoint::from_json(c)?;
     }
-    state.store.release(&token, r.attempt, r.checkpoint.as_deref()).await?;
+    state
+        .store
+        .release(&token, r.attempt, r.checkpoint.as_deref())
+        .await?;
     Ok(axum::Json(serde_json::json!({"accepted": true})))
 }
 
 /// An artefact by its sha256.
 #[utoipa::path(get, path = "/v1/artifacts/{hash}", params(("hash" = String, Path)), responses((status = 200, description = "The artefact"), (status = 404, description = "Unknown")))]
-pub(crate) async fn artifact(State(state): State<AppState>, headers: HeaderMap, Path(hash): Path<String>) -> Result<Response, ApiError> {
+pub(crate) async fn artifact(
+    State(state): State<AppState>,
+    headers: HeaderMap,
+    Path(hash): Path<String>,
+) -> Result<Response, ApiError> {
     authorize(&state, &headers, Role::Worker)?;
     if hash.len() != 64 || !hash.bytes().all(|b| b.is_ascii_hexdigit()) {
-        return Err(ApiError::Invalid { field: "hash".into(), message: "must be 64 hex digits (sha256)".into() });
+        return Err(ApiError::Invalid {
+            field: "hash".into(),
+            message: "must be 64 hex digits (sha256)".into(),
+        });
     }
-    let (media, body) = state.store.artifact(&hash).await?.ok_or_else(|| ApiError::NotFound(format!("artefact {hash}")))?;
+    let (media, body) = state
+        .store
+        .artifact(&hash)
+        .await?
+        .ok_or_else(|| ApiError::NotFound(format!("artefact {hash}")))?;
     Ok((
-        [(header::CONTENT_TYPE, media), (header::CACHE_CONTROL, "public, max-age=31536000, immutable".to_string())],
+        [
+            (header::CONTENT_TYPE, media),
+            (
+                header::CACHE_CONTROL,
+                "public, max-age=31536000, immutable".to_string(),
+            ),
+        ],
         body,
     )
         .into_response())

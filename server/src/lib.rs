@@ -54,10 +54,16 @@ pub fn check_exposure(addr: &SocketAddr, tokens: &Tokens) -> Result<(), String> 
 
 /// Runs the server on `listener` until `shutdown` resolves: the API, the lease reaper and the
 /// local workers.
-pub async fn serve(listener: TcpListener, config: Config, shutdown: impl Future<Output = ()> + Send + 'static) -> Result<(), String> {
+pub async fn serve(
+    listener: TcpListener,
+    config: Config,
+    shutdown: impl Future<Output = ()> + Send + 'static,
+) -> Result<(), String> {
     let addr = listener.local_addr().map_err(|e| e.to_string())?;
     check_exposure(&addr, &config.tokens)?;
-    let store = Store::open(&config.db, config.policy).await.map_err(|e| format!("{}: {e}", config.db.display()))?;
+    let store = Store::open(&config.db, config.policy)
+        .await
+        .map_err(|e| format!("{}: {e}", config.db.display()))?;
     let state = AppState {
         store: store.clone(),
         tokens: Arc::new(config.tokens.clone()),
@@ -86,17 +92,18 @@ pub async fn serve(listener: TcpListener, config: Config, shutdown: impl Future<
     let workers = local_workers::spawn(&config, addr, stop_rx.clone());
     tracing::info!(%addr, db = %config.db.display(), "OGA server listening");
     let app = http::router(state);
+    // Stop the local workers while the API still answers, so they can hand their leases back.
     let result = axum::serve(listener, app)
         .with_graceful_shutdown(async move {
             shutdown.await;
+            let _ = stop_tx.send(true);
+            if let Some(w) = workers {
+                let _ = w.await;
+            }
         })
         .await
         .map_err(|e| e.to_string());
-    let _ = stop_tx.send(true);
     let _ = reaper.await;
-    if let Some(w) = workers {
-        let _ = w.await;
-    }
     result
 }
 
@@ -107,7 +114,8 @@ pub async fn shutdown_signal() {
     };
     #[cfg(unix)]
     let term = async {
-        if let Ok(mut s) = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()) {
+        if let Ok(mut s) = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate())
+        {
             s.recv().await;
         }
     };

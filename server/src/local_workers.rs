@@ -19,7 +19,11 @@ pub fn worker_binary() -> PathBuf {
 
 /// Starts `config.local_workers` supervised workers; the returned task ends once `stop` is set
 /// and every child has been stopped.
-pub fn spawn(config: &Config, addr: SocketAddr, stop: watch::Receiver<bool>) -> Option<tokio::task::JoinHandle<()>> {
+pub fn spawn(
+    config: &Config,
+    addr: SocketAddr,
+    stop: watch::Receiver<bool>,
+) -> Option<tokio::task::JoinHandle<()>> {
     if config.local_workers == 0 {
         return None;
     }
@@ -79,7 +83,9 @@ pub fn spawn(config: &Config, addr: SocketAddr, stop: watch::Receiver<bool>) -> 
 fn terminate(pid: u32) {
     #[cfg(unix)]
     {
-        let _ = std::process::Command::new("kill").args(["-TERM", &pid.to_string()]).status();
+        let _ = std::process::Command::new("kill")
+            .args(["-TERM", &pid.to_string()])
+            .status();
     }
     #[cfg(not(unix))]
     let _ = pid;

@@ -10,7 +10,11 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 
 #[derive(Parser)]
-#[command(name = "oga-server", version, about = "OGA job server: queue, leases, storage, HTTP API")]
+#[command(
+    name = "oga-server",
+    version,
+    about = "OGA job server: queue, leases, storage, HTTP API"
+)]
 struct Cli {
     #[command(subcommand)]
     command: Command,
@@ -62,38 +66,74 @@ enum Command {
 
 fn main() -> ExitCode {
     tracing_subscriber::fmt()
-        .with_env_filter(tracing_subscriber::EnvFilter::try_from_env("OGA_LOG").unwrap_or_else(|_| "warn,oga_server=info".into()))
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_env("OGA_LOG")
+                .unwrap_or_else(|_| "warn,oga_server=info".into()),
+        )
         .with_writer(std::io::stderr)
         .init();
     let cli = Cli::parse();
     let runtime = tokio::runtime::Runtime::new().expect("tokio runtime");
     let result = runtime.block_on(async {
         match cli.command {
-            Command::Serve { bind, db, local_workers, worker_threads, client_token, worker_token, lease_secs, max_failures } => {
-                let tokens = Tokens { client: client_token.filter(|t| !t.is_empty()), worker: worker_token.filter(|t| !t.is_empty()) };
+            Command::Serve {
+                bind,
+                db,
+                local_workers,
+                worker_threads,
+                client_token,
+                worker_token,
+                lease_secs,
+                max_failures,
+            } => {
+                let tokens = Tokens {
+                    client: client_token.filter(|t| !t.is_empty()),
+                    worker: worker_token.filter(|t| !t.is_empty()),
+                };
                 oga_server::check_exposure(&bind, &tokens)?;
                 if !(lease_secs.is_finite() && (0.2..=3600.0).contains(&lease_secs)) {
                     return Err("--lease-secs must lie in 0.2 … 3600".to_string());
                 }
-                let listener = tokio::net::TcpListener::bind(bind).await.map_err(|e| format!("{bind}: {e}"))?;
-                println!("listening on http://{}", listener.local_addr().map_err(|e| e.to_string())?);
+                let listener = tokio::net::TcpListener::bind(bind)
+                    .await
+                    .map_err(|e| format!("{bind}: {e}"))?;
+                println!(
+                    "listening on http://{}",
+                    listener.local_addr().map_err(|e| e.to_string())?
+                );
                 let config = Config {
                     db,
                     tokens,
-                    policy: Policy { lease_ms: (lease_secs * 1000.0) as i64, max_failures: max_failures.max(1), ..Policy::default() },
+                    policy: Policy {
+                        lease_ms: (lease_secs * 1000.0) as i64,
+                        max_failures: max_failures.max(1),
+                        ..Policy::default()
+                    },
                     local_workers,
                     worker_threads,
                 };
                 oga_server::serve(listener, config, oga_server::shutdown_signal()).await
             }
-            Command::Demo { passes, case, workers, db } => {
+            Command::Demo {
+                passes,
+                case,
+                workers,
+                db,
+            } => {
                 let case = match case.as_str() {
                     "kp" => Case::Kp,
                     "kf" => Case::Kf,
                     "both" => Case::Both,
                     other => return Err(format!("--case must be kp, kf or both, got {other}")),
                 };
-                demo::run(demo::DemoOptions { passes: passes.clamp(1, 200), case, workers: workers.max(1), db }).await.map(|_| ())
+                demo::run(demo::DemoOptions {
+                    passes: passes.clamp(1, 200),
+                    case,
+                    workers: workers.max(1),
+                    db,
+                })
+                .await
+                .map(|_| ())
             }
         }
     });

@@ -13,20 +13,32 @@ pub async fn serve(State(state): State<AppState>) -> Result<impl IntoResponse, A
     let jobs = state.store.job_counts().await?;
     let tasks = state.store.task_counts(None).await?;
     let (leases, durations) = state.store.lease_and_duration_stats().await?;
-    let _ = writeln!(out, "# HELP oga_jobs Jobs per status.\n# TYPE oga_jobs gauge");
+    let _ = writeln!(
+        out,
+        "# HELP oga_jobs Jobs per status.\n# TYPE oga_jobs gauge"
+    );
     for status in ["queued", "running", "done", "failed", "cancelled"] {
         let n = jobs.iter().find(|(s, _)| s == status).map_or(0, |j| j.1);
         let _ = writeln!(out, "oga_jobs{{status=\"{status}\"}} {n}");
     }
-    let _ = writeln!(out, "# HELP oga_tasks Tasks per kind and state (queue depth).\n# TYPE oga_tasks gauge");
+    let _ = writeln!(
+        out,
+        "# HELP oga_tasks Tasks per kind and state (queue depth).\n# TYPE oga_tasks gauge"
+    );
     for (kind, st, n) in &tasks {
         let _ = writeln!(out, "oga_tasks{{kind=\"{kind}\",state=\"{st}\"}} {n}");
     }
     let _ = writeln!(out, "# HELP oga_leases_active Leases held by workers.\n# TYPE oga_leases_active gauge\noga_leases_active {leases}");
     let _ = writeln!(out, "# HELP oga_task_duration_seconds Wall time of finished tasks, first claim to result.\n# TYPE oga_task_duration_seconds summary");
     for (kind, n, secs) in &durations {
-        let _ = writeln!(out, "oga_task_duration_seconds_count{{kind=\"{kind}\"}} {n}");
-        let _ = writeln!(out, "oga_task_duration_seconds_sum{{kind=\"{kind}\"}} {secs}");
+        let _ = writeln!(
+            out,
+            "oga_task_duration_seconds_count{{kind=\"{kind}\"}} {n}"
+        );
+        let _ = writeln!(
+            out,
+            "oga_task_duration_seconds_sum{{kind=\"{kind}\"}} {secs}"
+        );
     }
     Ok(([(header::CONTENT_TYPE, "text/plain; version=0.0.4")], out))
 }

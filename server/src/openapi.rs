@@ -5,11 +5,25 @@ use utoipa::OpenApi;
 
 #[derive(OpenApi)]
 #[openapi(
-    info(title = "OGA job server", description = "Off-line Gain Adjustment: submit tool paths, lease tasks, fetch gain schedules."),
+    info(
+        title = "OGA job server",
+        description = "Off-line Gain Adjustment: submit tool paths, lease tasks, fetch gain schedules."
+    ),
     paths(
-        crate::http::submit, crate::http::list, crate::http::job, crate::http::cancel, crate::http::schedule,
-        crate::http::report, crate::http::claim, crate::http::heartbeat, crate::http::complete, crate::http::fail,
-        crate::http::release, crate::http::artifact, crate::http::healthz, crate::metrics::serve
+        crate::http::submit,
+        crate::http::list,
+        crate::http::job,
+        crate::http::cancel,
+        crate::http::schedule,
+        crate::http::report,
+        crate::http::claim,
+        crate::http::heartbeat,
+        crate::http::complete,
+        crate::http::fail,
+        crate::http::release,
+        crate::http::artifact,
+        crate::http::healthz,
+        crate::metrics::serve
     )
 )]
 pub struct ApiDoc;
@@ -17,4 +31,3 @@ pub struct ApiDoc;
 pub async fn serve() -> impl IntoResponse {
     axum::Json(ApiDoc::openapi())
 }
-

@@ -9,7 +9,9 @@
 use oga_api::wire::{PreparedArtifact, TaskKind};
 use oga_engine::search::SegmentSpec;
 use sha2::{Digest, Sha256};
-use sqlx::sqlite::{SqliteConnectOptions, SqliteJournalMode, SqlitePool, SqlitePoolOptions, SqliteSynchronous};
+use sqlx::sqlite::{
+    SqliteConnectOptions, SqliteJournalMode, SqlitePool, SqlitePoolOptions, SqliteSynchronous,
+};
 use sqlx::{Row, Sqlite, Transaction};
 use std::path::Path;
 use std::str::FromStr;
@@ -17,12 +19,17 @@ use std::time::{Duration, SystemTime, UNIX_EPOCH};
 
 /// Milliseconds since the Unix epoch.
 pub fn now_ms() -> i64 {
-    SystemTime::now().duration_since(UNIX_EPOCH).map_or(0, |d| d.as_millis() as i64)
+    SystemTime::now()
+        .duration_since(UNIX_EPOCH)
+        .map_or(0, |d| d.as_millis() as i64)
 }
 
 /// Hex sha256 of a body: the name of an artefact.
 pub fn content_hash(body: &[u8]) -> String {
-    Sha256::digest(body).iter().map(|b| format!("{b:02x}")).collect()
+    Sha256::digest(body)
+        .iter()
+        .map(|b| format!("{b:02x}"))
+        .collect()
 }
 
 /// Storage errors.
@@ -89,7 +96,8 @@ pub struct JobRow {
     pub finished_ms: Option<i64>,
 }
 
-const JOB_COLUMNS: &str = "id, name, submitter, status, phase, priority, search_case, spec_hash, prepared_hash, \
+const JOB_COLUMNS: &str =
+    "id, name, submitter, status, phase, priority, search_case, spec_hash, prepared_hash, \
      steps_total, ref_mean_um, oga_mean_um, error, created_ms, updated_ms, started_ms, finished_ms";
 
 fn job_row(r: &sqlx::sqlite::SqliteRow) -> JobRow {
@@ -190,7 +198,11 @@ impl Store {
             .acquire_timeout(Duration::from_secs(30))
             .connect_with(options.read_only(true))
             .await?;
-        Ok(Store { writer, reader, policy })
+        Ok(Store {
+            writer,
+            reader,
+            policy,
+        })
     }
 
     async fn write(&self) -> Result<Transaction<'static, Sqlite>> {
@@ -198,7 +210,11 @@ impl Store {
     }
 
     /// Stores an artefact (idempotent by content) and returns its hash.
-    async fn put_artifact(tx: &mut Transaction<'static, Sqlite>, media_type: &str, body: &[u8]) -> Result<String> {
+    async fn put_artifact(
+        tx: &mut Transaction<'static, Sqlite>,
+        media_type: &str,
+        body: &[u8],
+    ) -> Result<String> {
         let hash = content_hash(body);
         sqlx::query("INSERT OR IGNORE INTO artifacts (hash, media_type, size, body, created_ms) VALUES (?, ?, ?, ?, ?)")
             .bind(&hash)
@@ -240,7 +256,8 @@ impl Store {
                 return Ok((row, false));
             }
         }
-        let spec_hash = Self::put_artifact(&mut tx, "application/json", job.spec_json.as_bytes()).await?;
+        let spec_hash =
+            Self::put_artifact(&mut tx, "application/json", job.spec_json.as_bytes()).await?;
         let id = uuid::Uuid::new_v4().to_string();
         let now = now_ms();
         sqlx::query(
@@ -278,7 +295,12 @@ impl Store {
     }
 
     /// Jobs newest first, optionally of one status, after the cursor `(created_ms, id)`.
-    pub async fn jobs(&self, status: Option<&str>, after: Option<(i64, String)>, limit: i64) -> Result<Vec<JobRow>> {
+    pub async fn jobs(
+        &self,
+        status: Option<&str>,
+        after: Option<(i64, String)>,
+        limit: i64,
+    ) -> Result<Vec<JobRow>> {
         let (c_ms, c_id) = after.unwrap_or((i64::MAX, String::new()));
         let rows = sqlx::query(&format!(
             "SELECT {JOB_COLUMNS} FROM jobs WHERE (?1 IS NULL OR status = ?1) \
@@ -333,7 +355,11 @@ impl Store {
     pub async fn claim(&self, worker: &str, host: &str) -> Result<Option<Claimed>> {
         let mut tx = self.write().await?;
         let now = now_ms();
-        let token = format!("{}{}", uuid::Uuid::new_v4().simple(), uuid::Uuid::new_v4().simple());
+        let token = format!(
+            "{}{}",
+            uuid::Uuid::new_v4().simple(),
+            uuid::Uuid::new_v4().simple()
+        );
         let expires = now + self.policy.lease_ms;
         let row = sqlx::query(
             "UPDATE tasks SET state = 'leased', attempt = attempt + 1, lease_token = ?1, lease_expires_ms = ?2, \
@@ -385,13 +411,15 @@ impl Store {
             .await?;
         let kind = TaskKind::parse(row.get("kind")).expect("kinds are checked by the schema");
         let segment_results = if kind == TaskKind::Verify {
-            sqlx::query("SELECT result_hash FROM tasks WHERE job_id = ? AND kind = 'segment' ORDER BY id")
-                .bind(&job_id)
-                .fetch_all(&mut *tx)
-                .await?
-                .iter()
-                .map(|r| r.get("result_hash"))
-                .collect()
+            sqlx::query(
+                "SELECT result_hash FROM tasks WHERE job_id = ? AND kind = 'segment' ORDER BY id",
+            )
+            .bind(&job_id)
+            .fetch_all(&mut *tx)
+            .await?
+            .iter()
+            .map(|r| r.get("result_hash"))
+            .collect()
         } else {
             Vec::new()
         };
@@ -413,7 +441,11 @@ impl Store {
     }
 
     /// The task of a current lease, inside a write transaction.
-    async fn current(tx: &mut Transaction<'static, Sqlite>, token: &str, attempt: i64) -> Result<LeasedTask> {
+    async fn current(
+        tx: &mut Transaction<'static, Sqlite>,
+        token: &str,
+        attempt: i64,
+    ) -> Result<LeasedTask> {
         let row = sqlx::query(
             "SELECT t.id, t.job_id, t.kind, j.status FROM tasks t JOIN jobs j ON j.id = t.job_id \
              WHERE t.lease_token = ? AND t.attempt = ? AND t.state = 'leased'",
@@ -431,13 +463,19 @@ impl Store {
         })
     }
 
-    async fn end_lease(tx: &mut Transaction<'static, Sqlite>, token: &str, state: &str) -> Result<()> {
-        sqlx::query("UPDATE leases SET state = ?, ended_ms = ? WHERE token = ? AND state = 'active'")
-            .bind(state)
-            .bind(now_ms())
-            .bind(token)
-            .execute(&mut **tx)
-            .await?;
+    async fn end_lease(
+        tx: &mut Transaction<'static, Sqlite>,
+        token: &str,
+        state: &str,
+    ) -> Result<()> {
+        sqlx::query(
+            "UPDATE leases SET state = ?, ended_ms = ? WHERE token = ? AND state = 'active'",
+        )
+        .bind(state)
+        .bind(now_ms())
+        .bind(token)
+        .execute(&mut **tx)
+        .await?;
         Ok(())
     }
 
@@ -515,9 +553,13 @@ impl Store {
             .await?;
         match task.kind.as_str() {
             "prepare" => {
-                let prepared: PreparedArtifact =
-                    serde_json::from_str(result).map_err(|e| StoreError::InvalidResult(e.to_string()))?;
-                let steps: i64 = prepared.segments.iter().map(|s| (s.end - s.origin()) as i64).sum();
+                let prepared: PreparedArtifact = serde_json::from_str(result)
+                    .map_err(|e| StoreError::InvalidResult(e.to_string()))?;
+                let steps: i64 = prepared
+                    .segments
+                    .iter()
+                    .map(|s| (s.end - s.origin()) as i64)
+                    .sum();
                 for s in &prepared.segments {
                     sqlx::query(
                         "INSERT INTO tasks (job_id, kind, state, priority, segment_json, max_failures, steps_total) \
@@ -552,12 +594,15 @@ impl Store {
             }
             "segment" => self.unblock_verify(&mut tx, &task.job_id, now).await?,
             _ => {
-                let verified: oga_api::wire::VerifyArtifact =
-                    serde_json::from_str(result).map_err(|e| StoreError::InvalidResult(e.to_string()))?;
+                let verified: oga_api::wire::VerifyArtifact = serde_json::from_str(result)
+                    .map_err(|e| StoreError::InvalidResult(e.to_string()))?;
                 let report = serde_json::to_string(&verified.report).expect("reports serialise");
-                let report_hash = Self::put_artifact(&mut tx, "application/json", report.as_bytes()).await?;
-                let schedule = serde_json::to_string(&verified.schedule).expect("schedules serialise");
-                let schedule_hash = Self::put_artifact(&mut tx, "application/json", schedule.as_bytes()).await?;
+                let report_hash =
+                    Self::put_artifact(&mut tx, "application/json", report.as_bytes()).await?;
+                let schedule =
+                    serde_json::to_string(&verified.schedule).expect("schedules serialise");
+                let schedule_hash =
+                    Self::put_artifact(&mut tx, "application/json", schedule.as_bytes()).await?;
                 sqlx::query("INSERT INTO results (job_id, report_hash, schedule_hash, created_ms) VALUES (?, ?, ?, ?)")
                     .bind(&task.job_id)
                     .bind(&report_hash)
@@ -565,7 +610,13 @@ impl Store {
                     .bind(now)
                     .execute(&mut *tx)
                     .await?;
-                let metric = |a: &str| verified.report.get(a).and_then(|v| v.get("mean_abs_um")).and_then(|v| v.as_f64());
+                let metric = |a: &str| {
+                    verified
+                        .report
+                        .get(a)
+                        .and_then(|v| v.get("mean_abs_um"))
+                        .and_then(|v| v.as_f64())
+                };
                 sqlx::query(
                     "UPDATE jobs SET status = 'done', phase = 'finished', oga_mean_um = ?1, ref_mean_um = COALESCE(?2, ref_mean_um), \
                      updated_ms = ?3, finished_ms = ?3 WHERE id = ?4 AND status = 'running'",
@@ -583,7 +634,12 @@ impl Store {
     }
 
     /// Queues the verify task once every segment of the job is done.
-    async fn unblock_verify(&self, tx: &mut Transaction<'static, Sqlite>, job_id: &str, now: i64) -> Result<()> {
+    async fn unblock_verify(
+        &self,
+        tx: &mut Transaction<'static, Sqlite>,
+        job_id: &str,
+        now: i64,
+    ) -> Result<()> {
         let changed = sqlx::query(
             "UPDATE tasks SET state = 'queued' WHERE job_id = ?1 AND kind = 'verify' AND state = 'blocked' \
              AND NOT EXISTS (SELECT 1 FROM tasks WHERE job_id = ?1 AND kind = 'segment' AND state != 'done')",
@@ -604,11 +660,18 @@ impl Store {
 
     /// Records a failure of a current lease: the task goes back to the queue after a backoff, or
     /// fails with its job when it may not be retried or has failed too often.
-    pub async fn fail(&self, token: &str, attempt: i64, error: &str, retryable: bool) -> Result<()> {
+    pub async fn fail(
+        &self,
+        token: &str,
+        attempt: i64,
+        error: &str,
+        retryable: bool,
+    ) -> Result<()> {
         let mut tx = self.write().await?;
         let task = Self::current(&mut tx, token, attempt).await?;
         Self::end_lease(&mut tx, token, "failed").await?;
-        self.record_failure(&mut tx, task.id, Some(token), error, retryable).await?;
+        self.record_failure(&mut tx, task.id, Some(token), error, retryable)
+            .await?;
         tx.commit().await?;
         Ok(())
     }
@@ -686,14 +749,17 @@ impl Store {
     pub async fn reap(&self) -> Result<usize> {
         let mut tx = self.write().await?;
         let now = now_ms();
-        let expired = sqlx::query("SELECT id, lease_token FROM tasks WHERE state = 'leased' AND lease_expires_ms < ?")
-            .bind(now)
-            .fetch_all(&mut *tx)
-            .await?;
+        let expired = sqlx::query(
+            "SELECT id, lease_token FROM tasks WHERE state = 'leased' AND lease_expires_ms < ?",
+        )
+        .bind(now)
+        .fetch_all(&mut *tx)
+        .await?;
         for r in &expired {
             let token: String = r.get("lease_token");
             Self::end_lease(&mut tx, &token, "expired").await?;
-            self.record_failure(&mut tx, r.get("id"), Some(&token), "lease expired", true).await?;
+            self.record_failure(&mut tx, r.get("id"), Some(&token), "lease expired", true)
+                .await?;
         }
         // A leased task of a cancelled job whose worker vanished.
         sqlx::query(
@@ -722,7 +788,10 @@ impl Store {
         .bind(job_id)
         .fetch_all(&self.reader)
         .await?;
-        Ok(rows.iter().map(|r| (r.get("kind"), r.get("state"), r.get("n"))).collect())
+        Ok(rows
+            .iter()
+            .map(|r| (r.get("kind"), r.get("state"), r.get("n")))
+            .collect())
     }
 
     /// Accepted results per task of a job (each must be 1 once done).
@@ -731,14 +800,18 @@ impl Store {
             .bind(job_id)
             .fetch_all(&self.reader)
             .await?;
-        Ok(rows.iter().map(|r| (r.get("kind"), r.get("completions"))).collect())
+        Ok(rows
+            .iter()
+            .map(|r| (r.get("kind"), r.get("completions")))
+            .collect())
     }
 
     /// Job counts per status.
     pub async fn job_counts(&self) -> Result<Vec<(String, i64)>> {
-        let rows = sqlx::query("SELECT status, COUNT(*) AS n FROM jobs GROUP BY status ORDER BY status")
-            .fetch_all(&self.reader)
-            .await?;
+        let rows =
+            sqlx::query("SELECT status, COUNT(*) AS n FROM jobs GROUP BY status ORDER BY status")
+                .fetch_all(&self.reader)
+                .await?;
         Ok(rows.iter().map(|r| (r.get("status"), r.get("n"))).collect())
     }
 
@@ -753,7 +826,12 @@ impl Store {
         )
         .fetch_all(&self.reader)
         .await?;
-        Ok((active, rows.iter().map(|r| (r.get("kind"), r.get("n"), r.get("secs"))).collect()))
+        Ok((
+            active,
+            rows.iter()
+                .map(|r| (r.get("kind"), r.get("n"), r.get("secs")))
+                .collect(),
+        ))
     }
 
     /// Workers seen, most recent first.

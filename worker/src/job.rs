@@ -6,6 +6,7 @@
 use crate::offline::{build_machine, gains_map, trajectory_summary, TrajectorySummary};
 use crate::CliError;
 use oga_api::spec::JobSpec;
+use oga_api::wire::{PreparedArtifact, ScheduleDoc, ScheduleRow};
 use oga_engine::axis::{Axis, PerAxis};
 use oga_engine::calibrate::{calibrate, Calibration};
 use oga_engine::contour::ErrorSummary;
@@ -79,6 +80,57 @@ pub fn prepare(spec: &JobSpec, profile: MachineProfile) -> Result<Prepared, CliE
         calibration,
         reference_run,
     })
+}
+
+impl Prepared {
+    /// The serialisable part, as a `prepare` task delivers it.
+    pub fn artifact(&self) -> PreparedArtifact {
+        PreparedArtifact {
+            trajectory: self.machine.trajectory.clone(),
+            tuned: self.problem.tuned.clone(),
+            reference_gains: self.reference_gains,
+            calibration: self.calibration.clone(),
+            segments: segments_of(&self.machine, &self.problem),
+            ref_mean_abs_um: self
+                .reference_run
+                .contour_summary(&self.machine.trajectory.cutting)
+                .mean_abs_um,
+        }
+    }
+
+    /// Rebuilds the prepared job from its artefact (deterministically: the reference path and
+    /// REF are computed again from the stored trajectory and `K*`).
+    pub fn from_artifact(
+        spec: &JobSpec,
+        profile: MachineProfile,
+        artifact: PreparedArtifact,
+    ) -> Result<Prepared, CliError> {
+        artifact.trajectory.validate()?;
+        let window = oga_engine::contour::Window {
+            behind: spec.search.n_b,
+            ahead: spec.search.horizon,
+        };
+        let machine = Machine::new(profile, spec.tool, window, artifact.trajectory);
+        let reference_run = machine.simulate_constant(artifact.reference_gains);
+        let problem = Problem::new(
+            &machine.profile,
+            &spec.search,
+            &artifact.tuned,
+            artifact.reference_gains,
+        );
+        Ok(Prepared {
+            machine,
+            problem,
+            reference_gains: artifact.reference_gains,
+            calibration: artifact.calibration,
+            reference_run,
+        })
+    }
+}
+
+fn segments_of(machine: &Machine, problem: &Problem) -> Vec<SegmentSpec> {
+    let o = &problem.options;
+    plan_segments(machine.trajectory.len(), o.segment_steps, o.warmup_steps)
 }
 
 /// The evaluator a job asks for.
@@ -243,22 +295,54 @@ pub fn run_job(
     let t0 = Instant::now();
     let prepared = prepare(spec, profile)?;
     let t_prepare = t0.elapsed().as_secs_f64();
-
     let t1 = Instant::now();
     let specs = segments(&prepared);
     let total: usize = specs.iter().map(|s| s.end - s.origin()).sum();
     let mut done = 0;
-    let mut tick = || {
-        done += 1;
-        progress(done, total);
-    };
-    let mut results: Vec<SegmentResult> = specs
+    let results: Vec<SegmentResult> = specs
         .iter()
-        .map(|&s| run_segment(&prepared, s, &mut tick))
+        .map(|&s| {
+            run_segment(&prepared, s, &mut || {
+                done += 1;
+                progress(done, total);
+            })
+        })
         .collect();
-    let seams = repair(&prepared, &mut results, &mut tick);
-    let t_search = t1.elapsed().as_secs_f64();
-    let steps = done;
+    let segment_steps = done;
+    finish(
+        spec,
+        prepared,
+        results,
+        Timing {
+            prepare_s: t_prepare,
+            segments_s: t1.elapsed().as_secs_f64(),
+            segment_steps,
+        },
+    )
+}
+
+/// Wall times and steps of the phases before [`finish`].
+#[derive(Clone, Copy, Debug, Default)]
+pub struct Timing {
+    pub prepare_s: f64,
+    pub segments_s: f64,
+    pub segment_steps: usize,
+}
+
+/// Repairs the seams, stitches, verifies and reports: the `verify` task.
+pub fn finish(
+    spec: &JobSpec,
+    prepared: Prepared,
+    mut results: Vec<SegmentResult>,
+    timing: Timing,
+) -> Result<Outcome, CliError> {
+    let t1 = Instant::now();
+    let mut seam_steps_searched = 0;
+    let seams = repair(&prepared, &mut results, &mut || seam_steps_searched += 1);
+    let t_seams = t1.elapsed().as_secs_f64();
+    let t_search = timing.segments_s + t_seams;
+    let steps = timing.segment_steps + seam_steps_searched;
+    let t_prepare = timing.prepare_s;
 
     let t2 = Instant::now();
     let n = prepared.machine.trajectory.len();
@@ -426,5 +510,24 @@ impl std::fmt::Display for Report {
             "constraints  {} violations; {} segments, {} samples handed over at the seams",
             self.oga.violations, self.segments.count, self.segments.seam_steps
         )
+    }
+}
+
+/// The schedule as served by the API: units, sampling and one row per IPO sample.
+pub fn schedule_doc(machine: &Machine, schedule: &Schedule) -> ScheduleDoc {
+    let ts = machine.profile.ipo_period_s;
+    ScheduleDoc {
+        ipo_period_s: ts,
+        axes: Axis::ALL.to_vec(),
+        kp_unit: "(m/min)/mm for X Y Z, (rad/min)/mrad for A C".into(),
+        rows: schedule
+            .iter()
+            .enumerate()
+            .map(|(k, g)| ScheduleRow {
+                t_s: k as f64 * ts,
+                s_mm: machine.reference.s_mm[k],
+                gains: Axis::ALL.iter().map(|&a| [g[a].kp, g[a].kf]).collect(),
+            })
+            .collect(),
     }
 }

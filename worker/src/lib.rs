@@ -5,10 +5,12 @@
 //!
 //! ## Layout
 //! - [`job`]: `run`: a whole job in one process (prepare → segments → verify).
+//! - [`join`]: `join`: claim tasks from a server, heartbeat with checkpoints, deliver results.
 //! - [`offline`]: `example`, `stability`, `simulate`: load a job, run the engine, build reports.
 //! - [`trace`]: the per-sample CSV trace of a simulated run.
 
 pub mod job;
+pub mod join;
 pub mod offline;
 pub mod trace;
 

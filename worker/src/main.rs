@@ -47,6 +47,22 @@ enum Command {
         #[arg(long)]
         schedule: Option<PathBuf>,
     },
+    /// Join a server's queue: claim tasks, compute, heartbeat, deliver; SIGTERM checkpoints and
+    /// releases the task.
+    Join {
+        /// Server URL, e.g. http://10.0.0.5:8080
+        #[arg(long)]
+        server: String,
+        /// Worker bearer token.
+        #[arg(long, env = "OGA_WORKER_TOKEN", hide_env_values = true)]
+        token: Option<String>,
+        /// Threads for the combinations (all cores by default).
+        #[arg(long)]
+        threads: Option<usize>,
+        /// Worker name (host and process id by default).
+        #[arg(long)]
+        name: Option<String>,
+    },
     /// Plan a job's trajectory and simulate it with constant gains.
     Simulate {
         /// Job spec file (JSON).
@@ -95,6 +111,34 @@ fn run(cli: Cli) -> Result<(), CliError> {
             } else {
                 print!("{report}");
             }
+        }
+        Command::Join {
+            server,
+            token,
+            threads,
+            name,
+        } => {
+            if let Some(n) = threads {
+                rayon::ThreadPoolBuilder::new()
+                    .num_threads(n.max(1))
+                    .build_global()?;
+            }
+            let host = hostname();
+            let options = oga_worker::join::JoinOptions {
+                name: name.unwrap_or_else(|| format!("{host}-{}", std::process::id())),
+                host,
+                server,
+                token: token.filter(|t| !t.is_empty()),
+                poll: std::time::Duration::from_millis(250),
+            };
+            let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+            let flag = stop.clone();
+            ctrlc::set_handler(move || flag.store(true, std::sync::atomic::Ordering::SeqCst))
+                .map_err(|e| CliError::File {
+                    path: "signal handler".into(),
+                    message: e.to_string(),
+                })?;
+            oga_worker::join::join(&options, &stop)?;
         }
         Command::Run {
             job,
@@ -155,6 +199,15 @@ fn run(cli: Cli) -> Result<(), CliError> {
         }
     }
     Ok(())
+}
+
+fn hostname() -> String {
+    std::env::var("HOSTNAME")
+        .ok()
+        .or_else(|| std::fs::read_to_string("/proc/sys/kernel/hostname").ok())
+        .map(|h| h.trim().to_string())
+        .filter(|h| !h.is_empty())
+        .unwrap_or_else(|| "unknown-host".into())
 }
 
 fn create(path: &std::path::Path) -> Result<std::fs::File, CliError> {

@@ -1,0 +1,370 @@
+//! `oga-worker join`: claim tasks from a server, run the engine, heartbeat with checkpoints,
+//! deliver results; on SIGTERM checkpoint and release the lease; reconnect with backoff.
+//!
+//! One task at a time per process, using all its threads for the combinations. The loop is a
+//! thin wrapper around [`execute`], which runs one lease to its end.
+
+use crate::job::{self, Prepared, Timing};
+use crate::CliError;
+use oga_api::client::{Client, ClientError};
+use oga_api::spec::JobSpec;
+use oga_api::wire::{
+    ClaimRequest, Complete, Fail, Heartbeat, Lease, Release, TaskKind, VerifyArtifact,
+};
+use oga_engine::search::{Checkpoint, SegmentResult, SegmentRun};
+use std::collections::HashMap;
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+/// Options of `join`.
+#[derive(Clone, Debug)]
+pub struct JoinOptions {
+    pub server: String,
+    pub token: Option<String>,
+    pub name: String,
+    pub host: String,
+    /// Idle poll period when there is no work.
+    pub poll: Duration,
+}
+
+/// How a lease ended on this side.
+#[derive(Debug, PartialEq)]
+pub enum Outcome {
+    /// The result was delivered.
+    Completed,
+    /// Shutting down: the checkpoint was handed back with the lease.
+    Released,
+    /// The job was cancelled; the task was dropped.
+    Cancelled,
+    /// The lease was no longer current (409): the work was dropped.
+    Lost,
+    /// The task failed and the failure was reported.
+    Failed(String),
+}
+
+/// Artefacts by hash, and the last prepared job.
+#[derive(Default)]
+pub struct Cache {
+    artifacts: HashMap<String, String>,
+    prepared: Option<(String, Arc<Prepared>)>,
+}
+
+impl Cache {
+    fn artifact(&mut self, client: &Client, hash: &str) -> Result<String, ClientError> {
+        if let Some(a) = self.artifacts.get(hash) {
+            return Ok(a.clone());
+        }
+        let text = client.artifact(hash)?;
+        if self.artifacts.len() > 64 {
+            self.artifacts.clear();
+        }
+        self.artifacts.insert(hash.to_string(), text.clone());
+        Ok(text)
+    }
+
+    fn spec(&mut self, client: &Client, hash: &str) -> Result<JobSpec, TaskError> {
+        let text = self.artifact(client, hash)?;
+        Ok(JobSpec::from_json(&text)?)
+    }
+
+    fn prepared(&mut self, client: &Client, lease: &Lease) -> Result<Arc<Prepared>, TaskError> {
+        let hash = lease.prepared_hash.clone().ok_or(TaskError::Fatal(
+            "the lease names no prepared artefact".into(),
+        ))?;
+        if let Some((h, p)) = &self.prepared {
+            if *h == hash {
+                return Ok(p.clone());
+            }
+        }
+        let spec = self.spec(client, &lease.spec_hash)?;
+        let profile = spec.validate()?;
+        let artifact = serde_json::from_str(&self.artifact(client, &hash)?)
+            .map_err(|e| TaskError::Fatal(e.to_string()))?;
+        let prepared = Arc::new(
+            Prepared::from_artifact(&spec, profile, artifact)
+                .map_err(|e| TaskError::Fatal(e.to_string()))?,
+        );
+        self.prepared = Some((hash, prepared.clone()));
+        Ok(prepared)
+    }
+}
+
+/// Why a task did not produce a result.
+#[derive(Debug, thiserror::Error)]
+enum TaskError {
+    /// The server could not be reached: retry later.
+    #[error("{0}")]
+    Transport(#[from] ClientError),
+    /// The job itself is at fault: retrying will not help.
+    #[error("{0}")]
+    Fatal(String),
+}
+
+impl From<oga_engine::profile::FieldError> for TaskError {
+    fn from(e: oga_engine::profile::FieldError) -> Self {
+        TaskError::Fatal(e.to_string())
+    }
+}
+
+impl From<CliError> for TaskError {
+    fn from(e: CliError) -> Self {
+        TaskError::Fatal(e.to_string())
+    }
+}
+
+/// What the heartbeat thread and the compute loop share.
+#[derive(Default)]
+struct Shared {
+    steps_done: AtomicU64,
+    steps_total: AtomicU64,
+    checkpoint: Mutex<Option<String>>,
+    cancel: AtomicBool,
+    lost: AtomicBool,
+    finished: AtomicBool,
+}
+
+/// What the compute part returned.
+enum Computed {
+    Result(String),
+    Stopped(Option<String>),
+    Dropped,
+}
+
+/// Claims and runs tasks until `stop` is set.
+pub fn join(options: &JoinOptions, stop: &AtomicBool) -> Result<(), CliError> {
+    let client = Client::new(&options.server, options.token.clone());
+    let mut cache = Cache::default();
+    let mut backoff = Duration::from_millis(200);
+    let claim = ClaimRequest {
+        worker: options.name.clone(),
+        host: options.host.clone(),
+    };
+    while !stop.load(Ordering::SeqCst) {
+        match client.claim(&claim) {
+            Ok(Some(lease)) => {
+                backoff = Duration::from_millis(200);
+                let outcome = execute(&client, &lease, stop, &mut cache);
+                eprintln!(
+                    "oga-worker {}: {} task {} (job {}, attempt {}): {:?}",
+                    options.name,
+                    lease.kind.as_str(),
+                    lease.task_id,
+                    lease.job_id,
+                    lease.attempt,
+                    outcome
+                );
+            }
+            Ok(None) => sleep_unless(stop, options.poll),
+            Err(ClientError::Problem { status, detail, .. }) if status == 401 || status == 403 => {
+                return Err(CliError::File {
+                    path: options.server.clone(),
+                    message: format!("{status}: {detail}"),
+                });
+            }
+            Err(e) => {
+                eprintln!(
+                    "oga-worker {}: server unreachable ({e}); retrying in {:.1} s",
+                    options.name,
+                    backoff.as_secs_f64()
+                );
+                sleep_unless(stop, backoff);
+                backoff = (backoff * 2).min(Duration::from_secs(10));
+            }
+        }
+    }
+    Ok(())
+}
+
+fn sleep_unless(stop: &AtomicBool, d: Duration) {
+    let until = Instant::now() + d;
+    while Instant::now() < until && !stop.load(Ordering::SeqCst) {
+        std::thread::sleep(Duration::from_millis(20).min(d));
+    }
+}
+
+/// Runs one lease to its end: computes with a heartbeat thread beside, then completes,
+/// releases or fails it.
+pub fn execute(client: &Client, lease: &Lease, stop: &AtomicBool, cache: &mut Cache) -> Outcome {
+    let shared = Arc::new(Shared::default());
+    let beat = {
+        let (client, lease, shared) = (client.clone(), lease.clone(), shared.clone());
+        std::thread::spawn(move || heartbeats(&client, &lease, &shared))
+    };
+    let computed = compute(client, lease, stop, &shared, cache);
+    shared.finished.store(true, Ordering::SeqCst);
+    let _ = beat.join();
+    if shared.lost.load(Ordering::SeqCst) {
+        return Outcome::Lost;
+    }
+    if shared.cancel.load(Ordering::SeqCst) {
+        return Outcome::Cancelled;
+    }
+    let attempt = lease.attempt;
+    let sent = match computed {
+        Ok(Computed::Result(result)) => client
+            .complete(&lease.token, &Complete { attempt, result })
+            .map(|_| Outcome::Completed),
+        Ok(Computed::Stopped(checkpoint)) => client
+            .release(
+                &lease.token,
+                &Release {
+                    attempt,
+                    checkpoint,
+                },
+            )
+            .map(|_| Outcome::Released),
+        Ok(Computed::Dropped) => Ok(Outcome::Cancelled),
+        Err(e) => {
+            let retryable = matches!(e, TaskError::Transport(_));
+            let error = e.to_string();
+            client
+                .fail(
+                    &lease.token,
+                    &Fail {
+                        attempt,
+                        error: error.clone(),
+                        retryable,
+                    },
+                )
+                .map(|_| Outcome::Failed(error))
+        }
+    };
+    match sent {
+        Ok(o) => o,
+        Err(e) if e.status() == Some(409) => Outcome::Lost,
+        Err(e) => Outcome::Failed(format!("could not report to the server: {e}")),
+    }
+}
+
+fn heartbeats(client: &Client, lease: &Lease, shared: &Shared) {
+    let period = Duration::from_millis(lease.heartbeat_ms.max(50) as u64);
+    let mut last = Instant::now();
+    while !shared.finished.load(Ordering::SeqCst) {
+        std::thread::sleep(Duration::from_millis(20));
+        if last.elapsed() < period {
+            continue;
+        }
+        last = Instant::now();
+        let body = Heartbeat {
+            attempt: lease.attempt,
+            steps_done: shared.steps_done.load(Ordering::SeqCst),
+            steps_total: shared.steps_total.load(Ordering::SeqCst),
+            checkpoint: shared
+                .checkpoint
+                .lock()
+                .expect("no panics while holding")
+                .take(),
+        };
+        match client.heartbeat(&lease.token, &body) {
+            Ok(reply) if reply.cancel => {
+                shared.cancel.store(true, Ordering::SeqCst);
+                return;
+            }
+            Ok(_) => {}
+            Err(e) if e.status() == Some(409) => {
+                shared.lost.store(true, Ordering::SeqCst);
+                return;
+            }
+            // Keep computing while the server is away; the lease may survive the gap.
+            Err(_) => {}
+        }
+    }
+}
+
+/// Whether the compute loop should stop now.
+fn interrupted(shared: &Shared) -> bool {
+    shared.cancel.load(Ordering::SeqCst) || shared.lost.load(Ordering::SeqCst)
+}
+
+fn compute(
+    client: &Client,
+    lease: &Lease,
+    stop: &AtomicBool,
+    shared: &Shared,
+    cache: &mut Cache,
+) -> Result<Computed, TaskError> {
+    match lease.kind {
+        TaskKind::Prepare => {
+            let spec = cache.spec(client, &lease.spec_hash)?;
+            let profile = spec.validate()?;
+            let prepared = job::prepare(&spec, profile)?;
+            Ok(Computed::Result(
+                serde_json::to_string(&prepared.artifact()).expect("artefacts serialise"),
+            ))
+        }
+        TaskKind::Segment => {
+            let prepared = cache.prepared(client, lease)?;
+            let segment = lease.segment.ok_or(TaskError::Fatal(
+                "a segment lease without its segment".into(),
+            ))?;
+            let mut run = match &lease.checkpoint_hash {
+                Some(h) => {
+                    let checkpoint = Checkpoint::from_json(&cache.artifact(client, h)?)?;
+                    if checkpoint.segment != segment {
+                        return Err(TaskError::Fatal(
+                            "the checkpoint belongs to another segment".into(),
+                        ));
+                    }
+                    SegmentRun::resume(&prepared.machine, &prepared.problem, checkpoint)?
+                }
+                None => SegmentRun::start(&prepared.machine, &prepared.problem, segment),
+            };
+            let mut evaluator = job::evaluator(&prepared.problem);
+            let mut published = Instant::now();
+            loop {
+                let (done, total) = run.progress();
+                shared.steps_done.store(done as u64, Ordering::SeqCst);
+                shared.steps_total.store(total as u64, Ordering::SeqCst);
+                if stop.load(Ordering::SeqCst) {
+                    return Ok(Computed::Stopped(Some(run.checkpoint().to_json())));
+                }
+                if interrupted(shared) {
+                    return Ok(Computed::Dropped);
+                }
+                if published.elapsed()
+                    >= Duration::from_millis((lease.heartbeat_ms / 2).max(20) as u64)
+                {
+                    *shared.checkpoint.lock().expect("no panics while holding") =
+                        Some(run.checkpoint().to_json());
+                    published = Instant::now();
+                }
+                if run.step(evaluator.as_mut()).is_none() {
+                    break;
+                }
+            }
+            Ok(Computed::Result(
+                serde_json::to_string(&run.finish()).expect("results serialise"),
+            ))
+        }
+        TaskKind::Verify => {
+            let spec = cache.spec(client, &lease.spec_hash)?;
+            let prepared = cache.prepared(client, lease)?;
+            let mut results = Vec::with_capacity(lease.segment_results.len());
+            for h in &lease.segment_results {
+                let r: SegmentResult = serde_json::from_str(&cache.artifact(client, h)?)
+                    .map_err(|e| TaskError::Fatal(e.to_string()))?;
+                results.push(r);
+            }
+            let prepared = Arc::try_unwrap(prepared).unwrap_or_else(|p| {
+                // Another holder: rebuild the owned copy the verification consumes.
+                Prepared {
+                    machine: p.machine.clone(),
+                    problem: p.problem.clone(),
+                    reference_gains: p.reference_gains,
+                    calibration: p.calibration.clone(),
+                    reference_run: p.reference_run.clone(),
+                }
+            });
+            cache.prepared = None;
+            let outcome = job::finish(&spec, prepared, results, Timing::default())?;
+            let artifact = VerifyArtifact {
+                report: serde_json::to_value(&outcome.report).expect("reports serialise"),
+                schedule: job::schedule_doc(&outcome.prepared.machine, &outcome.schedule),
+            };
+            Ok(Computed::Result(
+                serde_json::to_string(&artifact).expect("artefacts serialise"),
+            ))
+        }
+    }
+}
