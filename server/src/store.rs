@@ -705,7 +705,7 @@ impl Store {
             if state == "failed" {
                 let job_id: String = r.get("job_id");
                 sqlx::query(
-                    "UPDATE jobs SET status = 'failed', error = ?, updated_ms = ?2, finished_ms = ?2 WHERE id = ? AND status IN ('queued', 'running')",
+                    "UPDATE jobs SET status = 'failed', error = ?1, updated_ms = ?2, finished_ms = ?2 WHERE id = ?3 AND status IN ('queued', 'running')",
                 )
                 .bind(format!("task {task_id} failed: {error}"))
                 .bind(now)
