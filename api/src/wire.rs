@@ -254,3 +254,27 @@ pub struct ScheduleRow {
     pub s_mm: f64,
     pub gains: Vec<[f64; 2]>,
 }
+
+impl ScheduleDoc {
+    /// CSV: a comment line with units and sampling, a header `t_s,s_mm,KP_<axis>,KF_<axis>…`,
+    /// then one row per IPO sample (shortest round-trip decimal of every f64).
+    pub fn to_csv(&self) -> String {
+        let mut out = format!(
+            "# OGA gain schedule; one row per IPO sample, Ts = {} s; KP in {}, KF dimensionless\n",
+            self.ipo_period_s, self.kp_unit
+        );
+        out.push_str("t_s,s_mm");
+        for a in &self.axes {
+            out.push_str(&format!(",KP_{a},KF_{a}"));
+        }
+        out.push('\n');
+        for r in &self.rows {
+            out.push_str(&format!("{},{}", r.t_s, r.s_mm));
+            for g in &r.gains {
+                out.push_str(&format!(",{},{}", g[0], g[1]));
+            }
+            out.push('\n');
+        }
+        out
+    }
+}

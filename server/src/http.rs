@@ -184,6 +184,15 @@ impl<S: Send + Sync, T: DeserializeOwned> FromRequest<S> for Json<T> {
 }
 
 async fn body_bytes<S: Send + Sync>(req: Request, state: &S) -> Result<Bytes, ApiError> {
+    // Refuse an announced oversized body before reading any of it.
+    let announced = req
+        .headers()
+        .get(header::CONTENT_LENGTH)
+        .and_then(|v| v.to_str().ok())
+        .and_then(|v| v.parse::<u64>().ok());
+    if announced.is_some_and(|n| n > MAX_BODY_BYTES as u64) {
+        return Err(ApiError::TooLarge);
+    }
     Bytes::from_request(req, state).await.map_err(|e| {
         if e.status() == StatusCode::PAYLOAD_TOO_LARGE {
             ApiError::TooLarge
@@ -478,27 +487,6 @@ async fn result_artifact(state: &AppState, id: &str, schedule: bool) -> Result<V
     Ok(body)
 }
 
-/// The schedule as CSV: units and sampling in comment lines, then one row per IPO sample.
-pub fn schedule_csv(doc: &ScheduleDoc) -> String {
-    let mut out = format!(
-        "# OGA gain schedule; one row per IPO sample, Ts = {} s; KP in {}, KF dimensionless\n",
-        doc.ipo_period_s, doc.kp_unit
-    );
-    out.push_str("t_s,s_mm");
-    for a in &doc.axes {
-        out.push_str(&format!(",KP_{a},KF_{a}"));
-    }
-    out.push('\n');
-    for r in &doc.rows {
-        out.push_str(&format!("{},{}", r.t_s, r.s_mm));
-        for g in &r.gains {
-            out.push_str(&format!(",{},{}", g[0], g[1]));
-        }
-        out.push('\n');
-    }
-    out
-}
-
 /// The gain schedule: JSON, or CSV with `Accept: text/csv`.
 #[utoipa::path(get, path = "/v1/jobs/{id}/schedule", params(("id" = String, Path)), responses((status = 200, description = "One row per IPO sample"), (status = 409, description = "Not ready")))]
 pub(crate) async fn schedule(
@@ -517,7 +505,7 @@ pub(crate) async fn schedule(
             serde_json::from_slice(&body).map_err(|e| ApiError::Internal(e.to_string()))?;
         return Ok((
             [(header::CONTENT_TYPE, "text/csv; charset=utf-8")],
-            schedule_csv(&doc),
+            doc.to_csv(),
         )
             .into_response());
     }

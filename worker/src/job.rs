@@ -435,32 +435,13 @@ pub fn finish(
     })
 }
 
-/// Writes the schedule CSV: one row per IPO sample, `t_s, s_mm, KP_<axis>, KF_<axis>…`.
+/// Writes the schedule CSV (see [`ScheduleDoc::to_csv`]).
 pub fn write_schedule_csv(
     machine: &Machine,
     schedule: &Schedule,
-    out: impl std::io::Write,
+    mut out: impl std::io::Write,
 ) -> Result<(), CliError> {
-    let mut w = csv::Writer::from_writer(out);
-    let mut header = vec!["t_s".to_string(), "s_mm".to_string()];
-    for a in Axis::ALL {
-        header.push(format!("KP_{a}"));
-        header.push(format!("KF_{a}"));
-    }
-    w.write_record(&header)?;
-    let ts = machine.profile.ipo_period_s;
-    for (k, g) in schedule.iter().enumerate() {
-        let mut row = vec![
-            format!("{:.6}", k as f64 * ts),
-            machine.reference.s_mm[k].to_string(),
-        ];
-        for a in Axis::ALL {
-            row.push(g[a].kp.to_string());
-            row.push(g[a].kf.to_string());
-        }
-        w.write_record(&row)?;
-    }
-    w.flush()?;
+    out.write_all(schedule_doc(machine, schedule).to_csv().as_bytes())?;
     Ok(())
 }
 

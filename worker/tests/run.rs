@@ -140,7 +140,7 @@ fn run_prints_the_report_keys_and_writes_one_schedule_row_per_sample() {
         spec.reference_gains.unwrap().y.unwrap().kp
     );
     let text = std::fs::read_to_string(&csv).unwrap();
-    let mut lines = text.lines();
+    let mut lines = text.lines().filter(|l| !l.starts_with('#'));
     assert_eq!(
         lines.next().unwrap().split(',').take(4).collect::<Vec<_>>(),
         ["t_s", "s_mm", "KP_X", "KF_X"]

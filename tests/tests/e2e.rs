@@ -1,0 +1,579 @@
+//! End-to-end: the real `oga-server` and `oga-worker` binaries on loopback, temp databases.
+
+use oga_api::wire::{ClaimRequest, Complete, Heartbeat, JobStatus};
+use oga_e2e::*;
+use oga_engine::search::Case;
+use std::time::{Duration, Instant};
+
+const MINUTE: Duration = Duration::from_secs(60);
+
+#[test]
+fn a_submitted_job_finishes_with_the_schedule_of_oga_worker_run() {
+    let dir = temp_dir("submit");
+    let server = TestServer::start(&dir.join("oga.db"), ServerOptions::default());
+    let _w1 = TestWorker::start(&server, "w1");
+    let _w2 = TestWorker::start(&server, "w2");
+    let spec = wave_job(Case::Kf, 300);
+    let job = server
+        .client()
+        .submit_json(&serde_json::to_string(&spec).unwrap(), None)
+        .unwrap();
+    assert_eq!(job.status, JobStatus::Queued);
+    let done = wait_final(&server.client(), &job.id, 2 * MINUTE);
+    assert_eq!(done.status, JobStatus::Done, "{done:?}");
+    assert!(done.oga_mean_abs_um.unwrap() < done.ref_mean_abs_um.unwrap());
+    assert_eq!(done.progress.steps_done, done.progress.steps_total);
+    let served = served_schedule(&server, &job.id);
+    let offline = offline_schedule(&spec, &dir);
+    assert!(
+        same_bits(&served, &offline),
+        "the distributed schedule differs from `oga-worker run`"
+    );
+    let report = server.client().report(&job.id).unwrap();
+    assert_eq!(report["oga"]["violations"], 0);
+    assert_eq!(report["segments"]["count"], 3);
+    let json = server.client().schedule(&job.id).unwrap();
+    assert_eq!(json["rows"].as_array().unwrap().len(), served.len());
+}
+
+#[test]
+fn a_worker_killed_mid_segment_is_resumed_from_its_checkpoint_bit_identically() {
+    let dir = temp_dir("kill-worker");
+    let server = TestServer::start(
+        &dir.join("oga.db"),
+        ServerOptions {
+            lease_secs: 2.0,
+            ..Default::default()
+        },
+    );
+    let client = server.client();
+    // One long segment: `both`, 15 625 combinations per step on one thread.
+    let spec = wave_job(Case::Both, 100_000);
+    let job = client
+        .submit_json(&serde_json::to_string(&spec).unwrap(), None)
+        .unwrap();
+    let mut first = TestWorker::start(&server, "first");
+    let seen = wait_for(&client, &job.id, 2 * MINUTE, |v| {
+        v.progress.steps_done >= 150
+    });
+    first.kill();
+    let at_kill = seen.progress.steps_done;
+    let mut second = TestWorker::start(&server, "second");
+    // Progress never falls back: the second worker resumes from a checkpoint, not from step 0.
+    let deadline = Instant::now() + 3 * MINUTE;
+    let mut lowest_after_restart = u64::MAX;
+    let done = loop {
+        let v = client.job(&job.id).unwrap();
+        lowest_after_restart = lowest_after_restart.min(v.progress.steps_done);
+        if v.status.is_final() {
+            break v;
+        }
+        assert!(Instant::now() < deadline, "timed out: {v:?}");
+        std::thread::sleep(Duration::from_millis(100));
+    };
+    assert_eq!(done.status, JobStatus::Done, "{done:?}");
+    assert!(
+        lowest_after_restart + 60 >= at_kill,
+        "progress fell from {at_kill} to {lowest_after_restart}"
+    );
+    let (rt, store) = open_store(&server.db);
+    let completions = rt.block_on(store.completions(&job.id)).unwrap();
+    assert!(completions.iter().all(|(_, n)| *n == 1), "{completions:?}");
+    let served = served_schedule(&server, &job.id);
+    second.kill();
+    assert!(
+        same_bits(&served, &offline_schedule(&spec, &dir)),
+        "the resumed schedule differs from an uninterrupted run"
+    );
+}
+
+#[test]
+fn killing_the_server_mid_job_loses_nothing_and_runs_nothing_twice() {
+    let dir = temp_dir("kill-server");
+    let db = dir.join("oga.db");
+    let mut server = TestServer::start(
+        &db,
+        ServerOptions {
+            lease_secs: 2.0,
+            ..Default::default()
+        },
+    );
+    let port = server.url.rsplit(':').next().unwrap().to_string();
+    let spec = wave_job(Case::Kf, 150);
+    let job = server
+        .client()
+        .submit_json(&serde_json::to_string(&spec).unwrap(), None)
+        .unwrap();
+    let _w = TestWorker::start(&server, "w");
+    wait_for(&server.client(), &job.id, 2 * MINUTE, |v| {
+        v.progress.steps_done > 0
+    });
+    server.kill();
+    std::thread::sleep(Duration::from_millis(300));
+    // Same database, same port, so the worker finds it again.
+    let restarted = TestServer::start_on(
+        &db,
+        &port,
+        ServerOptions {
+            lease_secs: 2.0,
+            ..Default::default()
+        },
+    );
+    let done = wait_final(&restarted.client(), &job.id, 3 * MINUTE);
+    assert_eq!(done.status, JobStatus::Done, "{done:?}");
+    let (rt, store) = open_store(&db);
+    let completions = rt.block_on(store.completions(&job.id)).unwrap();
+    let segments = restarted.client().report(&job.id).unwrap()["segments"]["count"]
+        .as_u64()
+        .unwrap() as usize;
+    assert!(segments >= 4);
+    assert_eq!(
+        completions.iter().filter(|(k, _)| k == "segment").count(),
+        segments
+    );
+    assert!(
+        completions.iter().all(|(_, n)| *n == 1),
+        "a task completed twice or never: {completions:?}"
+    );
+    assert!(same_bits(
+        &served_schedule(&restarted, &job.id),
+        &offline_schedule(&spec, &dir)
+    ));
+}
+
+#[test]
+fn a_stale_lease_cannot_heartbeat_or_complete() {
+    let dir = temp_dir("stale");
+    let server = TestServer::start(
+        &dir.join("oga.db"),
+        ServerOptions {
+            lease_secs: 0.5,
+            ..Default::default()
+        },
+    );
+    let spec = wave_job(Case::Kf, 500);
+    let job = server
+        .client()
+        .submit_json(&serde_json::to_string(&spec).unwrap(), None)
+        .unwrap();
+    let workers = server.worker_client();
+    let claim = |name: &str| {
+        workers
+            .claim(&ClaimRequest {
+                worker: name.into(),
+                host: "test".into(),
+            })
+            .unwrap()
+    };
+    let old = claim("a").expect("the prepare task");
+    // Let it expire and be reclaimed (backoff after the expiry included), bounded.
+    let deadline = Instant::now() + Duration::from_secs(15);
+    let new = loop {
+        if let Some(l) = claim("b") {
+            break l;
+        }
+        assert!(
+            Instant::now() < deadline,
+            "the expired lease was not reclaimed"
+        );
+        std::thread::sleep(Duration::from_millis(100));
+    };
+    assert_eq!((new.task_id, new.attempt), (old.task_id, old.attempt + 1));
+    let hb = Heartbeat {
+        attempt: old.attempt,
+        steps_done: 0,
+        steps_total: 0,
+        checkpoint: None,
+    };
+    assert_eq!(
+        workers.heartbeat(&old.token, &hb).unwrap_err().status(),
+        Some(409)
+    );
+    let complete = Complete {
+        attempt: old.attempt,
+        result: "{}".into(),
+    };
+    assert_eq!(
+        workers
+            .complete(&old.token, &complete)
+            .unwrap_err()
+            .status(),
+        Some(409)
+    );
+    // The current lease is untouched and still works.
+    let hb = Heartbeat {
+        attempt: new.attempt,
+        steps_done: 0,
+        steps_total: 0,
+        checkpoint: None,
+    };
+    assert!(!workers.heartbeat(&new.token, &hb).unwrap().cancel);
+    assert_eq!(server.client().job(&job.id).unwrap().phase, "prepare");
+}
+
+#[test]
+fn cancel_stops_the_workers_and_idempotent_submission_returns_the_same_job() {
+    let dir = temp_dir("cancel");
+    let server = TestServer::start(
+        &dir.join("oga.db"),
+        ServerOptions {
+            lease_secs: 2.0,
+            ..Default::default()
+        },
+    );
+    let client = server.client();
+    let body = serde_json::to_string(&wave_job(Case::Both, 100_000)).unwrap();
+    let job = client.submit_json(&body, Some("key-1")).unwrap();
+    let again = client.submit_json(&body, Some("key-1")).unwrap();
+    assert_eq!(job.id, again.id);
+    let other = serde_json::to_string(&wave_job(Case::Kf, 100_000)).unwrap();
+    assert_eq!(
+        client
+            .submit_json(&other, Some("key-1"))
+            .unwrap_err()
+            .status(),
+        Some(422)
+    );
+    let mut worker = TestWorker::start(&server, "w");
+    wait_for(&client, &job.id, 2 * MINUTE, |v| v.progress.steps_done > 20);
+    assert_eq!(client.cancel(&job.id).unwrap().status, JobStatus::Cancelled);
+    // The worker learns it at its next heartbeat and drops the task.
+    let (rt, store) = open_store(&server.db);
+    let deadline = Instant::now() + Duration::from_secs(20);
+    loop {
+        let counts = rt.block_on(store.task_counts(Some(&job.id))).unwrap();
+        if !counts.iter().any(|(_, s, _)| s == "leased") {
+            break;
+        }
+        assert!(
+            Instant::now() < deadline,
+            "a task is still leased: {counts:?}"
+        );
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    let progress = client.job(&job.id).unwrap().progress.steps_done;
+    std::thread::sleep(Duration::from_secs(1));
+    assert_eq!(
+        client.job(&job.id).unwrap().progress.steps_done,
+        progress,
+        "work went on after the cancel"
+    );
+    assert!(
+        worker.child.try_wait().unwrap().is_none(),
+        "the worker stays up for other jobs"
+    );
+    worker.kill();
+}
+
+#[test]
+fn bad_requests_get_their_own_problem_and_the_server_stays_up() {
+    let dir = temp_dir("bad");
+    let server = TestServer::start(
+        &dir.join("oga.db"),
+        ServerOptions {
+            client_token: Some("client-secret".into()),
+            worker_token: Some("worker-secret".into()),
+            ..Default::default()
+        },
+    );
+    let http = reqwest::blocking::Client::new();
+    let valid = serde_json::to_value(wave_job(Case::Kf, 500)).unwrap();
+    let with = |edit: &dyn Fn(&mut serde_json::Value)| {
+        let mut v = valid.clone();
+        edit(&mut v);
+        v.to_string()
+    };
+    let nan_body = valid.to_string().replacen("1.2", "NaN", 1);
+    struct Bad<'a> {
+        what: &'a str,
+        token: Option<&'a str>,
+        body: String,
+        status: u16,
+        field: Option<&'a str>,
+    }
+    let cases = [
+        Bad {
+            what: "malformed JSON",
+            token: Some("client-secret"),
+            body: "{\"machine\":".into(),
+            status: 400,
+            field: None,
+        },
+        Bad {
+            what: "NaN literal",
+            token: Some("client-secret"),
+            body: nan_body,
+            status: 400,
+            field: None,
+        },
+        Bad {
+            what: "unknown field",
+            token: Some("client-secret"),
+            body: with(&|v| v["colour"] = "red".into()),
+            status: 422,
+            field: Some("colour"),
+        },
+        Bad {
+            what: "wrong pose length",
+            token: Some("client-secret"),
+            body: with(&|v| {
+                v["trajectory"]["toolpath"]["blocks"][0]["poses"][0] = serde_json::json!([1, 2, 3])
+            }),
+            status: 422,
+            field: Some("trajectory.toolpath.blocks[0].poses[0]"),
+        },
+        Bad {
+            what: "out-of-range gain",
+            token: Some("client-secret"),
+            body: with(&|v| v["reference_gains"]["y"]["kp"] = 9.0.into()),
+            status: 422,
+            field: Some("reference_gains.y.kp"),
+        },
+        Bad {
+            what: "horizon over the limit",
+            token: Some("client-secret"),
+            body: with(&|v| v["search"]["horizon"] = 5000.into()),
+            status: 422,
+            field: Some("search.horizon"),
+        },
+        Bad {
+            what: "too many levels",
+            token: Some("client-secret"),
+            body: with(&|v| {
+                v["search"]["levels"] = serde_json::json!([-5, -4, -3, -2, -1, 0, 1, 2, 3, 4, 5])
+            }),
+            status: 422,
+            field: Some("search.levels"),
+        },
+        Bad {
+            what: "missing token",
+            token: None,
+            body: valid.to_string(),
+            status: 401,
+            field: None,
+        },
+        Bad {
+            what: "unknown token",
+            token: Some("nope"),
+            body: valid.to_string(),
+            status: 401,
+            field: None,
+        },
+        Bad {
+            what: "worker token on a client endpoint",
+            token: Some("worker-secret"),
+            body: valid.to_string(),
+            status: 403,
+            field: None,
+        },
+    ];
+    for c in cases {
+        let mut r = http
+            .post(format!("{}/v1/jobs", server.url))
+            .header("content-type", "application/json")
+            .body(c.body);
+        if let Some(t) = c.token {
+            r = r.bearer_auth(t);
+        }
+        let response = r.send().unwrap();
+        assert_eq!(response.status().as_u16(), c.status, "{}", c.what);
+        assert_eq!(
+            response.headers()["content-type"],
+            "application/problem+json",
+            "{}",
+            c.what
+        );
+        let problem: serde_json::Value = response.json().unwrap();
+        assert_eq!(problem["status"], c.status, "{}", c.what);
+        assert!(
+            !problem["detail"].as_str().unwrap().is_empty(),
+            "{}",
+            c.what
+        );
+        if let Some(f) = c.field {
+            assert_eq!(problem["field"], f, "{}: {problem}", c.what);
+        }
+    }
+    // An oversized body is refused from its Content-Length, before it is read.
+    let problem = oversized_post(&server.url, "client-secret");
+    assert!(problem.starts_with("HTTP/1.1 413"), "{problem}");
+    assert!(
+        problem.contains("application/problem+json") && problem.contains("\"status\":413"),
+        "{problem}"
+    );
+    // Client token on a worker endpoint, and a lease that does not exist.
+    let r = http
+        .post(format!("{}/v1/leases", server.url))
+        .bearer_auth("client-secret")
+        .json(&serde_json::json!({"worker": "w", "host": "h"}))
+        .send()
+        .unwrap();
+    assert_eq!(r.status().as_u16(), 403);
+    let r = http
+        .post(format!(
+            "{}/v1/leases/{}/complete",
+            server.url,
+            "0".repeat(64)
+        ))
+        .bearer_auth("worker-secret")
+        .json(&serde_json::json!({"attempt": 1, "result": "{}"}))
+        .send()
+        .unwrap();
+    assert_eq!(r.status().as_u16(), 409);
+    let r = http
+        .get(format!("{}/v1/jobs?status=bogus", server.url))
+        .bearer_auth("client-secret")
+        .send()
+        .unwrap();
+    assert_eq!(r.status().as_u16(), 422);
+    // Nothing was stored, and the server is still up.
+    let list: serde_json::Value = http
+        .get(format!("{}/v1/jobs", server.url))
+        .bearer_auth("client-secret")
+        .send()
+        .unwrap()
+        .json()
+        .unwrap();
+    assert_eq!(list["jobs"].as_array().unwrap().len(), 0);
+    assert!(http
+        .get(format!("{}/healthz", server.url))
+        .send()
+        .unwrap()
+        .status()
+        .is_success());
+    let metrics = http
+        .get(format!("{}/metrics", server.url))
+        .send()
+        .unwrap()
+        .text()
+        .unwrap();
+    assert!(
+        metrics.contains("oga_jobs{status=\"queued\"} 0"),
+        "{metrics}"
+    );
+    let openapi: serde_json::Value = http
+        .get(format!("{}/v1/openapi.json", server.url))
+        .send()
+        .unwrap()
+        .json()
+        .unwrap();
+    assert!(openapi["paths"]["/v1/jobs"]["post"].is_object());
+    assert!(openapi["paths"]["/v1/leases/{token}/heartbeat"]["post"].is_object());
+}
+
+#[test]
+fn binding_beyond_loopback_without_tokens_is_refused() {
+    let dir = temp_dir("exposure");
+    let out = std::process::Command::new(binary("oga-server"))
+        .args(["serve", "--bind", "0.0.0.0:0", "--db"])
+        .arg(dir.join("oga.db"))
+        .env_remove("OGA_CLIENT_TOKEN")
+        .env_remove("OGA_WORKER_TOKEN")
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    let err = String::from_utf8(out.stderr).unwrap();
+    assert!(err.contains("without authentication"), "{err}");
+}
+
+#[test]
+fn listing_filters_by_status_and_pages() {
+    let dir = temp_dir("list");
+    let server = TestServer::start(&dir.join("oga.db"), ServerOptions::default());
+    let client = server.client();
+    let body = serde_json::to_string(&wave_job(Case::Kf, 500)).unwrap();
+    let ids: Vec<String> = (0..3)
+        .map(|i| {
+            client
+                .submit_json(&body, Some(&format!("k{i}")))
+                .unwrap()
+                .id
+        })
+        .collect();
+    client.cancel(&ids[1]).unwrap();
+    let http = reqwest::blocking::Client::new();
+    let page = |q: &str| -> serde_json::Value {
+        http.get(format!("{}/v1/jobs?{q}", server.url))
+            .send()
+            .unwrap()
+            .json()
+            .unwrap()
+    };
+    assert_eq!(page("status=queued")["jobs"].as_array().unwrap().len(), 2);
+    assert_eq!(page("status=cancelled")["jobs"][0]["id"], ids[1].as_str());
+    let first = page("limit=2");
+    assert_eq!(first["jobs"].as_array().unwrap().len(), 2);
+    let cursor = first["next_cursor"].as_str().unwrap();
+    let second = page(&format!("limit=2&cursor={cursor}"));
+    assert_eq!(second["jobs"].as_array().unwrap().len(), 1);
+    let mut all: Vec<String> = first["jobs"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .chain(second["jobs"].as_array().unwrap())
+        .map(|j| j["id"].as_str().unwrap().to_string())
+        .collect();
+    all.sort();
+    let mut expected = ids.clone();
+    expected.sort();
+    assert_eq!(all, expected);
+}
+
+/// Posts headers announcing a 40 MiB job body over a raw socket and returns the server's answer,
+/// which comes before any of the body is sent.
+fn oversized_post(url: &str, token: &str) -> String {
+    use std::io::{Read, Write};
+    let addr = url.trim_start_matches("http://");
+    let mut stream = std::net::TcpStream::connect(addr).unwrap();
+    stream
+        .set_read_timeout(Some(Duration::from_secs(10)))
+        .unwrap();
+    let length = 40 * 1024 * 1024;
+    write!(stream, "POST /v1/jobs HTTP/1.1\r\nHost: {addr}\r\nAuthorization: Bearer {token}\r\nContent-Type: application/json\r\nContent-Length: {length}\r\n\r\n").unwrap();
+    let mut answer = vec![0; 4096];
+    let n = stream.read(&mut answer).unwrap_or(0);
+    String::from_utf8_lossy(&answer[..n]).to_string()
+}
+
+#[test]
+fn sigterm_makes_a_worker_checkpoint_and_release_its_lease() {
+    let dir = temp_dir("sigterm");
+    let server = TestServer::start(
+        &dir.join("oga.db"),
+        ServerOptions {
+            lease_secs: 30.0,
+            ..Default::default()
+        },
+    );
+    let client = server.client();
+    let spec = wave_job(Case::Both, 100_000);
+    let job = client
+        .submit_json(&serde_json::to_string(&spec).unwrap(), None)
+        .unwrap();
+    let mut first = TestWorker::start(&server, "first");
+    let seen = wait_for(&client, &job.id, 2 * MINUTE, |v| {
+        v.progress.steps_done >= 100
+    });
+    let status = first.terminate().expect("the worker exits after SIGTERM");
+    assert!(status.success(), "{status:?}");
+    // Released at once (not after the 30 s lease), with a checkpoint at least as far as seen.
+    let (rt, store) = open_store(&server.db);
+    let counts = rt.block_on(store.task_counts(Some(&job.id))).unwrap();
+    assert!(
+        counts.contains(&("segment".into(), "queued".into(), 1)),
+        "{counts:?}"
+    );
+    let released = client.job(&job.id).unwrap().progress.steps_done;
+    assert!(
+        released >= seen.progress.steps_done,
+        "{released} < {}",
+        seen.progress.steps_done
+    );
+    let _second = TestWorker::start(&server, "second");
+    let done = wait_final(&client, &job.id, 3 * MINUTE);
+    assert_eq!(done.status, JobStatus::Done);
+    assert!(same_bits(
+        &served_schedule(&server, &job.id),
+        &offline_schedule(&spec, &dir)
+    ));
+}
