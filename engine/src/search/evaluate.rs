@@ -13,7 +13,6 @@ use crate::axis::{Axis, PerAxis};
 use crate::drive::{DriveState, Gains};
 use crate::kinematics::{fkt, RotaryTrig};
 use crate::trajectory::Machine;
-use nalgebra::Vector3;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use std::cmp::Ordering;
@@ -156,42 +155,46 @@ fn restrict(feasible: &mut [bool], current: Offsets, target: Offsets, problem: &
 }
 
 /// Cost of one combination (Eq. 15): `Σ ε_C²` over the cutting samples `k+1 … k+N`, from one
-/// response per axis. Both evaluators call this, so their costs are bit-identical.
+/// response per axis. Both evaluators call this, so their costs are bit-identical. The sum stops
+/// as soon as it exceeds `bound` (a cost already beaten), returning that partial sum: such a
+/// combination cannot be the arg-min, so the choice and its cost are unchanged.
 #[inline]
-fn score(machine: &Machine, k: usize, horizon: usize, picks: [&Response; 5]) -> f64 {
+fn score(machine: &Machine, k: usize, horizon: usize, picks: [&Response; 5], bound: f64) -> f64 {
     let table = machine.profile.table_height_mm;
     let [x, y, z, a, c] = picks;
-    let mut cl = [Vector3::zeros(); SLOTS];
-    let mut u = [Vector3::zeros(); SLOTS];
-    for j in 0..=horizon + 1 {
+    let pose = |j: usize| {
         let trig = RotaryTrig {
             sin_a: a.sin[j],
             cos_a: a.cos[j],
             sin_c: c.sin[j],
             cos_c: c.cos[j],
         };
-        let pose = fkt(table, [x.position[j], y.position[j], z.position[j]], trig);
-        cl[j] = pose.cl;
-        u[j] = pose.u;
-    }
+        fkt(table, [x.position[j], y.position[j], z.position[j]], trig)
+    };
     let reference = &machine.reference;
     let cutting = &machine.trajectory.cutting;
+    let (mut before, mut here) = (pose(0), pose(1));
     let mut cost = 0.0;
     for j in 1..=horizon {
+        let after = pose(j + 1);
         let sample = k + j;
-        if sample >= cutting.len() || !cutting[sample] {
-            continue;
+        if sample < cutting.len() && cutting[sample] {
+            let cc = reference.simulated_contact(
+                &machine.tool,
+                sample,
+                &before.cl,
+                &here.cl,
+                &after.cl,
+                &here.u,
+            );
+            let e = reference.contour_error(&cc, sample, machine.window);
+            cost += e * e;
+            if cost > bound {
+                return cost;
+            }
         }
-        let cc = reference.simulated_contact(
-            &machine.tool,
-            sample,
-            &cl[j - 1],
-            &cl[j],
-            &cl[j + 1],
-            &u[j],
-        );
-        let e = reference.contour_error(&cc, sample, machine.window);
-        cost += e * e;
+        before = here;
+        here = after;
     }
     cost
 }
@@ -342,32 +345,31 @@ impl Evaluator for Separable {
                 &banks[axis][0]
             }
         };
-        let evaluate = |index: usize| -> Option<Ranked> {
-            let mut picks = [0; 5];
-            problem.decode(index, &mut picks);
-            let mut slot = 0;
-            let chosen = Axis::ALL.map(|a| pick_of(&picks, a, &mut slot));
-            if !chosen.iter().all(|r| r.feasible) {
-                return None;
-            }
-            let level_sum = picks[..problem.tuned.len()]
-                .iter()
-                .map(|&c| level_sums[c])
-                .sum();
-            Some(Ranked {
-                cost: score(machine, k, horizon, chosen),
-                level_sum,
-                index,
-            })
-        };
         let combos = problem.combinations();
+        // Each rayon chunk keeps its best so far as the bound of its next scores.
         let (best, scored) = (0..combos)
             .into_par_iter()
             .with_min_len(64)
-            .filter_map(evaluate)
             .fold(
                 || (None::<Ranked>, 0u64),
-                |(best, n), r| {
+                |(best, n), index| {
+                    let mut picks = [0; 5];
+                    problem.decode(index, &mut picks);
+                    let mut slot = 0;
+                    let chosen = Axis::ALL.map(|a| pick_of(&picks, a, &mut slot));
+                    if !chosen.iter().all(|r| r.feasible) {
+                        return (best, n);
+                    }
+                    let level_sum = picks[..problem.tuned.len()]
+                        .iter()
+                        .map(|&c| level_sums[c])
+                        .sum();
+                    let bound = best.map_or(f64::INFINITY, |b| b.cost);
+                    let r = Ranked {
+                        cost: score(machine, k, horizon, chosen, bound),
+                        level_sum,
+                        index,
+                    };
                     (
                         Some(best.map_or(r, |b| if rank(&r, &b).is_lt() { r } else { b })),
                         n + 1,
@@ -386,7 +388,7 @@ impl Evaluator for Separable {
             );
         let hold_picks =
             Axis::ALL.map(|a| &banks[a][if problem.is_tuned(a) { hold_index } else { 0 }]);
-        let hold_cost = score(machine, k, horizon, hold_picks);
+        let hold_cost = score(machine, k, horizon, hold_picks, f64::INFINITY);
         outcome(problem, k, best, hold_cost, scored)
     }
 }
@@ -509,7 +511,7 @@ impl Evaluator for PerCombination {
                         &scratch[4],
                     ];
                     Some(Ranked {
-                        cost: score(machine, k, horizon, picks),
+                        cost: score(machine, k, horizon, picks, f64::INFINITY),
                         level_sum,
                         index,
                     })
@@ -523,6 +525,7 @@ impl Evaluator for PerCombination {
             k,
             horizon,
             [&holds[0], &holds[1], &holds[2], &holds[3], &holds[4]],
+            f64::INFINITY,
         );
         outcome(problem, k, best, hold_cost, scored)
     }
