@@ -26,6 +26,14 @@ pub async fn run(options: DemoOptions) -> Result<bool, String> {
     let db = options.db.clone().unwrap_or_else(|| {
         std::env::temp_dir().join(format!("oga-demo-{}.db", std::process::id()))
     });
+    let worker = crate::local_workers::worker_binary();
+    if !worker.exists() && which(&worker).is_none() {
+        return Err(format!(
+            "the local workers need the `oga-worker` binary next to oga-server ({} not found); \
+             build both with `cargo build --release --bins`",
+            worker.display()
+        ));
+    }
     let listener = tokio::net::TcpListener::bind("127.0.0.1:0")
         .await
         .map_err(|e| e.to_string())?;
@@ -146,4 +154,16 @@ fn print_table(r: &serde_json::Value) {
         r["oga"]["violations"],
         r["segments"]["count"]
     );
+}
+
+/// `name` on the `PATH`, if it is a bare name found there.
+fn which(name: &std::path::Path) -> Option<PathBuf> {
+    if name.components().count() != 1 {
+        return None;
+    }
+    std::env::var_os("PATH")?
+        .to_str()?
+        .split(':')
+        .map(|d| std::path::Path::new(d).join(name))
+        .find(|p| p.exists())
 }
