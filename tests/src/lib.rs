@@ -258,6 +258,15 @@ pub fn wave_job(case: oga_engine::search::Case, segment_steps: usize) -> oga_api
     spec
 }
 
+/// A job long enough to interrupt mid-segment: one segment of `both` with 7 levels per gain
+/// (117 649 combinations per step) over a 40-sample horizon.
+pub fn long_job() -> oga_api::spec::JobSpec {
+    let mut spec = wave_job(oga_engine::search::Case::Both, 100_000);
+    spec.search.levels = vec![-3, -2, -1, 0, 1, 2, 3];
+    spec.search.horizon = 40;
+    spec
+}
+
 /// The schedule CSV `oga-worker run --schedule` writes for `spec`, as rows of f64.
 pub fn offline_schedule(spec: &oga_api::spec::JobSpec, dir: &Path) -> Vec<Vec<f64>> {
     let job = dir.join("job.json");

@@ -47,8 +47,7 @@ fn a_worker_killed_mid_segment_is_resumed_from_its_checkpoint_bit_identically() 
         },
     );
     let client = server.client();
-    // One long segment: `both`, 15 625 combinations per step on one thread.
-    let spec = wave_job(Case::Both, 100_000);
+    let spec = long_job();
     let job = client
         .submit_json(&serde_json::to_string(&spec).unwrap(), None)
         .unwrap();
@@ -222,7 +221,7 @@ fn cancel_stops_the_workers_and_idempotent_submission_returns_the_same_job() {
         },
     );
     let client = server.client();
-    let body = serde_json::to_string(&wave_job(Case::Both, 100_000)).unwrap();
+    let body = serde_json::to_string(&long_job()).unwrap();
     let job = client.submit_json(&body, Some("key-1")).unwrap();
     let again = client.submit_json(&body, Some("key-1")).unwrap();
     assert_eq!(job.id, again.id);
@@ -546,7 +545,7 @@ fn sigterm_makes_a_worker_checkpoint_and_release_its_lease() {
         },
     );
     let client = server.client();
-    let spec = wave_job(Case::Both, 100_000);
+    let spec = long_job();
     let job = client
         .submit_json(&serde_json::to_string(&spec).unwrap(), None)
         .unwrap();
@@ -556,7 +555,7 @@ fn sigterm_makes_a_worker_checkpoint_and_release_its_lease() {
     });
     let status = first.terminate().expect("the worker exits after SIGTERM");
     assert!(status.success(), "{status:?}");
-    // Released at once (not after the 30 s lease), with a checkpoint at least as far as seen.
+    // Released at once (not after the lease expires), with a checkpoint at least as far as seen.
     let (rt, store) = open_store(&server.db);
     let counts = rt.block_on(store.task_counts(Some(&job.id))).unwrap();
     assert!(

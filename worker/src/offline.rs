@@ -90,7 +90,11 @@ impl std::fmt::Display for StabilityReport {
             f,
             "axis  KP range      GM@min  PM@min  GM@max  PM@max  stable KP bound"
         )?;
-        for (axis, s) in &self.stability {
+        // In machine-axis order, X Y Z A C.
+        let ordered = oga_engine::axis::Axis::ALL
+            .iter()
+            .filter_map(|a| self.stability.get_key_value(a.name()));
+        for (axis, s) in ordered {
             writeln!(
                 f,
                 "{:<4}  [{:.2}, {:.2}]  {:5.1} dB {:5.1}°  {:5.1} dB {:5.1}°  {:.3}",
