@@ -114,6 +114,32 @@ impl Response {
         }
     }
 
+    /// Simulates the candidate `levels` of `axis` from `state` when its gains lie in the
+    /// admissible ranges (Eq. 20); otherwise only records the gains, and
+    /// [`Response::check_against`] will discard it.
+    fn candidate(
+        &mut self,
+        machine: &Machine,
+        problem: &Problem,
+        axis: Axis,
+        state: &SearchState,
+        levels: Offsets,
+    ) {
+        let gains = problem.gains_at(axis, shifted(state.offsets[axis], levels));
+        if problem.limits[axis].admits(gains) {
+            self.simulate(
+                machine,
+                axis,
+                &state.drives[axis],
+                gains,
+                state.k,
+                problem.options.horizon,
+            );
+        } else {
+            self.gains = gains;
+        }
+    }
+
     /// DESIGN §7: discarded if some quantity exceeds its limit *and* what holding gives there.
     fn check_against(&mut self, hold: &Response, limits: &AxisLimits, horizon: usize) {
         self.feasible = limits.admits(self.gains)
@@ -306,12 +332,7 @@ impl Evaluator for Separable {
                 } else {
                     [0, 0]
                 };
-                let gains = problem.gains_at(axis, shifted(state.offsets[axis], levels));
-                if problem.limits[axis].admits(gains) {
-                    r.simulate(machine, axis, &state.drives[axis], gains, k, horizon);
-                } else {
-                    r.gains = gains;
-                }
+                r.candidate(machine, problem, axis, state, levels);
             });
             let hold = if tuned { hold_index } else { 0 };
             let hold_response = bank[hold].clone();
@@ -426,14 +447,13 @@ impl Evaluator for PerCombination {
                     let mut feasible: Vec<bool> = (0..n)
                         .map(|c| {
                             let mut r = Response::new();
-                            let gains = problem.gains_at(
+                            r.candidate(
+                                machine,
+                                problem,
                                 axis,
-                                shifted(state.offsets[axis], problem.candidates.levels[c]),
+                                state,
+                                problem.candidates.levels[c],
                             );
-                            if !problem.limits[axis].admits(gains) {
-                                return false;
-                            }
-                            r.simulate(machine, axis, &state.drives[axis], gains, k, horizon);
                             r.check_against(&hold, &problem.limits[axis], horizon);
                             r.feasible
                         })
@@ -491,13 +511,8 @@ impl Evaluator for PerCombination {
                         } else {
                             [0, 0]
                         };
-                        let gains = problem.gains_at(axis, shifted(state.offsets[axis], levels));
                         let r = &mut scratch[i];
-                        if problem.limits[axis].admits(gains) {
-                            r.simulate(machine, axis, &state.drives[axis], gains, k, horizon);
-                        } else {
-                            r.gains = gains;
-                        }
+                        r.candidate(machine, problem, axis, state, levels);
                         r.check_against(&holds[i], &problem.limits[axis], horizon);
                         if !r.feasible {
                             return None;
