@@ -2,6 +2,8 @@
 # Runs `oga-worker run` on `wave --passes 1` and `--passes 10` for the cases kp, kf, both, once
 # with the calibrated K* as reference and once with the paper's fixed gains as the job's
 # reference gains, and prints a Markdown table to set beside the paper's Table 4.
+# Each job runs as one segment (the exact receding-horizon search); bench/workers.sh measures
+# the distributed, segmented run.
 # Usage: bench/table4.sh [passes...]   (default: 1 10)
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -20,6 +22,7 @@ import json, sys
 src, dst, case, ref = sys.argv[1:]
 s = json.load(open(src))
 s["search"]["case"] = case
+s["search"]["segment_steps"] = 10**6  # one segment: the exact search, no seams
 if ref == "paper":
     s["reference_gains"] = {"y": {"kp": 1.2, "kf": 0.9}, "z": {"kp": 1.8, "kf": 0.8}, "a": {"kp": 1.0, "kf": 0.9}}
 json.dump(s, open(dst, "w"))

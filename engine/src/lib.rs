@@ -23,6 +23,7 @@ pub mod calibrate;
 pub mod contour;
 pub mod kinematics;
 pub mod plan;
+pub mod program;
 pub mod tool;
 pub mod trajectory;
 pub mod wave;

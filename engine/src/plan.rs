@@ -80,7 +80,8 @@ impl Toolpath {
     }
 }
 
-fn pose_of(p: &[f64; 6]) -> Pose {
+/// The pose of `[x, y, z, i, j, k]`, with the tool axis normalised.
+pub fn pose_of(p: &[f64; 6]) -> Pose {
     Pose {
         cl: Vector3::new(p[0], p[1], p[2]),
         u: Vector3::new(p[3], p[4], p[5]).normalize(),

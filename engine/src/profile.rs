@@ -276,6 +276,16 @@ impl MachineProfile {
         Ok(profile)
     }
 
+    /// Tool-tip feed of rapid moves (`G0`, APT `RAPID`), mm/min: the fastest linear axis's
+    /// velocity limit. The planner holds every axis's limits on it, as a CNC's rapid traverse
+    /// does.
+    pub fn rapid_feed_mm_min(&self) -> f64 {
+        [Axis::X, Axis::Y, Axis::Z]
+            .iter()
+            .map(|&a| self.axes[a].v_max * 60.0)
+            .fold(0.0, f64::max)
+    }
+
     /// Number of position-loop cycles per IPO sample (3 by default).
     pub fn position_cycles_per_ipo(&self) -> usize {
         (self.ipo_period_s / self.position_period_s).round() as usize

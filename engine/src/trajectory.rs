@@ -199,17 +199,19 @@ impl Run {
 }
 
 impl Trajectory {
-    /// Axes whose setpoints move during cutting samples (the default tuned axes).
+    /// Axes whose setpoints move from one cutting sample to the next (the default tuned axes).
+    /// An axis that only moves between cuts, like X stepping over between passes, is not one:
+    /// its gains cannot change the contour error, which counts on cutting samples only.
     pub fn moving_axes(&self) -> Vec<Axis> {
         Axis::ALL
             .into_iter()
             .filter(|a| {
                 let i = a.index();
-                let mut range = (f64::INFINITY, f64::NEG_INFINITY);
-                for (q, _) in self.setpoints.iter().zip(&self.cutting).filter(|(_, &c)| c) {
-                    range = (range.0.min(q[i]), range.1.max(q[i]));
-                }
-                range.1 - range.0 > 1e-9
+                (1..self.len()).any(|k| {
+                    self.cutting[k]
+                        && self.cutting[k - 1]
+                        && (self.setpoints[k][i] - self.setpoints[k - 1][i]).abs() > 1e-12
+                })
             })
             .collect()
     }

@@ -3,7 +3,7 @@
 //!
 //! Surface `z = h(y) = 6·sin(2πy/100) + 1.2·sin(2πy/40 + 0.7)` mm, `y ∈ [0, 100]`, independent of
 //! x. Parallel-plane (YZ) zig-zag finishing passes at `x = 0, 2, 4, …` mm; ball-end tool, tilt
-//! towards the feed direction, zero yaw. Between passes a non-cutting link moves X by the
+//! towards the feed direction, zero yaw. Between passes a rapid (non-cutting) link moves X by the
 //! step-over; because the tilt follows the feed direction, the link also turns the tool axis to
 //! the next pass's orientation.
 
@@ -25,6 +25,9 @@ pub struct WaveOptions {
     pub tilt_deg: f64,
     /// Programmed feed, mm/min.
     pub feed_mm_min: f64,
+    /// Feed of the links between passes, mm/min: the machine's rapid traverse, so that the
+    /// links are rapid moves (`RAPID`, `G0`) in every program format.
+    pub link_feed_mm_min: f64,
     /// CAM chordal tolerance on the contact path, mm.
     pub tolerance_mm: f64,
 }
@@ -37,6 +40,7 @@ impl Default for WaveOptions {
             tool_radius_mm: 5.0,
             tilt_deg: 5.0,
             feed_mm_min: 3000.0,
+            link_feed_mm_min: crate::profile::MachineProfile::mikron_ucp710().rapid_feed_mm_min(),
             tolerance_mm: 1e-4,
         }
     }
@@ -117,7 +121,7 @@ pub fn toolpath(options: &WaveOptions) -> Toolpath {
             let from = *previous.poses.last().expect("pass has poses");
             blocks.push(ToolpathBlock {
                 cutting: false,
-                feed_mm_min: options.feed_mm_min,
+                feed_mm_min: options.link_feed_mm_min,
                 poses: vec![from, poses[0]],
             });
         }

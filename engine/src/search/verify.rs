@@ -5,8 +5,8 @@
 //! state differ from where the previous segment left the machine. [`repair_seams`] hands over
 //! from the true stitched state at each seam: it searches on from the true state, with the
 //! candidates restricted to moves towards the segment's own gains, until both stand on the same
-//! lattice point, and keeps the segment's choices from there. If they have not met within the
-//! warm-up length, it searches the rest of the segment freely from the true state. With
+//! lattice point, and keeps the segment's choices from there. If they have not met by the end of
+//! the segment, the hand-over's own choices stand for the whole segment. With
 //! `reconcile` it searches every differing segment again in full from the true state.
 //! [`verify`] then simulates the stitched schedule and checks the rule on that true run.
 
@@ -138,8 +138,7 @@ pub fn repair_seams(
             let mut merged = own == truth;
             if !merged {
                 let (mut run, met) = if merge {
-                    let budget = problem.options.horizon;
-                    hand_over(machine, problem, truth, segment, budget, evaluator, on_step)
+                    hand_over(machine, problem, truth, segment, evaluator, on_step)
                 } else {
                     (
                         SegmentRun::from_state(
@@ -161,7 +160,8 @@ pub fn repair_seams(
                     log.extend(segment.log.iter().filter(|o| o.k >= cp.state.k).copied());
                     (offsets, log)
                 } else {
-                    // Search the rest of the segment freely from where the hand-over stands.
+                    // Without `merge` this searches the segment freely from the true state;
+                    // after a hand-over that never met, the run is already done.
                     while run.step(evaluator).is_some() {
                         on_step();
                     }
@@ -195,14 +195,13 @@ pub fn repair_seams(
 
 /// Hands over from the true state `truth` at a seam to `segment`'s own lattice points: searches
 /// from the true state with the candidates restricted to moves towards the segment's gains of
-/// the next sample, until the gains meet or `budget` steps have passed. Returns the run (to go on
-/// searching freely when they did not meet) and whether the gains met.
+/// the next sample, until the gains meet or the segment ends. Returns the run and whether the
+/// gains met.
 fn hand_over<'a>(
     machine: &'a Machine,
     problem: &'a Problem,
     truth: SearchState,
     segment: &SegmentResult,
-    budget: usize,
     evaluator: &mut dyn Evaluator,
     on_step: &mut dyn FnMut(),
 ) -> (SegmentRun<'a>, bool) {
@@ -222,7 +221,7 @@ fn hand_over<'a>(
         if state.offsets == own {
             return (run, true);
         }
-        if run.is_done() || i >= budget {
+        if run.is_done() {
             return (run, false);
         }
         run.step_toward(evaluator, Some(&segment.offsets[i]));
