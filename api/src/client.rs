@@ -30,6 +30,14 @@ impl ClientError {
             ClientError::Transport(e) => e.status().map(|s| s.as_u16()),
         }
     }
+
+    /// The problem document of a problem answer.
+    pub fn problem(&self) -> Option<&Problem> {
+        match self {
+            ClientError::Problem { problem, .. } => problem.as_deref(),
+            ClientError::Transport(_) => None,
+        }
+    }
 }
 
 /// A client bound to one server and token.
@@ -115,6 +123,29 @@ impl Client {
         if let Some(k) = idempotency_key {
             r = r.header("idempotency-key", k);
         }
+        Ok(Self::decode(r.send()?)?.expect("submit answers with the job"))
+    }
+
+    /// `POST /v1/jobs` as `multipart/form-data`, the way `curl -F program=@FILE` uploads: the
+    /// program file (its format from `file_name`'s extension) and optionally the rest of the
+    /// spec as JSON.
+    pub fn submit_program(
+        &self,
+        file_name: &str,
+        program: &str,
+        spec: Option<&str>,
+    ) -> Result<JobView, ClientError> {
+        use reqwest::blocking::multipart::{Form, Part};
+        let mut form = Form::new().part(
+            "program",
+            Part::text(program.to_string()).file_name(file_name.to_string()),
+        );
+        if let Some(spec) = spec {
+            form = form.text("spec", spec.to_string());
+        }
+        let r = self
+            .request(reqwest::Method::POST, "/v1/jobs")
+            .multipart(form);
         Ok(Self::decode(r.send()?)?.expect("submit answers with the job"))
     }
 

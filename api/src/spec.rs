@@ -5,6 +5,7 @@ use oga_engine::drive::Gains;
 use oga_engine::kinematics::Joints;
 use oga_engine::plan::Toolpath;
 use oga_engine::profile::{FieldError, MachineProfile};
+use oga_engine::program::{self, Program, ProgramFormat};
 use oga_engine::search::SearchOptions;
 use oga_engine::tool::Tool;
 use serde::{Deserialize, Serialize};
@@ -21,9 +22,10 @@ pub struct JobSpec {
     pub name: Option<String>,
     /// The machine: a built-in profile by name or a whole profile.
     pub machine: MachineSpec,
-    /// The cutting tool.
-    pub tool: Tool,
-    /// What the machine runs: a CL tool path to plan, or setpoints already at `Ts`.
+    /// The cutting tool; may be left out when the trajectory is a program with a `CUTTER/`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub tool: Option<Tool>,
+    /// What the machine runs: a CL tool path or a CAM program to plan, or setpoints at `Ts`.
     pub trajectory: TrajectorySpec,
     /// Search options.
     #[serde(default)]
@@ -52,6 +54,19 @@ pub enum TrajectorySpec {
     Toolpath(Toolpath),
     /// `{"setpoints": {…}}`: axis positions at `Ts`, as a CNC interpolator emits them.
     Setpoints(SetpointSpec),
+    /// `{"program": {"format": "apt", "text": "…"}}`: an APT/CL or G-code program as a CAM
+    /// post-processor writes it, read into a tool path and planned.
+    Program(ProgramSpec),
+}
+
+/// A program inline in the spec.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ProgramSpec {
+    /// `apt` (APT/CL data) or `gcode` (ISO G-code in machine axes).
+    pub format: ProgramFormat,
+    /// The program text.
+    pub text: String,
 }
 
 /// Axis setpoints sampled at the profile's `Ts`.
@@ -109,6 +124,28 @@ impl<T: Copy> PartialAxes<T> {
     }
 }
 
+/// The JSON of a job whose trajectory is a program: `rest` (the other fields of a spec; the
+/// built-in machine alone when `None`) with `trajectory` set to the program, replacing any
+/// trajectory `rest` has.
+pub fn program_job_json(
+    rest: Option<serde_json::Map<String, serde_json::Value>>,
+    format: ProgramFormat,
+    text: String,
+) -> serde_json::Value {
+    let mut object = rest.unwrap_or_else(|| {
+        serde_json::Map::from_iter([(
+            "machine".to_string(),
+            serde_json::json!({ "builtin": oga_engine::profile::MIKRON_UCP710 }),
+        )])
+    });
+    let program = TrajectorySpec::Program(ProgramSpec { format, text });
+    object.insert(
+        "trajectory".into(),
+        serde_json::to_value(program).expect("specs serialise"),
+    );
+    serde_json::Value::Object(object)
+}
+
 impl JobSpec {
     /// Parses a job spec from JSON text; a malformed document's error names the field path.
     pub fn from_json(text: &str) -> Result<JobSpec, FieldError> {
@@ -153,17 +190,13 @@ impl JobSpec {
                 return Err(FieldError::new("name", "must be at most 200 characters"));
             }
         }
-        self.tool.validate().map_err(|e| e.within("tool"))?;
+        let program = self.program(&profile)?;
+        self.tool_with(program.as_ref().and_then(|p| p.tool))?;
         match &self.trajectory {
-            TrajectorySpec::Toolpath(tp) => {
-                tp.validate().map_err(|e| e.within("trajectory.toolpath"))?;
-                let poses: usize = tp.blocks.iter().map(|b| b.poses.len()).sum();
-                if poses > MAX_SAMPLES {
-                    return Err(FieldError::new(
-                        "trajectory.toolpath.blocks",
-                        format!("{poses} poses exceed the limit of {MAX_SAMPLES}"),
-                    ));
-                }
+            TrajectorySpec::Toolpath(tp) => validate_toolpath(tp, "trajectory.toolpath")?,
+            TrajectorySpec::Program(_) => {
+                let program = program.expect("a program trajectory");
+                validate_toolpath(&program.toolpath, "trajectory.program")?;
             }
             TrajectorySpec::Setpoints(sp) => {
                 let at = |f: &str| format!("trajectory.setpoints.{f}");
@@ -211,9 +244,60 @@ impl JobSpec {
     }
 }
 
+/// Checks a tool path and its size.
+fn validate_toolpath(tp: &Toolpath, field: &str) -> Result<(), FieldError> {
+    tp.validate().map_err(|e| e.within(field))?;
+    let poses: usize = tp.blocks.iter().map(|b| b.poses.len()).sum();
+    if poses > MAX_SAMPLES {
+        return Err(FieldError::new(
+            format!("{field}.blocks"),
+            format!("{poses} poses exceed the limit of {MAX_SAMPLES}"),
+        ));
+    }
+    Ok(())
+}
+
 impl JobSpec {
-    /// The trajectory at `Ts`: the tool path planned on `profile`, or the setpoints as given,
-    /// each followed by the settling tail.
+    /// The program of the trajectory, read for `profile`; `None` for other trajectories.
+    fn program(&self, profile: &MachineProfile) -> Result<Option<Program>, FieldError> {
+        match &self.trajectory {
+            TrajectorySpec::Program(p) => program::parse(p.format, &p.text, profile)
+                .map(Some)
+                .map_err(|e| e.in_field("trajectory.program.text")),
+            _ => Ok(None),
+        }
+    }
+
+    /// The cutting tool: the spec's, else the program's `CUTTER/`; refused when both are given
+    /// and differ, or when neither is.
+    pub fn tool(&self, profile: &MachineProfile) -> Result<Tool, FieldError> {
+        self.tool_with(self.program(profile)?.and_then(|p| p.tool))
+    }
+
+    fn tool_with(&self, from_program: Option<Tool>) -> Result<Tool, FieldError> {
+        let tool = match (self.tool, from_program) {
+            (Some(given), Some(cutter)) if given != cutter => {
+                return Err(FieldError::new(
+                    "tool",
+                    format!(
+                    "differs from the program's CUTTER/ ({cutter:?}); give one or make them agree"
+                ),
+                ))
+            }
+            (Some(tool), _) | (None, Some(tool)) => tool,
+            (None, None) => {
+                return Err(FieldError::new(
+                    "tool",
+                    "is required (or a CUTTER/ statement in an APT program)",
+                ))
+            }
+        };
+        tool.validate().map_err(|e| e.within("tool"))?;
+        Ok(tool)
+    }
+
+    /// The trajectory at `Ts`: the tool path (given or read from the program) planned on
+    /// `profile`, or the setpoints as given, each followed by the settling tail.
     pub fn prepare_trajectory(
         &self,
         profile: &MachineProfile,
@@ -223,6 +307,12 @@ impl JobSpec {
             TrajectorySpec::Toolpath(tp) => oga_engine::plan::plan(profile, tp)
                 .map(Trajectory::from_plan)
                 .map_err(|e| e.within("trajectory.toolpath")),
+            TrajectorySpec::Program(_) => {
+                let program = self.program(profile)?.expect("a program trajectory");
+                oga_engine::plan::plan(profile, &program.toolpath)
+                    .map(Trajectory::from_plan)
+                    .map_err(|e| e.within("trajectory.program"))
+            }
             TrajectorySpec::Setpoints(sp) => {
                 let cutting = sp
                     .cutting
@@ -245,7 +335,7 @@ impl JobSpec {
         JobSpec {
             name: Some(format!("wave --passes {passes}")),
             machine: MachineSpec::Builtin(oga_engine::profile::MIKRON_UCP710.to_string()),
-            tool: wave::tool(&options),
+            tool: Some(wave::tool(&options)),
             trajectory: TrajectorySpec::Toolpath(wave::toolpath(&options)),
             search: SearchOptions::default(),
             reference_gains: None,

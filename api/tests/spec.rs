@@ -101,6 +101,28 @@ fn each_bad_field_gets_its_own_error() {
             |v| v["trajectory"] = json!({"setpoints": {"samples": [[0,0,0,0,0],[0,0.1,0,0]]}}),
         ),
         (
+            "a program with an unsupported statement",
+            "trajectory.program.text",
+            |v| {
+                v["trajectory"] = json!({"program": {"format": "apt",
+                    "text": "FEDRAT/100\nGOTO/0,0,0\nCIRCLE/0,0,0,5\n"}})
+            },
+        ),
+        (
+            "a program of an unknown format",
+            "trajectory.program.format",
+            |v| v["trajectory"] = json!({"program": {"format": "step", "text": ""}}),
+        ),
+        ("G-code without a tool", "tool", |v| {
+            v.as_object_mut().unwrap().remove("tool");
+            v["trajectory"] = json!({"program": {"format": "gcode",
+                "text": "G1 X0 Y0 Z0 A0 C0 F100\nG1 X10\n"}})
+        }),
+        ("a tool that contradicts the CUTTER", "tool", |v| {
+            v["trajectory"] = json!({"program": {"format": "apt",
+                "text": "CUTTER/6\nFEDRAT/100\nGOTO/0,0,0\nGOTO/10,0,0\n"}})
+        }),
+        (
             "inline profile with a bad inertia",
             "machine.profile.axes.z.inertia_kg_m2",
             |v| {
@@ -141,4 +163,20 @@ fn too_many_samples_are_refused() {
     doc["trajectory"] = json!({"setpoints": {"samples": vec![[0.0; 5]; n]}});
     let (field, message) = error_of(&doc);
     assert_eq!(field, "trajectory.setpoints.samples", "{message}");
+}
+
+#[test]
+fn an_inline_program_plans_like_the_same_tool_path_and_brings_its_cutter() {
+    let toolpath = JobSpec::from_json(&valid().to_string()).unwrap();
+    let mut doc = valid();
+    doc.as_object_mut().unwrap().remove("tool");
+    doc["trajectory"] = json!({"program": {"format": "apt",
+        "text": "CUTTER/10,5\nFEDRAT/3000\nGOTO/0,0,0\nGOTO/10,0,0\n"}});
+    let program = JobSpec::from_json(&doc.to_string()).unwrap();
+    let profile = program.validate().unwrap();
+    assert_eq!(program.tool(&profile), toolpath.tool(&profile));
+    assert_eq!(
+        program.prepare_trajectory(&profile).unwrap(),
+        toolpath.prepare_trajectory(&profile).unwrap()
+    );
 }

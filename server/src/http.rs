@@ -315,6 +315,13 @@ pub(crate) struct SubmitQuery {
     submitter: Option<String>,
 }
 
+fn is_multipart(headers: &HeaderMap) -> bool {
+    headers
+        .get(header::CONTENT_TYPE)
+        .and_then(|v| v.to_str().ok())
+        .is_some_and(|v| v.trim_start().starts_with("multipart/form-data"))
+}
+
 /// Parses and validates a spec body; every failure names the field.
 pub fn validated_spec(body: &[u8]) -> Result<(JobSpec, String), ApiError> {
     let spec: JobSpec = parse_json(body)?;
@@ -323,8 +330,10 @@ pub fn validated_spec(body: &[u8]) -> Result<(JobSpec, String), ApiError> {
     Ok((spec, canonical))
 }
 
-/// Submit a job spec (JSON). Honours `Idempotency-Key`: the same key and body return the same job
-/// (200), the same key with another body is refused (422).
+/// Submit a job: a JSON spec, or `multipart/form-data` with a `program` file (APT/CL or G-code)
+/// and an optional `spec` part (the JSON spec without `trajectory`). Honours `Idempotency-Key`:
+/// the same key and spec return the same job (200), the same key with another spec is refused
+/// (422).
 #[utoipa::path(post, path = "/v1/jobs", params(("priority" = Option<i64>, Query, description = "−1000 … 1000, higher first"), ("submitter" = Option<String>, Query, description = "who submits")),
     responses((status = 202, description = "The job, created"), (status = 200, description = "The job an idempotency key already created"), (status = 400, description = "Malformed JSON"), (status = 413, description = "Body too large"), (status = 422, description = "A field is invalid; `field` names it")))]
 pub(crate) async fn submit(
@@ -334,8 +343,11 @@ pub(crate) async fn submit(
     req: Request,
 ) -> Result<Response, ApiError> {
     authorize(&state, &headers, Role::Client)?;
-    let body = body_bytes(req, &()).await?;
-    let (spec, canonical) = validated_spec(&body)?;
+    let (spec, canonical) = if is_multipart(&headers) {
+        validated_spec(&crate::upload::spec_from_form(req).await?)?
+    } else {
+        validated_spec(&body_bytes(req, &()).await?)?
+    };
     let key = headers.get("idempotency-key").and_then(|v| v.to_str().ok());
     if key.is_some_and(|k| k.is_empty() || k.len() > 200) {
         return Err(ApiError::Invalid {
@@ -359,7 +371,7 @@ pub(crate) async fn submit(
             search_case: spec.search.case.name(),
             spec_json: &canonical,
             idempotency_key: key,
-            body_hash: &content_hash(&body),
+            body_hash: &content_hash(canonical.as_bytes()),
         })
         .await?;
     let view = view(&state.store, &row).await?;

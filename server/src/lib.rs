@@ -18,6 +18,7 @@ pub mod local_workers;
 pub mod metrics;
 pub mod openapi;
 pub mod store;
+pub mod upload;
 
 use http::{AppState, Tokens};
 use std::future::Future;

@@ -3,6 +3,7 @@
 use oga_api::wire::{ClaimRequest, Complete, Heartbeat, JobStatus};
 use oga_e2e::*;
 use oga_engine::search::Case;
+use std::process::Command;
 use std::time::{Duration, Instant};
 
 const MINUTE: Duration = Duration::from_secs(60);
@@ -575,4 +576,87 @@ fn sigterm_makes_a_worker_checkpoint_and_release_its_lease() {
         &served_schedule(&server, &job.id),
         &offline_schedule(&spec, &dir)
     ));
+}
+
+#[test]
+fn an_uploaded_apt_program_gives_the_schedule_of_the_json_tool_path() {
+    let dir = temp_dir("upload");
+    let server = TestServer::start(&dir.join("oga.db"), ServerOptions::default());
+    let client = server.client();
+    let spec = wave_job(Case::Kf, 300);
+    let apt = Command::new(binary("oga-worker"))
+        .args(["example", "wave", "--passes", "1", "--format", "apt"])
+        .output()
+        .unwrap();
+    assert!(apt.status.success());
+    let apt = String::from_utf8(apt.stdout).unwrap();
+
+    // The rest of the spec, without the trajectory (the program) and the tool (its CUTTER/).
+    let mut rest = serde_json::to_value(&spec).unwrap();
+    let object = rest.as_object_mut().unwrap();
+    object.remove("trajectory");
+    object.remove("tool");
+    let rest = rest.to_string();
+
+    // Malformed programs and parts are refused with the line or the part named; no job is made.
+    // The third GOTO gets eight values.
+    let third = apt.match_indices("GOTO/").nth(2).unwrap().0;
+    let broken = format!("{}GOTO/1,2,{}", &apt[..third], &apt[third + 5..]);
+    let bad_line = 1 + apt[..third].matches('\n').count();
+    let refusals = [
+        (
+            "wave.apt",
+            broken.as_str(),
+            "trajectory.program.text",
+            format!("line {bad_line},"),
+        ),
+        ("wave.txt", apt.as_str(), "format", "file name".to_string()),
+    ];
+    for (file_name, text, field, detail) in refusals {
+        let e = client
+            .submit_program(file_name, text, Some(&rest))
+            .unwrap_err();
+        let problem = e.problem().unwrap_or_else(|| panic!("{e}"));
+        assert_eq!(
+            (e.status(), problem.field.as_deref()),
+            (Some(422), Some(field))
+        );
+        assert!(problem.detail.contains(&detail), "{}", problem.detail);
+    }
+    let conflicting = rest.replace(
+        "\"search\"",
+        "\"tool\":{\"torus_radius_mm\":0.0,\"tube_radius_mm\":3.0},\"search\"",
+    );
+    let e = client
+        .submit_program("wave.apt", &apt, Some(&conflicting))
+        .unwrap_err();
+    assert_eq!(
+        e.problem().and_then(|p| p.field.as_deref()),
+        Some("tool"),
+        "{e}"
+    );
+    let listed: serde_json::Value = reqwest::blocking::get(format!("{}/v1/jobs", server.url))
+        .unwrap()
+        .json()
+        .unwrap();
+    assert_eq!(listed["jobs"].as_array().unwrap().len(), 0, "{listed}");
+
+    let uploaded = client
+        .submit_program("wave.apt", &apt, Some(&rest))
+        .unwrap();
+    let submitted = client
+        .submit_json(&serde_json::to_string(&spec).unwrap(), None)
+        .unwrap();
+    let _w1 = TestWorker::start(&server, "w1");
+    let _w2 = TestWorker::start(&server, "w2");
+    for id in [&uploaded.id, &submitted.id] {
+        let done = wait_final(&client, id, 4 * MINUTE);
+        assert_eq!(done.status, JobStatus::Done, "{done:?}");
+    }
+    let (a, b) = (
+        served_schedule(&server, &uploaded.id),
+        served_schedule(&server, &submitted.id),
+    );
+    assert!(!a.is_empty());
+    assert!(same_bits(&a, &b), "the uploaded program's schedule differs");
 }

@@ -110,7 +110,8 @@ impl Prepared {
             behind: spec.search.n_b,
             ahead: spec.search.horizon,
         };
-        let machine = Machine::new(profile, spec.tool, window, artifact.trajectory);
+        let tool = spec.tool(&profile)?;
+        let machine = Machine::new(profile, tool, window, artifact.trajectory);
         let reference_run = machine.simulate_constant(artifact.reference_gains);
         let problem = Problem::new(
             &machine.profile,

@@ -1,6 +1,7 @@
 //! `oga-worker`: the OGA compute process.
 
 use clap::{Parser, Subcommand};
+use oga_engine::program::ProgramFormat;
 use oga_worker::CliError;
 use oga_worker::{job, offline};
 use std::path::PathBuf;
@@ -35,8 +36,11 @@ enum Command {
     },
     /// Run a whole job in one process: prepare, search every segment, verify.
     Run {
-        /// Job spec file (JSON).
-        job: PathBuf,
+        /// Job spec file (JSON); optional with --program.
+        #[arg(required_unless_present = "program")]
+        job: Option<PathBuf>,
+        #[command(flatten)]
+        program: ProgramArgs,
         /// Worker threads for the combinations (all cores by default).
         #[arg(long)]
         threads: Option<usize>,
@@ -65,8 +69,11 @@ enum Command {
     },
     /// Plan a job's trajectory and simulate it with constant gains.
     Simulate {
-        /// Job spec file (JSON).
-        job: PathBuf,
+        /// Job spec file (JSON); optional with --program.
+        #[arg(required_unless_present = "program")]
+        job: Option<PathBuf>,
+        #[command(flatten)]
+        program: ProgramArgs,
         /// Print JSON.
         #[arg(long)]
         json: bool,
@@ -83,20 +90,48 @@ enum Example {
         /// Number of zig-zag finishing passes.
         #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u32).range(1..=200))]
         passes: u32,
+        /// What to print: the JSON job spec, or the tool path as an APT/CL or G-code program.
+        #[arg(long, default_value = "json", value_parser = ["json", "apt", "gcode"])]
+        format: String,
     },
+}
+
+/// A CAM program in place of the spec's trajectory.
+#[derive(clap::Args)]
+struct ProgramArgs {
+    /// APT/CL (.apt, .cl, .cls) or G-code (.nc, .gcode, .ngc) program; replaces the spec's
+    /// trajectory. Without a job file: the built-in machine and the program's CUTTER/.
+    #[arg(long)]
+    program: Option<PathBuf>,
+    /// The program's format when its extension does not tell.
+    #[arg(long, requires = "program", value_parser = ["apt", "gcode"])]
+    format: Option<String>,
+}
+
+impl ProgramArgs {
+    fn get(&self) -> Option<(&std::path::Path, Option<ProgramFormat>)> {
+        let format = self.format.as_deref().and_then(ProgramFormat::from_name);
+        self.program.as_deref().map(|p| (p, format))
+    }
 }
 
 fn run(cli: Cli) -> Result<(), CliError> {
     match cli.command {
         Command::Example {
-            example: Example::Wave { passes },
-        } => {
-            let spec = offline::example_wave(passes as usize);
-            println!(
+            example: Example::Wave { passes, format },
+        } => match ProgramFormat::from_name(&format) {
+            None => {
+                let spec = offline::example_wave(passes as usize);
+                println!(
+                    "{}",
+                    serde_json::to_string_pretty(&spec).expect("spec serialises")
+                );
+            }
+            Some(format) => print!(
                 "{}",
-                serde_json::to_string_pretty(&spec).expect("spec serialises")
-            );
-        }
+                offline::example_wave_program(passes as usize, format)?
+            ),
+        },
         Command::Stability { machine, json } => {
             let profile = match machine {
                 Some(path) => offline::load_profile(&path)?,
@@ -142,6 +177,7 @@ fn run(cli: Cli) -> Result<(), CliError> {
         }
         Command::Run {
             job,
+            program,
             threads,
             json,
             schedule,
@@ -151,7 +187,7 @@ fn run(cli: Cli) -> Result<(), CliError> {
                     .num_threads(n.max(1))
                     .build_global()?;
             }
-            let (spec, profile) = offline::load_job(&job)?;
+            let (spec, profile) = offline::load_job(job.as_deref(), program.get())?;
             let bar = indicatif::ProgressBar::new(0);
             bar.set_style(
                 indicatif::ProgressStyle::with_template(
@@ -181,8 +217,13 @@ fn run(cli: Cli) -> Result<(), CliError> {
                 println!("{}", outcome.report);
             }
         }
-        Command::Simulate { job, json, trace } => {
-            let (spec, profile) = offline::load_job(&job)?;
+        Command::Simulate {
+            job,
+            program,
+            json,
+            trace,
+        } => {
+            let (spec, profile) = offline::load_job(job.as_deref(), program.get())?;
             let (machine, run, report) = offline::simulate(&spec, profile)?;
             if let Some(path) = trace {
                 let file = create(&path)?;

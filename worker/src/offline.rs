@@ -1,12 +1,13 @@
 //! The offline subcommands: build the `wave` job, analyse stability, simulate a job.
 
 use crate::CliError;
-use oga_api::spec::JobSpec;
+use oga_api::spec::{program_job_json, JobSpec, TrajectorySpec};
 use oga_engine::axis::{Axis, PerAxis};
 use oga_engine::contour::{ErrorSummary, Window};
 use oga_engine::drive::Gains;
 use oga_engine::kinematics::fkt_joints;
 use oga_engine::profile::MachineProfile;
+use oga_engine::program::{self, ProgramFormat};
 use oga_engine::stability::{self, AxisStability};
 use oga_engine::trajectory::{Machine, Run};
 use serde::Serialize;
@@ -27,6 +28,22 @@ pub fn example_wave(passes: usize) -> JobSpec {
     JobSpec::wave_example(passes)
 }
 
+/// The `wave` benchmark's tool path written as a program (APT with its `CUTTER/`, or G-code in
+/// the built-in machine's axes).
+pub fn example_wave_program(passes: usize, format: ProgramFormat) -> Result<String, CliError> {
+    let spec = JobSpec::wave_example(passes);
+    let profile = spec.validate()?;
+    let TrajectorySpec::Toolpath(toolpath) = &spec.trajectory else {
+        unreachable!("the wave example is a tool path")
+    };
+    program::write(format, toolpath, spec.tool.as_ref(), &profile).map_err(|message| {
+        CliError::File {
+            path: format!("wave.{}", format.name()),
+            message,
+        }
+    })
+}
+
 /// Reads a file to text, naming it in the error.
 pub fn read_text(path: &Path) -> Result<String, CliError> {
     std::fs::read_to_string(path).map_err(|e| CliError::File {
@@ -35,15 +52,60 @@ pub fn read_text(path: &Path) -> Result<String, CliError> {
     })
 }
 
-/// Loads and validates a job spec file.
-pub fn load_job(path: &Path) -> Result<(JobSpec, MachineProfile), CliError> {
-    let text = read_text(path)?;
-    let in_file = |e: oga_engine::profile::FieldError| CliError::File {
-        path: path.display().to_string(),
-        message: e.to_string(),
+/// Loads and validates a job: the spec file, its trajectory replaced by `program` when one is
+/// given (a job file is then optional: the built-in machine and the program's `CUTTER/`).
+pub fn load_job(
+    job: Option<&Path>,
+    program: Option<(&Path, Option<ProgramFormat>)>,
+) -> Result<(JobSpec, MachineProfile), CliError> {
+    let in_file = |path: &Path| {
+        let path = path.display().to_string();
+        move |e: oga_engine::profile::FieldError| CliError::File {
+            path: path.clone(),
+            message: e.to_string(),
+        }
     };
-    let spec = JobSpec::from_json(&text).map_err(in_file)?;
-    let profile = spec.validate().map_err(in_file)?;
+    let spec = match (job, program) {
+        (Some(path), None) => JobSpec::from_json(&read_text(path)?).map_err(in_file(path))?,
+        (job, Some((path, format))) => {
+            let format = format
+                .or_else(|| ProgramFormat::from_path(&path.to_string_lossy()))
+                .ok_or_else(|| CliError::File {
+                    path: path.display().to_string(),
+                    message: "cannot tell the format from the extension (.apt/.cl or                               .nc/.gcode); give --format apt|gcode"
+                        .into(),
+                })?;
+            let rest = match job {
+                None => None,
+                Some(job) => match serde_json::from_str(&read_text(job)?) {
+                    Ok(serde_json::Value::Object(o)) => Some(o),
+                    Ok(_) => {
+                        return Err(CliError::File {
+                            path: job.display().to_string(),
+                            message: "a job spec is a JSON object".into(),
+                        })
+                    }
+                    Err(e) => {
+                        return Err(CliError::File {
+                            path: job.display().to_string(),
+                            message: e.to_string(),
+                        })
+                    }
+                },
+            };
+            let json = program_job_json(rest, format, read_text(path)?).to_string();
+            JobSpec::from_json(&json).map_err(in_file(job.unwrap_or(path)))?
+        }
+        (None, None) => {
+            return Err(CliError::File {
+                path: "job".into(),
+                message: "give a job spec file or --program".into(),
+            })
+        }
+    };
+    let profile = spec.validate().map_err(in_file(
+        program.map_or_else(|| job.expect("checked"), |p| p.0),
+    ))?;
     Ok((spec, profile))
 }
 
@@ -120,7 +182,8 @@ pub fn build_machine(spec: &JobSpec, profile: MachineProfile) -> Result<Machine,
         behind: spec.search.n_b,
         ahead: spec.search.horizon,
     };
-    Ok(Machine::new(profile, spec.tool, window, trajectory))
+    let tool = spec.tool(&profile)?;
+    Ok(Machine::new(profile, tool, window, trajectory))
 }
 
 /// Summary of a trajectory.

@@ -129,3 +129,64 @@ fn a_bad_job_file_exits_non_zero_with_one_line_naming_the_problem() {
         assert!(err.contains(expected), "{name}: {err}");
     }
 }
+
+fn stdout_of(args: &[&str]) -> String {
+    let out = worker().args(args).output().unwrap();
+    assert!(
+        out.status.success(),
+        "{args:?}: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    String::from_utf8(out.stdout).unwrap()
+}
+
+#[test]
+fn simulate_reads_the_wave_as_apt_and_as_gcode_like_its_json() {
+    let json = temp_file("wave-p.json", &stdout_of(&["example", "wave"]));
+    let apt = temp_file(
+        "wave.apt",
+        &stdout_of(&["example", "wave", "--format", "apt"]),
+    );
+    let nc = temp_file(
+        "wave.nc",
+        &stdout_of(&["example", "wave", "--format", "gcode"]),
+    );
+    let simulate = |extra: &[&std::ffi::OsStr]| {
+        let mut c = worker();
+        c.args(["simulate", "--json"]).args(extra);
+        json_of(c.output().unwrap())
+    };
+    let reference = simulate(&[json.as_os_str()]);
+    // The APT program alone: the built-in machine and the program's CUTTER/.
+    let from_apt = simulate(&["--program".as_ref(), apt.as_os_str()]);
+    assert_eq!(from_apt["ref"], reference["ref"]);
+    // G-code carries no tool geometry: the job file gives it, the program the trajectory.
+    let from_gcode = simulate(&[json.as_os_str(), "--program".as_ref(), nc.as_os_str()]);
+    let (a, b) = (
+        from_gcode["ref"]["mean_abs_um"].as_f64().unwrap(),
+        reference["ref"]["mean_abs_um"].as_f64().unwrap(),
+    );
+    assert!((a - b).abs() < 1e-6, "{a} vs {b}");
+    // Without a tool, G-code is refused and the message says what to give.
+    let out = worker()
+        .args(["simulate", "--program"])
+        .arg(&nc)
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("tool"));
+    // An unknown extension needs --format.
+    let txt = temp_file("wave.txt", &std::fs::read_to_string(&apt).unwrap());
+    let out = worker()
+        .args(["simulate", "--program"])
+        .arg(&txt)
+        .output()
+        .unwrap();
+    assert!(String::from_utf8_lossy(&out.stderr).contains("--format"));
+    let forced = worker()
+        .args(["simulate", "--json", "--format", "apt", "--program"])
+        .arg(&txt)
+        .output()
+        .unwrap();
+    assert_eq!(json_of(forced)["ref"], reference["ref"]);
+}
