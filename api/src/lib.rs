@@ -9,8 +9,12 @@
 //! - [`spec`]: the job spec (machine, tool, trajectory, search options, reference gains).
 //! - [`wire`]: the HTTP API's bodies (jobs, leases, heartbeats, problems).
 //! - [`client`]: a blocking HTTP client of the API, for workers, tools and tests.
+//! - [`figures`]: the per-sample series of a finished job that its plots show.
+//! - [`export`]: schedule exports (CSV, LinuxCNC halstreamer + HAL) and their readers.
 
 pub mod client;
+pub mod export;
+pub mod figures;
 pub mod spec;
 pub mod wire;
 

@@ -233,6 +233,9 @@ pub struct PreparedArtifact {
 pub struct VerifyArtifact {
     pub report: serde_json::Value,
     pub schedule: ScheduleDoc,
+    /// The series the job page plots.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub figures: Option<Box<crate::figures::Figures>>,
 }
 
 /// A gain schedule as served: one row per IPO sample.

@@ -40,7 +40,7 @@ pub struct AppState {
 
 /// Who may call an endpoint.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
-enum Role {
+pub(crate) enum Role {
     Client,
     Worker,
 }
@@ -222,7 +222,7 @@ fn constant_time_eq(a: &str, b: &str) -> bool {
     a.len() == b.len() && bool::from(a.as_bytes().ct_eq(b.as_bytes()))
 }
 
-fn authorize(state: &AppState, headers: &HeaderMap, role: Role) -> Result<(), ApiError> {
+pub(crate) fn authorize(state: &AppState, headers: &HeaderMap, role: Role) -> Result<(), ApiError> {
     let t = &state.tokens;
     let (own, other) = match role {
         Role::Client => (&t.client, &t.worker),
@@ -261,6 +261,8 @@ pub fn router(state: AppState) -> Router {
         .route("/v1/artifacts/{hash}", get(artifact))
         .route("/v1/openapi.json", get(crate::openapi::serve))
         .route("/healthz", get(healthz))
+        .route("/", get(crate::pages::queue))
+        .route("/jobs/{id}", get(crate::pages::job))
         .route("/metrics", get(crate::metrics::serve))
         .fallback(|| async { ApiError::NotFound("route".into()) })
         .layer(DefaultBodyLimit::max(MAX_BODY_BYTES))
@@ -448,7 +450,7 @@ pub(crate) async fn list(
     Ok(axum::Json(JobList { jobs, next_cursor }))
 }
 
-async fn job_row_or_404(state: &AppState, id: &str) -> Result<JobRow, ApiError> {
+pub(crate) async fn job_row_or_404(state: &AppState, id: &str) -> Result<JobRow, ApiError> {
     state
         .store
         .job(id)
@@ -499,29 +501,63 @@ async fn result_artifact(state: &AppState, id: &str, schedule: bool) -> Result<V
     Ok(body)
 }
 
-/// The gain schedule: JSON, or CSV with `Accept: text/csv`.
-#[utoipa::path(get, path = "/v1/jobs/{id}/schedule", params(("id" = String, Path)), responses((status = 200, description = "One row per IPO sample"), (status = 409, description = "Not ready")))]
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+pub(crate) struct ScheduleQuery {
+    format: Option<String>,
+    servo_period_s: Option<f64>,
+    joints: Option<String>,
+}
+
+/// The gain schedule: JSON; CSV (`format=csv` or `Accept: text/csv`); or for LinuxCNC the
+/// `halstreamer` data file (`format=halstreamer`) and its HAL snippet (`format=hal`), resampled
+/// to `servo_period_s` (default 0.001 s) for the axis → joint map `joints` (default
+/// `x=0,y=1,z=2,a=3,c=4`).
+#[utoipa::path(get, path = "/v1/jobs/{id}/schedule", params(("id" = String, Path), ("format" = Option<String>, Query, description = "json | csv | halstreamer | hal"), ("servo_period_s" = Option<f64>, Query, description = "LinuxCNC servo period, s (default 0.001)"), ("joints" = Option<String>, Query, description = "axis=joint pairs, e.g. y=1,z=2,a=3")), responses((status = 200, description = "One row per IPO sample, or per servo period for halstreamer"), (status = 409, description = "Not ready"), (status = 422, description = "A bad query parameter")))]
 pub(crate) async fn schedule(
     State(state): State<AppState>,
     headers: HeaderMap,
     Path(id): Path<String>,
+    Query(q): Query<ScheduleQuery>,
 ) -> Result<Response, ApiError> {
+    use oga_api::export::{hal_snippet, halstreamer, JointMap};
     authorize(&state, &headers, Role::Client)?;
-    let body = result_artifact(&state, &id, true).await?;
     let wants_csv = headers
         .get(header::ACCEPT)
         .and_then(|v| v.to_str().ok())
         .is_some_and(|v| v.contains("text/csv"));
-    if wants_csv {
-        let doc: ScheduleDoc =
-            serde_json::from_slice(&body).map_err(|e| ApiError::Internal(e.to_string()))?;
-        return Ok((
-            [(header::CONTENT_TYPE, "text/csv; charset=utf-8")],
-            doc.to_csv(),
-        )
-            .into_response());
+    let format = q
+        .format
+        .as_deref()
+        .unwrap_or(if wants_csv { "csv" } else { "json" });
+    if !["json", "csv", "halstreamer", "hal"].contains(&format) {
+        return Err(ApiError::Invalid {
+            field: "format".into(),
+            message: format!("`{format}` is not json, csv, halstreamer or hal"),
+        });
     }
-    Ok(([(header::CONTENT_TYPE, "application/json")], body).into_response())
+    let body = result_artifact(&state, &id, true).await?;
+    if format == "json" {
+        return Ok(([(header::CONTENT_TYPE, "application/json")], body).into_response());
+    }
+    let doc: ScheduleDoc =
+        serde_json::from_slice(&body).map_err(|e| ApiError::Internal(e.to_string()))?;
+    let servo = q.servo_period_s.unwrap_or(0.001);
+    let map = match &q.joints {
+        Some(j) => JointMap::parse(j)?,
+        None => JointMap::identity(),
+    };
+    let text = match format {
+        "csv" => doc.to_csv(),
+        "halstreamer" => halstreamer(&doc, servo, &map)?,
+        _ => hal_snippet(&doc, servo, &map, &format!("oga-{id}.halstreamer"))?,
+    };
+    let media = if format == "csv" {
+        "text/csv; charset=utf-8"
+    } else {
+        "text/plain; charset=utf-8"
+    };
+    Ok(([(header::CONTENT_TYPE, media)], text).into_response())
 }
 
 /// The report: metrics, constraint checks, per-step search log summary.

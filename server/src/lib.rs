@@ -17,6 +17,7 @@ pub mod http;
 pub mod local_workers;
 pub mod metrics;
 pub mod openapi;
+pub mod pages;
 pub mod store;
 pub mod upload;
 

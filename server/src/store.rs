@@ -160,6 +160,15 @@ pub struct NewJob<'a> {
     pub body_hash: &'a str,
 }
 
+/// The artefacts of a finished job.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ResultHashes {
+    pub report: String,
+    pub schedule: String,
+    /// `None` for jobs finished before figures existed.
+    pub figures: Option<String>,
+}
+
 /// A worker row.
 #[derive(Clone, Debug, PartialEq)]
 pub struct WorkerRow {
@@ -603,10 +612,21 @@ impl Store {
                     serde_json::to_string(&verified.schedule).expect("schedules serialise");
                 let schedule_hash =
                     Self::put_artifact(&mut tx, "application/json", schedule.as_bytes()).await?;
-                sqlx::query("INSERT INTO results (job_id, report_hash, schedule_hash, created_ms) VALUES (?, ?, ?, ?)")
+                let figures_hash = match &verified.figures {
+                    Some(f) => {
+                        let body = serde_json::to_string(f).expect("figures serialise");
+                        Some(
+                            Self::put_artifact(&mut tx, "application/json", body.as_bytes())
+                                .await?,
+                        )
+                    }
+                    None => None,
+                };
+                sqlx::query("INSERT INTO results (job_id, report_hash, schedule_hash, figures_hash, created_ms) VALUES (?, ?, ?, ?, ?)")
                     .bind(&task.job_id)
                     .bind(&report_hash)
                     .bind(&schedule_hash)
+                    .bind(&figures_hash)
                     .bind(now)
                     .execute(&mut *tx)
                     .await?;
@@ -773,11 +793,56 @@ impl Store {
 
     /// The artefact hashes of a finished job's report and schedule.
     pub async fn result(&self, job_id: &str) -> Result<Option<(String, String)>> {
-        let row = sqlx::query("SELECT report_hash, schedule_hash FROM results WHERE job_id = ?")
-            .bind(job_id)
+        Ok(self
+            .result_hashes(job_id)
+            .await?
+            .map(|r| (r.report, r.schedule)))
+    }
+
+    /// The artefact hashes of a finished job's result, figures included.
+    pub async fn result_hashes(&self, job_id: &str) -> Result<Option<ResultHashes>> {
+        let row = sqlx::query(
+            "SELECT report_hash, schedule_hash, figures_hash FROM results WHERE job_id = ?",
+        )
+        .bind(job_id)
+        .fetch_optional(&self.reader)
+        .await?;
+        Ok(row.map(|r| ResultHashes {
+            report: r.get("report_hash"),
+            schedule: r.get("schedule_hash"),
+            figures: r.get("figures_hash"),
+        }))
+    }
+
+    /// The latest task errors, newest first: `(job id, task kind, error, when ms)`.
+    pub async fn recent_failures(&self, limit: i64) -> Result<Vec<(String, String, String, i64)>> {
+        let rows = sqlx::query(
+            "SELECT job_id, kind, error, COALESCE(finished_ms, not_before_ms, started_ms, 0) AS at_ms \
+             FROM tasks WHERE error IS NOT NULL ORDER BY at_ms DESC, id DESC LIMIT ?",
+        )
+        .bind(limit)
+        .fetch_all(&self.reader)
+        .await?;
+        Ok(rows
+            .iter()
+            .map(|r| {
+                (
+                    r.get("job_id"),
+                    r.get("kind"),
+                    r.get("error"),
+                    r.get("at_ms"),
+                )
+            })
+            .collect())
+    }
+
+    /// What a task is: `(job id, kind)`.
+    pub async fn task_of(&self, task_id: i64) -> Result<Option<(String, String)>> {
+        let row = sqlx::query("SELECT job_id, kind FROM tasks WHERE id = ?")
+            .bind(task_id)
             .fetch_optional(&self.reader)
             .await?;
-        Ok(row.map(|r| (r.get("report_hash"), r.get("schedule_hash"))))
+        Ok(row.map(|r| (r.get("job_id"), r.get("kind"))))
     }
 
     /// Task counts per (kind, state), for metrics and tests.

@@ -6,6 +6,7 @@
 //! - `format` (optional): `apt` or `gcode`.
 //! - `spec` (optional): the JSON job spec without `trajectory` (machine, tool, search, …). When
 //!   absent the job runs on the built-in machine with the program's `CUTTER/` and default search.
+//!   Without a `name`, the job is named after the uploaded file.
 //!
 //! The parts become the JSON spec `{…spec, "trajectory": {"program": {format, text}}}`, which
 //! then goes through the same validation as a JSON submission; the job is created only if all
@@ -81,7 +82,10 @@ pub async fn spec_from_form(req: Request) -> Result<Vec<u8>, ApiError> {
             "an upload's trajectory is its `program` part; leave it out of `spec`",
         ));
     }
-    let job = program_job_json(rest, format, text);
+    let mut job = program_job_json(rest, format, text);
+    if let (Some(name), Value::Object(o)) = (file_name, &mut job) {
+        o.entry("name").or_insert(Value::String(name));
+    }
     Ok(serde_json::to_vec(&job).expect("JSON values serialise"))
 }
 

@@ -62,7 +62,12 @@ fn verified() -> String {
         kp_unit: "x".into(),
         rows: vec![],
     };
-    serde_json::to_string(&VerifyArtifact { report, schedule }).unwrap()
+    serde_json::to_string(&VerifyArtifact {
+        report,
+        schedule,
+        figures: None,
+    })
+    .unwrap()
 }
 
 async fn state_of(s: &Store, job: &str) -> Vec<(String, String, i64)> {

@@ -287,6 +287,20 @@ pub struct Outcome {
     pub run: Run,
 }
 
+impl Outcome {
+    /// The series the job's plots show, from the true stitched run.
+    pub fn figures(&self) -> oga_api::figures::Figures {
+        let p = &self.prepared;
+        oga_api::figures::Figures::of(
+            &p.machine,
+            &p.problem,
+            &self.schedule,
+            &p.reference_run,
+            &self.run,
+        )
+    }
+}
+
 /// Runs a whole job; `progress(done, total)` is called after each search step.
 pub fn run_job(
     spec: &JobSpec,
@@ -437,13 +451,70 @@ pub fn finish(
 }
 
 /// Writes the schedule CSV (see [`ScheduleDoc::to_csv`]).
-pub fn write_schedule_csv(
-    machine: &Machine,
-    schedule: &Schedule,
-    mut out: impl std::io::Write,
-) -> Result<(), CliError> {
-    out.write_all(schedule_doc(machine, schedule).to_csv().as_bytes())?;
-    Ok(())
+/// Where `oga-worker run` writes its outputs besides the report.
+#[derive(Debug)]
+pub struct Outputs {
+    /// The schedule: JSON by a `.json` extension, else CSV.
+    pub schedule: Option<std::path::PathBuf>,
+    /// A directory for the plots, one SVG each.
+    pub plots: Option<std::path::PathBuf>,
+    /// A directory for the LinuxCNC export (`oga.halstreamer`, `oga.hal`).
+    pub linuxcnc: Option<std::path::PathBuf>,
+    /// LinuxCNC servo period, s.
+    pub servo_period_s: f64,
+    /// LinuxCNC axis → joint map.
+    pub joints: oga_api::export::JointMap,
+}
+
+impl Outcome {
+    /// Writes what `outputs` asks for.
+    pub fn write(&self, outputs: &Outputs) -> Result<(), CliError> {
+        let doc = schedule_doc(&self.prepared.machine, &self.schedule);
+        let write = |path: &std::path::Path, text: &str| {
+            std::fs::write(path, text).map_err(|e| CliError::File {
+                path: path.display().to_string(),
+                message: e.to_string(),
+            })
+        };
+        let create_dir = |dir: &std::path::Path| {
+            std::fs::create_dir_all(dir).map_err(|e| CliError::File {
+                path: dir.display().to_string(),
+                message: e.to_string(),
+            })
+        };
+        if let Some(path) = &outputs.schedule {
+            let text = if path.extension().is_some_and(|e| e == "json") {
+                serde_json::to_string_pretty(&doc).expect("schedules serialise")
+            } else {
+                doc.to_csv()
+            };
+            write(path, &text)?;
+        }
+        if let Some(dir) = &outputs.plots {
+            create_dir(dir)?;
+            let plots = oga_plots::all(&self.figures()).map_err(|message| CliError::File {
+                path: dir.display().to_string(),
+                message,
+            })?;
+            for p in plots {
+                write(&dir.join(format!("{}.svg", p.name)), &p.svg)?;
+            }
+        }
+        if let Some(dir) = &outputs.linuxcnc {
+            use oga_api::export::{hal_snippet, halstreamer};
+            create_dir(dir)?;
+            let (servo, map) = (outputs.servo_period_s, &outputs.joints);
+            write(
+                &dir.join("oga.halstreamer"),
+                &halstreamer(&doc, servo, map)?,
+            )?;
+            write(
+                &dir.join("oga.hal"),
+                &hal_snippet(&doc, servo, map, "oga.halstreamer")?,
+            )?;
+        }
+        Ok(())
+    }
 }
 
 impl std::fmt::Display for Report {

@@ -361,6 +361,7 @@ fn compute(
             let artifact = VerifyArtifact {
                 report: serde_json::to_value(&outcome.report).expect("reports serialise"),
                 schedule: job::schedule_doc(&outcome.prepared.machine, &outcome.schedule),
+                figures: Some(Box::new(outcome.figures())),
             };
             Ok(Computed::Result(
                 serde_json::to_string(&artifact).expect("artefacts serialise"),

@@ -47,9 +47,21 @@ enum Command {
         /// Print the JSON report.
         #[arg(long)]
         json: bool,
-        /// Write the gain schedule CSV.
+        /// Write the gain schedule: JSON by a `.json` extension, else CSV.
         #[arg(long)]
         schedule: Option<PathBuf>,
+        /// Write the job's plots (SVG) into this directory.
+        #[arg(long)]
+        plots: Option<PathBuf>,
+        /// Write the LinuxCNC export (oga.halstreamer, oga.hal) into this directory.
+        #[arg(long)]
+        linuxcnc: Option<PathBuf>,
+        /// LinuxCNC servo period, s.
+        #[arg(long, default_value_t = 0.001, requires = "linuxcnc")]
+        servo_period: f64,
+        /// LinuxCNC axis → joint map, e.g. y=1,z=2,a=3 (default x=0,y=1,z=2,a=3,c=4).
+        #[arg(long, requires = "linuxcnc")]
+        joints: Option<String>,
     },
     /// Join a server's queue: claim tasks, compute, heartbeat, deliver; SIGTERM checkpoints and
     /// releases the task.
@@ -181,7 +193,21 @@ fn run(cli: Cli) -> Result<(), CliError> {
             threads,
             json,
             schedule,
+            plots,
+            linuxcnc,
+            servo_period,
+            joints,
         } => {
+            let outputs = job::Outputs {
+                schedule,
+                plots,
+                linuxcnc,
+                servo_period_s: servo_period,
+                joints: match joints {
+                    Some(j) => oga_api::export::JointMap::parse(&j)?,
+                    None => oga_api::export::JointMap::identity(),
+                },
+            };
             if let Some(n) = threads {
                 rayon::ThreadPoolBuilder::new()
                     .num_threads(n.max(1))
@@ -200,14 +226,7 @@ fn run(cli: Cli) -> Result<(), CliError> {
                 bar.set_position(done as u64);
             })?;
             bar.finish_and_clear();
-            if let Some(path) = schedule {
-                let file = create(&path)?;
-                job::write_schedule_csv(
-                    &outcome.prepared.machine,
-                    &outcome.schedule,
-                    std::io::BufWriter::new(file),
-                )?;
-            }
+            outcome.write(&outputs)?;
             if json {
                 println!(
                     "{}",

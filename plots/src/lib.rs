@@ -1,0 +1,241 @@
+//! # OGA plots
+//!
+//! The pictures of the paper for one job, drawn as SVG with `plotters` from its
+//! [`Figures`](oga_api::figures::Figures): contour error along the path (Fig. 11), the signed
+//! contour-error histogram (Fig. 12b), the gain schedule of every tuned axis (Fig. 9), the planned
+//! feed (Fig. 7b), and each tuned axis's velocity, acceleration, jerk, motor current and current
+//! change against their limits (Fig. 10). Every plot has a title, axis labels and units.
+//!
+//! Long series are reduced to a min/max envelope of at most [`MAX_POINTS`] points per line, so
+//! peaks survive and a 10-pass part's page stays small.
+
+mod chart;
+
+use chart::{Line, Panel};
+use oga_api::figures::{AxisFigures, Figures};
+
+/// Largest number of points drawn per line.
+pub const MAX_POINTS: usize = 2400;
+
+/// One drawn plot.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Plot {
+    /// File stem, e.g. `contour-error`, `gains-y`.
+    pub name: String,
+    /// Title, shown in the SVG and beside it.
+    pub title: String,
+    /// The SVG document.
+    pub svg: String,
+}
+
+const REF_COLOUR: (u8, u8, u8) = (214, 39, 40);
+const OGA_COLOUR: (u8, u8, u8) = (31, 119, 180);
+const LIMIT_COLOUR: (u8, u8, u8) = (90, 90, 90);
+
+/// Every plot of a job, in page order.
+pub fn all(f: &Figures) -> Result<Vec<Plot>, String> {
+    let mut plots = vec![contour_error(f)?, histogram(f)?, feed(f)?];
+    for a in &f.axes {
+        plots.push(gains(f, a)?);
+    }
+    for a in &f.axes {
+        plots.push(kinematics(f, a)?);
+        plots.push(currents(f, a)?);
+    }
+    Ok(plots)
+}
+
+fn time(f: &Figures) -> Vec<f64> {
+    (0..f.s_mm.len())
+        .map(|k| k as f64 * f.ipo_period_s)
+        .collect()
+}
+
+fn wide(v: &[f32]) -> Vec<f64> {
+    v.iter().map(|&x| x as f64).collect()
+}
+
+/// `v`, with the non-cutting samples left out of the line (NaN breaks it).
+fn while_cutting(f: &Figures, v: &[f32]) -> Vec<f64> {
+    v.iter()
+        .zip(&f.cutting)
+        .map(|(&x, &c)| if c { x as f64 } else { f64::NAN })
+        .collect()
+}
+
+fn contour_error(f: &Figures) -> Result<Plot, String> {
+    let s = wide(&f.s_mm);
+    let title = "Contour error ε_C along the path, REF vs OGA (Fig. 11)";
+    let panel = Panel {
+        x_label: "arc length s (mm)",
+        y_label: "ε_C (µm)",
+        lines: vec![
+            Line::new("REF", REF_COLOUR, &s, while_cutting(f, &f.eps_c_ref_um)),
+            Line::new("OGA", OGA_COLOUR, &s, while_cutting(f, &f.eps_c_oga_um)),
+        ],
+        bars: vec![],
+    };
+    chart::render("contour-error", title, vec![panel])
+}
+
+fn histogram(f: &Figures) -> Result<Plot, String> {
+    let cutting = |v: &[f32]| -> Vec<f64> {
+        v.iter()
+            .zip(&f.cutting)
+            .filter(|(_, &c)| c)
+            .map(|(&x, _)| x as f64)
+            .collect()
+    };
+    let (r, o) = (cutting(&f.eps_c_ref_um), cutting(&f.eps_c_oga_um));
+    let reach = r
+        .iter()
+        .chain(&o)
+        .fold(0.0_f64, |m, v| m.max(v.abs()))
+        .max(1e-3);
+    let bins = 60;
+    let width = 2.0 * reach / bins as f64;
+    let counts = |v: &[f64]| {
+        let mut c = vec![0.0; bins];
+        for x in v {
+            let b = (((x + reach) / width) as usize).min(bins - 1);
+            c[b] += 1.0;
+        }
+        c
+    };
+    let edges: Vec<f64> = (0..=bins).map(|b| -reach + b as f64 * width).collect();
+    let panel = Panel {
+        x_label: "signed ε_C (µm), cutting samples",
+        y_label: "samples",
+        lines: vec![],
+        bars: vec![
+            chart::Bars::new("REF", REF_COLOUR, &edges, counts(&r)),
+            chart::Bars::new("OGA", OGA_COLOUR, &edges, counts(&o)),
+        ],
+    };
+    chart::render(
+        "histogram",
+        "Signed contour error ε_C, REF vs OGA (Fig. 12b)",
+        vec![panel],
+    )
+}
+
+fn feed(f: &Figures) -> Result<Plot, String> {
+    let s = wide(&f.s_mm);
+    let panel = Panel {
+        x_label: "arc length s (mm)",
+        y_label: "tool-tip feed (mm/s)",
+        lines: vec![
+            Line::new(
+                "programmed",
+                LIMIT_COLOUR,
+                &s,
+                wide(&f.feed_programmed_mm_s),
+            ),
+            Line::new("planned", OGA_COLOUR, &s, wide(&f.feed_planned_mm_s)),
+        ],
+        bars: vec![],
+    };
+    chart::render(
+        "feed",
+        "Programmed and planned feed along the path (Fig. 7b)",
+        vec![panel],
+    )
+}
+
+fn gains(f: &Figures, a: &AxisFigures) -> Result<Plot, String> {
+    let t = time(f);
+    let name = a.axis.name();
+    let upper = name.to_uppercase();
+    let kp_unit = if a.unit == "rad" {
+        "(rad/min)/mrad"
+    } else {
+        "(m/min)/mm"
+    };
+    let kp_label = format!("KP {kp_unit}");
+    let panels = vec![
+        Panel {
+            x_label: "time t (s)",
+            y_label: &kp_label,
+            lines: vec![Line::new("KP", OGA_COLOUR, &t, wide(&a.kp))],
+            bars: vec![],
+        },
+        Panel {
+            x_label: "time t (s)",
+            y_label: "KF (–)",
+            lines: vec![Line::new("KF", REF_COLOUR, &t, wide(&a.kf))],
+            bars: vec![],
+        },
+    ];
+    chart::render(
+        &format!("gains-{name}"),
+        &format!("Gain schedule of axis {upper} (Fig. 9)"),
+        panels,
+    )
+}
+
+/// A quantity's line with its ± limit lines.
+fn against_limit(t: &[f64], label: &'static str, v: &[f32], limit: f64) -> Vec<Line> {
+    vec![
+        Line::new(label, OGA_COLOUR, t, wide(v)),
+        Line::new("limit", LIMIT_COLOUR, t, vec![limit; t.len()]).dashed(),
+        Line::new("", LIMIT_COLOUR, t, vec![-limit; t.len()]).dashed(),
+    ]
+}
+
+fn kinematics(f: &Figures, a: &AxisFigures) -> Result<Plot, String> {
+    let t = time(f);
+    let u = &a.unit;
+    let labels = [
+        format!("velocity ({u}/s)"),
+        format!("acceleration ({u}/s²)"),
+        format!("jerk ({u}/s³)"),
+    ];
+    let series = [
+        ("velocity", &a.velocity),
+        ("acceleration", &a.acceleration),
+        ("jerk", &a.jerk),
+    ];
+    let panels = series
+        .iter()
+        .zip(&labels)
+        .enumerate()
+        .map(|(q, ((name, v), y_label))| Panel {
+            x_label: "time t (s)",
+            y_label,
+            lines: against_limit(&t, name, v, a.limits[q]),
+            bars: vec![],
+        })
+        .collect();
+    let upper = a.axis.name().to_uppercase();
+    chart::render(
+        &format!("kinematics-{}", a.axis.name()),
+        &format!("Axis {upper} under OGA: velocity, acceleration and jerk against their limits"),
+        panels,
+    )
+}
+
+fn currents(f: &Figures, a: &AxisFigures) -> Result<Plot, String> {
+    let t = time(f);
+    let panels = vec![
+        Panel {
+            x_label: "time t (s)",
+            y_label: "motor current (A)",
+            lines: against_limit(&t, "current", &a.current_a, a.limits[3]),
+            bars: vec![],
+        },
+        Panel {
+            x_label: "time t (s)",
+            y_label: "current change per Ts (A)",
+            lines: against_limit(&t, "change", &a.current_change_a, a.limits[4]),
+            bars: vec![],
+        },
+    ];
+    let upper = a.axis.name().to_uppercase();
+    chart::render(
+        &format!("current-{}", a.axis.name()),
+        &format!(
+            "Axis {upper} under OGA: motor current and its change against their limits (Fig. 10)"
+        ),
+        panels,
+    )
+}

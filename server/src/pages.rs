@@ -1,0 +1,334 @@
+//! Server-rendered pages for people: the shared queue (`/`) and one job with the paper's plots
+//! (`/jobs/{id}`). Plain HTML with inline SVG from `oga-plots`; no JavaScript. Pages that show
+//! something still moving refresh themselves every few seconds (`<meta http-equiv=refresh>`).
+//!
+//! With tokens configured, a browser cannot send a bearer header, so pages also accept the
+//! client token as `?token=…` and carry it in their links.
+
+use crate::http::{authorize, job_row_or_404, view, ApiError, AppState, Role};
+use crate::store::now_ms;
+use axum::extract::{Path, Query, State};
+use axum::http::{header, HeaderMap, HeaderValue};
+use axum::response::Html;
+use oga_api::figures::Figures;
+use oga_api::wire::JobView;
+use serde::Deserialize;
+use serde_json::Value;
+use std::fmt::Write;
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+pub(crate) struct PageQuery {
+    token: Option<String>,
+}
+
+impl PageQuery {
+    /// The query string to carry in links.
+    fn carry(&self) -> String {
+        self.token
+            .as_deref()
+            .map_or_else(String::new, |t| format!("?token={}", escape(t)))
+    }
+}
+
+fn authorize_page(state: &AppState, headers: &HeaderMap, q: &PageQuery) -> Result<(), ApiError> {
+    let mut headers = headers.clone();
+    if let Some(t) = &q.token {
+        let value =
+            HeaderValue::from_str(&format!("Bearer {t}")).map_err(|_| ApiError::Unauthorized)?;
+        headers.insert(header::AUTHORIZATION, value);
+    }
+    authorize(state, &headers, Role::Client)
+}
+
+/// Escapes text for HTML content and attribute values.
+pub fn escape(text: &str) -> String {
+    let mut out = String::with_capacity(text.len());
+    for c in text.chars() {
+        match c {
+            '&' => out.push_str("&amp;"),
+            '<' => out.push_str("&lt;"),
+            '>' => out.push_str("&gt;"),
+            '"' => out.push_str("&quot;"),
+            '\'' => out.push_str("&#39;"),
+            c => out.push(c),
+        }
+    }
+    out
+}
+
+const STYLE: &str = "body{font:14px/1.4 system-ui,sans-serif;margin:24px;color:#222;max-width:1100px}\
+table{border-collapse:collapse;margin:8px 0 20px}th,td{border:1px solid #ccc;padding:4px 8px;text-align:right}\
+th{background:#f3f3f3}td.l,th.l{text-align:left}progress{width:140px}\
+figure{margin:18px 0;border:1px solid #ddd;padding:8px}figcaption{font-weight:600;margin-bottom:4px}\
+.err{color:#a00}a{color:#1f77b4}";
+
+fn page(title: &str, refresh: bool, body: &str) -> Html<String> {
+    let meta = if refresh {
+        "<meta http-equiv=\"refresh\" content=\"3\">"
+    } else {
+        ""
+    };
+    Html(format!(
+        "<!DOCTYPE html><html lang=\"en\"><head><meta charset=\"utf-8\">{meta}\
+         <title>{}</title><style>{STYLE}</style></head><body>{body}</body></html>",
+        escape(title)
+    ))
+}
+
+fn um(v: Option<f64>) -> String {
+    v.map_or_else(|| "–".into(), |v| format!("{v:.3}"))
+}
+
+fn progress_cell(v: &JobView) -> String {
+    let p = &v.progress;
+    let eta = v
+        .eta_s
+        .map_or_else(String::new, |e| format!(", ETA {:.0} s", e.ceil()));
+    format!(
+        "<progress value=\"{}\" max=\"{}\"></progress> {} / {} steps{eta}",
+        p.steps_done,
+        p.steps_total.max(1),
+        p.steps_done,
+        p.steps_total
+    )
+}
+
+/// `/`: the shared queue — jobs, workers, recent failures.
+pub(crate) async fn queue(
+    State(state): State<AppState>,
+    headers: HeaderMap,
+    Query(q): Query<PageQuery>,
+) -> Result<Html<String>, ApiError> {
+    authorize_page(&state, &headers, &q)?;
+    let carry = q.carry();
+    let mut body = String::from("<h1>OGA queue</h1><h2>Jobs</h2>");
+    body.push_str(
+        "<table id=\"jobs\"><tr><th class=\"l\">job</th><th class=\"l\">submitter</th><th>case</th>\
+         <th>status</th><th class=\"l\">progress</th><th>REF mean |ε_C| µm</th><th>OGA mean |ε_C| µm</th></tr>",
+    );
+    let mut moving = false;
+    for row in state.store.jobs(None, None, 100).await? {
+        let v = view(&state.store, &row).await?;
+        moving |= !v.status.is_final();
+        let name = v.name.as_deref().unwrap_or(&v.id);
+        let _ = write!(
+            body,
+            "<tr data-job=\"{id}\"><td class=\"l\"><a href=\"/jobs/{id}{carry}\">{}</a></td><td class=\"l\">{}</td>\
+             <td>{}</td><td>{}</td><td class=\"l\">{}</td><td>{}</td><td>{}</td></tr>",
+            escape(name),
+            escape(v.submitter.as_deref().unwrap_or("")),
+            escape(&v.case),
+            escape(&format!("{:?}", v.status).to_lowercase()),
+            progress_cell(&v),
+            um(v.ref_mean_abs_um),
+            um(v.oga_mean_abs_um),
+            id = escape(&v.id),
+        );
+    }
+    body.push_str("</table><h2>Workers</h2><table id=\"workers\"><tr><th class=\"l\">name</th>\
+                   <th class=\"l\">host</th><th>last heartbeat</th><th class=\"l\">current task</th></tr>");
+    let now = now_ms();
+    for w in state.store.workers().await? {
+        let task = match w.current_task {
+            Some(t) => match state.store.task_of(t).await? {
+                Some((job, kind)) => format!(
+                    "{kind} of <a href=\"/jobs/{job}{carry}\">{}</a>",
+                    escape(&job[..job.len().min(8)]),
+                    kind = escape(&kind),
+                    job = escape(&job)
+                ),
+                None => format!("task {t}"),
+            },
+            None => "idle".into(),
+        };
+        let _ = write!(
+            body,
+            "<tr><td class=\"l\">{}</td><td class=\"l\">{}</td><td>{:.1} s ago</td><td class=\"l\">{task}</td></tr>",
+            escape(&w.name),
+            escape(&w.host),
+            (now - w.last_seen_ms).max(0) as f64 / 1000.0
+        );
+    }
+    body.push_str(
+        "</table><h2>Recent failures</h2><table id=\"failures\"><tr><th class=\"l\">job</th>\
+                   <th class=\"l\">task</th><th class=\"l\">error</th></tr>",
+    );
+    for (job, kind, error, _) in state.store.recent_failures(10).await? {
+        let _ = write!(
+            body,
+            "<tr><td class=\"l\"><a href=\"/jobs/{job}{carry}\">{short}</a></td><td class=\"l\">{}</td>\
+             <td class=\"l err\">{}</td></tr>",
+            escape(&kind),
+            escape(&error),
+            short = escape(&job[..job.len().min(8)]),
+            job = escape(&job),
+        );
+    }
+    body.push_str("</table><p><a href=\"/v1/openapi.json\">API (OpenAPI)</a> · <a href=\"/metrics\">metrics</a></p>");
+    Ok(page("OGA queue", moving, &body))
+}
+
+/// A number of the report at a JSON pointer, for the summary table.
+fn at(report: &Value, pointer: &str) -> Option<f64> {
+    report.pointer(pointer).and_then(Value::as_f64)
+}
+
+/// The summary table REF vs OGA; each cell's id names its place in the report.
+fn summary_table(report: &Value) -> String {
+    let mut t = String::from(
+        "<table id=\"summary\"><tr><th class=\"l\">µm</th><th>mean |ε_C|</th><th>RMS ε_C</th>\
+         <th>max |ε_C|</th><th>p95 |ε_C|</th><th>mean tracking error e_t</th></tr>",
+    );
+    for (label, key) in [("REF", "ref"), ("OGA", "oga")] {
+        let _ = write!(t, "<tr><th class=\"l\">{label}</th>");
+        for m in [
+            "mean_abs_um",
+            "rms_um",
+            "max_abs_um",
+            "p95_abs_um",
+            "tracking_mean_um",
+        ] {
+            let _ = write!(
+                t,
+                "<td id=\"{key}.{m}\">{}</td>",
+                um(at(report, &format!("/{key}/{m}")))
+            );
+        }
+        t.push_str("</tr>");
+    }
+    t.push_str("</table><table id=\"outcome\">");
+    let rows: [(&str, &str, String); 6] = [
+        (
+            "improvement",
+            "oga.improvement_pct",
+            at(report, "/oga/improvement_pct").map_or("–".into(), |v| format!("{v:.2} %")),
+        ),
+        (
+            "constraint violations (true stitched run)",
+            "oga.violations",
+            at(report, "/oga/violations").map_or("–".into(), |v| format!("{v:.0}")),
+        ),
+        (
+            "segments",
+            "segments.count",
+            at(report, "/segments/count").map_or("–".into(), |v| format!("{v:.0}")),
+        ),
+        (
+            "search steps",
+            "search.steps",
+            at(report, "/search/steps").map_or("–".into(), |v| format!("{v:.0}")),
+        ),
+        (
+            "combinations per step",
+            "search.combinations_per_step",
+            at(report, "/search/combinations_per_step").map_or("–".into(), |v| format!("{v:.0}")),
+        ),
+        (
+            "wall time (prepare + search + verify)",
+            "elapsed_s.total",
+            report
+                .get("elapsed_s")
+                .and_then(Value::as_object)
+                .map_or("–".into(), |e| {
+                    let total: f64 = e.values().filter_map(Value::as_f64).sum();
+                    format!("{total:.1} s")
+                }),
+        ),
+    ];
+    for (label, id, value) in rows {
+        let _ = write!(
+            t,
+            "<tr><th class=\"l\">{label}</th><td id=\"{id}\">{}</td></tr>",
+            escape(&value)
+        );
+    }
+    t.push_str("</table>");
+    t
+}
+
+/// `/jobs/{id}`: one job — summary, plots, downloads.
+pub(crate) async fn job(
+    State(state): State<AppState>,
+    headers: HeaderMap,
+    Path(id): Path<String>,
+    Query(q): Query<PageQuery>,
+) -> Result<Html<String>, ApiError> {
+    authorize_page(&state, &headers, &q)?;
+    let carry = q.carry();
+    let row = job_row_or_404(&state, &id).await?;
+    let v = view(&state.store, &row).await?;
+    let title = v.name.clone().unwrap_or_else(|| v.id.clone());
+    let mut body = format!(
+        "<p><a href=\"/{carry}\">← queue</a></p><h1>{}</h1><p>job <code>{}</code> · case {} · {} · {}</p>",
+        escape(&title),
+        escape(&v.id),
+        escape(&v.case),
+        escape(&format!("{:?}", v.status).to_lowercase()),
+        progress_cell(&v)
+    );
+    if let Some(e) = &v.error {
+        let _ = write!(body, "<p class=\"err\">{}</p>", escape(e));
+    }
+    let Some(result) = state.store.result_hashes(&id).await? else {
+        body.push_str("<p>The summary and the plots appear here when the job is done.</p>");
+        return Ok(page(&title, !v.status.is_final(), &body));
+    };
+    let load = |hash: String| {
+        let store = state.store.clone();
+        async move {
+            store
+                .artifact(&hash)
+                .await?
+                .map(|(_, b)| b)
+                .ok_or_else(|| ApiError::Internal(format!("artefact {hash} missing")))
+        }
+    };
+    let report: Value = serde_json::from_slice(&load(result.report).await?)
+        .map_err(|e| ApiError::Internal(e.to_string()))?;
+    body.push_str("<h2>REF vs OGA</h2>");
+    body.push_str(&summary_table(&report));
+    let base = format!("/v1/jobs/{}", escape(&id));
+    // The query string before a further parameter: `?` or `?token=…&`.
+    let sep = |c: &str| {
+        if c.is_empty() {
+            "?".to_string()
+        } else {
+            format!("{c}&")
+        }
+    };
+    let _ = write!(
+        body,
+        "<p>Download: schedule <a href=\"{base}/schedule{carry}\">JSON</a> · \
+         <a href=\"{base}/schedule{c}format=csv\">CSV</a> · LinuxCNC \
+         <a href=\"{base}/schedule{c}format=halstreamer\">halstreamer data</a> + \
+         <a href=\"{base}/schedule{c}format=hal\">HAL snippet</a> (1 ms servo period, joints X0 Y1 Z2 A3 C4; \
+         set <code>servo_period_s</code> and <code>joints=y=1,z=2,a=3</code> in the link to change) · \
+         <a href=\"{base}/report{carry}\">report</a></p>",
+        c = sep(&carry),
+    );
+    match result.figures {
+        None => body.push_str("<p>This job finished before plots existed.</p>"),
+        Some(hash) => {
+            let bytes = load(hash).await?;
+            let plots = tokio::task::spawn_blocking(move || {
+                let figures: Figures = serde_json::from_slice(&bytes).map_err(|e| e.to_string())?;
+                oga_plots::all(&figures)
+            })
+            .await
+            .map_err(|e| ApiError::Internal(e.to_string()))?
+            .map_err(ApiError::Internal)?;
+            body.push_str("<h2>Plots</h2>");
+            for p in plots {
+                let _ = write!(
+                    body,
+                    "<figure id=\"plot-{}\"><figcaption>{}</figcaption>{}</figure>",
+                    escape(&p.name),
+                    escape(&p.title),
+                    p.svg
+                );
+            }
+        }
+    }
+    Ok(page(&title, false, &body))
+}
