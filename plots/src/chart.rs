@@ -77,7 +77,8 @@ impl Panel<'_> {
             if !lo.is_finite() {
                 return 0.0..1.0;
             }
-            let span = (hi - lo).max(1e-12 * hi.abs().max(1.0));
+            // A constant line gets a span of 2 % of its value, so the labels stay distinct.
+            let span = (hi - lo).max(0.02 * hi.abs().max(lo.abs()).max(1e-9));
             (lo - 0.04 * span)..(hi + 0.04 * span)
         };
         (pad(x), pad(y))

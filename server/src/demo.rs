@@ -19,6 +19,8 @@ pub struct DemoOptions {
     pub workers: usize,
     /// Database file; a fresh one in the temporary directory by default.
     pub db: Option<PathBuf>,
+    /// Keep serving the pages after the job until Ctrl-C.
+    pub serve: bool,
 }
 
 /// Runs the demo; `Ok(true)` when the job finished.
@@ -67,10 +69,17 @@ pub async fn run(options: DemoOptions) -> Result<bool, String> {
     let outcome = tokio::task::spawn_blocking(move || follow(&client, &spec))
         .await
         .map_err(|e| e.to_string())?;
-    let _ = stop_tx.send(());
-    let _ = server.await;
-    let (job_id, status, report) = outcome?;
+    let (job_id, status, report) = match outcome {
+        Ok(o) => o,
+        Err(e) => {
+            let _ = stop_tx.send(());
+            let _ = server.await;
+            return Err(e);
+        }
+    };
     if status != JobStatus::Done {
+        let _ = stop_tx.send(());
+        let _ = server.await;
         return Err(format!("job {job_id} ended {}", status.as_str()));
     }
     print_table(&report);
@@ -78,8 +87,16 @@ pub async fn run(options: DemoOptions) -> Result<bool, String> {
         "wall time    {:.1} s (plan, calibrate, search, verify)",
         started.elapsed().as_secs_f64()
     );
-    println!("\nschedule  {base}/v1/jobs/{job_id}/schedule   (CSV with `Accept: text/csv`)");
+    println!("\njob page  {base}/jobs/{job_id}   (plots, summary, downloads)");
+    println!("queue     {base}/");
+    println!("schedule  {base}/v1/jobs/{job_id}/schedule   (CSV: ?format=csv; LinuxCNC: ?format=halstreamer, ?format=hal)");
     println!("report    {base}/v1/jobs/{job_id}/report");
+    if options.serve {
+        println!("Serving the pages until Ctrl-C.");
+        crate::shutdown_signal().await;
+    }
+    let _ = stop_tx.send(());
+    let _ = server.await;
     println!(
         "The demo server has stopped; to browse again: oga-server serve --bind 127.0.0.1:8080 --db {}",
         db.display()

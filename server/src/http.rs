@@ -2,7 +2,7 @@
 
 use crate::store::{content_hash, JobRow, NewJob, Store, StoreError};
 use axum::body::Bytes;
-use axum::extract::{DefaultBodyLimit, FromRequest, Path, Query, Request, State};
+use axum::extract::{DefaultBodyLimit, FromRequest, FromRequestParts, Path, Request, State};
 use axum::http::{header, HeaderMap, HeaderValue, StatusCode};
 use axum::response::{IntoResponse, Response};
 use axum::routing::{get, post};
@@ -16,6 +16,26 @@ use serde::de::DeserializeOwned;
 use serde::Deserialize;
 use std::sync::Arc;
 use subtle::ConstantTimeEq;
+
+/// The query string, deserialised; a bad one is a 422 problem with `field: "query"` (axum's own
+/// extractor answers in plain text).
+pub(crate) struct Query<T>(pub T);
+
+impl<T: DeserializeOwned, S: Send + Sync> FromRequestParts<S> for Query<T> {
+    type Rejection = ApiError;
+
+    async fn from_request_parts(
+        parts: &mut axum::http::request::Parts,
+        _: &S,
+    ) -> Result<Self, Self::Rejection> {
+        axum::extract::Query::try_from_uri(&parts.uri)
+            .map(|q| Query(q.0))
+            .map_err(|e| ApiError::Invalid {
+                field: "query".into(),
+                message: e.body_text(),
+            })
+    }
+}
 
 /// Largest request body accepted, bytes.
 pub const MAX_BODY_BYTES: usize = 32 * 1024 * 1024;

@@ -61,6 +61,9 @@ enum Command {
         /// Database file (a fresh temporary one by default).
         #[arg(long)]
         db: Option<PathBuf>,
+        /// Stop when the job is done instead of serving its pages until Ctrl-C.
+        #[arg(long)]
+        no_serve: bool,
     },
 }
 
@@ -119,6 +122,7 @@ fn main() -> ExitCode {
                 case,
                 workers,
                 db,
+                no_serve,
             } => {
                 let case = match case.as_str() {
                     "kp" => Case::Kp,
@@ -131,6 +135,7 @@ fn main() -> ExitCode {
                     case,
                     workers: workers.max(1),
                     db,
+                    serve: !no_serve,
                 })
                 .await
                 .map(|_| ())

@@ -5,9 +5,9 @@
 //! With tokens configured, a browser cannot send a bearer header, so pages also accept the
 //! client token as `?token=…` and carry it in their links.
 
-use crate::http::{authorize, job_row_or_404, view, ApiError, AppState, Role};
+use crate::http::{authorize, job_row_or_404, view, ApiError, AppState, Query, Role};
 use crate::store::now_ms;
-use axum::extract::{Path, Query, State};
+use axum::extract::{Path, State};
 use axum::http::{header, HeaderMap, HeaderValue};
 use axum::response::Html;
 use oga_api::figures::Figures;
@@ -70,7 +70,7 @@ fn page(title: &str, refresh: bool, body: &str) -> Html<String> {
         ""
     };
     Html(format!(
-        "<!DOCTYPE html><html lang=\"en\"><head><meta charset=\"utf-8\">{meta}\
+        "<!DOCTYPE html><html lang=\"en\"><head><meta charset=\"utf-8\"><link rel=\"icon\" href=\"data:,\">{meta}\
          <title>{}</title><style>{STYLE}</style></head><body>{body}</body></html>",
         escape(title)
     ))
@@ -175,7 +175,7 @@ fn at(report: &Value, pointer: &str) -> Option<f64> {
 }
 
 /// The summary table REF vs OGA; each cell's id names its place in the report.
-fn summary_table(report: &Value) -> String {
+fn summary_table(report: &Value, wall_s: Option<f64>) -> String {
     let mut t = String::from(
         "<table id=\"summary\"><tr><th class=\"l\">µm</th><th>mean |ε_C|</th><th>RMS ε_C</th>\
          <th>max |ε_C|</th><th>p95 |ε_C|</th><th>mean tracking error e_t</th></tr>",
@@ -225,15 +225,9 @@ fn summary_table(report: &Value) -> String {
             at(report, "/search/combinations_per_step").map_or("–".into(), |v| format!("{v:.0}")),
         ),
         (
-            "wall time (prepare + search + verify)",
-            "elapsed_s.total",
-            report
-                .get("elapsed_s")
-                .and_then(Value::as_object)
-                .map_or("–".into(), |e| {
-                    let total: f64 = e.values().filter_map(Value::as_f64).sum();
-                    format!("{total:.1} s")
-                }),
+            "wall time (first claim to done)",
+            "wall_s",
+            wall_s.map_or("–".into(), |s| format!("{s:.1} s")),
         ),
     ];
     for (label, id, value) in rows {
@@ -287,7 +281,11 @@ pub(crate) async fn job(
     let report: Value = serde_json::from_slice(&load(result.report).await?)
         .map_err(|e| ApiError::Internal(e.to_string()))?;
     body.push_str("<h2>REF vs OGA</h2>");
-    body.push_str(&summary_table(&report));
+    let wall_s = row
+        .started_ms
+        .zip(row.finished_ms)
+        .map(|(a, b)| (b - a) as f64 / 1000.0);
+    body.push_str(&summary_table(&report, wall_s));
     let base = format!("/v1/jobs/{}", escape(&id));
     // The query string before a further parameter: `?` or `?token=…&`.
     let sep = |c: &str| {
@@ -322,7 +320,7 @@ pub(crate) async fn job(
             for p in plots {
                 let _ = write!(
                     body,
-                    "<figure id=\"plot-{}\"><figcaption>{}</figcaption>{}</figure>",
+                    "<figure id=\"plot-{}\" aria-label=\"{}\">{}</figure>",
                     escape(&p.name),
                     escape(&p.title),
                     p.svg

@@ -560,7 +560,7 @@ impl std::fmt::Display for Report {
         writeln!(f, "improvement  {:.2} %", self.oga.improvement_pct)?;
         write!(
             f,
-            "constraints  {} violations; {} segments, {} samples handed over at the seams",
+            "constraints  {} violations; {} segments, {} samples searched again at the seams",
             self.oga.violations, self.segments.count, self.segments.seam_steps
         )
     }

@@ -357,7 +357,15 @@ fn compute(
                 }
             });
             cache.prepared = None;
-            let outcome = job::finish(&spec, prepared, results, Timing::default())?;
+            // Wall times of the earlier tasks are the server's to report; the steps are known.
+            let timing = Timing {
+                segment_steps: results
+                    .iter()
+                    .map(|r| r.segment.end - r.segment.origin())
+                    .sum(),
+                ..Timing::default()
+            };
+            let outcome = job::finish(&spec, prepared, results, timing)?;
             let artifact = VerifyArtifact {
                 report: serde_json::to_value(&outcome.report).expect("reports serialise"),
                 schedule: job::schedule_doc(&outcome.prepared.machine, &outcome.schedule),

@@ -152,34 +152,6 @@ impl Response {
     }
 }
 
-/// Whether `levels` moves `current` towards `target` in every gain (see [`Evaluator`]).
-#[inline]
-fn heads_for(current: Offsets, target: Offsets, levels: Offsets) -> bool {
-    (0..2).all(|g| {
-        let gap = target[g] - current[g];
-        let l = levels[g];
-        if gap == 0 {
-            l == 0
-        } else {
-            l.signum() == gap.signum() && l.abs() <= gap.abs()
-        }
-    })
-}
-
-/// Applies the `toward` restriction to one axis's candidates: keeps the feasible ones heading for
-/// the target, or only the hold if none does.
-fn restrict(feasible: &mut [bool], current: Offsets, target: Offsets, problem: &Problem) {
-    let levels = &problem.candidates.levels;
-    let any = (0..feasible.len()).any(|c| feasible[c] && heads_for(current, target, levels[c]));
-    for (c, f) in feasible.iter_mut().enumerate() {
-        *f = if any {
-            *f && heads_for(current, target, levels[c])
-        } else {
-            c == problem.candidates.hold
-        };
-    }
-}
-
 /// Cost of one combination (Eq. 15): `Σ ε_C²` over the cutting samples `k+1 … k+N`, from one
 /// response per axis. Both evaluators call this, so their costs are bit-identical. The sum stops
 /// as soon as it exceeds `bound` (a cost already beaten), returning that partial sum: such a
@@ -265,17 +237,13 @@ fn outcome(
     }
 }
 
-/// The contract of an evaluator: the best change at a state. With `toward`, only changes that
-/// move every gain of every tuned axis towards that lattice point (by at least one step where it
-/// differs, never past it; holding where it is reached) are candidates, and an axis with no such
-/// admissible change holds.
+/// The contract of an evaluator: the best change at a state.
 pub trait Evaluator {
     fn evaluate(
         &mut self,
         machine: &Machine,
         problem: &Problem,
         state: &SearchState,
-        toward: Option<&PerAxis<Offsets>>,
     ) -> StepOutcome;
     fn kind(&self) -> super::options::EvaluatorKind;
 }
@@ -290,8 +258,6 @@ pub fn shifted(current: Offsets, levels: Offsets) -> Offsets {
 pub struct Separable {
     /// Per axis: one response per own candidate (tuned) or the hold response only (untuned).
     banks: PerAxis<Vec<Response>>,
-    /// Scratch for the `toward` restriction.
-    allowed: Vec<bool>,
     level_sums: Vec<u32>,
 }
 
@@ -303,7 +269,6 @@ impl Separable {
                 let count = if problem.is_tuned(a) { n } else { 1 };
                 (0..count).map(|_| Response::new()).collect()
             }),
-            allowed: vec![false; n],
             level_sums: problem.candidates.level_sum.clone(),
         }
     }
@@ -319,7 +284,6 @@ impl Evaluator for Separable {
         machine: &Machine,
         problem: &Problem,
         state: &SearchState,
-        toward: Option<&PerAxis<Offsets>>,
     ) -> StepOutcome {
         let (k, horizon) = (state.k, problem.options.horizon);
         let hold_index = problem.candidates.hold;
@@ -338,20 +302,6 @@ impl Evaluator for Separable {
             let hold_response = bank[hold].clone();
             for r in bank.iter_mut() {
                 r.check_against(&hold_response, &problem.limits[axis], horizon);
-            }
-            if let (true, Some(target)) = (tuned, toward) {
-                for (a, r) in self.allowed.iter_mut().zip(bank.iter()) {
-                    *a = r.feasible;
-                }
-                restrict(
-                    &mut self.allowed,
-                    state.offsets[axis],
-                    target[axis],
-                    problem,
-                );
-                for (a, r) in self.allowed.iter().zip(bank.iter_mut()) {
-                    r.feasible = *a;
-                }
             }
         }
 
@@ -427,43 +377,8 @@ impl Evaluator for PerCombination {
         machine: &Machine,
         problem: &Problem,
         state: &SearchState,
-        toward: Option<&PerAxis<Offsets>>,
     ) -> StepOutcome {
         let (k, horizon) = (state.k, problem.options.horizon);
-        // Which candidates the `toward` restriction leaves, from one simulation per axis candidate.
-        let allowed: PerAxis<Vec<bool>> = PerAxis::from_fn(|axis| {
-            let n = problem.candidates.len();
-            match (problem.is_tuned(axis), toward) {
-                (true, Some(target)) => {
-                    let mut hold = Response::new();
-                    hold.simulate(
-                        machine,
-                        axis,
-                        &state.drives[axis],
-                        problem.gains_at(axis, state.offsets[axis]),
-                        k,
-                        horizon,
-                    );
-                    let mut feasible: Vec<bool> = (0..n)
-                        .map(|c| {
-                            let mut r = Response::new();
-                            r.candidate(
-                                machine,
-                                problem,
-                                axis,
-                                state,
-                                problem.candidates.levels[c],
-                            );
-                            r.check_against(&hold, &problem.limits[axis], horizon);
-                            r.feasible
-                        })
-                        .collect();
-                    restrict(&mut feasible, state.offsets[axis], target[axis], problem);
-                    feasible
-                }
-                _ => vec![true; n],
-            }
-        });
         // The hold responses are the reference of the constraint rule (DESIGN §7).
         let holds: Vec<Response> = Axis::ALL
             .iter()
@@ -503,9 +418,6 @@ impl Evaluator for PerCombination {
                         let levels = if problem.is_tuned(axis) {
                             let c = picks[slot];
                             slot += 1;
-                            if !allowed[axis][c] {
-                                return None;
-                            }
                             level_sum += level_sums[c];
                             problem.candidates.levels[c]
                         } else {

@@ -179,19 +179,10 @@ impl<'a> SegmentRun<'a> {
 
     /// Searches one step and applies its choice for the receding step; `None` once done.
     pub fn step(&mut self, evaluator: &mut dyn Evaluator) -> Option<StepOutcome> {
-        self.step_toward(evaluator, None)
-    }
-
-    /// [`SegmentRun::step`] with the candidates restricted to moves towards `toward`.
-    pub fn step_toward(
-        &mut self,
-        evaluator: &mut dyn Evaluator,
-        toward: Option<&PerAxis<Offsets>>,
-    ) -> Option<StepOutcome> {
         if self.is_done() {
             return None;
         }
-        let outcome = evaluator.evaluate(self.machine, self.problem, &self.cp.state, toward);
+        let outcome = evaluator.evaluate(self.machine, self.problem, &self.cp.state);
         let state = &mut self.cp.state;
         for axis in Axis::ALL {
             state.offsets[axis] = shifted(state.offsets[axis], outcome.levels[axis]);

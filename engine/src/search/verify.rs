@@ -2,12 +2,12 @@
 //! (DESIGN §12).
 //!
 //! Segments start from the `K*` prefix plus a warm-up, so at a seam the next segment's gains and
-//! state differ from where the previous segment left the machine. [`repair_seams`] hands over
-//! from the true stitched state at each seam: it searches on from the true state, with the
-//! candidates restricted to moves towards the segment's own gains, until both stand on the same
-//! lattice point, and keeps the segment's choices from there. If they have not met by the end of
-//! the segment, the hand-over's own choices stand for the whole segment. With
-//! `reconcile` it searches every differing segment again in full from the true state.
+//! state differ from where the previous segment left the machine. [`repair_seams`] searches on
+//! from the true stitched state at each seam, exactly as a single-segment search would, until its
+//! gains stand on the segment's own lattice point of the same sample ("merged"); from there it
+//! keeps the segment's choices. A segment whose search never meets is searched again in full from
+//! the true state, so segmenting never changes the result where the searches disagree. With
+//! `reconcile` it never merges: every differing segment is searched again in full.
 //! [`verify`] then simulates the stitched schedule and checks the rule on that true run.
 
 use super::candidates::{Offsets, Problem, QUANTITY_NAMES};
@@ -97,9 +97,9 @@ pub struct SeamRepair {
     pub position_gap_um: f64,
     /// Largest gain difference at the seam, in steps of `δ0`.
     pub gain_gap_steps: i32,
-    /// Samples handed over towards the segment's gains (or searched again).
+    /// Samples searched again from the true state.
     pub steps: usize,
-    /// Whether the hand-over met the segment's own gains (else the segment was searched again).
+    /// Whether that search met the segment's own gains (else it ran to the segment's end).
     pub merged: bool,
 }
 
@@ -137,34 +137,23 @@ pub fn repair_seams(
             let mut steps = 0;
             let mut merged = own == truth;
             if !merged {
-                let (mut run, met) = if merge {
-                    hand_over(machine, problem, truth, segment, evaluator, on_step)
-                } else {
-                    (
-                        SegmentRun::from_state(
-                            machine,
-                            problem,
-                            SegmentSpec { warmup: 0, ..spec },
-                            truth,
-                        ),
-                        false,
-                    )
-                };
+                let mut run = SegmentRun::from_state(
+                    machine,
+                    problem,
+                    SegmentSpec { warmup: 0, ..spec },
+                    truth,
+                );
+                let met = search_from_truth(&mut run, segment, merge, evaluator, on_step);
                 merged = met;
-                let cp = run.checkpoint().clone();
-                steps = cp.state.k - spec.start;
                 let (offsets, log) = if met {
+                    let cp = run.checkpoint().clone();
+                    steps = cp.state.k - spec.start;
                     let mut offsets = cp.schedule;
                     offsets.extend_from_slice(&segment.offsets[steps..]);
                     let mut log = cp.log;
                     log.extend(segment.log.iter().filter(|o| o.k >= cp.state.k).copied());
                     (offsets, log)
                 } else {
-                    // Without `merge` this searches the segment freely from the true state;
-                    // after a hand-over that never met, the run is already done.
-                    while run.step(evaluator).is_some() {
-                        on_step();
-                    }
                     let done = run.finish();
                     steps = done.offsets.len();
                     (done.offsets, done.log)
@@ -193,38 +182,31 @@ pub fn repair_seams(
     repairs
 }
 
-/// Hands over from the true state `truth` at a seam to `segment`'s own lattice points: searches
-/// from the true state with the candidates restricted to moves towards the segment's gains of
-/// the next sample, until the gains meet or the segment ends. Returns the run and whether the
-/// gains met.
-fn hand_over<'a>(
-    machine: &'a Machine,
-    problem: &'a Problem,
-    truth: SearchState,
+/// Searches `run` (which starts from the true state at `segment`'s seam) freely, step by step;
+/// with `merge`, stops as soon as its gains stand on `segment`'s own lattice point of the same
+/// sample, and returns whether they met (else the run is done).
+fn search_from_truth(
+    run: &mut SegmentRun,
     segment: &SegmentResult,
+    merge: bool,
     evaluator: &mut dyn Evaluator,
     on_step: &mut dyn FnMut(),
-) -> (SegmentRun<'a>, bool) {
-    let spec = SegmentSpec {
-        warmup: 0,
-        ..segment.segment
-    };
-    let mut run = SegmentRun::from_state(machine, problem, spec, truth);
+) -> bool {
+    let start = segment.segment.start;
     loop {
-        let state = run.checkpoint().state;
-        let i = state.k - spec.start;
+        let state = &run.checkpoint().state;
+        let i = state.k - start;
         let own = if i == 0 {
             segment.start_state.offsets
         } else {
             segment.offsets[i - 1]
         };
-        if state.offsets == own {
-            return (run, true);
+        if merge && state.offsets == own {
+            return true;
         }
-        if run.is_done() {
-            return (run, false);
+        if run.step(evaluator).is_none() {
+            return false;
         }
-        run.step_toward(evaluator, Some(&segment.offsets[i]));
         on_step();
     }
 }
