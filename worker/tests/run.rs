@@ -66,8 +66,9 @@ fn oga_is_never_worse_than_ref_and_breaks_no_constraint_for_each_case() {
 
 #[test]
 fn four_segments_stay_within_the_documented_gap_of_one() {
-    // Measured on `wave --passes 1`, case kf, calibrated K*: 0.3362 µm with one segment and
-    // 0.3430 µm with four (2 %); the tolerance below is 0.05 µm (15 %).
+    // Measured on `wave --passes 1`, case kf, calibrated K*: 0.31291 µm with one segment and
+    // the same with four (two seams searched again to their end, one merged); a merged seam keeps
+    // the segment's own later choices, so the tolerance below allows 0.01 µm (3 %).
     let mut one = with_k_star(Case::Kf);
     one.search.segment_steps = 100_000;
     let mut four = one.clone();
@@ -82,7 +83,7 @@ fn four_segments_stay_within_the_documented_gap_of_one() {
     );
     let gap = (four.report.oga.contour.mean_abs_um - one.report.oga.contour.mean_abs_um).abs();
     assert!(
-        gap < 0.05,
+        gap < 0.01,
         "1 segment {} µm vs 4 segments {} µm",
         one.report.oga.contour.mean_abs_um,
         four.report.oga.contour.mean_abs_um
