@@ -203,16 +203,20 @@ impl<S: Send + Sync, T: DeserializeOwned> FromRequest<S> for Json<T> {
     }
 }
 
-async fn body_bytes<S: Send + Sync>(req: Request, state: &S) -> Result<Bytes, ApiError> {
-    // Refuse an announced oversized body before reading any of it.
-    let announced = req
-        .headers()
+/// Refuses an announced oversized body before any of it is read.
+fn refuse_announced_oversize(headers: &HeaderMap) -> Result<(), ApiError> {
+    let announced = headers
         .get(header::CONTENT_LENGTH)
         .and_then(|v| v.to_str().ok())
         .and_then(|v| v.parse::<u64>().ok());
     if announced.is_some_and(|n| n > MAX_BODY_BYTES as u64) {
         return Err(ApiError::TooLarge);
     }
+    Ok(())
+}
+
+async fn body_bytes<S: Send + Sync>(req: Request, state: &S) -> Result<Bytes, ApiError> {
+    refuse_announced_oversize(req.headers())?;
     Bytes::from_request(req, state).await.map_err(|e| {
         if e.status() == StatusCode::PAYLOAD_TOO_LARGE {
             ApiError::TooLarge
@@ -366,6 +370,7 @@ pub(crate) async fn submit(
 ) -> Result<Response, ApiError> {
     authorize(&state, &headers, Role::Client)?;
     let (spec, canonical) = if is_multipart(&headers) {
+        refuse_announced_oversize(&headers)?;
         validated_spec(&crate::upload::spec_from_form(req).await?)?
     } else {
         validated_spec(&body_bytes(req, &()).await?)?

@@ -623,6 +623,36 @@ fn an_uploaded_apt_program_gives_the_schedule_of_the_json_tool_path() {
         );
         assert!(problem.detail.contains(&detail), "{}", problem.detail);
     }
+    // Parts the form does not know, or without the program: refused, naming the part.
+    let form_problem = |form: reqwest::blocking::multipart::Form| -> serde_json::Value {
+        let r = reqwest::blocking::Client::new()
+            .post(format!("{}/v1/jobs", server.url))
+            .multipart(form)
+            .send()
+            .unwrap();
+        assert_eq!(r.status().as_u16(), 422);
+        r.json().unwrap()
+    };
+    use reqwest::blocking::multipart::{Form, Part};
+    let program = || Part::text(apt.clone()).file_name("wave.apt");
+    let p = form_problem(Form::new().part("program", program()).text("colour", "red"));
+    assert_eq!(p["field"], "colour", "{p}");
+    let p = form_problem(Form::new().text("spec", rest.clone()));
+    assert_eq!(p["field"], "program", "{p}");
+    let with_trajectory = serde_json::to_string(&spec).unwrap();
+    let p = form_problem(
+        Form::new()
+            .part("program", program())
+            .text("spec", with_trajectory),
+    );
+    assert_eq!(p["field"], "trajectory", "{p}");
+    let p = form_problem(
+        Form::new()
+            .part("program", program())
+            .text("format", "step"),
+    );
+    assert_eq!(p["field"], "format", "{p}");
+
     let conflicting = rest.replace(
         "\"search\"",
         "\"tool\":{\"torus_radius_mm\":0.0,\"tube_radius_mm\":3.0},\"search\"",
