@@ -13,7 +13,7 @@
 //!    the block is planned again.
 
 use crate::axis::Axis;
-use crate::kinematics::{ikt, Joints, Pose};
+use crate::kinematics::{fkt_joints, ikt, Joints, Pose};
 use crate::profile::{FieldError, MachineProfile};
 use nalgebra::Vector3;
 use serde::{Deserialize, Serialize};
@@ -36,6 +36,28 @@ pub struct ToolpathBlock {
     pub feed_mm_min: f64,
     /// Poses `[x, y, z, i, j, k]`: tool tip in mm and tool axis (normalised by the planner).
     pub poses: Vec<[f64; 6]>,
+    /// Machine axes `[X, Y, Z, A, C]` (mm, rad) of each pose, when a program gives them (G-code):
+    /// the planner then uses them as they are instead of solving the IKT, so the program's own
+    /// rotary branch is kept.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub joints: Option<Vec<Joints>>,
+}
+
+impl ToolpathBlock {
+    /// A block of CL poses only.
+    pub fn new(cutting: bool, feed_mm_min: f64, poses: Vec<[f64; 6]>) -> Self {
+        ToolpathBlock {
+            cutting,
+            feed_mm_min,
+            poses,
+            joints: None,
+        }
+    }
+
+    /// Pose `i` with its machine axes, when given.
+    fn point(&self, i: usize) -> (&[f64; 6], Option<&Joints>) {
+        (&self.poses[i], self.joints.as_ref().map(|j| &j[i]))
+    }
 }
 
 impl Toolpath {
@@ -60,6 +82,26 @@ impl Toolpath {
                     at("poses"),
                     "a block needs at least one pose",
                 ));
+            }
+            if let Some(joints) = &block.joints {
+                if joints.len() != block.poses.len() {
+                    return Err(FieldError::new(
+                        at("joints"),
+                        format!(
+                            "has {} entries for {} poses",
+                            joints.len(),
+                            block.poses.len()
+                        ),
+                    ));
+                }
+                for (i, q) in joints.iter().enumerate() {
+                    if let Some(v) = q.iter().find(|v| !v.is_finite()) {
+                        return Err(FieldError::new(
+                            at(&format!("joints[{i}]")),
+                            format!("values must be finite numbers, got {v}"),
+                        ));
+                    }
+                }
             }
             for (i, p) in block.poses.iter().enumerate() {
                 if let Some(v) = p.iter().find(|v| !v.is_finite()) {
@@ -346,18 +388,26 @@ pub fn plan(
         let mut last_cl: Option<Vector3<f64>> = None;
         // A block starts where the machine is: the previous block's last pose, if it differs
         // (a CNC moves there in a straight line, as it would for the first G1 of a block).
-        let previous = (b > 0).then(|| *toolpath.blocks[b - 1].poses.last().expect("validated"));
-        for p in previous.iter().chain(&block.poses) {
-            let pose = pose_of(p);
-            let joints = ikt(table, &pose, prev_ac);
+        let previous = (b > 0).then(|| {
+            let prev = &toolpath.blocks[b - 1];
+            prev.point(prev.poses.len() - 1)
+        });
+        let points = (0..block.poses.len()).map(|i| block.point(i));
+        for (p, given) in previous.into_iter().chain(points) {
+            let joints = match given {
+                Some(q) => *q,
+                None => ikt(table, &pose_of(p), prev_ac),
+            };
             prev_ac = (joints[3], joints[4]);
-            let chord = last_cl.map_or(0.0, |c| (pose.cl - c).norm());
+            // Chords from the FKT of the axes, so given axes and solved ones plan alike.
+            let cl = fkt_joints(table, &joints).cl;
+            let chord = last_cl.map_or(0.0, |c: Vector3<f64>| (cl - c).norm());
             if last_cl.is_some() && chord < 1e-9 {
                 continue; // a repeated pose adds nothing
             }
             s.push(s.last().map_or(0.0, |v| v + chord));
             q.push(joints);
-            last_cl = Some(pose.cl);
+            last_cl = Some(cl);
         }
         start.get_or_insert(q[0]);
         if q.len() >= 2 {

@@ -119,17 +119,13 @@ pub fn toolpath(options: &WaveOptions) -> Toolpath {
             .collect();
         if let Some(previous) = blocks.last() {
             let from = *previous.poses.last().expect("pass has poses");
-            blocks.push(ToolpathBlock {
-                cutting: false,
-                feed_mm_min: options.link_feed_mm_min,
-                poses: vec![from, poses[0]],
-            });
+            blocks.push(ToolpathBlock::new(
+                false,
+                options.link_feed_mm_min,
+                vec![from, poses[0]],
+            ));
         }
-        blocks.push(ToolpathBlock {
-            cutting: true,
-            feed_mm_min: options.feed_mm_min,
-            poses,
-        });
+        blocks.push(ToolpathBlock::new(true, options.feed_mm_min, poses));
     }
     Toolpath { blocks }
 }

@@ -76,11 +76,7 @@ fn a_sharp_corner_meets_every_axis_limit() {
             .skip(1),
     );
     let path = Toolpath {
-        blocks: vec![ToolpathBlock {
-            cutting: true,
-            feed_mm_min: 3000.0,
-            poses,
-        }],
+        blocks: vec![ToolpathBlock::new(true, 3000.0, poses)],
     };
     let p = plan(&profile, &path).unwrap();
     assert_limits_and_rest(&p, &profile);
@@ -90,11 +86,11 @@ fn a_sharp_corner_meets_every_axis_limit() {
 fn a_long_straight_line_reaches_the_programmed_feed() {
     let profile = MachineProfile::mikron_ucp710();
     let path = Toolpath {
-        blocks: vec![ToolpathBlock {
-            cutting: true,
-            feed_mm_min: 3000.0,
-            poses: line([0.0, 0.0, 0.0], [300.0, 0.0, 0.0], 5.0),
-        }],
+        blocks: vec![ToolpathBlock::new(
+            true,
+            3000.0,
+            line([0.0, 0.0, 0.0], [300.0, 0.0, 0.0], 5.0),
+        )],
     };
     let p = plan(&profile, &path).unwrap();
     assert_limits_and_rest(&p, &profile);

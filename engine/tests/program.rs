@@ -28,14 +28,14 @@ fn apt_goto_with_six_values_carries_the_tool_axis_and_three_values_keep_it() {
     let p = apt("MULTAX\nFEDRAT/600,MMPM\nGOTO/1,2,3,0,0.6,0.8\nGOTO/4,5,6\n").unwrap();
     assert_eq!(
         p.toolpath.blocks,
-        vec![ToolpathBlock {
-            cutting: true,
-            feed_mm_min: 600.0,
-            poses: vec![
+        vec![ToolpathBlock::new(
+            true,
+            600.0,
+            vec![
                 [1.0, 2.0, 3.0, 0.0, 0.6, 0.8],
                 [4.0, 5.0, 6.0, 0.0, 0.6, 0.8]
             ],
-        }]
+        )]
     );
 }
 
@@ -239,17 +239,10 @@ fn the_three_forms_of_wave_give_the_same_setpoints() {
             .zip(&reference)
             .flat_map(|(a, b)| a.iter().zip(b).map(|(x, y)| (x - y).abs()))
             .fold(0.0, f64::max);
-        // APT carries the CL poses as written, so it plans bit-identically. G-code goes through
-        // IKT, degrees and FKT, which moves poses by ~1e-13 mm; the planner's jerk-limited feed
-        // (the third derivative of the cubic spline) amplifies that to ~2.4e-8 mm (measured).
-        let tolerance = match format {
-            ProgramFormat::Apt => 0.0,
-            ProgramFormat::Gcode => 1e-7,
-        };
-        assert!(
-            worst <= tolerance,
-            "{format:?}: setpoints differ by {worst:e}"
-        );
+        // APT carries the CL poses as written; G-code the machine axes, which the planner uses
+        // as given (degrees are written so that they read back to the same radians): both plan
+        // bit-identically, well within the 1e-9 mm asked.
+        assert_eq!(worst, 0.0, "{format:?}: setpoints differ by {worst:e}");
     }
 }
 
@@ -274,15 +267,12 @@ fn toolpaths() -> impl Strategy<Value = Toolpath> {
             .enumerate()
             .map(|(b, (poses, feed))| {
                 let cutting = b % 2 == 0;
-                ToolpathBlock {
-                    cutting,
-                    feed_mm_min: if cutting {
-                        f64::from(feed) / 2.0
-                    } else {
-                        MachineProfile::mikron_ucp710().rapid_feed_mm_min()
-                    },
-                    poses,
-                }
+                let feed = if cutting {
+                    f64::from(feed) / 2.0
+                } else {
+                    MachineProfile::mikron_ucp710().rapid_feed_mm_min()
+                };
+                ToolpathBlock::new(cutting, feed, poses)
             })
             .collect(),
     })
@@ -314,5 +304,13 @@ proptest! {
                 }
             }
         }
+    }
+}
+
+proptest! {
+    #[test]
+    fn degrees_written_for_a_radian_value_read_back_to_it_exactly(rad in -70.0..70.0f64) {
+        let text = program::degrees::write(rad);
+        prop_assert_eq!(program::degrees::radians_of(&text), Some(rad), "{}", text);
     }
 }

@@ -162,11 +162,7 @@ fn simulate_reads_the_wave_as_apt_and_as_gcode_like_its_json() {
     assert_eq!(from_apt["ref"], reference["ref"]);
     // G-code carries no tool geometry: the job file gives it, the program the trajectory.
     let from_gcode = simulate(&[json.as_os_str(), "--program".as_ref(), nc.as_os_str()]);
-    let (a, b) = (
-        from_gcode["ref"]["mean_abs_um"].as_f64().unwrap(),
-        reference["ref"]["mean_abs_um"].as_f64().unwrap(),
-    );
-    assert!((a - b).abs() < 1e-6, "{a} vs {b}");
+    assert_eq!(from_gcode["ref"], reference["ref"]);
     // Without a tool, G-code is refused and the message says what to give.
     let out = worker()
         .args(["simulate", "--program"])

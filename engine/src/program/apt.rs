@@ -197,7 +197,7 @@ pub fn parse(text: &str, profile: &MachineProfile) -> Result<Program, ProgramErr
                         )
                     })?)
                 };
-                r.blocks.push(motion, pose);
+                r.blocks.push(motion, pose, None);
                 r.moves += 1;
             }
             "" => return Err(st.error(lead, &st.text, "a statement needs a major word")),

@@ -148,7 +148,7 @@ pub fn parse(text: &str, profile: &MachineProfile) -> Result<Program, ProgramErr
                     let v = if axis < 3 {
                         value * r.scale
                     } else {
-                        value.to_radians()
+                        super::degrees::radians_of(&w.text[1..]).unwrap_or(value.to_radians())
                     };
                     axes[axis] = Some((v, *w));
                 }
@@ -202,7 +202,7 @@ pub fn parse(text: &str, profile: &MachineProfile) -> Result<Program, ProgramErr
             Motion::Rapid
         };
         let Pose { cl, u } = fkt_joints(table, &q);
-        blocks.push(motion, [cl.x, cl.y, cl.z, u.x, u.y, u.z]);
+        blocks.push(motion, [cl.x, cl.y, cl.z, u.x, u.y, u.z], Some(q));
     }
     Ok(Program {
         toolpath: blocks.finish(),
@@ -224,25 +224,32 @@ pub fn write(toolpath: &Toolpath, profile: &MachineProfile) -> Result<String, St
     let _ = writeln!(out, "G90 G21 G94");
     let mut prev_ac = (0.0, 0.0);
     let mut feed = None;
+    // The machine axes of pose `i` of block `b`: as given, or by the IKT with branch continuity.
+    let axes_of = |b: usize, i: usize, prev_ac: &mut (f64, f64)| -> Joints {
+        let block = &toolpath.blocks[b];
+        let q = match &block.joints {
+            Some(j) => j[i],
+            None => ikt(table, &pose_of(&block.poses[i]), *prev_ac),
+        };
+        *prev_ac = (q[3], q[4]);
+        q
+    };
     for b in 0..toolpath.blocks.len() {
         let motion = Blocks::kind(toolpath, b, profile)?;
         // The planner's IKT walks the previous block's last pose first, then this block's.
         if b > 0 {
-            let last = toolpath.blocks[b - 1].poses.last().ok_or("empty block")?;
-            let q = ikt(table, &pose_of(last), prev_ac);
-            prev_ac = (q[3], q[4]);
+            let last = toolpath.blocks[b - 1].poses.len() - 1;
+            axes_of(b - 1, last, &mut prev_ac);
         }
-        let all = &toolpath.blocks[b].poses;
-        let written = Blocks::poses_to_write(toolpath, b);
-        for p in &all[..all.len() - written.len()] {
-            let q = ikt(table, &pose_of(p), prev_ac);
-            prev_ac = (q[3], q[4]);
-        }
-        for p in written {
-            let q = ikt(table, &pose_of(p), prev_ac);
-            prev_ac = (q[3], q[4]);
-            let (a, c) = (q[3].to_degrees(), q[4].to_degrees());
+        let all = toolpath.blocks[b].poses.len();
+        let first_written = all - Blocks::poses_to_write(toolpath, b).len();
+        for i in 0..all {
+            let q = axes_of(b, i, &mut prev_ac);
+            if i < first_written {
+                continue;
+            }
             let (x, y, z) = (q[0], q[1], q[2]);
+            let (a, c) = (super::degrees::write(q[3]), super::degrees::write(q[4]));
             match motion {
                 Motion::Rapid => {
                     let _ = writeln!(out, "G0 X{x} Y{y} Z{z} A{a} C{c}");

@@ -11,8 +11,10 @@
 //! support is always an error, never skipped.
 
 pub mod apt;
+pub mod degrees;
 pub mod gcode;
 
+use crate::kinematics::Joints;
 use crate::plan::{Toolpath, ToolpathBlock};
 use crate::profile::{FieldError, MachineProfile};
 use crate::tool::Tool;
@@ -163,18 +165,25 @@ impl Blocks {
         }
     }
 
-    /// Appends a move to the pose `[x, y, z, i, j, k]` (mm, unit tool axis).
-    pub fn push(&mut self, motion: Motion, pose: [f64; 6]) {
+    /// Appends a move to the pose `[x, y, z, i, j, k]` (mm, unit tool axis), with its machine
+    /// axes when the program gives them (every move of a program gives them, or none does).
+    pub fn push(&mut self, motion: Motion, pose: [f64; 6], joints: Option<Joints>) {
         let (cutting, feed) = match motion {
             Motion::Feed(f) => (true, f),
             Motion::Rapid => (false, self.rapid_feed_mm_min),
         };
         match self.blocks.last_mut() {
-            Some(b) if b.cutting == cutting && b.feed_mm_min == feed => b.poses.push(pose),
+            Some(b) if b.cutting == cutting && b.feed_mm_min == feed => {
+                b.poses.push(pose);
+                if let (Some(all), Some(q)) = (&mut b.joints, joints) {
+                    all.push(q);
+                }
+            }
             _ => self.blocks.push(ToolpathBlock {
                 cutting,
                 feed_mm_min: feed,
                 poses: vec![pose],
+                joints: joints.map(|q| vec![q]),
             }),
         }
     }
