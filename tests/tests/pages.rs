@@ -1,7 +1,7 @@
 //! The web pages and the schedule exports, with the real server and workers on loopback.
 
 use oga_api::export::{read_halstreamer, JointMap};
-use oga_api::wire::{JobStatus, ScheduleDoc};
+use oga_api::wire::{ClaimRequest, Fail, JobStatus, ScheduleDoc};
 use oga_e2e::*;
 use oga_engine::search::Case;
 use std::path::PathBuf;
@@ -98,6 +98,38 @@ fn the_queue_page_lists_a_submitted_job_with_its_progress() {
         page.contains("http-equiv=\"refresh\""),
         "a moving queue refreshes itself"
     );
+
+    // A worker that fails a task: the failure and its error are listed (escaped).
+    let lease = server
+        .worker_client()
+        .claim(&ClaimRequest {
+            worker: "flaky".into(),
+            host: "cell-3".into(),
+        })
+        .unwrap()
+        .expect("the prepare task");
+    server
+        .worker_client()
+        .fail(
+            &lease.token,
+            &Fail {
+                attempt: lease.attempt,
+                error: "spindle <overheated>".into(),
+                retryable: true,
+            },
+        )
+        .unwrap();
+    let page = reqwest::blocking::get(format!("{}/?token=client-secret", server.url))
+        .unwrap()
+        .text()
+        .unwrap();
+    let failures = element(&page, "failures", "</table>");
+    assert!(
+        failures.contains("spindle &lt;overheated&gt;"),
+        "{failures}"
+    );
+    assert!(failures.contains("prepare"), "{failures}");
+    assert!(element(&page, "workers", "</table>").contains("cell-3"));
 
     // Once a worker has run it, the same row shows the steps, REF and OGA.
     let _w = TestWorker::start(&server, "w1");
