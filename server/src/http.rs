@@ -270,6 +270,22 @@ pub(crate) fn authorize(state: &AppState, headers: &HeaderMap, role: Role) -> Re
     }
 }
 
+/// [`authorize`] for the client role, with the token also accepted from the query string
+/// (`?token=…`), for what a browser opens: pages and the downloads they link.
+pub(crate) fn authorize_or_query_token(
+    state: &AppState,
+    headers: &HeaderMap,
+    token: Option<&str>,
+) -> Result<(), ApiError> {
+    let mut headers = headers.clone();
+    if let Some(t) = token {
+        let value =
+            HeaderValue::from_str(&format!("Bearer {t}")).map_err(|_| ApiError::Unauthorized)?;
+        headers.insert(header::AUTHORIZATION, value);
+    }
+    authorize(state, &headers, Role::Client)
+}
+
 /// The router of the whole API.
 pub fn router(state: AppState) -> Router {
     Router::new()
@@ -532,13 +548,21 @@ pub(crate) struct ScheduleQuery {
     format: Option<String>,
     servo_period_s: Option<f64>,
     joints: Option<String>,
+    /// The client token, for browsers (see [`authorize_or_query_token`]).
+    token: Option<String>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+pub(crate) struct TokenQuery {
+    token: Option<String>,
 }
 
 /// The gain schedule: JSON; CSV (`format=csv` or `Accept: text/csv`); or for LinuxCNC the
 /// `halstreamer` data file (`format=halstreamer`) and its HAL snippet (`format=hal`), resampled
 /// to `servo_period_s` (default 0.001 s) for the axis → joint map `joints` (default
 /// `x=0,y=1,z=2,a=3,c=4`).
-#[utoipa::path(get, path = "/v1/jobs/{id}/schedule", params(("id" = String, Path), ("format" = Option<String>, Query, description = "json | csv | halstreamer | hal"), ("servo_period_s" = Option<f64>, Query, description = "LinuxCNC servo period, s (default 0.001)"), ("joints" = Option<String>, Query, description = "axis=joint pairs, e.g. y=1,z=2,a=3")), responses((status = 200, description = "One row per IPO sample, or per servo period for halstreamer"), (status = 409, description = "Not ready"), (status = 422, description = "A bad query parameter")))]
+#[utoipa::path(get, path = "/v1/jobs/{id}/schedule", params(("id" = String, Path), ("format" = Option<String>, Query, description = "json | csv | halstreamer | hal"), ("servo_period_s" = Option<f64>, Query, description = "LinuxCNC servo period, s (default 0.001)"), ("joints" = Option<String>, Query, description = "axis=joint pairs, e.g. y=1,z=2,a=3"), ("token" = Option<String>, Query, description = "client token, for browsers")), responses((status = 200, description = "One row per IPO sample, or per servo period for halstreamer"), (status = 409, description = "Not ready"), (status = 422, description = "A bad query parameter")))]
 pub(crate) async fn schedule(
     State(state): State<AppState>,
     headers: HeaderMap,
@@ -546,7 +570,7 @@ pub(crate) async fn schedule(
     Query(q): Query<ScheduleQuery>,
 ) -> Result<Response, ApiError> {
     use oga_api::export::{hal_snippet, halstreamer, JointMap};
-    authorize(&state, &headers, Role::Client)?;
+    authorize_or_query_token(&state, &headers, q.token.as_deref())?;
     let wants_csv = headers
         .get(header::ACCEPT)
         .and_then(|v| v.to_str().ok())
@@ -586,13 +610,14 @@ pub(crate) async fn schedule(
 }
 
 /// The report: metrics, constraint checks, per-step search log summary.
-#[utoipa::path(get, path = "/v1/jobs/{id}/report", params(("id" = String, Path)), responses((status = 200, description = "The report"), (status = 409, description = "Not ready")))]
+#[utoipa::path(get, path = "/v1/jobs/{id}/report", params(("id" = String, Path), ("token" = Option<String>, Query, description = "client token, for browsers")), responses((status = 200, description = "The report"), (status = 409, description = "Not ready")))]
 pub(crate) async fn report(
     State(state): State<AppState>,
     headers: HeaderMap,
     Path(id): Path<String>,
+    Query(q): Query<TokenQuery>,
 ) -> Result<Response, ApiError> {
-    authorize(&state, &headers, Role::Client)?;
+    authorize_or_query_token(&state, &headers, q.token.as_deref())?;
     let body = result_artifact(&state, &id, false).await?;
     Ok(([(header::CONTENT_TYPE, "application/json")], body).into_response())
 }

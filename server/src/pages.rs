@@ -2,13 +2,13 @@
 //! (`/jobs/{id}`). Plain HTML with inline SVG from `oga-plots`; no JavaScript. Pages that show
 //! something still moving refresh themselves every few seconds (`<meta http-equiv=refresh>`).
 //!
-//! With tokens configured, a browser cannot send a bearer header, so pages also accept the
-//! client token as `?token=…` and carry it in their links.
+//! With tokens configured, a browser cannot send a bearer header, so pages (and the downloads
+//! they link) also accept the client token as `?token=…`, and the links carry it.
 
-use crate::http::{authorize, job_row_or_404, view, ApiError, AppState, Query, Role};
+use crate::http::{authorize_or_query_token, job_row_or_404, view, ApiError, AppState, Query};
 use crate::store::now_ms;
 use axum::extract::{Path, State};
-use axum::http::{header, HeaderMap, HeaderValue};
+use axum::http::HeaderMap;
 use axum::response::Html;
 use oga_api::figures::Figures;
 use oga_api::wire::JobView;
@@ -32,13 +32,7 @@ impl PageQuery {
 }
 
 fn authorize_page(state: &AppState, headers: &HeaderMap, q: &PageQuery) -> Result<(), ApiError> {
-    let mut headers = headers.clone();
-    if let Some(t) = &q.token {
-        let value =
-            HeaderValue::from_str(&format!("Bearer {t}")).map_err(|_| ApiError::Unauthorized)?;
-        headers.insert(header::AUTHORIZATION, value);
-    }
-    authorize(state, &headers, Role::Client)
+    authorize_or_query_token(state, headers, q.token.as_deref())
 }
 
 /// Escapes text for HTML content and attribute values.
@@ -119,7 +113,7 @@ pub(crate) async fn queue(
             escape(name),
             escape(v.submitter.as_deref().unwrap_or("")),
             escape(&v.case),
-            escape(&format!("{:?}", v.status).to_lowercase()),
+            escape(v.status.as_str()),
             progress_cell(&v),
             um(v.ref_mean_abs_um),
             um(v.oga_mean_abs_um),
@@ -258,7 +252,7 @@ pub(crate) async fn job(
         escape(&title),
         escape(&v.id),
         escape(&v.case),
-        escape(&format!("{:?}", v.status).to_lowercase()),
+        escape(v.status.as_str()),
         progress_cell(&v)
     );
     if let Some(e) = &v.error {
@@ -292,7 +286,7 @@ pub(crate) async fn job(
         if c.is_empty() {
             "?".to_string()
         } else {
-            format!("{c}&")
+            format!("{c}&amp;")
         }
     };
     let _ = write!(

@@ -98,6 +98,12 @@ fn the_queue_page_lists_a_submitted_job_with_its_progress() {
         page.contains("http-equiv=\"refresh\""),
         "a moving queue refreshes itself"
     );
+    let job_page = reqwest::blocking::get(format!(
+        "{}/jobs/{}?token=client-secret",
+        server.url, job.id
+    ))
+    .unwrap();
+    assert_eq!(job_page.status().as_u16(), 200);
 
     // A worker that fails a task: the failure and its error are listed (escaped).
     let lease = server
@@ -152,6 +158,28 @@ fn the_queue_page_lists_a_submitted_job_with_its_progress() {
         "{row}"
     );
     assert!(element(&page, "workers", "</table>").contains("w1"));
+    // The job page's download links carry the token and work in a browser.
+    let job_page = reqwest::blocking::get(format!(
+        "{}/jobs/{}?token=client-secret",
+        server.url, job.id
+    ))
+    .unwrap()
+    .text()
+    .unwrap();
+    for link in [
+        "schedule?token=client-secret&amp;format=csv",
+        "report?token=client-secret",
+    ] {
+        assert!(job_page.contains(link), "{link}");
+        let url = format!(
+            "{}/v1/jobs/{}/{}",
+            server.url,
+            job.id,
+            link.replace("&amp;", "&")
+        );
+        let r = reqwest::blocking::get(url).unwrap();
+        assert_eq!(r.status().as_u16(), 200, "{link}");
+    }
 }
 
 #[test]
