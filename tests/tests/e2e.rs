@@ -639,6 +639,13 @@ fn an_uploaded_apt_program_gives_the_schedule_of_the_json_tool_path() {
     assert_eq!(p["field"], "colour", "{p}");
     let p = form_problem(Form::new().text("spec", rest.clone()));
     assert_eq!(p["field"], "program", "{p}");
+    let p = form_problem(
+        Form::new()
+            .part("program", program())
+            .part("program", program()),
+    );
+    assert_eq!(p["field"], "program", "{p}");
+    assert!(p["detail"].as_str().unwrap().contains("twice"), "{p}");
     let with_trajectory = serde_json::to_string(&spec).unwrap();
     let p = form_problem(
         Form::new()
