@@ -302,18 +302,38 @@ impl JobSpec {
         &self,
         profile: &MachineProfile,
     ) -> Result<oga_engine::trajectory::Trajectory, FieldError> {
+        self.trajectory_with(self.program(profile)?, profile)
+    }
+
+    /// The tool and the trajectory at `Ts` ([`JobSpec::tool`], [`JobSpec::prepare_trajectory`]),
+    /// reading a program once.
+    pub fn prepare(
+        &self,
+        profile: &MachineProfile,
+    ) -> Result<(Tool, oga_engine::trajectory::Trajectory), FieldError> {
+        let program = self.program(profile)?;
+        let tool = self.tool_with(program.as_ref().and_then(|p| p.tool))?;
+        Ok((tool, self.trajectory_with(program, profile)?))
+    }
+
+    /// The trajectory, with `program` the one [`JobSpec::program`] read.
+    fn trajectory_with(
+        &self,
+        program: Option<Program>,
+        profile: &MachineProfile,
+    ) -> Result<oga_engine::trajectory::Trajectory, FieldError> {
         use oga_engine::trajectory::Trajectory;
-        match &self.trajectory {
-            TrajectorySpec::Toolpath(tp) => oga_engine::plan::plan(profile, tp)
+        match (&self.trajectory, program) {
+            (TrajectorySpec::Toolpath(tp), _) => oga_engine::plan::plan(profile, tp)
                 .map(Trajectory::from_plan)
                 .map_err(|e| e.within("trajectory.toolpath")),
-            TrajectorySpec::Program(_) => {
-                let program = self.program(profile)?.expect("a program trajectory");
+            (TrajectorySpec::Program(_), Some(program)) => {
                 oga_engine::plan::plan(profile, &program.toolpath)
                     .map(Trajectory::from_plan)
                     .map_err(|e| e.within("trajectory.program"))
             }
-            TrajectorySpec::Setpoints(sp) => {
+            (TrajectorySpec::Program(_), None) => unreachable!("a program trajectory is read"),
+            (TrajectorySpec::Setpoints(sp), _) => {
                 let cutting = sp
                     .cutting
                     .clone()

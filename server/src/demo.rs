@@ -69,34 +69,31 @@ pub async fn run(options: DemoOptions) -> Result<bool, String> {
     let outcome = tokio::task::spawn_blocking(move || follow(&client, &spec))
         .await
         .map_err(|e| e.to_string())?;
-    let (job_id, status, report) = match outcome {
-        Ok(o) => o,
-        Err(e) => {
-            let _ = stop_tx.send(());
-            let _ = server.await;
-            return Err(e);
+    // Report (and serve the pages) while the server runs; stop it once, whatever happened.
+    let shown = async {
+        let (job_id, status, report) = outcome?;
+        if status != JobStatus::Done {
+            return Err(format!("job {job_id} ended {}", status.as_str()));
         }
-    };
-    if status != JobStatus::Done {
-        let _ = stop_tx.send(());
-        let _ = server.await;
-        return Err(format!("job {job_id} ended {}", status.as_str()));
+        print_table(&report);
+        println!(
+            "wall time    {:.1} s (plan, calibrate, search, verify)",
+            started.elapsed().as_secs_f64()
+        );
+        println!("\njob page  {base}/jobs/{job_id}   (plots, summary, downloads)");
+        println!("queue     {base}/");
+        println!("schedule  {base}/v1/jobs/{job_id}/schedule   (CSV: ?format=csv; LinuxCNC: ?format=halstreamer, ?format=hal)");
+        println!("report    {base}/v1/jobs/{job_id}/report");
+        if options.serve {
+            println!("Serving the pages until Ctrl-C.");
+            crate::shutdown_signal().await;
+        }
+        Ok(())
     }
-    print_table(&report);
-    println!(
-        "wall time    {:.1} s (plan, calibrate, search, verify)",
-        started.elapsed().as_secs_f64()
-    );
-    println!("\njob page  {base}/jobs/{job_id}   (plots, summary, downloads)");
-    println!("queue     {base}/");
-    println!("schedule  {base}/v1/jobs/{job_id}/schedule   (CSV: ?format=csv; LinuxCNC: ?format=halstreamer, ?format=hal)");
-    println!("report    {base}/v1/jobs/{job_id}/report");
-    if options.serve {
-        println!("Serving the pages until Ctrl-C.");
-        crate::shutdown_signal().await;
-    }
+    .await;
     let _ = stop_tx.send(());
     let _ = server.await;
+    shown?;
     println!(
         "The demo server has stopped; to browse again: oga-server serve --bind 127.0.0.1:8080 --db {}",
         db.display()

@@ -31,10 +31,6 @@ impl PageQuery {
     }
 }
 
-fn authorize_page(state: &AppState, headers: &HeaderMap, q: &PageQuery) -> Result<(), ApiError> {
-    authorize_or_query_token(state, headers, q.token.as_deref())
-}
-
 /// Escapes text for HTML content and attribute values.
 pub fn escape(text: &str) -> String {
     let mut out = String::with_capacity(text.len());
@@ -94,7 +90,7 @@ pub(crate) async fn queue(
     headers: HeaderMap,
     Query(q): Query<PageQuery>,
 ) -> Result<Html<String>, ApiError> {
-    authorize_page(&state, &headers, &q)?;
+    authorize_or_query_token(&state, &headers, q.token.as_deref())?;
     let carry = q.carry();
     let mut body = String::from("<h1>OGA queue</h1><h2>Jobs</h2>");
     body.push_str(
@@ -163,6 +159,16 @@ pub(crate) async fn queue(
     Ok(page("OGA queue", moving, &body))
 }
 
+/// The contour metrics of `ref` and `oga` in the report, in the summary table's column order;
+/// each cell's id is `<ref|oga>.<metric>`.
+pub const CONTOUR_METRICS: [&str; 5] = [
+    "mean_abs_um",
+    "rms_um",
+    "max_abs_um",
+    "p95_abs_um",
+    "tracking_mean_um",
+];
+
 /// A number of the report at a JSON pointer, for the summary table.
 fn at(report: &Value, pointer: &str) -> Option<f64> {
     report.pointer(pointer).and_then(Value::as_f64)
@@ -176,13 +182,7 @@ fn summary_table(report: &Value, wall_s: Option<f64>) -> String {
     );
     for (label, key) in [("REF", "ref"), ("OGA", "oga")] {
         let _ = write!(t, "<tr><th class=\"l\">{label}</th>");
-        for m in [
-            "mean_abs_um",
-            "rms_um",
-            "max_abs_um",
-            "p95_abs_um",
-            "tracking_mean_um",
-        ] {
+        for m in CONTOUR_METRICS {
             let _ = write!(
                 t,
                 "<td id=\"{key}.{m}\">{}</td>",
@@ -192,31 +192,36 @@ fn summary_table(report: &Value, wall_s: Option<f64>) -> String {
         t.push_str("</tr>");
     }
     t.push_str("</table><table id=\"outcome\">");
-    let rows: [(&str, &str, String); 6] = [
+    // A number of the report by its dotted id, e.g. `oga.violations` at `/oga/violations`.
+    let number = |id: &str, show: fn(f64) -> String| {
+        at(report, &format!("/{}", id.replace('.', "/"))).map_or("–".into(), show)
+    };
+    let count = |v: f64| format!("{v:.0}");
+    let rows = [
         (
             "improvement",
             "oga.improvement_pct",
-            at(report, "/oga/improvement_pct").map_or("–".into(), |v| format!("{v:.2} %")),
+            number("oga.improvement_pct", |v| format!("{v:.2} %")),
         ),
         (
             "constraint violations (true stitched run)",
             "oga.violations",
-            at(report, "/oga/violations").map_or("–".into(), |v| format!("{v:.0}")),
+            number("oga.violations", count),
         ),
         (
             "segments",
             "segments.count",
-            at(report, "/segments/count").map_or("–".into(), |v| format!("{v:.0}")),
+            number("segments.count", count),
         ),
         (
             "search steps",
             "search.steps",
-            at(report, "/search/steps").map_or("–".into(), |v| format!("{v:.0}")),
+            number("search.steps", count),
         ),
         (
             "combinations per step",
             "search.combinations_per_step",
-            at(report, "/search/combinations_per_step").map_or("–".into(), |v| format!("{v:.0}")),
+            number("search.combinations_per_step", count),
         ),
         (
             "wall time (first claim to done)",
@@ -242,7 +247,7 @@ pub(crate) async fn job(
     Path(id): Path<String>,
     Query(q): Query<PageQuery>,
 ) -> Result<Html<String>, ApiError> {
-    authorize_page(&state, &headers, &q)?;
+    authorize_or_query_token(&state, &headers, q.token.as_deref())?;
     let carry = q.carry();
     let row = job_row_or_404(&state, &id).await?;
     let v = view(&state.store, &row).await?;

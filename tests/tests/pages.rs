@@ -188,13 +188,7 @@ fn the_job_page_shows_every_plot_and_the_numbers_of_the_report() {
     let html = text(&server, &format!("/jobs/{id}"));
     let report: serde_json::Value = server.client().report(&id).unwrap();
     for side in ["ref", "oga"] {
-        for m in [
-            "mean_abs_um",
-            "rms_um",
-            "max_abs_um",
-            "p95_abs_um",
-            "tracking_mean_um",
-        ] {
+        for m in oga_server::pages::CONTOUR_METRICS {
             let expected = format!("{:.3}", report[side][m].as_f64().unwrap());
             assert_eq!(cell(&html, &format!("{side}.{m}")), expected, "{side}.{m}");
         }

@@ -176,13 +176,12 @@ impl std::fmt::Display for StabilityReport {
 
 /// The machine of a job with its planned trajectory.
 pub fn build_machine(spec: &JobSpec, profile: MachineProfile) -> Result<Machine, CliError> {
-    let trajectory = spec.prepare_trajectory(&profile)?;
+    let (tool, trajectory) = spec.prepare(&profile)?;
     trajectory.validate()?;
     let window = Window {
         behind: spec.search.n_b,
         ahead: spec.search.horizon,
     };
-    let tool = spec.tool(&profile)?;
     Ok(Machine::new(profile, tool, window, trajectory))
 }
 

@@ -33,10 +33,10 @@ fn dd_mul(a: (f64, f64), b: (f64, f64)) -> (f64, f64) {
 
 /// `10^k` for `|k| ≤ 22` as a double-double (exact for `k ≥ 0`).
 fn pow10(k: i32) -> Option<(f64, f64)> {
-    let t = 10f64.powi(k.abs());
     if k.abs() > 22 {
         return None;
     }
+    let t = 10f64.powi(k.abs());
     if k >= 0 {
         return Some((t, 0.0));
     }
