@@ -223,6 +223,12 @@ pub struct PreparedArtifact {
     pub tuned: Vec<oga_engine::axis::Axis>,
     pub reference_gains: oga_engine::axis::PerAxis<oga_engine::drive::Gains>,
     pub calibration: Option<oga_engine::calibrate::Calibration>,
+    /// Lattice offsets from `K*` of the restart gains (DESIGN §12).
+    #[serde(default)]
+    pub restart: oga_engine::axis::PerAxis<oga_engine::search::candidates::Offsets>,
+    /// The calibration of the restart gains, when they are not `K*`.
+    #[serde(default)]
+    pub restart_calibration: Option<oga_engine::calibrate::Calibration>,
     pub segments: Vec<SegmentSpec>,
     /// Mean |ε_C| of REF, µm.
     pub ref_mean_abs_um: f64,

@@ -32,6 +32,7 @@ fn main() {
     };
     let problem = Problem::new(&profile, &search, &[Axis::Y, Axis::Z, Axis::A], gains);
     let segment = SegmentSpec {
+        boundary: oga_engine::search::Boundary::Start,
         index: 0,
         start: 230,
         end: 250,

@@ -11,6 +11,7 @@ use crate::contour::mean_abs_contour_error;
 use crate::drive::Gains;
 use crate::kinematics::{fkt, Pose, RotaryTrig};
 use crate::profile::FieldError;
+use crate::search::options::Case;
 use crate::stability::check_ranges;
 use crate::trajectory::Machine;
 use rayon::prelude::*;
@@ -100,13 +101,32 @@ pub fn calibrate(
     tuned: &[Axis],
     start: PerAxis<Gains>,
 ) -> Result<Calibration, FieldError> {
+    calibrate_gains(machine, tuned, start, Case::Both)
+}
+
+/// As [`calibrate`], but only the gains `case` tunes move on their grid; the other gain of each
+/// tuned axis stays at `start` (the best fixed KF with the given KP for `kf`, and so on).
+pub fn calibrate_gains(
+    machine: &Machine,
+    tuned: &[Axis],
+    start: PerAxis<Gains>,
+    case: Case,
+) -> Result<Calibration, FieldError> {
     check_ranges(&machine.profile, tuned)?;
     let grids: PerAxis<Vec<Gains>> = PerAxis::from_fn(|a| {
         let p = &machine.profile.axes[a];
-        if tuned.contains(&a) {
-            gain_grid(p.kp_range, p.kf_range)
-        } else {
-            vec![start[a]]
+        let s = start[a];
+        match case {
+            _ if !tuned.contains(&a) => vec![s],
+            Case::Both => gain_grid(p.kp_range, p.kf_range),
+            Case::Kp => grid(p.kp_range, KP_STEP)
+                .into_iter()
+                .map(|kp| Gains { kp, kf: s.kf })
+                .collect(),
+            Case::Kf => grid(p.kf_range, KF_STEP)
+                .into_iter()
+                .map(|kf| Gains { kp: s.kp, kf })
+                .collect(),
         }
     });
     // Every axis response on its grid, computed once and reused by every sweep.
@@ -168,10 +188,20 @@ pub fn calibrate(
     }
     Ok(Calibration {
         gains: PerAxis::from_fn(|a| grids[a][current[a]]),
-        method: format!(
-            "grid KP step {KP_STEP}, KF step {KF_STEP} over the admissible ranges; coordinate descent over the \
-             tuned axes (each axis's whole KP×KF grid with the others fixed) until no axis moves"
-        ),
+        method: match case {
+            Case::Both => format!(
+                "grid KP step {KP_STEP}, KF step {KF_STEP} over the admissible ranges; coordinate descent over the \
+                 tuned axes (each axis's whole KP×KF grid with the others fixed) until no axis moves"
+            ),
+            Case::Kp => format!(
+                "grid KP step {KP_STEP} over the admissible range, KF as given; coordinate descent over the \
+                 tuned axes until no axis moves"
+            ),
+            Case::Kf => format!(
+                "grid KF step {KF_STEP} over the admissible range, KP as given; coordinate descent over the \
+                 tuned axes until no axis moves"
+            ),
+        },
         sweeps,
         simulations,
         evaluations,

@@ -7,8 +7,8 @@ use oga_engine::drive::Gains;
 use oga_engine::plan::plan;
 use oga_engine::profile::MachineProfile;
 use oga_engine::search::{
-    Case, Checkpoint, Evaluator, PerCombination, Problem, SearchOptions, SegmentResult, SegmentRun,
-    SegmentSpec, Separable,
+    Boundary, Case, Checkpoint, Evaluator, PerCombination, Problem, SearchOptions, SegmentResult,
+    SegmentRun, SegmentSpec, Separable,
 };
 use oga_engine::trajectory::{Machine, Trajectory};
 use oga_engine::wave::{self, WaveOptions};
@@ -56,6 +56,7 @@ fn window(start: usize, steps: usize, warmup: usize) -> SegmentSpec {
         start,
         end: start + steps,
         warmup,
+        boundary: Boundary::Inner,
     }
 }
 

@@ -36,6 +36,7 @@ fn prepared(n: usize) -> String {
             start: 10 * i,
             end: 10 * (i + 1),
             warmup: 0,
+            boundary: oga_engine::search::Boundary::Independent,
         })
         .collect();
     let trajectory =
@@ -48,6 +49,8 @@ fn prepared(n: usize) -> String {
         tuned: vec![],
         reference_gains: gains,
         calibration: None,
+        restart: Default::default(),
+        restart_calibration: None,
         segments,
         ref_mean_abs_um: 2.0,
     })

@@ -8,19 +8,22 @@ use crate::CliError;
 use oga_api::spec::JobSpec;
 use oga_api::wire::{PreparedArtifact, ScheduleDoc, ScheduleRow};
 use oga_engine::axis::{Axis, PerAxis};
-use oga_engine::calibrate::{calibrate, Calibration};
+use oga_engine::calibrate::{calibrate, calibrate_gains, Calibration};
 use oga_engine::contour::ErrorSummary;
 use oga_engine::drive::Gains;
 use oga_engine::profile::{FieldError, MachineProfile};
 use oga_engine::search::options::MAX_COMBINATIONS;
+use oga_engine::search::restart::prepass;
 use oga_engine::search::verify::{Exceedances, Violation};
 use oga_engine::search::{
-    plan_segments, repair_seams, stitch, verify, Evaluator, EvaluatorKind, PerCombination, Problem,
-    Schedule, SeamRepair, SegmentResult, SegmentRun, SegmentSpec, Separable,
+    plan_segments, stitch, verify, Boundary, Case, Evaluator, EvaluatorKind, HandOver,
+    HandOverCheckpoint, PerCombination, Problem, Restart, Schedule, SeamRepair, SegmentResult,
+    SegmentRun, SegmentSpec, Separable, Verification,
 };
 use oga_engine::trajectory::{Machine, Run};
 use serde::Serialize;
 use std::collections::BTreeMap;
+use std::sync::Arc;
 use std::time::Instant;
 
 /// The output of `prepare`: everything the segments and the verification need.
@@ -31,6 +34,8 @@ pub struct Prepared {
     pub reference_gains: PerAxis<Gains>,
     /// Present when `K*` was calibrated rather than given.
     pub calibration: Option<Calibration>,
+    /// Present when the restart point is the calibrated best fixed gains and `K*` is not.
+    pub restart_calibration: Option<Calibration>,
     pub reference_run: Run,
 }
 
@@ -73,11 +78,41 @@ pub fn prepare(spec: &JobSpec, profile: MachineProfile) -> Result<Prepared, CliE
     let reference_gains = calibration.as_ref().map_or(start, |c| c.gains);
     let reference_run = machine.simulate_constant(reference_gains);
     let problem = Problem::new(&machine.profile, &spec.search, &tuned, reference_gains);
+    // The restart point (DESIGN §12): `K*`, or the best fixed values of the gains the case tunes.
+    let calibrated_k_star = calibration.is_some() && to_calibrate.len() == tuned.len();
+    let restart_calibration = match spec.search.restart {
+        Restart::Calibrated if !(calibrated_k_star && spec.search.case == Case::Both) => Some(
+            calibrate_gains(&machine, &tuned, reference_gains, spec.search.case)?,
+        ),
+        _ => None,
+    };
+    let problem = match &restart_calibration {
+        Some(c) => {
+            let restart = problem.offsets_of(&c.gains);
+            problem.with_restart(restart)
+        }
+        None if spec.search.restart == Restart::Prepass => {
+            let mut ev = evaluator(&problem);
+            let mut problem = problem;
+            for _ in 0..spec.search.prepass_runs {
+                let Some(restart) = prepass(&machine, &problem, ev.as_mut(), &mut || {}) else {
+                    break;
+                };
+                if restart == problem.restart {
+                    break;
+                }
+                problem = problem.with_restart(restart);
+            }
+            problem
+        }
+        None => problem,
+    };
     Ok(Prepared {
         machine,
         problem,
         reference_gains,
         calibration,
+        restart_calibration,
         reference_run,
     })
 }
@@ -90,7 +125,9 @@ impl Prepared {
             tuned: self.problem.tuned.clone(),
             reference_gains: self.reference_gains,
             calibration: self.calibration.clone(),
-            segments: segments_of(&self.machine, &self.problem),
+            restart: self.problem.restart,
+            restart_calibration: self.restart_calibration.clone(),
+            segments: segments(self),
             ref_mean_abs_um: self
                 .reference_run
                 .contour_summary(&self.machine.trajectory.cutting)
@@ -118,20 +155,17 @@ impl Prepared {
             &spec.search,
             &artifact.tuned,
             artifact.reference_gains,
-        );
+        )
+        .with_restart(artifact.restart);
         Ok(Prepared {
             machine,
             problem,
             reference_gains: artifact.reference_gains,
             calibration: artifact.calibration,
+            restart_calibration: artifact.restart_calibration,
             reference_run,
         })
     }
-}
-
-fn segments_of(machine: &Machine, problem: &Problem) -> Vec<SegmentSpec> {
-    let o = &problem.options;
-    plan_segments(machine.trajectory.len(), o.segment_steps, o.warmup_steps)
 }
 
 /// The evaluator a job asks for.
@@ -142,14 +176,9 @@ pub fn evaluator(problem: &Problem) -> Box<dyn Evaluator> {
     }
 }
 
-/// The segments of a prepared job.
+/// The segments of a prepared job (the same plan offline and on the server).
 pub fn segments(prepared: &Prepared) -> Vec<SegmentSpec> {
-    let o = &prepared.problem.options;
-    plan_segments(
-        prepared.machine.trajectory.len(),
-        o.segment_steps,
-        o.warmup_steps,
-    )
+    plan_segments(&prepared.machine.trajectory, &prepared.problem.options)
 }
 
 /// Searches one segment from the prefix with `K*`, calling `on_step` after each step.
@@ -166,23 +195,19 @@ pub fn run_segment(
     run.finish()
 }
 
-/// Repairs the seams between segments from the true stitched state (DESIGN §12); with
-/// `reconcile` every differing segment is searched again in full.
-pub fn repair(
+/// The hand-over of a job's segments to the true stitched run (DESIGN §12), fresh or resumed
+/// from a verify task's checkpoint; with `reconcile` every differing segment is searched again.
+pub fn hand_over(
     prepared: &Prepared,
-    results: &mut [SegmentResult],
-    on_step: &mut dyn FnMut(),
-) -> Vec<SeamRepair> {
-    let mut ev = evaluator(&prepared.problem);
+    results: Vec<SegmentResult>,
+    checkpoint: Option<HandOverCheckpoint>,
+) -> Result<HandOver<'_>, CliError> {
     let merge = !prepared.problem.options.reconcile;
-    repair_seams(
-        &prepared.machine,
-        &prepared.problem,
-        results,
-        ev.as_mut(),
-        merge,
-        on_step,
-    )
+    let (m, p) = (&prepared.machine, &prepared.problem);
+    Ok(match checkpoint {
+        Some(cp) => HandOver::resume(m, p, results, merge, cp)?,
+        None => HandOver::new(m, p, results, merge),
+    })
 }
 
 /// Summary of |ε_C| in a report.
@@ -240,24 +265,64 @@ pub struct SearchMetrics {
 #[derive(Debug, Serialize)]
 pub struct SegmentMetrics {
     pub count: usize,
+    /// Target steps per segment (`search.segment_steps`).
     pub steps_per_segment: usize,
     pub warmup_steps: usize,
     pub reconcile: bool,
-    /// Samples steered (or searched again) at the seams.
+    /// Where the gains restart after non-cutting motion (`search.restart`).
+    pub restart: &'static str,
+    /// Boundaries independent by construction (DESIGN §12).
+    pub independent_boundaries: usize,
+    /// Boundaries inside a cutting run (or every boundary with `restart: carry`).
+    pub inner_seams: usize,
+    /// Share of the search steps that lie in segments starting at sample 0 or at an independent
+    /// boundary and were kept as searched (no warm-up, nothing searched again), 0 … 1.
+    pub independent_share: f64,
+    /// Warm-up steps searched before inner seams (work done twice by construction).
+    pub warmup_steps_searched: usize,
+    /// Samples searched again from the true state at the boundaries (verify's sequential work).
     pub seam_steps: usize,
-    /// Per seam: the gap between the segment's own start and the true run, and its repair.
-    pub seams: Vec<SeamRepair>,
-    /// Mean |ε_C| of REF and OGA over each segment's samples, µm.
-    pub per_segment: Vec<SegmentContour>,
+    /// Largest residual at an independent boundary: position difference between the restart
+    /// prefix and the true stitched state, nm (nrad for rotary axes).
+    pub max_independent_residual_nm: Option<f64>,
+    /// Per segment: its boundary, what the hand-over did there, and mean |ε_C| of REF and OGA.
+    pub per_segment: Vec<SegmentReport>,
 }
 
-/// Mean |ε_C| over one segment's samples.
+/// One segment in the report.
 #[derive(Debug, Serialize)]
-pub struct SegmentContour {
+pub struct SegmentReport {
+    pub index: usize,
     pub start: usize,
     pub end: usize,
+    pub boundary: Boundary,
+    pub warmup: usize,
+    /// Samples searched again from the true state at this segment's start.
+    pub steps_searched_again: usize,
+    /// Position difference between the segment's own start state and the true stitched state,
+    /// nm (nrad); `None` for the first segment, which starts from the true state.
+    pub residual_nm: Option<f64>,
+    /// Largest gain difference at the start, in steps of `δ0`.
+    pub gain_gap_steps: i32,
+    /// Whether the segment's own choices were kept from some sample on.
+    pub merged: bool,
     pub ref_mean_abs_um: f64,
     pub oga_mean_abs_um: f64,
+}
+
+/// The restart point and what it alone gives (DESIGN §12).
+#[derive(Debug, Serialize)]
+pub struct RestartMetrics {
+    /// `reference` (`K*`), `calibrated` or `carry`.
+    pub kind: &'static str,
+    /// The restart gains of the tuned axes.
+    pub gains: BTreeMap<String, Gains>,
+    /// How the restart gains were found, when they are not `K*`.
+    pub calibration: Option<Calibration>,
+    /// Mean |ε_C| of the whole trajectory held at the restart gains, µm; with the improvement
+    /// over REF it gives alone, so the schedule's own share stays visible.
+    pub held_mean_abs_um: f64,
+    pub held_improvement_pct: f64,
 }
 
 /// The JSON report of `oga-worker run`.
@@ -275,6 +340,7 @@ pub struct Report {
     pub ref_limit_exceedances: Exceedances,
     pub oga: OgaMetrics,
     pub search: SearchMetrics,
+    pub restart: RestartMetrics,
     pub segments: SegmentMetrics,
     pub elapsed_s: BTreeMap<&'static str, f64>,
 }
@@ -283,7 +349,7 @@ pub struct Report {
 pub struct Outcome {
     pub report: Report,
     pub schedule: Schedule,
-    pub prepared: Prepared,
+    pub prepared: Arc<Prepared>,
     pub run: Run,
 }
 
@@ -312,7 +378,7 @@ pub fn run_job(
     let t_prepare = t0.elapsed().as_secs_f64();
     let t1 = Instant::now();
     let specs = segments(&prepared);
-    let total: usize = specs.iter().map(|s| s.end - s.origin()).sum();
+    let total: usize = specs.iter().map(|s| s.steps()).sum();
     let mut done = 0;
     let results: Vec<SegmentResult> = specs
         .iter()
@@ -326,7 +392,7 @@ pub fn run_job(
     let segment_steps = done;
     finish(
         spec,
-        prepared,
+        Arc::new(prepared),
         results,
         Timing {
             prepare_s: t_prepare,
@@ -336,7 +402,7 @@ pub fn run_job(
     )
 }
 
-/// Wall times and steps of the phases before [`finish`].
+/// Wall times and steps of the phases before the hand-over.
 #[derive(Clone, Copy, Debug, Default)]
 pub struct Timing {
     pub prepare_s: f64,
@@ -344,18 +410,35 @@ pub struct Timing {
     pub segment_steps: usize,
 }
 
-/// Repairs the seams, stitches, verifies and reports: the `verify` task.
+/// Hands the segments over in one go, stitches, verifies and reports: the `verify` task.
 pub fn finish(
     spec: &JobSpec,
-    prepared: Prepared,
-    mut results: Vec<SegmentResult>,
+    prepared: Arc<Prepared>,
+    results: Vec<SegmentResult>,
     timing: Timing,
 ) -> Result<Outcome, CliError> {
     let t1 = Instant::now();
-    let mut seam_steps_searched = 0;
-    let seams = repair(&prepared, &mut results, &mut || seam_steps_searched += 1);
+    let mut h = hand_over(&prepared, results, None)?;
+    let mut ev = evaluator(&prepared.problem);
+    while h.step(ev.as_mut()).is_some() {}
+    let (results, repairs) = h.finish();
+    drop(ev);
     let t_seams = t1.elapsed().as_secs_f64();
-    let t_search = timing.segments_s + t_seams;
+    report(spec, prepared, results, repairs, timing, t_seams)
+}
+
+/// Stitches handed-over segments, verifies the true run and builds the report; `seams_s` is the
+/// wall time of the hand-over.
+pub fn report(
+    spec: &JobSpec,
+    prepared: Arc<Prepared>,
+    results: Vec<SegmentResult>,
+    seams: Vec<SeamRepair>,
+    timing: Timing,
+    seams_s: f64,
+) -> Result<Outcome, CliError> {
+    let seam_steps_searched: usize = seams.iter().map(|s| s.steps).sum();
+    let t_search = timing.segments_s + seams_s;
     let steps = timing.segment_steps + seam_steps_searched;
     let t_prepare = timing.prepare_s;
 
@@ -369,17 +452,20 @@ pub fn finish(
         &schedule,
         &prepared.reference_run,
     );
+    let restart = restart_metrics(&prepared, &verification);
     let t_verify = t2.elapsed().as_secs_f64();
 
     let cutting = &prepared.machine.trajectory.cutting;
-    let logs = results.iter().flat_map(|r| r.log.iter());
-    let (mut scored, mut discarded, mut logged) = (0u64, 0u64, 0usize);
-    for o in logs {
-        scored += o.scored;
-        discarded += o.discarded;
-        logged += 1;
+    let (mut scored, mut discarded, mut searched) = (0u64, 0u64, 0usize);
+    for o in results.iter().flat_map(|r| r.log.iter()) {
+        if !o.returning {
+            scored += o.scored;
+            discarded += o.discarded;
+            searched += 1;
+        }
     }
     let o = &prepared.problem.options;
+    let segments = segment_metrics(&prepared, &results, &seams, &run);
     let report = Report {
         job: spec.name.clone(),
         machine: prepared.machine.profile.name.clone(),
@@ -408,34 +494,13 @@ pub fn finish(
             receding_step: o.receding_step,
             steps,
             combinations_per_step: prepared.problem.combinations(),
-            scored_mean_per_step: scored as f64 / logged.max(1) as f64,
+            scored_mean_per_step: scored as f64 / searched.max(1) as f64,
             discarded_total: discarded,
             threads: rayon::current_num_threads(),
             elapsed_s: t_search,
         },
-        segments: SegmentMetrics {
-            count: results.len(),
-            steps_per_segment: o.segment_steps,
-            warmup_steps: o.warmup_steps,
-            reconcile: o.reconcile,
-            seam_steps: seams.iter().map(|s| s.steps).sum(),
-            seams,
-            per_segment: results
-                .iter()
-                .map(|r| {
-                    let (a, b) = (r.segment.start + 1, r.segment.end + 1);
-                    let mean = |run: &Run| {
-                        ErrorSummary::of(&run.errors.eps_c[a..b], &cutting[a..b]).mean_abs_um
-                    };
-                    SegmentContour {
-                        start: r.segment.start,
-                        end: r.segment.end,
-                        ref_mean_abs_um: mean(&prepared.reference_run),
-                        oga_mean_abs_um: mean(&run),
-                    }
-                })
-                .collect(),
-        },
+        restart,
+        segments,
         elapsed_s: BTreeMap::from([
             ("prepare", t_prepare),
             ("search", t_search),
@@ -450,7 +515,98 @@ pub fn finish(
     })
 }
 
-/// Writes the schedule CSV (see [`ScheduleDoc::to_csv`]).
+/// The restart point of a job and the run held at it.
+fn restart_metrics(prepared: &Prepared, verification: &Verification) -> RestartMetrics {
+    let p = &prepared.problem;
+    let gains = p.gains(&p.restart);
+    let (held_mean_abs_um, held_improvement_pct) = if p.restart == PerAxis::default() {
+        (verification.reference.mean_abs_um, 0.0)
+    } else {
+        let cutting = &prepared.machine.trajectory.cutting;
+        let held = prepared
+            .machine
+            .simulate_constant(gains)
+            .contour_summary(cutting)
+            .mean_abs_um;
+        let r = verification.reference.mean_abs_um;
+        (held, if r > 0.0 { 100.0 * (r - held) / r } else { 0.0 })
+    };
+    RestartMetrics {
+        kind: p.options.restart.name(),
+        gains: p
+            .tuned
+            .iter()
+            .map(|&a| (a.name().to_string(), gains[a]))
+            .collect(),
+        calibration: prepared.restart_calibration.clone(),
+        held_mean_abs_um,
+        held_improvement_pct,
+    }
+}
+
+/// The segments of a handed-over job, what happened at their boundaries, and their errors.
+fn segment_metrics(
+    prepared: &Prepared,
+    results: &[SegmentResult],
+    seams: &[SeamRepair],
+    run: &Run,
+) -> SegmentMetrics {
+    let o = &prepared.problem.options;
+    let cutting = &prepared.machine.trajectory.cutting;
+    let seam_of = |index: usize| seams.iter().find(|s| s.segment == index);
+    let per_segment: Vec<SegmentReport> = results
+        .iter()
+        .map(|r| {
+            let s = r.segment;
+            let (a, b) = (s.start + 1, s.end + 1);
+            let mean =
+                |run: &Run| ErrorSummary::of(&run.errors.eps_c[a..b], &cutting[a..b]).mean_abs_um;
+            let seam = seam_of(s.index);
+            SegmentReport {
+                index: s.index,
+                start: s.start,
+                end: s.end,
+                boundary: s.boundary,
+                warmup: s.warmup,
+                steps_searched_again: seam.map_or(0, |x| x.steps),
+                residual_nm: seam.map(|x| x.residual_nm),
+                gain_gap_steps: seam.map_or(0, |x| x.gain_gap_steps),
+                merged: seam.is_none_or(|x| x.merged),
+                ref_mean_abs_um: mean(&prepared.reference_run),
+                oga_mean_abs_um: mean(run),
+            }
+        })
+        .collect();
+    let total: usize = results
+        .iter()
+        .map(|r| r.segment.end - r.segment.start)
+        .sum();
+    let independent: usize = per_segment
+        .iter()
+        .filter(|s| s.boundary != Boundary::Inner && s.steps_searched_again == 0)
+        .map(|s| s.end - s.start)
+        .sum();
+    let count = |b: Boundary| per_segment.iter().filter(|s| s.boundary == b).count();
+    SegmentMetrics {
+        count: results.len(),
+        steps_per_segment: o.segment_steps,
+        warmup_steps: o.warmup_steps,
+        reconcile: o.reconcile,
+        restart: o.restart.name(),
+        independent_boundaries: count(Boundary::Independent),
+        inner_seams: count(Boundary::Inner),
+        independent_share: independent as f64 / total.max(1) as f64,
+        warmup_steps_searched: results.iter().map(|r| r.segment.warmup).sum(),
+        seam_steps: seams.iter().map(|s| s.steps).sum(),
+        max_independent_residual_nm: seams
+            .iter()
+            .filter(|s| s.boundary == Boundary::Independent)
+            .map(|s| s.residual_nm)
+            .reduce(f64::max),
+        per_segment,
+    }
+}
+
 /// Where `oga-worker run` writes its outputs besides the report.
 #[derive(Debug)]
 pub struct Outputs {

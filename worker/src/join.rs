@@ -11,6 +11,7 @@ use oga_api::spec::JobSpec;
 use oga_api::wire::{
     ClaimRequest, Complete, Fail, Heartbeat, Lease, Release, TaskKind, VerifyArtifact,
 };
+use oga_engine::search::HandOverCheckpoint;
 use oga_engine::search::{Checkpoint, SegmentResult, SegmentRun};
 use std::collections::HashMap;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
@@ -311,31 +312,18 @@ fn compute(
                 None => SegmentRun::start(&prepared.machine, &prepared.problem, segment),
             };
             let mut evaluator = job::evaluator(&prepared.problem);
-            let mut published = Instant::now();
-            loop {
-                let (done, total) = run.progress();
-                shared.steps_done.store(done as u64, Ordering::SeqCst);
-                shared.steps_total.store(total as u64, Ordering::SeqCst);
-                if stop.load(Ordering::SeqCst) {
-                    return Ok(Computed::Stopped(Some(run.checkpoint().to_json())));
-                }
-                if interrupted(shared) {
-                    return Ok(Computed::Dropped);
-                }
-                if published.elapsed()
-                    >= Duration::from_millis((lease.heartbeat_ms / 2).max(20) as u64)
-                {
-                    *shared.checkpoint.lock().expect("no panics while holding") =
-                        Some(run.checkpoint().to_json());
-                    published = Instant::now();
-                }
-                if run.step(evaluator.as_mut()).is_none() {
-                    break;
-                }
-            }
-            Ok(Computed::Result(
-                serde_json::to_string(&run.finish()).expect("results serialise"),
-            ))
+            let stopped = drive(
+                lease,
+                stop,
+                shared,
+                &mut run,
+                |run| run.step(evaluator.as_mut()).is_some(),
+                |run| run.progress(),
+                |run| run.checkpoint().to_json(),
+            );
+            Ok(stopped.unwrap_or_else(|| {
+                Computed::Result(serde_json::to_string(&run.finish()).expect("results serialise"))
+            }))
         }
         TaskKind::Verify => {
             let spec = cache.spec(client, &lease.spec_hash)?;
@@ -346,26 +334,34 @@ fn compute(
                     .map_err(|e| TaskError::Fatal(e.to_string()))?;
                 results.push(r);
             }
-            let prepared = Arc::try_unwrap(prepared).unwrap_or_else(|p| {
-                // Another holder: rebuild the owned copy the verification consumes.
-                Prepared {
-                    machine: p.machine.clone(),
-                    problem: p.problem.clone(),
-                    reference_gains: p.reference_gains,
-                    calibration: p.calibration.clone(),
-                    reference_run: p.reference_run.clone(),
-                }
-            });
-            cache.prepared = None;
+            let checkpoint = match &lease.checkpoint_hash {
+                Some(h) => Some(HandOverCheckpoint::from_json(&cache.artifact(client, h)?)?),
+                None => None,
+            };
             // Wall times of the earlier tasks are the server's to report; the steps are known.
             let timing = Timing {
-                segment_steps: results
-                    .iter()
-                    .map(|r| r.segment.end - r.segment.origin())
-                    .sum(),
+                segment_steps: results.iter().map(|r| r.segment.steps()).sum(),
                 ..Timing::default()
             };
-            let outcome = job::finish(&spec, prepared, results, timing)?;
+            let t0 = Instant::now();
+            let (results, seams) = {
+                let mut h = job::hand_over(&prepared, results, checkpoint)?;
+                let mut evaluator = job::evaluator(&prepared.problem);
+                if let Some(stopped) = drive(
+                    lease,
+                    stop,
+                    shared,
+                    &mut h,
+                    |h| h.step(evaluator.as_mut()).is_some(),
+                    |h| h.progress(),
+                    |h| h.checkpoint().to_json(),
+                ) {
+                    return Ok(stopped);
+                }
+                h.finish()
+            };
+            let seams_s = t0.elapsed().as_secs_f64();
+            let outcome = job::report(&spec, prepared, results, seams, timing, seams_s)?;
             let artifact = VerifyArtifact {
                 report: serde_json::to_value(&outcome.report).expect("reports serialise"),
                 schedule: job::schedule_doc(&outcome.prepared.machine, &outcome.schedule),
@@ -374,6 +370,41 @@ fn compute(
             Ok(Computed::Result(
                 serde_json::to_string(&artifact).expect("artefacts serialise"),
             ))
+        }
+    }
+}
+
+/// Steps a resumable computation until `step` says it is done, publishing its progress and (every
+/// half heartbeat) its checkpoint for the heartbeat thread. Returns what to do instead of a
+/// result when the worker stops (checkpoint and release), or the job is cancelled or the lease
+/// lost (drop).
+fn drive<T>(
+    lease: &Lease,
+    stop: &AtomicBool,
+    shared: &Shared,
+    work: &mut T,
+    mut step: impl FnMut(&mut T) -> bool,
+    progress: impl Fn(&T) -> (usize, usize),
+    checkpoint: impl Fn(&T) -> String,
+) -> Option<Computed> {
+    let every = Duration::from_millis((lease.heartbeat_ms / 2).max(20) as u64);
+    let mut published = Instant::now();
+    loop {
+        let (done, total) = progress(work);
+        shared.steps_done.store(done as u64, Ordering::SeqCst);
+        shared.steps_total.store(total as u64, Ordering::SeqCst);
+        if stop.load(Ordering::SeqCst) {
+            return Some(Computed::Stopped(Some(checkpoint(work))));
+        }
+        if interrupted(shared) {
+            return Some(Computed::Dropped);
+        }
+        if published.elapsed() >= every {
+            *shared.checkpoint.lock().expect("no panics while holding") = Some(checkpoint(work));
+            published = Instant::now();
+        }
+        if !step(work) {
+            return None;
         }
     }
 }

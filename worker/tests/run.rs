@@ -47,9 +47,9 @@ fn oga_is_never_worse_than_ref_and_breaks_no_constraint_for_each_case() {
         assert!(r.oga.improvement_pct > 0.0, "{name}");
         assert_eq!(r.oga.violations, 0, "{name}: {:?}", r.oga.violation_samples);
         assert_eq!(r.search.case, name);
-        assert!(
-            r.segments.count >= 2,
-            "{name}: the default segmentation splits one pass"
+        assert_eq!(
+            r.segments.count, 1,
+            "{name}: one pass is one independent run, shorter than the default segment size"
         );
         // The same K* on every case.
         assert_eq!(
@@ -77,9 +77,8 @@ fn four_segments_stay_within_the_documented_gap_of_one() {
     assert_eq!(one.report.segments.count, 1);
     assert_eq!(four.report.segments.count, 4);
     assert_eq!(
-        four.report.segments.seams.len(),
-        3,
-        "every seam is reported"
+        four.report.segments.inner_seams, 3,
+        "a run longer than the segment size is split at inner seams"
     );
     let gap = (four.report.oga.contour.mean_abs_um - one.report.oga.contour.mean_abs_um).abs();
     assert!(

@@ -111,6 +111,9 @@ pub struct Problem {
     pub limits: PerAxis<AxisLimits>,
     /// `K*`, the origin of the gain lattice.
     pub reference: PerAxis<Gains>,
+    /// Lattice offsets of the restart gains (DESIGN §12): where every segment starts and where the
+    /// tuned gains return during non-cutting motion; zero (`K*`) unless set.
+    pub restart: PerAxis<Offsets>,
 }
 
 impl Problem {
@@ -130,7 +133,42 @@ impl Problem {
             options: options.clone(),
             tuned,
             reference,
+            restart: PerAxis::from_fn(|_| [0, 0]),
         }
+    }
+
+    /// The same problem with its restart gains at `restart` (lattice offsets of tuned axes; an
+    /// untuned axis stays at `K*`).
+    /// A gain the case does not tune stays at `K*` too.
+    pub fn with_restart(mut self, restart: PerAxis<Offsets>) -> Self {
+        let case = self.options.case;
+        self.restart = PerAxis::from_fn(|a| match (self.is_tuned(a), case) {
+            (false, _) => [0, 0],
+            (true, Case::Kp) => [restart[a][0], 0],
+            (true, Case::Kf) => [0, restart[a][1]],
+            (true, Case::Both) => restart[a],
+        });
+        self
+    }
+
+    /// The lattice offsets nearest to `gains` for every tuned axis (zero for the others).
+    pub fn offsets_of(&self, gains: &PerAxis<Gains>) -> PerAxis<Offsets> {
+        let d = self.options.delta0;
+        PerAxis::from_fn(|a| {
+            if !self.is_tuned(a) {
+                return [0, 0];
+            }
+            let r = self.reference[a];
+            [
+                ((gains[a].kp - r.kp) / d).round() as i32,
+                ((gains[a].kf - r.kf) / d).round() as i32,
+            ]
+        })
+    }
+
+    /// Whether the search returns the gains to the restart point in non-cutting motion.
+    pub fn returns(&self) -> bool {
+        self.options.restart != super::options::Restart::Carry
     }
 
     /// The gains of `axis` at lattice point `offsets`: `K* + offsets·δ0`.

@@ -46,14 +46,18 @@ pub struct StepOutcome {
     pub scored: u64,
     /// Combinations discarded by a constraint or a gain range.
     pub discarded: u64,
+    /// A return step (DESIGN §12): no cutting sample in the horizon, so the gains moved towards
+    /// the restart point instead of being searched; `scored` and `discarded` are then 0.
+    #[serde(default)]
+    pub returning: bool,
 }
 
 /// One axis's response to one candidate over the horizon.
 #[derive(Clone, Debug)]
-struct Response {
+pub(super) struct Response {
     gains: Gains,
     /// Inside the gain ranges and not worse than holding on any constraint (DESIGN §7).
-    feasible: bool,
+    pub(super) feasible: bool,
     /// Positions at `k, k+1, …, k+N+1`.
     position: [f64; SLOTS],
     /// Sine and cosine of the position (rotary axes only).
@@ -64,7 +68,7 @@ struct Response {
 }
 
 impl Response {
-    fn new() -> Self {
+    pub(super) fn new() -> Self {
         Response {
             gains: Gains { kp: 0.0, kf: 0.0 },
             feasible: false,
@@ -117,7 +121,7 @@ impl Response {
     /// Simulates the candidate `levels` of `axis` from `state` when its gains lie in the
     /// admissible ranges (Eq. 20); otherwise only records the gains, and
     /// [`Response::check_against`] will discard it.
-    fn candidate(
+    pub(super) fn candidate(
         &mut self,
         machine: &Machine,
         problem: &Problem,
@@ -141,7 +145,7 @@ impl Response {
     }
 
     /// DESIGN §7: discarded if some quantity exceeds its limit *and* what holding gives there.
-    fn check_against(&mut self, hold: &Response, limits: &AxisLimits, horizon: usize) {
+    pub(super) fn check_against(&mut self, hold: &Response, limits: &AxisLimits, horizon: usize) {
         self.feasible = limits.admits(self.gains)
             && (0..horizon).all(|j| {
                 (0..5).all(|q| {
@@ -234,6 +238,7 @@ fn outcome(
         hold_cost,
         scored,
         discarded: problem.combinations() as u64 - scored,
+        returning: false,
     }
 }
 

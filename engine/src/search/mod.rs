@@ -3,17 +3,21 @@
 //! - [`options`]: the search options and their limits.
 //! - [`candidates`]: the fixed problem — tuned axes, candidate changes, constraint limits.
 //! - [`evaluate`]: the two evaluators of one step, separable and per-combination.
+//! - [`restart`]: the return of the gains to the restart point in non-cutting motion.
 //! - [`segment`]: a segment of steps as a resumable stepper, and its checkpoint.
 //! - [`verify`]: stitching segment schedules, repairing seams, checking the true stitched run.
 
 pub mod candidates;
 pub mod evaluate;
 pub mod options;
+pub mod restart;
 pub mod segment;
 pub mod verify;
 
 pub use candidates::Problem;
 pub use evaluate::{Evaluator, PerCombination, SearchState, Separable, StepOutcome};
-pub use options::{Case, EvaluatorKind, SearchOptions};
-pub use segment::{plan_segments, Checkpoint, SegmentResult, SegmentRun, SegmentSpec};
-pub use verify::{repair_seams, stitch, verify, Schedule, SeamRepair, Verification};
+pub use options::{Case, EvaluatorKind, Restart, SearchOptions};
+pub use segment::{plan_segments, Boundary, Checkpoint, SegmentResult, SegmentRun, SegmentSpec};
+pub use verify::{
+    repair_seams, stitch, verify, HandOver, HandOverCheckpoint, Schedule, SeamRepair, Verification,
+};

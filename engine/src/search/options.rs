@@ -55,6 +55,41 @@ impl EvaluatorKind {
     }
 }
 
+/// Where every cutting run that follows a long enough non-cutting stretch starts its gains
+/// (DESIGN §12): the schedule returns the tuned gains there during the stretch and holds them, so
+/// the run's segment is independent of everything before it.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Default, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Restart {
+    /// `K*`, the job's reference gains (the REF run's gains).
+    Reference,
+    /// The calibrated best fixed gains (DESIGN §9), computed in `prepare` even when the job gives
+    /// its reference gains; rounded to the gain lattice `K* + n·δ0`.
+    Calibrated,
+    /// Where a pre-pass ends (the default): in `prepare`, before the segments, the search runs
+    /// over the first cutting run from `K*` (`prepass_runs` times, each from where the last one
+    /// ended), and every run restarts at the gains of the pre-pass's last cutting sample. Costs
+    /// one run of search more; the gains start where a run leaves them, as with carry-over, but
+    /// fixed before the segments run.
+    #[default]
+    Prepass,
+    /// No return: gains carry over through non-cutting motion and segments are cut every
+    /// `segment_steps` with a warm-up and a seam search at every boundary (the behaviour before
+    /// independent segments, kept for comparison).
+    Carry,
+}
+
+impl Restart {
+    pub fn name(self) -> &'static str {
+        match self {
+            Restart::Reference => "reference",
+            Restart::Calibrated => "calibrated",
+            Restart::Prepass => "prepass",
+            Restart::Carry => "carry",
+        }
+    }
+}
+
 /// Largest horizon `N` accepted, samples.
 pub const MAX_HORIZON: usize = 100;
 /// Largest number of levels per gain.
@@ -82,9 +117,19 @@ pub struct SearchOptions {
     pub n_b: usize,
     /// Samples each chosen change is applied before the next search; 1 … N/2.
     pub receding_step: usize,
-    /// Steps per segment task (DESIGN §12).
+    /// Where cutting runs restart their gains after non-cutting motion (DESIGN §12).
+    pub restart: Restart,
+    /// Pre-pass runs for `restart: prepass`: each searches the first cutting run from the restart
+    /// point the previous one found, until it stops changing; 1 … 5.
+    pub prepass_runs: usize,
+    /// Samples a non-cutting stretch must leave between its start and an independent segment
+    /// boundary, for the gains to return and the drive states to converge (DESIGN §12); the
+    /// boundary also lies `horizon + 1` samples before the next cutting sample.
+    pub settle_steps: usize,
+    /// Target steps per segment task (DESIGN §12): independent runs shorter than this are merged
+    /// up to it, and only a run longer than it is split inside (at inner seams).
     pub segment_steps: usize,
-    /// Warm-up steps searched before a segment's first step (DESIGN §12).
+    /// Warm-up steps searched before a segment's first step at an inner seam (DESIGN §12).
     pub warmup_steps: usize,
     /// Re-run segments from the true stitched state until the schedule stops changing.
     pub reconcile: bool,
@@ -103,7 +148,10 @@ impl Default for SearchOptions {
             k0: 0.02,
             n_b: 50,
             receding_step: 1,
-            segment_steps: 500,
+            restart: Restart::Prepass,
+            prepass_runs: 1,
+            settle_steps: 50,
+            segment_steps: 1000,
             warmup_steps: 100,
             reconcile: false,
             evaluator: EvaluatorKind::Separable,
@@ -182,6 +230,18 @@ impl SearchOptions {
             return Err(FieldError::new(
                 "segment_steps",
                 format!("must lie in 1 … 1000000, got {}", self.segment_steps),
+            ));
+        }
+        if !(1..=5).contains(&self.prepass_runs) {
+            return Err(FieldError::new(
+                "prepass_runs",
+                format!("must lie in 1 … 5, got {}", self.prepass_runs),
+            ));
+        }
+        if self.settle_steps > 100_000 {
+            return Err(FieldError::new(
+                "settle_steps",
+                format!("must be at most 100000, got {}", self.settle_steps),
             ));
         }
         if self.warmup_steps > 100_000 {

@@ -8,19 +8,51 @@
 
 use super::candidates::{Offsets, Problem};
 use super::evaluate::{shifted, Evaluator, SearchState, StepOutcome};
+use super::options::{Restart, SearchOptions};
+use super::restart::{horizon_cuts, return_step};
 use crate::axis::{Axis, PerAxis};
 use crate::profile::FieldError;
-use crate::trajectory::Machine;
+use crate::trajectory::{Machine, Trajectory};
 use serde::{Deserialize, Serialize};
+
+/// How a segment's first step relates to what comes before it (DESIGN §12).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Boundary {
+    /// The first segment, from sample 0.
+    Start,
+    /// Inside a long enough non-cutting stretch: the gains are back at the restart point and the
+    /// drives have converged to the restart prefix, so the segment starts from that prefix with
+    /// no warm-up and its schedule is kept as it is.
+    Independent,
+    /// Inside a cutting run (or every boundary with `restart: carry`): a warm-up before it and
+    /// the seam search at verify.
+    #[default]
+    Inner,
+}
+
+impl Boundary {
+    pub fn name(self) -> &'static str {
+        match self {
+            Boundary::Start => "start",
+            Boundary::Independent => "independent",
+            Boundary::Inner => "inner",
+        }
+    }
+}
 
 /// One segment of the search: steps `[start, end)`, decided gains for samples `start+1 … end`.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct SegmentSpec {
     pub index: usize,
     pub start: usize,
     pub end: usize,
     /// Warm-up steps searched before `start` (fewer at the beginning of the trajectory).
     pub warmup: usize,
+    /// What the segment's start is.
+    #[serde(default)]
+    pub boundary: Boundary,
 }
 
 impl SegmentSpec {
@@ -28,20 +60,97 @@ impl SegmentSpec {
     pub fn origin(&self) -> usize {
         self.start - self.warmup
     }
+
+    /// Search steps of the segment, warm-up included.
+    pub fn steps(&self) -> usize {
+        self.end - self.origin()
+    }
 }
 
-/// Splits the steps `0 … samples−2` (one per IPO sample after the first) into segments.
-pub fn plan_segments(samples: usize, segment_steps: usize, warmup: usize) -> Vec<SegmentSpec> {
-    let steps = samples.saturating_sub(1);
-    let size = segment_steps.max(1);
-    (0..steps.div_ceil(size))
-        .map(|i| {
-            let start = i * size;
+/// Independent boundaries of a trajectory (DESIGN §12): one per non-cutting stretch that follows a
+/// cutting sample and is long enough, at the step `b − N − 1` before its next cutting sample `b`
+/// (so the next segment may still pre-adjust its gains in the stretch's last `N` samples), and at
+/// least `settle_steps` after the stretch's first sample (for the return and the convergence).
+pub fn independent_boundaries(trajectory: &Trajectory, options: &SearchOptions) -> Vec<usize> {
+    let cutting = &trajectory.cutting;
+    let mut out = Vec::new();
+    let mut stretch_start = None;
+    for k in 1..cutting.len() {
+        match (cutting[k - 1], cutting[k]) {
+            (true, false) => stretch_start = Some(k),
+            (false, true) => {
+                if let Some(a) = stretch_start.take() {
+                    if let Some(t) = k.checked_sub(options.horizon + 1) {
+                        if t >= a + options.settle_steps && t > 0 {
+                            out.push(t);
+                        }
+                    }
+                }
+            }
+            _ => {}
+        }
+    }
+    out
+}
+
+/// Splits the steps `0 … samples−2` (one per IPO sample after the first) into segments
+/// (DESIGN §12). With a restart point, at the independent boundaries: runs between them shorter
+/// than `segment_steps` are merged up to it, and only a run longer than it is split inside, into
+/// nearly equal inner segments with a warm-up of at most `warmup_steps` (inside the run). With
+/// `restart: carry`, every `segment_steps` steps with a warm-up, as before independent segments.
+pub fn plan_segments(trajectory: &Trajectory, options: &SearchOptions) -> Vec<SegmentSpec> {
+    let steps = trajectory.len().saturating_sub(1);
+    let size = options.segment_steps.max(1);
+    let mut pieces: Vec<(usize, usize, Boundary, usize)> = Vec::new();
+    if options.restart == Restart::Carry {
+        for start in (0..steps).step_by(size) {
+            pieces.push((start, (start + size).min(steps), Boundary::Inner, 0));
+        }
+    } else {
+        let mut starts = vec![0];
+        starts.extend(independent_boundaries(trajectory, options));
+        starts.push(steps);
+        // Merge runs up to the target size.
+        let mut merged: Vec<(usize, usize)> = Vec::new();
+        for w in starts.windows(2) {
+            match merged.last_mut() {
+                Some(last) if w[1] - last.0 <= size => last.1 = w[1],
+                _ => merged.push((w[0], w[1])),
+            }
+        }
+        for (block_start, block_end) in merged {
+            let len = block_end - block_start;
+            let n = len.div_ceil(size).max(1);
+            for i in 0..n {
+                let (a, b) = (block_start + i * len / n, block_start + (i + 1) * len / n);
+                let kind = if i == 0 {
+                    Boundary::Independent
+                } else {
+                    Boundary::Inner
+                };
+                pieces.push((a, b, kind, a - block_start));
+            }
+        }
+    }
+    pieces
+        .into_iter()
+        .filter(|p| p.1 > p.0)
+        .enumerate()
+        .map(|(index, (start, end, boundary, room))| {
+            let (boundary, warmup) = match boundary {
+                _ if start == 0 => (Boundary::Start, 0),
+                Boundary::Independent => (Boundary::Independent, 0),
+                _ if options.restart == Restart::Carry => {
+                    (Boundary::Inner, options.warmup_steps.min(start))
+                }
+                _ => (Boundary::Inner, options.warmup_steps.min(room)),
+            };
             SegmentSpec {
-                index: i,
+                index,
                 start,
-                end: (start + size).min(steps),
-                warmup: warmup.min(start),
+                end,
+                warmup,
+                boundary,
             }
         })
         .collect()
@@ -92,21 +201,10 @@ pub struct SegmentRun<'a> {
 }
 
 impl<'a> SegmentRun<'a> {
-    /// Starts a segment from the prefix simulated with `K*` up to its origin.
+    /// Starts a segment from the prefix simulated with the restart gains (`K*` unless the job
+    /// restarts elsewhere) up to its origin.
     pub fn start(machine: &'a Machine, problem: &'a Problem, segment: SegmentSpec) -> Self {
-        let reference = problem.reference;
-        let mut drives = machine.initial_states();
-        let setpoints = &machine.trajectory.setpoints;
-        for q in &setpoints[1..=segment.origin()] {
-            for axis in Axis::ALL {
-                machine.drives[axis].step(&mut drives[axis], q[axis.index()], reference[axis]);
-            }
-        }
-        let state = SearchState {
-            k: segment.origin(),
-            drives,
-            offsets: PerAxis::from_fn(|_| [0, 0]),
-        };
+        let state = restart_prefix(machine, problem, segment.origin());
         Self::from_state(machine, problem, segment, state)
     }
 
@@ -182,7 +280,13 @@ impl<'a> SegmentRun<'a> {
         if self.is_done() {
             return None;
         }
-        let outcome = evaluator.evaluate(self.machine, self.problem, &self.cp.state);
+        let outcome = if self.problem.returns()
+            && !horizon_cuts(self.machine, self.problem, self.cp.state.k)
+        {
+            return_step(self.machine, self.problem, &self.cp.state)
+        } else {
+            evaluator.evaluate(self.machine, self.problem, &self.cp.state)
+        };
         let state = &mut self.cp.state;
         for axis in Axis::ALL {
             state.offsets[axis] = shifted(state.offsets[axis], outcome.levels[axis]);
@@ -232,5 +336,21 @@ impl<'a> SegmentRun<'a> {
                 .start_state
                 .expect("the start is reached before the end"),
         }
+    }
+}
+
+/// The state at sample `k` of the whole prefix simulated with the restart gains held.
+pub fn restart_prefix(machine: &Machine, problem: &Problem, k: usize) -> SearchState {
+    let gains = problem.gains(&problem.restart);
+    let mut drives = machine.initial_states();
+    for q in &machine.trajectory.setpoints[1..=k] {
+        for axis in Axis::ALL {
+            machine.drives[axis].step(&mut drives[axis], q[axis.index()], gains[axis]);
+        }
+    }
+    SearchState {
+        k,
+        drives,
+        offsets: problem.restart,
     }
 }

@@ -1,37 +1,42 @@
-//! Stitching segment schedules, repairing their seams, and verifying the true stitched run
-//! (DESIGN §12).
+//! Stitching segment schedules, handing segments over to the true stitched run, and verifying
+//! it (DESIGN §12).
 //!
-//! Segments start from the `K*` prefix plus a warm-up, so at a seam the next segment's gains and
-//! state differ from where the previous segment left the machine. [`repair_seams`] searches on
-//! from the true stitched state at each seam, exactly as a single-segment search would, until its
-//! gains stand on the segment's own lattice point of the same sample ("merged"); from there it
-//! keeps the segment's choices. A segment whose search never meets is searched again in full from
-//! the true state, so segmenting never changes the result where the searches disagree. With
-//! `reconcile` it never merges: every differing segment is searched again in full.
-//! [`verify`] then simulates the stitched schedule and checks the rule on that true run.
+//! A segment starts from the restart prefix (plus a warm-up at an inner seam), so at a boundary
+//! the true stitched state may differ from the segment's own start. At an independent boundary
+//! the previous segment has returned the gains to the restart point and the drives have
+//! converged, so only a residual of nanometres is left and the schedule is kept ([`SeamRepair`]
+//! reports it). At an inner seam [`HandOver`] searches on from the true state until the gains
+//! meet the segment's own. [`verify`] then simulates the stitched schedule and checks the rule of
+//! DESIGN §7 on that true run.
 
 use super::candidates::{Offsets, Problem, QUANTITY_NAMES};
 use super::evaluate::{Evaluator, SearchState};
-use super::segment::{SegmentResult, SegmentRun, SegmentSpec};
+use super::segment::{Boundary, Checkpoint, SegmentResult, SegmentRun, SegmentSpec};
 use crate::axis::{Axis, PerAxis};
 use crate::contour::ErrorSummary;
 use crate::drive::Gains;
+use crate::profile::FieldError;
 use crate::trajectory::{Machine, Run};
 use serde::{Deserialize, Serialize};
 
-/// A gain schedule: the gains of every axis for every IPO sample (sample 0 holds `K*`; sample
-/// `k` the gains of the interval ending at `k`).
+/// A gain schedule: the gains of every axis for every IPO sample (sample 0 holds the first
+/// segment's start gains, which act nowhere; sample `k` the gains of the interval ending at `k`).
 pub type Schedule = Vec<PerAxis<Gains>>;
 
-/// Joins segment offsets behind sample 0 (at `K*`), checking that they cover every sample once.
+/// Joins segment offsets behind sample 0 (at the first segment's start offsets), checking that
+/// they cover every sample once.
 pub fn stitch_offsets(
     samples: usize,
     segments: &[SegmentResult],
 ) -> Result<Vec<PerAxis<Offsets>>, String> {
     let mut out = Vec::with_capacity(samples);
-    out.push(PerAxis::from_fn(|_| [0, 0]));
     let mut ordered: Vec<&SegmentResult> = segments.iter().collect();
     ordered.sort_by_key(|s| s.segment.start);
+    out.push(
+        ordered
+            .first()
+            .map_or(PerAxis::from_fn(|_| [0, 0]), |s| s.start_state.offsets),
+    );
     for s in ordered {
         if s.segment.start + 1 != out.len() {
             return Err(format!(
@@ -74,141 +79,314 @@ fn step_all(machine: &Machine, problem: &Problem, state: &mut SearchState) {
     }
 }
 
-/// Advances `state` through the samples `state.k+1 …= until` with the lattice `offsets[k]`.
-fn advance(
-    machine: &Machine,
-    problem: &Problem,
-    state: &mut SearchState,
-    offsets: &[PerAxis<Offsets>],
-    until: usize,
-) {
-    while state.k < until {
-        state.offsets = offsets[state.k + 1];
-        step_all(machine, problem, state);
-    }
-}
-
-/// What the seam repair did at one seam.
+/// What the hand-over did at one segment boundary.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct SeamRepair {
     pub segment: usize,
     pub start: usize,
-    /// Largest position difference between the segment's own start and the true run, µm (µrad).
-    pub position_gap_um: f64,
-    /// Largest gain difference at the seam, in steps of `δ0`.
+    /// What the boundary is (independent by construction, or an inner seam).
+    pub boundary: Boundary,
+    /// Largest position difference between the segment's own start state and the true stitched
+    /// state, nm (nrad for rotary axes): for an independent boundary, how well the restart prefix
+    /// reproduces the true run.
+    pub residual_nm: f64,
+    /// Largest gain difference at the boundary, in steps of `δ0`.
     pub gain_gap_steps: i32,
     /// Samples searched again from the true state.
     pub steps: usize,
-    /// Whether that search met the segment's own gains (else it ran to the segment's end).
+    /// Whether that search met the segment's own gains (else it ran to the segment's end); true
+    /// with 0 steps where the gains already stood on the segment's own.
     pub merged: bool,
 }
 
-/// Repairs every seam in order (see the module documentation); afterwards each segment starts
-/// from the true stitched state. With `merge` false (`reconcile`) every differing segment is
-/// searched again in full, which makes the result equal to a single-segment search.
+/// The whole state of a hand-over between two of its steps, serialisable bit-exactly, so a
+/// verify task that dies during a seam search resumes where it was.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct HandOverCheckpoint {
+    /// Position (in start order) of the segment being handed over.
+    pub next: usize,
+    /// The true stitched state at that segment's start.
+    pub truth: SearchState,
+    /// What was done at the boundaries before it.
+    pub repairs: Vec<SeamRepair>,
+    /// Segments whose kept schedule the hand-over replaced.
+    pub replaced: Vec<SegmentResult>,
+    /// The seam search under way at segment `next`.
+    pub search: Option<Checkpoint>,
+}
+
+impl HandOverCheckpoint {
+    /// JSON text with every f64 bit-exact (serde_json `float_roundtrip`).
+    pub fn to_json(&self) -> String {
+        serde_json::to_string(self).expect("checkpoints serialise")
+    }
+
+    pub fn from_json(text: &str) -> Result<Self, FieldError> {
+        serde_json::from_str(text).map_err(|e| FieldError::new("checkpoint", e.to_string()))
+    }
+}
+
+/// The hand-over of every segment to the true stitched run, in start order, as a stepper the
+/// caller drives (one seam-search step or one boundary per [`HandOver::step`]) and may stop and
+/// checkpoint anywhere.
+///
+/// At each boundary the true state is compared with the segment's own start. Where the gains
+/// stand on the segment's own lattice point (always at an independent boundary whose previous
+/// segment returned to the restart point), the segment's schedule is kept as it is. Elsewhere
+/// the search continues freely from the true state, exactly as a single-segment search would,
+/// until its gains meet the segment's own at the same sample ("merged"); from there the
+/// segment's choices are kept. A search that never meets runs to the segment's end. With `merge`
+/// false (`reconcile`) every differing segment is searched again in full.
+pub struct HandOver<'a> {
+    machine: &'a Machine,
+    problem: &'a Problem,
+    merge: bool,
+    segments: Vec<SegmentResult>,
+    next: usize,
+    truth: SearchState,
+    repairs: Vec<SeamRepair>,
+    replaced: Vec<SegmentResult>,
+    search: Option<SegmentRun<'a>>,
+}
+
+impl<'a> HandOver<'a> {
+    /// A hand-over of `segments` (any order; they must cover the trajectory, see [`stitch`]).
+    pub fn new(
+        machine: &'a Machine,
+        problem: &'a Problem,
+        mut segments: Vec<SegmentResult>,
+        merge: bool,
+    ) -> Self {
+        segments.sort_by_key(|s| s.segment.start);
+        let truth = segments.first().map_or(
+            SearchState {
+                k: 0,
+                drives: machine.initial_states(),
+                offsets: problem.restart,
+            },
+            |s| s.start_state,
+        );
+        HandOver {
+            machine,
+            problem,
+            merge,
+            segments,
+            next: 0,
+            truth,
+            repairs: Vec::new(),
+            replaced: Vec::new(),
+            search: None,
+        }
+    }
+
+    /// Continues a hand-over of the same `segments` from its checkpoint.
+    pub fn resume(
+        machine: &'a Machine,
+        problem: &'a Problem,
+        segments: Vec<SegmentResult>,
+        merge: bool,
+        checkpoint: HandOverCheckpoint,
+    ) -> Result<Self, FieldError> {
+        let mut h = HandOver::new(machine, problem, segments, merge);
+        let cp = checkpoint;
+        if cp.next > h.segments.len() || cp.repairs.len() != cp.next.saturating_sub(1) {
+            return Err(FieldError::new(
+                "checkpoint.next",
+                format!(
+                    "segment {} with {} boundaries done does not fit {} segments",
+                    cp.next,
+                    cp.repairs.len(),
+                    h.segments.len()
+                ),
+            ));
+        }
+        for r in &cp.replaced {
+            let slot = h
+                .segments
+                .iter_mut()
+                .find(|s| s.segment == r.segment)
+                .ok_or_else(|| {
+                    FieldError::new(
+                        "checkpoint.replaced",
+                        format!("segment {} is not one of the job's", r.segment.index),
+                    )
+                })?;
+            *slot = r.clone();
+        }
+        if let Some(search) = cp.search {
+            let own = h.segments.get(cp.next).map(|s| s.segment);
+            if own.map(|s| s.start) != Some(search.segment.start) {
+                return Err(FieldError::new(
+                    "checkpoint.search",
+                    "the seam search belongs to another segment",
+                ));
+            }
+            h.search = Some(SegmentRun::resume(machine, problem, search)?);
+        }
+        h.next = cp.next;
+        h.truth = cp.truth;
+        h.repairs = cp.repairs;
+        h.replaced = cp.replaced;
+        Ok(h)
+    }
+
+    pub fn is_done(&self) -> bool {
+        self.next >= self.segments.len()
+    }
+
+    /// Segments handed over and in all.
+    pub fn progress(&self) -> (usize, usize) {
+        (self.next, self.segments.len())
+    }
+
+    pub fn checkpoint(&self) -> HandOverCheckpoint {
+        HandOverCheckpoint {
+            next: self.next,
+            truth: self.truth,
+            repairs: self.repairs.clone(),
+            replaced: self.replaced.clone(),
+            search: self.search.as_ref().map(|r| r.checkpoint().clone()),
+        }
+    }
+
+    /// One step: a seam-search step (returns `Some(true)`), or the hand-over of one boundary
+    /// without search (`Some(false)`); `None` once every segment is handed over.
+    pub fn step(&mut self, evaluator: &mut dyn Evaluator) -> Option<bool> {
+        if self.is_done() {
+            return None;
+        }
+        if let Some(run) = self.search.as_mut() {
+            let segment = &self.segments[self.next];
+            let state = &run.checkpoint().state;
+            let i = state.k - segment.segment.start;
+            let own = if i == 0 {
+                segment.start_state.offsets
+            } else {
+                segment.offsets[i - 1]
+            };
+            if self.merge && state.offsets == own {
+                self.conclude(true);
+                return Some(false);
+            }
+            if run.step(evaluator).is_none() {
+                self.conclude(false);
+                return Some(false);
+            }
+            return Some(true);
+        }
+        let segment = &self.segments[self.next];
+        if self.next == 0 {
+            self.advance_truth();
+            return Some(false);
+        }
+        let own = segment.start_state;
+        let mut residual_nm: f64 = 0.0;
+        let mut gain_gap_steps = 0;
+        for axis in Axis::ALL {
+            let d = (own.drives[axis].prev_position - self.truth.drives[axis].prev_position).abs();
+            residual_nm = residual_nm.max(d * 1e6);
+            for g in 0..2 {
+                gain_gap_steps =
+                    gain_gap_steps.max((own.offsets[axis][g] - self.truth.offsets[axis][g]).abs());
+            }
+        }
+        let spec = segment.segment;
+        self.repairs.push(SeamRepair {
+            segment: spec.index,
+            start: spec.start,
+            boundary: spec.boundary,
+            residual_nm,
+            gain_gap_steps,
+            steps: 0,
+            merged: true,
+        });
+        if own == self.truth {
+            self.advance_truth();
+        } else {
+            self.search = Some(SegmentRun::from_state(
+                self.machine,
+                self.problem,
+                SegmentSpec { warmup: 0, ..spec },
+                self.truth,
+            ));
+        }
+        Some(false)
+    }
+
+    /// Ends the seam search of segment `next`: keeps the segment's own choices from where the
+    /// search met them, or the searched schedule to the end.
+    fn conclude(&mut self, met: bool) {
+        let run = self.search.take().expect("a seam search is under way");
+        let segment = &self.segments[self.next];
+        let spec = segment.segment;
+        let (offsets, log, steps) = if met {
+            let cp = run.checkpoint().clone();
+            let steps = cp.state.k - spec.start;
+            let mut offsets = cp.schedule;
+            offsets.extend_from_slice(&segment.offsets[steps..]);
+            let mut log = cp.log;
+            log.extend(segment.log.iter().filter(|o| o.k >= cp.state.k).copied());
+            (offsets, log, steps)
+        } else {
+            let done = run.finish();
+            let steps = done.offsets.len();
+            (done.offsets, done.log, steps)
+        };
+        let result = SegmentResult {
+            segment: spec,
+            offsets,
+            log,
+            start_state: self.truth,
+        };
+        let repair = self.repairs.last_mut().expect("the boundary was recorded");
+        repair.steps = steps;
+        repair.merged = met;
+        self.replaced.push(result.clone());
+        self.segments[self.next] = result;
+        self.advance_truth();
+    }
+
+    /// Simulates segment `next`'s kept schedule from the true state to its end; moves on.
+    fn advance_truth(&mut self) {
+        let segment = &self.segments[self.next];
+        let start = segment.segment.start;
+        let mut state = self.truth;
+        while state.k < segment.segment.end {
+            state.offsets = segment.offsets[state.k - start];
+            step_all(self.machine, self.problem, &mut state);
+        }
+        self.truth = state;
+        self.next += 1;
+    }
+
+    /// The handed-over segments (in start order) and what was done at each boundary.
+    pub fn finish(self) -> (Vec<SegmentResult>, Vec<SeamRepair>) {
+        assert!(self.is_done(), "the hand-over finished before its end");
+        (self.segments, self.repairs)
+    }
+}
+
+/// Hands every segment over in one go (see [`HandOver`]); `on_step` is called after each
+/// seam-search step. Afterwards each segment starts from the true stitched state.
 pub fn repair_seams(
     machine: &Machine,
     problem: &Problem,
-    segments: &mut [SegmentResult],
+    segments: &mut Vec<SegmentResult>,
     evaluator: &mut dyn Evaluator,
     merge: bool,
     on_step: &mut dyn FnMut(),
 ) -> Vec<SeamRepair> {
-    segments.sort_by_key(|s| s.segment.start);
-    let mut repairs = Vec::new();
-    let Some(first) = segments.first() else {
-        return repairs;
-    };
-    let mut truth = first.start_state;
-    for (j, segment) in segments.iter_mut().enumerate() {
-        let spec = segment.segment;
-        if j > 0 {
-            let own = segment.start_state;
-            let mut position_gap_um: f64 = 0.0;
-            let mut gain_gap_steps = 0;
-            for axis in Axis::ALL {
-                let d = (own.drives[axis].prev_position - truth.drives[axis].prev_position).abs();
-                position_gap_um = position_gap_um.max(d * 1000.0);
-                for g in 0..2 {
-                    gain_gap_steps =
-                        gain_gap_steps.max((own.offsets[axis][g] - truth.offsets[axis][g]).abs());
-                }
-            }
-            let mut steps = 0;
-            let mut merged = own == truth;
-            if !merged {
-                let mut run = SegmentRun::from_state(
-                    machine,
-                    problem,
-                    SegmentSpec { warmup: 0, ..spec },
-                    truth,
-                );
-                let met = search_from_truth(&mut run, segment, merge, evaluator, on_step);
-                merged = met;
-                let (offsets, log) = if met {
-                    let cp = run.checkpoint().clone();
-                    steps = cp.state.k - spec.start;
-                    let mut offsets = cp.schedule;
-                    offsets.extend_from_slice(&segment.offsets[steps..]);
-                    let mut log = cp.log;
-                    log.extend(segment.log.iter().filter(|o| o.k >= cp.state.k).copied());
-                    (offsets, log)
-                } else {
-                    let done = run.finish();
-                    steps = done.offsets.len();
-                    (done.offsets, done.log)
-                };
-                *segment = SegmentResult {
-                    segment: spec,
-                    offsets,
-                    log,
-                    start_state: truth,
-                };
-            }
-            repairs.push(SeamRepair {
-                segment: spec.index,
-                start: spec.start,
-                position_gap_um,
-                gain_gap_steps,
-                steps,
-                merged,
-            });
+    let mut h = HandOver::new(machine, problem, std::mem::take(segments), merge);
+    while let Some(searched) = h.step(evaluator) {
+        if searched {
+            on_step();
         }
-        // The true state at the end of this segment: simulate its (repaired) schedule.
-        let mut whole = vec![PerAxis::from_fn(|_| [0, 0]); spec.start + 1];
-        whole.extend_from_slice(&segment.offsets);
-        advance(machine, problem, &mut truth, &whole, spec.end);
     }
+    let (done, repairs) = h.finish();
+    *segments = done;
     repairs
-}
-
-/// Searches `run` (which starts from the true state at `segment`'s seam) freely, step by step;
-/// with `merge`, stops as soon as its gains stand on `segment`'s own lattice point of the same
-/// sample, and returns whether they met (else the run is done).
-fn search_from_truth(
-    run: &mut SegmentRun,
-    segment: &SegmentResult,
-    merge: bool,
-    evaluator: &mut dyn Evaluator,
-    on_step: &mut dyn FnMut(),
-) -> bool {
-    let start = segment.segment.start;
-    loop {
-        let state = &run.checkpoint().state;
-        let i = state.k - start;
-        let own = if i == 0 {
-            segment.start_state.offsets
-        } else {
-            segment.offsets[i - 1]
-        };
-        if merge && state.offsets == own {
-            return true;
-        }
-        if run.step(evaluator).is_none() {
-            return false;
-        }
-        on_step();
-    }
 }
 
 /// A sample of the true run where a quantity exceeds its limit *and* what holding the previous
