@@ -1,21 +1,37 @@
 #!/usr/bin/env bash
-# Through the real server on loopback: `wave --passes N` (default 10), case kf, the paper's gains
-# as reference (so the single prepare task does not dominate), with 1 worker and with 2 workers
-# of one thread each. Prints the wall time of each and the ratio.
+# One job across machines (DESIGN §12, §14): `wave --passes N` (default 10), the paper's gains as
+# reference, for each case given (default: both kf), side by side in one run:
+#   - `oga-worker run --threads 1` (the offline single thread, the same segment plan),
+#   - the real server on loopback with 1 worker of one thread,
+#   - the same with 2 workers of one thread each.
+# Prints wall times, the ratios, OGA (the three schedules must be bit-identical), and the samples
+# searched again at independent boundaries and at inner seams.
+# Usage: bench/workers.sh [passes] [cases…]   e.g. bench/workers.sh 10 both kf
+# OGA_RESTART=carry selects the restart point (default: the job's default).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 passes=${1:-10}
+shift || true
+cases=${*:-both kf}
 cargo build --release --bins >/dev/null
-python3 - "$passes" <<'PY'
+python3 - "$passes" $cases <<'PY'
 import json, os, subprocess, sys, tempfile, time, urllib.request
-passes = int(sys.argv[1])
-spec = json.loads(subprocess.check_output(["target/release/oga-worker", "example", "wave", "--passes", str(passes)]))
-spec["search"]["case"] = "kf"
-spec["reference_gains"] = {"y": {"kp": 1.2, "kf": 0.9}, "z": {"kp": 1.8, "kf": 0.8}, "a": {"kp": 1.0, "kf": 0.9}}
-body = json.dumps(spec).encode()
-def run(workers):
-    d = tempfile.mkdtemp()
-    srv = subprocess.Popen(["target/release/oga-server", "serve", "--bind", "127.0.0.1:0", "--db", os.path.join(d, "b.db"),
+passes, cases = int(sys.argv[1]), sys.argv[2:]
+W = "target/release/oga-worker"
+base = json.loads(subprocess.check_output([W, "example", "wave", "--passes", str(passes)]))
+base["reference_gains"] = {"y": {"kp": 1.2, "kf": 0.9}, "z": {"kp": 1.8, "kf": 0.8}, "a": {"kp": 1.0, "kf": 0.9}}
+if os.environ.get("OGA_RESTART"):
+    base["search"]["restart"] = os.environ["OGA_RESTART"]
+
+def offline(spec, d):
+    path = os.path.join(d, "job.json")
+    json.dump(spec, open(path, "w"))
+    t0 = time.time()
+    out = subprocess.check_output([W, "run", path, "--threads", "1", "--json", "--schedule", os.path.join(d, "offline.csv")])
+    return time.time() - t0, json.loads(out), open(os.path.join(d, "offline.csv")).read()
+
+def served(spec, workers, d):
+    srv = subprocess.Popen(["target/release/oga-server", "serve", "--bind", "127.0.0.1:0", "--db", os.path.join(d, f"b{workers}.db"),
                             "--local-workers", str(workers), "--worker-threads", "1", "--lease-secs", "30"],
                            stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
     url = srv.stdout.readline().split()[-1]
@@ -26,20 +42,35 @@ def run(workers):
             except Exception:
                 time.sleep(0.1)
         t0 = time.time()
-        req = urllib.request.Request(url + "/v1/jobs", data=body, headers={"content-type": "application/json"})
+        req = urllib.request.Request(url + "/v1/jobs", data=json.dumps(spec).encode(), headers={"content-type": "application/json"})
         job = json.load(urllib.request.urlopen(req))
-        while True:
+        for _ in range(36000):
             v = json.load(urllib.request.urlopen(url + "/v1/jobs/" + job["id"]))
             if v["status"] in ("done", "failed", "cancelled"):
                 break
-            time.sleep(0.2)
+            time.sleep(0.1)
         wall = time.time() - t0
+        assert v["status"] == "done", v
         rep = json.load(urllib.request.urlopen(url + "/v1/jobs/" + job["id"] + "/report"))
-        return wall, v["status"], rep["oga"]["mean_abs_um"], rep["segments"]["seam_steps"]
+        csv = urllib.request.urlopen(urllib.request.Request(url + "/v1/jobs/" + job["id"] + "/schedule", headers={"accept": "text/csv"})).read().decode()
+        return wall, rep, csv
     finally:
         srv.terminate(); srv.wait()
-one = run(1)
-two = run(2)
-print(f"wave --passes {passes}, case kf, paper gains: 1 worker {one[0]:.1f} s ({one[1]}, OGA {one[2]:.3f} µm, {one[3]} seam samples); "
-      f"2 workers {two[0]:.1f} s ({two[1]}, OGA {two[2]:.3f} µm); ratio {one[0]/two[0]:.2f}x")
+
+for case in cases:
+    spec = json.loads(json.dumps(base))
+    spec["search"]["case"] = case
+    d = tempfile.mkdtemp()
+    t_off, r_off, s_off = offline(spec, d)
+    t1, r1, s1 = served(spec, 1, d)
+    t2, r2, s2 = served(spec, 2, d)
+    seg = r2["segments"]
+    same = "bit-identical" if s_off == s1 == s2 else "DIFFERENT"
+    print(f"wave --passes {passes}, case {case}, paper gains, restart {seg['restart']}: "
+          f"offline 1 thread {t_off:.1f} s, 1 worker {t1:.1f} s, 2 workers {t2:.1f} s; "
+          f"2 workers vs 1 worker {t1 / t2:.2f}x, vs offline {t_off / t2:.2f}x; "
+          f"OGA {r2['oga']['mean_abs_um']:.3f} µm ({r2['oga']['improvement_pct']:.1f} %), schedules {same}; "
+          f"{seg['count']} segments ({seg['independent_boundaries']} independent boundaries, {seg['inner_seams']} inner seams), "
+          f"samples searched again {seg['seam_steps']}, independent share {seg['independent_share']:.3f}, "
+          f"largest residual {seg['max_independent_residual_nm']} nm; prepare {r_off['elapsed_s']['prepare']:.1f} s of the offline run")
 PY

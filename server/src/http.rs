@@ -10,7 +10,7 @@ use axum::Router;
 use oga_api::spec::JobSpec;
 use oga_api::wire::{
     ClaimRequest, Complete, Fail, Heartbeat, HeartbeatReply, JobLinks, JobList, JobStatus, JobView,
-    Lease, Problem, Progress, Release, ScheduleDoc,
+    Lease, Problem, Progress, Release, ScheduleDoc, TaskKind,
 };
 use serde::de::DeserializeOwned;
 use serde::Deserialize;
@@ -686,7 +686,7 @@ pub(crate) async fn heartbeat(
         });
     }
     if let Some(c) = &hb.checkpoint {
-        oga_engine::search::Checkpoint::from_json(c)?;
+        check_checkpoint(&state, &token, hb.attempt, c).await?;
     }
     let (expires_ms, cancel) = state
         .store
@@ -732,6 +732,31 @@ pub(crate) async fn fail(
     Ok(axum::Json(serde_json::json!({"accepted": true})))
 }
 
+/// Refuses a checkpoint that is not the engine's state of the lease's own kind of task.
+async fn check_checkpoint(
+    state: &AppState,
+    token: &str,
+    attempt: i64,
+    checkpoint: &str,
+) -> Result<(), ApiError> {
+    match state.store.lease_kind(token, attempt).await? {
+        Some(TaskKind::Segment) => {
+            oga_engine::search::Checkpoint::from_json(checkpoint)?;
+        }
+        Some(TaskKind::Verify) => {
+            oga_engine::search::HandOverCheckpoint::from_json(checkpoint)?;
+        }
+        Some(TaskKind::Prepare) => {
+            return Err(ApiError::Invalid {
+                field: "checkpoint".into(),
+                message: "a prepare task has no checkpoint".into(),
+            })
+        }
+        None => return Err(ApiError::StaleLease),
+    }
+    Ok(())
+}
+
 /// Give a task back with its checkpoint (worker shutting down).
 #[utoipa::path(post, path = "/v1/leases/{token}/release", params(("token" = String, Path)), responses((status = 200, description = "Released"), (status = 409, description = "The lease is not current")))]
 pub(crate) async fn release(
@@ -743,7 +768,7 @@ pub(crate) async fn release(
     authorize(&state, &headers, Role::Worker)?;
     check_token(&token)?;
     if let Some(c) = &r.checkpoint {
-        oga_engine::search::Checkpoint::from_json(c)?;
+        check_checkpoint(&state, &token, r.attempt, c).await?;
     }
     state
         .store

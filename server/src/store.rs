@@ -169,6 +169,18 @@ pub struct ResultHashes {
     pub figures: Option<String>,
 }
 
+/// A task row, as tests and pages see it.
+#[derive(Clone, Debug, PartialEq)]
+pub struct TaskRow {
+    pub id: i64,
+    pub kind: String,
+    pub state: String,
+    pub attempt: i64,
+    pub steps_done: i64,
+    pub steps_total: i64,
+    pub checkpoint_hash: Option<String>,
+}
+
 /// A worker row.
 #[derive(Clone, Debug, PartialEq)]
 pub struct WorkerRow {
@@ -868,6 +880,41 @@ impl Store {
         Ok(rows
             .iter()
             .map(|r| (r.get("kind"), r.get("completions")))
+            .collect())
+    }
+
+    /// The kind of the task a current lease holds, if it is current.
+    pub async fn lease_kind(&self, token: &str, attempt: i64) -> Result<Option<TaskKind>> {
+        let kind: Option<String> = sqlx::query_scalar(
+            "SELECT kind FROM tasks WHERE lease_token = ? AND attempt = ? AND state = 'leased'",
+        )
+        .bind(token)
+        .bind(attempt)
+        .fetch_optional(&self.reader)
+        .await?;
+        Ok(kind.as_deref().and_then(TaskKind::parse))
+    }
+
+    /// A job's tasks in creation order.
+    pub async fn tasks(&self, job_id: &str) -> Result<Vec<TaskRow>> {
+        let rows = sqlx::query(
+            "SELECT id, kind, state, attempt, steps_done, steps_total, checkpoint_hash FROM tasks \
+             WHERE job_id = ? ORDER BY id",
+        )
+        .bind(job_id)
+        .fetch_all(&self.reader)
+        .await?;
+        Ok(rows
+            .iter()
+            .map(|r| TaskRow {
+                id: r.get("id"),
+                kind: r.get("kind"),
+                state: r.get("state"),
+                attempt: r.get("attempt"),
+                steps_done: r.get("steps_done"),
+                steps_total: r.get("steps_total"),
+                checkpoint_hash: r.get("checkpoint_hash"),
+            })
             .collect())
     }
 

@@ -162,6 +162,15 @@ pub struct TestWorker {
 
 impl TestWorker {
     pub fn start(server: &TestServer, name: &str) -> TestWorker {
+        Self::spawn(server, name, None)
+    }
+
+    /// A worker whose standard error goes to `log`.
+    pub fn start_logged(server: &TestServer, name: &str, log: &Path) -> TestWorker {
+        Self::spawn(server, name, Some(log))
+    }
+
+    fn spawn(server: &TestServer, name: &str, log: Option<&Path>) -> TestWorker {
         let mut cmd = Command::new(binary("oga-worker"));
         cmd.args([
             "join",
@@ -173,10 +182,10 @@ impl TestWorker {
             "1",
         ])
         .stdout(Stdio::null())
-        .stderr(if std::env::var_os("TEST_LOG").is_some() {
-            Stdio::inherit()
-        } else {
-            Stdio::null()
+        .stderr(match log {
+            Some(path) => Stdio::from(std::fs::File::create(path).expect("the log file opens")),
+            None if std::env::var_os("TEST_LOG").is_some() => Stdio::inherit(),
+            None => Stdio::null(),
         });
         match &server.options.worker_token {
             Some(t) => cmd.env("OGA_WORKER_TOKEN", t),

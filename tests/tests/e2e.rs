@@ -88,6 +88,149 @@ fn a_worker_killed_mid_segment_is_resumed_from_its_checkpoint_bit_identically() 
 }
 
 #[test]
+fn a_job_of_independent_segments_gives_the_offline_schedule_bit_for_bit_with_one_and_three_workers()
+{
+    let dir = temp_dir("independent");
+    let server = TestServer::start(&dir.join("oga.db"), ServerOptions::default());
+    let client = server.client();
+    // Three passes, two links long enough to settle: three segments, independent by construction.
+    let mut spec = wave_job(Case::Kf, 1000);
+    spec.name = Some("wave --passes 3".into());
+    spec.trajectory = oga_api::spec::JobSpec::wave_example(3).trajectory;
+    let body = serde_json::to_string(&spec).unwrap();
+    let offline = offline_schedule(&spec, &dir);
+    let mut workers = vec![TestWorker::start(&server, "w1")];
+    for count in [1, 3] {
+        while workers.len() < count {
+            let name = format!("w{}", workers.len() + 1);
+            workers.push(TestWorker::start(&server, &name));
+        }
+        let job = client.submit_json(&body, None).unwrap();
+        let done = wait_final(&client, &job.id, 2 * MINUTE);
+        assert_eq!(done.status, JobStatus::Done, "{count} workers: {done:?}");
+        assert!(
+            same_bits(&served_schedule(&server, &job.id), &offline),
+            "{count} workers: the schedule differs from `oga-worker run`"
+        );
+        let report = client.report(&job.id).unwrap();
+        let segments = &report["segments"];
+        assert_eq!(segments["count"], 3);
+        assert_eq!(segments["independent_boundaries"], 2);
+        assert_eq!(segments["inner_seams"], 0);
+        assert_eq!(
+            segments["seam_steps"], 0,
+            "nothing is searched again at an independent boundary"
+        );
+        assert_eq!(segments["independent_share"], 1.0);
+        assert!(segments["max_independent_residual_nm"].as_f64().unwrap() < 1e-3);
+        assert_eq!(report["oga"]["violations"], 0);
+    }
+}
+
+#[test]
+fn a_verify_killed_during_an_inner_seam_search_resumes_from_its_checkpoint() {
+    let dir = temp_dir("kill-verify");
+    let server = TestServer::start(
+        &dir.join("oga.db"),
+        ServerOptions {
+            lease_secs: 2.0,
+            ..Default::default()
+        },
+    );
+    let client = server.client();
+    // One pass of `both` cut into seven inner segments: the verify task searches most of the
+    // pass again from the true state at the seams, on one thread.
+    let mut spec = wave_job(Case::Both, 100);
+    spec.search.restart = oga_engine::search::Restart::Reference;
+    spec.search.warmup_steps = 20;
+    let job = client
+        .submit_json(&serde_json::to_string(&spec).unwrap(), None)
+        .unwrap();
+    let (rt, store) = open_store(&server.db);
+    let verify = |store: &oga_server::store::Store| {
+        rt.block_on(store.tasks(&job.id))
+            .unwrap()
+            .into_iter()
+            .find(|t| t.kind == "verify")
+    };
+    let mut first = TestWorker::start(&server, "first");
+    let deadline = Instant::now() + 3 * MINUTE;
+    let at_kill = loop {
+        if let Some(t) = verify(&store) {
+            if t.state == "leased" && t.checkpoint_hash.is_some() && t.steps_done > 0 {
+                break t;
+            }
+        }
+        assert!(
+            Instant::now() < deadline,
+            "the verify task never checkpointed"
+        );
+        std::thread::sleep(Duration::from_millis(50));
+    };
+    first.kill();
+    let log = dir.join("second.log");
+    let mut second = TestWorker::start_logged(&server, "second", &log);
+    let mut lowest_after_restart = i64::MAX;
+    let mut resumed_from = None;
+    let done = loop {
+        let v = client.job(&job.id).unwrap();
+        if let Some(t) = verify(&store) {
+            if t.attempt > at_kill.attempt && t.state == "leased" {
+                lowest_after_restart = lowest_after_restart.min(t.steps_done);
+                resumed_from = resumed_from.or(t.checkpoint_hash);
+            }
+        }
+        if v.status.is_final() {
+            break v;
+        }
+        assert!(Instant::now() < deadline, "timed out: {v:?}");
+        std::thread::sleep(Duration::from_millis(50));
+    };
+    second.kill();
+    assert_eq!(done.status, JobStatus::Done, "{done:?}");
+    let t = verify(&store).unwrap();
+    assert!(t.attempt > at_kill.attempt, "the verify task ran again");
+    assert!(
+        lowest_after_restart != i64::MAX,
+        "the second attempt was never seen leased"
+    );
+    // Where the checkpoint the second attempt was given stands.
+    let (_, body) = rt
+        .block_on(store.artifact(&resumed_from.unwrap()))
+        .unwrap()
+        .unwrap();
+    let cp = oga_engine::search::HandOverCheckpoint::from_json(std::str::from_utf8(&body).unwrap())
+        .unwrap();
+    let at = cp.search.as_ref().map_or(cp.truth.k, |s| s.state.k) as i64;
+    assert!(cp.search.is_some(), "killed inside a seam search");
+    eprintln!(
+        "verify killed at step {}, checkpoint at {at}, second attempt seen from {lowest_after_restart}",
+        at_kill.steps_done
+    );
+    assert!(
+        lowest_after_restart >= at,
+        "the second attempt reported step {lowest_after_restart}, before its checkpoint at {at}"
+    );
+    let said = std::fs::read_to_string(&log).unwrap();
+    assert!(
+        said.contains(&format!(
+            "resuming verify task {} from its checkpoint at step {at}",
+            at_kill.id
+        )),
+        "the second worker did not resume the verify task from its checkpoint:\n{said}"
+    );
+    let report = client.report(&job.id).unwrap();
+    assert!(report["segments"]["seam_steps"].as_u64().unwrap() > 0);
+    assert!(
+        same_bits(
+            &served_schedule(&server, &job.id),
+            &offline_schedule(&spec, &dir)
+        ),
+        "the resumed verify differs from an uninterrupted run"
+    );
+}
+
+#[test]
 fn killing_the_server_mid_job_loses_nothing_and_runs_nothing_twice() {
     let dir = temp_dir("kill-server");
     let db = dir.join("oga.db");

@@ -44,11 +44,41 @@ pub enum Outcome {
     Failed(String),
 }
 
+/// Where a worker's time went: its own accounting of compute against the protocol, printed
+/// when it stops (`bench/overhead.sh` reads it).
+#[derive(Clone, Debug, Default, serde::Serialize)]
+pub struct Accounting {
+    /// Leases run to their end.
+    pub tasks: u64,
+    /// Engine work (the task itself), s.
+    pub compute_s: f64,
+    /// Claims, s (answered with a task or with nothing).
+    pub claim_s: f64,
+    /// Artefact downloads, s.
+    pub fetch_s: f64,
+    /// Delivering results (complete, release, fail), s.
+    pub deliver_s: f64,
+    /// Heartbeat requests, s; they run beside the compute, on their own thread.
+    pub heartbeat_s: f64,
+    /// Waiting with nothing to do (poll periods, backoff), s.
+    pub idle_s: f64,
+}
+
+impl Accounting {
+    /// Time outside compute on the compute thread (claims, downloads, deliveries) per second of
+    /// compute.
+    pub fn protocol_share(&self) -> f64 {
+        (self.claim_s + self.fetch_s + self.deliver_s) / self.compute_s.max(1e-9)
+    }
+}
+
 /// Artefacts by hash, and the last prepared job.
 #[derive(Default)]
 pub struct Cache {
     artifacts: HashMap<String, String>,
     prepared: Option<(String, Arc<Prepared>)>,
+    /// Time spent downloading artefacts, s.
+    fetch_s: f64,
 }
 
 impl Cache {
@@ -56,7 +86,10 @@ impl Cache {
         if let Some(a) = self.artifacts.get(hash) {
             return Ok(a.clone());
         }
-        let text = client.artifact(hash)?;
+        let t = Instant::now();
+        let text = client.artifact(hash);
+        self.fetch_s += t.elapsed().as_secs_f64();
+        let text = text?;
         if self.artifacts.len() > 64 {
             self.artifacts.clear();
         }
@@ -117,6 +150,8 @@ impl From<CliError> for TaskError {
 /// What the heartbeat thread and the compute loop share.
 #[derive(Default)]
 struct Shared {
+    /// Heartbeat request time, µs.
+    heartbeat_us: AtomicU64,
     steps_done: AtomicU64,
     steps_total: AtomicU64,
     checkpoint: Mutex<Option<String>>,
@@ -132,20 +167,25 @@ enum Computed {
     Dropped,
 }
 
-/// Claims and runs tasks until `stop` is set.
-pub fn join(options: &JoinOptions, stop: &AtomicBool) -> Result<(), CliError> {
+/// Claims and runs tasks until `stop` is set; returns the worker's accounting.
+pub fn join(options: &JoinOptions, stop: &AtomicBool) -> Result<Accounting, CliError> {
     let client = Client::new(&options.server, options.token.clone());
     let mut cache = Cache::default();
+    let mut account = Accounting::default();
     let mut backoff = Duration::from_millis(200);
     let claim = ClaimRequest {
         worker: options.name.clone(),
         host: options.host.clone(),
     };
     while !stop.load(Ordering::SeqCst) {
-        match client.claim(&claim) {
+        let t = Instant::now();
+        let claimed = client.claim(&claim);
+        account.claim_s += t.elapsed().as_secs_f64();
+        let idle = Instant::now();
+        match claimed {
             Ok(Some(lease)) => {
                 backoff = Duration::from_millis(200);
-                let outcome = execute(&client, &lease, stop, &mut cache);
+                let outcome = execute_accounted(&client, &lease, stop, &mut cache, &mut account);
                 eprintln!(
                     "oga-worker {}: {} task {} (job {}, attempt {}): {:?}",
                     options.name,
@@ -156,7 +196,10 @@ pub fn join(options: &JoinOptions, stop: &AtomicBool) -> Result<(), CliError> {
                     outcome
                 );
             }
-            Ok(None) => sleep_unless(stop, options.poll),
+            Ok(None) => {
+                sleep_unless(stop, options.poll);
+                account.idle_s += idle.elapsed().as_secs_f64();
+            }
             Err(ClientError::Problem { status, detail, .. }) if status == 401 || status == 403 => {
                 return Err(CliError::File {
                     path: options.server.clone(),
@@ -170,11 +213,12 @@ pub fn join(options: &JoinOptions, stop: &AtomicBool) -> Result<(), CliError> {
                     backoff.as_secs_f64()
                 );
                 sleep_unless(stop, backoff);
+                account.idle_s += idle.elapsed().as_secs_f64();
                 backoff = (backoff * 2).min(Duration::from_secs(10));
             }
         }
     }
-    Ok(())
+    Ok(account)
 }
 
 fn sleep_unless(stop: &AtomicBool, d: Duration) {
@@ -187,14 +231,44 @@ fn sleep_unless(stop: &AtomicBool, d: Duration) {
 /// Runs one lease to its end: computes with a heartbeat thread beside, then completes,
 /// releases or fails it.
 pub fn execute(client: &Client, lease: &Lease, stop: &AtomicBool, cache: &mut Cache) -> Outcome {
+    execute_accounted(client, lease, stop, cache, &mut Accounting::default())
+}
+
+/// [`execute`], adding where the time went to `account`.
+fn execute_accounted(
+    client: &Client,
+    lease: &Lease,
+    stop: &AtomicBool,
+    cache: &mut Cache,
+    account: &mut Accounting,
+) -> Outcome {
     let shared = Arc::new(Shared::default());
     let beat = {
         let (client, lease, shared) = (client.clone(), lease.clone(), shared.clone());
         std::thread::spawn(move || heartbeats(&client, &lease, &shared))
     };
+    let (t, fetched) = (Instant::now(), cache.fetch_s);
     let computed = compute(client, lease, stop, &shared, cache);
+    let fetch = cache.fetch_s - fetched;
+    account.fetch_s += fetch;
+    account.compute_s += t.elapsed().as_secs_f64() - fetch;
+    account.tasks += 1;
     shared.finished.store(true, Ordering::SeqCst);
     let _ = beat.join();
+    account.heartbeat_s += shared.heartbeat_us.load(Ordering::SeqCst) as f64 * 1e-6;
+    let t = Instant::now();
+    let outcome = deliver(client, lease, &shared, computed);
+    account.deliver_s += t.elapsed().as_secs_f64();
+    outcome
+}
+
+/// Completes, releases or fails a lease with what the compute gave.
+fn deliver(
+    client: &Client,
+    lease: &Lease,
+    shared: &Shared,
+    computed: Result<Computed, TaskError>,
+) -> Outcome {
     if shared.lost.load(Ordering::SeqCst) {
         return Outcome::Lost;
     }
@@ -257,7 +331,12 @@ fn heartbeats(client: &Client, lease: &Lease, shared: &Shared) {
                 .expect("no panics while holding")
                 .take(),
         };
-        match client.heartbeat(&lease.token, &body) {
+        let t = Instant::now();
+        let reply = client.heartbeat(&lease.token, &body);
+        shared
+            .heartbeat_us
+            .fetch_add(t.elapsed().as_micros() as u64, Ordering::SeqCst);
+        match reply {
             Ok(reply) if reply.cancel => {
                 shared.cancel.store(true, Ordering::SeqCst);
                 return;
@@ -266,6 +345,9 @@ fn heartbeats(client: &Client, lease: &Lease, shared: &Shared) {
             Err(e) if e.status() == Some(409) => {
                 shared.lost.store(true, Ordering::SeqCst);
                 return;
+            }
+            Err(e @ ClientError::Problem { .. }) => {
+                eprintln!("oga-worker: heartbeat refused: {e}");
             }
             // Keep computing while the server is away; the lease may survive the gap.
             Err(_) => {}
@@ -307,7 +389,13 @@ fn compute(
                             "the checkpoint belongs to another segment".into(),
                         ));
                     }
-                    SegmentRun::resume(&prepared.machine, &prepared.problem, checkpoint)?
+                    let run = SegmentRun::resume(&prepared.machine, &prepared.problem, checkpoint)?;
+                    eprintln!(
+                        "oga-worker: resuming segment task {} from its checkpoint at step {}",
+                        lease.task_id,
+                        run.progress().0
+                    );
+                    run
                 }
                 None => SegmentRun::start(&prepared.machine, &prepared.problem, segment),
             };
@@ -344,8 +432,16 @@ fn compute(
                 ..Timing::default()
             };
             let t0 = Instant::now();
+            let resuming = checkpoint.is_some();
             let (results, seams) = {
                 let mut h = job::hand_over(&prepared, results, checkpoint)?;
+                if resuming {
+                    eprintln!(
+                        "oga-worker: resuming verify task {} from its checkpoint at step {}",
+                        lease.task_id,
+                        h.progress().0
+                    );
+                }
                 let mut evaluator = job::evaluator(&prepared.problem);
                 if let Some(stopped) = drive(
                     lease,

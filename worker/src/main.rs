@@ -185,7 +185,12 @@ fn run(cli: Cli) -> Result<(), CliError> {
                     path: "signal handler".into(),
                     message: e.to_string(),
                 })?;
-            oga_worker::join::join(&options, &stop)?;
+            let account = oga_worker::join::join(&options, &stop)?;
+            eprintln!(
+                "oga-worker {}: accounting {}",
+                options.name,
+                serde_json::to_string(&account).expect("accounts serialise")
+            );
         }
         Command::Run {
             job,

@@ -87,7 +87,14 @@ fn four_segments_stay_within_the_documented_gap_of_one() {
         one.report.oga.contour.mean_abs_um,
         four.report.oga.contour.mean_abs_um
     );
-    assert_eq!(four.report.oga.violations, 0);
+    // Where a seam search merges, the segment's own later choices were made from another drive
+    // state; the hand-over checks each against DESIGN §7 from the true state and searches again
+    // where one breaks it (here one did: the Y jerk at sample 340, before that check existed).
+    assert_eq!(
+        four.report.oga.violations, 0,
+        "{:?}",
+        four.report.oga.violation_samples
+    );
 }
 
 #[test]

@@ -9,7 +9,7 @@
 //! meet the segment's own. [`verify`] then simulates the stitched schedule and checks the rule of
 //! DESIGN §7 on that true run.
 
-use super::candidates::{Offsets, Problem, QUANTITY_NAMES};
+use super::candidates::{AxisLimits, Offsets, Problem, QUANTITY_NAMES};
 use super::evaluate::{Evaluator, SearchState};
 use super::segment::{Boundary, Checkpoint, SegmentResult, SegmentRun, SegmentSpec};
 use crate::axis::{Axis, PerAxis};
@@ -109,12 +109,17 @@ pub struct HandOverCheckpoint {
     pub next: usize,
     /// The true stitched state at that segment's start.
     pub truth: SearchState,
-    /// What was done at the boundaries before it.
+    /// What was done at the boundaries so far (the one of segment `next` included once its
+    /// hand-over has started).
     pub repairs: Vec<SeamRepair>,
     /// Segments whose kept schedule the hand-over replaced.
     pub replaced: Vec<SegmentResult>,
-    /// The seam search under way at segment `next`.
+    /// The seam search under way in segment `next`; its segment's `start` is where it began.
     pub search: Option<Checkpoint>,
+    /// Whether that search began where a kept choice broke the rule of DESIGN §7 (it may then
+    /// merge only after its first step).
+    #[serde(default)]
+    pub after_violation: bool,
 }
 
 impl HandOverCheckpoint {
@@ -134,11 +139,17 @@ impl HandOverCheckpoint {
 ///
 /// At each boundary the true state is compared with the segment's own start. Where the gains
 /// stand on the segment's own lattice point (always at an independent boundary whose previous
-/// segment returned to the restart point), the segment's schedule is kept as it is. Elsewhere
-/// the search continues freely from the true state, exactly as a single-segment search would,
-/// until its gains meet the segment's own at the same sample ("merged"); from there the
-/// segment's choices are kept. A search that never meets runs to the segment's end. With `merge`
-/// false (`reconcile`) every differing segment is searched again in full.
+/// segment returned to the restart point), the segment's schedule is kept. Elsewhere the search
+/// continues freely from the true state, exactly as a single-segment search would, until its
+/// gains meet the segment's own at the same sample ("merged"); from there the segment's choices
+/// are kept. A search that never meets runs to the segment's end. With `merge` false
+/// (`reconcile`) every differing segment is searched again in full.
+///
+/// A kept choice was made from the segment's own state, not the true one, so the true run is
+/// simulated sample by sample as it is handed over and every kept gain change is checked against
+/// the rule of DESIGN §7 from the true state; where one breaks it, the search takes over again
+/// from the sample before (and may merge again later). The stitched run therefore keeps the
+/// rule everywhere, by construction.
 pub struct HandOver<'a> {
     machine: &'a Machine,
     problem: &'a Problem,
@@ -149,6 +160,7 @@ pub struct HandOver<'a> {
     repairs: Vec<SeamRepair>,
     replaced: Vec<SegmentResult>,
     search: Option<SegmentRun<'a>>,
+    after_violation: bool,
 }
 
 impl<'a> HandOver<'a> {
@@ -178,6 +190,7 @@ impl<'a> HandOver<'a> {
             repairs: Vec::new(),
             replaced: Vec::new(),
             search: None,
+            after_violation: false,
         }
     }
 
@@ -191,7 +204,7 @@ impl<'a> HandOver<'a> {
     ) -> Result<Self, FieldError> {
         let mut h = HandOver::new(machine, problem, segments, merge);
         let cp = checkpoint;
-        if cp.next > h.segments.len() || cp.repairs.len() != cp.next.saturating_sub(1) {
+        if cp.next > h.segments.len() || cp.repairs.len() > cp.next + 1 {
             return Err(FieldError::new(
                 "checkpoint.next",
                 format!(
@@ -217,7 +230,12 @@ impl<'a> HandOver<'a> {
         }
         if let Some(search) = cp.search {
             let own = h.segments.get(cp.next).map(|s| s.segment);
-            if own.map(|s| s.start) != Some(search.segment.start) {
+            let fits = own.is_some_and(|o| {
+                search.segment.index == o.index
+                    && search.segment.end == o.end
+                    && (o.start..o.end).contains(&search.segment.start)
+            });
+            if !fits {
                 return Err(FieldError::new(
                     "checkpoint.search",
                     "the seam search belongs to another segment",
@@ -229,6 +247,7 @@ impl<'a> HandOver<'a> {
         h.truth = cp.truth;
         h.repairs = cp.repairs;
         h.replaced = cp.replaced;
+        h.after_violation = cp.after_violation;
         Ok(h)
     }
 
@@ -236,9 +255,15 @@ impl<'a> HandOver<'a> {
         self.next >= self.segments.len()
     }
 
-    /// Segments handed over and in all.
+    /// Steps handed over (a seam search counts as far as it got) and in all.
     pub fn progress(&self) -> (usize, usize) {
-        (self.next, self.segments.len())
+        let total = self.segments.last().map_or(0, |s| s.segment.end);
+        let done = match &self.search {
+            Some(run) => run.checkpoint().state.k,
+            None if self.is_done() => total,
+            None => self.truth.k,
+        };
+        (done, total)
     }
 
     pub fn checkpoint(&self) -> HandOverCheckpoint {
@@ -248,6 +273,7 @@ impl<'a> HandOver<'a> {
             repairs: self.repairs.clone(),
             replaced: self.replaced.clone(),
             search: self.search.as_ref().map(|r| r.checkpoint().clone()),
+            after_violation: self.after_violation,
         }
     }
 
@@ -259,14 +285,16 @@ impl<'a> HandOver<'a> {
         }
         if let Some(run) = self.search.as_mut() {
             let segment = &self.segments[self.next];
-            let state = &run.checkpoint().state;
-            let i = state.k - segment.segment.start;
+            let cp = run.checkpoint();
+            let (k, began) = (cp.state.k, cp.segment.start);
+            let i = k - segment.segment.start;
             let own = if i == 0 {
                 segment.start_state.offsets
             } else {
                 segment.offsets[i - 1]
             };
-            if self.merge && state.offsets == own {
+            let may_merge = self.merge && !(self.after_violation && k == began);
+            if may_merge && cp.state.offsets == own {
                 self.conclude(true);
                 return Some(false);
             }
@@ -276,12 +304,35 @@ impl<'a> HandOver<'a> {
             }
             return Some(true);
         }
-        let segment = &self.segments[self.next];
-        if self.next == 0 {
-            self.advance_truth();
-            return Some(false);
+        if self.next > 0 && !self.recorded() {
+            let (own, spec) = {
+                let s = &self.segments[self.next];
+                (s.start_state, s.segment)
+            };
+            self.record(own);
+            if own != self.truth {
+                self.search = Some(SegmentRun::from_state(
+                    self.machine,
+                    self.problem,
+                    SegmentSpec { warmup: 0, ..spec },
+                    self.truth,
+                ));
+                self.after_violation = false;
+                return Some(false);
+            }
         }
-        let own = segment.start_state;
+        self.advance_truth();
+        Some(false)
+    }
+
+    /// Whether the boundary of segment `next` is recorded.
+    fn recorded(&self) -> bool {
+        let index = self.segments[self.next].segment.index;
+        self.repairs.last().is_some_and(|r| r.segment == index)
+    }
+
+    /// Records the boundary of segment `next`: the gap between its own start and the truth.
+    fn record(&mut self, own: SearchState) {
         let mut residual_nm: f64 = 0.0;
         let mut gain_gap_steps = 0;
         for axis in Axis::ALL {
@@ -292,7 +343,7 @@ impl<'a> HandOver<'a> {
                     gain_gap_steps.max((own.offsets[axis][g] - self.truth.offsets[axis][g]).abs());
             }
         }
-        let spec = segment.segment;
+        let spec = self.segments[self.next].segment;
         self.repairs.push(SeamRepair {
             segment: spec.index,
             start: spec.start,
@@ -302,38 +353,29 @@ impl<'a> HandOver<'a> {
             steps: 0,
             merged: true,
         });
-        if own == self.truth {
-            self.advance_truth();
-        } else {
-            self.search = Some(SegmentRun::from_state(
-                self.machine,
-                self.problem,
-                SegmentSpec { warmup: 0, ..spec },
-                self.truth,
-            ));
-        }
-        Some(false)
     }
 
-    /// Ends the seam search of segment `next`: keeps the segment's own choices from where the
-    /// search met them, or the searched schedule to the end.
+    /// Ends the search in segment `next`: keeps the segment's choices before the search began and,
+    /// if it met them, from where it met them; then hands the segment over again from its start.
     fn conclude(&mut self, met: bool) {
         let run = self.search.take().expect("a seam search is under way");
+        let cp = run.checkpoint();
         let segment = &self.segments[self.next];
         let spec = segment.segment;
-        let (offsets, log, steps) = if met {
-            let cp = run.checkpoint().clone();
-            let steps = cp.state.k - spec.start;
-            let mut offsets = cp.schedule;
-            offsets.extend_from_slice(&segment.offsets[steps..]);
-            let mut log = cp.log;
-            log.extend(segment.log.iter().filter(|o| o.k >= cp.state.k).copied());
-            (offsets, log, steps)
-        } else {
-            let done = run.finish();
-            let steps = done.offsets.len();
-            (done.offsets, done.log, steps)
-        };
+        let (began, reached) = (cp.segment.start, cp.state.k);
+        let mut offsets = segment.offsets[..began - spec.start].to_vec();
+        offsets.extend_from_slice(&cp.schedule);
+        let mut log: Vec<_> = segment
+            .log
+            .iter()
+            .filter(|o| o.k < began)
+            .copied()
+            .collect();
+        log.extend_from_slice(&cp.log);
+        if met {
+            offsets.extend_from_slice(&segment.offsets[reached - spec.start..]);
+            log.extend(segment.log.iter().filter(|o| o.k >= reached).copied());
+        }
         let result = SegmentResult {
             segment: spec,
             offsets,
@@ -341,24 +383,54 @@ impl<'a> HandOver<'a> {
             start_state: self.truth,
         };
         let repair = self.repairs.last_mut().expect("the boundary was recorded");
-        repair.steps = steps;
+        repair.steps += reached - began;
         repair.merged = met;
+        self.replaced.retain(|r| r.segment != spec);
         self.replaced.push(result.clone());
         self.segments[self.next] = result;
+        self.after_violation = false;
         self.advance_truth();
     }
 
-    /// Simulates segment `next`'s kept schedule from the true state to its end; moves on.
+    /// Simulates segment `next`'s kept schedule from the true state, checking each kept gain
+    /// change against the rule of DESIGN §7 from the true state; moves on at the segment's end,
+    /// or starts a search where a kept change breaks the rule.
     fn advance_truth(&mut self) {
         let segment = &self.segments[self.next];
-        let start = segment.segment.start;
+        let spec = segment.segment;
         let mut state = self.truth;
-        while state.k < segment.segment.end {
-            state.offsets = segment.offsets[state.k - start];
+        let mut broken = false;
+        while state.k < spec.end {
+            let offsets = segment.offsets[state.k - spec.start];
+            if offsets != state.offsets && breaks_rule(self.machine, self.problem, &state, &offsets)
+            {
+                broken = true;
+                break;
+            }
+            state.offsets = offsets;
             step_all(self.machine, self.problem, &mut state);
         }
-        self.truth = state;
-        self.next += 1;
+        if !broken {
+            self.truth = state;
+            self.next += 1;
+            return;
+        }
+        if !self.recorded() {
+            // The first segment starts from the true state: no gap to record.
+            let own = self.truth;
+            self.record(own);
+        }
+        self.search = Some(SegmentRun::from_state(
+            self.machine,
+            self.problem,
+            SegmentSpec {
+                start: state.k,
+                warmup: 0,
+                ..spec
+            },
+            state,
+        ));
+        self.after_violation = true;
     }
 
     /// The handed-over segments (in start order) and what was done at each boundary.
@@ -366,6 +438,41 @@ impl<'a> HandOver<'a> {
         assert!(self.is_done(), "the hand-over finished before its end");
         (self.segments, self.repairs)
     }
+}
+
+/// Whether changing the gains to `offsets` for the sample after `state` breaks the rule of
+/// DESIGN §7 on some axis: a quantity over its limit and over what holding the gains gives, or a
+/// gain outside its range.
+fn breaks_rule(
+    machine: &Machine,
+    problem: &Problem,
+    state: &SearchState,
+    offsets: &PerAxis<Offsets>,
+) -> bool {
+    let q = machine.trajectory.setpoints[state.k + 1];
+    Axis::ALL.iter().any(|&axis| {
+        if offsets[axis] == state.offsets[axis] {
+            return false;
+        }
+        let drive = &machine.drives[axis];
+        let lim = &problem.limits[axis];
+        let gains = problem.gains_at(axis, offsets[axis]);
+        let (mut held, mut moved) = (state.drives[axis], state.drives[axis]);
+        let i = axis.index();
+        let hold =
+            quantities(&drive.step(&mut held, q[i], problem.gains_at(axis, state.offsets[axis])));
+        let got = quantities(&drive.step(&mut moved, q[i], gains));
+        !lim.admits(gains) || exceeds(lim, &got, &hold).next().is_some()
+    })
+}
+
+/// The quantities (indices into [`QUANTITY_NAMES`]) over their limit *and* over holding.
+fn exceeds<'x>(
+    limits: &'x AxisLimits,
+    got: &'x [f64; 5],
+    hold: &'x [f64; 5],
+) -> impl Iterator<Item = usize> + 'x {
+    (0..5).filter(move |&q| got[q] > limits.quantity[q] && got[q] > hold[q])
 }
 
 /// Hands every segment over in one go (see [`HandOver`]); `on_step` is called after each
@@ -453,20 +560,18 @@ pub fn check_constraints(
             let hold = quantities(&drive.step(&mut held, q[axis.index()], schedule[k - 1][axis]));
             let got =
                 quantities(&drive.step(&mut drives[axis], q[axis.index()], schedule[k][axis]));
-            for i in 0..5 {
-                if got[i] > lim.quantity[i] {
-                    exceed.add(i);
-                    if got[i] > hold[i] {
-                        out.push(Violation {
-                            sample: k,
-                            axis,
-                            quantity: QUANTITY_NAMES[i].to_string(),
-                            value: got[i],
-                            limit: lim.quantity[i],
-                            holding: hold[i],
-                        });
-                    }
-                }
+            for i in (0..5).filter(|&i| got[i] > lim.quantity[i]) {
+                exceed.add(i);
+            }
+            for i in exceeds(lim, &got, &hold) {
+                out.push(Violation {
+                    sample: k,
+                    axis,
+                    quantity: QUANTITY_NAMES[i].to_string(),
+                    value: got[i],
+                    limit: lim.quantity[i],
+                    holding: hold[i],
+                });
             }
             if !lim.admits(schedule[k][axis]) {
                 out.push(Violation {

@@ -1,0 +1,400 @@
+//! Independent segments (DESIGN §12): the return of the gains in non-cutting motion, the segment
+//! plan at standstills, and the resumable hand-over at inner seams.
+
+use oga_engine::axis::{Axis, PerAxis};
+use oga_engine::contour::Window;
+use oga_engine::drive::Gains;
+use oga_engine::plan::plan;
+use oga_engine::profile::MachineProfile;
+use oga_engine::search::restart::prepass;
+use oga_engine::search::segment::independent_boundaries;
+use oga_engine::search::verify::{check_constraints, stitch_offsets};
+use oga_engine::search::{
+    plan_segments, repair_seams, stitch, Boundary, Case, HandOver, HandOverCheckpoint, Problem,
+    Restart, SearchOptions, SegmentResult, SegmentRun, Separable,
+};
+use oga_engine::trajectory::{Machine, Trajectory};
+use oga_engine::wave::{self, WaveOptions};
+use std::sync::OnceLock;
+
+const TUNED: [Axis; 3] = [Axis::Y, Axis::Z, Axis::A];
+
+fn wave_machine(passes: usize) -> Machine {
+    let profile = MachineProfile::mikron_ucp710();
+    let options = WaveOptions {
+        passes,
+        ..WaveOptions::default()
+    };
+    let trajectory = Trajectory::from_plan(plan(&profile, &wave::toolpath(&options)).unwrap());
+    Machine::new(
+        profile,
+        wave::tool(&options),
+        Window {
+            behind: 50,
+            ahead: 25,
+        },
+        trajectory,
+    )
+}
+
+/// `wave --passes 2`.
+fn two_passes() -> &'static Machine {
+    static MACHINE: OnceLock<Machine> = OnceLock::new();
+    MACHINE.get_or_init(|| wave_machine(2))
+}
+
+/// `wave --passes 3`.
+fn three_passes() -> &'static Machine {
+    static MACHINE: OnceLock<Machine> = OnceLock::new();
+    MACHINE.get_or_init(|| wave_machine(3))
+}
+
+/// The paper's fixed gains as `K*`.
+fn paper_gains() -> PerAxis<Gains> {
+    let mut g = MachineProfile::mikron_ucp710()
+        .axes
+        .map(|_, p| p.default_gains);
+    g.y = Gains { kp: 1.2, kf: 0.9 };
+    g.z = Gains { kp: 1.8, kf: 0.8 };
+    g.a = Gains { kp: 1.0, kf: 0.9 };
+    g
+}
+
+fn options(case: Case, restart: Restart) -> SearchOptions {
+    SearchOptions {
+        case,
+        restart,
+        ..SearchOptions::default()
+    }
+}
+
+fn problem(machine: &Machine, options: &SearchOptions) -> Problem {
+    Problem::new(&machine.profile, options, &TUNED, paper_gains())
+}
+
+/// Starts of the cutting runs after the first: `(first non-cutting sample, next cutting sample)`.
+fn stretches(t: &Trajectory) -> Vec<(usize, usize)> {
+    let mut out = Vec::new();
+    let mut a = None;
+    for k in 1..t.len() {
+        match (t.cutting[k - 1], t.cutting[k]) {
+            (true, false) => a = Some(k),
+            (false, true) => out.push((a.take().unwrap(), k)),
+            _ => {}
+        }
+    }
+    out
+}
+
+fn run_all(machine: &Machine, problem: &Problem) -> Vec<SegmentResult> {
+    let mut ev = Separable::new(problem);
+    plan_segments(&machine.trajectory, &problem.options)
+        .into_iter()
+        .map(|s| SegmentRun::start(machine, problem, s).run_to_end(&mut ev))
+        .collect()
+}
+
+fn bits<T: serde::Serialize + ?Sized>(v: &T) -> String {
+    serde_json::to_string(v).unwrap()
+}
+
+#[test]
+fn independent_boundaries_lie_one_horizon_before_each_pass_after_a_settled_link() {
+    let m = three_passes();
+    let o = SearchOptions::default();
+    let links = stretches(&m.trajectory);
+    assert_eq!(links.len(), 2, "three passes, two links");
+    let boundaries = independent_boundaries(&m.trajectory, &o);
+    assert_eq!(boundaries.len(), 2);
+    for (&t, &(a, b)) in boundaries.iter().zip(&links) {
+        assert_eq!(t, b - o.horizon - 1);
+        assert!(
+            t >= a + o.settle_steps,
+            "{t} too close to the link's start {a}"
+        );
+        assert!(
+            m.trajectory.cutting[t + 1..b].iter().all(|&c| !c),
+            "the first step of the segment sees no cutting sample"
+        );
+    }
+    let plan = plan_segments(&m.trajectory, &o);
+    assert_eq!(
+        plan.iter().map(|s| s.boundary).collect::<Vec<_>>(),
+        [
+            Boundary::Start,
+            Boundary::Independent,
+            Boundary::Independent
+        ]
+    );
+    assert!(plan.iter().all(|s| s.warmup == 0));
+    assert_eq!(plan[1].start, boundaries[0]);
+    assert_eq!(plan.last().unwrap().end, m.trajectory.len() - 1);
+}
+
+#[test]
+fn a_link_too_short_to_settle_gives_no_independent_boundary() {
+    let m = three_passes();
+    let (a, b) = stretches(&m.trajectory)[0];
+    let mut o = SearchOptions {
+        segment_steps: 100_000,
+        ..SearchOptions::default()
+    };
+    o.settle_steps = b - o.horizon - 1 - a + 1;
+    assert!(independent_boundaries(&m.trajectory, &o).is_empty());
+    assert_eq!(plan_segments(&m.trajectory, &o).len(), 1);
+    o.settle_steps -= 1;
+    assert_eq!(independent_boundaries(&m.trajectory, &o).len(), 2);
+}
+
+#[test]
+fn short_runs_merge_up_to_the_segment_size_and_long_runs_split_at_inner_seams() {
+    let m = three_passes();
+    let steps = m.trajectory.len() - 1;
+    let merged = plan_segments(
+        &m.trajectory,
+        &SearchOptions {
+            segment_steps: 2000,
+            ..SearchOptions::default()
+        },
+    );
+    assert_eq!(
+        merged.iter().map(|s| s.boundary).collect::<Vec<_>>(),
+        [Boundary::Start, Boundary::Independent],
+        "the first two passes fit one segment of 2000 steps"
+    );
+    let o = SearchOptions {
+        segment_steps: 400,
+        warmup_steps: 100,
+        ..SearchOptions::default()
+    };
+    let split = plan_segments(&m.trajectory, &o);
+    let boundaries = independent_boundaries(&m.trajectory, &o);
+    let mut covered = 0;
+    for (i, s) in split.iter().enumerate() {
+        assert_eq!(s.index, i);
+        assert_eq!(s.start, covered, "segments cover every step once");
+        covered = s.end;
+        assert!(s.end - s.start <= 400);
+        match s.boundary {
+            Boundary::Start => assert_eq!(s.start, 0),
+            Boundary::Independent => {
+                assert!(boundaries.contains(&s.start));
+                assert_eq!(s.warmup, 0);
+            }
+            Boundary::Inner => {
+                let run_start = boundaries
+                    .iter()
+                    .copied()
+                    .filter(|&b| b < s.start)
+                    .max()
+                    .unwrap_or(0);
+                assert_eq!(
+                    s.warmup,
+                    100.min(s.start - run_start),
+                    "warm-up inside the run"
+                );
+            }
+        }
+    }
+    assert_eq!(covered, steps);
+    assert_eq!(
+        split
+            .iter()
+            .filter(|s| s.boundary == Boundary::Independent)
+            .count(),
+        2
+    );
+    assert!(
+        split
+            .iter()
+            .filter(|s| s.boundary == Boundary::Inner)
+            .count()
+            >= 3
+    );
+}
+
+#[test]
+fn carry_cuts_every_segment_size_with_a_warm_up_as_before() {
+    let m = three_passes();
+    let o = SearchOptions {
+        restart: Restart::Carry,
+        segment_steps: 500,
+        ..SearchOptions::default()
+    };
+    let plan = plan_segments(&m.trajectory, &o);
+    let steps = m.trajectory.len() - 1;
+    assert_eq!(plan.len(), steps.div_ceil(500));
+    for (i, s) in plan.iter().enumerate() {
+        assert_eq!((s.start, s.end), (500 * i, (500 * (i + 1)).min(steps)));
+        assert_eq!(s.warmup, if i == 0 { 0 } else { 100 });
+        let kind = if i == 0 {
+            Boundary::Start
+        } else {
+            Boundary::Inner
+        };
+        assert_eq!(s.boundary, kind);
+    }
+}
+
+#[test]
+fn the_gains_return_to_the_restart_point_in_a_link_and_hold_there_within_the_limits() {
+    let m = two_passes();
+    let mut o = options(Case::Kf, Restart::Reference);
+    o.segment_steps = 100_000;
+    let p = problem(m, &o);
+    let results = run_all(m, &p);
+    assert_eq!(results.len(), 1, "one segment over both passes");
+    let offsets = stitch_offsets(m.trajectory.len(), &results).unwrap();
+    let (a, b) = stretches(&m.trajectory)[0];
+    let zero = PerAxis::from_fn(|_| [0, 0]);
+    assert_ne!(offsets[a - 1], zero, "the first pass moved the gains");
+    // Back at K* early in the link, and held until the horizon sees the next pass.
+    let back = (a..b)
+        .find(|&k| offsets[k] == zero)
+        .expect("the gains return");
+    assert!(
+        back < a + o.settle_steps,
+        "returned at sample {back}, {} samples into the link",
+        back - a
+    );
+    assert!(offsets[back..b - o.horizon].iter().all(|g| *g == zero));
+    // Return steps are the link's steps whose horizon sees no cutting sample.
+    let link: Vec<_> = results[0]
+        .log
+        .iter()
+        .filter(|s| (a - 1..b).contains(&s.k))
+        .collect();
+    for s in &link {
+        assert_eq!(s.returning, s.k + o.horizon < b, "step {}", s.k);
+    }
+    // The jump or ramp keeps the rule of DESIGN §7 on the true run.
+    let schedule = stitch(&p, m.trajectory.len(), &results).unwrap();
+    let (violations, _) = check_constraints(m, &p, &schedule);
+    assert!(violations.is_empty(), "{violations:?}");
+}
+
+#[test]
+fn with_carry_the_gains_stay_where_the_pass_left_them() {
+    let m = two_passes();
+    let mut o = options(Case::Kf, Restart::Carry);
+    o.segment_steps = 100_000;
+    let p = problem(m, &o);
+    let results = run_all(m, &p);
+    let offsets = stitch_offsets(m.trajectory.len(), &results).unwrap();
+    let (a, b) = stretches(&m.trajectory)[0];
+    assert!(offsets[a..b - o.horizon].iter().all(|g| *g == offsets[a]));
+    assert!(results[0].log.iter().all(|s| !s.returning));
+}
+
+#[test]
+fn independent_segments_give_the_single_segment_schedule_with_a_residual_below_a_picometre() {
+    let m = two_passes();
+    let o = options(Case::Kf, Restart::Reference);
+    let single = problem(
+        m,
+        &SearchOptions {
+            segment_steps: 100_000,
+            ..o.clone()
+        },
+    );
+    let p = problem(m, &o);
+    let mut parts = run_all(m, &p);
+    assert_eq!(parts.len(), 2);
+    assert_eq!(parts[1].segment.boundary, Boundary::Independent);
+    let whole = run_all(m, &single);
+    let mut ev = Separable::new(&p);
+    let seams = repair_seams(m, &p, &mut parts, &mut ev, true, &mut || {
+        panic!("nothing is searched again at an independent boundary")
+    });
+    assert_eq!(seams.len(), 1);
+    assert_eq!((seams[0].steps, seams[0].gain_gap_steps), (0, 0));
+    assert!(seams[0].merged);
+    assert!(
+        seams[0].residual_nm < 1e-3,
+        "residual {} nm",
+        seams[0].residual_nm
+    );
+    let n = m.trajectory.len();
+    assert_eq!(
+        bits(&stitch_offsets(n, &parts).unwrap()),
+        bits(&stitch_offsets(n, &whole).unwrap()),
+        "the restart prefix reproduces the true state closely enough to make the same choices"
+    );
+}
+
+#[test]
+fn a_restart_point_off_the_reference_starts_every_segment_and_ends_every_link() {
+    let m = two_passes();
+    let o = options(Case::Kf, Restart::Prepass);
+    let p0 = problem(m, &o);
+    let restart = prepass(m, &p0, &mut Separable::new(&p0), &mut || {}).unwrap();
+    assert_ne!(restart, PerAxis::from_fn(|_| [0, 0]));
+    assert!(
+        restart.x == [0, 0] && TUNED.iter().all(|&a| restart[a][0] == 0),
+        "case kf moves only KF of tuned axes: {restart:?}"
+    );
+    let p = p0.with_restart(restart);
+    let parts = run_all(m, &p);
+    for s in &parts {
+        assert_eq!(s.start_state.offsets, restart);
+    }
+    let offsets = stitch_offsets(m.trajectory.len(), &parts).unwrap();
+    assert_eq!(offsets[0], restart);
+    assert_eq!(
+        offsets[parts[1].segment.start], restart,
+        "the link returned to it"
+    );
+}
+
+#[test]
+fn a_hand_over_resumed_from_its_checkpoint_is_bit_identical() {
+    // One pass split at inner seams, so the hand-over searches again from the true state.
+    let m = two_passes();
+    let mut o = options(Case::Kf, Restart::Reference);
+    o.segment_steps = 300;
+    o.warmup_steps = 20;
+    let p = problem(m, &o);
+    let parts = run_all(m, &p);
+    assert!(parts.iter().any(|s| s.segment.boundary == Boundary::Inner));
+
+    let mut ev = Separable::new(&p);
+    let mut straight = HandOver::new(m, &p, parts.clone(), true);
+    let mut searched = 0;
+    while let Some(s) = straight.step(&mut ev) {
+        searched += s as usize;
+    }
+    assert!(
+        searched > 20,
+        "the inner seams were searched again ({searched} steps)"
+    );
+    let (straight, straight_seams) = straight.finish();
+
+    let mut first = HandOver::new(m, &p, parts.clone(), true);
+    let mut taken = 0;
+    while taken < searched / 2 {
+        taken += first.step(&mut ev).unwrap() as usize;
+    }
+    let text = first.checkpoint().to_json();
+    assert!(
+        first.checkpoint().search.is_some(),
+        "stopped inside a seam search"
+    );
+    drop(first);
+    let cp = HandOverCheckpoint::from_json(&text).unwrap();
+    assert_eq!(cp.to_json(), text, "checkpoint JSON round-trips exactly");
+    let mut resumed = HandOver::resume(m, &p, parts.clone(), true, cp).unwrap();
+    let mut fresh = Separable::new(&p);
+    while resumed.step(&mut fresh).is_some() {}
+    let (resumed, resumed_seams) = resumed.finish();
+    assert_eq!(bits(&resumed), bits(&straight));
+    assert_eq!(bits(&resumed_seams), bits(&straight_seams));
+
+    // A checkpoint of another job's segments is refused.
+    let mut other = HandOver::new(m, &p, parts.clone(), true);
+    while other.checkpoint().search.is_none() {
+        other.step(&mut ev).unwrap();
+    }
+    let mut cp = other.checkpoint();
+    cp.search.as_mut().unwrap().segment.start += 1;
+    assert!(HandOver::resume(m, &p, parts, true, cp).is_err());
+}
