@@ -52,7 +52,7 @@ pub struct Accounting {
     pub tasks: u64,
     /// Engine work (the task itself), s.
     pub compute_s: f64,
-    /// Claims, s (answered with a task or with nothing).
+    /// Claims answered with a task, s.
     pub claim_s: f64,
     /// Artefact downloads, s.
     pub fetch_s: f64,
@@ -60,7 +60,7 @@ pub struct Accounting {
     pub deliver_s: f64,
     /// Heartbeat requests, s; they run beside the compute, on their own thread.
     pub heartbeat_s: f64,
-    /// Waiting with nothing to do (poll periods, backoff), s.
+    /// Waiting with nothing to do: claims answered with nothing, poll periods, backoff, s.
     pub idle_s: f64,
 }
 
@@ -178,12 +178,11 @@ pub fn join(options: &JoinOptions, stop: &AtomicBool) -> Result<Accounting, CliE
         host: options.host.clone(),
     };
     while !stop.load(Ordering::SeqCst) {
-        let t = Instant::now();
-        let claimed = client.claim(&claim);
-        account.claim_s += t.elapsed().as_secs_f64();
         let idle = Instant::now();
+        let claimed = client.claim(&claim);
         match claimed {
             Ok(Some(lease)) => {
+                account.claim_s += idle.elapsed().as_secs_f64();
                 backoff = Duration::from_millis(200);
                 let outcome = execute_accounted(&client, &lease, stop, &mut cache, &mut account);
                 eprintln!(
