@@ -1,7 +1,8 @@
 //! A blocking HTTP client of the OGA API, shared by the worker and the tests.
 
 use crate::wire::{
-    ClaimRequest, Complete, Fail, Heartbeat, HeartbeatReply, JobView, Lease, Problem, Release,
+    Accepted, ClaimRequest, Complete, Fail, Heartbeat, HeartbeatReply, JobList, JobStatus, JobView,
+    Lease, Problem, Release,
 };
 use serde::de::DeserializeOwned;
 use serde::Serialize;
@@ -149,6 +150,15 @@ impl Client {
         Ok(Self::decode(r.send()?)?.expect("submit answers with the job"))
     }
 
+    /// `GET /v1/jobs`: the newest `limit` jobs, of one status if given.
+    pub fn list(&self, status: Option<JobStatus>, limit: u32) -> Result<JobList, ClientError> {
+        let mut path = format!("/v1/jobs?limit={limit}");
+        if let Some(s) = status {
+            path.push_str(&format!("&status={}", s.as_str()));
+        }
+        self.get(&path)
+    }
+
     pub fn job(&self, id: &str) -> Result<JobView, ClientError> {
         self.get(&format!("/v1/jobs/{id}"))
     }
@@ -181,19 +191,22 @@ impl Client {
             .expect("heartbeat answers"))
     }
 
-    pub fn complete(&self, token: &str, body: &Complete) -> Result<(), ClientError> {
-        self.post::<_, serde_json::Value>(&format!("/v1/leases/{token}/complete"), body)
-            .map(|_| ())
+    pub fn complete(&self, token: &str, body: &Complete) -> Result<Accepted, ClientError> {
+        self.accepted(&format!("/v1/leases/{token}/complete"), body)
     }
 
-    pub fn fail(&self, token: &str, body: &Fail) -> Result<(), ClientError> {
-        self.post::<_, serde_json::Value>(&format!("/v1/leases/{token}/fail"), body)
-            .map(|_| ())
+    pub fn fail(&self, token: &str, body: &Fail) -> Result<Accepted, ClientError> {
+        self.accepted(&format!("/v1/leases/{token}/fail"), body)
     }
 
-    pub fn release(&self, token: &str, body: &Release) -> Result<(), ClientError> {
-        self.post::<_, serde_json::Value>(&format!("/v1/leases/{token}/release"), body)
-            .map(|_| ())
+    pub fn release(&self, token: &str, body: &Release) -> Result<Accepted, ClientError> {
+        self.accepted(&format!("/v1/leases/{token}/release"), body)
+    }
+
+    fn accepted<B: Serialize>(&self, path: &str, body: &B) -> Result<Accepted, ClientError> {
+        Ok(self
+            .post(path, body)?
+            .unwrap_or(Accepted { accepted: true }))
     }
 
     /// `GET /v1/artifacts/{hash}` as text.

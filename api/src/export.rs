@@ -56,18 +56,39 @@ impl JointMap {
     }
 }
 
-/// Checks a servo period, s: finite, 10 µs … `Ts`.
+/// Shortest servo period exported, s (a 10 kHz servo thread; LinuxCNC's default is 1 kHz).
+pub const MIN_SERVO_PERIOD_S: f64 = 1e-4;
+/// Most lines of a `halstreamer` file (33 minutes at 1 kHz).
+pub const MAX_STREAM_TICKS: usize = 2_000_000;
+
+/// Checks a servo period, s: finite, [`MIN_SERVO_PERIOD_S`] … `Ts`.
 pub fn check_servo_period(servo_period_s: f64, ipo_period_s: f64) -> Result<(), FieldError> {
-    if servo_period_s.is_finite() && (1e-5..=ipo_period_s).contains(&servo_period_s) {
+    if servo_period_s.is_finite() && (MIN_SERVO_PERIOD_S..=ipo_period_s).contains(&servo_period_s) {
         Ok(())
     } else {
         Err(FieldError::new(
             "servo_period_s",
             format!(
-                "must lie in 0.00001 … {ipo_period_s} s (the IPO period), got {servo_period_s}"
+                "must lie in {MIN_SERVO_PERIOD_S} … {ipo_period_s} s (the IPO period), got {servo_period_s}"
             ),
         ))
     }
+}
+
+/// Checks the servo period and that the stream fits [`MAX_STREAM_TICKS`] lines; returns the
+/// number of ticks.
+fn checked_ticks(doc: &ScheduleDoc, servo_period_s: f64) -> Result<usize, FieldError> {
+    check_servo_period(servo_period_s, doc.ipo_period_s)?;
+    let ticks = servo_ticks(doc, servo_period_s);
+    if ticks > MAX_STREAM_TICKS {
+        return Err(FieldError::new(
+            "servo_period_s",
+            format!(
+                "the stream would have {ticks} lines, more than {MAX_STREAM_TICKS}; choose a longer servo period"
+            ),
+        ));
+    }
+    Ok(ticks)
 }
 
 /// Number of servo ticks the stream has: the schedule's duration `(rows − 1)·Ts` over the servo
@@ -102,14 +123,24 @@ pub fn halstreamer(
     servo_period_s: f64,
     map: &JointMap,
 ) -> Result<String, FieldError> {
-    check_servo_period(servo_period_s, doc.ipo_period_s)?;
+    Ok(halstreamer_chunks(doc, servo_period_s, map, usize::MAX)?.collect())
+}
+
+/// [`halstreamer`] as text chunks of about `lines_per_chunk` lines each (the header first), so a
+/// server can stream a long file without holding it.
+pub fn halstreamer_chunks<'a>(
+    doc: &'a ScheduleDoc,
+    servo_period_s: f64,
+    map: &JointMap,
+    lines_per_chunk: usize,
+) -> Result<impl Iterator<Item = String> + 'a, FieldError> {
+    let ticks = checked_ticks(doc, servo_period_s)?;
     let columns = map
         .0
         .iter()
         .map(|&(a, _)| column(doc, a))
         .collect::<Result<Vec<_>, _>>()?;
-    let ticks = servo_ticks(doc, servo_period_s);
-    let mut out = format!(
+    let header = format!(
         "# OGA gain schedule for LinuxCNC halstreamer: one line per servo period of {servo_period_s} s \
          ({ticks} lines), resampled from Ts = {} s (gains held between IPO samples)\n\
          # columns: {}\n\
@@ -122,19 +153,23 @@ pub fn halstreamer(
             .join(" "),
         doc.kp_unit,
     );
-    for i in 0..ticks {
-        let row = &doc.rows[sample_of_tick(i, servo_period_s, doc)];
-        let line: Vec<String> = columns
-            .iter()
-            .flat_map(|&c| {
-                let [kp, kf] = row.gains[c];
-                [format!("{}", kp * KV_PER_KP), format!("{kf}")]
-            })
-            .collect();
-        out.push_str(&line.join(" "));
-        out.push('\n');
-    }
-    Ok(out)
+    let per = lines_per_chunk.max(1);
+    let bodies = (0..ticks.div_ceil(per)).map(move |c| {
+        let mut out = String::new();
+        for i in c * per..((c + 1) * per).min(ticks) {
+            let row = &doc.rows[sample_of_tick(i, servo_period_s, doc)];
+            for (n, &col) in columns.iter().enumerate() {
+                let [kp, kf] = row.gains[col];
+                if n > 0 {
+                    out.push(' ');
+                }
+                out.push_str(&format!("{} {kf}", kp * KV_PER_KP));
+            }
+            out.push('\n');
+        }
+        out
+    });
+    Ok(std::iter::once(header).chain(bodies))
 }
 
 /// The HAL snippet that plays `file_name` through a `streamer` into the PID gains.
@@ -144,11 +179,10 @@ pub fn hal_snippet(
     map: &JointMap,
     file_name: &str,
 ) -> Result<String, FieldError> {
-    check_servo_period(servo_period_s, doc.ipo_period_s)?;
+    let ticks = checked_ticks(doc, servo_period_s)?;
     for &(a, _) in &map.0 {
         column(doc, a)?;
     }
-    let ticks = servo_ticks(doc, servo_period_s);
     // Two seconds of stream in the FIFO, or the whole file when shorter.
     let depth = ticks.clamp(1, ((2.0 / servo_period_s) as usize).max(1));
     let cfg = "f".repeat(2 * map.0.len());

@@ -8,13 +8,17 @@
 //! ## Layout
 //! - [`spec`]: the job spec (machine, tool, trajectory, search options, reference gains).
 //! - [`wire`]: the HTTP API's bodies (jobs, leases, heartbeats, problems).
-//! - [`client`]: a blocking HTTP client of the API, for workers, tools and tests.
+//! - [`report`]: the typed report of a job, written by the verify task, read by everything else.
+//! - `client` (feature `client`): a blocking HTTP client of the API, for workers, tools and
+//!   tests; the server does not link it.
 //! - [`figures`]: the per-sample series of a finished job that its plots show.
 //! - [`export`]: schedule exports (CSV, LinuxCNC halstreamer + HAL) and their readers.
 
+#[cfg(feature = "client")]
 pub mod client;
 pub mod export;
 pub mod figures;
+pub mod report;
 pub mod spec;
 pub mod wire;
 

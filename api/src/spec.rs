@@ -10,8 +10,8 @@ use oga_engine::search::SearchOptions;
 use oga_engine::tool::Tool;
 use serde::{Deserialize, Serialize};
 
-/// Largest number of IPO samples or tool-path poses a job may carry.
-pub const MAX_SAMPLES: usize = 2_000_000;
+/// Largest number of IPO samples or tool-path poses a job may carry (the planner's bound).
+pub use oga_engine::plan::MAX_SAMPLES;
 
 /// A complete optimisation job.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -192,11 +192,12 @@ impl JobSpec {
         }
         let program = self.program(&profile)?;
         self.tool_with(program.as_ref().and_then(|p| p.tool))?;
+        let ts = profile.ipo_period_s;
         match &self.trajectory {
-            TrajectorySpec::Toolpath(tp) => validate_toolpath(tp, "trajectory.toolpath")?,
+            TrajectorySpec::Toolpath(tp) => validate_toolpath(tp, ts, "trajectory.toolpath")?,
             TrajectorySpec::Program(_) => {
                 let program = program.expect("a program trajectory");
-                validate_toolpath(&program.toolpath, "trajectory.program")?;
+                validate_toolpath(&program.toolpath, ts, "trajectory.program")?;
             }
             TrajectorySpec::Setpoints(sp) => {
                 let at = |f: &str| format!("trajectory.setpoints.{f}");
@@ -227,6 +228,13 @@ impl JobSpec {
                             format!("values must be finite numbers, got {v}"),
                         ));
                     }
+                    let bound = oga_engine::plan::MAX_COORDINATE_MM;
+                    if let Some(v) = q.iter().find(|v| v.abs() > bound) {
+                        return Err(FieldError::new(
+                            at(&format!("samples[{k}]")),
+                            format!("{v} lies beyond ±{bound}"),
+                        ));
+                    }
                 }
             }
         }
@@ -244,9 +252,9 @@ impl JobSpec {
     }
 }
 
-/// Checks a tool path and its size.
-fn validate_toolpath(tp: &Toolpath, field: &str) -> Result<(), FieldError> {
-    tp.validate().map_err(|e| e.within(field))?;
+/// Checks a tool path, its size and the duration of its motion at `ts`.
+fn validate_toolpath(tp: &Toolpath, ts: f64, field: &str) -> Result<(), FieldError> {
+    tp.validate_for(ts).map_err(|e| e.within(field))?;
     let poses: usize = tp.blocks.iter().map(|b| b.poses.len()).sum();
     if poses > MAX_SAMPLES {
         return Err(FieldError::new(

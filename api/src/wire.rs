@@ -3,8 +3,45 @@
 use oga_engine::search::SegmentSpec;
 use serde::{Deserialize, Serialize};
 
+/// A stored word that names no variant of its enum.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+#[error("`{0}` is not a known value")]
+pub struct UnknownVariant(pub String);
+
+/// Implements `as_str`, `parse`, `ALL` and `TryFrom<String>` for a unit enum whose serde names
+/// are the given words, so one list names every variant.
+macro_rules! words {
+    ($t:ident { $($v:ident => $w:literal),+ $(,)? }) => {
+        impl $t {
+            pub const ALL: &'static [$t] = &[$($t::$v),+];
+
+            pub fn as_str(self) -> &'static str {
+                match self { $($t::$v => $w),+ }
+            }
+
+            pub fn parse(s: &str) -> Option<Self> {
+                match s { $($w => Some($t::$v),)+ _ => None }
+            }
+        }
+
+        impl TryFrom<String> for $t {
+            type Error = UnknownVariant;
+
+            fn try_from(s: String) -> Result<Self, UnknownVariant> {
+                $t::parse(&s).ok_or(UnknownVariant(s))
+            }
+        }
+
+        impl std::fmt::Display for $t {
+            fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+                f.write_str(self.as_str())
+            }
+        }
+    };
+}
+
 /// Status of a job.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, utoipa::ToSchema)]
 #[serde(rename_all = "lowercase")]
 pub enum JobStatus {
     Queued,
@@ -14,29 +51,9 @@ pub enum JobStatus {
     Cancelled,
 }
 
+words!(JobStatus { Queued => "queued", Running => "running", Done => "done", Failed => "failed", Cancelled => "cancelled" });
+
 impl JobStatus {
-    pub fn as_str(self) -> &'static str {
-        match self {
-            JobStatus::Queued => "queued",
-            JobStatus::Running => "running",
-            JobStatus::Done => "done",
-            JobStatus::Failed => "failed",
-            JobStatus::Cancelled => "cancelled",
-        }
-    }
-
-    pub fn parse(s: &str) -> Option<Self> {
-        [
-            JobStatus::Queued,
-            JobStatus::Running,
-            JobStatus::Done,
-            JobStatus::Failed,
-            JobStatus::Cancelled,
-        ]
-        .into_iter()
-        .find(|v| v.as_str() == s)
-    }
-
     /// Whether the job will not change any more.
     pub fn is_final(self) -> bool {
         matches!(
@@ -46,15 +63,61 @@ impl JobStatus {
     }
 }
 
+/// Where a job is in its life (DESIGN §12).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, utoipa::ToSchema)]
+#[serde(rename_all = "lowercase")]
+pub enum Phase {
+    /// Planning and calibration.
+    Prepare,
+    /// The segments.
+    Search,
+    /// The hand-over and the check of the true stitched run.
+    Verify,
+    Finished,
+}
+
+words!(Phase { Prepare => "prepare", Search => "search", Verify => "verify", Finished => "finished" });
+
+/// State of a task in the queue.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, utoipa::ToSchema)]
+#[serde(rename_all = "lowercase")]
+pub enum TaskState {
+    /// Waits for other tasks (verify, until every segment is done).
+    Blocked,
+    Queued,
+    Leased,
+    Done,
+    Failed,
+    Cancelled,
+}
+
+words!(TaskState { Blocked => "blocked", Queued => "queued", Leased => "leased", Done => "done", Failed => "failed", Cancelled => "cancelled" });
+
+/// Formats of `GET /v1/jobs/{id}/schedule`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, utoipa::ToSchema)]
+#[serde(rename_all = "lowercase")]
+pub enum ScheduleFormat {
+    Json,
+    Csv,
+    /// LinuxCNC `halstreamer` data, one line per servo period.
+    Halstreamer,
+    /// The LinuxCNC HAL snippet that plays it.
+    Hal,
+}
+
+words!(ScheduleFormat { Json => "json", Csv => "csv", Halstreamer => "halstreamer", Hal => "hal" });
+
 /// Steps of the search done and in all.
-#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
+#[serde(deny_unknown_fields)]
 pub struct Progress {
     pub steps_done: u64,
     pub steps_total: u64,
 }
 
 /// Links of a job.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
+#[serde(deny_unknown_fields)]
 pub struct JobLinks {
     #[serde(rename = "self")]
     pub self_: String,
@@ -64,15 +127,17 @@ pub struct JobLinks {
 }
 
 /// A job as the API shows it.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
+#[serde(deny_unknown_fields)]
 pub struct JobView {
     pub id: String,
     pub name: Option<String>,
     pub submitter: Option<String>,
     pub status: JobStatus,
-    /// `prepare`, `search`, `verify` or `finished`.
-    pub phase: String,
-    pub case: String,
+    pub phase: Phase,
+    /// `kp`, `kf` or `both`.
+    #[schema(value_type = String)]
+    pub case: oga_engine::search::Case,
     pub priority: i64,
     pub progress: Progress,
     /// Estimated seconds to completion, when it can be estimated.
@@ -86,7 +151,8 @@ pub struct JobView {
 }
 
 /// A page of jobs.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
+#[serde(deny_unknown_fields)]
 pub struct JobList {
     pub jobs: Vec<JobView>,
     /// Pass as `cursor` for the next page; absent on the last page.
@@ -94,7 +160,7 @@ pub struct JobList {
 }
 
 /// Kind of a task.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, utoipa::ToSchema)]
 #[serde(rename_all = "lowercase")]
 pub enum TaskKind {
     Prepare,
@@ -102,20 +168,13 @@ pub enum TaskKind {
     Verify,
 }
 
-impl TaskKind {
-    pub fn as_str(self) -> &'static str {
-        match self {
-            TaskKind::Prepare => "prepare",
-            TaskKind::Segment => "segment",
-            TaskKind::Verify => "verify",
-        }
-    }
+words!(TaskKind { Prepare => "prepare", Segment => "segment", Verify => "verify" });
 
-    pub fn parse(s: &str) -> Option<Self> {
-        [TaskKind::Prepare, TaskKind::Segment, TaskKind::Verify]
-            .into_iter()
-            .find(|v| v.as_str() == s)
-    }
+/// The answer to a delivery (complete, fail, release).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct Accepted {
+    pub accepted: bool,
 }
 
 /// `POST /v1/leases`: a worker asks for work.
@@ -128,7 +187,8 @@ pub struct ClaimRequest {
 }
 
 /// A granted lease: the task and everything needed to run it.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
+#[serde(deny_unknown_fields)]
 pub struct Lease {
     pub token: String,
     pub attempt: i64,
@@ -142,6 +202,8 @@ pub struct Lease {
     pub spec_hash: String,
     /// Artefact hash of the prepared trajectory (segment and verify tasks).
     pub prepared_hash: Option<String>,
+    /// The segment of a segment task (the engine's `SegmentSpec`).
+    #[schema(value_type = Option<Object>)]
     pub segment: Option<SegmentSpec>,
     /// Artefact hash of the last checkpoint of an earlier attempt.
     pub checkpoint_hash: Option<String>,
@@ -162,10 +224,11 @@ pub struct Heartbeat {
 }
 
 /// Answer to a heartbeat.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
+#[serde(deny_unknown_fields)]
 pub struct HeartbeatReply {
     pub expires_ms: i64,
-    /// The job was cancelled: stop and drop the task.
+    /// The job was cancelled or has failed: stop and drop the task.
     pub cancel: bool,
 }
 
@@ -204,7 +267,8 @@ pub struct Release {
 }
 
 /// RFC 9457 problem details.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
+#[serde(deny_unknown_fields)]
 pub struct Problem {
     #[serde(rename = "type")]
     pub type_: String,
@@ -218,6 +282,7 @@ pub struct Problem {
 
 /// Output of a `prepare` task: the planned trajectory, `K*` and the segmentation.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct PreparedArtifact {
     pub trajectory: oga_engine::trajectory::Trajectory,
     pub tuned: Vec<oga_engine::axis::Axis>,
@@ -234,10 +299,11 @@ pub struct PreparedArtifact {
     pub ref_mean_abs_um: f64,
 }
 
-/// Output of a `verify` task: the report (JSON object) and the final schedule.
+/// Output of a `verify` task: the report and the final schedule.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct VerifyArtifact {
-    pub report: serde_json::Value,
+    pub report: crate::report::Report,
     pub schedule: ScheduleDoc,
     /// The series the job page plots.
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -245,11 +311,13 @@ pub struct VerifyArtifact {
 }
 
 /// A gain schedule as served: one row per IPO sample.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
+#[serde(deny_unknown_fields)]
 pub struct ScheduleDoc {
     /// IPO period, s.
     pub ipo_period_s: f64,
     /// Axis order of the gain columns.
+    #[schema(value_type = Vec<String>)]
     pub axes: Vec<oga_engine::axis::Axis>,
     /// `KP` unit, as CNCs display it.
     pub kp_unit: String,
@@ -257,7 +325,8 @@ pub struct ScheduleDoc {
 }
 
 /// One IPO sample of a schedule: time, arc length, `[KP, KF]` per axis in `axes` order.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
+#[serde(deny_unknown_fields)]
 pub struct ScheduleRow {
     pub t_s: f64,
     pub s_mm: f64,

@@ -26,6 +26,7 @@ const MAX_SWEEPS: usize = 20;
 
 /// The outcome of the calibration.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct Calibration {
     /// `K*` for every axis (tuned axes calibrated, others as given).
     pub gains: PerAxis<Gains>,

@@ -14,6 +14,7 @@ use serde::{Deserialize, Serialize};
 
 /// The index window of the distance search: `[k − behind, k + ahead]` (Eq. 13).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct Window {
     /// `N_b`, samples behind `k`.
     pub behind: usize,
@@ -247,6 +248,7 @@ impl ReferencePath {
 
 /// Per-sample errors of a simulated run against its reference.
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct RunErrors {
     /// Signed contact-point contour error `ε_C` (Eq. 4), mm.
     pub eps_c: Vec<f64>,
@@ -338,6 +340,7 @@ pub fn mean_abs_contour_error(
 
 /// Summary statistics of an error over the cutting samples, µm.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct ErrorSummary {
     /// Number of cutting samples counted.
     pub samples: usize,
@@ -380,6 +383,7 @@ impl ErrorSummary {
 
 /// A histogram of signed values over equal bins.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct Histogram {
     /// Bin edges, `bins + 1` values, in the unit of the data.
     pub edges: Vec<f64>,

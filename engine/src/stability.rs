@@ -18,6 +18,7 @@ pub const MIN_PHASE_MARGIN_DEG: f64 = 70.0;
 
 /// Gain and phase margin of one position loop.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct Margins {
     /// Gain margin, dB, at the first −180° phase crossing (infinite if there is none).
     pub gain_margin_db: f64,
@@ -162,6 +163,7 @@ fn bisect(mut a: f64, mut b: f64, f: impl Fn(f64) -> f64) -> f64 {
 
 /// Stability of one axis: margins at both ends of its KP range and its stable-admissible bound.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct AxisStability {
     /// Margins at the lower end of the KP range.
     pub at_kp_min: Margins,

@@ -15,6 +15,7 @@ pub const SETTLE_SAMPLES: usize = 25;
 
 /// Axis setpoints per IPO sample, as a CNC interpolator emits them.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct Trajectory {
     /// `[X, Y, Z, A, C]` per sample (mm, rad). Sample 0 is the start at rest.
     pub setpoints: Vec<Joints>,

@@ -1,9 +1,7 @@
 //! Feedrate planner (DESIGN §10) and the `wave` geometry (DESIGN §11).
 
 use oga_engine::kinematics::{ikt, Pose};
-use oga_engine::plan::{
-    axis_limits, check_limits, plan, PlannedTrajectory, Toolpath, ToolpathBlock,
-};
+use oga_engine::plan::{check_limits, limits, plan, PlannedTrajectory, Toolpath, ToolpathBlock};
 use oga_engine::profile::MachineProfile;
 use oga_engine::wave::{self, WaveOptions};
 use oga_engine::Vector3;
@@ -22,7 +20,7 @@ fn feed(p: &PlannedTrajectory, profile: &MachineProfile) -> Vec<f64> {
 }
 
 fn assert_limits_and_rest(p: &PlannedTrajectory, profile: &MachineProfile) {
-    let lim = axis_limits(profile);
+    let lim = limits(profile);
     let violations = check_limits(&p.setpoints, profile.ipo_period_s, &lim);
     assert!(
         violations.is_empty(),
@@ -182,4 +180,57 @@ fn wave_contact_points_meet_the_cam_tolerance() {
         }
     }
     assert!(worst < 1e-4, "chordal error {worst} mm");
+}
+
+#[test]
+fn a_path_the_machine_would_need_hours_to_run_is_refused_with_an_error_not_an_allocation() {
+    // The programmed feed is fine; a profile this slow (1 µm/s on every linear axis) would need
+    // 28 hours for 100 mm. The planner knows the duration before it builds the time law.
+    let mut slow = MachineProfile::mikron_ucp710();
+    for axis in [
+        oga_engine::axis::Axis::X,
+        oga_engine::axis::Axis::Y,
+        oga_engine::axis::Axis::Z,
+    ] {
+        slow.axes[axis].v_max = 1e-3;
+    }
+    let path = Toolpath {
+        blocks: vec![ToolpathBlock::new(
+            true,
+            3000.0,
+            line([0.0, 0.0, 0.0], [100.0, 0.0, 0.0], 1.0),
+        )],
+    };
+    let err = plan(&slow, &path).unwrap_err();
+    assert!(err.field.starts_with("blocks"), "{err}");
+    assert!(err.message.contains("samples"), "{err}");
+}
+
+#[test]
+fn feeds_coordinates_and_durations_beyond_the_bounds_name_their_field() {
+    let profile = MachineProfile::mikron_ucp710();
+    let ok = line([0.0, 0.0, 0.0], [10.0, 0.0, 0.0], 1.0);
+    let cases = [
+        (1e-300, ok.clone(), "blocks[0].feed_mm_min"),
+        (0.5, ok.clone(), "blocks[0].feed_mm_min"),
+        (2e6, ok.clone(), "blocks[0].feed_mm_min"),
+        (
+            3000.0,
+            line([0.0, 0.0, 0.0], [1e9, 0.0, 0.0], 1e8),
+            "blocks[0].poses[1]",
+        ),
+        (
+            1.0,
+            line([0.0, 0.0, 0.0], [10_000.0, 0.0, 0.0], 100.0),
+            "blocks",
+        ),
+    ];
+    for (feed, poses, field) in cases {
+        let path = Toolpath {
+            blocks: vec![ToolpathBlock::new(true, feed, poses)],
+        };
+        let err = path.validate_for(profile.ipo_period_s).unwrap_err();
+        assert_eq!(err.field, field, "{feed} mm/min: {err}");
+        assert_eq!(plan(&profile, &path).unwrap_err().field, field);
+    }
 }

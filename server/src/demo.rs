@@ -2,9 +2,9 @@
 //! submits `wave --passes N`, shows the progress and prints the REF vs OGA table.
 
 use crate::http::Tokens;
-use crate::store::Policy;
+use crate::store::{content_hash, NewJob, Policy, Store};
 use crate::Config;
-use oga_api::client::Client;
+use oga_api::report::Report;
 use oga_api::spec::JobSpec;
 use oga_api::wire::JobStatus;
 use oga_engine::search::Case;
@@ -40,13 +40,19 @@ pub async fn run(options: DemoOptions) -> Result<bool, String> {
         .await
         .map_err(|e| e.to_string())?;
     let addr = listener.local_addr().map_err(|e| e.to_string())?;
+    let policy = Policy {
+        lease_ms: 10_000,
+        ..Policy::default()
+    };
+    // The demo submits and follows through the store, in process; the server's HTTP API and
+    // the local workers do the rest. Opened first, so the migrations run once.
+    let store = Store::open(&db, policy)
+        .await
+        .map_err(|e| format!("{}: {e}", db.display()))?;
     let config = Config {
         db: db.clone(),
         tokens: Tokens::default(),
-        policy: Policy {
-            lease_ms: 10_000,
-            ..Policy::default()
-        },
+        policy,
         local_workers: options.workers,
         worker_threads: 1,
     };
@@ -64,11 +70,8 @@ pub async fn run(options: DemoOptions) -> Result<bool, String> {
         options.passes,
         options.case.name()
     );
-    let client = Client::new(&base, None);
     let started = std::time::Instant::now();
-    let outcome = tokio::task::spawn_blocking(move || follow(&client, &spec))
-        .await
-        .map_err(|e| e.to_string())?;
+    let outcome = follow(&store, &spec).await;
     // Report (and serve the pages) while the server runs; stop it once, whatever happened.
     let shown = async {
         let (job_id, status, report) = outcome?;
@@ -102,24 +105,22 @@ pub async fn run(options: DemoOptions) -> Result<bool, String> {
 }
 
 /// Submits and polls until the job is final; returns its id, status and report.
-fn follow(
-    client: &Client,
-    spec: &JobSpec,
-) -> Result<(String, JobStatus, serde_json::Value), String> {
+async fn follow(store: &Store, spec: &JobSpec) -> Result<(String, JobStatus, Report), String> {
     let body = serde_json::to_string(spec).expect("specs serialise");
-    // The server may still be opening its database.
-    let mut job = None;
-    for _ in 0..100 {
-        match client.submit_json(&body, Some("oga-demo")) {
-            Ok(j) => {
-                job = Some(j);
-                break;
-            }
-            Err(e) if e.status().is_none() => std::thread::sleep(Duration::from_millis(100)),
-            Err(e) => return Err(e.to_string()),
-        }
-    }
-    let job = job.ok_or("the server did not come up")?;
+    let (spec, canonical) =
+        crate::http::validated_spec(body.as_bytes()).map_err(|e| e.to_string())?;
+    let (job, _) = store
+        .submit(NewJob {
+            name: spec.name.as_deref(),
+            submitter: Some("oga-demo"),
+            priority: 0,
+            search_case: spec.search.case,
+            spec_json: &canonical,
+            idempotency_key: None,
+            body_hash: &content_hash(canonical.as_bytes()),
+        })
+        .await
+        .map_err(|e| e.to_string())?;
     let bar = indicatif::ProgressBar::new(1);
     bar.set_style(
         indicatif::ProgressStyle::with_template(
@@ -128,10 +129,17 @@ fn follow(
         .expect("valid template"),
     );
     loop {
-        let view = client.job(&job.id).map_err(|e| e.to_string())?;
+        let row = store
+            .job(&job.id)
+            .await
+            .map_err(|e| e.to_string())?
+            .ok_or("the job vanished")?;
+        let view = crate::http::view(store, &row)
+            .await
+            .map_err(|e| e.to_string())?;
         bar.set_length(view.progress.steps_total.max(1));
         bar.set_position(view.progress.steps_done);
-        bar.set_message(view.phase.clone());
+        bar.set_message(view.phase.as_str());
         if view.status.is_final() {
             bar.finish_and_clear();
             if view.status != JobStatus::Done {
@@ -142,31 +150,37 @@ fn follow(
                     view.error.unwrap_or_default()
                 ));
             }
-            let report = client.report(&view.id).map_err(|e| e.to_string())?;
+            let hashes = store
+                .result_hashes(&view.id)
+                .await
+                .map_err(|e| e.to_string())?
+                .ok_or("a done job without its result")?;
+            let (_, bytes) = store
+                .artifact(&hashes.report)
+                .await
+                .map_err(|e| e.to_string())?
+                .ok_or("the report artefact is missing")?;
+            let report: Report = serde_json::from_slice(&bytes).map_err(|e| e.to_string())?;
             return Ok((view.id, view.status, report));
         }
-        std::thread::sleep(Duration::from_millis(250));
+        tokio::time::sleep(Duration::from_millis(250)).await;
     }
 }
 
-fn print_table(r: &serde_json::Value) {
-    let f = |v: &serde_json::Value| v.as_f64().map_or("-".into(), |x| format!("{x:9.3}"));
+fn print_table(r: &Report) {
     println!("\n             |ε_C| mean      rms      max      p95   (µm)");
-    for (name, key) in [("REF", "ref"), ("OGA", "oga")] {
-        let m = &r[key];
+    for (name, m) in [("REF", r.reference), ("OGA", r.oga.contour())] {
         println!(
-            "{name:<12} {} {} {} {}",
-            f(&m["mean_abs_um"]),
-            f(&m["rms_um"]),
-            f(&m["max_abs_um"]),
-            f(&m["p95_abs_um"])
+            "{name:<12} {:9.3} {:9.3} {:9.3} {:9.3}",
+            m.mean_abs_um, m.rms_um, m.max_abs_um, m.p95_abs_um
         );
     }
     println!(
-        "improvement  {} %   constraint violations {}   {} segments",
-        f(&r["oga"]["improvement_pct"]).trim(),
-        r["oga"]["violations"],
-        r["segments"]["count"]
+        "improvement  {:.3} %   constraint violations {} (checked on the true run)   {} segments ({} independent)",
+        r.oga.improvement_pct,
+        r.oga.violations,
+        r.segments.count,
+        r.segments.independent_boundaries
     );
 }
 

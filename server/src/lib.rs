@@ -25,7 +25,6 @@ use http::{AppState, Tokens};
 use std::future::Future;
 use std::net::SocketAddr;
 use std::path::PathBuf;
-use std::sync::Arc;
 use std::time::Duration;
 use store::{Policy, Store};
 use tokio::net::TcpListener;
@@ -66,11 +65,11 @@ pub async fn serve(
     let store = Store::open(&config.db, config.policy)
         .await
         .map_err(|e| format!("{}: {e}", config.db.display()))?;
-    let state = AppState {
-        store: store.clone(),
-        tokens: Arc::new(config.tokens.clone()),
-        heartbeat_ms: (config.policy.lease_ms / 4).max(200),
-    };
+    let state = AppState::new(
+        store.clone(),
+        config.tokens.clone(),
+        (config.policy.lease_ms / 4).max(200),
+    );
     let (stop_tx, stop_rx) = tokio::sync::watch::channel(false);
     let reaper = {
         let store = store.clone();

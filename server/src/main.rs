@@ -42,6 +42,9 @@ enum Command {
         /// Bearer token of workers (lease endpoints).
         #[arg(long, env = "OGA_WORKER_TOKEN", hide_env_values = true)]
         worker_token: Option<String>,
+        /// Bearer token of a metrics scraper (`/metrics` only; the client token works too).
+        #[arg(long, env = "OGA_METRICS_TOKEN", hide_env_values = true)]
+        metrics_token: Option<String>,
         /// Lease length in seconds; workers heartbeat four times per lease.
         #[arg(long, default_value_t = 30.0)]
         lease_secs: f64,
@@ -86,12 +89,14 @@ fn main() -> ExitCode {
                 worker_threads,
                 client_token,
                 worker_token,
+                metrics_token,
                 lease_secs,
                 max_failures,
             } => {
                 let tokens = Tokens {
                     client: client_token.filter(|t| !t.is_empty()),
                     worker: worker_token.filter(|t| !t.is_empty()),
+                    metrics: metrics_token.filter(|t| !t.is_empty()),
                 };
                 oga_server::check_exposure(&bind, &tokens)?;
                 if !(lease_secs.is_finite() && (0.2..=3600.0).contains(&lease_secs)) {

@@ -1,14 +1,21 @@
 //! `GET /metrics`: Prometheus text — queue depth per state, active leases, task durations.
 
-use crate::http::{ApiError, AppState};
+use crate::http::{ApiError, AppState, MetricsAuth};
 use axum::extract::State;
 use axum::http::header;
 use axum::response::IntoResponse;
 use std::fmt::Write;
 
-/// Prometheus metrics.
-#[utoipa::path(get, path = "/metrics", responses((status = 200, description = "Prometheus text")))]
-pub async fn serve(State(state): State<AppState>) -> Result<impl IntoResponse, ApiError> {
+/// Prometheus metrics. With tokens configured it needs the metrics token (`OGA_METRICS_TOKEN`)
+/// or the client token: queue depths tell who runs what in the workshop.
+#[utoipa::path(get, path = "/metrics", tag = "service", security(("metrics" = []), ("client" = [])),
+    responses((status = 200, description = "Prometheus text", body = String, content_type = "text/plain"),
+               (status = 401, description = "No or an unknown token", body = oga_api::wire::Problem, content_type = "application/problem+json"),
+               (status = 403, description = "The worker token", body = oga_api::wire::Problem, content_type = "application/problem+json")))]
+pub(crate) async fn serve(
+    State(state): State<AppState>,
+    _: MetricsAuth,
+) -> Result<impl IntoResponse, ApiError> {
     let mut out = String::new();
     let jobs = state.store.job_counts().await?;
     let tasks = state.store.task_counts(None).await?;

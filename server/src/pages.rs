@@ -5,30 +5,46 @@
 //! With tokens configured, a browser cannot send a bearer header, so pages (and the downloads
 //! they link) also accept the client token as `?token=…`, and the links carry it.
 
-use crate::http::{authorize_or_query_token, job_row_or_404, view, ApiError, AppState, Query};
-use crate::store::now_ms;
-use axum::extract::{Path, State};
-use axum::http::HeaderMap;
+use crate::http::{job_row_or_404, view, ApiError, AppState, BrowserAuth, Path, Query};
+use axum::extract::State;
 use axum::response::Html;
 use oga_api::figures::Figures;
+use oga_api::report::Report;
 use oga_api::wire::JobView;
 use serde::Deserialize;
-use serde_json::Value;
 use std::fmt::Write;
 
 #[derive(Deserialize)]
 #[serde(deny_unknown_fields)]
 pub(crate) struct PageQuery {
+    /// Read by [`BrowserAuth`].
+    #[allow(dead_code)]
     token: Option<String>,
 }
 
-impl PageQuery {
-    /// The query string to carry in links.
-    fn carry(&self) -> String {
-        self.token
-            .as_deref()
-            .map_or_else(String::new, |t| format!("?token={}", escape(t)))
+/// A worker not heard from for this long is shown as gone, ms.
+const GONE_AFTER_MS: i64 = 120_000;
+/// A worker not heard from for this long is no longer listed, ms.
+const HIDDEN_AFTER_MS: i64 = 3_600_000;
+
+/// The query string to carry in links: `?token=…`, percent-encoded, or nothing.
+fn carry(auth: &BrowserAuth) -> String {
+    auth.token.as_deref().map_or_else(String::new, |t| {
+        format!("?token={}", escape(&percent_encode(t)))
+    })
+}
+
+/// Percent-encodes everything but the URI's unreserved characters (RFC 3986 §2.3).
+pub fn percent_encode(text: &str) -> String {
+    let mut out = String::with_capacity(text.len());
+    for b in text.bytes() {
+        if b.is_ascii_alphanumeric() || b"-._~".contains(&b) {
+            out.push(b as char);
+        } else {
+            let _ = write!(out, "%{b:02X}");
+        }
     }
+    out
 }
 
 /// Escapes text for HTML content and attribute values.
@@ -87,11 +103,10 @@ fn progress_cell(v: &JobView) -> String {
 /// `/`: the shared queue — jobs, workers, recent failures.
 pub(crate) async fn queue(
     State(state): State<AppState>,
-    headers: HeaderMap,
-    Query(q): Query<PageQuery>,
+    auth: BrowserAuth,
+    Query(_query): Query<PageQuery>,
 ) -> Result<Html<String>, ApiError> {
-    authorize_or_query_token(&state, &headers, q.token.as_deref())?;
-    let carry = q.carry();
+    let carry = carry(&auth);
     let mut body = String::from("<h1>OGA queue</h1><h2>Jobs</h2>");
     body.push_str(
         "<table id=\"jobs\"><tr><th class=\"l\">job</th><th class=\"l\">submitter</th><th>case</th>\
@@ -108,7 +123,7 @@ pub(crate) async fn queue(
              <td>{}</td><td>{}</td><td class=\"l\">{}</td><td>{}</td><td>{}</td></tr>",
             escape(name),
             escape(v.submitter.as_deref().unwrap_or("")),
-            escape(&v.case),
+            escape(v.case.name()),
             escape(v.status.as_str()),
             progress_cell(&v),
             um(v.ref_mean_abs_um),
@@ -118,14 +133,15 @@ pub(crate) async fn queue(
     }
     body.push_str("</table><h2>Workers</h2><table id=\"workers\"><tr><th class=\"l\">name</th>\
                    <th class=\"l\">host</th><th>last heartbeat</th><th class=\"l\">current task</th></tr>");
-    let now = now_ms();
-    for w in state.store.workers().await? {
+    let now = state.store.now_ms();
+    for w in state.store.workers(now - HIDDEN_AFTER_MS).await? {
         let task = match w.current_task {
+            _ if now - w.last_seen_ms > GONE_AFTER_MS => "gone (no heartbeat)".into(),
             Some(t) => match state.store.task_of(t).await? {
                 Some((job, kind)) => format!(
                     "{kind} of <a href=\"/jobs/{job}{carry}\">{}</a>",
                     escape(&job[..job.len().min(8)]),
-                    kind = escape(&kind),
+                    kind = escape(kind.as_str()),
                     job = escape(&job)
                 ),
                 None => format!("task {t}"),
@@ -144,12 +160,13 @@ pub(crate) async fn queue(
         "</table><h2>Recent failures</h2><table id=\"failures\"><tr><th class=\"l\">job</th>\
                    <th class=\"l\">task</th><th class=\"l\">error</th></tr>",
     );
-    for (job, kind, error, _) in state.store.recent_failures(10).await? {
+    for f in state.store.recent_failures(10).await? {
+        let (job, kind, error) = (f.job_id, f.kind.as_str(), f.error);
         let _ = write!(
             body,
             "<tr><td class=\"l\"><a href=\"/jobs/{job}{carry}\">{short}</a></td><td class=\"l\">{}</td>\
              <td class=\"l err\">{}</td></tr>",
-            escape(&kind),
+            escape(kind),
             escape(&error),
             short = escape(&job[..job.len().min(8)]),
             job = escape(&job),
@@ -159,8 +176,8 @@ pub(crate) async fn queue(
     Ok(page("OGA queue", moving, &body))
 }
 
-/// The contour metrics of `ref` and `oga` in the report, in the summary table's column order;
-/// each cell's id is `<ref|oga>.<metric>`.
+/// The contour metrics of `ref` and `oga` in the summary table's column order; each cell's id is
+/// `<ref|oga>.<metric>`, the report's own field names.
 pub const CONTOUR_METRICS: [&str; 5] = [
     "mean_abs_um",
     "rms_um",
@@ -169,59 +186,88 @@ pub const CONTOUR_METRICS: [&str; 5] = [
     "tracking_mean_um",
 ];
 
-/// A number of the report at a JSON pointer, for the summary table.
-fn at(report: &Value, pointer: &str) -> Option<f64> {
-    report.pointer(pointer).and_then(Value::as_f64)
+/// The contour metrics in [`CONTOUR_METRICS`] order.
+fn contour_cells(m: &oga_api::report::ContourMetrics) -> [f64; 5] {
+    [
+        m.mean_abs_um,
+        m.rms_um,
+        m.max_abs_um,
+        m.p95_abs_um,
+        m.tracking_mean_um,
+    ]
 }
 
 /// The summary table REF vs OGA; each cell's id names its place in the report.
-fn summary_table(report: &Value, wall_s: Option<f64>) -> String {
+fn summary_table(report: &Report, wall_s: Option<f64>) -> String {
     let mut t = String::from(
         "<table id=\"summary\"><tr><th class=\"l\">µm</th><th>mean |ε_C|</th><th>RMS ε_C</th>\
          <th>max |ε_C|</th><th>p95 |ε_C|</th><th>mean tracking error e_t</th></tr>",
     );
-    for (label, key) in [("REF", "ref"), ("OGA", "oga")] {
+    for (label, key, m) in [
+        ("REF", "ref", report.reference),
+        ("OGA", "oga", report.oga.contour()),
+    ] {
         let _ = write!(t, "<tr><th class=\"l\">{label}</th>");
-        for m in CONTOUR_METRICS {
-            let _ = write!(
-                t,
-                "<td id=\"{key}.{m}\">{}</td>",
-                um(at(report, &format!("/{key}/{m}")))
-            );
+        for (name, v) in CONTOUR_METRICS.iter().zip(contour_cells(&m)) {
+            let _ = write!(t, "<td id=\"{key}.{name}\">{}</td>", um(Some(v)));
         }
         t.push_str("</tr>");
     }
     t.push_str("</table><table id=\"outcome\">");
-    // A number of the report by its dotted id, e.g. `oga.violations` at `/oga/violations`.
-    let number = |id: &str, show: fn(f64) -> String| {
-        at(report, &format!("/{}", id.replace('.', "/"))).map_or("–".into(), show)
+    let ex = |e: &oga_engine::search::verify::Exceedances| {
+        format!(
+            "velocity {}, acceleration {}, jerk {}, current {}, current change {}",
+            e.velocity, e.acceleration, e.jerk, e.current, e.current_change
+        )
     };
-    let count = |v: f64| format!("{v:.0}");
+    let seg = &report.segments;
     let rows = [
         (
             "improvement",
             "oga.improvement_pct",
-            number("oga.improvement_pct", |v| format!("{v:.2} %")),
+            format!("{:.2} %", report.oga.improvement_pct),
         ),
         (
-            "constraint violations (true stitched run)",
+            "constraint violations (DESIGN §7 rule, checked on the true stitched run; 0 by construction)",
             "oga.violations",
-            number("oga.violations", count),
+            report.oga.violations.to_string(),
         ),
         (
-            "segments",
-            "segments.count",
-            number("segments.count", count),
+            "samples over a limit, REF",
+            "ref_limit_exceedances",
+            ex(&report.ref_limit_exceedances),
         ),
         (
-            "search steps",
-            "search.steps",
-            number("search.steps", count),
+            "samples over a limit, OGA (allowed where holding is no better)",
+            "oga.limit_exceedances",
+            ex(&report.oga.limit_exceedances),
         ),
+        (
+            "restart point",
+            "restart.kind",
+            format!(
+                "{} (held there alone: {:.3} µm, {:.1} %)",
+                report.restart.kind.name(),
+                report.restart.held_mean_abs_um,
+                report.restart.held_improvement_pct
+            ),
+        ),
+        ("segments", "segments.count", seg.count.to_string()),
+        (
+            "independent boundaries / inner seams",
+            "segments.boundaries",
+            format!("{} / {}", seg.independent_boundaries, seg.inner_seams),
+        ),
+        (
+            "samples searched again at the boundaries",
+            "segments.seam_steps",
+            seg.seam_steps.to_string(),
+        ),
+        ("search steps", "search.steps", report.search.steps.to_string()),
         (
             "combinations per step",
             "search.combinations_per_step",
-            number("search.combinations_per_step", count),
+            report.search.combinations_per_step.to_string(),
         ),
         (
             "wall time (first claim to done)",
@@ -232,7 +278,8 @@ fn summary_table(report: &Value, wall_s: Option<f64>) -> String {
     for (label, id, value) in rows {
         let _ = write!(
             t,
-            "<tr><th class=\"l\">{label}</th><td id=\"{id}\">{}</td></tr>",
+            "<tr><th class=\"l\">{}</th><td id=\"{id}\">{}</td></tr>",
+            escape(label),
             escape(&value)
         );
     }
@@ -243,12 +290,11 @@ fn summary_table(report: &Value, wall_s: Option<f64>) -> String {
 /// `/jobs/{id}`: one job — summary, plots, downloads.
 pub(crate) async fn job(
     State(state): State<AppState>,
-    headers: HeaderMap,
+    auth: BrowserAuth,
     Path(id): Path<String>,
-    Query(q): Query<PageQuery>,
+    Query(_query): Query<PageQuery>,
 ) -> Result<Html<String>, ApiError> {
-    authorize_or_query_token(&state, &headers, q.token.as_deref())?;
-    let carry = q.carry();
+    let carry = carry(&auth);
     let row = job_row_or_404(&state, &id).await?;
     let v = view(&state.store, &row).await?;
     let title = v.name.clone().unwrap_or_else(|| v.id.clone());
@@ -256,7 +302,7 @@ pub(crate) async fn job(
         "<p><a href=\"/{carry}\">← queue</a></p><h1>{}</h1><p>job <code>{}</code> · case {} · {} · {}</p>",
         escape(&title),
         escape(&v.id),
-        escape(&v.case),
+        escape(v.case.name()),
         escape(v.status.as_str()),
         progress_cell(&v)
     );
@@ -277,7 +323,7 @@ pub(crate) async fn job(
                 .ok_or_else(|| ApiError::Internal(format!("artefact {hash} missing")))
         }
     };
-    let report: Value = serde_json::from_slice(&load(result.report).await?)
+    let report: Report = serde_json::from_slice(&load(result.report).await?)
         .map_err(|e| ApiError::Internal(e.to_string()))?;
     body.push_str("<h2>REF vs OGA</h2>");
     let wall_s = row

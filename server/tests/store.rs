@@ -1,7 +1,11 @@
 //! Every state transition of the store, one guarded statement each.
 
-use oga_api::wire::{PreparedArtifact, TaskKind, VerifyArtifact};
-use oga_engine::search::SegmentSpec;
+use oga_api::wire::{JobStatus, PreparedArtifact, TaskKind, VerifyArtifact};
+use oga_engine::axis::{Axis, PerAxis};
+use oga_engine::drive::DriveParams;
+use oga_engine::profile::MachineProfile;
+use oga_engine::search::{plan_segments, Case, SearchState, SegmentResult, SegmentSpec};
+use oga_engine::trajectory::Trajectory;
 use oga_server::store::{NewJob, Policy, Store, StoreError};
 use std::path::PathBuf;
 
@@ -16,37 +20,78 @@ async fn store(name: &str, policy: Policy) -> Store {
     Store::open(&db_path(name), policy).await.unwrap()
 }
 
+/// A clock the test moves by hand, so lease expiry and backoff need no sleeping.
+#[derive(Clone)]
+struct ManualClock(std::sync::Arc<std::sync::atomic::AtomicI64>);
+
+impl ManualClock {
+    fn advance(&self, ms: i64) {
+        self.0.fetch_add(ms, std::sync::atomic::Ordering::SeqCst);
+    }
+}
+
+async fn clocked_store(name: &str, policy: Policy) -> (Store, ManualClock) {
+    let clock = ManualClock(std::sync::Arc::new(std::sync::atomic::AtomicI64::new(
+        1_700_000_000_000,
+    )));
+    let reading = clock.0.clone();
+    let s = Store::open_with_clock(
+        &db_path(name),
+        policy,
+        std::sync::Arc::new(move || reading.load(std::sync::atomic::Ordering::SeqCst)),
+    )
+    .await
+    .unwrap();
+    (s, clock)
+}
+
+/// A job spec whose plan cuts every 10 steps (`restart: carry`, `segment_steps: 10`).
+fn spec_json() -> &'static str {
+    static SPEC: std::sync::OnceLock<String> = std::sync::OnceLock::new();
+    SPEC.get_or_init(|| {
+        let mut spec = oga_api::spec::JobSpec::wave_example(1);
+        spec.search.case = Case::Kf;
+        spec.search.restart = oga_engine::search::Restart::Carry;
+        spec.search.segment_steps = 10;
+        spec.search.warmup_steps = 0;
+        serde_json::to_string(&spec).unwrap()
+    })
+}
+
 fn job<'a>(key: Option<&'a str>, body: &'a str) -> NewJob<'a> {
     NewJob {
         name: Some("t"),
         submitter: None,
         priority: 0,
-        search_case: "kf",
-        spec_json: "{}",
+        search_case: Case::Kf,
+        spec_json: spec_json(),
         idempotency_key: key,
         body_hash: body,
     }
 }
 
-/// A prepared artefact with `n` segments of 10 steps (the trajectory content is irrelevant here).
+/// A trajectory of `10·n + 1` samples at rest: `n` segments of 10 steps under [`spec_json`].
+fn trajectory(n: usize) -> Trajectory {
+    let samples = 10 * n + 1;
+    Trajectory {
+        setpoints: vec![[0.0; 5]; samples],
+        cutting: vec![true; samples],
+        programmed_feed_mm_s: vec![0.0; samples],
+    }
+}
+
+/// The prepared artefact of a job with `n` segments, as the job's plan cuts its trajectory.
 fn prepared(n: usize) -> String {
-    let segments = (0..n)
-        .map(|i| SegmentSpec {
-            index: i,
-            start: 10 * i,
-            end: 10 * (i + 1),
-            warmup: 0,
-            boundary: oga_engine::search::Boundary::Independent,
-        })
-        .collect();
-    let trajectory =
-        oga_engine::trajectory::Trajectory::from_setpoints(vec![[0.0; 5]; 2], vec![true; 2]);
-    let gains = oga_engine::profile::MachineProfile::mikron_ucp710()
+    let trajectory = trajectory(n);
+    let spec = oga_api::spec::JobSpec::from_json(spec_json()).unwrap();
+    let segments = plan_segments(&trajectory, &spec.search);
+    assert_eq!(segments.len(), n);
+    let gains = MachineProfile::mikron_ucp710()
         .axes
         .map(|_, p| p.default_gains);
     serde_json::to_string(&PreparedArtifact {
         trajectory,
-        tuned: vec![],
+        tuned: vec![Axis::Y],
         reference_gains: gains,
         calibration: None,
         restart: Default::default(),
@@ -57,13 +102,41 @@ fn prepared(n: usize) -> String {
     .unwrap()
 }
 
-fn verified() -> String {
-    let report = serde_json::json!({"ref": {"mean_abs_um": 2.0}, "oga": {"mean_abs_um": 0.5}});
+/// A segment result that fits `segment`.
+fn segment_done(segment: SegmentSpec) -> String {
+    let profile = MachineProfile::mikron_ucp710();
+    let drives = PerAxis::from_fn(|a| DriveParams::new(&profile, a).at_rest(0.0));
+    serde_json::to_string(&SegmentResult {
+        segment,
+        offsets: vec![PerAxis::default(); segment.end - segment.start],
+        log: vec![],
+        start_state: SearchState {
+            k: segment.start,
+            drives,
+            offsets: PerAxis::default(),
+        },
+    })
+    .unwrap()
+}
+
+/// A verification of a job with `n` segments: the report of a real run with those counts and a
+/// schedule of one row per sample.
+fn verified(n: usize) -> String {
+    let mut report = sample_report();
+    report.segments.count = n;
+    report.oga.mean_abs_um = 0.5;
+    let samples = 10 * n + 1;
     let schedule = oga_api::wire::ScheduleDoc {
         ipo_period_s: 0.006,
-        axes: vec![],
+        axes: Axis::ALL.to_vec(),
         kp_unit: "x".into(),
-        rows: vec![],
+        rows: (0..samples)
+            .map(|k| oga_api::wire::ScheduleRow {
+                t_s: k as f64 * 0.006,
+                s_mm: 0.0,
+                gains: vec![[1.0, 0.5]; 5],
+            })
+            .collect(),
     };
     serde_json::to_string(&VerifyArtifact {
         report,
@@ -71,6 +144,28 @@ fn verified() -> String {
         figures: None,
     })
     .unwrap()
+}
+
+/// The report of a short real run (one pass of `wave`, 40 steps), for its shape.
+fn sample_report() -> oga_api::report::Report {
+    static REPORT: std::sync::OnceLock<oga_api::report::Report> = std::sync::OnceLock::new();
+    REPORT
+        .get_or_init(|| {
+            let mut spec = oga_api::spec::JobSpec::wave_example(1);
+            spec.search.case = Case::Kf;
+            spec.reference_gains = Some(oga_api::spec::PartialAxes::from_all(
+                &MachineProfile::mikron_ucp710()
+                    .axes
+                    .map(|_, p| p.default_gains),
+            ));
+            let text = serde_json::to_string(&spec).unwrap();
+            let spec = oga_api::spec::JobSpec::from_json(&text).unwrap();
+            let profile = spec.validate().unwrap();
+            oga_worker::job::run_job(&spec, profile, &mut |_, _| {})
+                .unwrap()
+                .report
+        })
+        .clone()
 }
 
 async fn state_of(s: &Store, job: &str) -> Vec<(String, String, i64)> {
@@ -107,7 +202,10 @@ async fn a_job_runs_through_prepare_segments_and_verify_to_done() {
     let (j, _) = s.submit(job(None, "h")).await.unwrap();
     let c = s.claim("w1", "h").await.unwrap().unwrap();
     assert_eq!((c.kind, c.attempt), (TaskKind::Prepare, 1));
-    assert_eq!(s.job(&j.id).await.unwrap().unwrap().status, "running");
+    assert_eq!(
+        s.job(&j.id).await.unwrap().unwrap().status,
+        JobStatus::Running
+    );
     assert!(
         s.claim("w2", "h").await.unwrap().is_none(),
         "nothing else to do yet"
@@ -129,23 +227,27 @@ async fn a_job_runs_through_prepare_segments_and_verify_to_done() {
     let b = s.claim("w2", "h").await.unwrap().unwrap();
     assert_eq!((a.kind, b.kind), (TaskKind::Segment, TaskKind::Segment));
     assert_eq!(a.segment.unwrap().index, 0);
-    s.complete(&a.token, a.attempt, "{}").await.unwrap();
+    s.complete(&a.token, a.attempt, &segment_done(a.segment.unwrap()))
+        .await
+        .unwrap();
     assert!(
         s.claim("w1", "h").await.unwrap().is_none(),
         "verify waits for every segment"
     );
-    s.complete(&b.token, b.attempt, "{}").await.unwrap();
+    s.complete(&b.token, b.attempt, &segment_done(b.segment.unwrap()))
+        .await
+        .unwrap();
     let v = s.claim("w1", "h").await.unwrap().unwrap();
     assert_eq!(v.kind, TaskKind::Verify);
     assert_eq!(v.segment_results.len(), 2);
-    s.complete(&v.token, v.attempt, &verified()).await.unwrap();
+    s.complete(&v.token, v.attempt, &verified(2)).await.unwrap();
     let row = s.job(&j.id).await.unwrap().unwrap();
     assert_eq!(
         (row.status.as_str(), row.phase.as_str()),
         ("done", "finished")
     );
     assert_eq!(row.oga_mean_um, Some(0.5));
-    assert!(s.result(&j.id).await.unwrap().is_some());
+    assert!(s.result_hashes(&j.id).await.unwrap().is_some());
     assert!(s
         .completions(&j.id)
         .await
@@ -156,20 +258,22 @@ async fn a_job_runs_through_prepare_segments_and_verify_to_done() {
 
 #[tokio::test]
 async fn a_lease_that_is_not_current_changes_nothing() {
-    let s = store(
+    let (s, clock) = clocked_store(
         "stale",
         Policy {
-            lease_ms: 1,
+            lease_ms: 1_000,
             ..Policy::default()
         },
     )
     .await;
     let (j, _) = s.submit(job(None, "h")).await.unwrap();
     let old = s.claim("w1", "h").await.unwrap().unwrap();
-    tokio::time::sleep(std::time::Duration::from_millis(5)).await;
+    assert_eq!(s.reap().await.unwrap(), 0, "the lease runs");
+    clock.advance(1_001);
     assert_eq!(s.reap().await.unwrap(), 1);
-    // Backoff after the expiry counts as a failure; wait it out.
-    tokio::time::sleep(std::time::Duration::from_millis(1100)).await;
+    // The expiry counts as a failure: the retry waits for its backoff.
+    assert!(s.claim("w2", "h").await.unwrap().is_none());
+    clock.advance(2_000);
     let new = s.claim("w2", "h").await.unwrap().unwrap();
     assert_eq!(new.attempt, 2);
     assert!(matches!(
@@ -201,7 +305,7 @@ async fn a_lease_that_is_not_current_changes_nothing() {
 
 #[tokio::test]
 async fn heartbeats_extend_the_lease_and_keep_the_checkpoint_for_the_next_attempt() {
-    let s = store(
+    let (s, clock) = clocked_store(
         "heartbeat",
         Policy {
             lease_ms: 200,
@@ -212,15 +316,34 @@ async fn heartbeats_extend_the_lease_and_keep_the_checkpoint_for_the_next_attemp
     .await;
     s.submit(job(None, "h")).await.unwrap();
     let c = s.claim("w1", "h").await.unwrap().unwrap();
-    let checkpoint = r#"{"k":1}"#;
+    clock.advance(150);
+    let first = r#"{"k":1}"#;
     let (expires, cancel) = s
-        .heartbeat(&c.token, c.attempt, (3, 10), Some(checkpoint))
+        .heartbeat(&c.token, c.attempt, (3, 10), Some(first))
         .await
         .unwrap();
-    assert!(!cancel && expires >= c.expires_ms);
-    tokio::time::sleep(std::time::Duration::from_millis(250)).await;
+    assert!(!cancel);
+    assert_eq!(expires, c.expires_ms + 150, "a heartbeat extends the lease");
+    clock.advance(150);
+    assert_eq!(
+        s.reap().await.unwrap(),
+        0,
+        "still current after the first lease length"
+    );
+    let checkpoint = r#"{"k":2}"#;
+    s.heartbeat(&c.token, c.attempt, (5, 10), Some(checkpoint))
+        .await
+        .unwrap();
+    assert!(
+        s.artifact(&oga_server::store::content_hash(first.as_bytes()))
+            .await
+            .unwrap()
+            .is_none(),
+        "a superseded checkpoint is deleted"
+    );
+    clock.advance(250);
     assert_eq!(s.reap().await.unwrap(), 1);
-    tokio::time::sleep(std::time::Duration::from_millis(10)).await;
+    clock.advance(10);
     let again = s.claim("w2", "h").await.unwrap().unwrap();
     let hash = again
         .checkpoint_hash
@@ -233,7 +356,7 @@ async fn heartbeats_extend_the_lease_and_keep_the_checkpoint_for_the_next_attemp
 
 #[tokio::test]
 async fn failures_retry_with_backoff_then_fail_the_job_keeping_the_error() {
-    let s = store(
+    let (s, clock) = clocked_store(
         "fail",
         Policy {
             max_failures: 2,
@@ -248,14 +371,19 @@ async fn failures_retry_with_backoff_then_fail_the_job_keeping_the_error() {
         .await
         .unwrap();
     assert!(s.claim("w1", "h").await.unwrap().is_none(), "backing off");
-    tokio::time::sleep(std::time::Duration::from_millis(120)).await;
+    clock.advance(49);
+    assert!(
+        s.claim("w1", "h").await.unwrap().is_none(),
+        "the first retry waits 50 ms"
+    );
+    clock.advance(2);
     let c = s.claim("w1", "h").await.unwrap().unwrap();
     assert_eq!(c.attempt, 2);
     s.fail(&c.token, c.attempt, "disk full again", true)
         .await
         .unwrap();
     let row = s.job(&j.id).await.unwrap().unwrap();
-    assert_eq!(row.status, "failed");
+    assert_eq!(row.status, JobStatus::Failed);
     assert!(row.error.unwrap().contains("disk full again"));
 }
 
@@ -272,7 +400,10 @@ async fn a_non_retryable_failure_fails_at_once() {
     )
     .await
     .unwrap();
-    assert_eq!(s.job(&j.id).await.unwrap().unwrap().status, "failed");
+    assert_eq!(
+        s.job(&j.id).await.unwrap().unwrap().status,
+        JobStatus::Failed
+    );
 }
 
 #[tokio::test]
@@ -313,7 +444,10 @@ async fn cancel_stops_queued_tasks_at_once_and_leased_ones_at_their_heartbeat() 
         .await
         .iter()
         .all(|(k, st, _)| k == "prepare" || st == "cancelled"));
-    assert_eq!(s.job(&j.id).await.unwrap().unwrap().status, "cancelled");
+    assert_eq!(
+        s.job(&j.id).await.unwrap().unwrap().status,
+        JobStatus::Cancelled
+    );
 }
 
 #[tokio::test]
@@ -335,6 +469,144 @@ async fn jobs_survive_reopening_the_database() {
         s.submit(job(None, "h")).await.unwrap().0.id
     };
     let s = Store::open(&path, Policy::default()).await.unwrap();
-    assert_eq!(s.job(&id).await.unwrap().unwrap().status, "queued");
-    assert_eq!(s.jobs(Some("queued"), None, 10).await.unwrap().len(), 1);
+    assert_eq!(s.job(&id).await.unwrap().unwrap().status, JobStatus::Queued);
+    assert_eq!(
+        s.jobs(Some(JobStatus::Queued), None, 10)
+            .await
+            .unwrap()
+            .len(),
+        1
+    );
+}
+
+/// A prepared job with two segments, both leased; returns the store, the job and both leases.
+async fn two_leased_segments(
+    name: &str,
+) -> (
+    Store,
+    ManualClock,
+    String,
+    oga_server::store::Claimed,
+    oga_server::store::Claimed,
+) {
+    let (s, clock) = clocked_store(name, Policy::default()).await;
+    let (j, _) = s.submit(job(None, "h")).await.unwrap();
+    let p = s.claim("w0", "h").await.unwrap().unwrap();
+    s.complete(&p.token, p.attempt, &prepared(2)).await.unwrap();
+    let a = s.claim("w1", "h").await.unwrap().unwrap();
+    let b = s.claim("w2", "h").await.unwrap().unwrap();
+    assert_eq!((a.kind, b.kind), (TaskKind::Segment, TaskKind::Segment));
+    (s, clock, j.id, a, b)
+}
+
+#[tokio::test]
+async fn a_failed_jobs_other_leases_are_told_to_stop_at_their_heartbeat() {
+    let (s, _, job, a, b) = two_leased_segments("failed-stops").await;
+    s.fail(&a.token, a.attempt, "the engine refused", false)
+        .await
+        .unwrap();
+    assert_eq!(
+        s.job(&job).await.unwrap().unwrap().status,
+        JobStatus::Failed
+    );
+    let (_, stop) = s
+        .heartbeat(&b.token, b.attempt, (1, 10), None)
+        .await
+        .unwrap();
+    assert!(stop, "a segment of a failed job must stop computing");
+    let tasks = s.tasks(&job).await.unwrap();
+    assert!(
+        tasks
+            .iter()
+            .all(|t| t.state != oga_api::wire::TaskState::Leased),
+        "{tasks:?}"
+    );
+    assert!(matches!(
+        s.complete(&b.token, b.attempt, &segment_done(b.segment.unwrap()))
+            .await,
+        Err(StoreError::StaleLease)
+    ));
+}
+
+#[tokio::test]
+async fn a_worker_holds_no_task_after_its_lease_failed_was_released_or_expired() {
+    let (s, clock, _, a, b) = two_leased_segments("current-task").await;
+    let holding = |s: Store, name: &'static str| async move {
+        s.workers(0)
+            .await
+            .unwrap()
+            .into_iter()
+            .find(|w| w.name == name)
+            .unwrap()
+            .current_task
+    };
+    assert!(holding(s.clone(), "w1").await.is_some());
+    s.fail(&a.token, a.attempt, "transient", true)
+        .await
+        .unwrap();
+    assert_eq!(holding(s.clone(), "w1").await, None, "after fail");
+    s.release(&b.token, b.attempt, None).await.unwrap();
+    assert_eq!(holding(s.clone(), "w2").await, None, "after release");
+    let c = s.claim("w3", "h").await.unwrap().unwrap();
+    assert!(holding(s.clone(), "w3").await.is_some());
+    clock.advance(s.policy.lease_ms + 1);
+    assert!(s.reap().await.unwrap() >= 1);
+    assert_eq!(holding(s.clone(), "w3").await, None, "after expiry");
+    let _ = c;
+}
+
+#[tokio::test]
+async fn results_that_do_not_fit_their_task_are_refused_and_change_nothing() {
+    let (s, _, job, a, _) = two_leased_segments("checked-results").await;
+    let segment = a.segment.unwrap();
+    let mut short: SegmentResult = serde_json::from_str(&segment_done(segment)).unwrap();
+    short.offsets.pop();
+    let mut other: SegmentResult = serde_json::from_str(&segment_done(segment)).unwrap();
+    other.segment.end += 1;
+    other.offsets.push(PerAxis::default());
+    let mut inverted: SegmentResult = serde_json::from_str(&segment_done(segment)).unwrap();
+    inverted.segment.start = inverted.segment.end + 5;
+    let cases = [
+        ("result.offsets", serde_json::to_string(&short).unwrap()),
+        ("result.segment", serde_json::to_string(&other).unwrap()),
+        ("result.segment", serde_json::to_string(&inverted).unwrap()),
+        ("result", "{}".to_string()),
+        (
+            "result.extra",
+            segment_done(segment).replacen('{', "{\"extra\":1,", 1),
+        ),
+    ];
+    for (field, body) in cases {
+        match s.complete(&a.token, a.attempt, &body).await {
+            Err(StoreError::InvalidResult { field: f, .. }) => assert_eq!(f, field, "{body:.80}"),
+            other => panic!("{field}: {other:?}"),
+        }
+    }
+    let tasks = s.tasks(&job).await.unwrap();
+    let t = tasks.iter().find(|t| t.id == a.task_id).unwrap();
+    assert_eq!(t.state, oga_api::wire::TaskState::Leased, "the lease stays");
+    s.complete(&a.token, a.attempt, &segment_done(segment))
+        .await
+        .unwrap();
+}
+
+#[tokio::test]
+async fn a_prepared_job_whose_segments_are_not_the_plan_is_refused() {
+    let (s, _) = clocked_store("checked-plan", Policy::default()).await;
+    let (j, _) = s.submit(job(None, "h")).await.unwrap();
+    let p = s.claim("w0", "h").await.unwrap().unwrap();
+    let mut wrong: PreparedArtifact = serde_json::from_str(&prepared(2)).unwrap();
+    wrong.segments[1].warmup = wrong.segments[1].start + 1;
+    match s
+        .complete(&p.token, p.attempt, &serde_json::to_string(&wrong).unwrap())
+        .await
+    {
+        Err(StoreError::InvalidResult { field, .. }) => assert_eq!(field, "result.segments"),
+        other => panic!("{other:?}"),
+    }
+    assert_eq!(
+        state_of(&s, &j.id).await,
+        vec![("prepare".into(), "leased".into(), 1)],
+        "no segment task was made"
+    );
 }

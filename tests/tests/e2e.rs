@@ -1,6 +1,6 @@
 //! End-to-end: the real `oga-server` and `oga-worker` binaries on loopback, temp databases.
 
-use oga_api::wire::{ClaimRequest, Complete, Heartbeat, JobStatus};
+use oga_api::wire::{ClaimRequest, Complete, Heartbeat, JobStatus, Phase, TaskKind, TaskState};
 use oga_e2e::*;
 use oga_engine::search::Case;
 use std::process::Command;
@@ -151,13 +151,13 @@ fn a_verify_killed_during_an_inner_seam_search_resumes_from_its_checkpoint() {
         rt.block_on(store.tasks(&job.id))
             .unwrap()
             .into_iter()
-            .find(|t| t.kind == "verify")
+            .find(|t| t.kind == TaskKind::Verify)
     };
     let mut first = TestWorker::start(&server, "first");
     let deadline = Instant::now() + 3 * MINUTE;
     let at_kill = loop {
         if let Some(t) = verify(&store) {
-            if t.state == "leased" && t.checkpoint_hash.is_some() && t.steps_done > 0 {
+            if t.state == TaskState::Leased && t.checkpoint_hash.is_some() && t.steps_done > 0 {
                 break t;
             }
         }
@@ -168,16 +168,21 @@ fn a_verify_killed_during_an_inner_seam_search_resumes_from_its_checkpoint() {
         std::thread::sleep(Duration::from_millis(50));
     };
     first.kill();
+    // The checkpoint the next attempt will be given: the last one the dead worker stored (read
+    // now: the next attempt's own checkpoints supersede it, and superseded ones are deleted).
+    std::thread::sleep(Duration::from_millis(200));
+    let given = verify(&store).unwrap().checkpoint_hash.unwrap();
+    let (_, body) = rt.block_on(store.artifact(&given)).unwrap().unwrap();
+    let cp = oga_engine::search::HandOverCheckpoint::from_json(std::str::from_utf8(&body).unwrap())
+        .unwrap();
     let log = dir.join("second.log");
     let mut second = TestWorker::start_logged(&server, "second", &log);
     let mut lowest_after_restart = i64::MAX;
-    let mut resumed_from = None;
     let done = loop {
         let v = client.job(&job.id).unwrap();
         if let Some(t) = verify(&store) {
-            if t.attempt > at_kill.attempt && t.state == "leased" {
+            if t.attempt > at_kill.attempt && t.state == TaskState::Leased {
                 lowest_after_restart = lowest_after_restart.min(t.steps_done);
-                resumed_from = resumed_from.or(t.checkpoint_hash);
             }
         }
         if v.status.is_final() {
@@ -195,12 +200,6 @@ fn a_verify_killed_during_an_inner_seam_search_resumes_from_its_checkpoint() {
         "the second attempt was never seen leased"
     );
     // Where the checkpoint the second attempt was given stands.
-    let (_, body) = rt
-        .block_on(store.artifact(&resumed_from.unwrap()))
-        .unwrap()
-        .unwrap();
-    let cp = oga_engine::search::HandOverCheckpoint::from_json(std::str::from_utf8(&body).unwrap())
-        .unwrap();
     let at = cp.search.as_ref().map_or(cp.truth.k, |s| s.state.k) as i64;
     assert!(cp.search.is_some(), "killed inside a seam search");
     eprintln!(
@@ -351,7 +350,7 @@ fn a_stale_lease_cannot_heartbeat_or_complete() {
         checkpoint: None,
     };
     assert!(!workers.heartbeat(&new.token, &hb).unwrap().cancel);
-    assert_eq!(server.client().job(&job.id).unwrap().phase, "prepare");
+    assert_eq!(server.client().job(&job.id).unwrap().phase, Phase::Prepare);
 }
 
 #[test]
@@ -586,6 +585,7 @@ fn bad_requests_get_their_own_problem_and_the_server_stays_up() {
         .is_success());
     let metrics = http
         .get(format!("{}/metrics", server.url))
+        .bearer_auth("client-secret")
         .send()
         .unwrap()
         .text()

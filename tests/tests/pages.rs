@@ -273,7 +273,7 @@ fn served_exports_read_back_to_the_served_schedule() {
         ("format=xml", "format"),
         ("format=halstreamer&joints=q=1", "joints"),
         ("format=halstreamer&servo_period_s=1", "servo_period_s"),
-        ("colour=red", "query"),
+        ("colour=red", "colour"),
     ] {
         let r = get(&server, &format!("{base}?{query}"));
         let status = r.status().as_u16();

@@ -3,8 +3,12 @@
 //! The same three phases are the server's `prepare`, `segment` and `verify` tasks; here they run
 //! one after the other, the segments sequentially, each using every thread for its combinations.
 
-use crate::offline::{build_machine, gains_map, trajectory_summary, TrajectorySummary};
+use crate::offline::{build_machine, gains_map, trajectory_summary};
 use crate::CliError;
+use oga_api::report::{
+    ContourMetrics, GainsSource, OgaMetrics, Report, RestartMetrics, SearchMetrics, SegmentMetrics,
+    SegmentReport,
+};
 use oga_api::spec::JobSpec;
 use oga_api::wire::{PreparedArtifact, ScheduleDoc, ScheduleRow};
 use oga_engine::axis::{Axis, PerAxis};
@@ -14,14 +18,12 @@ use oga_engine::drive::Gains;
 use oga_engine::profile::{FieldError, MachineProfile};
 use oga_engine::search::options::MAX_COMBINATIONS;
 use oga_engine::search::restart::prepass;
-use oga_engine::search::verify::{Exceedances, Violation};
 use oga_engine::search::{
     plan_segments, stitch, verify, Boundary, Case, Evaluator, EvaluatorKind, HandOver,
     HandOverCheckpoint, PerCombination, Problem, Restart, Schedule, SeamRepair, SegmentResult,
     SegmentRun, SegmentSpec, Separable, Verification,
 };
 use oga_engine::trajectory::{Machine, Run};
-use serde::Serialize;
 use std::collections::BTreeMap;
 use std::sync::Arc;
 use std::time::Instant;
@@ -210,139 +212,14 @@ pub fn hand_over(
     })
 }
 
-/// Summary of |ε_C| in a report.
-#[derive(Debug, Serialize)]
-pub struct ContourMetrics {
-    pub mean_abs_um: f64,
-    pub rms_um: f64,
-    pub max_abs_um: f64,
-    pub p95_abs_um: f64,
-    /// Mean tool-tip tracking error `e_t`, µm.
-    pub tracking_mean_um: f64,
-}
-
-impl ContourMetrics {
-    fn of(summary: &ErrorSummary, run: &Run, cutting: &[bool]) -> Self {
-        ContourMetrics {
-            mean_abs_um: summary.mean_abs_um,
-            rms_um: summary.rms_um,
-            max_abs_um: summary.max_abs_um,
-            p95_abs_um: summary.p95_abs_um,
-            tracking_mean_um: ErrorSummary::of(&run.errors.e_t, cutting).mean_abs_um,
-        }
+fn contour_metrics(summary: &ErrorSummary, run: &Run, cutting: &[bool]) -> ContourMetrics {
+    ContourMetrics {
+        mean_abs_um: summary.mean_abs_um,
+        rms_um: summary.rms_um,
+        max_abs_um: summary.max_abs_um,
+        p95_abs_um: summary.p95_abs_um,
+        tracking_mean_um: ErrorSummary::of(&run.errors.e_t, cutting).mean_abs_um,
     }
-}
-
-#[derive(Debug, Serialize)]
-pub struct OgaMetrics {
-    #[serde(flatten)]
-    pub contour: ContourMetrics,
-    pub improvement_pct: f64,
-    /// Constraint violations on the true stitched run (must be 0).
-    pub violations: usize,
-    /// The first violations, if any.
-    pub violation_samples: Vec<Violation>,
-    /// Samples over a limit where holding was no better (allowed by the rule of DESIGN §7).
-    pub limit_exceedances: Exceedances,
-}
-
-#[derive(Debug, Serialize)]
-pub struct SearchMetrics {
-    pub case: &'static str,
-    pub tuned_axes: Vec<Axis>,
-    pub evaluator: &'static str,
-    pub horizon: usize,
-    pub receding_step: usize,
-    /// Search steps, warm-up and reconcile re-runs included.
-    pub steps: usize,
-    pub combinations_per_step: usize,
-    pub scored_mean_per_step: f64,
-    pub discarded_total: u64,
-    pub threads: usize,
-    pub elapsed_s: f64,
-}
-
-#[derive(Debug, Serialize)]
-pub struct SegmentMetrics {
-    pub count: usize,
-    /// Target steps per segment (`search.segment_steps`).
-    pub steps_per_segment: usize,
-    pub warmup_steps: usize,
-    pub reconcile: bool,
-    /// Where the gains restart after non-cutting motion (`search.restart`).
-    pub restart: &'static str,
-    /// Boundaries independent by construction (DESIGN §12).
-    pub independent_boundaries: usize,
-    /// Boundaries inside a cutting run (or every boundary with `restart: carry`).
-    pub inner_seams: usize,
-    /// Share of the search steps that lie in segments starting at sample 0 or at an independent
-    /// boundary and were kept as searched (no warm-up, nothing searched again), 0 … 1.
-    pub independent_share: f64,
-    /// Warm-up steps searched before inner seams (work done twice by construction).
-    pub warmup_steps_searched: usize,
-    /// Samples searched again from the true state at the boundaries (verify's sequential work).
-    pub seam_steps: usize,
-    /// Largest residual at an independent boundary: position difference between the restart
-    /// prefix and the true stitched state, nm (nrad for rotary axes).
-    pub max_independent_residual_nm: Option<f64>,
-    /// Per segment: its boundary, what the hand-over did there, and mean |ε_C| of REF and OGA.
-    pub per_segment: Vec<SegmentReport>,
-}
-
-/// One segment in the report.
-#[derive(Debug, Serialize)]
-pub struct SegmentReport {
-    pub index: usize,
-    pub start: usize,
-    pub end: usize,
-    pub boundary: Boundary,
-    pub warmup: usize,
-    /// Samples searched again from the true state at this segment's start.
-    pub steps_searched_again: usize,
-    /// Position difference between the segment's own start state and the true stitched state,
-    /// nm (nrad); `None` for the first segment, which starts from the true state.
-    pub residual_nm: Option<f64>,
-    /// Largest gain difference at the start, in steps of `δ0`.
-    pub gain_gap_steps: i32,
-    /// Whether the segment's own choices were kept from some sample on.
-    pub merged: bool,
-    pub ref_mean_abs_um: f64,
-    pub oga_mean_abs_um: f64,
-}
-
-/// The restart point and what it alone gives (DESIGN §12).
-#[derive(Debug, Serialize)]
-pub struct RestartMetrics {
-    /// `reference` (`K*`), `calibrated` or `carry`.
-    pub kind: &'static str,
-    /// The restart gains of the tuned axes.
-    pub gains: BTreeMap<String, Gains>,
-    /// How the restart gains were found, when they are not `K*`.
-    pub calibration: Option<Calibration>,
-    /// Mean |ε_C| of the whole trajectory held at the restart gains, µm; with the improvement
-    /// over REF it gives alone, so the schedule's own share stays visible.
-    pub held_mean_abs_um: f64,
-    pub held_improvement_pct: f64,
-}
-
-/// The JSON report of `oga-worker run`.
-#[derive(Debug, Serialize)]
-pub struct Report {
-    pub job: Option<String>,
-    pub machine: String,
-    pub trajectory: TrajectorySummary,
-    pub reference_gains: BTreeMap<String, Gains>,
-    pub reference_gains_source: &'static str,
-    pub calibration: Option<Calibration>,
-    #[serde(rename = "ref")]
-    pub reference: ContourMetrics,
-    /// Samples of REF over a limit.
-    pub ref_limit_exceedances: Exceedances,
-    pub oga: OgaMetrics,
-    pub search: SearchMetrics,
-    pub restart: RestartMetrics,
-    pub segments: SegmentMetrics,
-    pub elapsed_s: BTreeMap<&'static str, f64>,
 }
 
 /// Everything `run` produces.
@@ -472,24 +349,31 @@ pub fn report(
         trajectory: trajectory_summary(&prepared.machine),
         reference_gains: gains_map(&prepared.reference_gains),
         reference_gains_source: if prepared.calibration.is_some() {
-            "calibrated"
+            GainsSource::Calibrated
         } else {
-            "job"
+            GainsSource::Job
         },
         calibration: prepared.calibration.clone(),
-        reference: ContourMetrics::of(&verification.reference, &prepared.reference_run, cutting),
+        reference: contour_metrics(&verification.reference, &prepared.reference_run, cutting),
         ref_limit_exceedances: verification.reference_exceedances.clone(),
-        oga: OgaMetrics {
-            contour: ContourMetrics::of(&verification.oga, &run, cutting),
-            improvement_pct: verification.improvement_pct,
-            violations: verification.violations.len(),
-            violation_samples: verification.violations.iter().take(20).cloned().collect(),
-            limit_exceedances: verification.oga_exceedances.clone(),
+        oga: {
+            let c = contour_metrics(&verification.oga, &run, cutting);
+            OgaMetrics {
+                mean_abs_um: c.mean_abs_um,
+                rms_um: c.rms_um,
+                max_abs_um: c.max_abs_um,
+                p95_abs_um: c.p95_abs_um,
+                tracking_mean_um: c.tracking_mean_um,
+                improvement_pct: verification.improvement_pct,
+                violations: verification.violations.len(),
+                violation_samples: verification.violations.iter().take(20).cloned().collect(),
+                limit_exceedances: verification.oga_exceedances.clone(),
+            }
         },
         search: SearchMetrics {
-            case: o.case.name(),
+            case: o.case,
             tuned_axes: prepared.problem.tuned.clone(),
-            evaluator: o.evaluator.name(),
+            evaluator: o.evaluator,
             horizon: o.horizon,
             receding_step: o.receding_step,
             steps,
@@ -502,9 +386,9 @@ pub fn report(
         restart,
         segments,
         elapsed_s: BTreeMap::from([
-            ("prepare", t_prepare),
-            ("search", t_search),
-            ("verify", t_verify),
+            ("prepare".to_string(), t_prepare),
+            ("search".to_string(), t_search),
+            ("verify".to_string(), t_verify),
         ]),
     };
     Ok(Outcome {
@@ -532,7 +416,7 @@ fn restart_metrics(prepared: &Prepared, verification: &Verification) -> RestartM
         (held, if r > 0.0 { 100.0 * (r - held) / r } else { 0.0 })
     };
     RestartMetrics {
-        kind: p.options.restart.name(),
+        kind: p.options.restart,
         gains: p
             .tuned
             .iter()
@@ -592,7 +476,6 @@ fn segment_metrics(
         steps_per_segment: o.segment_steps,
         warmup_steps: o.warmup_steps,
         reconcile: o.reconcile,
-        restart: o.restart.name(),
         independent_boundaries: count(Boundary::Independent),
         inner_seams: count(Boundary::Inner),
         independent_share: independent as f64 / total.max(1) as f64,
@@ -670,55 +553,6 @@ impl Outcome {
             )?;
         }
         Ok(())
-    }
-}
-
-impl std::fmt::Display for Report {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        let gains: Vec<String> = self
-            .search
-            .tuned_axes
-            .iter()
-            .map(|a| {
-                let g = self.reference_gains[a.name()];
-                format!("{a} {:.2}/{:.2}", g.kp, g.kf)
-            })
-            .collect();
-        writeln!(f, "job          {}", self.job.as_deref().unwrap_or("-"))?;
-        writeln!(
-            f,
-            "K* (KP/KF)   {} ({})",
-            gains.join(", "),
-            self.reference_gains_source
-        )?;
-        writeln!(
-            f,
-            "search       case {}, {} steps, {} combinations/step, {} evaluator, {:.1} s on {} threads",
-            self.search.case,
-            self.search.steps,
-            self.search.combinations_per_step,
-            self.search.evaluator,
-            self.search.elapsed_s,
-            self.search.threads
-        )?;
-        writeln!(
-            f,
-            "             |ε_C| mean    rms       max       p95  (µm)"
-        )?;
-        let row = |name: &str, m: &ContourMetrics| {
-            format!(
-                "{name:<12} {:9.3} {:9.3} {:9.3} {:9.3}",
-                m.mean_abs_um, m.rms_um, m.max_abs_um, m.p95_abs_um
-            )
-        };
-        writeln!(f, "{}", row("REF", &self.reference))?;
-        writeln!(f, "{}", row("OGA", &self.oga.contour))?;
-        writeln!(f, "improvement  {:.2} %", self.oga.improvement_pct)?;
-        write!(
-            f,
-            "constraints  {} violations; {} segments, {} samples searched again at the seams",
-            self.oga.violations, self.segments.count, self.segments.seam_steps
-        )
     }
 }
 

@@ -5,6 +5,7 @@
 //! thin wrapper around [`execute`], which runs one lease to its end.
 
 use crate::job::{self, Prepared, Timing};
+use crate::spool::{Delivery, Message, Spool};
 use crate::CliError;
 use oga_api::client::{Client, ClientError};
 use oga_api::spec::JobSpec;
@@ -14,6 +15,7 @@ use oga_api::wire::{
 use oga_engine::search::HandOverCheckpoint;
 use oga_engine::search::{Checkpoint, SegmentResult, SegmentRun};
 use std::collections::HashMap;
+use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
@@ -27,6 +29,8 @@ pub struct JoinOptions {
     pub host: String,
     /// Idle poll period when there is no work.
     pub poll: Duration,
+    /// Where finished results wait until the server answers them (see [`crate::spool`]).
+    pub spool: PathBuf,
 }
 
 /// How a lease ended on this side.
@@ -170,6 +174,10 @@ enum Computed {
 /// Claims and runs tasks until `stop` is set; returns the worker's accounting.
 pub fn join(options: &JoinOptions, stop: &AtomicBool) -> Result<Accounting, CliError> {
     let client = Client::new(&options.server, options.token.clone());
+    let spool = Spool::open(&options.spool).map_err(|e| CliError::File {
+        path: options.spool.display().to_string(),
+        message: e.to_string(),
+    })?;
     let mut cache = Cache::default();
     let mut account = Accounting::default();
     let mut backoff = Duration::from_millis(200);
@@ -178,13 +186,35 @@ pub fn join(options: &JoinOptions, stop: &AtomicBool) -> Result<Accounting, CliE
         host: options.host.clone(),
     };
     while !stop.load(Ordering::SeqCst) {
+        // What an earlier run (or an outage) left undelivered goes first.
+        for (path, d) in spool.pending() {
+            match d.send(&client, Duration::ZERO, stop) {
+                Err(e) if e.status().is_none_or(|s| s >= 500) => {}
+                answered => {
+                    eprintln!(
+                        "oga-worker {}: spooled delivery of task {}: {}",
+                        options.name,
+                        d.task_id,
+                        answered.map_or_else(|e| e.to_string(), |_| "accepted".into())
+                    );
+                    spool.forget(&path);
+                }
+            }
+        }
         let idle = Instant::now();
         let claimed = client.claim(&claim);
         match claimed {
             Ok(Some(lease)) => {
                 account.claim_s += idle.elapsed().as_secs_f64();
                 backoff = Duration::from_millis(200);
-                let outcome = execute_accounted(&client, &lease, stop, &mut cache, &mut account);
+                let outcome = execute_accounted(
+                    &client,
+                    &lease,
+                    stop,
+                    &mut cache,
+                    &mut account,
+                    Some(&spool),
+                );
                 eprintln!(
                     "oga-worker {}: {} task {} (job {}, attempt {}): {:?}",
                     options.name,
@@ -230,7 +260,7 @@ fn sleep_unless(stop: &AtomicBool, d: Duration) {
 /// Runs one lease to its end: computes with a heartbeat thread beside, then completes,
 /// releases or fails it.
 pub fn execute(client: &Client, lease: &Lease, stop: &AtomicBool, cache: &mut Cache) -> Outcome {
-    execute_accounted(client, lease, stop, cache, &mut Accounting::default())
+    execute_accounted(client, lease, stop, cache, &mut Accounting::default(), None)
 }
 
 /// [`execute`], adding where the time went to `account`.
@@ -240,6 +270,7 @@ fn execute_accounted(
     stop: &AtomicBool,
     cache: &mut Cache,
     account: &mut Accounting,
+    spool: Option<&Spool>,
 ) -> Outcome {
     let shared = Arc::new(Shared::default());
     let beat = {
@@ -256,17 +287,20 @@ fn execute_accounted(
     let _ = beat.join();
     account.heartbeat_s += shared.heartbeat_us.load(Ordering::SeqCst) as f64 * 1e-6;
     let t = Instant::now();
-    let outcome = deliver(client, lease, &shared, computed);
+    let outcome = deliver(client, lease, &shared, computed, spool, stop);
     account.deliver_s += t.elapsed().as_secs_f64();
     outcome
 }
 
-/// Completes, releases or fails a lease with what the compute gave.
+/// Completes, releases or fails a lease with what the compute gave: kept in the spool, then
+/// sent until the server answers, for up to two lease lengths (a few seconds when stopping).
 fn deliver(
     client: &Client,
     lease: &Lease,
     shared: &Shared,
     computed: Result<Computed, TaskError>,
+    spool: Option<&Spool>,
+    stop: &AtomicBool,
 ) -> Outcome {
     if shared.lost.load(Ordering::SeqCst) {
         return Outcome::Lost;
@@ -275,39 +309,56 @@ fn deliver(
         return Outcome::Cancelled;
     }
     let attempt = lease.attempt;
-    let sent = match computed {
-        Ok(Computed::Result(result)) => client
-            .complete(&lease.token, &Complete { attempt, result })
-            .map(|_| Outcome::Completed),
-        Ok(Computed::Stopped(checkpoint)) => client
-            .release(
-                &lease.token,
-                &Release {
-                    attempt,
-                    checkpoint,
-                },
-            )
-            .map(|_| Outcome::Released),
-        Ok(Computed::Dropped) => Ok(Outcome::Cancelled),
+    let (message, done) = match computed {
+        Ok(Computed::Result(result)) => (
+            Message::Complete(Complete { attempt, result }),
+            Outcome::Completed,
+        ),
+        Ok(Computed::Stopped(checkpoint)) => (
+            Message::Release(Release {
+                attempt,
+                checkpoint,
+            }),
+            Outcome::Released,
+        ),
+        Ok(Computed::Dropped) => return Outcome::Cancelled,
         Err(e) => {
             let retryable = matches!(e, TaskError::Transport(_));
             let error = e.to_string();
-            client
-                .fail(
-                    &lease.token,
-                    &Fail {
-                        attempt,
-                        error: error.clone(),
-                        retryable,
-                    },
-                )
-                .map(|_| Outcome::Failed(error))
+            (
+                Message::Fail(Fail {
+                    attempt,
+                    error: error.clone(),
+                    retryable,
+                }),
+                Outcome::Failed(error),
+            )
         }
     };
+    let delivery = Delivery {
+        task_id: lease.task_id,
+        token: lease.token.clone(),
+        message,
+    };
+    // A full disk must not stop the delivery itself.
+    let kept = spool.and_then(|s| s.keep(&delivery).ok());
+    let patience = if stop.load(Ordering::SeqCst) {
+        Duration::from_secs(5)
+    } else {
+        Duration::from_millis((8 * lease.heartbeat_ms).max(2_000) as u64)
+    };
+    let sent = delivery.send(client, patience, stop);
+    let answered = !matches!(&sent, Err(e) if e.status().is_none_or(|s| s >= 500));
+    if let (true, Some(path), Some(spool)) = (answered, &kept, spool) {
+        spool.forget(path);
+    }
     match sent {
-        Ok(o) => o,
+        Ok(()) => done,
         Err(e) if e.status() == Some(409) => Outcome::Lost,
-        Err(e) => Outcome::Failed(format!("could not report to the server: {e}")),
+        Err(e) if answered => Outcome::Failed(format!("the server refused the delivery: {e}")),
+        Err(e) => Outcome::Failed(format!(
+            "could not reach the server ({e}); the delivery waits in the spool"
+        )),
     }
 }
 
@@ -458,7 +509,7 @@ fn compute(
             let seams_s = t0.elapsed().as_secs_f64();
             let outcome = job::report(&spec, prepared, results, seams, timing, seams_s)?;
             let artifact = VerifyArtifact {
-                report: serde_json::to_value(&outcome.report).expect("reports serialise"),
+                report: outcome.report.clone(),
                 schedule: job::schedule_doc(&outcome.prepared.machine, &outcome.schedule),
                 figures: Some(Box::new(outcome.figures())),
             };

@@ -7,11 +7,13 @@
 //! - [`job`]: `run`: a whole job in one process (prepare → segments → verify).
 //! - [`join`]: `join`: claim tasks from a server, heartbeat with checkpoints, deliver results.
 //! - [`offline`]: `example`, `stability`, `simulate`: load a job, run the engine, build reports.
+//! - [`spool`]: deliveries kept on disk until the server answers them.
 //! - [`trace`]: the per-sample CSV trace of a simulated run.
 
 pub mod job;
 pub mod join;
 pub mod offline;
+pub mod spool;
 pub mod trace;
 
 /// A failure reported to the user as one line, naming the problem.

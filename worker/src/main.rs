@@ -78,6 +78,10 @@ enum Command {
         /// Worker name (host and process id by default).
         #[arg(long)]
         name: Option<String>,
+        /// Directory where finished results wait until the server answers them
+        /// (default: <temp dir>/oga-worker-spool/<name>).
+        #[arg(long)]
+        spool: Option<PathBuf>,
     },
     /// Plan a job's trajectory and simulate it with constant gains.
     Simulate {
@@ -164,6 +168,7 @@ fn run(cli: Cli) -> Result<(), CliError> {
             token,
             threads,
             name,
+            spool,
         } => {
             if let Some(n) = threads {
                 rayon::ThreadPoolBuilder::new()
@@ -171,12 +176,19 @@ fn run(cli: Cli) -> Result<(), CliError> {
                     .build_global()?;
             }
             let host = hostname();
+            let name = name.unwrap_or_else(|| format!("{host}-{}", std::process::id()));
+            let spool = spool.unwrap_or_else(|| {
+                std::env::temp_dir()
+                    .join("oga-worker-spool")
+                    .join(name.replace(['/', '\\'], "_"))
+            });
             let options = oga_worker::join::JoinOptions {
-                name: name.unwrap_or_else(|| format!("{host}-{}", std::process::id())),
+                name,
                 host,
                 server,
                 token: token.filter(|t| !t.is_empty()),
                 poll: std::time::Duration::from_millis(250),
+                spool,
             };
             let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
             let flag = stop.clone();

@@ -2,7 +2,7 @@
 
 use crate::CliError;
 use oga_api::spec::{program_job_json, JobSpec, TrajectorySpec};
-use oga_engine::axis::{Axis, PerAxis};
+use oga_engine::axis::PerAxis;
 use oga_engine::contour::{ErrorSummary, Window};
 use oga_engine::drive::Gains;
 use oga_engine::kinematics::fkt_joints;
@@ -185,15 +185,7 @@ pub fn build_machine(spec: &JobSpec, profile: MachineProfile) -> Result<Machine,
     Ok(Machine::new(profile, tool, window, trajectory))
 }
 
-/// Summary of a trajectory.
-#[derive(Debug, Serialize)]
-pub struct TrajectorySummary {
-    pub samples: usize,
-    pub cutting_samples: usize,
-    pub duration_s: f64,
-    pub path_length_mm: f64,
-    pub moving_axes: Vec<Axis>,
-}
+pub use oga_api::report::TrajectorySummary;
 
 /// Programmed and planned feed statistics over the cutting samples.
 #[derive(Debug, Serialize)]

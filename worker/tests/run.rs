@@ -1,5 +1,6 @@
 //! A whole job in one process: prepare → segments → verify.
 
+use oga_api::report::GainsSource;
 use oga_api::spec::{JobSpec, PartialAxes};
 use oga_engine::search::Case;
 use oga_worker::job::{run_job, Outcome};
@@ -33,20 +34,20 @@ fn with_k_star(case: Case) -> JobSpec {
 #[test]
 fn oga_is_never_worse_than_ref_and_breaks_no_constraint_for_each_case() {
     let (_, kf) = calibrated();
-    assert_eq!(kf.report.reference_gains_source, "calibrated");
+    assert_eq!(kf.report.reference_gains_source, GainsSource::Calibrated);
     let kp = run(&with_k_star(Case::Kp));
     let both = run(&with_k_star(Case::Both));
     for (name, o) in [("kp", &kp), ("kf", kf), ("both", &both)] {
         let r = &o.report;
         assert!(
-            r.oga.contour.mean_abs_um < r.reference.mean_abs_um,
+            r.oga.mean_abs_um < r.reference.mean_abs_um,
             "{name}: OGA {} vs REF {}",
-            r.oga.contour.mean_abs_um,
+            r.oga.mean_abs_um,
             r.reference.mean_abs_um
         );
         assert!(r.oga.improvement_pct > 0.0, "{name}");
         assert_eq!(r.oga.violations, 0, "{name}: {:?}", r.oga.violation_samples);
-        assert_eq!(r.search.case, name);
+        assert_eq!(r.search.case.name(), name);
         assert_eq!(
             r.segments.count, 1,
             "{name}: one pass is one independent run, shorter than the default segment size"
@@ -58,7 +59,8 @@ fn oga_is_never_worse_than_ref_and_breaks_no_constraint_for_each_case() {
         );
     }
     assert_eq!(
-        kp.report.reference_gains_source, "job",
+        kp.report.reference_gains_source,
+        GainsSource::Job,
         "given gains skip the calibration"
     );
     assert!(kp.report.calibration.is_none());
@@ -80,12 +82,12 @@ fn four_segments_stay_within_the_documented_gap_of_one() {
         four.report.segments.inner_seams, 3,
         "a run longer than the segment size is split at inner seams"
     );
-    let gap = (four.report.oga.contour.mean_abs_um - one.report.oga.contour.mean_abs_um).abs();
+    let gap = (four.report.oga.mean_abs_um - one.report.oga.mean_abs_um).abs();
     assert!(
         gap < 0.01,
         "1 segment {} µm vs 4 segments {} µm",
-        one.report.oga.contour.mean_abs_um,
-        four.report.oga.contour.mean_abs_um
+        one.report.oga.mean_abs_um,
+        four.report.oga.mean_abs_um
     );
     // Where a seam search merges, the segment's own later choices were made from another drive
     // state; the hand-over checks each against DESIGN §7 from the true state and searches again

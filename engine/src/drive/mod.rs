@@ -271,6 +271,7 @@ pub struct DriveState {
 /// Simulated quantities of one axis at one IPO sample. Velocity, acceleration and jerk are
 /// backward differences of the simulated position at `Ts` (DESIGN §7).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct DriveSample {
     /// Axis position, unit.
     pub position: f64,

@@ -66,17 +66,25 @@ pub struct ProgramError {
     pub line: usize,
     /// Column of the offending word, from 1 (in characters).
     pub column: usize,
-    /// The offending word as written.
+    /// The offending word as written, cut to [`QUOTE_CHARS`] characters (a 30 MB line is not
+    /// echoed back).
     pub word: String,
     pub message: String,
 }
 
+/// Most characters of a word an error quotes.
+pub const QUOTE_CHARS: usize = 40;
+
 impl ProgramError {
     pub fn new(line: usize, column: usize, word: &str, message: impl Into<String>) -> Self {
+        let mut quoted: String = word.chars().take(QUOTE_CHARS).collect();
+        if word.chars().nth(QUOTE_CHARS).is_some() {
+            quoted.push('…');
+        }
         ProgramError {
             line,
             column,
-            word: word.to_string(),
+            word: quoted,
             message: message.into(),
         }
     }

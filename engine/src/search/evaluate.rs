@@ -24,6 +24,7 @@ const SLOTS: usize = MAX_HORIZON + 2;
 /// The search state at step `k`: every drive's state after sample `k` and the gains in force, as
 /// lattice offsets from `K*`.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct SearchState {
     /// Index of the last simulated sample.
     pub k: usize,
@@ -33,6 +34,7 @@ pub struct SearchState {
 
 /// What one step decided.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct StepOutcome {
     /// The step's sample `k`; the change applies from `k+1`.
     pub k: usize,

@@ -34,6 +34,29 @@ impl Case {
     }
 }
 
+/// A word that names no [`Case`].
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct UnknownCase(pub String);
+
+impl std::fmt::Display for UnknownCase {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "`{}` is not a case (kp, kf, both)", self.0)
+    }
+}
+
+impl std::error::Error for UnknownCase {}
+
+impl TryFrom<String> for Case {
+    type Error = UnknownCase;
+
+    fn try_from(s: String) -> Result<Self, UnknownCase> {
+        [Case::Kp, Case::Kf, Case::Both]
+            .into_iter()
+            .find(|c| c.name() == s)
+            .ok_or(UnknownCase(s))
+    }
+}
+
 /// How candidate combinations are evaluated; both give bit-identical costs and choices.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Default, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
@@ -210,10 +233,13 @@ impl SearchOptions {
                 format!("must lie in (0, 1], got {}", self.k0),
             ));
         }
-        if self.n_b > 10_000 {
+        if !(1..=10_000).contains(&self.n_b) {
             return Err(FieldError::new(
                 "n_b",
-                format!("must be at most 10000, got {}", self.n_b),
+                format!(
+                    "must lie in 1 … 10000 samples (the contour search looks back at least one), got {}",
+                    self.n_b
+                ),
             ));
         }
         let max_step = (self.horizon / 2).max(1);

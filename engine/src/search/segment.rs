@@ -158,6 +158,7 @@ pub fn plan_segments(trajectory: &Trajectory, options: &SearchOptions) -> Vec<Se
 
 /// The whole state of a segment between two steps.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct Checkpoint {
     pub segment: SegmentSpec,
     /// State after the last simulated sample.
@@ -183,6 +184,7 @@ impl Checkpoint {
 
 /// What a finished segment contributes.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct SegmentResult {
     pub segment: SegmentSpec,
     /// Gain offsets from `K*` for the samples `start+1 …= end`.

@@ -500,6 +500,7 @@ pub fn repair_seams(
 /// sample's gains from the true state would give there (the rule of DESIGN §7), or a gain
 /// outside its range.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct Violation {
     pub sample: usize,
     pub axis: Axis,
@@ -512,6 +513,7 @@ pub struct Violation {
 
 /// Samples of a run where a quantity exceeds its limit, per quantity name.
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct Exceedances {
     pub velocity: usize,
     pub acceleration: usize,
@@ -590,6 +592,7 @@ pub fn check_constraints(
 
 /// Final metrics of the true stitched run against REF.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct Verification {
     pub reference: ErrorSummary,
     pub oga: ErrorSummary,

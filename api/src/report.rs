@@ -1,0 +1,269 @@
+//! The report of a job: what `oga-worker run` prints with `--json`, what the verify task
+//! delivers, what `GET /v1/jobs/{id}/report` serves and what the job page shows. One typed
+//! definition for every process that writes or reads it.
+
+use oga_engine::axis::Axis;
+use oga_engine::calibrate::Calibration;
+use oga_engine::drive::Gains;
+use oga_engine::search::verify::{Exceedances, Violation};
+use oga_engine::search::{Boundary, Case, EvaluatorKind, Restart};
+use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
+
+/// Where `K*` came from.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, utoipa::ToSchema)]
+#[serde(rename_all = "lowercase")]
+pub enum GainsSource {
+    /// Calibrated on the paper's grid (DESIGN §9).
+    Calibrated,
+    /// Given by the job (`reference_gains`).
+    Job,
+}
+
+impl GainsSource {
+    pub fn as_str(self) -> &'static str {
+        match self {
+            GainsSource::Calibrated => "calibrated",
+            GainsSource::Job => "job",
+        }
+    }
+}
+
+/// The planned trajectory.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct TrajectorySummary {
+    pub samples: usize,
+    pub cutting_samples: usize,
+    /// s.
+    pub duration_s: f64,
+    /// Reference tool-tip path, mm.
+    pub path_length_mm: f64,
+    #[schema(value_type = Vec<String>)]
+    pub moving_axes: Vec<Axis>,
+}
+
+/// Summary of |ε_C| over the cutting samples, µm.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct ContourMetrics {
+    pub mean_abs_um: f64,
+    pub rms_um: f64,
+    pub max_abs_um: f64,
+    pub p95_abs_um: f64,
+    /// Mean tool-tip tracking error `e_t`, µm.
+    pub tracking_mean_um: f64,
+}
+
+/// The true stitched run of the schedule (the same contour fields as [`ContourMetrics`]).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct OgaMetrics {
+    pub mean_abs_um: f64,
+    pub rms_um: f64,
+    pub max_abs_um: f64,
+    pub p95_abs_um: f64,
+    pub tracking_mean_um: f64,
+    /// `100·(REF − OGA)/REF` of mean |ε_C|.
+    pub improvement_pct: f64,
+    /// Samples where a quantity exceeds its limit *and* what holding the gains gives (DESIGN §7),
+    /// found by checking the true stitched run. 0 by construction: the search and the hand-over
+    /// admit no such change; this count is the check.
+    pub violations: usize,
+    /// The first violations, if any.
+    #[schema(value_type = Vec<Object>)]
+    pub violation_samples: Vec<Violation>,
+    /// Samples over a limit at all (allowed where holding was no better), per quantity.
+    #[schema(value_type = Object)]
+    pub limit_exceedances: Exceedances,
+}
+
+impl OgaMetrics {
+    /// The contour fields.
+    pub fn contour(&self) -> ContourMetrics {
+        ContourMetrics {
+            mean_abs_um: self.mean_abs_um,
+            rms_um: self.rms_um,
+            max_abs_um: self.max_abs_um,
+            p95_abs_um: self.p95_abs_um,
+            tracking_mean_um: self.tracking_mean_um,
+        }
+    }
+}
+
+/// How the search ran.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct SearchMetrics {
+    #[schema(value_type = String)]
+    pub case: Case,
+    #[schema(value_type = Vec<String>)]
+    pub tuned_axes: Vec<Axis>,
+    #[schema(value_type = String)]
+    pub evaluator: EvaluatorKind,
+    pub horizon: usize,
+    pub receding_step: usize,
+    /// Search steps, warm-ups and seam searches included.
+    pub steps: usize,
+    pub combinations_per_step: usize,
+    /// Combinations scored per searched step (return steps score none).
+    pub scored_mean_per_step: f64,
+    pub discarded_total: u64,
+    pub threads: usize,
+    /// s.
+    pub elapsed_s: f64,
+}
+
+/// The restart point and what it alone gives (DESIGN §12).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct RestartMetrics {
+    /// `prepass`, `reference` (`K*`), `calibrated` or `carry`.
+    #[schema(value_type = String)]
+    pub kind: Restart,
+    /// The restart gains of the tuned axes.
+    #[schema(value_type = Object)]
+    pub gains: BTreeMap<String, Gains>,
+    /// How the restart gains were found, when they are calibrated.
+    #[schema(value_type = Option<Object>)]
+    pub calibration: Option<Calibration>,
+    /// Mean |ε_C| of the whole trajectory held at the restart gains, µm, and the improvement over
+    /// REF it gives alone, so the schedule's own share stays visible.
+    pub held_mean_abs_um: f64,
+    pub held_improvement_pct: f64,
+}
+
+/// The segments and their boundaries (DESIGN §12).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct SegmentMetrics {
+    pub count: usize,
+    /// Target steps per segment (`search.segment_steps`).
+    pub steps_per_segment: usize,
+    pub warmup_steps: usize,
+    pub reconcile: bool,
+    /// Boundaries independent by construction.
+    pub independent_boundaries: usize,
+    /// Boundaries inside a cutting run (or every boundary with `restart: carry`).
+    pub inner_seams: usize,
+    /// Share of the steps in segments that start at sample 0 or at an independent boundary and
+    /// were kept as searched (no warm-up, nothing searched again), 0 … 1.
+    pub independent_share: f64,
+    /// Warm-up steps searched before inner seams (work done twice by construction).
+    pub warmup_steps_searched: usize,
+    /// Samples searched again from the true state at the boundaries (verify's sequential work).
+    pub seam_steps: usize,
+    /// Largest residual at an independent boundary: position difference between the restart
+    /// prefix and the true stitched state, nm (nrad for rotary axes); measured.
+    pub max_independent_residual_nm: Option<f64>,
+    pub per_segment: Vec<SegmentReport>,
+}
+
+/// One segment: its boundary, what the hand-over did there, and mean |ε_C| of REF and OGA.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct SegmentReport {
+    pub index: usize,
+    pub start: usize,
+    pub end: usize,
+    #[schema(value_type = String)]
+    pub boundary: Boundary,
+    pub warmup: usize,
+    /// Samples searched again from the true state in this segment.
+    pub steps_searched_again: usize,
+    /// Position difference between the segment's own start state and the true stitched state,
+    /// nm (nrad); `None` for the first segment, which starts from the true state.
+    pub residual_nm: Option<f64>,
+    /// Largest gain difference at the start, in steps of `δ0`.
+    pub gain_gap_steps: i32,
+    /// Whether the segment's own choices were kept from some sample on.
+    pub merged: bool,
+    pub ref_mean_abs_um: f64,
+    pub oga_mean_abs_um: f64,
+}
+
+/// The report of a job.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct Report {
+    pub job: Option<String>,
+    pub machine: String,
+    pub trajectory: TrajectorySummary,
+    /// `K*` of every axis.
+    #[schema(value_type = Object)]
+    pub reference_gains: BTreeMap<String, Gains>,
+    pub reference_gains_source: GainsSource,
+    #[schema(value_type = Option<Object>)]
+    pub calibration: Option<Calibration>,
+    /// REF: the whole trajectory with `K*`.
+    #[serde(rename = "ref")]
+    pub reference: ContourMetrics,
+    /// Samples of REF over a limit, per quantity.
+    #[schema(value_type = Object)]
+    pub ref_limit_exceedances: Exceedances,
+    pub oga: OgaMetrics,
+    pub search: SearchMetrics,
+    pub restart: RestartMetrics,
+    pub segments: SegmentMetrics,
+    /// Wall times of `prepare`, `search` and `verify`, s (in a distributed run the verify task's
+    /// own; the job row has the wall time of the whole job).
+    pub elapsed_s: BTreeMap<String, f64>,
+}
+
+impl std::fmt::Display for Report {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let gains: Vec<String> = self
+            .search
+            .tuned_axes
+            .iter()
+            .filter_map(|a| {
+                let g = self.reference_gains.get(a.name())?;
+                Some(format!("{a} {:.2}/{:.2}", g.kp, g.kf))
+            })
+            .collect();
+        writeln!(f, "job          {}", self.job.as_deref().unwrap_or("-"))?;
+        writeln!(
+            f,
+            "K* (KP/KF)   {} ({})",
+            gains.join(", "),
+            self.reference_gains_source.as_str()
+        )?;
+        writeln!(
+            f,
+            "search       case {}, {} steps, {} combinations/step, {} evaluator, {:.1} s on {} threads",
+            self.search.case.name(),
+            self.search.steps,
+            self.search.combinations_per_step,
+            self.search.evaluator.name(),
+            self.search.elapsed_s,
+            self.search.threads
+        )?;
+        writeln!(
+            f,
+            "restart      {} (held there alone: {:.3} µm, {:.1} %)",
+            self.restart.kind.name(),
+            self.restart.held_mean_abs_um,
+            self.restart.held_improvement_pct
+        )?;
+        writeln!(
+            f,
+            "             |ε_C| mean    rms       max       p95  (µm)"
+        )?;
+        let row = |name: &str, m: &ContourMetrics| {
+            format!(
+                "{name:<12} {:9.3} {:9.3} {:9.3} {:9.3}",
+                m.mean_abs_um, m.rms_um, m.max_abs_um, m.p95_abs_um
+            )
+        };
+        writeln!(f, "{}", row("REF", &self.reference))?;
+        writeln!(f, "{}", row("OGA", &self.oga.contour()))?;
+        writeln!(f, "improvement  {:.2} %", self.oga.improvement_pct)?;
+        let s = &self.segments;
+        write!(
+            f,
+            "constraints  {} violations (checked on the true run); {} segments ({} independent \
+             boundaries, {} inner seams), {} samples searched again",
+            self.oga.violations, s.count, s.independent_boundaries, s.inner_seams, s.seam_steps
+        )
+    }
+}

@@ -1,0 +1,391 @@
+//! The client side of the API: submit, list, show and cancel jobs; their schedules and reports.
+
+use super::extract::{body_bytes, body_permit, parse_json, Path, Query};
+use super::{ApiError, AppState, BrowserAuth, ClientAuth};
+use crate::store::{content_hash, JobRow, NewJob, Store};
+use axum::body::Body;
+use axum::extract::{Request, State};
+use axum::http::{header, HeaderMap, HeaderValue, StatusCode};
+use axum::response::{IntoResponse, Response};
+use oga_api::spec::JobSpec;
+use oga_api::wire::{JobLinks, JobList, JobStatus, JobView, Progress, ScheduleDoc, ScheduleFormat};
+use serde::Deserialize;
+
+/// The JSON of a job row.
+pub async fn view(store: &Store, row: &JobRow) -> Result<JobView, ApiError> {
+    let (done, total) = store.progress(&row.id).await?;
+    let total = total.max(row.steps_total);
+    let status = row.status;
+    let eta_s = match (row.started_ms, status) {
+        (Some(started), JobStatus::Running) if done > 0 && total > done => {
+            let elapsed = (store.now_ms() - started) as f64 / 1000.0;
+            Some(elapsed * (total - done) as f64 / done as f64)
+        }
+        _ => None,
+    };
+    let base = format!("/v1/jobs/{}", row.id);
+    Ok(JobView {
+        id: row.id.clone(),
+        name: row.name.clone(),
+        submitter: row.submitter.clone(),
+        status,
+        phase: row.phase,
+        case: row.search_case,
+        priority: row.priority,
+        progress: Progress {
+            steps_done: done as u64,
+            steps_total: total as u64,
+        },
+        eta_s,
+        ref_mean_abs_um: row.ref_mean_um,
+        oga_mean_abs_um: row.oga_mean_um,
+        error: row.error.clone(),
+        created_ms: row.created_ms,
+        updated_ms: row.updated_ms,
+        links: JobLinks {
+            schedule: format!("{base}/schedule"),
+            report: format!("{base}/report"),
+            page: format!("/jobs/{}", row.id),
+            self_: base,
+        },
+    })
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+pub(crate) struct SubmitQuery {
+    priority: Option<i64>,
+    submitter: Option<String>,
+}
+
+fn is_multipart(headers: &HeaderMap) -> bool {
+    headers
+        .get(header::CONTENT_TYPE)
+        .and_then(|v| v.to_str().ok())
+        .is_some_and(|v| v.trim_start().starts_with("multipart/form-data"))
+}
+
+/// Parses and validates a spec body; every failure names the field.
+pub fn validated_spec(body: &[u8]) -> Result<(JobSpec, String), ApiError> {
+    let spec: JobSpec = parse_json(body)?;
+    spec.validate()?;
+    let canonical = serde_json::to_string(&spec).expect("specs serialise");
+    Ok((spec, canonical))
+}
+
+/// Submit a job: a JSON spec, or `multipart/form-data` with a `program` file (APT/CL or G-code)
+/// and an optional `spec` part (the JSON spec without `trajectory`). Honours `Idempotency-Key`:
+/// the same key and spec return the same job (200), the same key with another spec is refused
+/// (422).
+#[utoipa::path(post, path = "/v1/jobs", tag = "jobs",
+    params(("priority" = Option<i64>, Query, minimum = -1000, maximum = 1000, description = "−1000 … 1000, higher first"),
+           ("submitter" = Option<String>, Query, description = "who submits"),
+           ("Idempotency-Key" = Option<String>, Header, description = "1 … 200 characters; the same key and spec return the same job")),
+    request_body(description = "A job spec (JSON), or a multipart upload of a program",
+        content((Object = "application/json"), (crate::openapi::ProgramUpload = "multipart/form-data"))),
+    security(("client" = [])),
+    responses((status = 202, description = "The job, created", body = JobView),
+               (status = 200, description = "The job an idempotency key already created", body = JobView),
+               (status = 400, description = "Malformed JSON", body = oga_api::wire::Problem, content_type = "application/problem+json"),
+               (status = 401, description = "No or an unknown token", body = oga_api::wire::Problem, content_type = "application/problem+json"),
+               (status = 403, description = "The worker token", body = oga_api::wire::Problem, content_type = "application/problem+json"),
+               (status = 413, description = "Body too large", body = oga_api::wire::Problem, content_type = "application/problem+json"),
+               (status = 422, description = "A field is invalid; `field` names it", body = oga_api::wire::Problem, content_type = "application/problem+json")))]
+pub(crate) async fn submit(
+    State(state): State<AppState>,
+    _: ClientAuth,
+    Query(query): Query<SubmitQuery>,
+    headers: HeaderMap,
+    req: Request,
+) -> Result<Response, ApiError> {
+    let key = headers.get("idempotency-key").map(|v| v.to_str());
+    let key = match key {
+        None => None,
+        Some(Ok(k)) if !k.is_empty() && k.len() <= 200 => Some(k.to_string()),
+        Some(_) => {
+            return Err(ApiError::Invalid {
+                field: "Idempotency-Key".into(),
+                message: "must be 1 … 200 visible ASCII characters".into(),
+            })
+        }
+    };
+    let priority = query.priority.unwrap_or(0);
+    if !(-1000..=1000).contains(&priority) {
+        return Err(ApiError::Invalid {
+            field: "priority".into(),
+            message: "must lie in −1000 … 1000".into(),
+        });
+    }
+    if query.submitter.as_deref().is_some_and(|s| s.len() > 200) {
+        return Err(ApiError::Invalid {
+            field: "submitter".into(),
+            message: "must be at most 200 characters".into(),
+        });
+    }
+    let (spec, canonical) = if is_multipart(&headers) {
+        let _permit = body_permit(&state, &headers).await?;
+        validated_spec(&crate::upload::spec_from_form(req).await?)?
+    } else {
+        validated_spec(&body_bytes(req, &state).await?)?
+    };
+    let (row, created) = state
+        .store
+        .submit(NewJob {
+            name: spec.name.as_deref(),
+            submitter: query.submitter.as_deref(),
+            priority,
+            search_case: spec.search.case,
+            spec_json: &canonical,
+            idempotency_key: key.as_deref(),
+            body_hash: &content_hash(canonical.as_bytes()),
+        })
+        .await?;
+    let view = view(&state.store, &row).await?;
+    let status = if created {
+        StatusCode::ACCEPTED
+    } else {
+        StatusCode::OK
+    };
+    let mut response = (status, axum::Json(&view)).into_response();
+    response.headers_mut().insert(
+        header::LOCATION,
+        HeaderValue::from_str(&view.links.self_).expect("ids are ASCII"),
+    );
+    Ok(response)
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+pub(crate) struct ListQuery {
+    status: Option<JobStatus>,
+    limit: Option<i64>,
+    cursor: Option<String>,
+}
+
+/// A cursor `created_ms_id`, both parts required.
+fn parse_cursor(c: &str) -> Result<(i64, String), ApiError> {
+    let malformed = || ApiError::Invalid {
+        field: "cursor".into(),
+        message: "malformed cursor; pass `next_cursor` of the previous page".into(),
+    };
+    let (ms, id) = c.split_once('_').ok_or_else(malformed)?;
+    if id.is_empty() || id.len() > 64 {
+        return Err(malformed());
+    }
+    Ok((ms.parse().map_err(|_| malformed())?, id.to_string()))
+}
+
+/// List jobs, newest first.
+#[utoipa::path(get, path = "/v1/jobs", tag = "jobs",
+    params(("status" = Option<JobStatus>, Query, description = "only jobs of this status"),
+           ("limit" = Option<i64>, Query, minimum = 1, maximum = 500, description = "1 … 500, default 50"),
+           ("cursor" = Option<String>, Query, description = "next_cursor of the previous page")),
+    security(("client" = [])),
+    responses((status = 200, description = "A page of jobs", body = JobList),
+               (status = 401, description = "No or an unknown token", body = oga_api::wire::Problem, content_type = "application/problem+json"),
+               (status = 403, description = "The worker token", body = oga_api::wire::Problem, content_type = "application/problem+json"),
+               (status = 422, description = "A bad query parameter", body = oga_api::wire::Problem, content_type = "application/problem+json")))]
+pub(crate) async fn list(
+    State(state): State<AppState>,
+    _: ClientAuth,
+    Query(q): Query<ListQuery>,
+) -> Result<axum::Json<JobList>, ApiError> {
+    let limit = q.limit.unwrap_or(50);
+    if !(1..=500).contains(&limit) {
+        return Err(ApiError::Invalid {
+            field: "limit".into(),
+            message: "must lie in 1 … 500".into(),
+        });
+    }
+    let after = q.cursor.as_deref().map(parse_cursor).transpose()?;
+    let rows = state.store.jobs(q.status, after, limit).await?;
+    let mut jobs = Vec::with_capacity(rows.len());
+    for r in &rows {
+        jobs.push(view(&state.store, r).await?);
+    }
+    let next_cursor = (rows.len() as i64 == limit).then(|| {
+        let last = rows.last().expect("a full page");
+        format!("{}_{}", last.created_ms, last.id)
+    });
+    Ok(axum::Json(JobList { jobs, next_cursor }))
+}
+
+pub(crate) async fn job_row_or_404(state: &AppState, id: &str) -> Result<JobRow, ApiError> {
+    state
+        .store
+        .job(id)
+        .await?
+        .ok_or_else(|| ApiError::NotFound(format!("job {id}")))
+}
+
+/// A job: status, phase, progress (steps done / total), ETA, REF and OGA metrics.
+#[utoipa::path(get, path = "/v1/jobs/{id}", tag = "jobs", params(("id" = String, Path)),
+    security(("client" = [])),
+    responses((status = 200, description = "The job", body = JobView),
+               (status = 401, description = "No or an unknown token", body = oga_api::wire::Problem, content_type = "application/problem+json"),
+               (status = 403, description = "The worker token", body = oga_api::wire::Problem, content_type = "application/problem+json"),
+               (status = 404, description = "No such job", body = oga_api::wire::Problem, content_type = "application/problem+json")))]
+pub(crate) async fn job(
+    State(state): State<AppState>,
+    _: ClientAuth,
+    Path(id): Path<String>,
+) -> Result<axum::Json<JobView>, ApiError> {
+    let row = job_row_or_404(&state, &id).await?;
+    Ok(axum::Json(view(&state.store, &row).await?))
+}
+
+/// Cancel a job; its workers stop at their next heartbeat.
+#[utoipa::path(delete, path = "/v1/jobs/{id}", tag = "jobs", params(("id" = String, Path)),
+    security(("client" = [])),
+    responses((status = 200, description = "The job", body = JobView),
+               (status = 401, description = "No or an unknown token", body = oga_api::wire::Problem, content_type = "application/problem+json"),
+               (status = 403, description = "The worker token", body = oga_api::wire::Problem, content_type = "application/problem+json"),
+               (status = 404, description = "No such job", body = oga_api::wire::Problem, content_type = "application/problem+json")))]
+pub(crate) async fn cancel(
+    State(state): State<AppState>,
+    _: ClientAuth,
+    Path(id): Path<String>,
+) -> Result<axum::Json<JobView>, ApiError> {
+    job_row_or_404(&state, &id).await?;
+    state.store.cancel(&id).await?;
+    let row = job_row_or_404(&state, &id).await?;
+    Ok(axum::Json(view(&state.store, &row).await?))
+}
+
+async fn result_artifact(state: &AppState, id: &str, schedule: bool) -> Result<Vec<u8>, ApiError> {
+    let row = job_row_or_404(state, id).await?;
+    let hashes = state.store.result_hashes(id).await?.ok_or_else(|| {
+        ApiError::NotReady(format!(
+            "job {id} is {}; its result is not ready",
+            row.status.as_str()
+        ))
+    })?;
+    let hash = if schedule {
+        hashes.schedule
+    } else {
+        hashes.report
+    };
+    let (_, body) = state
+        .store
+        .artifact(&hash)
+        .await?
+        .ok_or_else(|| ApiError::Internal(format!("artefact {hash} missing")))?;
+    Ok(body)
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+pub(crate) struct ScheduleQuery {
+    format: Option<ScheduleFormat>,
+    servo_period_s: Option<f64>,
+    joints: Option<String>,
+    /// The client token, for browsers (see [`BrowserAuth`]).
+    #[allow(dead_code)]
+    token: Option<String>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+pub(crate) struct TokenQuery {
+    #[allow(dead_code)]
+    token: Option<String>,
+}
+
+/// Lines per streamed chunk of a `halstreamer` file.
+const STREAM_CHUNK_LINES: usize = 4096;
+
+/// The gain schedule: JSON; CSV (`format=csv` or `Accept: text/csv`); or for LinuxCNC the
+/// `halstreamer` data file (`format=halstreamer`, streamed) and its HAL snippet (`format=hal`),
+/// resampled to `servo_period_s` (default 0.001 s) for the axis → joint map `joints` (default
+/// `x=0,y=1,z=2,a=3,c=4`).
+#[utoipa::path(get, path = "/v1/jobs/{id}/schedule", tag = "jobs",
+    params(("id" = String, Path), ("format" = Option<ScheduleFormat>, Query),
+           ("servo_period_s" = Option<f64>, Query, minimum = 0.0001, maximum = 0.006, description = "LinuxCNC servo period, s (default 0.001, at most the IPO period)"),
+           ("joints" = Option<String>, Query, description = "axis=joint pairs, e.g. y=1,z=2,a=3"),
+           ("token" = Option<String>, Query, description = "client token, for browsers")),
+    security(("client" = []), ()),
+    responses((status = 200, description = "One row per IPO sample, or per servo period for halstreamer", content((ScheduleDoc = "application/json"), (String = "text/csv"), (String = "text/plain"))),
+               (status = 401, description = "No or an unknown token", body = oga_api::wire::Problem, content_type = "application/problem+json"),
+               (status = 403, description = "The worker token", body = oga_api::wire::Problem, content_type = "application/problem+json"),
+               (status = 404, description = "No such job", body = oga_api::wire::Problem, content_type = "application/problem+json"),
+               (status = 409, description = "Not ready", body = oga_api::wire::Problem, content_type = "application/problem+json"),
+               (status = 422, description = "A bad query parameter", body = oga_api::wire::Problem, content_type = "application/problem+json")))]
+pub(crate) async fn schedule(
+    State(state): State<AppState>,
+    _: BrowserAuth,
+    Path(id): Path<String>,
+    Query(q): Query<ScheduleQuery>,
+    headers: HeaderMap,
+) -> Result<Response, ApiError> {
+    use oga_api::export::{hal_snippet, halstreamer_chunks, JointMap};
+    let wants_csv = headers
+        .get(header::ACCEPT)
+        .and_then(|v| v.to_str().ok())
+        .is_some_and(|v| v.contains("text/csv"));
+    let format = q.format.unwrap_or(if wants_csv {
+        ScheduleFormat::Csv
+    } else {
+        ScheduleFormat::Json
+    });
+    let servo = q.servo_period_s.unwrap_or(0.001);
+    let map = match &q.joints {
+        Some(j) => JointMap::parse(j)?,
+        None => JointMap::identity(),
+    };
+    let body = result_artifact(&state, &id, true).await?;
+    if format == ScheduleFormat::Json {
+        return Ok(([(header::CONTENT_TYPE, "application/json")], body).into_response());
+    }
+    let doc: ScheduleDoc =
+        serde_json::from_slice(&body).map_err(|e| ApiError::Internal(e.to_string()))?;
+    let text = match format {
+        ScheduleFormat::Csv => doc.to_csv(),
+        ScheduleFormat::Hal => hal_snippet(&doc, servo, &map, &format!("oga-{id}.halstreamer"))?,
+        ScheduleFormat::Halstreamer => {
+            // Checked here, streamed from a thread: a long file is never held whole.
+            drop(halstreamer_chunks(&doc, servo, &map, STREAM_CHUNK_LINES)?);
+            let (tx, rx) = tokio::sync::mpsc::channel::<Result<String, std::io::Error>>(4);
+            tokio::task::spawn_blocking(move || {
+                let chunks = halstreamer_chunks(&doc, servo, &map, STREAM_CHUNK_LINES)
+                    .expect("checked above");
+                for chunk in chunks {
+                    if tx.blocking_send(Ok(chunk)).is_err() {
+                        break; // the client went away
+                    }
+                }
+            });
+            let stream = tokio_stream::wrappers::ReceiverStream::new(rx);
+            return Ok((
+                [(header::CONTENT_TYPE, "text/plain; charset=utf-8")],
+                Body::from_stream(stream),
+            )
+                .into_response());
+        }
+        ScheduleFormat::Json => unreachable!("answered above"),
+    };
+    let media = if format == ScheduleFormat::Csv {
+        "text/csv; charset=utf-8"
+    } else {
+        "text/plain; charset=utf-8"
+    };
+    Ok(([(header::CONTENT_TYPE, media)], text).into_response())
+}
+
+/// The report: metrics, constraint checks, segments, search summary.
+#[utoipa::path(get, path = "/v1/jobs/{id}/report", tag = "jobs",
+    params(("id" = String, Path), ("token" = Option<String>, Query, description = "client token, for browsers")),
+    security(("client" = []), ()),
+    responses((status = 200, description = "The report", body = oga_api::report::Report),
+               (status = 401, description = "No or an unknown token", body = oga_api::wire::Problem, content_type = "application/problem+json"),
+               (status = 403, description = "The worker token", body = oga_api::wire::Problem, content_type = "application/problem+json"),
+               (status = 404, description = "No such job", body = oga_api::wire::Problem, content_type = "application/problem+json"),
+               (status = 409, description = "Not ready", body = oga_api::wire::Problem, content_type = "application/problem+json")))]
+pub(crate) async fn report(
+    State(state): State<AppState>,
+    _: BrowserAuth,
+    Path(id): Path<String>,
+    Query(_token): Query<TokenQuery>,
+) -> Result<Response, ApiError> {
+    let body = result_artifact(&state, &id, false).await?;
+    Ok(([(header::CONTENT_TYPE, "application/json")], body).into_response())
+}

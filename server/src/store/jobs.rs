@@ -1,0 +1,131 @@
+//! Jobs: submit (with idempotency), read, list, progress, cancel, results.
+
+use super::rows::{JobRow, NewJob, ResultHashes, JOB_COLUMNS};
+use super::{Result, Store, StoreError};
+use oga_api::wire::JobStatus;
+
+impl Store {
+    /// Creates a job and its `prepare` task, or returns the job an idempotency key already made.
+    /// Returns the job and whether it was created now.
+    pub async fn submit(&self, job: NewJob<'_>) -> Result<(JobRow, bool)> {
+        let mut tx = self.write().await?;
+        if let Some(key) = job.idempotency_key {
+            let existing: Option<(String, String)> =
+                sqlx::query_as("SELECT id, body_hash FROM jobs WHERE idempotency_key = ?")
+                    .bind(key)
+                    .fetch_optional(&mut *tx)
+                    .await?;
+            if let Some((id, body_hash)) = existing {
+                tx.commit().await?;
+                if body_hash != job.body_hash {
+                    return Err(StoreError::IdempotencyConflict);
+                }
+                let row = self.job(&id).await?.ok_or(StoreError::NotFound)?;
+                return Ok((row, false));
+            }
+        }
+        let now = self.now_ms();
+        let spec_hash =
+            Self::put_artifact(&mut tx, "application/json", job.spec_json.as_bytes(), now).await?;
+        let id = uuid::Uuid::new_v4().to_string();
+        sqlx::query(
+            "INSERT INTO jobs (id, name, submitter, status, phase, priority, search_case, spec_hash, idempotency_key, \
+             body_hash, created_ms, updated_ms) VALUES (?, ?, ?, 'queued', 'prepare', ?, ?, ?, ?, ?, ?, ?)",
+        )
+        .bind(&id)
+        .bind(job.name)
+        .bind(job.submitter)
+        .bind(job.priority)
+        .bind(job.search_case.name())
+        .bind(&spec_hash)
+        .bind(job.idempotency_key)
+        .bind(job.body_hash)
+        .bind(now)
+        .bind(now)
+        .execute(&mut *tx)
+        .await?;
+        sqlx::query("INSERT INTO tasks (job_id, kind, state, priority, max_failures) VALUES (?, 'prepare', 'queued', ?, ?)")
+            .bind(&id)
+            .bind(job.priority)
+            .bind(self.policy.max_failures)
+            .execute(&mut *tx)
+            .await?;
+        tx.commit().await?;
+        Ok((self.job(&id).await?.ok_or(StoreError::NotFound)?, true))
+    }
+
+    pub async fn job(&self, id: &str) -> Result<Option<JobRow>> {
+        Ok(
+            sqlx::query_as(&format!("SELECT {JOB_COLUMNS} FROM jobs WHERE id = ?"))
+                .bind(id)
+                .fetch_optional(&self.reader)
+                .await?,
+        )
+    }
+
+    /// Jobs newest first, optionally of one status, after the cursor `(created_ms, id)`.
+    pub async fn jobs(
+        &self,
+        status: Option<JobStatus>,
+        after: Option<(i64, String)>,
+        limit: i64,
+    ) -> Result<Vec<JobRow>> {
+        let (c_ms, c_id) = after.unwrap_or((i64::MAX, String::new()));
+        Ok(sqlx::query_as(&format!(
+            "SELECT {JOB_COLUMNS} FROM jobs WHERE (?1 IS NULL OR status = ?1) \
+             AND (created_ms < ?2 OR (created_ms = ?2 AND id < ?3) OR ?3 = '') ORDER BY created_ms DESC, id DESC LIMIT ?4"
+        ))
+        .bind(status.map(|s| s.as_str()))
+        .bind(c_ms)
+        .bind(c_id)
+        .bind(limit)
+        .fetch_all(&self.reader)
+        .await?)
+    }
+
+    /// Search steps done and in all over a job's segment tasks.
+    pub async fn progress(&self, job_id: &str) -> Result<(i64, i64)> {
+        let r: (i64, i64) = sqlx::query_as(
+            "SELECT COALESCE(SUM(CASE WHEN state = 'done' THEN steps_total ELSE steps_done END), 0), \
+             COALESCE(SUM(steps_total), 0) FROM tasks WHERE job_id = ? AND kind = 'segment'",
+        )
+        .bind(job_id)
+        .fetch_one(&self.reader)
+        .await?;
+        Ok(r)
+    }
+
+    /// Cancels a job that is not finished; its queued and blocked tasks are cancelled at once,
+    /// leased ones at their next heartbeat.
+    pub async fn cancel(&self, id: &str) -> Result<bool> {
+        let mut tx = self.write().await?;
+        let now = self.now_ms();
+        let changed = sqlx::query(
+            "UPDATE jobs SET status = 'cancelled', updated_ms = ?, finished_ms = ? \
+             WHERE id = ? AND status IN ('queued', 'running')",
+        )
+        .bind(now)
+        .bind(now)
+        .bind(id)
+        .execute(&mut *tx)
+        .await?
+        .rows_affected();
+        sqlx::query("UPDATE tasks SET state = 'cancelled', finished_ms = ? WHERE job_id = ? AND state IN ('queued', 'blocked')")
+            .bind(now)
+            .bind(id)
+            .execute(&mut *tx)
+            .await?;
+        tx.commit().await?;
+        Ok(changed == 1)
+    }
+
+    /// The artefact hashes of a finished job's result.
+    pub async fn result_hashes(&self, job_id: &str) -> Result<Option<ResultHashes>> {
+        Ok(sqlx::query_as(
+            "SELECT report_hash, schedule_hash, figures_hash FROM results WHERE job_id = ?",
+        )
+        .bind(job_id)
+        .fetch_optional(&self.reader)
+        .await?)
+    }
+}

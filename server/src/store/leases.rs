@@ -1,0 +1,398 @@
+//! The lease ledger: claim, heartbeat, complete, fail, release, and the reaper. Every operation
+//! after the claim names the lease token and attempt; [`Store::current`] finds the task only
+//! while that lease is the current one (`WHERE lease_token = ? AND attempt = ? AND state =
+//! 'leased'`), so a stale request changes nothing.
+
+use super::rows::{Claimed, LeasedTask};
+use super::{Result, Store, StoreError};
+use oga_api::wire::{JobStatus, TaskKind};
+use sqlx::{Sqlite, Transaction};
+
+/// `id, job_id, kind, attempt, segment_json, checkpoint_hash` of a claimed task.
+type ClaimedRow = (i64, String, String, i64, Option<String>, Option<String>);
+
+impl Store {
+    /// Claims the most urgent queued task: one `UPDATE … WHERE id IN (SELECT … LIMIT 1) RETURNING`.
+    pub async fn claim(&self, worker: &str, host: &str) -> Result<Option<Claimed>> {
+        let mut tx = self.write().await?;
+        let now = self.now_ms();
+        let token = format!(
+            "{}{}",
+            uuid::Uuid::new_v4().simple(),
+            uuid::Uuid::new_v4().simple()
+        );
+        let expires = now + self.policy.lease_ms;
+        let row: Option<ClaimedRow> = sqlx::query_as(
+            "UPDATE tasks SET state = 'leased', attempt = attempt + 1, lease_token = ?1, lease_expires_ms = ?2, \
+             worker_id = ?3, started_ms = COALESCE(started_ms, ?4) \
+             WHERE id IN (SELECT t.id FROM tasks t JOIN jobs j ON j.id = t.job_id \
+                          WHERE t.state = 'queued' AND t.not_before_ms <= ?4 AND j.status IN ('queued', 'running') \
+                          ORDER BY t.priority DESC, t.id LIMIT 1) \
+             RETURNING id, job_id, kind, attempt, segment_json, checkpoint_hash",
+        )
+        .bind(&token)
+        .bind(expires)
+        .bind(worker)
+        .bind(now)
+        .fetch_optional(&mut *tx)
+        .await?;
+        sqlx::query(
+            "INSERT INTO workers (id, name, host, last_seen_ms, current_task) VALUES (?1, ?1, ?2, ?3, ?4) \
+             ON CONFLICT (id) DO UPDATE SET host = ?2, last_seen_ms = ?3, current_task = ?4",
+        )
+        .bind(worker)
+        .bind(host)
+        .bind(now)
+        .bind(row.as_ref().map(|r| r.0))
+        .execute(&mut *tx)
+        .await?;
+        let Some((task_id, job_id, kind, attempt, segment_json, checkpoint_hash)) = row else {
+            tx.commit().await?;
+            return Ok(None);
+        };
+        let kind = TaskKind::try_from(kind).map_err(|e| StoreError::Corrupt(e.to_string()))?;
+        sqlx::query("INSERT INTO leases (token, task_id, attempt, worker_id, state, claimed_ms) VALUES (?, ?, ?, ?, 'active', ?)")
+            .bind(&token)
+            .bind(task_id)
+            .bind(attempt)
+            .bind(worker)
+            .bind(now)
+            .execute(&mut *tx)
+            .await?;
+        sqlx::query("UPDATE jobs SET status = 'running', started_ms = ?1, updated_ms = ?1 WHERE id = ?2 AND status = 'queued'")
+            .bind(now)
+            .bind(&job_id)
+            .execute(&mut *tx)
+            .await?;
+        let (spec_hash, prepared_hash): (String, Option<String>) =
+            sqlx::query_as("SELECT spec_hash, prepared_hash FROM jobs WHERE id = ?")
+                .bind(&job_id)
+                .fetch_one(&mut *tx)
+                .await?;
+        let segment_results = match kind {
+            TaskKind::Verify => sqlx::query_scalar(
+                "SELECT result_hash FROM tasks WHERE job_id = ? AND kind = 'segment' ORDER BY id",
+            )
+            .bind(&job_id)
+            .fetch_all(&mut *tx)
+            .await?,
+            TaskKind::Prepare | TaskKind::Segment => Vec::new(),
+        };
+        tx.commit().await?;
+        let segment = segment_json
+            .map(|s| serde_json::from_str(&s))
+            .transpose()
+            .map_err(|e| StoreError::Corrupt(format!("segment of task {task_id}: {e}")))?;
+        Ok(Some(Claimed {
+            task_id,
+            job_id,
+            kind,
+            attempt,
+            token,
+            expires_ms: expires,
+            spec_hash,
+            prepared_hash,
+            segment,
+            checkpoint_hash,
+            segment_results,
+        }))
+    }
+
+    /// The task of a current lease, inside a write transaction.
+    pub(super) async fn current(
+        tx: &mut Transaction<'static, Sqlite>,
+        token: &str,
+        attempt: i64,
+    ) -> Result<LeasedTask> {
+        sqlx::query_as(
+            "SELECT t.id, t.job_id, t.kind, j.status AS job_status, t.segment_json, t.checkpoint_hash \
+             FROM tasks t JOIN jobs j ON j.id = t.job_id \
+             WHERE t.lease_token = ? AND t.attempt = ? AND t.state = 'leased'",
+        )
+        .bind(token)
+        .bind(attempt)
+        .fetch_optional(&mut **tx)
+        .await?
+        .ok_or(StoreError::StaleLease)
+    }
+
+    /// The kind of the task a current lease holds, if it is current.
+    pub async fn lease_kind(&self, token: &str, attempt: i64) -> Result<Option<TaskKind>> {
+        let kind: Option<String> = sqlx::query_scalar(
+            "SELECT kind FROM tasks WHERE lease_token = ? AND attempt = ? AND state = 'leased'",
+        )
+        .bind(token)
+        .bind(attempt)
+        .fetch_optional(&self.reader)
+        .await?;
+        kind.map(TaskKind::try_from)
+            .transpose()
+            .map_err(|e| StoreError::Corrupt(e.to_string()))
+    }
+
+    pub(super) async fn end_lease(
+        tx: &mut Transaction<'static, Sqlite>,
+        token: &str,
+        state: &str,
+        now: i64,
+    ) -> Result<()> {
+        sqlx::query(
+            "UPDATE leases SET state = ?, ended_ms = ? WHERE token = ? AND state = 'active'",
+        )
+        .bind(state)
+        .bind(now)
+        .bind(token)
+        .execute(&mut **tx)
+        .await?;
+        Ok(())
+    }
+
+    /// The worker that held `task_id` holds nothing now.
+    pub(super) async fn free_worker(
+        tx: &mut Transaction<'static, Sqlite>,
+        task_id: i64,
+    ) -> Result<()> {
+        sqlx::query("UPDATE workers SET current_task = NULL WHERE current_task = ?")
+            .bind(task_id)
+            .execute(&mut **tx)
+            .await?;
+        Ok(())
+    }
+
+    /// Extends a current lease, records progress and the checkpoint (deleting the one it
+    /// supersedes). Returns the new expiry and whether the worker must stop: the job was
+    /// cancelled or has failed (then the task is cancelled and the lease ended).
+    pub async fn heartbeat(
+        &self,
+        token: &str,
+        attempt: i64,
+        steps: (i64, i64),
+        checkpoint: Option<&str>,
+    ) -> Result<(i64, bool)> {
+        let mut tx = self.write().await?;
+        let task = Self::current(&mut tx, token, attempt).await?;
+        let now = self.now_ms();
+        if matches!(task.job_status, JobStatus::Cancelled | JobStatus::Failed) {
+            sqlx::query("UPDATE tasks SET state = 'cancelled', lease_token = NULL, finished_ms = ? WHERE id = ? AND lease_token = ? AND state = 'leased'")
+                .bind(now)
+                .bind(task.id)
+                .bind(token)
+                .execute(&mut *tx)
+                .await?;
+            Self::end_lease(&mut tx, token, "cancelled", now).await?;
+            Self::free_worker(&mut tx, task.id).await?;
+            tx.commit().await?;
+            return Ok((now, true));
+        }
+        let checkpoint_hash = match checkpoint {
+            Some(c) => {
+                Some(Self::put_artifact(&mut tx, "application/json", c.as_bytes(), now).await?)
+            }
+            None => None,
+        };
+        let expires = now + self.policy.lease_ms;
+        sqlx::query(
+            "UPDATE tasks SET lease_expires_ms = ?, steps_done = ?, steps_total = ?, \
+             checkpoint_hash = COALESCE(?, checkpoint_hash) WHERE id = ? AND lease_token = ? AND attempt = ? AND state = 'leased'",
+        )
+        .bind(expires)
+        .bind(steps.0)
+        .bind(steps.1)
+        .bind(&checkpoint_hash)
+        .bind(task.id)
+        .bind(token)
+        .bind(attempt)
+        .execute(&mut *tx)
+        .await?;
+        if let (Some(old), Some(new)) = (&task.checkpoint_hash, &checkpoint_hash) {
+            if old != new {
+                Self::drop_artifact_if_unused(&mut tx, old).await?;
+            }
+        }
+        sqlx::query("UPDATE workers SET last_seen_ms = ? WHERE current_task = ?")
+            .bind(now)
+            .bind(task.id)
+            .execute(&mut *tx)
+            .await?;
+        tx.commit().await?;
+        Ok((expires, false))
+    }
+
+    /// Accepts the result of a current lease, once it fits the job's plan, and moves the job on.
+    pub async fn complete(&self, token: &str, attempt: i64, result: &str) -> Result<()> {
+        let mut tx = self.write().await?;
+        let task = Self::current(&mut tx, token, attempt).await?;
+        let now = self.now_ms();
+        let checked = self.check_result(&mut tx, &task, result).await?;
+        let hash = Self::put_artifact(&mut tx, "application/json", result.as_bytes(), now).await?;
+        sqlx::query(
+            "UPDATE tasks SET state = 'done', result_hash = ?, lease_token = NULL, finished_ms = ?, checkpoint_hash = NULL, \
+             completions = completions + 1, steps_done = steps_total WHERE id = ? AND lease_token = ? AND attempt = ? AND state = 'leased'",
+        )
+        .bind(&hash)
+        .bind(now)
+        .bind(task.id)
+        .bind(token)
+        .bind(attempt)
+        .execute(&mut *tx)
+        .await?;
+        if let Some(old) = &task.checkpoint_hash {
+            Self::drop_artifact_if_unused(&mut tx, old).await?;
+        }
+        Self::end_lease(&mut tx, token, "completed", now).await?;
+        Self::free_worker(&mut tx, task.id).await?;
+        self.file_result(&mut tx, &task, checked, &hash, now)
+            .await?;
+        tx.commit().await?;
+        Ok(())
+    }
+
+    /// Queues the verify task once every segment of the job is done.
+    pub(super) async fn unblock_verify(
+        tx: &mut Transaction<'static, Sqlite>,
+        job_id: &str,
+        now: i64,
+    ) -> Result<()> {
+        let changed = sqlx::query(
+            "UPDATE tasks SET state = 'queued' WHERE job_id = ?1 AND kind = 'verify' AND state = 'blocked' \
+             AND NOT EXISTS (SELECT 1 FROM tasks WHERE job_id = ?1 AND kind = 'segment' AND state != 'done')",
+        )
+        .bind(job_id)
+        .execute(&mut **tx)
+        .await?
+        .rows_affected();
+        if changed > 0 {
+            sqlx::query("UPDATE jobs SET phase = 'verify', updated_ms = ? WHERE id = ? AND phase = 'search'")
+                .bind(now)
+                .bind(job_id)
+                .execute(&mut **tx)
+                .await?;
+        }
+        Ok(())
+    }
+
+    /// Records a failure of a current lease: the task goes back to the queue after a backoff, or
+    /// fails with its job when it may not be retried or has failed too often.
+    pub async fn fail(
+        &self,
+        token: &str,
+        attempt: i64,
+        error: &str,
+        retryable: bool,
+    ) -> Result<()> {
+        let mut tx = self.write().await?;
+        let task = Self::current(&mut tx, token, attempt).await?;
+        let now = self.now_ms();
+        Self::end_lease(&mut tx, token, "failed", now).await?;
+        Self::free_worker(&mut tx, task.id).await?;
+        self.record_failure(&mut tx, task.id, Some(token), error, retryable, now)
+            .await?;
+        tx.commit().await?;
+        Ok(())
+    }
+
+    async fn record_failure(
+        &self,
+        tx: &mut Transaction<'static, Sqlite>,
+        task_id: i64,
+        token: Option<&str>,
+        error: &str,
+        retryable: bool,
+        now: i64,
+    ) -> Result<()> {
+        let row: Option<(String, String)> = sqlx::query_as(
+            "UPDATE tasks SET failures = failures + 1, error = ?1, lease_token = NULL, worker_id = NULL, \
+             state = CASE WHEN ?2 AND failures + 1 < max_failures THEN 'queued' ELSE 'failed' END, \
+             not_before_ms = ?3 + ?4 * (1 << MIN(failures, 16)), \
+             finished_ms = CASE WHEN ?2 AND failures + 1 < max_failures THEN NULL ELSE ?3 END \
+             WHERE id = ?5 AND state = 'leased' AND (?6 IS NULL OR lease_token = ?6) RETURNING state, job_id",
+        )
+        .bind(error)
+        .bind(retryable)
+        .bind(now)
+        .bind(self.policy.backoff_ms)
+        .bind(task_id)
+        .bind(token)
+        .fetch_optional(&mut **tx)
+        .await?;
+        if let Some((state, job_id)) = row {
+            if state == "failed" {
+                sqlx::query(
+                    "UPDATE jobs SET status = 'failed', error = ?1, updated_ms = ?2, finished_ms = ?2 WHERE id = ?3 AND status IN ('queued', 'running')",
+                )
+                .bind(format!("task {task_id} failed: {error}"))
+                .bind(now)
+                .bind(&job_id)
+                .execute(&mut **tx)
+                .await?;
+                // Queued and blocked tasks stop now; leased ones at their next heartbeat.
+                sqlx::query("UPDATE tasks SET state = 'cancelled', finished_ms = ?1 WHERE job_id = ?2 AND state IN ('queued', 'blocked')")
+                    .bind(now)
+                    .bind(&job_id)
+                    .execute(&mut **tx)
+                    .await?;
+            }
+        }
+        Ok(())
+    }
+
+    /// Gives a current lease's task back to the queue without counting a failure, keeping the
+    /// checkpoint (a worker shutting down).
+    pub async fn release(&self, token: &str, attempt: i64, checkpoint: Option<&str>) -> Result<()> {
+        let mut tx = self.write().await?;
+        let task = Self::current(&mut tx, token, attempt).await?;
+        let now = self.now_ms();
+        let checkpoint_hash = match checkpoint {
+            Some(c) => {
+                Some(Self::put_artifact(&mut tx, "application/json", c.as_bytes(), now).await?)
+            }
+            None => None,
+        };
+        sqlx::query(
+            "UPDATE tasks SET state = 'queued', lease_token = NULL, worker_id = NULL, checkpoint_hash = COALESCE(?, checkpoint_hash) \
+             WHERE id = ? AND lease_token = ? AND state = 'leased'",
+        )
+        .bind(&checkpoint_hash)
+        .bind(task.id)
+        .bind(token)
+        .execute(&mut *tx)
+        .await?;
+        if let (Some(old), Some(new)) = (&task.checkpoint_hash, &checkpoint_hash) {
+            if old != new {
+                Self::drop_artifact_if_unused(&mut tx, old).await?;
+            }
+        }
+        Self::end_lease(&mut tx, token, "released", now).await?;
+        Self::free_worker(&mut tx, task.id).await?;
+        tx.commit().await?;
+        Ok(())
+    }
+
+    /// Returns every expired lease's task to the queue with its last checkpoint (or fails it
+    /// after too many failures). Returns how many leases expired.
+    pub async fn reap(&self) -> Result<usize> {
+        let mut tx = self.write().await?;
+        let now = self.now_ms();
+        let expired: Vec<(i64, String)> = sqlx::query_as(
+            "SELECT id, lease_token FROM tasks WHERE state = 'leased' AND lease_expires_ms < ?",
+        )
+        .bind(now)
+        .fetch_all(&mut *tx)
+        .await?;
+        for (id, token) in &expired {
+            Self::end_lease(&mut tx, token, "expired", now).await?;
+            Self::free_worker(&mut tx, *id).await?;
+            self.record_failure(&mut tx, *id, Some(token), "lease expired", true, now)
+                .await?;
+        }
+        // A queued task of a cancelled or failed job whose worker vanished.
+        sqlx::query(
+            "UPDATE tasks SET state = 'cancelled', lease_token = NULL WHERE state = 'queued' \
+             AND job_id IN (SELECT id FROM jobs WHERE status IN ('cancelled', 'failed'))",
+        )
+        .execute(&mut *tx)
+        .await?;
+        tx.commit().await?;
+        Ok(expired.len())
+    }
+}

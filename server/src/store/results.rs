@@ -1,0 +1,267 @@
+//! A worker's result, checked against the job's plan before anything of it is stored, then
+//! filed: a prepared job becomes its segment tasks and the verify task; a segment may unblock
+//! the verify task; a verification becomes the job's report, schedule and figures.
+
+use super::rows::LeasedTask;
+use super::{Result, Store, StoreError};
+use oga_api::spec::JobSpec;
+use oga_api::wire::{PreparedArtifact, TaskKind, VerifyArtifact};
+use oga_engine::search::{plan_segments, SegmentResult, SegmentSpec};
+use sqlx::{Sqlite, Transaction};
+
+/// A result that fits its task.
+pub(super) enum Checked {
+    Prepared(Box<PreparedArtifact>),
+    Segment,
+    Verified(Box<VerifyArtifact>),
+}
+
+fn parse<T: serde::de::DeserializeOwned>(text: &str, what: &str) -> Result<T> {
+    let de = &mut serde_json::Deserializer::from_str(text);
+    serde_path_to_error::deserialize(de).map_err(|e| {
+        let path = e.path().to_string();
+        let field = if path == "." {
+            "result".to_string()
+        } else {
+            format!("result.{path}")
+        };
+        StoreError::invalid(field, format!("not a {what}: {}", e.into_inner()))
+    })
+}
+
+impl Store {
+    async fn artifact_text(tx: &mut Transaction<'static, Sqlite>, hash: &str) -> Result<String> {
+        let body: Vec<u8> = sqlx::query_scalar("SELECT body FROM artifacts WHERE hash = ?")
+            .bind(hash)
+            .fetch_one(&mut **tx)
+            .await?;
+        String::from_utf8(body).map_err(|e| StoreError::Corrupt(format!("artefact {hash}: {e}")))
+    }
+
+    async fn job_spec(tx: &mut Transaction<'static, Sqlite>, job_id: &str) -> Result<JobSpec> {
+        let hash: String = sqlx::query_scalar("SELECT spec_hash FROM jobs WHERE id = ?")
+            .bind(job_id)
+            .fetch_one(&mut **tx)
+            .await?;
+        JobSpec::from_json(&Self::artifact_text(tx, &hash).await?)
+            .map_err(|e| StoreError::Corrupt(format!("spec of job {job_id}: {e}")))
+    }
+
+    async fn prepared(
+        tx: &mut Transaction<'static, Sqlite>,
+        job_id: &str,
+    ) -> Result<PreparedArtifact> {
+        let hash: Option<String> =
+            sqlx::query_scalar("SELECT prepared_hash FROM jobs WHERE id = ?")
+                .bind(job_id)
+                .fetch_one(&mut **tx)
+                .await?;
+        let hash =
+            hash.ok_or_else(|| StoreError::Corrupt(format!("job {job_id} is not prepared")))?;
+        serde_json::from_str(&Self::artifact_text(tx, &hash).await?)
+            .map_err(|e| StoreError::Corrupt(format!("prepared artefact of job {job_id}: {e}")))
+    }
+
+    /// Checks `result` against what the task must produce.
+    pub(super) async fn check_result(
+        &self,
+        tx: &mut Transaction<'static, Sqlite>,
+        task: &LeasedTask,
+        result: &str,
+    ) -> Result<Checked> {
+        match task.kind {
+            TaskKind::Prepare => {
+                let prepared: PreparedArtifact = parse(result, "prepared job")?;
+                prepared.trajectory.validate().map_err(|e| {
+                    StoreError::invalid(format!("result.trajectory.{}", e.field), e.message)
+                })?;
+                if prepared.tuned.is_empty() {
+                    return Err(StoreError::invalid("result.tuned", "names no axis"));
+                }
+                if !prepared.ref_mean_abs_um.is_finite() || prepared.ref_mean_abs_um < 0.0 {
+                    return Err(StoreError::invalid(
+                        "result.ref_mean_abs_um",
+                        "must be a finite mean",
+                    ));
+                }
+                let spec = Self::job_spec(tx, &task.job_id).await?;
+                let plan = plan_segments(&prepared.trajectory, &spec.search);
+                if prepared.segments != plan {
+                    return Err(StoreError::invalid(
+                        "result.segments",
+                        format!(
+                            "{} segments differ from the job's plan of {} segments for this trajectory",
+                            prepared.segments.len(),
+                            plan.len()
+                        ),
+                    ));
+                }
+                Ok(Checked::Prepared(Box::new(prepared)))
+            }
+            TaskKind::Segment => {
+                let done: SegmentResult = parse(result, "segment result")?;
+                let own: SegmentSpec = task
+                    .segment_json
+                    .as_deref()
+                    .map(serde_json::from_str)
+                    .transpose()
+                    .map_err(|e| StoreError::Corrupt(format!("segment of task {}: {e}", task.id)))?
+                    .ok_or_else(|| {
+                        StoreError::Corrupt(format!("task {} has no segment", task.id))
+                    })?;
+                if done.segment != own {
+                    return Err(StoreError::invalid(
+                        "result.segment",
+                        format!("is not this task's segment ({}…{})", own.start, own.end),
+                    ));
+                }
+                let samples = own.end.saturating_sub(own.start);
+                if done.offsets.len() != samples {
+                    return Err(StoreError::invalid(
+                        "result.offsets",
+                        format!(
+                            "has {} entries for the {samples} samples of the segment",
+                            done.offsets.len()
+                        ),
+                    ));
+                }
+                if done.start_state.k != own.start {
+                    return Err(StoreError::invalid(
+                        "result.start_state.k",
+                        format!(
+                            "is {}, the segment starts at {}",
+                            done.start_state.k, own.start
+                        ),
+                    ));
+                }
+                Ok(Checked::Segment)
+            }
+            TaskKind::Verify => {
+                let verified: VerifyArtifact = parse(result, "verification")?;
+                let prepared = Self::prepared(tx, &task.job_id).await?;
+                let samples = prepared.trajectory.len();
+                let rows = &verified.schedule.rows;
+                if rows.len() != samples {
+                    return Err(StoreError::invalid(
+                        "result.schedule.rows",
+                        format!(
+                            "has {} rows for the {samples} samples of the job",
+                            rows.len()
+                        ),
+                    ));
+                }
+                let axes = verified.schedule.axes.len();
+                if let Some(k) = rows.iter().position(|r| {
+                    r.gains.len() != axes || r.gains.iter().flatten().any(|g| !g.is_finite())
+                }) {
+                    return Err(StoreError::invalid(
+                        format!("result.schedule.rows[{k}].gains"),
+                        format!("needs {axes} pairs of finite gains"),
+                    ));
+                }
+                let segments: i64 = sqlx::query_scalar(
+                    "SELECT COUNT(*) FROM tasks WHERE job_id = ? AND kind = 'segment'",
+                )
+                .bind(&task.job_id)
+                .fetch_one(&mut **tx)
+                .await?;
+                if verified.report.segments.count as i64 != segments {
+                    return Err(StoreError::invalid(
+                        "result.report.segments.count",
+                        format!(
+                            "is {}, the job has {segments} segments",
+                            verified.report.segments.count
+                        ),
+                    ));
+                }
+                Ok(Checked::Verified(Box::new(verified)))
+            }
+        }
+    }
+
+    /// Files a checked result (stored as `hash`) and moves the job on.
+    pub(super) async fn file_result(
+        &self,
+        tx: &mut Transaction<'static, Sqlite>,
+        task: &LeasedTask,
+        checked: Checked,
+        hash: &str,
+        now: i64,
+    ) -> Result<()> {
+        match checked {
+            Checked::Prepared(prepared) => {
+                let steps: i64 = prepared.segments.iter().map(|s| s.steps() as i64).sum();
+                for s in &prepared.segments {
+                    sqlx::query(
+                        "INSERT INTO tasks (job_id, kind, state, priority, segment_json, max_failures, steps_total) \
+                         SELECT id, 'segment', 'queued', priority, ?, ?, ? FROM jobs WHERE id = ?",
+                    )
+                    .bind(serde_json::to_string(s).expect("segment specs serialise"))
+                    .bind(self.policy.max_failures)
+                    .bind(s.steps() as i64)
+                    .bind(&task.job_id)
+                    .execute(&mut **tx)
+                    .await?;
+                }
+                sqlx::query(
+                    "INSERT INTO tasks (job_id, kind, state, priority, max_failures) SELECT id, 'verify', 'blocked', priority, ? FROM jobs WHERE id = ?",
+                )
+                .bind(self.policy.max_failures)
+                .bind(&task.job_id)
+                .execute(&mut **tx)
+                .await?;
+                sqlx::query(
+                    "UPDATE jobs SET phase = 'search', prepared_hash = ?, steps_total = ?, ref_mean_um = ?, updated_ms = ? \
+                     WHERE id = ? AND phase = 'prepare'",
+                )
+                .bind(hash)
+                .bind(steps)
+                .bind(prepared.ref_mean_abs_um)
+                .bind(now)
+                .bind(&task.job_id)
+                .execute(&mut **tx)
+                .await?;
+                Self::unblock_verify(tx, &task.job_id, now).await?;
+            }
+            Checked::Segment => Self::unblock_verify(tx, &task.job_id, now).await?,
+            Checked::Verified(verified) => {
+                let report = serde_json::to_string(&verified.report).expect("reports serialise");
+                let report_hash =
+                    Self::put_artifact(tx, "application/json", report.as_bytes(), now).await?;
+                let schedule =
+                    serde_json::to_string(&verified.schedule).expect("schedules serialise");
+                let schedule_hash =
+                    Self::put_artifact(tx, "application/json", schedule.as_bytes(), now).await?;
+                let figures_hash = match &verified.figures {
+                    Some(f) => {
+                        let body = serde_json::to_string(f).expect("figures serialise");
+                        Some(
+                            Self::put_artifact(tx, "application/json", body.as_bytes(), now)
+                                .await?,
+                        )
+                    }
+                    None => None,
+                };
+                sqlx::query("INSERT INTO results (job_id, report_hash, schedule_hash, figures_hash, created_ms) VALUES (?, ?, ?, ?, ?)")
+                    .bind(&task.job_id)
+                    .bind(&report_hash)
+                    .bind(&schedule_hash)
+                    .bind(&figures_hash)
+                    .bind(now)
+                    .execute(&mut **tx)
+                    .await?;
+                sqlx::query(
+                    "UPDATE jobs SET status = 'done', phase = 'finished', oga_mean_um = ?1, ref_mean_um = ?2, \
+                     updated_ms = ?3, finished_ms = ?3 WHERE id = ?4 AND status = 'running'",
+                )
+                .bind(verified.report.oga.mean_abs_um)
+                .bind(verified.report.reference.mean_abs_um)
+                .bind(now)
+                .bind(&task.job_id)
+                .execute(&mut **tx)
+                .await?;
+            }
+        }
+        Ok(())
+    }
+}
