@@ -96,7 +96,7 @@ pub fn prepare(spec: &JobSpec, profile: MachineProfile) -> Result<Prepared, CliE
         None if spec.search.restart == Restart::Prepass => {
             let mut ev = evaluator(&problem);
             let mut problem = problem;
-            for _ in 0..spec.search.prepass_runs {
+            for _ in 0..spec.search.prepass_runs() {
                 let Some(restart) = prepass(&machine, &problem, ev.as_mut(), &mut || {}) else {
                     break;
                 };

@@ -142,9 +142,11 @@ pub struct SearchOptions {
     pub receding_step: usize,
     /// Where cutting runs restart their gains after non-cutting motion (DESIGN §12).
     pub restart: Restart,
-    /// Pre-pass runs for `restart: prepass`: each searches the first cutting run from the restart
-    /// point the previous one found, until it stops changing; 1 … 5.
-    pub prepass_runs: usize,
+    /// Pre-pass runs for `restart: prepass`: each searches the first cutting run from the
+    /// restart point the previous one found, stopping early once it stops changing; 1 … 5.
+    /// Default: 3 for `kp` and `kf` (a run of their search is cheap, and a gain that must climb
+    /// far needs more than one), 1 for `both` (it sits in the sequential `prepare`).
+    pub prepass_runs: Option<usize>,
     /// Samples a non-cutting stretch must leave between its start and an independent segment
     /// boundary, for the gains to return and the drive states to converge (DESIGN §12); the
     /// boundary also lies `horizon + 1` samples before the next cutting sample.
@@ -172,7 +174,7 @@ impl Default for SearchOptions {
             n_b: 50,
             receding_step: 1,
             restart: Restart::Prepass,
-            prepass_runs: 1,
+            prepass_runs: None,
             settle_steps: 50,
             segment_steps: 1000,
             warmup_steps: 100,
@@ -183,6 +185,14 @@ impl Default for SearchOptions {
 }
 
 impl SearchOptions {
+    /// Pre-pass runs of `restart: prepass` (see [`SearchOptions::prepass_runs`]).
+    pub fn prepass_runs(&self) -> usize {
+        self.prepass_runs.unwrap_or(match self.case {
+            Case::Kp | Case::Kf => 3,
+            Case::Both => 1,
+        })
+    }
+
     /// Combinations per step for `tuned_axes` axes.
     pub fn combinations(&self, tuned_axes: usize) -> usize {
         let per_axis = self.levels.len().pow(self.case.gains_per_axis() as u32);
@@ -258,10 +268,10 @@ impl SearchOptions {
                 format!("must lie in 1 … 1000000, got {}", self.segment_steps),
             ));
         }
-        if !(1..=5).contains(&self.prepass_runs) {
+        if let Some(n) = self.prepass_runs.filter(|n| !(1..=5).contains(n)) {
             return Err(FieldError::new(
                 "prepass_runs",
-                format!("must lie in 1 … 5, got {}", self.prepass_runs),
+                format!("must lie in 1 … 5, got {n}"),
             ));
         }
         if self.settle_steps > 100_000 {
