@@ -29,8 +29,8 @@ run() {
   echo "== schemathesis ($name): $url, $examples examples per operation"
   local auth=()
   if [ "$name" = tokens ]; then auth=(-H "Authorization: Bearer client-secret"); fi
-  st run "$url/v1/openapi.json" --checks all --max-examples "$examples" --seed 1 \
-     --suppress-health-check all --request-timeout 20 --config-file .ci/schemathesis.toml \
+  st --config-file .ci/schemathesis.toml run "$url/v1/openapi.json" --checks all \
+     --max-examples "$examples" --seed 1 --suppress-health-check all --request-timeout 20 \
      --no-color "${auth[@]}"
   kill "$pid"; wait "$pid" 2>/dev/null || true
 }

@@ -7,8 +7,10 @@ use axum::response::IntoResponse;
 use utoipa::openapi::security::{HttpAuthScheme, HttpBuilder, SecurityScheme};
 use utoipa::{Modify, OpenApi, ToSchema};
 
-/// The multipart form of `POST /v1/jobs` (`curl -F program=@part.cl`).
-#[derive(ToSchema)]
+/// The multipart form of `POST /v1/jobs` (`curl -F program=@part.cl`); no other part is
+/// accepted.
+#[derive(ToSchema, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
 #[allow(dead_code)]
 pub struct ProgramUpload {
     /// The program file: APT/CL (`.apt` `.cl` `.cls`) or G-code (`.nc` `.gcode` `.ngc`).
@@ -66,11 +68,44 @@ impl Modify for BearerTokens {
         crate::http::healthz,
         crate::metrics::serve
     ),
-    components(schemas(ProgramUpload)),
+    components(schemas(
+        ProgramUpload,
+        oga_api::wire::JobStatus,
+        oga_api::wire::ScheduleFormat,
+        oga_api::wire::Phase,
+        oga_api::wire::TaskKind
+    )),
     modifiers(&BearerTokens)
 )]
 pub struct ApiDoc;
 
-pub async fn serve() -> impl IntoResponse {
-    axum::Json(ApiDoc::openapi())
+/// The document of this server: without tokens configured (loopback only) every endpoint is
+/// open, so the security requirements and the 401/403 answers are left out.
+pub async fn serve(
+    axum::extract::State(state): axum::extract::State<crate::http::AppState>,
+) -> impl IntoResponse {
+    let mut doc = ApiDoc::openapi();
+    let t = &state.tokens;
+    if t.client.is_none() && t.worker.is_none() && t.metrics.is_none() {
+        for item in doc.paths.paths.values_mut() {
+            for op in [
+                &mut item.get,
+                &mut item.post,
+                &mut item.delete,
+                &mut item.put,
+                &mut item.patch,
+            ]
+            .into_iter()
+            .flatten()
+            {
+                op.security = None;
+                op.responses.responses.remove("401");
+                op.responses.responses.remove("403");
+            }
+        }
+        if let Some(c) = doc.components.as_mut() {
+            c.security_schemes.clear();
+        }
+    }
+    axum::Json(doc)
 }

@@ -247,7 +247,16 @@ fn a_program_error_quotes_a_few_dozen_characters_not_the_program() {
 #[test]
 fn the_openapi_document_describes_bodies_responses_limits_and_tokens() {
     let dir = temp_dir("openapi");
-    let server = TestServer::start(&dir.join("oga.db"), ServerOptions::default());
+    let open = TestServer::start(&dir.join("open.db"), ServerOptions::default());
+    let doc: serde_json::Value = reqwest::blocking::get(format!("{}/v1/openapi.json", open.url))
+        .unwrap()
+        .json()
+        .unwrap();
+    assert!(
+        doc["paths"]["/v1/jobs"]["post"].get("security").is_none(),
+        "without tokens the document describes an open server"
+    );
+    let server = TestServer::start(&dir.join("oga.db"), secured());
     let doc: serde_json::Value = reqwest::blocking::get(format!("{}/v1/openapi.json", server.url))
         .unwrap()
         .json()

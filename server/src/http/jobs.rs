@@ -379,7 +379,8 @@ pub(crate) async fn schedule(
                (status = 401, description = "No or an unknown token", body = oga_api::wire::Problem, content_type = "application/problem+json"),
                (status = 403, description = "The worker token", body = oga_api::wire::Problem, content_type = "application/problem+json"),
                (status = 404, description = "No such job", body = oga_api::wire::Problem, content_type = "application/problem+json"),
-               (status = 409, description = "Not ready", body = oga_api::wire::Problem, content_type = "application/problem+json")))]
+               (status = 409, description = "Not ready", body = oga_api::wire::Problem, content_type = "application/problem+json"),
+               (status = 422, description = "A bad query parameter", body = oga_api::wire::Problem, content_type = "application/problem+json")))]
 pub(crate) async fn report(
     State(state): State<AppState>,
     _: BrowserAuth,
