@@ -189,6 +189,11 @@ pub struct Report {
     pub job: Option<String>,
     pub machine: String,
     pub trajectory: TrajectorySummary,
+    /// When the trajectory is a program: the words its reader applied beyond plain moves (arcs,
+    /// frames, dwells, …) and those it accepted without effect, each with its count.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[schema(value_type = Option<Object>)]
+    pub program: Option<oga_engine::program::Notes>,
     /// `K*` of every axis.
     #[schema(value_type = Object)]
     pub reference_gains: BTreeMap<String, Gains>,

@@ -124,6 +124,15 @@ impl<T: Copy> PartialAxes<T> {
     }
 }
 
+/// What [`JobSpec::prepare`] makes of a spec.
+#[derive(Clone, Debug)]
+pub struct PreparedSpec {
+    pub tool: Tool,
+    pub trajectory: oga_engine::trajectory::Trajectory,
+    /// What the reader applied and ignored, when the trajectory is a program.
+    pub program: Option<program::Notes>,
+}
+
 /// The JSON of a job whose trajectory is a program: `rest` (the other fields of a spec; the
 /// built-in machine alone when `None`) with `trajectory` set to the program, replacing any
 /// trajectory `rest` has.
@@ -313,15 +322,28 @@ impl JobSpec {
         self.trajectory_with(self.program(profile)?, profile)
     }
 
-    /// The tool and the trajectory at `Ts` ([`JobSpec::tool`], [`JobSpec::prepare_trajectory`]),
+    /// The tool, and what the reader noted of the program (`None` for other trajectories),
     /// reading a program once.
-    pub fn prepare(
+    pub fn tool_and_notes(
         &self,
         profile: &MachineProfile,
-    ) -> Result<(Tool, oga_engine::trajectory::Trajectory), FieldError> {
+    ) -> Result<(Tool, Option<program::Notes>), FieldError> {
         let program = self.program(profile)?;
         let tool = self.tool_with(program.as_ref().and_then(|p| p.tool))?;
-        Ok((tool, self.trajectory_with(program, profile)?))
+        Ok((tool, program.map(|p| p.notes)))
+    }
+
+    /// The tool, the trajectory at `Ts` ([`JobSpec::tool`], [`JobSpec::prepare_trajectory`]) and
+    /// the program's notes, reading a program once.
+    pub fn prepare(&self, profile: &MachineProfile) -> Result<PreparedSpec, FieldError> {
+        let program = self.program(profile)?;
+        let tool = self.tool_with(program.as_ref().and_then(|p| p.tool))?;
+        let notes = program.as_ref().map(|p| p.notes.clone());
+        Ok(PreparedSpec {
+            tool,
+            trajectory: self.trajectory_with(program, profile)?,
+            program: notes,
+        })
     }
 
     /// The trajectory, with `program` the one [`JobSpec::program`] read.

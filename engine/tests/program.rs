@@ -142,7 +142,7 @@ const MALFORMED_APT: &[(&str, usize, usize, &str)] = &[
     ("FEDRAT/100\nGOTO/1,x,3\n", 2, 8, "x"),
     ("GOTO/1,2,3\n", 1, 1, "GOTO"),
     ("FEDRAT/100\nCIRCLE/0,0,0,5\n", 2, 1, "CIRCLE"),
-    ("FEDRAT/10,MMPR\n", 1, 11, "MMPR"),
+    ("FEDRAT/10,MMPR\nGOTO/0,0,0\n", 2, 1, "GOTO"),
     ("FEDRAT/-5\n", 1, 8, "-5"),
     ("MULTAX/OFF\nFEDRAT/1\nGOTO/1,2,3,0,0,1\n", 3, 1, "GOTO"),
     ("FEDRAT/1\nGOTO/1,2,3,0,0,0\n", 2, 1, "GOTO"),
@@ -156,7 +156,7 @@ const MALFORMED_APT: &[(&str, usize, usize, &str)] = &[
 const MALFORMED_GCODE: &[(&str, usize, usize, &str)] = &[
     ("G0 X0 Y0 Z0 A0\n", 1, 4, "X0"),
     ("G0 X0 Y0 Z0 A0 C0\nG1 X1\n", 2, 4, "X1"),
-    ("G0 X0 Y0 Z0 A0 C0\nG2 X1 Y1 I1 J0\n", 2, 1, "G2"),
+    ("G0 X0 Y0 Z0 A0 C0\nG2 X1 Y1 I1 J0\n", 2, 4, "X1"),
     ("G0 X0 Y0 Z0 A0 C0\nG1 X1 B10 F100\n", 2, 7, "B10"),
     ("G0 X0 Y0 Z0 A0 C0\nG1 X1 F-1\n", 2, 7, "F-1"),
     ("G0 X0 Y0 Z0 A0 C0 (open\n", 1, 19, "("),

@@ -8,7 +8,7 @@ use oga_engine::plan::plan;
 use oga_engine::profile::MachineProfile;
 use oga_engine::search::{
     Boundary, Case, Checkpoint, Evaluator, PerCombination, Problem, SearchOptions, SegmentResult,
-    SegmentRun, SegmentSpec, Separable,
+    SegmentRun, SegmentSpec, Separable, StepOutcome,
 };
 use oga_engine::trajectory::{Machine, Trajectory};
 use oga_engine::wave::{self, WaveOptions};
@@ -64,6 +64,20 @@ fn run(problem: &Problem, segment: SegmentSpec, evaluator: &mut dyn Evaluator) -
     SegmentRun::start(machine(), problem, segment).run_to_end(evaluator)
 }
 
+/// The segment's result and what each of its steps decided.
+fn run_logged(
+    problem: &Problem,
+    segment: SegmentSpec,
+    evaluator: &mut dyn Evaluator,
+) -> (SegmentResult, Vec<StepOutcome>) {
+    let mut run = SegmentRun::start(machine(), problem, segment);
+    let mut log = Vec::new();
+    while let Some(o) = run.step(evaluator) {
+        log.push(o);
+    }
+    (run.finish(), log)
+}
+
 /// JSON text of a value: equal text means bit-identical floats (`float_roundtrip`).
 fn bits<T: serde::Serialize + ?Sized>(v: &T) -> String {
     serde_json::to_string(v).unwrap()
@@ -87,10 +101,10 @@ fn separable_and_per_combination_evaluators_agree_bit_for_bit_on_30_steps_of_wav
         });
         // A window in the tight zone of the pass, where the constraints bind.
         let segment = window(230, 30, 0);
-        let fast = run(&p, segment, &mut Separable::new(&p));
-        let slow = run(&p, segment, &mut PerCombination);
-        assert_eq!(fast.log.len(), 30);
-        for (a, b) in fast.log.iter().zip(&slow.log) {
+        let (fast, fast_log) = run_logged(&p, segment, &mut Separable::new(&p));
+        let (slow, slow_log) = run_logged(&p, segment, &mut PerCombination);
+        assert_eq!(fast_log.len(), 30);
+        for (a, b) in fast_log.iter().zip(&slow_log) {
             assert_eq!(
                 a.levels, b.levels,
                 "{case:?} step {}: different choice",
@@ -121,12 +135,16 @@ fn separable_and_per_combination_evaluators_agree_bit_for_bit_on_30_steps_of_wav
         }
         assert_eq!(bits(&fast), bits(&slow), "{case:?}: schedules differ");
         assert!(
-            fast.log
+            fast_log
                 .iter()
                 .any(|o| o.levels != PerAxis::from_fn(|_| [0, 0])),
             "{case:?}: the search never moved"
         );
-        discarded += fast.log.iter().map(|o| o.discarded).sum::<u64>();
+        discarded += fast_log.iter().map(|o| o.discarded).sum::<u64>();
+        assert_eq!(
+            fast.tally.discarded,
+            fast_log.iter().map(|o| o.discarded).sum::<u64>()
+        );
     }
     assert!(
         discarded > 0,
@@ -143,7 +161,7 @@ fn holding_is_always_feasible_when_every_change_breaks_the_current_change_limit(
             levels: vec![-1, 0, 1],
             ..SearchOptions::default()
         });
-        let result = run(&p, window(200, 80, 0), &mut Separable::new(&p));
+        let (result, log) = run_logged(&p, window(200, 80, 0), &mut Separable::new(&p));
         for (i, o) in result.offsets.iter().enumerate() {
             assert_eq!(
                 *o,
@@ -152,10 +170,7 @@ fn holding_is_always_feasible_when_every_change_breaks_the_current_change_limit(
                 201 + i
             );
         }
-        assert!(result
-            .log
-            .iter()
-            .all(|o| o.scored >= 1 && o.cost == o.hold_cost));
+        assert!(log.iter().all(|o| o.scored >= 1 && o.cost == o.hold_cost));
     }
 }
 

@@ -11,7 +11,7 @@ use oga_engine::search::segment::independent_boundaries;
 use oga_engine::search::verify::{check_constraints, stitch_offsets};
 use oga_engine::search::{
     plan_segments, repair_seams, stitch, Boundary, Case, HandOver, HandOverCheckpoint, Problem,
-    Restart, SearchOptions, SegmentResult, SegmentRun, Separable,
+    Restart, SearchOptions, SegmentResult, SegmentRun, Separable, StepOutcome,
 };
 use oga_engine::trajectory::{Machine, Trajectory};
 use oga_engine::wave::{self, WaveOptions};
@@ -92,6 +92,23 @@ fn run_all(machine: &Machine, problem: &Problem) -> Vec<SegmentResult> {
         .into_iter()
         .map(|s| SegmentRun::start(machine, problem, s).run_to_end(&mut ev))
         .collect()
+}
+
+/// The segments' results and what each step decided, in order.
+fn run_all_logged(machine: &Machine, problem: &Problem) -> (Vec<SegmentResult>, Vec<StepOutcome>) {
+    let mut ev = Separable::new(problem);
+    let mut log = Vec::new();
+    let results = plan_segments(&machine.trajectory, &problem.options)
+        .into_iter()
+        .map(|s| {
+            let mut run = SegmentRun::start(machine, problem, s);
+            while let Some(o) = run.step(&mut ev) {
+                log.push(o);
+            }
+            run.finish()
+        })
+        .collect();
+    (results, log)
 }
 
 fn bits<T: serde::Serialize + ?Sized>(v: &T) -> String {
@@ -242,7 +259,7 @@ fn the_gains_return_to_the_restart_point_in_a_link_and_hold_there_within_the_lim
     let mut o = options(Case::Kf, Restart::Reference);
     o.segment_steps = 100_000;
     let p = problem(m, &o);
-    let results = run_all(m, &p);
+    let (results, log) = run_all_logged(m, &p);
     assert_eq!(results.len(), 1, "one segment over both passes");
     let offsets = stitch_offsets(m.trajectory.len(), &results).unwrap();
     let (a, b) = stretches(&m.trajectory)[0];
@@ -259,11 +276,7 @@ fn the_gains_return_to_the_restart_point_in_a_link_and_hold_there_within_the_lim
     );
     assert!(offsets[back..b - o.horizon].iter().all(|g| *g == zero));
     // Return steps are the link's steps whose horizon sees no cutting sample.
-    let link: Vec<_> = results[0]
-        .log
-        .iter()
-        .filter(|s| (a - 1..b).contains(&s.k))
-        .collect();
+    let link: Vec<_> = log.iter().filter(|s| (a - 1..b).contains(&s.k)).collect();
     for s in &link {
         assert_eq!(s.returning, s.k + o.horizon < b, "step {}", s.k);
     }
@@ -279,11 +292,12 @@ fn with_carry_the_gains_stay_where_the_pass_left_them() {
     let mut o = options(Case::Kf, Restart::Carry);
     o.segment_steps = 100_000;
     let p = problem(m, &o);
-    let results = run_all(m, &p);
+    let (results, log) = run_all_logged(m, &p);
     let offsets = stitch_offsets(m.trajectory.len(), &results).unwrap();
     let (a, b) = stretches(&m.trajectory)[0];
     assert!(offsets[a..b - o.horizon].iter().all(|g| *g == offsets[a]));
-    assert!(results[0].log.iter().all(|s| !s.returning));
+    assert!(log.iter().all(|s| !s.returning));
+    assert_eq!(results[0].tally.returning, 0);
 }
 
 #[test]

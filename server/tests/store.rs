@@ -109,7 +109,7 @@ fn segment_done(segment: SegmentSpec) -> String {
     serde_json::to_string(&SegmentResult {
         segment,
         offsets: vec![PerAxis::default(); segment.end - segment.start],
-        log: vec![],
+        tally: Default::default(),
         start_state: SearchState {
             k: segment.start,
             drives,

@@ -732,7 +732,16 @@ fn an_uploaded_apt_program_gives_the_schedule_of_the_json_tool_path() {
         .output()
         .unwrap();
     assert!(apt.status.success());
-    let apt = String::from_utf8(apt.stdout).unwrap();
+    // As a commercial post would write it: words without effect on the path around the moves
+    // (listed in the report), CRLF line ends.
+    let apt = format!(
+        "MACHIN/MILL,1\nMODE/MILL\nCSI_TOOL_PATH/START,FINISH\nSPINDL/RPM,12000,CLW\n\
+         COOLNT/FLOOD\n{}",
+        String::from_utf8(apt.stdout)
+            .unwrap()
+            .replace("FINI", "OPSTOP\nFINI")
+    )
+    .replace('\n', "\r\n");
 
     // The rest of the spec, without the trajectory (the program) and the tool (its CUTTER/).
     let mut rest = serde_json::to_value(&spec).unwrap();
@@ -839,4 +848,26 @@ fn an_uploaded_apt_program_gives_the_schedule_of_the_json_tool_path() {
     );
     assert!(!a.is_empty());
     assert!(same_bits(&a, &b), "the uploaded program's schedule differs");
+    let report: serde_json::Value =
+        reqwest::blocking::get(format!("{}/v1/jobs/{}/report", server.url, uploaded.id))
+            .unwrap()
+            .json()
+            .unwrap();
+    let ignored = &report["program"]["ignored"];
+    for word in [
+        "MACHIN",
+        "MODE",
+        "CSI_TOOL_PATH",
+        "SPINDL",
+        "COOLNT",
+        "OPSTOP",
+        "$$",
+    ] {
+        assert_eq!(ignored[word], 1, "{word}: {}", report["program"]);
+    }
+    assert_eq!(
+        report["program"]["applied"]["UNITS"], 1,
+        "{}",
+        report["program"]
+    );
 }

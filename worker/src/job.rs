@@ -16,12 +16,13 @@ use oga_engine::calibrate::{calibrate, calibrate_gains, Calibration};
 use oga_engine::contour::ErrorSummary;
 use oga_engine::drive::Gains;
 use oga_engine::profile::{FieldError, MachineProfile};
+use oga_engine::program::Notes;
 use oga_engine::search::options::MAX_COMBINATIONS;
 use oga_engine::search::restart::prepass;
 use oga_engine::search::{
     plan_segments, stitch, verify, Boundary, Case, Evaluator, EvaluatorKind, HandOver,
     HandOverCheckpoint, PerCombination, Problem, Restart, Schedule, SeamRepair, SegmentResult,
-    SegmentRun, SegmentSpec, Separable, Verification,
+    SegmentRun, SegmentSpec, Separable, Tally, Verification,
 };
 use oga_engine::trajectory::{Machine, Run};
 use std::collections::BTreeMap;
@@ -39,11 +40,13 @@ pub struct Prepared {
     /// Present when the restart point is the calibrated best fixed gains and `K*` is not.
     pub restart_calibration: Option<Calibration>,
     pub reference_run: Run,
+    /// What the program's reader applied and ignored, when the trajectory is a program.
+    pub program: Option<Notes>,
 }
 
 /// Plans the trajectory, finds `K*` (or takes the job's reference gains) and simulates REF.
 pub fn prepare(spec: &JobSpec, profile: MachineProfile) -> Result<Prepared, CliError> {
-    let machine = build_machine(spec, profile)?;
+    let (machine, program) = build_machine(spec, profile)?;
     let tuned = match &spec.search.axes {
         Some(axes) => axes.clone(),
         None => machine.trajectory.moving_axes(),
@@ -116,6 +119,7 @@ pub fn prepare(spec: &JobSpec, profile: MachineProfile) -> Result<Prepared, CliE
         calibration,
         restart_calibration,
         reference_run,
+        program,
     })
 }
 
@@ -149,7 +153,7 @@ impl Prepared {
             behind: spec.search.n_b,
             ahead: spec.search.horizon,
         };
-        let tool = spec.tool(&profile)?;
+        let (tool, program) = spec.tool_and_notes(&profile)?;
         let machine = Machine::new(profile, tool, window, artifact.trajectory);
         let reference_run = machine.simulate_constant(artifact.reference_gains);
         let problem = Problem::new(
@@ -166,6 +170,7 @@ impl Prepared {
             calibration: artifact.calibration,
             restart_calibration: artifact.restart_calibration,
             reference_run,
+            program,
         })
     }
 }
@@ -266,7 +271,6 @@ pub fn run_job(
             })
         })
         .collect();
-    let segment_steps = done;
     finish(
         spec,
         Arc::new(prepared),
@@ -274,17 +278,15 @@ pub fn run_job(
         Timing {
             prepare_s: t_prepare,
             segments_s: t1.elapsed().as_secs_f64(),
-            segment_steps,
         },
     )
 }
 
-/// Wall times and steps of the phases before the hand-over.
+/// Wall times of the phases before the hand-over, s.
 #[derive(Clone, Copy, Debug, Default)]
 pub struct Timing {
     pub prepare_s: f64,
     pub segments_s: f64,
-    pub segment_steps: usize,
 }
 
 /// Hands the segments over in one go, stitches, verifies and reports: the `verify` task.
@@ -314,9 +316,7 @@ pub fn report(
     timing: Timing,
     seams_s: f64,
 ) -> Result<Outcome, CliError> {
-    let seam_steps_searched: usize = seams.iter().map(|s| s.steps).sum();
     let t_search = timing.segments_s + seams_s;
-    let steps = timing.segment_steps + seam_steps_searched;
     let t_prepare = timing.prepare_s;
 
     let t2 = Instant::now();
@@ -333,20 +333,16 @@ pub fn report(
     let t_verify = t2.elapsed().as_secs_f64();
 
     let cutting = &prepared.machine.trajectory.cutting;
-    let (mut scored, mut discarded, mut searched) = (0u64, 0u64, 0usize);
-    for o in results.iter().flat_map(|r| r.log.iter()) {
-        if !o.returning {
-            scored += o.scored;
-            discarded += o.discarded;
-            searched += 1;
-        }
-    }
+    let tally = results
+        .iter()
+        .fold(Tally::default(), |t, r| t.merged(r.tally));
     let o = &prepared.problem.options;
     let segments = segment_metrics(&prepared, &results, &seams, &run);
     let report = Report {
         job: spec.name.clone(),
         machine: prepared.machine.profile.name.clone(),
         trajectory: trajectory_summary(&prepared.machine),
+        program: prepared.program.clone(),
         reference_gains: gains_map(&prepared.reference_gains),
         reference_gains_source: if prepared.calibration.is_some() {
             GainsSource::Calibrated
@@ -376,10 +372,10 @@ pub fn report(
             evaluator: o.evaluator,
             horizon: o.horizon,
             receding_step: o.receding_step,
-            steps,
+            steps: tally.steps as usize,
             combinations_per_step: prepared.problem.combinations(),
-            scored_mean_per_step: scored as f64 / searched.max(1) as f64,
-            discarded_total: discarded,
+            scored_mean_per_step: tally.scored as f64 / tally.searched().max(1) as f64,
+            discarded_total: tally.discarded,
             threads: rayon::current_num_threads(),
             elapsed_s: t_search,
         },

@@ -476,11 +476,8 @@ fn compute(
                 Some(h) => Some(HandOverCheckpoint::from_json(&cache.artifact(client, h)?)?),
                 None => None,
             };
-            // Wall times of the earlier tasks are the server's to report; the steps are known.
-            let timing = Timing {
-                segment_steps: results.iter().map(|r| r.segment.steps()).sum(),
-                ..Timing::default()
-            };
+            // Wall times of the earlier tasks are the server's to report.
+            let timing = Timing::default();
             let t0 = Instant::now();
             let resuming = checkpoint.is_some();
             let (results, seams) = {

@@ -1,13 +1,13 @@
 //! The offline subcommands: build the `wave` job, analyse stability, simulate a job.
 
 use crate::CliError;
-use oga_api::spec::{program_job_json, JobSpec, TrajectorySpec};
+use oga_api::spec::{program_job_json, JobSpec, PreparedSpec, TrajectorySpec};
 use oga_engine::axis::PerAxis;
 use oga_engine::contour::{ErrorSummary, Window};
 use oga_engine::drive::Gains;
 use oga_engine::kinematics::fkt_joints;
 use oga_engine::profile::MachineProfile;
-use oga_engine::program::{self, ProgramFormat};
+use oga_engine::program::{self, Notes, ProgramFormat};
 use oga_engine::stability::{self, AxisStability};
 use oga_engine::trajectory::{Machine, Run};
 use serde::Serialize;
@@ -175,14 +175,22 @@ impl std::fmt::Display for StabilityReport {
 }
 
 /// The machine of a job with its planned trajectory.
-pub fn build_machine(spec: &JobSpec, profile: MachineProfile) -> Result<Machine, CliError> {
-    let (tool, trajectory) = spec.prepare(&profile)?;
+/// The machine of a job, and the notes of its program (when it is one).
+pub fn build_machine(
+    spec: &JobSpec,
+    profile: MachineProfile,
+) -> Result<(Machine, Option<Notes>), CliError> {
+    let PreparedSpec {
+        tool,
+        trajectory,
+        program,
+    } = spec.prepare(&profile)?;
     trajectory.validate()?;
     let window = Window {
         behind: spec.search.n_b,
         ahead: spec.search.horizon,
     };
-    Ok(Machine::new(profile, tool, window, trajectory))
+    Ok((Machine::new(profile, tool, window, trajectory), program))
 }
 
 pub use oga_api::report::TrajectorySummary;
@@ -298,7 +306,7 @@ pub fn simulate(
     profile: MachineProfile,
 ) -> Result<(Machine, Run, SimulateReport), CliError> {
     let gains = simulate_gains(spec, &profile);
-    let machine = build_machine(spec, profile)?;
+    let (machine, _) = build_machine(spec, profile)?;
     let run = machine.simulate_constant(gains);
     let report = SimulateReport {
         machine: machine.profile.name.clone(),

@@ -56,7 +56,7 @@ fn every_received_object_refuses_an_unknown_field() {
     let result = SegmentResult {
         segment,
         offsets: vec![Default::default(); 3],
-        log: vec![],
+        tally: Default::default(),
         start_state: state,
     };
     let checkpoint = Checkpoint {
@@ -64,7 +64,7 @@ fn every_received_object_refuses_an_unknown_field() {
         state,
         start_state: Some(state),
         schedule: vec![],
-        log: vec![],
+        tally: Default::default(),
     };
     let hand_over = HandOverCheckpoint {
         next: 0,

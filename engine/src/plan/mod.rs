@@ -23,7 +23,8 @@ pub mod toolpath;
 
 pub use limits::{check_limits, limits, Kinematic, KinematicLimits, LimitViolation};
 pub use toolpath::{
-    pose_of, Toolpath, ToolpathBlock, FEED_RANGE_MM_MIN, MAX_COORDINATE_MM, MAX_SAMPLES,
+    pose_of, Toolpath, ToolpathBlock, FEED_RANGE_MM_MIN, MAX_COORDINATE_MM, MAX_DWELL_S,
+    MAX_SAMPLES,
 };
 
 use crate::axis::Axis;
@@ -68,6 +69,11 @@ pub fn plan(
     // 1. Joint splines per block, with IKT branch continuity across blocks.
     let mut prev_ac = (0.0, 0.0);
     let mut blocks = Vec::new();
+    // Samples of rest before the first planned block and after each planned one: a block's
+    // dwell, and that of a block without motion, follow the motion before them.
+    let dwell_samples = |s: f64| (s / ts - 1e-9).ceil().max(0.0) as usize;
+    let mut leading_rest = 0;
+    let mut rests: Vec<usize> = Vec::new();
     let mut start: Option<Joints> = None;
     for (b, block) in toolpath.blocks.iter().enumerate() {
         let mut s = Vec::new();
@@ -103,6 +109,9 @@ pub fn plan(
             let planned = BlockPlan::new(spline, block.cutting, feed, &lim_rows)
                 .map_err(|e| FieldError::new(format!("blocks[{b}]"), e.message))?;
             blocks.push(planned);
+            rests.push(dwell_samples(block.dwell_s));
+        } else {
+            *rests.last_mut().unwrap_or(&mut leading_rest) += dwell_samples(block.dwell_s);
         }
     }
     let start = start.expect("validated: at least one pose");
@@ -119,6 +128,22 @@ pub fn plan(
             iterations,
         };
         let mut sample_origin = vec![(usize::MAX, 0.0)];
+        let rest = |out: &mut PlannedTrajectory, origin: &mut Vec<_>, samples: usize| {
+            let q = *out.setpoints.last().expect("starts with the start");
+            for _ in 0..samples {
+                out.setpoints.push(q);
+                out.cutting.push(false);
+                out.programmed_feed_mm_s.push(0.0);
+                origin.push((usize::MAX, 0.0));
+            }
+        };
+        if leading_rest + rests.iter().sum::<usize>() > MAX_SAMPLES {
+            return Err(FieldError::new(
+                "blocks",
+                format!("the dwells exceed {MAX_SAMPLES} samples"),
+            ));
+        }
+        rest(&mut out, &mut sample_origin, leading_rest);
         for (b, block) in blocks.iter().enumerate() {
             let law = block
                 .time_law(ts, fine_per_ipo)
@@ -135,6 +160,7 @@ pub fn plan(
                 out.programmed_feed_mm_s.push(block.feed);
                 sample_origin.push((b, s));
             }
+            rest(&mut out, &mut sample_origin, rests[b]);
         }
         let violations = check_limits(&out.setpoints, ts, &lim);
         if violations.is_empty() {

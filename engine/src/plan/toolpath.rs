@@ -39,7 +39,18 @@ pub struct ToolpathBlock {
     /// rotary branch is kept.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub joints: Option<Vec<Joints>>,
+    /// Rest after the block's last pose, s (a program's `DELAY/`, `G4` or `STOP`): the machine
+    /// stands still for `⌈dwell_s / Ts⌉` samples, which do not cut.
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub dwell_s: f64,
 }
+
+fn is_zero(v: &f64) -> bool {
+    *v == 0.0
+}
+
+/// Longest dwell of one block, s.
+pub const MAX_DWELL_S: f64 = 3600.0;
 
 impl ToolpathBlock {
     /// A block of CL poses only.
@@ -49,6 +60,7 @@ impl ToolpathBlock {
             feed_mm_min,
             poses,
             joints: None,
+            dwell_s: 0.0,
         }
     }
 
@@ -73,6 +85,15 @@ impl Toolpath {
                     format!(
                         "must be a feed in {lo} … {hi} mm/min, got {:?}",
                         block.feed_mm_min
+                    ),
+                ));
+            }
+            if !(0.0..=MAX_DWELL_S).contains(&block.dwell_s) {
+                return Err(FieldError::new(
+                    at("dwell_s"),
+                    format!(
+                        "must be a dwell in 0 … {MAX_DWELL_S} s, got {:?}",
+                        block.dwell_s
                     ),
                 ));
             }
@@ -148,6 +169,7 @@ impl Toolpath {
                 }
                 last = Some(cl);
             }
+            duration += block.dwell_s;
         }
         duration
     }

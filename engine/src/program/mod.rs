@@ -11,7 +11,9 @@
 //! support is always an error, never skipped.
 
 pub mod apt;
+pub mod arc;
 pub mod degrees;
+pub mod frame;
 pub mod gcode;
 
 use crate::kinematics::Joints;
@@ -19,6 +21,7 @@ use crate::plan::{Toolpath, ToolpathBlock};
 use crate::profile::{FieldError, MachineProfile};
 use crate::tool::Tool;
 use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
 
 /// The format of a program.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
@@ -99,9 +102,38 @@ impl ProgramError {
 #[derive(Clone, Debug, PartialEq)]
 pub struct Program {
     pub toolpath: Toolpath,
-    /// The tool of the program's `CUTTER/` statement, if it has one.
+    /// The tool of the program's `CUTTER/` (or `TLDATA/`) statement, if it has one.
     pub tool: Option<Tool>,
+    /// What the reader did with the words that are not plain moves.
+    pub notes: Notes,
 }
+
+/// Every word a reader applied beyond plain moves and every word it accepted without effect on
+/// the path, each once with its count, so that nothing a program says is silent.
+#[derive(Clone, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Notes {
+    /// Words that changed the path or its timing: arcs, frames, dwells, stops, units, feeds per
+    /// revolution or inverse time, tolerances, tool data.
+    pub applied: BTreeMap<String, usize>,
+    /// Words accepted without effect on the path: text, modes, spindle, coolant, tool change,
+    /// optional stops, comments.
+    pub ignored: BTreeMap<String, usize>,
+}
+
+impl Notes {
+    pub fn applied(&mut self, word: &str) {
+        *self.applied.entry(word.to_owned()).or_default() += 1;
+    }
+
+    pub fn ignored(&mut self, word: &str) {
+        *self.ignored.entry(word.to_owned()).or_default() += 1;
+    }
+}
+
+/// A program stop (`STOP`, `M0`) waits for the operator; it is planned as a rest of this long,
+/// s, enough for the drives to settle (DESIGN §12 can start an independent segment there).
+pub const STOP_REST_S: f64 = 1.0;
 
 /// Largest program accepted, bytes.
 pub const MAX_PROGRAM_BYTES: usize = 64 * 1024 * 1024;
@@ -120,6 +152,8 @@ pub fn parse(
             format!("the program exceeds {MAX_PROGRAM_BYTES} bytes"),
         ));
     }
+    // A byte-order mark is not part of the first statement.
+    let text = text.strip_prefix('\u{feff}').unwrap_or(text);
     let program = match format {
         ProgramFormat::Apt => apt::parse(text, profile)?,
         ProgramFormat::Gcode => gcode::parse(text, profile)?,
@@ -163,6 +197,8 @@ pub enum Motion {
 pub struct Blocks {
     rapid_feed_mm_min: f64,
     blocks: Vec<ToolpathBlock>,
+    /// The last block ended in a rest: the next move starts a new block.
+    closed: bool,
 }
 
 impl Blocks {
@@ -170,6 +206,7 @@ impl Blocks {
         Blocks {
             rapid_feed_mm_min: profile.rapid_feed_mm_min(),
             blocks: Vec::new(),
+            closed: false,
         }
     }
 
@@ -180,8 +217,9 @@ impl Blocks {
             Motion::Feed(f) => (true, f),
             Motion::Rapid => (false, self.rapid_feed_mm_min),
         };
+        let closed = std::mem::take(&mut self.closed);
         match self.blocks.last_mut() {
-            Some(b) if b.cutting == cutting && b.feed_mm_min == feed => {
+            Some(b) if !closed && b.cutting == cutting && b.feed_mm_min == feed => {
                 b.poses.push(pose);
                 if let (Some(all), Some(q)) = (&mut b.joints, joints) {
                     all.push(q);
@@ -192,8 +230,27 @@ impl Blocks {
                 feed_mm_min: feed,
                 poses: vec![pose],
                 joints: joints.map(|q| vec![q]),
+                dwell_s: 0.0,
             }),
         }
+    }
+
+    /// A rest of `seconds` after the last move (a dwell or a stop); the next move starts a new
+    /// block. `false` when no move came yet: the machine rests at the start anyway.
+    pub fn dwell(&mut self, seconds: f64) -> bool {
+        match self.blocks.last_mut() {
+            Some(b) => {
+                b.dwell_s += seconds;
+                self.closed = true;
+                true
+            }
+            None => false,
+        }
+    }
+
+    /// The last pose pushed, if any.
+    pub fn last_pose(&self) -> Option<&[f64; 6]> {
+        self.blocks.last().and_then(|b| b.poses.last())
     }
 
     pub fn finish(self) -> Toolpath {
@@ -221,7 +278,8 @@ impl Blocks {
         };
         if b > 0 {
             let prev = &toolpath.blocks[b - 1];
-            if prev.cutting == block.cutting && prev.feed_mm_min == block.feed_mm_min {
+            let merges = prev.dwell_s == 0.0;
+            if merges && prev.cutting == block.cutting && prev.feed_mm_min == block.feed_mm_min {
                 return Err(format!(
                     "blocks {} and {b} have the same kind and feed; a program cannot keep them \
                      apart",

@@ -54,6 +54,45 @@ pub struct StepOutcome {
     pub returning: bool,
 }
 
+/// What the steps of a search did, summed. Checkpoints and results carry it instead of a log of
+/// every step, so their size does not grow with the segment.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Tally {
+    /// Steps taken, return steps included.
+    pub steps: u64,
+    /// Return steps (no cutting sample in the horizon, nothing scored).
+    pub returning: u64,
+    /// Combinations scored, over the searched steps.
+    pub scored: u64,
+    /// Combinations discarded by a constraint or a gain range, over the searched steps.
+    pub discarded: u64,
+}
+
+impl Tally {
+    pub fn add(&mut self, o: &StepOutcome) {
+        self.steps += 1;
+        self.returning += u64::from(o.returning);
+        self.scored += o.scored;
+        self.discarded += o.discarded;
+    }
+
+    /// The work of both.
+    pub fn merged(self, other: Tally) -> Tally {
+        Tally {
+            steps: self.steps + other.steps,
+            returning: self.returning + other.returning,
+            scored: self.scored + other.scored,
+            discarded: self.discarded + other.discarded,
+        }
+    }
+
+    /// Steps that searched combinations.
+    pub fn searched(&self) -> u64 {
+        self.steps - self.returning
+    }
+}
+
 /// One axis's response to one candidate over the horizon.
 #[derive(Clone, Debug)]
 pub(super) struct Response {

@@ -15,7 +15,7 @@ pub mod segment;
 pub mod verify;
 
 pub use candidates::Problem;
-pub use evaluate::{Evaluator, PerCombination, SearchState, Separable, StepOutcome};
+pub use evaluate::{Evaluator, PerCombination, SearchState, Separable, StepOutcome, Tally};
 pub use options::{Case, EvaluatorKind, Restart, SearchOptions};
 pub use segment::{plan_segments, Boundary, Checkpoint, SegmentResult, SegmentRun, SegmentSpec};
 pub use verify::{

@@ -7,7 +7,7 @@
 //! [`SegmentRun::resume`] continues from it exactly.
 
 use super::candidates::{Offsets, Problem};
-use super::evaluate::{shifted, Evaluator, SearchState, StepOutcome};
+use super::evaluate::{shifted, Evaluator, SearchState, StepOutcome, Tally};
 use super::options::{Restart, SearchOptions};
 use super::restart::{horizon_cuts, return_step};
 use crate::axis::{Axis, PerAxis};
@@ -167,8 +167,8 @@ pub struct Checkpoint {
     pub start_state: Option<SearchState>,
     /// Gain offsets decided so far for the samples `origin+1 …= state.k`.
     pub schedule: Vec<PerAxis<Offsets>>,
-    /// Every step so far, warm-up included.
-    pub log: Vec<StepOutcome>,
+    /// What the steps so far did, warm-up included.
+    pub tally: Tally,
 }
 
 impl Checkpoint {
@@ -189,8 +189,9 @@ pub struct SegmentResult {
     pub segment: SegmentSpec,
     /// Gain offsets from `K*` for the samples `start+1 …= end`.
     pub offsets: Vec<PerAxis<Offsets>>,
-    /// The steps `[start, end)`.
-    pub log: Vec<StepOutcome>,
+    /// What every step of the segment did, warm-up included (the work done, not only the part
+    /// kept).
+    pub tally: Tally,
     /// The state at `start` the segment searched from.
     pub start_state: SearchState,
 }
@@ -227,7 +228,7 @@ impl<'a> SegmentRun<'a> {
                 state,
                 start_state,
                 schedule: Vec::with_capacity(steps),
-                log: Vec::with_capacity(steps),
+                tally: Tally::default(),
             },
         }
     }
@@ -311,7 +312,7 @@ impl<'a> SegmentRun<'a> {
                 self.cp.start_state = Some(*state);
             }
         }
-        self.cp.log.push(outcome);
+        self.cp.tally.add(&outcome);
         Some(outcome)
     }
 
@@ -332,7 +333,7 @@ impl<'a> SegmentRun<'a> {
         SegmentResult {
             segment: s,
             offsets: self.cp.schedule[s.start - s.origin()..].to_vec(),
-            log: self.cp.log.into_iter().filter(|o| o.k >= s.start).collect(),
+            tally: self.cp.tally,
             start_state: self
                 .cp
                 .start_state

@@ -365,21 +365,14 @@ impl<'a> HandOver<'a> {
         let (began, reached) = (cp.segment.start, cp.state.k);
         let mut offsets = segment.offsets[..began - spec.start].to_vec();
         offsets.extend_from_slice(&cp.schedule);
-        let mut log: Vec<_> = segment
-            .log
-            .iter()
-            .filter(|o| o.k < began)
-            .copied()
-            .collect();
-        log.extend_from_slice(&cp.log);
         if met {
             offsets.extend_from_slice(&segment.offsets[reached - spec.start..]);
-            log.extend(segment.log.iter().filter(|o| o.k >= reached).copied());
         }
+        let tally = segment.tally.merged(cp.tally);
         let result = SegmentResult {
             segment: spec,
             offsets,
-            log,
+            tally,
             start_state: self.truth,
         };
         let repair = self.repairs.last_mut().expect("the boundary was recorded");
