@@ -127,6 +127,11 @@ pub struct RestartMetrics {
     /// How the restart gains were found, when they are calibrated.
     #[schema(value_type = Option<Object>)]
     pub calibration: Option<Calibration>,
+    /// With `restart: prepass`: the run held at each pre-pass run's end gains, µm, and the run
+    /// kept as the restart point (0: `K*`, when no run ended at better fixed gains).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[schema(value_type = Option<Object>)]
+    pub prepass: Option<oga_engine::search::restart::PrepassOutcome>,
     /// Mean |ε_C| of the whole trajectory held at the restart gains, µm, and the improvement over
     /// REF it gives alone, so the schedule's own share stays visible.
     pub held_mean_abs_um: f64,

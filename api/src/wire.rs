@@ -294,6 +294,9 @@ pub struct PreparedArtifact {
     /// The calibration of the restart gains, when they are not `K*`.
     #[serde(default)]
     pub restart_calibration: Option<oga_engine::calibrate::Calibration>,
+    /// What the pre-pass found, with `restart: prepass`.
+    #[serde(default)]
+    pub prepass: Option<oga_engine::search::restart::PrepassOutcome>,
     pub segments: Vec<SegmentSpec>,
     /// Mean |ε_C| of REF, µm.
     pub ref_mean_abs_um: f64,

@@ -462,6 +462,8 @@ fn lexical_forms_of_real_files_are_read() {
     for text in [
         "\u{feff}fedrat / 600 , mmpm\r\ngoto/ 1, 2, 3, 0, 0, 1\r\nGOTO/4,5,6\r\nfini\r\n",
         "FEDRAT/600,MMPM $$ feed\nGOTO/1,$ rest of the line ignored\n 2,3,0,0,$\n1\nGOTO/4,5,6\nFINI\n",
+        // A text statement's `$` is text: the move after it is not swallowed.
+        "PPRINT COST $5 $$ not a comment either\nFEDRAT/600,MMPM\nGOTO/1,2,3,0,0,1\nGOTO/4,5,6\nFINI\n",
     ] {
         let p = apt(text);
         assert_eq!(p.toolpath, plain.toolpath, "{text:?}");

@@ -6,7 +6,7 @@ use oga_engine::contour::Window;
 use oga_engine::drive::Gains;
 use oga_engine::plan::plan;
 use oga_engine::profile::MachineProfile;
-use oga_engine::search::restart::prepass;
+use oga_engine::search::restart::{prepass, prepass_restart};
 use oga_engine::search::segment::independent_boundaries;
 use oga_engine::search::verify::{check_constraints, stitch_offsets};
 use oga_engine::search::{
@@ -358,6 +358,42 @@ fn a_restart_point_off_the_reference_starts_every_segment_and_ends_every_link() 
         offsets[parts[1].segment.start], restart,
         "the link returned to it"
     );
+}
+
+#[test]
+fn the_pre_pass_restarts_at_the_end_gains_that_hold_best_and_never_at_worse_than_k_star() {
+    let m = two_passes();
+    let p = problem(m, &options(Case::Kf, Restart::Prepass));
+    let outcome = prepass_restart(m, &p, 3, &mut Separable::new(&p), &mut || {});
+    let held = |offsets| {
+        m.simulate_constant(p.gains(offsets))
+            .contour_summary(&m.trajectory.cutting)
+            .mean_abs_um
+    };
+    let reference = held(&p.restart);
+    assert!(!outcome.held_mean_abs_um.is_empty());
+    let kept = held(&outcome.restart);
+    assert!(
+        kept <= reference,
+        "{kept} µm held at the restart > REF {reference} µm"
+    );
+    let best = outcome
+        .held_mean_abs_um
+        .iter()
+        .copied()
+        .fold(reference, f64::min);
+    assert_eq!(kept, best, "{outcome:?}");
+    match outcome.kept_run {
+        0 => assert_eq!(outcome.restart, p.restart),
+        run => assert_eq!(outcome.held_mean_abs_um[run - 1], kept),
+    }
+    // With the paper's weak KF the first run's end gains already beat them held.
+    assert!(outcome.kept_run >= 1, "{outcome:?}");
+    // The first run is the pre-pass of one run.
+    let first = p
+        .clone()
+        .with_restart(prepass(m, &p, &mut Separable::new(&p), &mut || {}).unwrap());
+    assert_eq!(outcome.held_mean_abs_um[0], held(&first.restart));
 }
 
 #[test]

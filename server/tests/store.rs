@@ -96,6 +96,7 @@ fn prepared(n: usize) -> String {
         calibration: None,
         restart: Default::default(),
         restart_calibration: None,
+        prepass: None,
         segments,
         ref_mean_abs_um: 2.0,
     })

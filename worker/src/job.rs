@@ -18,7 +18,7 @@ use oga_engine::drive::Gains;
 use oga_engine::profile::{FieldError, MachineProfile};
 use oga_engine::program::Notes;
 use oga_engine::search::options::MAX_COMBINATIONS;
-use oga_engine::search::restart::prepass;
+use oga_engine::search::restart::{prepass_restart, PrepassOutcome};
 use oga_engine::search::{
     plan_segments, stitch, verify, Boundary, Case, Evaluator, EvaluatorKind, HandOver,
     HandOverCheckpoint, PerCombination, Problem, Restart, Schedule, SeamRepair, SegmentResult,
@@ -39,6 +39,8 @@ pub struct Prepared {
     pub calibration: Option<Calibration>,
     /// Present when the restart point is the calibrated best fixed gains and `K*` is not.
     pub restart_calibration: Option<Calibration>,
+    /// What the pre-pass found, with `restart: prepass`.
+    pub prepass: Option<PrepassOutcome>,
     pub reference_run: Run,
     /// What the program's reader applied and ignored, when the trajectory is a program.
     pub program: Option<Notes>,
@@ -91,6 +93,7 @@ pub fn prepare(spec: &JobSpec, profile: MachineProfile) -> Result<Prepared, CliE
         ),
         _ => None,
     };
+    let mut prepass = None;
     let problem = match &restart_calibration {
         Some(c) => {
             let restart = problem.offsets_of(&c.gains);
@@ -98,17 +101,11 @@ pub fn prepare(spec: &JobSpec, profile: MachineProfile) -> Result<Prepared, CliE
         }
         None if spec.search.restart == Restart::Prepass => {
             let mut ev = evaluator(&problem);
-            let mut problem = problem;
-            for _ in 0..spec.search.prepass_runs() {
-                let Some(restart) = prepass(&machine, &problem, ev.as_mut(), &mut || {}) else {
-                    break;
-                };
-                if restart == problem.restart {
-                    break;
-                }
-                problem = problem.with_restart(restart);
-            }
-            problem
+            let runs = spec.search.prepass_runs();
+            let outcome = prepass_restart(&machine, &problem, runs, ev.as_mut(), &mut || {});
+            let restart = outcome.restart;
+            prepass = Some(outcome);
+            problem.with_restart(restart)
         }
         None => problem,
     };
@@ -118,6 +115,7 @@ pub fn prepare(spec: &JobSpec, profile: MachineProfile) -> Result<Prepared, CliE
         reference_gains,
         calibration,
         restart_calibration,
+        prepass,
         reference_run,
         program,
     })
@@ -133,6 +131,7 @@ impl Prepared {
             calibration: self.calibration.clone(),
             restart: self.problem.restart,
             restart_calibration: self.restart_calibration.clone(),
+            prepass: self.prepass.clone(),
             segments: segments(self),
             ref_mean_abs_um: self
                 .reference_run
@@ -169,6 +168,7 @@ impl Prepared {
             reference_gains: artifact.reference_gains,
             calibration: artifact.calibration,
             restart_calibration: artifact.restart_calibration,
+            prepass: artifact.prepass,
             reference_run,
             program,
         })
@@ -419,6 +419,7 @@ fn restart_metrics(prepared: &Prepared, verification: &Verification) -> RestartM
             .map(|&a| (a.name().to_string(), gains[a]))
             .collect(),
         calibration: prepared.restart_calibration.clone(),
+        prepass: prepared.prepass.clone(),
         held_mean_abs_um,
         held_improvement_pct,
     }

@@ -112,8 +112,17 @@ fn statements(text: &str, notes: &mut Notes) -> Vec<Statement> {
     let mut current: Option<Statement> = None;
     for (n, raw) in text.lines().enumerate() {
         // `$$` ends the line as a comment; a single `$` continues the statement on the next
-        // line and ends this one.
+        // line and ends this one. A text statement's line is text to its end, `$` included.
+        let starts_text = current.is_none() && {
+            let t = raw.trim_start();
+            let word = t
+                .split(|c: char| !c.is_ascii_alphanumeric())
+                .next()
+                .unwrap_or("");
+            TEXT_WORDS.iter().any(|w| w.eq_ignore_ascii_case(word))
+        };
         let (body, continues) = match raw.find('$') {
+            _ if starts_text => (raw, false),
             Some(at) if raw[at + 1..].starts_with('$') => {
                 notes.ignored("$$");
                 (&raw[..at], false)

@@ -13,6 +13,7 @@ use super::evaluate::{shifted, Evaluator, Response, SearchState, StepOutcome};
 use super::segment::{Boundary, SegmentRun, SegmentSpec};
 use crate::axis::{Axis, PerAxis};
 use crate::trajectory::Machine;
+use serde::{Deserialize, Serialize};
 
 /// Whether any sample `k+1 … k+N` of the horizon cuts.
 pub fn horizon_cuts(machine: &Machine, problem: &Problem, k: usize) -> bool {
@@ -130,4 +131,64 @@ pub fn prepass(
         on_step();
     }
     Some(run.checkpoint().state.offsets)
+}
+
+/// What the pre-pass of `Restart::Prepass` found.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PrepassOutcome {
+    /// The restart offsets chosen.
+    pub restart: PerAxis<Offsets>,
+    /// Mean |ε_C| over the cutting samples of the whole trajectory held at the end gains of each
+    /// run, µm (the first entry: the first run).
+    pub held_mean_abs_um: Vec<f64>,
+    /// The run whose end gains are the restart point; 0 when none ended at better fixed gains
+    /// than `K*` (REF), which then stays the restart point.
+    pub kept_run: usize,
+}
+
+/// The pre-pass: `runs` searches of the first cutting run, each from where the previous one
+/// ended, stopping early once a run ends where it started. The restart point is the end of the
+/// run whose gains, held over the whole trajectory, give the lowest mean |ε_C| — and `K*` unless
+/// one beats REF: a restart point worse than `K*` as fixed gains would make every run climb back
+/// (measured on `wave --passes 1` with calibrated `K*`: kf 82.3 % instead of 86.4 %).
+pub fn prepass_restart(
+    machine: &Machine,
+    problem: &Problem,
+    runs: usize,
+    evaluator: &mut dyn Evaluator,
+    on_step: &mut dyn FnMut(),
+) -> PrepassOutcome {
+    let cutting = &machine.trajectory.cutting;
+    let held = |offsets: &PerAxis<Offsets>| {
+        machine
+            .simulate_constant(problem.gains(offsets))
+            .contour_summary(cutting)
+            .mean_abs_um
+    };
+    let mut best = (held(&problem.restart), problem.restart, 0);
+    let mut outcome = PrepassOutcome {
+        restart: problem.restart,
+        held_mean_abs_um: Vec::new(),
+        kept_run: 0,
+    };
+    let mut current = problem.clone();
+    for run in 1..=runs {
+        let Some(end) = prepass(machine, &current, evaluator, on_step) else {
+            break;
+        };
+        let start = current.restart;
+        current = current.with_restart(end);
+        if current.restart == start {
+            break;
+        }
+        let h = held(&current.restart);
+        outcome.held_mean_abs_um.push(h);
+        if h < best.0 {
+            best = (h, current.restart, run);
+        }
+    }
+    outcome.restart = best.1;
+    outcome.kept_run = best.2;
+    outcome
 }
