@@ -5,7 +5,8 @@
 # Each job runs with its default segment plan (independent segments at the links, DESIGN §12);
 # `restart: carry` runs as one segment (the old exact search with gains carried over).
 # Usage: bench/table4.sh [passes...]   (default: 1 10)
-# RESTARTS="prepass reference carry" picks the restart points compared (default: prepass).
+# RESTARTS="prepass reference carry" picks the restart points compared (default: prepass);
+# REFS="calibrated paper" the reference gains (default: both).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 cargo build --release -p oga-worker >/dev/null
@@ -13,11 +14,12 @@ W=target/release/oga-worker
 tmp=$(mktemp -d)
 passes=("${@:-1 10}")
 restarts=(${RESTARTS:-prepass})
+refs=(${REFS:-calibrated paper})
 echo "| part | reference | restart | case | REF mean µm | held at restart µm | OGA mean µm | improvement % | violations | segments (independent) | wall s (prepare + search) |"
 echo "|---|---|---|---|---|---|---|---|---|---|---|"
 for p in ${passes[@]}; do
   $W example wave --passes "$p" > "$tmp/wave.json"
-  for ref in calibrated paper; do
+  for ref in ${refs[@]}; do
     for restart in ${restarts[@]}; do
       for c in kp kf both; do
         python3 - "$tmp/wave.json" "$tmp/job.json" "$c" "$ref" "$restart" <<'PY'

@@ -127,8 +127,8 @@ pub struct RestartMetrics {
     /// How the restart gains were found, when they are calibrated.
     #[schema(value_type = Option<Object>)]
     pub calibration: Option<Calibration>,
-    /// With `restart: prepass`: the run held at each pre-pass run's end gains, µm, and the run
-    /// kept as the restart point (0: `K*`, when no run ended at better fixed gains).
+    /// With `restart: prepass`: the first cutting run's mean |ε_C| as searched from each start
+    /// (`K*`, then where each pre-pass run ended), µm, and the start chosen (0: `K*`).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     #[schema(value_type = Option<Object>)]
     pub prepass: Option<oga_engine::search::restart::PrepassOutcome>,

@@ -341,7 +341,7 @@ fn a_restart_point_off_the_reference_starts_every_segment_and_ends_every_link() 
     let m = two_passes();
     let o = options(Case::Kf, Restart::Prepass);
     let p0 = problem(m, &o);
-    let restart = prepass(m, &p0, &mut Separable::new(&p0), &mut || {}).unwrap();
+    let (restart, _) = prepass(m, &p0, &mut Separable::new(&p0), &mut || {}).unwrap();
     assert_ne!(restart, PerAxis::from_fn(|_| [0, 0]));
     assert!(
         restart.x == [0, 0] && TUNED.iter().all(|&a| restart[a][0] == 0),
@@ -361,39 +361,38 @@ fn a_restart_point_off_the_reference_starts_every_segment_and_ends_every_link() 
 }
 
 #[test]
-fn the_pre_pass_restarts_at_the_end_gains_that_hold_best_and_never_at_worse_than_k_star() {
+fn the_pre_pass_restarts_where_the_search_of_the_first_run_did_best() {
     let m = two_passes();
     let p = problem(m, &options(Case::Kf, Restart::Prepass));
     let outcome = prepass_restart(m, &p, 3, &mut Separable::new(&p), &mut || {});
-    let held = |offsets| {
-        m.simulate_constant(p.gains(offsets))
-            .contour_summary(&m.trajectory.cutting)
-            .mean_abs_um
-    };
-    let reference = held(&p.restart);
-    assert!(!outcome.held_mean_abs_um.is_empty());
-    let kept = held(&outcome.restart);
-    assert!(
-        kept <= reference,
-        "{kept} µm held at the restart > REF {reference} µm"
-    );
+    assert!(outcome.first_run_um.len() >= 2, "{outcome:?}");
+    // Entry 0 is the search from K*, entry 1 the search from where it ended.
+    let (end1, from_k_star) = prepass(m, &p, &mut Separable::new(&p), &mut || {}).unwrap();
+    assert_eq!(outcome.first_run_um[0], from_k_star);
+    let p1 = p.clone().with_restart(end1);
+    let (_, from_end1) = prepass(m, &p1, &mut Separable::new(&p1), &mut || {}).unwrap();
+    assert_eq!(outcome.first_run_um[1], from_end1);
     let best = outcome
-        .held_mean_abs_um
+        .first_run_um
         .iter()
         .copied()
-        .fold(reference, f64::min);
-    assert_eq!(kept, best, "{outcome:?}");
-    match outcome.kept_run {
-        0 => assert_eq!(outcome.restart, p.restart),
-        run => assert_eq!(outcome.held_mean_abs_um[run - 1], kept),
+        .fold(f64::INFINITY, f64::min);
+    assert_eq!(outcome.first_run_um[outcome.chosen], best, "{outcome:?}");
+    if outcome.chosen == 0 {
+        assert_eq!(outcome.restart, p.restart);
+    } else {
+        assert_ne!(outcome.restart, p.restart);
     }
-    // With the paper's weak KF the first run's end gains already beat them held.
-    assert!(outcome.kept_run >= 1, "{outcome:?}");
-    // The first run is the pre-pass of one run.
-    let first = p
-        .clone()
-        .with_restart(prepass(m, &p, &mut Separable::new(&p), &mut || {}).unwrap());
-    assert_eq!(outcome.held_mean_abs_um[0], held(&first.restart));
+    // Measured: with the paper's gains, the kf search does best from K* (2.044 µm against
+    // 2.071 from where it ended), and the `both` search from where a first one ended.
+    assert_eq!(outcome.chosen, 0, "{outcome:?}");
+    let pb = problem(m, &options(Case::Both, Restart::Prepass));
+    let both = prepass_restart(m, &pb, 2, &mut Separable::new(&pb), &mut || {});
+    assert_eq!(both.chosen, 1, "{both:?}");
+    assert!(both.first_run_um[1] < both.first_run_um[0], "{both:?}");
+    // One run scores only K*, which is then the restart point.
+    let one = prepass_restart(m, &p, 1, &mut Separable::new(&p), &mut || {});
+    assert_eq!((one.chosen, one.restart), (0, p.restart));
 }
 
 #[test]

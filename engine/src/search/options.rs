@@ -142,10 +142,11 @@ pub struct SearchOptions {
     pub receding_step: usize,
     /// Where cutting runs restart their gains after non-cutting motion (DESIGN §12).
     pub restart: Restart,
-    /// Pre-pass runs for `restart: prepass`: each searches the first cutting run from the
-    /// restart point the previous one found, stopping early once it stops changing; 1 … 5.
-    /// Default: 3 for `kp` and `kf` (a run of their search is cheap, and a gain that must climb
-    /// far needs more than one), 1 for `both` (it sits in the sequential `prepare`).
+    /// Pre-pass runs for `restart: prepass`: each searches the first cutting run from where the
+    /// previous one ended, stopping early once it stops changing, and the start from which the
+    /// search did best becomes the restart point (one run: `K*`); 1 … 5. Default: 3 for `kp` and
+    /// `kf` (a run of their search is cheap, and a gain that must climb far needs more than one),
+    /// 2 for `both` (it sits in the sequential `prepare`).
     pub prepass_runs: Option<usize>,
     /// Samples a non-cutting stretch must leave between its start and an independent segment
     /// boundary, for the gains to return and the drive states to converge (DESIGN §12); the
@@ -189,7 +190,7 @@ impl SearchOptions {
     pub fn prepass_runs(&self) -> usize {
         self.prepass_runs.unwrap_or(match self.case {
             Case::Kp | Case::Kf => 3,
-            Case::Both => 1,
+            Case::Both => 2,
         })
     }
 

@@ -12,6 +12,7 @@ use super::candidates::{Offsets, Problem};
 use super::evaluate::{shifted, Evaluator, Response, SearchState, StepOutcome};
 use super::segment::{Boundary, SegmentRun, SegmentSpec};
 use crate::axis::{Axis, PerAxis};
+use crate::contour::ErrorSummary;
 use crate::trajectory::Machine;
 use serde::{Deserialize, Serialize};
 
@@ -107,15 +108,15 @@ pub fn at_restart(problem: &Problem, state: &SearchState) -> bool {
         .all(|&a| state.offsets[a] == problem.restart[a])
 }
 
-/// The restart offsets of `Restart::Prepass`: the gains at the last cutting sample of the first
-/// cutting run, searched from `K*` with `problem` (whose restart is `K*`). `None` when nothing
-/// cuts. `on_step` is called after each step.
+/// One pre-pass run: the first cutting run searched with `problem` from its restart point.
+/// Returns the offsets at its last cutting sample and the mean |ε_C| of the run as searched
+/// (µm, over its cutting samples); `None` when nothing cuts. `on_step` is called after each step.
 pub fn prepass(
     machine: &Machine,
     problem: &Problem,
     evaluator: &mut dyn Evaluator,
     on_step: &mut dyn FnMut(),
-) -> Option<PerAxis<Offsets>> {
+) -> Option<(PerAxis<Offsets>, f64)> {
     let cutting = &machine.trajectory.cutting;
     let first = cutting.iter().position(|&c| c)?;
     let last = first + cutting[first..].iter().take_while(|&&c| c).count() - 1;
@@ -130,7 +131,14 @@ pub fn prepass(
     while run.step(evaluator).is_some() {
         on_step();
     }
-    Some(run.checkpoint().state.offsets)
+    let end = run.checkpoint().state.offsets;
+    let result = run.finish();
+    let mut offsets = vec![result.start_state.offsets];
+    offsets.extend_from_slice(&result.offsets);
+    let searched = machine.simulate(|k| problem.gains(&offsets[k.min(offsets.len() - 1)]));
+    let n = offsets.len().min(cutting.len());
+    let error = ErrorSummary::of(&searched.errors.eps_c[..n], &cutting[..n]).mean_abs_um;
+    Some((end, error))
 }
 
 /// What the pre-pass of `Restart::Prepass` found.
@@ -139,19 +147,21 @@ pub fn prepass(
 pub struct PrepassOutcome {
     /// The restart offsets chosen.
     pub restart: PerAxis<Offsets>,
-    /// Mean |ε_C| over the cutting samples of the whole trajectory held at the end gains of each
-    /// run, µm (the first entry: the first run).
-    pub held_mean_abs_um: Vec<f64>,
-    /// The run whose end gains are the restart point; 0 when none ended at better fixed gains
-    /// than `K*` (REF), which then stays the restart point.
-    pub kept_run: usize,
+    /// Mean |ε_C| of the first cutting run as searched from each start, µm: entry 0 from `K*`,
+    /// entry `i` from where run `i` ended.
+    pub first_run_um: Vec<f64>,
+    /// The start chosen as the restart point: the entry of `first_run_um` with the lowest error
+    /// (0: `K*`).
+    pub chosen: usize,
 }
 
-/// The pre-pass: `runs` searches of the first cutting run, each from where the previous one
-/// ended, stopping early once a run ends where it started. The restart point is the end of the
-/// run whose gains, held over the whole trajectory, give the lowest mean |ε_C| — and `K*` unless
-/// one beats REF: a restart point worse than `K*` as fixed gains would make every run climb back
-/// (measured on `wave --passes 1` with calibrated `K*`: kf 82.3 % instead of 86.4 %).
+/// The pre-pass: `runs` searches of the first cutting run, run `i + 1` starting where run `i`
+/// ended, stopping early once a run ends where it started. Each start is scored by how well
+/// the search does from it on the first run, and the best start is the restart point: every
+/// later run then starts there. The end of the last run is not scored and so not chosen; with
+/// one run the restart point is `K*`. Scoring by the searched run, not by the gains held, matters:
+/// held fixed, end gains of `kp` and `kf` searches are often worse than `K*` although searches
+/// from them do better (measured on `wave`: DESIGN §12 notes in ARCHITECTURE.md).
 pub fn prepass_restart(
     machine: &Machine,
     problem: &Problem,
@@ -159,36 +169,28 @@ pub fn prepass_restart(
     evaluator: &mut dyn Evaluator,
     on_step: &mut dyn FnMut(),
 ) -> PrepassOutcome {
-    let cutting = &machine.trajectory.cutting;
-    let held = |offsets: &PerAxis<Offsets>| {
-        machine
-            .simulate_constant(problem.gains(offsets))
-            .contour_summary(cutting)
-            .mean_abs_um
-    };
-    let mut best = (held(&problem.restart), problem.restart, 0);
     let mut outcome = PrepassOutcome {
         restart: problem.restart,
-        held_mean_abs_um: Vec::new(),
-        kept_run: 0,
+        first_run_um: Vec::new(),
+        chosen: 0,
     };
     let mut current = problem.clone();
-    for run in 1..=runs {
-        let Some(end) = prepass(machine, &current, evaluator, on_step) else {
+    let mut best = f64::INFINITY;
+    for _ in 0..runs {
+        let Some((end, error)) = prepass(machine, &current, evaluator, on_step) else {
             break;
         };
+        outcome.first_run_um.push(error);
+        if error < best {
+            best = error;
+            outcome.restart = current.restart;
+            outcome.chosen = outcome.first_run_um.len() - 1;
+        }
         let start = current.restart;
         current = current.with_restart(end);
         if current.restart == start {
             break;
         }
-        let h = held(&current.restart);
-        outcome.held_mean_abs_um.push(h);
-        if h < best.0 {
-            best = (h, current.restart, run);
-        }
     }
-    outcome.restart = best.1;
-    outcome.kept_run = best.2;
     outcome
 }
