@@ -66,7 +66,7 @@ for case in cases:
     t2, r2, s2 = served(spec, 2, d)
     seg = r2["segments"]
     same = "bit-identical" if s_off == s1 == s2 else "DIFFERENT"
-    print(f"wave --passes {passes}, case {case}, paper gains, restart {seg['restart']}: "
+    print(f"wave --passes {passes}, case {case}, paper gains, restart {r2['restart']['kind']}: "
           f"offline 1 thread {t_off:.1f} s, 1 worker {t1:.1f} s, 2 workers {t2:.1f} s; "
           f"2 workers vs 1 worker {t1 / t2:.2f}x, vs offline {t_off / t2:.2f}x; "
           f"OGA {r2['oga']['mean_abs_um']:.3f} µm ({r2['oga']['improvement_pct']:.1f} %), schedules {same}; "
