@@ -110,8 +110,11 @@ impl Cache {
         let hash = lease.prepared_hash.clone().ok_or(TaskError::Fatal(
             "the lease names no prepared artefact".into(),
         ))?;
-        if let Some((h, p)) = &self.prepared {
-            if *h == hash {
+        // Keyed by the spec too: two jobs may share a prepared artefact (the same part and
+        // K*) but not the options, tool or program notes the spec adds.
+        let key = format!("{}/{hash}", lease.spec_hash);
+        if let Some((k, p)) = &self.prepared {
+            if *k == key {
                 return Ok(p.clone());
             }
         }
@@ -123,7 +126,7 @@ impl Cache {
             Prepared::from_artifact(&spec, profile, artifact)
                 .map_err(|e| TaskError::Fatal(e.to_string()))?,
         );
-        self.prepared = Some((hash, prepared.clone()));
+        self.prepared = Some((key, prepared.clone()));
         Ok(prepared)
     }
 }
