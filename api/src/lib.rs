@@ -13,11 +13,14 @@
 //!   tests; the server does not link it.
 //! - [`figures`]: the per-sample series of a finished job that its plots show.
 //! - [`export`]: schedule exports (CSV, LinuxCNC halstreamer + HAL) and their readers.
+//! - [`identification`]: drive parameters fitted to a recorded trace, and their merge into a
+//!   machine profile.
 
 #[cfg(feature = "client")]
 pub mod client;
 pub mod export;
 pub mod figures;
+pub mod identification;
 pub mod report;
 pub mod spec;
 pub mod wire;

@@ -10,6 +10,7 @@
 //! - [`search`]: the receding-horizon search, its evaluators, segments and verification.
 //! - [`profile`]: the machine profile (every per-axis parameter of DESIGN §3) and its validation.
 //! - [`drive`]: the cascaded feed-drive simulator of one axis (DESIGN §3).
+//! - [`identify`]: fits an axis's drive parameters to a recorded servo trace (DESIGN §3).
 //! - [`stability`]: gain and phase margins of the linearised position loop (DESIGN §4, Eq. 17).
 //! - [`kinematics`]: FKT and IKT of the table-table A/C machine (DESIGN §5).
 //! - [`tool`]: tool geometry and the contact point (Eqs. 5–6).
@@ -29,6 +30,7 @@ pub mod trajectory;
 pub mod wave;
 
 pub mod drive;
+pub mod identify;
 
 pub mod profile;
 pub mod search;

@@ -239,3 +239,66 @@ fn currents(f: &Figures, a: &AxisFigures) -> Result<Plot, String> {
         panels,
     )
 }
+
+/// A fitted profile's replay of a recorded trace, for one axis (`oga-worker identify --plots`).
+pub struct Replay<'a> {
+    /// Axis name, e.g. `y`.
+    pub axis: &'a str,
+    /// True for A and C (positions in rad, errors drawn in mrad).
+    pub rotary: bool,
+    /// IPO period `Ts`, s.
+    pub ipo_period_s: f64,
+    /// Setpoints, mm or rad.
+    pub setpoints: &'a [f64],
+    /// Measured positions, mm or rad.
+    pub measured: &'a [f64],
+    /// Replayed positions, mm or rad.
+    pub simulated: &'a [f64],
+    /// Measured motor current, A, when the trace has one.
+    pub measured_current: Option<&'a [f64]>,
+    /// Replayed motor current, A.
+    pub simulated_current: &'a [f64],
+}
+
+/// Measured against replayed tracking error and motor current of one axis.
+pub fn replay(r: &Replay) -> Result<Plot, String> {
+    let t: Vec<f64> = (0..r.setpoints.len())
+        .map(|k| k as f64 * r.ipo_period_s)
+        .collect();
+    let error = |x: &[f64]| -> Vec<f64> {
+        r.setpoints
+            .iter()
+            .zip(x)
+            .map(|(s, x)| (s - x) * 1000.0)
+            .collect()
+    };
+    let mut panels = vec![Panel {
+        x_label: "time (s)",
+        y_label: if r.rotary {
+            "tracking error (mrad)"
+        } else {
+            "tracking error (µm)"
+        },
+        lines: vec![
+            Line::new("measured", REF_COLOUR, &t, error(r.measured)),
+            Line::new("fitted model", OGA_COLOUR, &t, error(r.simulated)).dashed(),
+        ],
+        bars: vec![],
+    }];
+    let mut current = vec![];
+    if let Some(m) = r.measured_current {
+        current.push(Line::new("measured", REF_COLOUR, &t, m.to_vec()));
+    }
+    current.push(Line::new("fitted model", OGA_COLOUR, &t, r.simulated_current.to_vec()).dashed());
+    panels.push(Panel {
+        x_label: "time (s)",
+        y_label: "motor current (A)",
+        lines: current,
+        bars: vec![],
+    });
+    let title = format!(
+        "Axis {}: recorded trace vs the fitted model's replay",
+        r.axis.to_uppercase()
+    );
+    chart::render(&format!("identify-{}", r.axis), &title, panels)
+}

@@ -4,15 +4,19 @@
 //! `main.rs` only parses arguments and calls [`offline`].
 //!
 //! ## Layout
+//! - [`identify`]: `identify`, `simulate --replay`, `profile merge`, `example excitation`.
 //! - [`job`]: `run`: a whole job in one process (prepare → segments → verify).
 //! - [`join`]: `join`: claim tasks from a server, heartbeat with checkpoints, deliver results.
 //! - [`offline`]: `example`, `stability`, `simulate`: load a job, run the engine, build reports.
+//! - [`recording`]: the CSV format of a recorded servo trace, read and checked.
 //! - [`spool`]: deliveries kept on disk until the server answers them.
 //! - [`trace`]: the per-sample CSV trace of a simulated run.
 
+pub mod identify;
 pub mod job;
 pub mod join;
 pub mod offline;
+pub mod recording;
 pub mod spool;
 pub mod trace;
 

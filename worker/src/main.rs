@@ -3,9 +3,29 @@
 use clap::{Parser, Subcommand};
 use oga_engine::program::ProgramFormat;
 use oga_worker::CliError;
-use oga_worker::{job, offline};
+use oga_api::identification::Identification;
+use oga_worker::recording::Recording;
+use oga_worker::{identify, job, offline};
 use std::path::PathBuf;
 use std::process::ExitCode;
+
+/// Writes to stdout; a closed pipe (`oga-worker … | head`) ends the command quietly instead of
+/// panicking.
+fn emit(text: std::fmt::Arguments) -> Result<(), CliError> {
+    use std::io::Write;
+    match std::io::stdout().lock().write_fmt(text) {
+        Err(e) if e.kind() == std::io::ErrorKind::BrokenPipe => std::process::exit(0),
+        result => Ok(result?),
+    }
+}
+
+macro_rules! out {
+    ($($t:tt)*) => { emit(format_args!($($t)*))? };
+}
+
+macro_rules! outln {
+    ($($t:tt)*) => { emit(format_args!("{}\n", format_args!($($t)*)))? };
+}
 
 #[derive(Parser)]
 #[command(
@@ -83,19 +103,79 @@ enum Command {
         #[arg(long)]
         spool: Option<PathBuf>,
     },
-    /// Plan a job's trajectory and simulate it with constant gains.
+    /// Plan a job's trajectory and simulate it with constant gains; or, with --replay, simulate
+    /// a recorded trace's setpoints on a profile and compare.
     Simulate {
-        /// Job spec file (JSON); optional with --program.
-        #[arg(required_unless_present = "program")]
+        /// Job spec file (JSON); optional with --program or --replay.
+        #[arg(required_unless_present_any = ["program", "replay"], conflicts_with = "replay")]
         job: Option<PathBuf>,
         #[command(flatten)]
         program: ProgramArgs,
+        /// Machine profile file (JSON, or TOML by extension) in place of the spec's machine.
+        #[arg(long)]
+        profile: Option<PathBuf>,
+        /// A recorded trace (CSV, see README): replay its setpoints with its gains and print how
+        /// far the simulated position and current lie from the recorded ones.
+        #[arg(long, conflicts_with = "program")]
+        replay: Option<PathBuf>,
+        /// Gains of the replayed trace where it has no `AXIS_kp`/`AXIS_kf` columns, e.g.
+        /// y=1.2/0.9,z=1.8/0.8 (the profile's default gains otherwise).
+        #[arg(long, requires = "replay")]
+        gains: Option<String>,
         /// Print JSON.
         #[arg(long)]
         json: bool,
         /// Write a per-sample CSV trace.
         #[arg(long)]
         trace: Option<PathBuf>,
+    },
+    /// Fit an axis's drive parameters (J, B, Tc, load; optionally ωs, Kpv, Tn) to a recorded
+    /// trace; prints the fit as JSON (for `profile merge`) and a summary on stderr.
+    Identify {
+        /// The recorded trace (CSV with a header; see README).
+        trace: PathBuf,
+        /// Axes to fit, e.g. --axis y --axis z or --axis y,z.
+        #[arg(long = "axis", required = true, value_delimiter = ',')]
+        axes: Vec<String>,
+        /// Base profile (JSON, or TOML by extension): the start, and every value not fitted;
+        /// the built-in profile by default.
+        #[arg(long)]
+        profile: Option<PathBuf>,
+        /// Gains active in the recording where it has no `AXIS_kp`/`AXIS_kf` columns, e.g.
+        /// y=1.2/0.9 (the profile's default gains otherwise).
+        #[arg(long)]
+        gains: Option<String>,
+        /// Also fit the Coulomb smoothing speed ωs.
+        #[arg(long)]
+        fit_smoothing: bool,
+        /// Also fit the velocity loop's Kpv and Tn (when the drive's settings are not known).
+        #[arg(long)]
+        fit_velocity_loop: bool,
+        /// Write the measured-vs-fitted overlay of each axis (SVG) into this directory.
+        #[arg(long)]
+        plots: Option<PathBuf>,
+    },
+    /// Machine profiles as files.
+    Profile {
+        #[command(subcommand)]
+        command: ProfileCommand,
+    },
+}
+
+#[derive(Subcommand)]
+enum ProfileCommand {
+    /// Print the built-in profile as JSON: a base to edit or to identify against.
+    Show,
+    /// Print BASE with the parameters of `identify` outputs set (later files win), validated.
+    Merge {
+        /// Base profile (JSON, or TOML by extension).
+        base: PathBuf,
+        /// Outputs of `oga-worker identify`.
+        #[arg(required = true)]
+        fits: Vec<PathBuf>,
+        /// Name of the merged profile (the base's name by default).
+        #[arg(long)]
+        name: Option<String>,
     },
 }
 
@@ -108,6 +188,20 @@ enum Example {
         passes: u32,
         /// What to print: the JSON job spec, or the tool path as an APT/CL or G-code program.
         #[arg(long, default_value = "json", value_parser = ["json", "apt", "gcode"])]
+        format: String,
+    },
+    /// G-code of an excitation move for one axis (strokes at rising feeds with rests), to run
+    /// on the machine while recording a trace for `identify`.
+    Excitation {
+        /// The axis to excite.
+        #[arg(long, default_value = "y", value_parser = ["x", "y", "z", "a", "c"])]
+        axis: String,
+        /// Stroke, mm (degrees on A and C).
+        #[arg(long, default_value_t = 20.0)]
+        stroke: f64,
+        /// What to print: the G-code for the machine, or a job spec holding it (with a
+        /// ball-end tool) for `oga-worker simulate`.
+        #[arg(long, default_value = "gcode", value_parser = ["gcode", "json"])]
         format: String,
     },
 }
@@ -138,29 +232,125 @@ fn run(cli: Cli) -> Result<(), CliError> {
         } => match ProgramFormat::from_name(&format) {
             None => {
                 let spec = offline::example_wave(passes as usize);
-                println!(
+                outln!(
                     "{}",
                     serde_json::to_string_pretty(&spec).expect("spec serialises")
                 );
             }
-            Some(format) => print!(
+            Some(format) => out!(
                 "{}",
                 offline::example_wave_program(passes as usize, format)?
             ),
         },
-        Command::Stability { machine, json } => {
-            let profile = match machine {
-                Some(path) => offline::load_profile(&path)?,
-                None => oga_engine::profile::MachineProfile::mikron_ucp710(),
+        Command::Example {
+            example:
+                Example::Excitation {
+                    axis,
+                    stroke,
+                    format,
+                },
+        } => {
+            if !(stroke.is_finite() && stroke > 0.0) {
+                return Err(CliError::File {
+                    path: "--stroke".into(),
+                    message: format!("must be a positive number, got {stroke}"),
+                });
+            }
+            let axis = oga_engine::Axis::parse(&axis).expect("clap checked the axis");
+            let gcode = identify::excitation_gcode(axis, stroke);
+            if format == "json" {
+                let spec = serde_json::json!({
+                    "name": format!("excitation {}", axis.name()),
+                    "machine": { "builtin": oga_engine::profile::MIKRON_UCP710 },
+                    "tool": { "torus_radius_mm": 0.0, "tube_radius_mm": 5.0 },
+                    "trajectory": { "program": { "format": "gcode", "text": gcode } },
+                });
+                outln!("{}", serde_json::to_string_pretty(&spec).expect("spec serialises"));
+            } else {
+                out!("{gcode}");
+            }
+        }
+        Command::Identify {
+            trace,
+            axes,
+            profile,
+            gains,
+            fit_smoothing,
+            fit_velocity_loop,
+            plots,
+        } => {
+            let base = load_profile_or_builtin(profile.as_deref())?;
+            let gains = identify::parse_gains(
+                gains.as_deref().unwrap_or(""),
+                base.axes.map(|_, p| p.default_gains),
+            )?;
+            let axes = axes
+                .iter()
+                .map(|a| {
+                    oga_engine::Axis::parse(a.trim()).ok_or_else(|| CliError::File {
+                        path: "--axis".into(),
+                        message: format!("`{a}`: unknown axis; use x, y, z, a or c"),
+                    })
+                })
+                .collect::<Result<Vec<_>, _>>()?;
+            let recording = Recording::read(&trace, base.ipo_period_s)?;
+            let options = oga_engine::identify::IdentifyOptions {
+                smoothing: fit_smoothing,
+                velocity_loop: fit_velocity_loop,
             };
+            let name = trace.display().to_string();
+            let (document, fitted) =
+                identify::identify_axes(&recording, &name, &base, &axes, &gains, options)?;
+            if let Some(dir) = plots {
+                identify::write_plots(&dir, base.ipo_period_s, &fitted)?;
+            }
+            eprint!("{}", identify::summary(&document));
+            outln!(
+                "{}",
+                serde_json::to_string_pretty(&document).expect("identification serialises")
+            );
+        }
+        Command::Profile {
+            command: ProfileCommand::Show,
+        } => outln!(
+            "{}",
+            serde_json::to_string_pretty(&oga_engine::profile::MachineProfile::mikron_ucp710())
+                .expect("profile serialises")
+        ),
+        Command::Profile {
+            command: ProfileCommand::Merge { base, fits, name },
+        } => {
+            let base = offline::load_profile(&base)?;
+            let fits = fits
+                .iter()
+                .map(|path| {
+                    Identification::from_json(&offline::read_text(path)?).map_err(|e| {
+                        CliError::File {
+                            path: path.display().to_string(),
+                            message: e.to_string(),
+                        }
+                    })
+                })
+                .collect::<Result<Vec<_>, CliError>>()?;
+            let mut merged = oga_api::identification::merge(&base, &fits)?;
+            if let Some(name) = name {
+                merged.name = name;
+            }
+            outln!(
+                "{}",
+                serde_json::to_string_pretty(&merged).expect("profile serialises")
+            );
+        }
+        Command::Stability { machine, json } => {
+            let profile = load_profile_or_builtin(machine.as_deref())?;
             let report = offline::stability_report(&profile);
             if json {
-                println!(
+                outln!(
                     "{}",
                     serde_json::to_string_pretty(&report).expect("report serialises")
                 );
             } else {
-                print!("{report}");
+                out!("{report}");
             }
         }
         Command::Join {
@@ -245,37 +435,111 @@ fn run(cli: Cli) -> Result<(), CliError> {
             bar.finish_and_clear();
             outcome.write(&outputs)?;
             if json {
-                println!(
+                outln!(
                     "{}",
                     serde_json::to_string_pretty(&outcome.report).expect("report serialises")
                 );
             } else {
-                println!("{}", outcome.report);
+                outln!("{}", outcome.report);
+            }
+        }
+        Command::Simulate {
+            replay: Some(recorded),
+            profile,
+            gains,
+            json,
+            trace,
+            ..
+        } => {
+            let profile = load_profile_or_builtin(profile.as_deref())?;
+            let gains = identify::parse_gains(
+                gains.as_deref().unwrap_or(""),
+                profile.axes.map(|_, p| p.default_gains),
+            )?;
+            let recording = Recording::read(&recorded, profile.ipo_period_s)?;
+            let replayed = identify::replay(&recording, &profile, &gains)?;
+            if let Some(path) = trace {
+                let file = create(&path)?;
+                identify::write_replay(
+                    profile.ipo_period_s,
+                    &replayed,
+                    std::io::BufWriter::new(file),
+                )?;
+            }
+            if json {
+                let residuals: std::collections::BTreeMap<_, _> = replayed
+                    .iter()
+                    .map(|r| (r.axis.name(), r.residuals))
+                    .collect();
+                let report = serde_json::json!({
+                    "machine": profile.name,
+                    "trace": recorded.display().to_string(),
+                    "samples": replayed.first().map_or(0, |r| r.record.len()),
+                    "residuals": residuals,
+                });
+                outln!(
+                    "{}",
+                    serde_json::to_string_pretty(&report).expect("report serialises")
+                );
+            } else {
+                outln!("machine {} replaying {}", profile.name, recorded.display());
+                for r in &replayed {
+                    outln!(
+                        "axis {}: {}",
+                        r.axis,
+                        identify::residual_line(r.axis.name(), &r.residuals)
+                    );
+                }
             }
         }
         Command::Simulate {
             job,
             program,
+            profile,
             json,
             trace,
+            ..
         } => {
-            let (spec, profile) = offline::load_job(job.as_deref(), program.get())?;
-            let (machine, run, report) = offline::simulate(&spec, profile)?;
+            let (mut spec, mut machine_profile) = offline::load_job(job.as_deref(), program.get())?;
+            if let Some(path) = profile {
+                machine_profile = offline::load_profile(&path)?;
+                spec.machine = oga_api::MachineSpec::Profile(Box::new(machine_profile.clone()));
+                machine_profile = spec.validate().map_err(|e| CliError::File {
+                    path: path.display().to_string(),
+                    message: e.to_string(),
+                })?;
+            }
+            let (machine, run, report) = offline::simulate(&spec, machine_profile)?;
             if let Some(path) = trace {
                 let file = create(&path)?;
-                oga_worker::trace::write_trace(&machine, &run, std::io::BufWriter::new(file))?;
+                let gains = offline::simulate_gains(&spec, &machine.profile);
+                oga_worker::trace::write_trace(
+                    &machine,
+                    &run,
+                    &gains,
+                    std::io::BufWriter::new(file),
+                )?;
             }
             if json {
-                println!(
+                outln!(
                     "{}",
                     serde_json::to_string_pretty(&report).expect("report serialises")
                 );
             } else {
-                println!("{report}");
+                outln!("{report}");
             }
         }
     }
     Ok(())
+}
+
+fn load_profile_or_builtin(
+    path: Option<&std::path::Path>,
+) -> Result<oga_engine::profile::MachineProfile, CliError> {
+    match path {
+        Some(path) => offline::load_profile(path),
+        None => Ok(oga_engine::profile::MachineProfile::mikron_ucp710()),
+    }
 }
 
 fn hostname() -> String {

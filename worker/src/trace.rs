@@ -1,13 +1,21 @@
 //! The per-sample CSV trace of a simulated run, so anyone can check the numbers.
 
 use crate::CliError;
-use oga_engine::axis::Axis;
+use oga_engine::axis::{Axis, PerAxis};
+use oga_engine::drive::Gains;
 use oga_engine::trajectory::{Machine, Run};
 use std::io::Write;
 
-/// Writes one row per IPO sample: `t_s`, per axis setpoint, simulated position and motor
-/// current, reference and simulated `C_L` and `C_C`, `ε_C` in mm and the cutting flag.
-pub fn write_trace(machine: &Machine, run: &Run, out: impl Write) -> Result<(), CliError> {
+/// Writes one row per IPO sample: `t_s`, per axis setpoint, simulated position, motor current
+/// and the gains, reference and simulated `C_L` and `C_C`, `ε_C` in mm and the cutting flag.
+/// The per-axis columns are the recording format ([`crate::recording`]), so the trace can be
+/// identified and replayed.
+pub fn write_trace(
+    machine: &Machine,
+    run: &Run,
+    gains: &PerAxis<Gains>,
+    out: impl Write,
+) -> Result<(), CliError> {
     let mut w = csv::Writer::from_writer(out);
     let mut header = vec!["t_s".to_string()];
     for a in Axis::ALL {
@@ -15,6 +23,8 @@ pub fn write_trace(machine: &Machine, run: &Run, out: impl Write) -> Result<(), 
         header.push(format!("{a}_set_{unit}"));
         header.push(format!("{a}_sim_{unit}"));
         header.push(format!("{a}_current_a"));
+        header.push(format!("{a}_kp"));
+        header.push(format!("{a}_kf"));
     }
     for p in ["cl_ref", "cl_sim", "cc_ref", "cc_sim"] {
         for c in ["x", "y", "z"] {
@@ -33,6 +43,8 @@ pub fn write_trace(machine: &Machine, run: &Run, out: impl Write) -> Result<(), 
             row.push(t.setpoints[k][a.index()].to_string());
             row.push(run.samples[a][k].position.to_string());
             row.push(run.samples[a][k].current.to_string());
+            row.push(gains[a].kp.to_string());
+            row.push(gains[a].kf.to_string());
         }
         for p in [
             &r.cl.points()[k],
