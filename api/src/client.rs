@@ -176,6 +176,11 @@ impl Client {
         self.get(&format!("/v1/jobs/{id}/schedule"))
     }
 
+    /// `GET /v1/jobs/{id}/spec`: the spec as the server stored it.
+    pub fn spec(&self, id: &str) -> Result<serde_json::Value, ClientError> {
+        self.get(&format!("/v1/jobs/{id}/spec"))
+    }
+
     pub fn report(&self, id: &str) -> Result<serde_json::Value, ClientError> {
         self.get(&format!("/v1/jobs/{id}/report"))
     }

@@ -56,7 +56,14 @@ impl Identification {
         let de = &mut serde_json::Deserializer::from_str(text);
         serde_path_to_error::deserialize(de).map_err(|e| {
             let path = e.path().to_string();
-            FieldError::new(if path == "." { "identification".into() } else { path }, e.inner().to_string())
+            FieldError::new(
+                if path == "." {
+                    "identification".into()
+                } else {
+                    path
+                },
+                e.inner().to_string(),
+            )
         })
     }
 
@@ -76,12 +83,22 @@ impl Identification {
 
 /// `base` with the fitted parameters of `fits` set, later files overriding earlier ones. The
 /// Coulomb smoothing, one value for the whole machine, becomes the inverse-variance mean of every
-/// fitted one (the plain mean where one has no interval). The result is validated.
-pub fn merge(base: &MachineProfile, fits: &[Identification]) -> Result<MachineProfile, FieldError> {
+/// fitted one (the plain mean where one has no interval). A fitted inertia or velocity loop
+/// moves the stability bound of KP (DESIGN §4): a KP range that now reaches beyond it is
+/// narrowed to end just inside (two decimals), as the built-in ranges do, and said so in the
+/// returned notes; a range whose lower end is already unstable is refused. The result is
+/// validated.
+pub fn merge(
+    base: &MachineProfile,
+    fits: &[Identification],
+) -> Result<(MachineProfile, Vec<String>), FieldError> {
     let mut profile = base.clone();
     let mut smoothing = Vec::new();
     for (i, fit) in fits.iter().enumerate() {
-        for (axis, e) in fit.axis_estimates().map_err(|e| e.within(&format!("file {}", i + 1)))? {
+        for (axis, e) in fit
+            .axis_estimates()
+            .map_err(|e| e.within(&format!("file {}", i + 1)))?
+        {
             if e.parameter == Parameter::CoulombSmoothingRadS {
                 smoothing.push(e);
             } else {
@@ -90,7 +107,9 @@ pub fn merge(base: &MachineProfile, fits: &[Identification]) -> Result<MachinePr
         }
     }
     if !smoothing.is_empty() {
-        let weighted = smoothing.iter().all(|e| e.std_error.is_some_and(|s| s > 0.0));
+        let weighted = smoothing
+            .iter()
+            .all(|e| e.std_error.is_some_and(|s| s > 0.0));
         let weight = |e: &Estimate| match e.std_error {
             Some(s) if weighted => 1.0 / (s * s),
             _ => 1.0,
@@ -100,5 +119,37 @@ pub fn merge(base: &MachineProfile, fits: &[Identification]) -> Result<MachinePr
             smoothing.iter().map(|e| weight(e) * e.value).sum::<f64>() / total;
     }
     profile.validate()?;
-    Ok(profile)
+    let mut notes = Vec::new();
+    for axis in Axis::ALL {
+        let bound = oga_engine::stability::PositionLoop::new(&profile, axis).max_admissible_kp();
+        let p = &mut profile.axes[axis];
+        if p.kp_range[1] <= bound {
+            continue;
+        }
+        let top = (bound * 100.0).floor() / 100.0;
+        if top < p.kp_range[0] {
+            return Err(FieldError::new(
+                format!("axes.{}.kp_range", axis.name()),
+                format!(
+                    "axis {axis}: the fitted drive is stable only up to KP {bound:.3}, below the                      range's lower end {}",
+                    p.kp_range[0]
+                ),
+            ));
+        }
+        notes.push(format!(
+            "axis {axis}: KP range [{}, {}] narrowed to [{}, {top}]: the fitted drive is              stable-admissible up to KP {bound:.3}",
+            p.kp_range[0], p.kp_range[1], p.kp_range[0]
+        ));
+        p.kp_range[1] = top;
+        if p.default_gains.kp > top {
+            notes.push(format!(
+                "axis {axis}: default KP {} lowered to {top}",
+                p.default_gains.kp
+            ));
+            p.default_gains.kp = top;
+        }
+    }
+    oga_engine::stability::check_ranges(&profile, &Axis::ALL)?;
+    profile.validate()?;
+    Ok((profile, notes))
 }

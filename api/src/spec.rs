@@ -185,6 +185,10 @@ impl JobSpec {
             })?,
             MachineSpec::Profile(p) => {
                 p.validate().map_err(|e| e.within("machine.profile"))?;
+                // A whole profile must keep every KP range inside its stability bound (DESIGN
+                // §4); refused here, at submit, rather than when a worker calibrates it.
+                oga_engine::stability::check_ranges(p, &Axis::ALL)
+                    .map_err(|e| e.within("machine.profile"))?;
                 (**p).clone()
             }
         };

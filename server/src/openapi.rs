@@ -57,6 +57,7 @@ impl Modify for BearerTokens {
         crate::http::jobs::list,
         crate::http::jobs::job,
         crate::http::jobs::cancel,
+        crate::http::jobs::spec,
         crate::http::jobs::schedule,
         crate::http::jobs::report,
         crate::http::leases::claim,

@@ -871,3 +871,84 @@ fn an_uploaded_apt_program_gives_the_schedule_of_the_json_tool_path() {
         report["program"]
     );
 }
+
+#[test]
+fn a_job_submitted_with_its_own_machine_profile_is_stored_and_run_on_it() {
+    use oga_api::identification::{merge, AxisIdentification, Identification};
+    use oga_engine::identify::{Estimate, Parameter, Residuals};
+    let dir = temp_dir("own-profile");
+    let server = TestServer::start(&dir.join("oga.db"), ServerOptions::default());
+    let client = server.client();
+    let base = oga_engine::profile::MachineProfile::mikron_ucp710();
+
+    // A heavier Y (as `identify` might find it) is stable only up to KP ≈ 3.17: the raw profile
+    // with the built-in range up to 3.4 is refused at submit, naming the range.
+    let mut raw = base.clone();
+    raw.axes.y.inertia_kg_m2 = 0.0123;
+    let mut spec = wave_job(Case::Kf, 300);
+    spec.machine = oga_api::MachineSpec::Profile(Box::new(raw));
+    let refused = client
+        .submit_json(&serde_json::to_string(&spec).unwrap(), None)
+        .unwrap_err();
+    assert_eq!(refused.status(), Some(422));
+    assert_eq!(
+        refused.problem().unwrap().field.as_deref(),
+        Some("machine.profile.axes.y.kp_range")
+    );
+
+    // `profile merge` narrows the range to the fitted drive's bound; that profile is kept.
+    let estimate = |parameter, value| Estimate {
+        parameter,
+        value,
+        std_error: Some(1e-5),
+        ci95: Some([value - 2e-5, value + 2e-5]),
+        initial: 0.0105,
+    };
+    let fit = Identification {
+        base: base.name.clone(),
+        trace: "trace.csv".into(),
+        axes: [(
+            "y".to_string(),
+            AxisIdentification {
+                estimates: vec![estimate(Parameter::InertiaKgM2, 0.0123)],
+                residuals: Residuals {
+                    rms_position: 0.0,
+                    rms_tracking_error: 0.1,
+                    rms_current_a: None,
+                    rms_measured_current_a: None,
+                },
+                samples: 1000,
+                iterations: 4,
+                start: "base profile".into(),
+                warnings: vec![],
+            },
+        )]
+        .into(),
+    };
+    let (mut profile, notes) = merge(&base, &[fit]).unwrap();
+    profile.name = "fitted".into();
+    assert!(profile.axes.y.kp_range[1] < 3.4, "{notes:?}");
+    assert_eq!(notes.len(), 1, "{notes:?}");
+    spec.machine = oga_api::MachineSpec::Profile(Box::new(profile.clone()));
+    let job = client
+        .submit_json(&serde_json::to_string(&spec).unwrap(), None)
+        .unwrap();
+    let stored = client.spec(&job.id).unwrap();
+    let back: oga_engine::profile::MachineProfile =
+        serde_json::from_value(stored["machine"]["profile"].clone()).unwrap();
+    assert_eq!(back, profile);
+    let missing = client.spec("no-such-job").unwrap_err();
+    assert_eq!(missing.status(), Some(404));
+
+    let _worker = TestWorker::start(&server, "w");
+    let done = wait_final(&client, &job.id, 2 * MINUTE);
+    assert_eq!(done.status, JobStatus::Done, "{done:?}");
+    assert_eq!(client.report(&job.id).unwrap()["machine"], "fitted");
+    assert!(
+        same_bits(
+            &served_schedule(&server, &job.id),
+            &offline_schedule(&spec, &dir)
+        ),
+        "the served schedule differs from `oga-worker run` on the same profile"
+    );
+}

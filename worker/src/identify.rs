@@ -83,7 +83,11 @@ pub fn identify_axes(
 /// The human summary of a fit, for stderr.
 pub fn summary(document: &Identification) -> String {
     let mut s = String::new();
-    let _ = writeln!(s, "trace {} on base profile {}", document.trace, document.base);
+    let _ = writeln!(
+        s,
+        "trace {} on base profile {}",
+        document.trace, document.base
+    );
     for (axis, fit) in &document.axes {
         let _ = writeln!(
             s,

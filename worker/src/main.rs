@@ -1,10 +1,10 @@
 //! `oga-worker`: the OGA compute process.
 
 use clap::{Parser, Subcommand};
-use oga_engine::program::ProgramFormat;
-use oga_worker::CliError;
 use oga_api::identification::Identification;
+use oga_engine::program::ProgramFormat;
 use oga_worker::recording::Recording;
+use oga_worker::CliError;
 use oga_worker::{identify, job, offline};
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -265,7 +265,10 @@ fn run(cli: Cli) -> Result<(), CliError> {
                     "tool": { "torus_radius_mm": 0.0, "tube_radius_mm": 5.0 },
                     "trajectory": { "program": { "format": "gcode", "text": gcode } },
                 });
-                outln!("{}", serde_json::to_string_pretty(&spec).expect("spec serialises"));
+                outln!(
+                    "{}",
+                    serde_json::to_string_pretty(&spec).expect("spec serialises")
+                );
             } else {
                 out!("{gcode}");
             }
@@ -332,7 +335,10 @@ fn run(cli: Cli) -> Result<(), CliError> {
                     })
                 })
                 .collect::<Result<Vec<_>, CliError>>()?;
-            let mut merged = oga_api::identification::merge(&base, &fits)?;
+            let (mut merged, notes) = oga_api::identification::merge(&base, &fits)?;
+            for note in notes {
+                eprintln!("oga-worker: {note}");
+            }
             if let Some(name) = name {
                 merged.name = name;
             }

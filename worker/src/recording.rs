@@ -21,6 +21,14 @@ use std::path::Path;
 /// Names a measured position may go by after the axis.
 const POSITION_NAMES: [&str; 4] = ["pos", "act", "fb", "sim"];
 
+/// Range of the least-squares ratio of measured position to setpoint (about their means) that
+/// a trace in consistent units has; a tracking lag keeps it near 1, a unit mistake makes it
+/// 1000, 25.4 or 57.3.
+const UNIT_RATIO_BOUNDS: (f64, f64) = (0.67, 1.5);
+
+/// Smallest setpoint range, mm or rad, over which the unit check means anything.
+const UNIT_CHECK_MIN_STROKE: f64 = 1e-3;
+
 /// Largest relative deviation of one time step from the trace's period.
 const PERIOD_TOLERANCE: f64 = 0.01;
 
@@ -63,7 +71,9 @@ impl Recording {
             path: path.to_string(),
             message,
         };
-        let mut csv = csv::ReaderBuilder::new().trim(csv::Trim::All).from_reader(reader);
+        let mut csv = csv::ReaderBuilder::new()
+            .trim(csv::Trim::All)
+            .from_reader(reader);
         let header: Vec<String> = csv
             .headers()
             .map_err(|e| bad(e.to_string()))?
@@ -109,7 +119,10 @@ impl Recording {
             for &i in &used {
                 let field = record.get(i).unwrap_or("");
                 let v: f64 = field.parse().map_err(|_| {
-                    bad(format!("line {line}, column `{}`: `{field}` is not a number", header[i]))
+                    bad(format!(
+                        "line {line}, column `{}`: `{field}` is not a number",
+                        header[i]
+                    ))
                 })?;
                 if !v.is_finite() {
                     return Err(bad(format!(
@@ -177,7 +190,9 @@ impl Recording {
 
     /// True when `axis` has a current column.
     pub fn has_current(&self, axis: Axis) -> bool {
-        self.columns[axis].as_ref().is_some_and(|c| c.current.is_some())
+        self.columns[axis]
+            .as_ref()
+            .is_some_and(|c| c.current.is_some())
     }
 
     /// The samples of `axis` every `Ts`, in mm or rad, with the gains of its `kp`/`kf` columns
@@ -192,7 +207,11 @@ impl Recording {
         })?;
         let step = self.decimation;
         let column = |(i, scale): (usize, f64)| -> Vec<f64> {
-            self.values[i].iter().step_by(step).map(|v| v * scale).collect()
+            self.values[i]
+                .iter()
+                .step_by(step)
+                .map(|v| v * scale)
+                .collect()
         };
         let setpoints = column(c.set);
         let positions = column(c.position);
@@ -204,7 +223,11 @@ impl Recording {
         let (kp, kf) = (gain(c.kp, gains.kp), gain(c.kf, gains.kf));
         let record = AxisRecord {
             currents: c.current.map(|i| column((i, 1.0))),
-            gains: kp.iter().zip(&kf).map(|(&kp, &kf)| Gains { kp, kf }).collect(),
+            gains: kp
+                .iter()
+                .zip(&kf)
+                .map(|(&kp, &kf)| Gains { kp, kf })
+                .collect(),
             setpoints,
             positions,
         };
@@ -221,11 +244,17 @@ impl Recording {
             sp += (s - ms) * (p - mp);
             ss += (s - ms) * (s - ms);
         }
-        if ss == 0.0 {
+        let (lo, hi) = r
+            .setpoints
+            .iter()
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), &v| {
+                (lo.min(v), hi.max(v))
+            });
+        if hi - lo < UNIT_CHECK_MIN_STROKE {
             return Ok(());
         }
         let k = sp / ss;
-        if (k - 1.0).abs() > 0.02 {
+        if !(UNIT_RATIO_BOUNDS.0..=UNIT_RATIO_BOUNDS.1).contains(&k) {
             let set = self.header_name(axis, "set", c.set.1);
             return Err(CliError::File {
                 path: self.path.clone(),
@@ -270,7 +299,11 @@ fn axis_columns(axis: Axis, header: &[String]) -> Result<Option<AxisColumns>, St
             None => Err(format!(
                 "column `{}`: unknown unit `{unit}` for axis {axis}; use {}",
                 header[i],
-                units(axis).iter().map(|(u, _)| *u).collect::<Vec<_>>().join(", ")
+                units(axis)
+                    .iter()
+                    .map(|(u, _)| *u)
+                    .collect::<Vec<_>>()
+                    .join(", ")
             )),
         }
     };
@@ -284,7 +317,10 @@ fn axis_columns(axis: Axis, header: &[String]) -> Result<Option<AxisColumns>, St
     }
     let exact = |n: String| header.iter().position(|h| *h == n);
     let current_name = format!("{}_current_a", axis.name());
-    if let Some(i) = header.iter().position(|h| h.starts_with(&prefix("current"))) {
+    if let Some(i) = header
+        .iter()
+        .position(|h| h.starts_with(&prefix("current")))
+    {
         if header[i] != current_name {
             return Err(format!(
                 "column `{}`: a current is given in A, as `{current_name}`",

@@ -155,7 +155,10 @@ impl<'a> Problem<'a> {
             &replay(&self.profile(&self.unscale(&u)), self.axis, self.record),
         );
         self.weights = (
-            1.0 / fit.rms_position.max(1e-6 * fit.rms_tracking_error).max(1e-15),
+            1.0 / fit
+                .rms_position
+                .max(1e-6 * fit.rms_tracking_error)
+                .max(1e-15),
             1.0 / fit
                 .rms_current_a
                 .zip(fit.rms_measured_current_a)
@@ -317,8 +320,7 @@ impl<'a> Problem<'a> {
         }
         let std_errors = (0..n)
             .map(|i| {
-                (d[i] > 0.0 && !undetermined[i])
-                    .then(|| cov[(i, i)].sqrt() * d[i] * self.scale[i])
+                (d[i] > 0.0 && !undetermined[i]).then(|| cov[(i, i)].sqrt() * d[i] * self.scale[i])
             })
             .collect();
         let mut correlated = Vec::new();

@@ -269,7 +269,9 @@ pub enum IdentifyError {
     NotFinite(usize, &'static str),
     #[error("the axis does not move in the record (setpoint range {0:e})")]
     NoMotion(f64),
-    #[error("the record must start at standstill: the setpoint moves by {0:e} in the first sample")]
+    #[error(
+        "the record must start at standstill: the setpoint moves by {0:e} in the first sample"
+    )]
     NotAtRest(f64),
     #[error("{0}")]
     Profile(#[from] FieldError),
@@ -458,7 +460,9 @@ fn check(record: &AxisRecord) -> Result<(), IdentifyError> {
     let (lo, hi) = record
         .setpoints
         .iter()
-        .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), &v| (lo.min(v), hi.max(v)));
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), &v| {
+            (lo.min(v), hi.max(v))
+        });
     if hi - lo < 1e-9 {
         return Err(IdentifyError::NoMotion(hi - lo));
     }

@@ -101,8 +101,14 @@ fn every_parameter_lies_in_its_interval_with_20_bit_encoder_and_current_noise() 
     let fit = identify(&base, Axis::Y, &r, IdentifyOptions::default()).unwrap();
     for e in &fit.estimates {
         let t = e.parameter.get(&truth, Axis::Y);
-        let [lo, hi] = e.ci95.unwrap_or_else(|| panic!("{:?} has no interval", e.parameter));
-        assert!(lo <= t && t <= hi, "{}: true {t} outside [{lo}, {hi}]", e.parameter.field());
+        let [lo, hi] = e
+            .ci95
+            .unwrap_or_else(|| panic!("{:?} has no interval", e.parameter));
+        assert!(
+            lo <= t && t <= hi,
+            "{}: true {t} outside [{lo}, {hi}]",
+            e.parameter.field()
+        );
     }
     let j = estimate(&fit, Parameter::InertiaKgM2);
     assert!((j.value / truth.axes.y.inertia_kg_m2 - 1.0).abs() < 0.05);
@@ -120,7 +126,11 @@ fn velocity_loop_is_fitted_when_asked() {
         smoothing: false,
     };
     let fit = identify(&base, Axis::Y, &r, options).unwrap();
-    for p in [Parameter::VelocityKpNmsPerRad, Parameter::VelocityTnS, Parameter::InertiaKgM2] {
+    for p in [
+        Parameter::VelocityKpNmsPerRad,
+        Parameter::VelocityTnS,
+        Parameter::InertiaKgM2,
+    ] {
         let (e, t) = (estimate(&fit, p).value, p.get(&truth, Axis::Y));
         assert!((e / t - 1.0).abs() < 0.05, "{}: {e} vs {t}", p.field());
     }

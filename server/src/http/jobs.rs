@@ -122,12 +122,16 @@ pub(crate) async fn submit(
             message: "must be at most 200 characters".into(),
         });
     }
-    let (spec, canonical) = if is_multipart(&headers) {
+    let body = if is_multipart(&headers) {
         let _permit = body_permit(&state, &headers).await?;
-        validated_spec(&crate::upload::spec_from_form(req).await?)?
+        crate::upload::spec_from_form(req).await?
     } else {
-        validated_spec(&body_bytes(req, &state).await?)?
+        body_bytes(req, &state).await?.to_vec()
     };
+    // Validation plans programs and checks a custom profile's stability: off the async threads.
+    let (spec, canonical) = tokio::task::spawn_blocking(move || validated_spec(&body))
+        .await
+        .map_err(|e| ApiError::Internal(e.to_string()))??;
     let (row, created) = state
         .store
         .submit(NewJob {
@@ -232,6 +236,28 @@ pub(crate) async fn job(
 ) -> Result<axum::Json<JobView>, ApiError> {
     let row = job_row_or_404(&state, &id).await?;
     Ok(axum::Json(view(&state.store, &row).await?))
+}
+
+/// The job's spec as stored: validated and canonical, with its whole machine profile when it
+/// was submitted with one (`machine.profile`, e.g. from `oga-worker profile merge`).
+#[utoipa::path(get, path = "/v1/jobs/{id}/spec", tag = "jobs", params(("id" = String, Path)),
+    security(("client" = [])),
+    responses((status = 200, description = "The stored spec", content((Object = "application/json"))),
+               (status = 401, description = "No or an unknown token", body = oga_api::wire::Problem, content_type = "application/problem+json"),
+               (status = 403, description = "The worker token", body = oga_api::wire::Problem, content_type = "application/problem+json"),
+               (status = 404, description = "No such job", body = oga_api::wire::Problem, content_type = "application/problem+json")))]
+pub(crate) async fn spec(
+    State(state): State<AppState>,
+    _: ClientAuth,
+    Path(id): Path<String>,
+) -> Result<Response, ApiError> {
+    let row = job_row_or_404(&state, &id).await?;
+    let (media, body) = state
+        .store
+        .artifact(&row.spec_hash)
+        .await?
+        .ok_or_else(|| ApiError::Internal(format!("the spec of job {id} is missing")))?;
+    Ok(([(header::CONTENT_TYPE, media)], body).into_response())
 }
 
 /// Cancel a job; its workers stop at their next heartbeat.

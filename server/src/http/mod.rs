@@ -53,6 +53,7 @@ pub fn router(state: AppState) -> Router {
     Router::new()
         .route("/v1/jobs", post(jobs::submit).get(jobs::list))
         .route("/v1/jobs/{id}", get(jobs::job).delete(jobs::cancel))
+        .route("/v1/jobs/{id}/spec", get(jobs::spec))
         .route("/v1/jobs/{id}/schedule", get(jobs::schedule))
         .route("/v1/jobs/{id}/report", get(jobs::report))
         .route("/v1/leases", post(leases::claim))
