@@ -51,6 +51,8 @@ fn identify_recovers_a_simulated_machine_and_its_merged_profile_replays_the_trac
     y["inertia_kg_m2"] = (0.0105 * 1.2).into();
     y["coulomb_nm"] = 0.84.into();
     y["load_torque_nm"] = 0.5.into();
+    // The heavier drive is stable-admissible only up to KP ≈ 3.13.
+    y["kp_range"] = serde_json::json!([0.9, 3.1]);
     let truth_path = write(&d.join("truth.json"), &truth.to_string());
 
     let job = ok(worker()
