@@ -94,7 +94,9 @@ for trace, t in times.items():
             err = e["value"] - true
             rel = f"{100 * err / true:+.3f} %" if abs(true) > 1e-9 else f"{err:+.1e}"
             ci = e["ci95"]
-            inside = "-" if ci is None else ("yes" if ci[0] <= true <= ci[1] else "NO")
+            # Without noise the interval is round-off wide: whether it holds the truth is moot.
+            clean = "noisy" not in trace
+            inside = "-" if ci is None or clean else ("yes" if ci[0] <= true <= ci[1] else "NO")
             print(f"{trace:<20} {axis:<4} {field:<22} {true:>11.5g} {e['value']:>11.5g} {rel:>9}  {inside:<7} {t:5.2f} s")
         r = a["residuals"]
         unit, k = ("mrad", 1e3) if axis in "ac" else ("µm", 1e3)
