@@ -16,6 +16,7 @@
 //! - [`tool`]: tool geometry and the contact point (Eqs. 5–6).
 //! - [`contour`]: contour errors against the reference contact path (Eqs. 1–4, 13).
 //! - [`plan`]: the feedrate planner, CL tool path → setpoints at `Ts` (DESIGN §10).
+//! - [`program`]: APT/CL and G-code readers and writers (a CAM program ↔ a CL tool path).
 //! - [`wave`]: the `wave` benchmark tool path (DESIGN §11).
 //! - [`trajectory`]: a planned trajectory with its reference path, and constant-gain simulation.
 

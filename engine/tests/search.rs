@@ -219,6 +219,45 @@ fn a_checkpoint_from_another_segment_is_refused() {
 }
 
 #[test]
+fn a_checkpoint_whose_offsets_leave_the_gain_ranges_is_refused_naming_them() {
+    let p = problem(SearchOptions {
+        case: Case::Kf,
+        ..SearchOptions::default()
+    });
+    let mut ev = Separable::new(&p);
+    let mut seg = SegmentRun::start(machine(), &p, window(100, 10, 0));
+    for _ in 0..3 {
+        seg.step(&mut ev);
+    }
+    let good = seg.checkpoint().clone();
+    let axis = p.tuned[0];
+    // KF 10 000·δ0 = 10 above the reference: far outside every KF range.
+    let mut state = good.clone();
+    state.state.offsets[axis] = [0, 10_000];
+    let err = SegmentRun::resume(machine(), &p, state)
+        .err()
+        .expect("refused");
+    assert_eq!(
+        err.field,
+        format!("checkpoint.state.offsets.{}", axis.name())
+    );
+    let mut decided = good.clone();
+    decided.schedule[1][axis] = [0, -10_000];
+    let err = SegmentRun::resume(machine(), &p, decided)
+        .err()
+        .expect("refused");
+    assert_eq!(err.field, format!("checkpoint.schedule[1].{}", axis.name()));
+    let untuned = Axis::ALL
+        .into_iter()
+        .find(|a| !p.tuned.contains(a))
+        .unwrap();
+    let mut moved = good.clone();
+    moved.state.offsets[untuned] = [1, 0];
+    assert!(SegmentRun::resume(machine(), &p, moved).is_err());
+    assert!(SegmentRun::resume(machine(), &p, good).is_ok());
+}
+
+#[test]
 fn the_same_job_gives_the_same_schedule_with_one_and_two_threads() {
     let p = problem(SearchOptions {
         case: Case::Both,

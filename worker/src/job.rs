@@ -68,8 +68,7 @@ pub fn prepare(spec: &JobSpec, profile: MachineProfile) -> Result<Prepared, CliE
         )
         .into());
     }
-    let defaults = machine.profile.axes.map(|_, p| p.default_gains);
-    let start = spec.reference_gains.map_or(defaults, |g| g.or(&defaults));
+    let start = crate::offline::start_gains(spec, &machine.profile);
     let to_calibrate: Vec<Axis> = tuned
         .iter()
         .copied()

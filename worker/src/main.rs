@@ -122,10 +122,15 @@ enum Command {
         /// y=1.2/0.9,z=1.8/0.8 (the profile's default gains otherwise).
         #[arg(long, requires = "replay")]
         gains: Option<String>,
+        /// A gain schedule to simulate the job with (CSV or JSON by a `.json` extension, as
+        /// `run --schedule` and `GET /v1/jobs/{id}/schedule` give it, or edited by hand);
+        /// prints its contour error beside the constant gains' (the report's OGA figures).
+        #[arg(long, conflicts_with = "replay")]
+        schedule: Option<PathBuf>,
         /// Print JSON.
         #[arg(long)]
         json: bool,
-        /// Write a per-sample CSV trace.
+        /// Write a per-sample CSV trace (of the schedule's run with --schedule).
         #[arg(long)]
         trace: Option<PathBuf>,
     },
@@ -502,6 +507,7 @@ fn run(cli: Cli) -> Result<(), CliError> {
             job,
             program,
             profile,
+            schedule,
             json,
             trace,
             ..
@@ -515,10 +521,19 @@ fn run(cli: Cli) -> Result<(), CliError> {
                     message: e.to_string(),
                 })?;
             }
-            let (machine, run, report) = offline::simulate(&spec, machine_profile)?;
+            let doc = schedule
+                .as_deref()
+                .map(|path| {
+                    Ok::<_, CliError>((path.display().to_string(), offline::load_schedule(path)?))
+                })
+                .transpose()?;
+            let (machine, run, gains, report) = offline::simulate(
+                &spec,
+                machine_profile,
+                doc.as_ref().map(|(name, doc)| (name.as_str(), doc)),
+            )?;
             if let Some(path) = trace {
                 let file = create(&path)?;
-                let gains = offline::simulate_gains(&spec, &machine.profile);
                 oga_worker::trace::write_trace(
                     &machine,
                     &run,

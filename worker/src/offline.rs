@@ -2,12 +2,14 @@
 
 use crate::CliError;
 use oga_api::spec::{program_job_json, JobSpec, PreparedSpec, TrajectorySpec};
+use oga_api::wire::ScheduleDoc;
 use oga_engine::axis::PerAxis;
 use oga_engine::contour::{ErrorSummary, Window};
 use oga_engine::drive::Gains;
 use oga_engine::kinematics::fkt_joints;
 use oga_engine::profile::MachineProfile;
 use oga_engine::program::{self, Notes, ProgramFormat};
+use oga_engine::search::Schedule;
 use oga_engine::stability::{self, AxisStability};
 use oga_engine::trajectory::{Machine, Run};
 use serde::Serialize;
@@ -287,6 +289,20 @@ pub struct SimulateReport {
     pub feed: FeedSummary,
     #[serde(rename = "ref")]
     pub reference: RunSummary,
+    /// The run with a given schedule (`simulate --schedule`).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub schedule: Option<ScheduledRun>,
+}
+
+/// A schedule replayed on the job.
+#[derive(Debug, Serialize)]
+pub struct ScheduledRun {
+    /// The schedule file.
+    pub file: String,
+    /// Improvement of the mean `|ε_C|` over the constant-gain run above, %.
+    pub improvement_pct: f64,
+    #[serde(flatten)]
+    pub run: RunSummary,
 }
 
 /// The gains `simulate` uses: the job's reference gains, else the paper's fixed gains.
@@ -300,22 +316,117 @@ pub fn gains_map(g: &PerAxis<Gains>) -> BTreeMap<String, Gains> {
     g.iter().map(|(a, g)| (a.name().to_string(), *g)).collect()
 }
 
-/// Plans and simulates a job with constant gains.
+/// Plans and simulates a job with constant gains, and with `schedule` when one is given: the
+/// returned run and gains are the schedule's then.
 pub fn simulate(
     spec: &JobSpec,
     profile: MachineProfile,
-) -> Result<(Machine, Run, SimulateReport), CliError> {
+    schedule: Option<(&str, &ScheduleDoc)>,
+) -> Result<(Machine, Run, Schedule, SimulateReport), CliError> {
     let gains = simulate_gains(spec, &profile);
     let (machine, _) = build_machine(spec, profile)?;
     let run = machine.simulate_constant(gains);
-    let report = SimulateReport {
+    let cutting = &machine.trajectory.cutting;
+    let mut report = SimulateReport {
         machine: machine.profile.name.clone(),
         gains: gains_map(&gains),
         trajectory: trajectory_summary(&machine),
         feed: feed_summary(&machine),
-        reference: RunSummary::of(&run, &machine.trajectory.cutting),
+        reference: RunSummary::of(&run, cutting),
+        schedule: None,
     };
-    Ok((machine, run, report))
+    let Some((file, doc)) = schedule else {
+        let constant = vec![gains; machine.trajectory.len()];
+        return Ok((machine, run, constant, report));
+    };
+    let schedule = scheduled_gains(spec, &machine, doc).map_err(|message| CliError::File {
+        path: file.to_string(),
+        message,
+    })?;
+    let scheduled = machine.simulate(|k| schedule[k]);
+    let summary = RunSummary::of(&scheduled, cutting);
+    let r = report.reference.mean_abs_um;
+    report.schedule = Some(ScheduledRun {
+        file: file.to_string(),
+        improvement_pct: if r > 0.0 {
+            100.0 * (r - summary.mean_abs_um) / r
+        } else {
+            0.0
+        },
+        run: summary,
+    });
+    Ok((machine, scheduled, schedule, report))
+}
+
+/// A schedule file: JSON by a `.json` extension (the API's and `run --schedule x.json`'s
+/// document), else the CSV of `run --schedule x.csv` and `GET …/schedule?format=csv`.
+pub fn load_schedule(path: &Path) -> Result<ScheduleDoc, CliError> {
+    let text = read_text(path)?;
+    let parsed = if path.extension().is_some_and(|e| e == "json") {
+        let de = &mut serde_json::Deserializer::from_str(&text);
+        serde_path_to_error::deserialize(de).map_err(|e| format!("{}: {}", e.path(), e.inner()))
+    } else {
+        ScheduleDoc::from_csv(&text)
+    };
+    parsed.map_err(|message| CliError::File {
+        path: path.display().to_string(),
+        message,
+    })
+}
+
+/// The per-sample gains of `doc` for `machine`'s trajectory: the axes it lists from its rows,
+/// every other axis at the job's starting gains ([`start_gains`]). Each row is checked against
+/// the profile's ranges (Eq. 20); the error names the row and the axis.
+pub fn scheduled_gains(
+    spec: &JobSpec,
+    machine: &Machine,
+    doc: &ScheduleDoc,
+) -> Result<Schedule, String> {
+    let n = machine.trajectory.len();
+    if doc.rows.len() != n {
+        return Err(format!(
+            "{} rows, but the job's trajectory has {n} samples: is it this job's schedule?",
+            doc.rows.len()
+        ));
+    }
+    let ts = machine.profile.ipo_period_s;
+    if (doc.ipo_period_s - ts).abs() > 1e-12 {
+        return Err(format!(
+            "sampled every {} s, the profile's IPO period is {ts} s",
+            doc.ipo_period_s
+        ));
+    }
+    let start = start_gains(spec, &machine.profile);
+    doc.rows
+        .iter()
+        .enumerate()
+        .map(|(k, row)| {
+            if row.gains.len() != doc.axes.len() {
+                return Err(format!(
+                    "row {k}: {} gain pairs for {} axes",
+                    row.gains.len(),
+                    doc.axes.len()
+                ));
+            }
+            let mut g = start;
+            for (&axis, &[kp, kf]) in doc.axes.iter().zip(&row.gains) {
+                let p = &machine.profile.axes[axis];
+                let gains = Gains { kp, kf };
+                gains
+                    .validate_in(p.kp_range, p.kf_range)
+                    .map_err(|e| format!("row {k}, axis {axis}: {e}"))?;
+                g[axis] = gains;
+            }
+            Ok(g)
+        })
+        .collect()
+}
+
+/// The gains a job starts from on every axis: its `reference_gains` where it names them, the
+/// profile's default gains elsewhere (an untuned axis keeps them throughout the job).
+pub fn start_gains(spec: &JobSpec, profile: &MachineProfile) -> PerAxis<Gains> {
+    let defaults = profile.axes.map(|_, p| p.default_gains);
+    spec.reference_gains.map_or(defaults, |g| g.or(&defaults))
 }
 
 impl std::fmt::Display for SimulateReport {
@@ -357,7 +468,24 @@ impl std::fmt::Display for SimulateReport {
             f,
             "ε_L µm       mean {:.3}  max {:.3}",
             r.tool_tip_contour.mean_abs_um, r.tool_tip_contour.max_abs_um
-        )
+        )?;
+        if let Some(s) = &self.schedule {
+            let r = &s.run;
+            write!(
+                f,
+                "\nschedule     {}\n|ε_C| µm     mean {:.3}  rms {:.3}  max {:.3}  p95 {:.3}  \
+                 ({:.1} % better than the constant gains)\ne_t µm       mean {:.3}  max {:.3}",
+                s.file,
+                r.mean_abs_um,
+                r.rms_um,
+                r.max_abs_um,
+                r.p95_abs_um,
+                s.improvement_pct,
+                r.tracking.mean_abs_um,
+                r.tracking.max_abs_um
+            )?;
+        }
+        Ok(())
     }
 }
 

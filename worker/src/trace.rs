@@ -13,7 +13,7 @@ use std::io::Write;
 pub fn write_trace(
     machine: &Machine,
     run: &Run,
-    gains: &PerAxis<Gains>,
+    gains: &[PerAxis<Gains>],
     out: impl Write,
 ) -> Result<(), CliError> {
     let mut w = csv::Writer::from_writer(out);
@@ -43,8 +43,8 @@ pub fn write_trace(
             row.push(t.setpoints[k][a.index()].to_string());
             row.push(run.samples[a][k].position.to_string());
             row.push(run.samples[a][k].current.to_string());
-            row.push(gains[a].kp.to_string());
-            row.push(gains[a].kf.to_string());
+            row.push(gains[k][a].kp.to_string());
+            row.push(gains[k][a].kf.to_string());
         }
         for p in [
             &r.cl.points()[k],

@@ -186,3 +186,94 @@ fn simulate_reads_the_wave_as_apt_and_as_gcode_like_its_json() {
         .unwrap();
     assert_eq!(json_of(forced)["ref"], reference["ref"]);
 }
+
+#[test]
+fn simulate_with_the_schedule_of_run_reproduces_the_reports_oga_figures() {
+    let spec = worker()
+        .args(["example", "wave", "--passes", "1"])
+        .output()
+        .unwrap();
+    let mut spec: Value = serde_json::from_slice(&spec.stdout).unwrap();
+    spec["search"]["case"] = "kf".into();
+    spec["reference_gains"] = serde_json::json!({
+        "y": {"kp": 1.2, "kf": 0.9}, "z": {"kp": 1.8, "kf": 0.8}, "a": {"kp": 1.0, "kf": 0.9}
+    });
+    let job = temp_file("replay-job.json", &spec.to_string());
+    let csv = job.with_file_name("replay-schedule.csv");
+    let report = json_of(
+        worker()
+            .arg("run")
+            .arg(&job)
+            .args(["--threads", "2", "--json", "--schedule"])
+            .arg(&csv)
+            .output()
+            .unwrap(),
+    );
+    let simulate = |schedule: &std::path::Path| {
+        worker()
+            .arg("simulate")
+            .arg(&job)
+            .arg("--json")
+            .arg("--schedule")
+            .arg(schedule)
+            .output()
+            .unwrap()
+    };
+    let replayed = json_of(simulate(&csv));
+    for field in ["mean_abs_um", "rms_um", "max_abs_um", "p95_abs_um"] {
+        assert_eq!(
+            replayed["schedule"][field], report["oga"][field],
+            "{field}: replayed schedule vs report"
+        );
+    }
+    assert_eq!(replayed["ref"]["mean_abs_um"], report["ref"]["mean_abs_um"]);
+
+    // The same schedule as the API's JSON document reads the same.
+    let text = std::fs::read_to_string(&csv).unwrap();
+    let mut lines = text.lines().skip(1);
+    let axes: Vec<String> = lines
+        .next()
+        .unwrap()
+        .split(',')
+        .skip(2)
+        .step_by(2)
+        .map(|h| h.trim_start_matches("KP_").to_lowercase())
+        .collect();
+    let rows: Vec<Value> = lines
+        .map(|l| {
+            let v: Vec<f64> = l.split(',').map(|x| x.parse().unwrap()).collect();
+            let gains: Vec<[f64; 2]> = v[2..].chunks(2).map(|c| [c[0], c[1]]).collect();
+            serde_json::json!({"t_s": v[0], "s_mm": v[1], "gains": gains})
+        })
+        .collect();
+    let doc = serde_json::json!({
+        "ipo_period_s": 0.006, "axes": axes, "kp_unit": "(m/min)/mm", "rows": rows
+    });
+    let json = temp_file("replay-schedule.json", &doc.to_string());
+    assert_eq!(
+        json_of(simulate(&json))["schedule"]["mean_abs_um"],
+        report["oga"]["mean_abs_um"]
+    );
+
+    // A schedule of another job, or a gain outside its range, is refused and named.
+    let short = temp_file(
+        "replay-short.csv",
+        &text[..text.trim_end().rfind('\n').unwrap()],
+    );
+    let out = simulate(&short);
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("rows, but the job's trajectory has"), "{err}");
+    let mut edited: Vec<String> = text.lines().map(String::from).collect();
+    let mut row: Vec<String> = edited[7].split(',').map(String::from).collect();
+    row[4] = "9.5".into(); // KP_Y
+    edited[7] = row.join(",");
+    let wild = temp_file("replay-wild.csv", &edited.join("\n"));
+    let out = simulate(&wild);
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("row 5, axis Y") && err.contains("9.5"),
+        "{err}"
+    );
+}

@@ -291,7 +291,6 @@ pub trait Evaluator {
         problem: &Problem,
         state: &SearchState,
     ) -> StepOutcome;
-    fn kind(&self) -> super::options::EvaluatorKind;
 }
 
 /// Lattice point of a candidate: the current offsets plus the candidate's levels.
@@ -321,10 +320,6 @@ impl Separable {
 }
 
 impl Evaluator for Separable {
-    fn kind(&self) -> super::options::EvaluatorKind {
-        super::options::EvaluatorKind::Separable
-    }
-
     fn evaluate(
         &mut self,
         machine: &Machine,
@@ -414,10 +409,6 @@ impl Evaluator for Separable {
 pub struct PerCombination;
 
 impl Evaluator for PerCombination {
-    fn kind(&self) -> super::options::EvaluatorKind {
-        super::options::EvaluatorKind::PerCombination
-    }
-
     fn evaluate(
         &mut self,
         machine: &Machine,

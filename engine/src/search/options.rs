@@ -157,7 +157,9 @@ pub struct SearchOptions {
     pub segment_steps: usize,
     /// Warm-up steps searched before a segment's first step at an inner seam (DESIGN §12).
     pub warmup_steps: usize,
-    /// Re-run segments from the true stitched state until the schedule stops changing.
+    /// At the hand-over, search every segment whose start differs from the true stitched state
+    /// again in full from the true state, never merging where the gains meet: the schedule then
+    /// equals a single-segment search (slower; for comparison).
     pub reconcile: bool,
     /// How combinations are evaluated.
     pub evaluator: EvaluatorKind,

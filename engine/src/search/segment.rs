@@ -257,6 +257,33 @@ impl<'a> SegmentRun<'a> {
                 ),
             ));
         }
+        // Every step holds the current offsets as one candidate, so they must be admissible:
+        // that is what makes "holding is always feasible" an invariant of the search.
+        let decided = checkpoint
+            .schedule
+            .iter()
+            .enumerate()
+            .map(|(i, o)| (format!("checkpoint.schedule[{i}]"), o))
+            .chain(std::iter::once((
+                "checkpoint.state.offsets".to_string(),
+                &checkpoint.state.offsets,
+            )));
+        for (field, offsets) in decided {
+            for axis in Axis::ALL {
+                let o = offsets[axis];
+                let admissible = if problem.is_tuned(axis) {
+                    problem.limits[axis].admits(problem.gains_at(axis, o))
+                } else {
+                    o == [0, 0]
+                };
+                if !admissible {
+                    return Err(FieldError::new(
+                        format!("{field}.{}", axis.name()),
+                        format!("offsets {o:?} are not admissible gains of this job's axis {axis}"),
+                    ));
+                }
+            }
+        }
         Ok(SegmentRun {
             machine,
             problem,
