@@ -8,7 +8,7 @@ use std::io::Write;
 
 /// Writes one row per IPO sample: `t_s`, per axis setpoint, simulated position, motor current
 /// and the gains, reference and simulated `C_L` and `C_C`, `ε_C` in mm and the cutting flag.
-/// The per-axis columns are the recording format ([`crate::recording`]), so the trace can be
+/// `gains` has one entry per sample. The per-axis columns are the recording format ([`crate::recording`]), so the trace can be
 /// identified and replayed.
 pub fn write_trace(
     machine: &Machine,
@@ -37,14 +37,14 @@ pub fn write_trace(
     let ts = machine.profile.ipo_period_s;
     let t = &machine.trajectory;
     let r = &machine.reference;
-    for k in 0..t.len() {
+    for (k, g) in gains.iter().enumerate().take(t.len()) {
         let mut row = vec![format!("{:.6}", k as f64 * ts)];
         for a in Axis::ALL {
             row.push(t.setpoints[k][a.index()].to_string());
             row.push(run.samples[a][k].position.to_string());
             row.push(run.samples[a][k].current.to_string());
-            row.push(gains[k][a].kp.to_string());
-            row.push(gains[k][a].kf.to_string());
+            row.push(g[a].kp.to_string());
+            row.push(g[a].kf.to_string());
         }
         for p in [
             &r.cl.points()[k],
