@@ -215,6 +215,12 @@ pub struct Report {
     pub search: SearchMetrics,
     pub restart: RestartMetrics,
     pub segments: SegmentMetrics,
+    /// The schedule and `K*` replayed on perturbed models (inertia ±10 %, friction ±20 %,
+    /// current-loop lag ±20 %; `engine::robustness`): the improvement a real machine that
+    /// differs from its profile would keep.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[schema(value_type = Option<Object>)]
+    pub robustness: Option<oga_engine::robustness::Robustness>,
     /// Wall times of `prepare`, `search` and `verify`, s (in a distributed run the verify task's
     /// own; the job row has the wall time of the whole job).
     pub elapsed_s: BTreeMap<String, f64>,
@@ -268,6 +274,19 @@ impl std::fmt::Display for Report {
         writeln!(f, "{}", row("REF", &self.reference))?;
         writeln!(f, "{}", row("OGA", &self.oga.contour()))?;
         writeln!(f, "improvement  {:.2} %", self.oga.improvement_pct)?;
+        if let Some(r) = &self.robustness {
+            writeln!(
+                f,
+                "robustness   on {} perturbed models: worst {:.2} % ({}), median {:.2} %, \
+                 {:.0} % of the nominal kept; most harmful: {}",
+                r.cases.len(),
+                r.worst_pct,
+                r.worst_case,
+                r.median_pct,
+                100.0 * r.worst_share,
+                r.most_harmful
+            )?;
+        }
         let s = &self.segments;
         write!(
             f,

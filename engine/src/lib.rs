@@ -8,6 +8,7 @@
 //! - [`axis`]: the five machine axes and per-axis containers.
 //! - [`calibrate`]: the best fixed gains `K*` on the paper's grid (DESIGN §9).
 //! - [`search`]: the receding-horizon search, its evaluators, segments and verification.
+//! - [`robustness`]: a schedule replayed on perturbed models (inertia, friction, current lag).
 //! - [`profile`]: the machine profile (every per-axis parameter of DESIGN §3) and its validation.
 //! - [`drive`]: the cascaded feed-drive simulator of one axis (DESIGN §3).
 //! - [`identify`]: fits an axis's drive parameters to a recorded servo trace (DESIGN §3).
@@ -34,6 +35,7 @@ pub mod drive;
 pub mod identify;
 
 pub mod profile;
+pub mod robustness;
 pub mod search;
 pub mod stability;
 

@@ -329,6 +329,12 @@ pub fn report(
         &prepared.reference_run,
     );
     let restart = restart_metrics(&prepared, &verification);
+    let robustness = oga_engine::robustness::assess(
+        &prepared.machine,
+        prepared.reference_gains,
+        &schedule,
+        verification.improvement_pct,
+    );
     let t_verify = t2.elapsed().as_secs_f64();
 
     let cutting = &prepared.machine.trajectory.cutting;
@@ -380,6 +386,7 @@ pub fn report(
         },
         restart,
         segments,
+        robustness: Some(robustness),
         elapsed_s: BTreeMap::from([
             ("prepare".to_string(), t_prepare),
             ("search".to_string(), t_search),

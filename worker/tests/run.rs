@@ -159,3 +159,31 @@ fn run_prints_the_report_keys_and_writes_one_schedule_row_per_sample() {
         r["trajectory"]["samples"].as_u64().unwrap()
     );
 }
+
+#[test]
+fn the_report_replays_the_schedule_on_perturbed_models() {
+    let (_, kf) = calibrated();
+    let r = kf
+        .report
+        .robustness
+        .as_ref()
+        .expect("every report assesses robustness");
+    assert_eq!(r.cases.len(), 12);
+    assert_eq!(r.nominal_pct, kf.report.oga.improvement_pct);
+    assert!(r.worst_pct <= r.median_pct, "{r:?}");
+    assert!(r
+        .cases
+        .iter()
+        .any(|c| c.improvement_pct == r.worst_pct && c.label == r.worst_case));
+    assert!((r.worst_share - r.worst_pct / r.nominal_pct).abs() < 1e-12);
+    // Every case is a different model: REF itself changes.
+    for c in &r.cases {
+        assert_ne!(
+            c.ref_mean_abs_um, kf.report.reference.mean_abs_um,
+            "{}",
+            c.label
+        );
+        assert!(c.oga_mean_abs_um.is_finite() && c.oga_mean_abs_um > 0.0);
+    }
+    assert!(kf.report.to_string().contains("robustness"));
+}

@@ -1,0 +1,269 @@
+//! How a schedule computed on the nominal model fares on perturbed ones.
+//!
+//! A real machine differs from its profile by far more than two implementations of DESIGN do.
+//! [`assess`] replays the reference gains and the schedule on profiles whose inertia (±10 %),
+//! Coulomb and viscous friction (±20 %) and current-loop lag `τi` (±20 %) are changed on every
+//! axis, one at a time, and in a few seeded random combinations within the same bounds, and
+//! reports the improvement of the schedule over the reference gains on each. The schedule and the
+//! reference gains are not re-optimised: this is the schedule the machine would run.
+
+use crate::axis::PerAxis;
+use crate::drive::{DriveParams, Gains};
+use crate::profile::MachineProfile;
+use crate::trajectory::Machine;
+use serde::{Deserialize, Serialize};
+
+/// Relative bound of the inertia perturbation.
+pub const INERTIA: f64 = 0.10;
+/// Relative bound of the friction (Coulomb and viscous) perturbations.
+pub const FRICTION: f64 = 0.20;
+/// Relative bound of the current-loop lag perturbation.
+pub const CURRENT_LAG: f64 = 0.20;
+/// Seeded random combinations assessed besides the one-at-a-time cases.
+pub const RANDOM_CASES: u64 = 4;
+
+/// The factors one perturbed model applies to the nominal profile (1 = unchanged).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Factors {
+    pub inertia: f64,
+    pub coulomb: f64,
+    pub viscous: f64,
+    pub current_lag: f64,
+}
+
+impl Factors {
+    pub const NOMINAL: Factors = Factors {
+        inertia: 1.0,
+        coulomb: 1.0,
+        viscous: 1.0,
+        current_lag: 1.0,
+    };
+
+    /// `profile` with these factors on every axis.
+    pub fn apply(&self, profile: &MachineProfile) -> MachineProfile {
+        let mut p = profile.clone();
+        p.name = format!("{} ({})", profile.name, self.label());
+        p.current_lag_s *= self.current_lag;
+        for axis in crate::axis::Axis::ALL {
+            let a = &mut p.axes[axis];
+            a.inertia_kg_m2 *= self.inertia;
+            a.coulomb_nm *= self.coulomb;
+            a.viscous_nms_per_rad *= self.viscous;
+        }
+        p
+    }
+
+    /// `J ×1.10`, `Tc ×0.80, τi ×1.20`, …: the factors that differ from 1.
+    pub fn label(&self) -> String {
+        let parts: Vec<String> = [
+            ("J", self.inertia),
+            ("Tc", self.coulomb),
+            ("B", self.viscous),
+            ("τi", self.current_lag),
+        ]
+        .iter()
+        .filter(|(_, f)| (*f - 1.0).abs() > 1e-12)
+        .map(|(n, f)| format!("{n} ×{f:.3}"))
+        .collect();
+        if parts.is_empty() {
+            "nominal".into()
+        } else {
+            parts.join(", ")
+        }
+    }
+}
+
+/// The perturbed models assessed: each parameter at both ends of its bound, then
+/// [`RANDOM_CASES`] combinations drawn uniformly within the bounds (SplitMix64, fixed seeds).
+pub fn cases() -> Vec<Factors> {
+    let n = Factors::NOMINAL;
+    let mut cases = Vec::new();
+    for sign in [-1.0, 1.0] {
+        cases.push(Factors {
+            inertia: 1.0 + sign * INERTIA,
+            ..n
+        });
+        cases.push(Factors {
+            coulomb: 1.0 + sign * FRICTION,
+            ..n
+        });
+        cases.push(Factors {
+            viscous: 1.0 + sign * FRICTION,
+            ..n
+        });
+        cases.push(Factors {
+            current_lag: 1.0 + sign * CURRENT_LAG,
+            ..n
+        });
+    }
+    for seed in 1..=RANDOM_CASES {
+        let mut state = seed;
+        let mut within = |bound: f64| 1.0 + bound * (2.0 * uniform(&mut state) - 1.0);
+        cases.push(Factors {
+            inertia: within(INERTIA),
+            coulomb: within(FRICTION),
+            viscous: within(FRICTION),
+            current_lag: within(CURRENT_LAG),
+        });
+    }
+    cases
+}
+
+/// SplitMix64 → [0, 1).
+fn uniform(state: &mut u64) -> f64 {
+    *state = state.wrapping_add(0x9E37_79B9_7F4A_7C15);
+    let mut z = *state;
+    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+    ((z ^ (z >> 31)) >> 11) as f64 / (1u64 << 53) as f64
+}
+
+/// One perturbed model: REF and OGA mean `|ε_C|` over the cutting samples, µm.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Case {
+    pub factors: Factors,
+    pub label: String,
+    pub ref_mean_abs_um: f64,
+    pub oga_mean_abs_um: f64,
+    pub improvement_pct: f64,
+}
+
+/// The schedule's improvement across the perturbed models.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Robustness {
+    /// Improvement on the nominal model, %.
+    pub nominal_pct: f64,
+    /// Lowest improvement over the cases, %, and its case.
+    pub worst_pct: f64,
+    pub worst_case: String,
+    /// Median improvement over the cases, %.
+    pub median_pct: f64,
+    /// `worst_pct / nominal_pct`: the share of the nominal improvement kept in the worst case.
+    pub worst_share: f64,
+    /// The one-at-a-time parameter whose worse end costs the most improvement.
+    pub most_harmful: String,
+    pub cases: Vec<Case>,
+}
+
+fn improvement(reference: f64, oga: f64) -> f64 {
+    if reference > 0.0 {
+        100.0 * (reference - oga) / reference
+    } else {
+        0.0
+    }
+}
+
+/// Replays `reference` (constant) and `schedule` (per sample) on every case of [`cases`].
+pub fn assess(
+    machine: &Machine,
+    reference: PerAxis<Gains>,
+    schedule: &[PerAxis<Gains>],
+    nominal_pct: f64,
+) -> Robustness {
+    let cutting = &machine.trajectory.cutting;
+    let cases: Vec<Case> = cases()
+        .into_iter()
+        .map(|factors| {
+            let mut m = machine.clone();
+            m.profile = factors.apply(&machine.profile);
+            m.drives = PerAxis::from_fn(|a| DriveParams::new(&m.profile, a));
+            let r = m
+                .simulate_constant(reference)
+                .contour_summary(cutting)
+                .mean_abs_um;
+            let o = m
+                .simulate(|k| schedule[k])
+                .contour_summary(cutting)
+                .mean_abs_um;
+            Case {
+                label: factors.label(),
+                factors,
+                ref_mean_abs_um: r,
+                oga_mean_abs_um: o,
+                improvement_pct: improvement(r, o),
+            }
+        })
+        .collect();
+    let worst = cases
+        .iter()
+        .min_by(|a, b| a.improvement_pct.total_cmp(&b.improvement_pct))
+        .expect("cases are not empty");
+    let mut sorted: Vec<f64> = cases.iter().map(|c| c.improvement_pct).collect();
+    sorted.sort_by(f64::total_cmp);
+    let mid = sorted.len() / 2;
+    let median = if sorted.len().is_multiple_of(2) {
+        0.5 * (sorted[mid - 1] + sorted[mid])
+    } else {
+        sorted[mid]
+    };
+    // The one-at-a-time cases are the first eight: parameter i at −bound (i) and +bound (4 + i).
+    let names = [
+        "inertia",
+        "coulomb friction",
+        "viscous friction",
+        "current-loop lag",
+    ];
+    let most_harmful = (0..4)
+        .min_by(|&i, &j| {
+            let worse = |p: usize| cases[p].improvement_pct.min(cases[p + 4].improvement_pct);
+            worse(i).total_cmp(&worse(j))
+        })
+        .map(|i| names[i].to_string())
+        .expect("four parameters");
+    Robustness {
+        nominal_pct,
+        worst_pct: worst.improvement_pct,
+        worst_case: worst.label.clone(),
+        median_pct: median,
+        worst_share: if nominal_pct > 0.0 {
+            worst.improvement_pct / nominal_pct
+        } else {
+            0.0
+        },
+        most_harmful,
+        cases,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_one_at_a_time_cases_come_first_and_random_ones_stay_within_their_bounds() {
+        let c = cases();
+        assert_eq!(c.len(), 8 + RANDOM_CASES as usize);
+        assert_eq!(c[0].inertia, 0.9);
+        assert_eq!(c[4].inertia, 1.1);
+        assert_eq!(c[7].current_lag, 1.2);
+        for f in &c[8..] {
+            assert!((f.inertia - 1.0).abs() <= INERTIA && f.inertia != 1.0);
+            assert!((f.coulomb - 1.0).abs() <= FRICTION);
+            assert!((f.viscous - 1.0).abs() <= FRICTION);
+            assert!((f.current_lag - 1.0).abs() <= CURRENT_LAG);
+        }
+        assert_eq!(c, cases(), "seeded: the same cases every time");
+    }
+
+    #[test]
+    fn factors_scale_every_axis_and_the_lag() {
+        let p = MachineProfile::mikron_ucp710();
+        let f = Factors {
+            inertia: 1.1,
+            coulomb: 0.8,
+            viscous: 1.2,
+            current_lag: 0.8,
+        };
+        let q = f.apply(&p);
+        for axis in crate::axis::Axis::ALL {
+            assert_eq!(q.axes[axis].inertia_kg_m2, p.axes[axis].inertia_kg_m2 * 1.1);
+            assert_eq!(q.axes[axis].coulomb_nm, p.axes[axis].coulomb_nm * 0.8);
+        }
+        assert_eq!(q.current_lag_s, p.current_lag_s * 0.8);
+        assert_eq!(Factors::NOMINAL.apply(&p).axes, p.axes);
+        assert_eq!(f.label(), "J ×1.100, Tc ×0.800, B ×1.200, τi ×0.800");
+    }
+}
