@@ -191,11 +191,30 @@ impl<'a> Problem<'a> {
                 for i in 0..a.nrows() {
                     a[(i, i)] += lambda * h[(i, i)].max(floor);
                 }
-                let Some(chol) = a.cholesky() else {
+                let Some(chol) = a.clone().cholesky() else {
                     lambda *= 4.0;
                     continue;
                 };
-                let step = -chol.solve(&g);
+                let mut step = -chol.solve(&g);
+                // A parameter at its bound that the step pushes outward is held there (active
+                // set); the others are solved again without it, so a bound does not stall the
+                // iteration (a projected full step need not descend).
+                let blocked: Vec<usize> = (0..u.len())
+                    .filter(|&i| u[i] <= self.lower[i] / self.scale[i] + 1e-12 && step[i] < 0.0)
+                    .collect();
+                if !blocked.is_empty() {
+                    let mut reduced = a.clone();
+                    let mut rhs = g.clone();
+                    for &i in &blocked {
+                        reduced.row_mut(i).fill(0.0);
+                        reduced.column_mut(i).fill(0.0);
+                        reduced[(i, i)] = 1.0;
+                        rhs[i] = 0.0;
+                    }
+                    if let Some(c) = reduced.cholesky() {
+                        step = -c.solve(&rhs);
+                    }
+                }
                 let trial = self.project(&(&*u + &step));
                 let r_trial = self.residual(&self.unscale(&trial));
                 let c_trial = 0.5 * r_trial.norm_squared();

@@ -329,18 +329,19 @@ pub fn identify(
     if let Some(guess) = regression::initial_guess(base, axis, record, &parameters) {
         starts.push(("current regression", guess));
     }
-    let problem = least_squares::Problem::new(base, axis, record, &parameters);
-    let (start, initial) = starts
+    // Output error is not convex: fit from every start and keep the lowest final cost, measured
+    // with the first pass's weights so that the fits compare.
+    let judge = least_squares::Problem::new(base, axis, record, &parameters);
+    let (start, initial, solution) = starts
         .into_iter()
         .map(|(name, v)| {
-            let cost = problem.cost(&v);
-            (name, v, cost)
+            let solution = least_squares::Problem::new(base, axis, record, &parameters).solve(&v);
+            let cost = judge.cost(&solution.values);
+            (name, v, solution, cost)
         })
-        .min_by(|a, b| a.2.total_cmp(&b.2))
-        .map(|(name, v, _)| (name, v))
+        .min_by(|a, b| a.3.total_cmp(&b.3))
+        .map(|(name, v, solution, _)| (name, v, solution))
         .expect("at least the base start");
-    let solution = problem.solve(&initial);
-
     let mut profile = base.clone();
     for (p, &v) in parameters.iter().zip(&solution.values) {
         p.set(&mut profile, axis, v);
