@@ -110,8 +110,8 @@ pub fn cases() -> Vec<Factors> {
     cases
 }
 
-/// SplitMix64 → [0, 1).
-fn uniform(state: &mut u64) -> f64 {
+/// SplitMix64 → [0, 1): seeded, reproducible draws (also the sensor noise of the identify tests).
+pub(crate) fn uniform(state: &mut u64) -> f64 {
     *state = state.wrapping_add(0x9E37_79B9_7F4A_7C15);
     let mut z = *state;
     z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
