@@ -142,14 +142,30 @@ impl<'a> Problem<'a> {
         DMatrix::from_columns(&columns)
     }
 
-    /// Levenberg–Marquardt from `initial`, in two passes: the second reweights each residual
-    /// block by the RMS it kept after the first, so position and current count as their noise.
+    /// Levenberg–Marquardt from `initial`, in up to three passes.
+    ///
+    /// 1. Position alone, when the trace has a current. The current sampled at the end of an IPO
+    ///    period carries the velocity loop's ripple from the 2 ms position updates, and its
+    ///    phase at that instant turns with `J`: along `J` the current's cost has narrow minima
+    ///    side by side (measured: `Z` with `J` 0.0034, `B` 0, `Tc` 0.2 has one at 0.0030; the
+    ///    true one is ±2 % wide), while the position's cost is smooth with one minimum. The
+    ///    position puts `J` in the right basin.
+    /// 2. Both blocks, each weighted by the size of what it measures.
+    /// 3. Both blocks, each reweighted by the RMS it kept after pass 2, so position and current
+    ///    count as their noise.
     pub fn solve(mut self, initial: &[f64]) -> Solution {
         let mut u = DVector::from_iterator(
             initial.len(),
             initial.iter().zip(&self.scale).map(|(v, s)| v / s),
         );
-        let mut iterations = self.minimise(&mut u);
+        let mut iterations = 0;
+        if self.record.currents.is_some() {
+            let weights = self.weights;
+            self.weights.1 = 0.0;
+            iterations += self.minimise(&mut u);
+            self.weights = weights;
+        }
+        iterations += self.minimise(&mut u);
         let fit = residuals(
             self.record,
             &replay(&self.profile(&self.unscale(&u)), self.axis, self.record),

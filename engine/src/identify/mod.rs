@@ -9,15 +9,17 @@
 //! fitted profile reproduces the trace by construction of the criterion, not by an approximate
 //! regression model.
 //!
-//! - Start: the better (lower cost) of the base profile's values and a linear regression of the
-//!   measured current on motor acceleration, speed, `tanh(ω/ωs)` and a constant
-//!   ([`regression`]), when the trace has a current.
+//! - Starts: the base profile's values and, when the trace has a current, a linear regression
+//!   of the measured current on motor acceleration, speed, `tanh(ω/ωs)` and a constant
+//!   ([`regression`]). Each is fitted and the lower final cost kept.
 //! - Fit: Levenberg–Marquardt on scaled parameters with forward-difference Jacobians
-//!   ([`least_squares`]); the two residual blocks (position, current) are weighted by their own
-//!   RMS after a first pass, so neither unit dominates.
-//! - Uncertainty: the covariance `s²·(JᵀJ)⁻¹` at the optimum gives a 95 % interval
-//!   (±1.96 σ) per parameter; a direction the trace does not excite has no interval, and the
-//!   fit says which parameter and why ([`AxisFit::warnings`]).
+//!   ([`least_squares`]): first on the position alone, whose cost is smooth in `J` (the current
+//!   sampled once per IPO period is not), then on position and current, each block weighted by
+//!   its own RMS after a pass so that neither unit dominates.
+//! - Uncertainty: a sandwich covariance at the optimum, robust to residuals correlated in time
+//!   and by encoder count, gives a 95 % interval (±1.96 σ) per parameter; a direction the trace
+//!   does not excite has no interval, and the fit says which parameter and why
+//!   ([`AxisFit::warnings`]).
 
 mod least_squares;
 mod regression;
@@ -248,9 +250,9 @@ pub struct AxisFit {
     pub profile: MachineProfile,
     /// Residuals of the fitted profile's replay.
     pub residuals: Residuals,
-    /// Levenberg–Marquardt iterations, over both weighting passes.
+    /// Levenberg–Marquardt iterations, over every pass and every start.
     pub iterations: usize,
-    /// What the start was: `base profile` or `current regression`.
+    /// What the kept fit started from: `base profile` or `current regression`.
     pub start: &'static str,
     /// Parameters the trace does not determine, and other things the user should know.
     pub warnings: Vec<String>,
@@ -332,10 +334,12 @@ pub fn identify(
     // Output error is not convex: fit from every start and keep the lowest final cost, measured
     // with the first pass's weights so that the fits compare.
     let judge = least_squares::Problem::new(base, axis, record, &parameters);
+    let mut iterations = 0;
     let (start, initial, solution) = starts
         .into_iter()
         .map(|(name, v)| {
             let solution = least_squares::Problem::new(base, axis, record, &parameters).solve(&v);
+            iterations += solution.iterations;
             let cost = judge.cost(&solution.values);
             (name, v, solution, cost)
         })
@@ -371,7 +375,7 @@ pub fn identify(
         estimates,
         profile,
         residuals,
-        iterations: solution.iterations,
+        iterations,
         start,
         warnings,
         replay,

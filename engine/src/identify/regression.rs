@@ -48,9 +48,15 @@ pub fn initial_guess(
         .iter()
         .map(|&q| {
             let base_value = q.get(base, axis);
-            let v = fitted(q).unwrap_or(base_value);
-            v.is_finite()
-                .then(|| v.max(q.lower_bound(base_value.abs().max(1e-9))))
+            let lower = q.lower_bound(base_value.abs().max(1e-9));
+            match fitted(q) {
+                Some(v) if !v.is_finite() => None,
+                // The current sampled at the end of an IPO period carries the velocity loop's
+                // ripple, which can turn the regression's inertia negative: no start there.
+                Some(v) if v < lower && q == Parameter::InertiaKgM2 => Some(base_value),
+                Some(v) => Some(v.max(lower)),
+                None => Some(base_value),
+            }
         })
         .collect()
 }

@@ -225,3 +225,25 @@ proptest! {
         prop_assert!((tc / coulomb - 1.0).abs() < 0.05, "Tc {} vs {}", tc, coulomb);
     }
 }
+
+/// The current sampled at the end of each IPO period carries the velocity loop's ripple, whose
+/// phase turns with `J`: along `J` the current's cost has narrow minima side by side. Two
+/// proptest cases that failed CI, where a fit weighting the current from the start stopped at
+/// `J` 0.0027 for 0.0037 and 0.0030 for 0.0034.
+#[test]
+fn inertia_is_found_where_the_sampled_current_has_a_neighbouring_minimum() {
+    let base = MachineProfile::mikron_ucp710();
+    for inertia in [0.003746623093036914, 0.003395704702596216] {
+        let mut truth = base.clone();
+        let z = &mut truth.axes.z;
+        z.inertia_kg_m2 = inertia;
+        z.viscous_nms_per_rad = 0.0;
+        z.coulomb_nm = 0.2;
+        z.load_torque_nm = 0.0;
+        let r = record(&truth, Axis::Z, excitation(8.0, base.ipo_period_s), true);
+        let fit = identify(&base, Axis::Z, &r, IdentifyOptions::default()).unwrap();
+        let j = estimate(&fit, Parameter::InertiaKgM2).value;
+        assert!((j / inertia - 1.0).abs() < 1e-3, "J {j} vs {inertia}");
+        assert!(fit.residuals.rms_position < 1e-4 * fit.residuals.rms_tracking_error);
+    }
+}
