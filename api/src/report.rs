@@ -4,6 +4,7 @@
 
 use oga_engine::axis::Axis;
 use oga_engine::calibrate::Calibration;
+use oga_engine::contour::ErrorSummary;
 use oga_engine::drive::Gains;
 use oga_engine::search::verify::{Exceedances, Violation};
 use oga_engine::search::{Boundary, Case, EvaluatorKind, Restart};
@@ -89,6 +90,29 @@ impl OgaMetrics {
             tracking_mean_um: self.tracking_mean_um,
         }
     }
+}
+
+/// `ε_C` against the planned path itself, resampled between the IPO samples, beside the 6 ms
+/// reference polyline the search minimises and the other figures use: the polyline's chord sag
+/// is of the size of sub-µm results, so this is the figure to quote for them.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct DenseMetrics {
+    /// Points of the resampled path per IPO sample.
+    pub points_per_sample: usize,
+    /// Chord sag of the 6 ms reference contact polyline over the cutting samples, µm: how far
+    /// the polyline lies inside the path's curves.
+    #[schema(value_type = Object)]
+    pub chord_sag: ErrorSummary,
+    /// REF's |ε_C| against the path, µm.
+    #[serde(rename = "ref")]
+    #[schema(value_type = Object)]
+    pub reference: ErrorSummary,
+    /// OGA's |ε_C| against the path, µm.
+    #[schema(value_type = Object)]
+    pub oga: ErrorSummary,
+    /// `100·(REF − OGA)/REF` of mean |ε_C| against the path.
+    pub improvement_pct: f64,
 }
 
 /// How the search ran.
@@ -215,6 +239,10 @@ pub struct Report {
     pub search: SearchMetrics,
     pub restart: RestartMetrics,
     pub segments: SegmentMetrics,
+    /// `ε_C` against the planned path resampled between the samples; `None` for a trajectory
+    /// given as setpoints.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub dense: Option<DenseMetrics>,
     /// The schedule and `K*` replayed on perturbed models (inertia ±10 %, friction ±20 %,
     /// current-loop lag ±20 %; `engine::robustness`): the improvement a real machine that
     /// differs from its profile would keep.
@@ -274,6 +302,19 @@ impl std::fmt::Display for Report {
         writeln!(f, "{}", row("REF", &self.reference))?;
         writeln!(f, "{}", row("OGA", &self.oga.contour()))?;
         writeln!(f, "improvement  {:.2} %", self.oga.improvement_pct)?;
+        if let Some(d) = &self.dense {
+            writeln!(
+                f,
+                "on the path  REF {:.3}, OGA {:.3} µm mean |ε_C|: {:.2} % against the planned path at \
+                 {} points per sample (the 6 ms polyline above sags by up to {:.3}, {:.3} µm mean)",
+                d.reference.mean_abs_um,
+                d.oga.mean_abs_um,
+                d.improvement_pct,
+                d.points_per_sample,
+                d.chord_sag.max_abs_um,
+                d.chord_sag.mean_abs_um
+            )?;
+        }
         if let Some(r) = &self.robustness {
             writeln!(
                 f,

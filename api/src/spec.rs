@@ -326,6 +326,21 @@ impl JobSpec {
         self.trajectory_with(self.program(profile)?, profile)
     }
 
+    /// The planned path at `per_sample` points per IPO sample ([`oga_engine::plan::dense_path`]);
+    /// `None` for setpoints given directly, which have no path between their samples.
+    pub fn dense_path(
+        &self,
+        profile: &MachineProfile,
+        per_sample: usize,
+    ) -> Result<Option<Vec<oga_engine::kinematics::Joints>>, FieldError> {
+        let toolpath = match (&self.trajectory, self.program(profile)?) {
+            (TrajectorySpec::Toolpath(tp), _) => tp.clone(),
+            (TrajectorySpec::Program(_), Some(program)) => program.toolpath,
+            _ => return Ok(None),
+        };
+        oga_engine::plan::dense_path(profile, &toolpath, per_sample).map(Some)
+    }
+
     /// The tool, and what the reader noted of the program (`None` for other trajectories),
     /// reading a program once.
     pub fn tool_and_notes(

@@ -4,7 +4,12 @@
 //!
 //! Each axis's full-trajectory response is simulated once per grid value and kept; the joint
 //! search over axes is coordinate descent — for each tuned axis in turn, every grid value with the
-//! other axes fixed — repeated until no axis moves.
+//! other axes fixed — repeated until no axis moves. Coordinate descent can stop where no single
+//! axis can improve but two together could, so a check follows ([`CalibrationCheck`]): with one
+//! tuned axis the descent is exhaustive; with two, every combination of their grids is scored
+//! when there are at most [`MAX_EXHAUSTIVE`]; otherwise the descent runs again from
+//! `starts` seeded random grid points. `K*` is the best point found, and the gap says
+//! how far the descent alone was from it.
 
 use crate::axis::{Axis, PerAxis};
 use crate::contour::mean_abs_contour_error;
@@ -40,6 +45,9 @@ pub struct Calibration {
     pub evaluations: usize,
     /// Mean |ε_C| with `K*`, µm.
     pub mean_abs_um: f64,
+    /// Whether the descent found the grid's best: an exhaustive search or a multi-start.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub check: Option<CalibrationCheck>,
 }
 
 /// Values `lo, lo+step, …` up to `hi`, rounded to the grid.
@@ -101,17 +109,20 @@ pub fn calibrate(
     machine: &Machine,
     tuned: &[Axis],
     start: PerAxis<Gains>,
+    starts: usize,
 ) -> Result<Calibration, FieldError> {
-    calibrate_gains(machine, tuned, start, Case::Both)
+    calibrate_gains(machine, tuned, start, Case::Both, starts)
 }
 
 /// As [`calibrate`], but only the gains `case` tunes move on their grid; the other gain of each
 /// tuned axis stays at `start` (the best fixed KF with the given KP for `kf`, and so on).
+/// `starts`: further starts of the multi-start check ([`CalibrationCheck`]); 0 = no check.
 pub fn calibrate_gains(
     machine: &Machine,
     tuned: &[Axis],
     start: PerAxis<Gains>,
     case: Case,
+    starts: usize,
 ) -> Result<Calibration, FieldError> {
     check_ranges(&machine.profile, tuned)?;
     let grids: PerAxis<Vec<Gains>> = PerAxis::from_fn(|a| {
@@ -138,6 +149,10 @@ pub fn calibrate_gains(
             .collect()
     });
     let simulations = Axis::ALL.iter().map(|&a| grids[a].len()).sum();
+    let evaluate = |pick: &PerAxis<usize>, poses: &mut Vec<Pose>| {
+        let positions = Axis::ALL.map(|a| responses[a][pick[a]].as_slice());
+        mean_abs_um(machine, positions, poses)
+    };
     // Start on the grid point nearest `start`.
     let nearest = |a: Axis| {
         let g = start[a];
@@ -148,48 +163,41 @@ pub fn calibrate_gains(
             })
             .expect("grids are not empty")
     };
-    let mut current = PerAxis::from_fn(nearest);
-    let mut evaluations = 0;
-    let mut sweeps = 0;
-    let mut best_mean = f64::NAN;
     let mut tuned_sorted = tuned.to_vec();
     tuned_sorted.sort();
-    while sweeps < MAX_SWEEPS {
-        sweeps += 1;
-        let mut moved = false;
-        for &axis in &tuned_sorted {
-            let scores: Vec<f64> = (0..grids[axis].len())
-                .into_par_iter()
-                .map_init(Vec::new, |poses, i| {
-                    let mut pick = current;
-                    pick[axis] = i;
-                    let positions = Axis::ALL.map(|a| responses[a][pick[a]].as_slice());
-                    mean_abs_um(machine, positions, poses)
-                })
-                .collect();
-            evaluations += scores.len();
-            // Lowest mean; ties keep the earlier grid value (deterministic).
-            let best = (0..scores.len())
-                .min_by(|&i, &j| scores[i].total_cmp(&scores[j]).then(i.cmp(&j)))
-                .expect("grid is not empty");
-            if scores[best] < scores[current[axis]] {
-                current[axis] = best;
-                moved = true;
-            }
-            best_mean = scores[current[axis]];
-        }
-        if !moved {
-            break;
-        }
-    }
-    if tuned_sorted.is_empty() {
-        let positions = Axis::ALL.map(|a| responses[a][current[a]].as_slice());
-        best_mean = mean_abs_um(machine, positions, &mut Vec::new());
-        evaluations += 1;
-    }
+    tuned_sorted.dedup();
+    let lengths = PerAxis::from_fn(|a| grids[a].len());
+    let descent = descend(
+        &evaluate,
+        &tuned_sorted,
+        PerAxis::from_fn(nearest),
+        &lengths,
+    );
+    let check = (starts > 0).then(|| check(&evaluate, &tuned_sorted, &lengths, &descent, starts));
+    let best = check
+        .as_ref()
+        .and_then(|c| c.best.as_ref())
+        .unwrap_or(&descent);
+    let current = best.pick;
     Ok(Calibration {
         gains: PerAxis::from_fn(|a| grids[a][current[a]]),
-        method: match case {
+        method: format!(
+            "{}; checked: {}",
+            method(case),
+            check
+                .as_ref()
+                .map_or("no (calibration_starts 0)", |c| c.report.method.as_str())
+        ),
+        sweeps: descent.sweeps,
+        simulations,
+        evaluations: descent.evaluations + check.as_ref().map_or(0, |c| c.report.evaluations),
+        mean_abs_um: best.mean,
+        check: check.map(|c| c.report),
+    })
+}
+
+fn method(case: Case) -> String {
+    match case {
             Case::Both => format!(
                 "grid KP step {KP_STEP}, KF step {KF_STEP} over the admissible ranges; coordinate descent over the \
                  tuned axes (each axis's whole KP×KF grid with the others fixed) until no axis moves"
@@ -202,10 +210,236 @@ pub fn calibrate_gains(
                 "grid KF step {KF_STEP} over the admissible range, KP as given; coordinate descent over the \
                  tuned axes until no axis moves"
             ),
-        },
+    }
+}
+
+/// A grid point of every axis and its mean |ε_C|, µm.
+#[derive(Clone, Copy)]
+struct Descent {
+    pick: PerAxis<usize>,
+    mean: f64,
+    sweeps: usize,
+    evaluations: usize,
+}
+
+type Evaluate<'a> = dyn Fn(&PerAxis<usize>, &mut Vec<Pose>) -> f64 + Sync + 'a;
+
+/// Coordinate descent from `from`: for each tuned axis in turn, every grid value with the others
+/// fixed, until no axis moves (at most [`MAX_SWEEPS`]).
+fn descend(
+    evaluate: &Evaluate,
+    tuned: &[Axis],
+    from: PerAxis<usize>,
+    lengths: &PerAxis<usize>,
+) -> Descent {
+    let mut current = from;
+    let mut evaluations = 0;
+    let mut sweeps = 0;
+    let mut mean = f64::NAN;
+    while sweeps < MAX_SWEEPS {
+        sweeps += 1;
+        let mut moved = false;
+        for &axis in tuned {
+            let scores: Vec<f64> = (0..lengths[axis])
+                .into_par_iter()
+                .map_init(Vec::new, |poses, i| {
+                    let mut pick = current;
+                    pick[axis] = i;
+                    evaluate(&pick, poses)
+                })
+                .collect();
+            evaluations += scores.len();
+            // Lowest mean; ties keep the earlier grid value (deterministic).
+            let best = (0..scores.len())
+                .min_by(|&i, &j| scores[i].total_cmp(&scores[j]).then(i.cmp(&j)))
+                .expect("grid is not empty");
+            if scores[best] < scores[current[axis]] {
+                current[axis] = best;
+                moved = true;
+            }
+            mean = scores[current[axis]];
+        }
+        if !moved {
+            break;
+        }
+    }
+    if tuned.is_empty() {
+        mean = evaluate(&current, &mut Vec::new());
+        evaluations += 1;
+    }
+    Descent {
+        pick: current,
+        mean,
         sweeps,
-        simulations,
         evaluations,
-        mean_abs_um: best_mean,
-    })
+    }
+}
+
+/// Largest product of two tuned axes' grids that the check searches exhaustively.
+pub const MAX_EXHAUSTIVE: usize = 50_000;
+
+/// Whether coordinate descent found the grid's best fixed gains (issue 12 item 2).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CalibrationCheck {
+    /// `exhaustive` (every grid point: one tuned axis, where one descent sweep is exhaustive,
+    /// or two whose grids multiply to at most [`MAX_EXHAUSTIVE`]) or `multi-start` (the descent
+    /// again from `starts` seeded random grid points).
+    pub method: String,
+    /// Contour evaluations of the check.
+    pub evaluations: usize,
+    /// Mean |ε_C| where the descent from the start stopped, µm.
+    pub descent_mean_abs_um: f64,
+    /// The best the check found (`K*` is that point), µm.
+    pub best_mean_abs_um: f64,
+    /// `descent − best`, µm: 0 when the descent found the best the check knows; > 0 says the
+    /// descent stopped in a local optimum and `K*` was moved.
+    pub gap_um: f64,
+}
+
+struct Checked {
+    report: CalibrationCheck,
+    /// A better point than the descent's, if the check found one.
+    best: Option<Descent>,
+}
+
+fn check(
+    evaluate: &Evaluate,
+    tuned: &[Axis],
+    lengths: &PerAxis<usize>,
+    descent: &Descent,
+    starts: usize,
+) -> Checked {
+    let report = |method: &str, evaluations, best: f64| CalibrationCheck {
+        method: method.to_string(),
+        evaluations,
+        descent_mean_abs_um: descent.mean,
+        best_mean_abs_um: best.min(descent.mean),
+        gap_um: (descent.mean - best).max(0.0),
+    };
+    match tuned {
+        [] | [_] => Checked {
+            report: report("exhaustive", 0, descent.mean),
+            best: None,
+        },
+        &[a, b] if lengths[a] * lengths[b] <= MAX_EXHAUSTIVE => {
+            let n = lengths[a] * lengths[b];
+            let (index, mean) = (0..n)
+                .into_par_iter()
+                .map_init(Vec::new, |poses, index| {
+                    let mut pick = descent.pick;
+                    pick[a] = index / lengths[b];
+                    pick[b] = index % lengths[b];
+                    (index, evaluate(&pick, poses))
+                })
+                .min_by(|x, y| x.1.total_cmp(&y.1).then(x.0.cmp(&y.0)))
+                .expect("grids are not empty");
+            let mut pick = descent.pick;
+            pick[a] = index / lengths[b];
+            pick[b] = index % lengths[b];
+            Checked {
+                report: report("exhaustive", n, mean),
+                best: (mean < descent.mean).then_some(Descent {
+                    pick,
+                    mean,
+                    ..*descent
+                }),
+            }
+        }
+        _ => {
+            let mut seed = 0x0CA1_1B4A_7E00_0001_u64;
+            let mut evaluations = 0;
+            let mut best: Option<Descent> = None;
+            for _ in 0..starts {
+                let mut from = descent.pick;
+                for &axis in tuned {
+                    let u = crate::robustness::uniform(&mut seed);
+                    from[axis] = ((u * lengths[axis] as f64) as usize).min(lengths[axis] - 1);
+                }
+                let found = descend(evaluate, tuned, from, lengths);
+                evaluations += found.evaluations;
+                if found.mean < best.map_or(descent.mean, |b| b.mean) {
+                    best = Some(Descent {
+                        sweeps: descent.sweeps,
+                        evaluations: descent.evaluations,
+                        ..found
+                    });
+                }
+            }
+            Checked {
+                report: report(
+                    &format!("multi-start ({starts} seeded starts)"),
+                    evaluations,
+                    best.map_or(descent.mean, |b| b.mean),
+                ),
+                best,
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Two basins over the grid indices of the tuned axes: a shallow one at index 2 of every
+    /// axis, where no single axis can improve, and the best at index 8 of every axis.
+    fn two_basins(
+        tuned: &'static [Axis],
+    ) -> impl Fn(&PerAxis<usize>, &mut Vec<Pose>) -> f64 + Sync {
+        move |pick, _| {
+            let distance = |centre: usize| {
+                tuned
+                    .iter()
+                    .map(|&a| pick[a].abs_diff(centre) as f64)
+                    .sum::<f64>()
+            };
+            (1.0 + distance(2)).min(0.5 * distance(8))
+        }
+    }
+
+    fn at(tuned: &[Axis], index: usize) -> PerAxis<usize> {
+        PerAxis::from_fn(|a| if tuned.contains(&a) { index } else { 0 })
+    }
+
+    #[test]
+    fn the_exhaustive_check_of_two_axes_finds_the_optimum_the_descent_misses() {
+        const TUNED: &[Axis] = &[Axis::Y, Axis::Z];
+        let evaluate = two_basins(TUNED);
+        let lengths = PerAxis::from_fn(|_| 11);
+        let descent = descend(&evaluate, TUNED, at(TUNED, 2), &lengths);
+        assert_eq!((descent.pick, descent.mean), (at(TUNED, 2), 1.0));
+        let checked = check(&evaluate, TUNED, &lengths, &descent, 2);
+        assert_eq!(checked.report.method, "exhaustive");
+        assert_eq!(checked.report.evaluations, 121);
+        assert_eq!(checked.report.gap_um, 1.0);
+        assert_eq!(checked.best.map(|b| b.pick), Some(at(TUNED, 8)));
+    }
+
+    #[test]
+    fn the_multi_start_check_of_three_axes_finds_the_optimum_the_descent_misses() {
+        const TUNED: &[Axis] = &[Axis::Y, Axis::Z, Axis::A];
+        let evaluate = two_basins(TUNED);
+        let lengths = PerAxis::from_fn(|_| 11);
+        let descent = descend(&evaluate, TUNED, at(TUNED, 2), &lengths);
+        assert_eq!(descent.mean, 1.0);
+        let checked = check(&evaluate, TUNED, &lengths, &descent, 2);
+        assert!(checked.report.method.starts_with("multi-start"));
+        assert_eq!(checked.report.gap_um, 1.0);
+        assert_eq!(checked.report.best_mean_abs_um, 0.0);
+        assert_eq!(checked.best.map(|b| b.pick), Some(at(TUNED, 8)));
+    }
+
+    #[test]
+    fn one_axis_is_exhaustive_by_construction_and_a_found_optimum_has_no_gap() {
+        const TUNED: &[Axis] = &[Axis::Y];
+        let evaluate = two_basins(TUNED);
+        let lengths = PerAxis::from_fn(|_| 11);
+        let descent = descend(&evaluate, TUNED, at(TUNED, 2), &lengths);
+        assert_eq!((descent.pick, descent.mean), (at(TUNED, 8), 0.0));
+        let checked = check(&evaluate, TUNED, &lengths, &descent, 2);
+        assert_eq!(checked.report.method, "exhaustive");
+        assert_eq!(checked.report.gap_um, 0.0);
+        assert!(checked.best.is_none());
+    }
 }

@@ -149,6 +149,22 @@ pub struct ReferencePath {
 impl ReferencePath {
     /// Builds the reference path of `setpoints` (one joint vector per IPO sample).
     pub fn new(table_height: f64, tool: &Tool, setpoints: &[Joints]) -> Self {
+        Self::with_feed_stride(table_height, tool, setpoints, 1)
+    }
+
+    /// As [`ReferencePath::new`] for points `stride` per IPO sample: the feed direction of point
+    /// `j` is the central difference over `j ± stride`, one sample either side as Eq. 6 takes it,
+    /// so the contact points at the samples are those of the samples' own path, and those
+    /// between follow from the same rule. (Over neighbouring points instead, the direction
+    /// would freeze ten times earlier in a deceleration, where the chord falls below the
+    /// 10 µm of `feed_direction`: measured 89 µm between the two contact points at the end of a
+    /// `wave` pass.)
+    pub fn with_feed_stride(
+        table_height: f64,
+        tool: &Tool,
+        setpoints: &[Joints],
+        stride: usize,
+    ) -> Self {
         let poses: Vec<_> = setpoints
             .iter()
             .map(|q| fkt_joints(table_height, q))
@@ -160,8 +176,8 @@ impl ReferencePath {
         // direction of the nearest moving sample (before, else after).
         let mut f: Vec<Option<Vector3<f64>>> = (0..n_samples)
             .map(|k| {
-                let before = &cl[k.saturating_sub(1)];
-                let after = &cl[(k + 1).min(n_samples - 1)];
+                let before = &cl[k.saturating_sub(stride)];
+                let after = &cl[(k + stride).min(n_samples - 1)];
                 feed_direction(before, after)
             })
             .collect();
@@ -243,6 +259,85 @@ impl ReferencePath {
         } else {
             distance
         }
+    }
+}
+
+/// The reference contact path between the IPO samples: the [`ReferencePath`] of the planned path
+/// at `per_sample` points per sample ([`crate::plan::dense_path`]). The 6 ms polyline the search
+/// measures against cuts the path's curves by its chord sag (0.1–0.35 µm on `wave`), the size of
+/// sub-µm results; this measures `ε_C` against the path itself.
+#[derive(Clone, Debug)]
+pub struct DenseReference {
+    path: ReferencePath,
+    per_sample: usize,
+}
+
+impl DenseReference {
+    /// `dense`: point `k·per_sample` is sample `k` of a trajectory of `samples` samples; a path
+    /// that ends before (the trajectory's settling tail) is extended at its last point.
+    pub fn new(
+        table_height: f64,
+        tool: &Tool,
+        mut dense: Vec<Joints>,
+        per_sample: usize,
+        samples: usize,
+    ) -> Self {
+        let per_sample = per_sample.max(1);
+        if let Some(&last) = dense.last() {
+            dense.resize(samples.saturating_sub(1) * per_sample + 1, last);
+        }
+        DenseReference {
+            path: ReferencePath::with_feed_stride(table_height, tool, &dense, per_sample),
+            per_sample,
+        }
+    }
+
+    /// The resampled reference path; point `k·per_sample` is sample `k`.
+    pub fn path(&self) -> &ReferencePath {
+        &self.path
+    }
+
+    /// Points per IPO sample.
+    pub fn per_sample(&self) -> usize {
+        self.per_sample
+    }
+
+    /// Signed `ε_C` (Eq. 4) of simulated contact points, one per sample ([`RunErrors::cc`]),
+    /// mm; the window of Eq. 13 spans the same time as `window`.
+    pub fn contour_errors(&self, cc: &[Vector3<f64>], window: Window) -> Vec<f64> {
+        let window = Window {
+            behind: window.behind * self.per_sample,
+            ahead: window.ahead * self.per_sample,
+        };
+        cc.iter()
+            .enumerate()
+            .map(|(k, c)| self.path.contour_error(c, k * self.per_sample, window))
+            .collect()
+    }
+
+    /// Chord sag of the 6 ms reference contact polyline per sample, mm: for sample `k ≥ 1` the
+    /// largest distance of the path between samples `k − 1` and `k` from their chord (0 for
+    /// sample 0).
+    pub fn chord_sag(&self) -> Vec<f64> {
+        let cc = self.path.cc.points();
+        let d = self.per_sample;
+        let samples = (cc.len() - 1) / d + 1;
+        (0..samples)
+            .map(|k| {
+                if k == 0 {
+                    return 0.0;
+                }
+                let chord = Polyline::new(vec![cc[(k - 1) * d], cc[k * d]]);
+                let whole = Window {
+                    behind: 0,
+                    ahead: 1,
+                };
+                cc[(k - 1) * d + 1..k * d]
+                    .iter()
+                    .map(|p| chord.nearest(p, 0, whole).distance2.sqrt())
+                    .fold(0.0, f64::max)
+            })
+            .collect()
     }
 }
 
@@ -335,6 +430,16 @@ pub fn mean_abs_contour_error(
         0.0
     } else {
         sum / count as f64
+    }
+}
+
+/// `100·(REF − OGA)/REF` of two mean errors, %: the improvement every figure quotes; 0 when REF
+/// is 0.
+pub fn improvement_pct(reference: f64, oga: f64) -> f64 {
+    if reference > 0.0 {
+        100.0 * (reference - oga) / reference
+    } else {
+        0.0
     }
 }
 

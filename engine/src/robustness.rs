@@ -148,14 +148,6 @@ pub struct Robustness {
     pub cases: Vec<Case>,
 }
 
-fn improvement(reference: f64, oga: f64) -> f64 {
-    if reference > 0.0 {
-        100.0 * (reference - oga) / reference
-    } else {
-        0.0
-    }
-}
-
 /// Replays `reference` (constant) and `schedule` (per sample) on every case of [`cases`].
 pub fn assess(
     machine: &Machine,
@@ -183,7 +175,7 @@ pub fn assess(
                 factors,
                 ref_mean_abs_um: r,
                 oga_mean_abs_um: o,
-                improvement_pct: improvement(r, o),
+                improvement_pct: crate::contour::improvement_pct(r, o),
             }
         })
         .collect();

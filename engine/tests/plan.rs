@@ -234,3 +234,103 @@ fn feeds_coordinates_and_durations_beyond_the_bounds_name_their_field() {
         assert_eq!(plan(&profile, &path).unwrap_err().field, field);
     }
 }
+
+/// Three quarters of a circle of radius 20 mm in XY at 6 m/min: 0.6 mm per 6 ms sample, so the
+/// 6 ms polyline lies `0.6² / (8·20)` = 2.25 µm inside the circle at its chords' middles.
+#[test]
+fn the_dense_path_passes_through_the_setpoints_and_follows_the_curve_between_them() {
+    use oga_engine::contour::{DenseReference, ReferencePath, Window};
+    use oga_engine::kinematics::fkt_joints;
+    let profile = MachineProfile::mikron_ucp710();
+    let table = profile.table_height_mm;
+    let radius = 20.0;
+    let poses: Vec<[f64; 6]> = (0..=600)
+        .map(|i| {
+            let a = 1.5 * std::f64::consts::PI * i as f64 / 600.0;
+            [radius * a.cos(), radius * a.sin(), 0.0, 0.0, 0.0, 1.0]
+        })
+        .collect();
+    let tp = Toolpath {
+        blocks: vec![ToolpathBlock::new(true, 6000.0, poses)],
+    };
+    let planned = plan(&profile, &tp).unwrap();
+    let per_sample = 10;
+    let dense = oga_engine::plan::dense_path(&profile, &tp, per_sample).unwrap();
+    assert_eq!(dense.len(), (planned.setpoints.len() - 1) * per_sample + 1);
+    for (k, q) in planned.setpoints.iter().enumerate() {
+        assert_eq!(dense[k * per_sample], *q, "sample {k}");
+    }
+    let off_circle = dense
+        .iter()
+        .map(|q| (fkt_joints(table, q).cl.xy().norm() - radius).abs())
+        .fold(0.0, f64::max);
+    assert!(off_circle < 1e-6, "{off_circle} mm off the circle");
+
+    let tool = wave::tool(&WaveOptions::default());
+    let n = planned.setpoints.len();
+    let coarse = ReferencePath::new(table, &tool, &planned.setpoints);
+    let fine = DenseReference::new(table, &tool, dense.clone(), per_sample, n);
+    let fine_cc = &fine.path().cc;
+    // Sag of a chord `c` of a circle of radius `r`: c²/(8r) (the contact path is the circle moved
+    // down by the ball's radius).
+    let cc = coarse.cc.points();
+    let expected: Vec<f64> = (0..n)
+        .map(|k| {
+            if k == 0 {
+                0.0
+            } else {
+                (cc[k] - cc[k - 1]).norm_squared() / (8.0 * radius)
+            }
+        })
+        .collect();
+    let fast: Vec<usize> = (1..n)
+        .filter(|&k| (cc[k] - cc[k - 1]).norm() > 0.3)
+        .collect();
+    assert!(
+        fast.len() > 100,
+        "{} samples faster than 50 mm/s",
+        fast.len()
+    );
+    // Where the tool moves, the feed direction (Eq. 6, one sample either side) and so the contact
+    // point of every sample are the same on both paths.
+    for k in fast.iter().copied().filter(|k| fast.contains(&(k + 1))) {
+        assert_eq!(
+            fine_cc.points()[k * per_sample],
+            cc[k],
+            "the contact point of sample {k}"
+        );
+    }
+    let sag = fine.chord_sag();
+    for &k in &fast {
+        assert!(
+            (sag[k] / expected[k] - 1.0).abs() < 0.01,
+            "sample {k}: sag {} µm, expected {} µm",
+            sag[k] * 1e3,
+            expected[k] * 1e3
+        );
+    }
+    // A tool exactly on the path, half-way between two samples: off the polyline by the sag, on
+    // the dense path.
+    let window = Window {
+        behind: 2,
+        ahead: 2,
+    };
+    let on_path: Vec<_> = (0..n)
+        .map(|k| fine_cc.points()[k.saturating_sub(1) * per_sample + per_sample / 2])
+        .collect();
+    let dense_errors = fine.contour_errors(&on_path, window);
+    for &k in &fast {
+        let polyline = coarse.contour_error(&on_path[k], k, window).abs();
+        assert!(
+            (polyline / expected[k] - 1.0).abs() < 0.01,
+            "sample {k}: {} µm off the polyline, expected {} µm",
+            polyline * 1e3,
+            expected[k] * 1e3
+        );
+        assert!(
+            dense_errors[k].abs() < 1e-9,
+            "sample {k}: {} mm",
+            dense_errors[k]
+        );
+    }
+}

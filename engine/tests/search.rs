@@ -290,7 +290,7 @@ fn a_segment_whose_warm_up_reaches_sample_zero_equals_the_single_run() {
 fn calibration_finds_a_coordinate_wise_grid_minimum_in_the_ranges() {
     let m = machine();
     let start = paper_gains();
-    let cal = calibrate(m, &TUNED, start).unwrap();
+    let cal = calibrate(m, &TUNED, start, 2).unwrap();
     let mean = |g: PerAxis<Gains>| {
         m.simulate_constant(g)
             .contour_summary(&m.trajectory.cutting)
@@ -303,6 +303,11 @@ fn calibration_finds_a_coordinate_wise_grid_minimum_in_the_ranges() {
         cal.mean_abs_um
     );
     assert!(best <= mean(start), "K* must beat the start");
+    let check = cal.check.as_ref().expect("every calibration is checked");
+    assert!(check.method.starts_with("multi-start"), "{}", check.method);
+    assert!(check.gap_um >= 0.0);
+    assert!((cal.mean_abs_um - check.best_mean_abs_um).abs() < 1e-12);
+    assert!(cal.mean_abs_um <= check.descent_mean_abs_um);
     for axis in TUNED {
         let p = &m.profile.axes[axis];
         let g = cal.gains[axis];
@@ -342,6 +347,6 @@ fn calibration_finds_a_coordinate_wise_grid_minimum_in_the_ranges() {
 fn calibration_refuses_a_kp_range_beyond_the_stability_bound() {
     let mut m = machine().clone();
     m.profile.axes.y.kp_range = [0.9, 3.6];
-    let err = calibrate(&m, &TUNED, paper_gains()).unwrap_err();
+    let err = calibrate(&m, &TUNED, paper_gains(), 2).unwrap_err();
     assert_eq!(err.field, "axes.y.kp_range");
 }

@@ -203,13 +203,32 @@ fn summary_table(report: &Report, wall_s: Option<f64>) -> String {
         "<table id=\"summary\"><tr><th class=\"l\">µm</th><th>mean |ε_C|</th><th>RMS ε_C</th>\
          <th>max |ε_C|</th><th>p95 |ε_C|</th><th>mean tracking error e_t</th></tr>",
     );
-    for (label, key, m) in [
-        ("REF", "ref", report.reference),
-        ("OGA", "oga", report.oga.contour()),
-    ] {
+    let against_path = |m: &oga_engine::contour::ErrorSummary| {
+        [
+            Some(m.mean_abs_um),
+            Some(m.rms_um),
+            Some(m.max_abs_um),
+            Some(m.p95_abs_um),
+            None,
+        ]
+    };
+    let polyline = |m: &oga_api::report::ContourMetrics| contour_cells(m).map(Some);
+    let mut rows = vec![
+        ("REF", "ref", polyline(&report.reference)),
+        ("OGA", "oga", polyline(&report.oga.contour())),
+    ];
+    if let Some(d) = &report.dense {
+        rows.push((
+            "REF against the path",
+            "dense.ref",
+            against_path(&d.reference),
+        ));
+        rows.push(("OGA against the path", "dense.oga", against_path(&d.oga)));
+    }
+    for (label, key, cells) in rows {
         let _ = write!(t, "<tr><th class=\"l\">{label}</th>");
-        for (name, v) in CONTOUR_METRICS.iter().zip(contour_cells(&m)) {
-            let _ = write!(t, "<td id=\"{key}.{name}\">{}</td>", um(Some(v)));
+        for (name, v) in CONTOUR_METRICS.iter().zip(cells) {
+            let _ = write!(t, "<td id=\"{key}.{name}\">{}</td>", um(v));
         }
         t.push_str("</tr>");
     }
@@ -221,9 +240,20 @@ fn summary_table(report: &Report, wall_s: Option<f64>) -> String {
         )
     };
     let seg = &report.segments;
-    let rows = [
+    let mut rows = Vec::new();
+    if let Some(d) = &report.dense {
+        rows.push((
+            format!(
+                "improvement against the planned path ({} points per 6 ms sample)",
+                d.points_per_sample
+            ),
+            "dense.improvement_pct",
+            format!("{:.2} %", d.improvement_pct),
+        ));
+    }
+    let fixed = [
         (
-            "improvement",
+            "improvement against the 6 ms reference polyline (what the search minimises)",
             "oga.improvement_pct",
             format!("{:.2} %", report.oga.improvement_pct),
         ),
@@ -275,11 +305,26 @@ fn summary_table(report: &Report, wall_s: Option<f64>) -> String {
             wall_s.map_or("–".into(), |s| format!("{s:.1} s")),
         ),
     ];
+    rows.extend(fixed.map(|(label, id, value)| (label.to_string(), id, value)));
+    if let Some(d) = &report.dense {
+        rows.insert(
+            2,
+            (
+                "chord sag of the 6 ms reference polyline (how far it lies inside the path)"
+                    .to_string(),
+                "dense.chord_sag",
+                format!(
+                    "max {:.3} µm, mean {:.3} µm",
+                    d.chord_sag.max_abs_um, d.chord_sag.mean_abs_um
+                ),
+            ),
+        );
+    }
     for (label, id, value) in rows {
         let _ = write!(
             t,
             "<tr><th class=\"l\">{}</th><td id=\"{id}\">{}</td></tr>",
-            escape(label),
+            escape(&label),
             escape(&value)
         );
     }

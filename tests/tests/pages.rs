@@ -198,6 +198,21 @@ fn the_job_page_shows_every_plot_and_the_numbers_of_the_report() {
         cell(&html, "oga.improvement_pct"),
         format!("{improvement:.2} %")
     );
+    let dense = &report["dense"];
+    assert_eq!(
+        cell(&html, "dense.improvement_pct"),
+        format!("{:.2} %", dense["improvement_pct"].as_f64().unwrap())
+    );
+    for side in ["ref", "oga"] {
+        for m in ["mean_abs_um", "rms_um", "max_abs_um", "p95_abs_um"] {
+            let expected = format!("{:.3}", dense[side][m].as_f64().unwrap());
+            assert_eq!(
+                cell(&html, &format!("dense.{side}.{m}")),
+                expected,
+                "dense.{side}.{m}"
+            );
+        }
+    }
     assert_eq!(cell(&html, "oga.violations"), "0");
     assert_eq!(
         cell(&html, "segments.count"),

@@ -6,14 +6,14 @@
 use crate::offline::{build_machine, gains_map, trajectory_summary};
 use crate::CliError;
 use oga_api::report::{
-    ContourMetrics, GainsSource, OgaMetrics, Report, RestartMetrics, SearchMetrics, SegmentMetrics,
-    SegmentReport,
+    ContourMetrics, DenseMetrics, GainsSource, OgaMetrics, Report, RestartMetrics, SearchMetrics,
+    SegmentMetrics, SegmentReport,
 };
 use oga_api::spec::JobSpec;
 use oga_api::wire::{PreparedArtifact, ScheduleDoc, ScheduleRow};
 use oga_engine::axis::{Axis, PerAxis};
 use oga_engine::calibrate::{calibrate, calibrate_gains, Calibration};
-use oga_engine::contour::ErrorSummary;
+use oga_engine::contour::{improvement_pct, DenseReference, ErrorSummary};
 use oga_engine::drive::Gains;
 use oga_engine::profile::{FieldError, MachineProfile};
 use oga_engine::program::Notes;
@@ -79,7 +79,12 @@ pub fn prepare(spec: &JobSpec, profile: MachineProfile) -> Result<Prepared, CliE
     let calibration = if to_calibrate.is_empty() {
         None
     } else {
-        Some(calibrate(&machine, &to_calibrate, start)?)
+        Some(calibrate(
+            &machine,
+            &to_calibrate,
+            start,
+            spec.search.calibration_starts,
+        )?)
     };
     let reference_gains = calibration.as_ref().map_or(start, |c| c.gains);
     let reference_run = machine.simulate_constant(reference_gains);
@@ -87,9 +92,15 @@ pub fn prepare(spec: &JobSpec, profile: MachineProfile) -> Result<Prepared, CliE
     // The restart point (DESIGN §12): `K*`, or the best fixed values of the gains the case tunes.
     let calibrated_k_star = calibration.is_some() && to_calibrate.len() == tuned.len();
     let restart_calibration = match spec.search.restart {
-        Restart::Calibrated if !(calibrated_k_star && spec.search.case == Case::Both) => Some(
-            calibrate_gains(&machine, &tuned, reference_gains, spec.search.case)?,
-        ),
+        Restart::Calibrated if !(calibrated_k_star && spec.search.case == Case::Both) => {
+            Some(calibrate_gains(
+                &machine,
+                &tuned,
+                reference_gains,
+                spec.search.case,
+                spec.search.calibration_starts,
+            )?)
+        }
         _ => None,
     };
     let mut prepass = None;
@@ -226,6 +237,39 @@ fn contour_metrics(summary: &ErrorSummary, run: &Run, cutting: &[bool]) -> Conto
     }
 }
 
+/// Points per IPO sample of the planned path that `ε_C` is also measured against.
+pub const DENSE_POINTS_PER_SAMPLE: usize = 10;
+
+/// REF's and OGA's `ε_C` against the planned path itself; `None` for setpoints given directly.
+fn dense_metrics(
+    spec: &JobSpec,
+    prepared: &Prepared,
+    oga: &Run,
+) -> Result<Option<DenseMetrics>, FieldError> {
+    let m = &prepared.machine;
+    let Some(path) = spec.dense_path(&m.profile, DENSE_POINTS_PER_SAMPLE)? else {
+        return Ok(None);
+    };
+    let dense = DenseReference::new(
+        m.profile.table_height_mm,
+        &m.tool,
+        path,
+        DENSE_POINTS_PER_SAMPLE,
+        m.trajectory.len(),
+    );
+    let cutting = &m.trajectory.cutting;
+    let summary =
+        |run: &Run| ErrorSummary::of(&dense.contour_errors(&run.errors.cc, m.window), cutting);
+    let (reference, oga) = (summary(&prepared.reference_run), summary(oga));
+    Ok(Some(DenseMetrics {
+        points_per_sample: dense.per_sample(),
+        chord_sag: ErrorSummary::of(&dense.chord_sag(), cutting),
+        improvement_pct: improvement_pct(reference.mean_abs_um, oga.mean_abs_um),
+        reference,
+        oga,
+    }))
+}
+
 /// Everything `run` produces.
 pub struct Outcome {
     pub report: Report,
@@ -335,6 +379,7 @@ pub fn report(
         &schedule,
         verification.improvement_pct,
     );
+    let dense = dense_metrics(spec, &prepared, &run)?;
     let t_verify = t2.elapsed().as_secs_f64();
 
     let cutting = &prepared.machine.trajectory.cutting;
@@ -386,6 +431,7 @@ pub fn report(
         },
         restart,
         segments,
+        dense,
         robustness: Some(robustness),
         elapsed_s: BTreeMap::from([
             ("prepare".to_string(), t_prepare),
@@ -415,7 +461,7 @@ fn restart_metrics(prepared: &Prepared, verification: &Verification) -> RestartM
             .contour_summary(cutting)
             .mean_abs_um;
         let r = verification.reference.mean_abs_um;
-        (held, if r > 0.0 { 100.0 * (r - held) / r } else { 0.0 })
+        (held, improvement_pct(r, held))
     };
     RestartMetrics {
         kind: p.options.restart,

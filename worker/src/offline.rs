@@ -348,11 +348,7 @@ pub fn simulate(
     let r = report.reference.mean_abs_um;
     report.schedule = Some(ScheduledRun {
         file: file.to_string(),
-        improvement_pct: if r > 0.0 {
-            100.0 * (r - summary.mean_abs_um) / r
-        } else {
-            0.0
-        },
+        improvement_pct: oga_engine::contour::improvement_pct(r, summary.mean_abs_um),
         run: summary,
     });
     Ok((machine, scheduled, schedule, report))

@@ -187,3 +187,47 @@ fn the_report_replays_the_schedule_on_perturbed_models() {
     }
     assert!(kf.report.to_string().contains("robustness"));
 }
+
+#[test]
+fn the_report_measures_the_contour_error_against_the_planned_path_as_well() {
+    let (_, kf) = calibrated();
+    let r = &kf.report;
+    let d = r
+        .dense
+        .as_ref()
+        .expect("a planned tool path has a path between its samples");
+    assert_eq!(
+        d.points_per_sample,
+        oga_worker::job::DENSE_POINTS_PER_SAMPLE
+    );
+    // `wave` curves: the polyline sags, by less than a µm at 50 mm/s.
+    assert!(
+        d.chord_sag.max_abs_um > 0.05 && d.chord_sag.max_abs_um < 1.0,
+        "{:?}",
+        d.chord_sag
+    );
+    // Against the path, a sample's error differs from the polyline's by at most the sag there.
+    for (path, polyline) in [
+        (d.reference.mean_abs_um, r.reference.mean_abs_um),
+        (d.oga.mean_abs_um, r.oga.mean_abs_um),
+    ] {
+        assert!(
+            (path - polyline).abs() <= d.chord_sag.max_abs_um,
+            "{path} vs {polyline}"
+        );
+    }
+    assert_eq!(
+        d.improvement_pct,
+        oga_engine::contour::improvement_pct(d.reference.mean_abs_um, d.oga.mean_abs_um)
+    );
+    assert!(r.to_string().contains("on the path"), "{r}");
+
+    // Setpoints given directly have no path between their samples: no such figure.
+    let mut given = with_k_star(Case::Kf);
+    let trajectory = &kf.prepared.machine.trajectory;
+    given.trajectory = oga_api::spec::TrajectorySpec::Setpoints(oga_api::spec::SetpointSpec {
+        samples: trajectory.setpoints.clone(),
+        cutting: Some(trajectory.cutting.clone()),
+    });
+    assert!(run(&given).report.dense.is_none());
+}

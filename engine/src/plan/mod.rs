@@ -59,6 +59,54 @@ pub fn plan(
     profile: &MachineProfile,
     toolpath: &Toolpath,
 ) -> Result<PlannedTrajectory, FieldError> {
+    plan_blocks(profile, toolpath).map(|p| p.trajectory)
+}
+
+/// The path [`plan`] moves along, `per_sample` points per IPO sample: point `k·per_sample` is
+/// setpoint `k`, the points between lie on the block's spline at evenly spaced `s` between the
+/// two samples' (at rest, repeats). The 6 ms polyline of the setpoints cuts the path's curves
+/// by its chord sag; this is the path itself, to measure contour errors finer than that.
+pub fn dense_path(
+    profile: &MachineProfile,
+    toolpath: &Toolpath,
+    per_sample: usize,
+) -> Result<Vec<Joints>, FieldError> {
+    Ok(plan_blocks(profile, toolpath)?.dense(per_sample.max(1)))
+}
+
+/// A plan with what it was made of: the blocks and, per sample, its block and `s` (block
+/// `usize::MAX` at rest).
+struct Planned {
+    trajectory: PlannedTrajectory,
+    blocks: Vec<BlockPlan>,
+    origin: Vec<(usize, f64)>,
+}
+
+impl Planned {
+    fn dense(&self, per_sample: usize) -> Vec<Joints> {
+        let q = &self.trajectory.setpoints;
+        let mut out = Vec::with_capacity((q.len() - 1) * per_sample + 1);
+        out.push(q[0]);
+        for (q_k, w) in q.iter().skip(1).zip(self.origin.windows(2)) {
+            let ((previous, s_previous), (b, s)) = (w[0], w[1]);
+            if b != usize::MAX {
+                // A block's first sample starts from `s = 0`, where the previous one ended.
+                let s0 = if previous == b { s_previous } else { 0.0 };
+                let spline = &self.blocks[b].spline;
+                out.extend(
+                    (1..per_sample)
+                        .map(|j| spline.eval(s0 + (s - s0) * j as f64 / per_sample as f64)[0]),
+                );
+            } else {
+                out.extend(std::iter::repeat_n(*q_k, per_sample - 1));
+            }
+            out.push(*q_k);
+        }
+        out
+    }
+}
+
+fn plan_blocks(profile: &MachineProfile, toolpath: &Toolpath) -> Result<Planned, FieldError> {
     toolpath.validate_for(profile.ipo_period_s)?;
     let table = profile.table_height_mm;
     let lim = limits(profile);
@@ -164,7 +212,11 @@ pub fn plan(
         }
         let violations = check_limits(&out.setpoints, ts, &lim);
         if violations.is_empty() {
-            return Ok(out);
+            return Ok(Planned {
+                trajectory: out,
+                blocks,
+                origin: sample_origin,
+            });
         }
         if iterations >= MAX_ITERATIONS {
             let v = &violations[0];

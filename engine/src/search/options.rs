@@ -148,6 +148,10 @@ pub struct SearchOptions {
     /// `kf` (a run of their search is cheap, and a gain that must climb far needs more than one),
     /// 2 for `both` (it sits in the sequential `prepare`).
     pub prepass_runs: Option<usize>,
+    /// Further starts of the calibration's multi-start check (`crate::calibrate`), where it is
+    /// not exhaustive (three tuned axes, or `both` on two); 0 … 16, 0 = no check: `K*` is where
+    /// coordinate descent stops. Each start costs about one more calibration descent.
+    pub calibration_starts: usize,
     /// Samples a non-cutting stretch must leave between its start and an independent segment
     /// boundary, for the gains to return and the drive states to converge (DESIGN §12); the
     /// boundary also lies `horizon + 1` samples before the next cutting sample.
@@ -178,6 +182,7 @@ impl Default for SearchOptions {
             receding_step: 1,
             restart: Restart::Prepass,
             prepass_runs: None,
+            calibration_starts: 2,
             settle_steps: 50,
             segment_steps: 1000,
             warmup_steps: 100,
@@ -275,6 +280,12 @@ impl SearchOptions {
             return Err(FieldError::new(
                 "prepass_runs",
                 format!("must lie in 1 … 5, got {n}"),
+            ));
+        }
+        if self.calibration_starts > 16 {
+            return Err(FieldError::new(
+                "calibration_starts",
+                format!("must lie in 0 … 16, got {}", self.calibration_starts),
             ));
         }
         if self.settle_steps > 100_000 {

@@ -609,11 +609,7 @@ pub fn verify(
     let cutting = &machine.trajectory.cutting;
     let reference = reference_run.contour_summary(cutting);
     let oga = run.contour_summary(cutting);
-    let improvement_pct = if reference.mean_abs_um > 0.0 {
-        100.0 * (reference.mean_abs_um - oga.mean_abs_um) / reference.mean_abs_um
-    } else {
-        0.0
-    };
+    let improvement_pct = crate::contour::improvement_pct(reference.mean_abs_um, oga.mean_abs_um);
     let (violations, oga_exceedances) = check_constraints(machine, problem, schedule);
     let constant = vec![problem.reference; machine.trajectory.len()];
     let (_, reference_exceedances) = check_constraints(machine, problem, &constant);
