@@ -332,6 +332,39 @@ fn summary_table(report: &Report, wall_s: Option<f64>) -> String {
     t
 }
 
+/// The schedule and `K*` replayed on perturbed models, one row per model; each cell's id names
+/// its place in the report (`robustness.cases[i].…`).
+fn robustness_table(r: &oga_engine::robustness::Robustness) -> String {
+    let mut t = format!(
+        "<h2>Robustness to model error</h2><p id=\"robustness\">The same schedule and K* on {} \
+         perturbed models: worst {:.2} % ({}), median {:.2} %, {:.0} % of the nominal {:.2} % kept; \
+         most harmful: {}. These perturbations change REF as much as OGA.</p>\
+         <table id=\"robustness-cases\"><tr><th class=\"l\">model</th><th>REF mean |ε_C| µm</th>\
+         <th>OGA mean |ε_C| µm</th><th>improvement</th></tr>",
+        r.cases.len(),
+        r.worst_pct,
+        escape(&r.worst_case),
+        r.median_pct,
+        100.0 * r.worst_share,
+        r.nominal_pct,
+        escape(&r.most_harmful)
+    );
+    for (i, c) in r.cases.iter().enumerate() {
+        let _ = write!(
+            t,
+            "<tr><th class=\"l\">{}</th><td id=\"robustness.cases[{i}].ref_mean_abs_um\">{}</td>\
+             <td id=\"robustness.cases[{i}].oga_mean_abs_um\">{}</td>\
+             <td id=\"robustness.cases[{i}].improvement_pct\">{:.2} %</td></tr>",
+            escape(&c.label),
+            um(Some(c.ref_mean_abs_um)),
+            um(Some(c.oga_mean_abs_um)),
+            c.improvement_pct
+        );
+    }
+    t.push_str("</table>");
+    t
+}
+
 /// `/jobs/{id}`: one job — summary, plots, downloads.
 pub(crate) async fn job(
     State(state): State<AppState>,
@@ -376,6 +409,9 @@ pub(crate) async fn job(
         .zip(row.finished_ms)
         .map(|(a, b)| (b - a) as f64 / 1000.0);
     body.push_str(&summary_table(&report, wall_s));
+    if let Some(r) = &report.robustness {
+        body.push_str(&robustness_table(r));
+    }
     let base = format!("/v1/jobs/{}", escape(&id));
     // The query string before a further parameter: `?` or `?token=…&`.
     let sep = |c: &str| {

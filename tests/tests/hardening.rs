@@ -299,13 +299,13 @@ fn the_openapi_document_describes_bodies_responses_limits_and_tokens() {
     );
 }
 
-/// Every task's failures of a job.
-fn failures(server: &TestServer, job: &str) -> Vec<(TaskKind, i64)> {
+/// Every task's failures of a job, with the last error of those that failed.
+fn failures(server: &TestServer, job: &str) -> Vec<(TaskKind, i64, Option<String>)> {
     let (rt, store) = open_store(&server.db);
     rt.block_on(store.tasks(job))
         .unwrap()
         .into_iter()
-        .map(|t| (t.kind, t.failures))
+        .map(|t| (t.kind, t.failures, t.error))
         .collect()
 }
 
@@ -313,8 +313,12 @@ fn failures(server: &TestServer, job: &str) -> Vec<(TaskKind, i64)> {
 fn a_server_outage_shorter_than_the_lease_counts_no_failure_and_loses_no_result() {
     let dir = temp_dir("outage");
     let db = dir.join("oga.db");
+    // The outage must be shorter than the lease with room for what follows it: the last
+    // heartbeat before it (up to a quarter lease), the restart, and the worker's reconnect
+    // backoff. With 8 s the room was ~4 s, and CI under the load of the other tests of this file
+    // once counted one failure; 15 s keeps the outage at 2 s well inside.
     let options = ServerOptions {
-        lease_secs: 8.0,
+        lease_secs: 15.0,
         ..Default::default()
     };
     let mut server = TestServer::start(&db, options.clone());
@@ -337,7 +341,7 @@ fn a_server_outage_shorter_than_the_lease_counts_no_failure_and_loses_no_result(
     assert_eq!(done.status, JobStatus::Done, "{done:?}");
     let counted = failures(&restarted, &job.id);
     assert!(
-        counted.iter().all(|(_, n)| *n == 0),
+        counted.iter().all(|(_, n, _)| *n == 0),
         "a server outage of 2 s counted failures: {counted:?}"
     );
     let (rt, store) = open_store(&db);
@@ -410,7 +414,7 @@ fn chaos_killed_workers_and_a_killed_server_end_with_every_job_done_exactly_once
             completions.iter().all(|(_, n)| *n == 1),
             "{id}: {completions:?}"
         );
-        counted += failures(&server, id).iter().map(|(_, n)| n).sum::<i64>();
+        counted += failures(&server, id).iter().map(|(_, n, _)| n).sum::<i64>();
     }
     // A killed worker's lease expires once (one failure each); the outage adds none.
     assert!(

@@ -213,6 +213,19 @@ fn the_job_page_shows_every_plot_and_the_numbers_of_the_report() {
             );
         }
     }
+    let cases = report["robustness"]["cases"].as_array().unwrap();
+    assert_eq!(cases.len(), 12);
+    for (i, c) in cases.iter().enumerate() {
+        assert_eq!(
+            cell(&html, &format!("robustness.cases[{i}].improvement_pct")),
+            format!("{:.2} %", c["improvement_pct"].as_f64().unwrap())
+        );
+        assert!(
+            html.contains(c["label"].as_str().unwrap()),
+            "{}",
+            c["label"]
+        );
+    }
     assert_eq!(cell(&html, "oga.violations"), "0");
     assert_eq!(
         cell(&html, "segments.count"),
