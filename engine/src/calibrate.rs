@@ -324,19 +324,20 @@ fn check(
         },
         &[a, b] if lengths[a] * lengths[b] <= MAX_EXHAUSTIVE => {
             let n = lengths[a] * lengths[b];
+            let pick_of = |index: usize| {
+                let mut pick = descent.pick;
+                pick[a] = index / lengths[b];
+                pick[b] = index % lengths[b];
+                pick
+            };
             let (index, mean) = (0..n)
                 .into_par_iter()
                 .map_init(Vec::new, |poses, index| {
-                    let mut pick = descent.pick;
-                    pick[a] = index / lengths[b];
-                    pick[b] = index % lengths[b];
-                    (index, evaluate(&pick, poses))
+                    (index, evaluate(&pick_of(index), poses))
                 })
                 .min_by(|x, y| x.1.total_cmp(&y.1).then(x.0.cmp(&y.0)))
                 .expect("grids are not empty");
-            let mut pick = descent.pick;
-            pick[a] = index / lengths[b];
-            pick[b] = index % lengths[b];
+            let pick = pick_of(index);
             Checked {
                 report: report("exhaustive", n, mean),
                 best: (mean < descent.mean).then_some(Descent {
