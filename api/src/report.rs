@@ -6,8 +6,9 @@ use oga_engine::axis::Axis;
 use oga_engine::calibrate::Calibration;
 use oga_engine::contour::ErrorSummary;
 use oga_engine::drive::Gains;
+use oga_engine::search::portfolio::MemberError;
 use oga_engine::search::verify::{Exceedances, Violation};
-use oga_engine::search::{Boundary, Case, EvaluatorKind, Restart};
+use oga_engine::search::{Boundary, Case, EvaluatorKind, Preset, Restart};
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 
@@ -121,13 +122,18 @@ pub struct DenseMetrics {
 pub struct SearchMetrics {
     #[schema(value_type = String)]
     pub case: Case,
+    /// `paper` or `extended` (for `both`: the best of three searches per segment).
+    #[schema(value_type = String)]
+    pub preset: Preset,
+    /// Searches run per segment: 3 for `both` with `extended` (`both`, `kf`, `kp`), else 1.
+    pub searches_per_segment: usize,
     #[schema(value_type = Vec<String>)]
     pub tuned_axes: Vec<Axis>,
     #[schema(value_type = String)]
     pub evaluator: EvaluatorKind,
     pub horizon: usize,
     pub receding_step: usize,
-    /// Search steps, warm-ups and seam searches included.
+    /// Search steps of every search, kept or not, warm-ups and seam searches included.
     pub steps: usize,
     pub combinations_per_step: usize,
     /// Combinations scored per searched step (return steps score none).
@@ -209,6 +215,15 @@ pub struct SegmentReport {
     pub merged: bool,
     pub ref_mean_abs_um: f64,
     pub oga_mean_abs_um: f64,
+    /// With a portfolio: the search kept for this segment (`both`, `kf` or `kp`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[schema(value_type = Option<String>)]
+    pub member: Option<Case>,
+    /// With a portfolio: every search of this segment and its mean |ε_C| on the segment's
+    /// cutting samples as searched, µm; the lowest is kept.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    #[schema(value_type = Vec<Object>)]
+    pub searches: Vec<MemberError>,
 }
 
 /// The report of a job.

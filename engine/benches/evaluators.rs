@@ -37,6 +37,7 @@ fn main() {
         start: 230,
         end: 250,
         warmup: 0,
+        member: None,
     };
     let time = |ev: &mut dyn Evaluator| {
         let t = Instant::now();

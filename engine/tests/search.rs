@@ -57,6 +57,7 @@ fn window(start: usize, steps: usize, warmup: usize) -> SegmentSpec {
         end: start + steps,
         warmup,
         boundary: Boundary::Inner,
+        member: None,
     }
 }
 

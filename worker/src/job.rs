@@ -18,11 +18,11 @@ use oga_engine::drive::Gains;
 use oga_engine::profile::{FieldError, MachineProfile};
 use oga_engine::program::Notes;
 use oga_engine::search::options::MAX_COMBINATIONS;
-use oga_engine::search::restart::{prepass_restart, PrepassOutcome};
+use oga_engine::search::portfolio::{choose, Portfolio};
+use oga_engine::search::restart::{portfolio_prepass, PrepassOutcome};
 use oga_engine::search::{
-    plan_segments, stitch, verify, Boundary, Case, Evaluator, EvaluatorKind, HandOver,
-    HandOverCheckpoint, PerCombination, Problem, Restart, Schedule, SeamRepair, SegmentResult,
-    SegmentRun, SegmentSpec, Separable, Tally, Verification,
+    evaluator_for, plan_segments, stitch, verify, Boundary, Case, HandOver, HandOverCheckpoint,
+    Problem, Restart, Schedule, SeamRepair, SegmentResult, SegmentRun, SegmentSpec, Verification,
 };
 use oga_engine::trajectory::{Machine, Run};
 use std::collections::BTreeMap;
@@ -110,9 +110,8 @@ pub fn prepare(spec: &JobSpec, profile: MachineProfile) -> Result<Prepared, CliE
             problem.with_restart(restart)
         }
         None if spec.search.restart == Restart::Prepass => {
-            let mut ev = evaluator(&problem);
-            let runs = spec.search.prepass_runs();
-            let outcome = prepass_restart(&machine, &problem, runs, ev.as_mut(), &mut || {});
+            let members = spec.search.preset.members(spec.search.case);
+            let outcome = portfolio_prepass(&machine, &problem, &members, &mut || {});
             let restart = outcome.restart;
             prepass = Some(outcome);
             problem.with_restart(restart)
@@ -185,14 +184,6 @@ impl Prepared {
     }
 }
 
-/// The evaluator a job asks for.
-pub fn evaluator(problem: &Problem) -> Box<dyn Evaluator> {
-    match problem.options.evaluator {
-        EvaluatorKind::Separable => Box::new(Separable::new(problem)),
-        EvaluatorKind::PerCombination => Box::new(PerCombination),
-    }
-}
-
 /// The segments of a prepared job (the same plan offline and on the server).
 pub fn segments(prepared: &Prepared) -> Vec<SegmentSpec> {
     plan_segments(&prepared.machine.trajectory, &prepared.problem.options)
@@ -204,8 +195,9 @@ pub fn run_segment(
     segment: SegmentSpec,
     on_step: &mut dyn FnMut(),
 ) -> SegmentResult {
-    let mut ev = evaluator(&prepared.problem);
-    let mut run = SegmentRun::start(&prepared.machine, &prepared.problem, segment);
+    let problem = prepared.problem.member(segment.member);
+    let mut ev = evaluator_for(&problem);
+    let mut run = SegmentRun::start(&prepared.machine, &problem, segment);
     while run.step(ev.as_mut()).is_some() {
         on_step();
     }
@@ -214,17 +206,21 @@ pub fn run_segment(
 
 /// The hand-over of a job's segments to the true stitched run (DESIGN §12), fresh or resumed
 /// from a verify task's checkpoint; with `reconcile` every differing segment is searched again.
+/// Where a segment was searched several times (`preset: extended`), the best search is kept
+/// first (deterministically, so a resumed hand-over sees the same segments).
 pub fn hand_over(
     prepared: &Prepared,
     results: Vec<SegmentResult>,
     checkpoint: Option<HandOverCheckpoint>,
-) -> Result<HandOver<'_>, CliError> {
+) -> Result<(HandOver<'_>, Portfolio), CliError> {
     let merge = !prepared.problem.options.reconcile;
     let (m, p) = (&prepared.machine, &prepared.problem);
-    Ok(match checkpoint {
+    let (results, portfolio) = choose(m, p, results);
+    let h = match checkpoint {
         Some(cp) => HandOver::resume(m, p, results, merge, cp)?,
         None => HandOver::new(m, p, results, merge),
-    })
+    };
+    Ok((h, portfolio))
 }
 
 fn contour_metrics(summary: &ErrorSummary, run: &Run, cutting: &[bool]) -> ContourMetrics {
@@ -340,13 +336,13 @@ pub fn finish(
     timing: Timing,
 ) -> Result<Outcome, CliError> {
     let t1 = Instant::now();
-    let mut h = hand_over(&prepared, results, None)?;
-    let mut ev = evaluator(&prepared.problem);
+    let (mut h, portfolio) = hand_over(&prepared, results, None)?;
+    let mut ev = evaluator_for(&prepared.problem);
     while h.step(ev.as_mut()).is_some() {}
     let (results, repairs) = h.finish();
     drop(ev);
     let t_seams = t1.elapsed().as_secs_f64();
-    report(spec, prepared, results, repairs, timing, t_seams)
+    report(spec, prepared, results, repairs, portfolio, timing, t_seams)
 }
 
 /// Stitches handed-over segments, verifies the true run and builds the report; `seams_s` is the
@@ -356,6 +352,7 @@ pub fn report(
     prepared: Arc<Prepared>,
     results: Vec<SegmentResult>,
     seams: Vec<SeamRepair>,
+    portfolio: Portfolio,
     timing: Timing,
     seams_s: f64,
 ) -> Result<Outcome, CliError> {
@@ -383,11 +380,12 @@ pub fn report(
     let t_verify = t2.elapsed().as_secs_f64();
 
     let cutting = &prepared.machine.trajectory.cutting;
+    // Every search counts, kept or not (the kept ones with their seam searches).
     let tally = results
         .iter()
-        .fold(Tally::default(), |t, r| t.merged(r.tally));
+        .fold(portfolio.unkept, |t, r| t.merged(r.tally));
     let o = &prepared.problem.options;
-    let segments = segment_metrics(&prepared, &results, &seams, &run);
+    let segments = segment_metrics(&prepared, &results, &seams, &portfolio, &run);
     let report = Report {
         job: spec.name.clone(),
         machine: prepared.machine.profile.name.clone(),
@@ -418,6 +416,8 @@ pub fn report(
         },
         search: SearchMetrics {
             case: o.case,
+            preset: o.preset,
+            searches_per_segment: o.preset.members(o.case).len(),
             tuned_axes: prepared.problem.tuned.clone(),
             evaluator: o.evaluator,
             horizon: o.horizon,
@@ -482,6 +482,7 @@ fn segment_metrics(
     prepared: &Prepared,
     results: &[SegmentResult],
     seams: &[SeamRepair],
+    portfolio: &Portfolio,
     run: &Run,
 ) -> SegmentMetrics {
     let o = &prepared.problem.options;
@@ -495,6 +496,7 @@ fn segment_metrics(
             let mean =
                 |run: &Run| ErrorSummary::of(&run.errors.eps_c[a..b], &cutting[a..b]).mean_abs_um;
             let seam = seam_of(s.index);
+            let choice = portfolio.choices.iter().find(|c| c.start == s.start);
             SegmentReport {
                 index: s.index,
                 start: s.start,
@@ -507,6 +509,8 @@ fn segment_metrics(
                 merged: seam.is_none_or(|x| x.merged),
                 ref_mean_abs_um: mean(&prepared.reference_run),
                 oga_mean_abs_um: mean(run),
+                member: s.member,
+                searches: choice.map_or(Vec::new(), |c| c.searches.clone()),
             }
         })
         .collect();

@@ -13,7 +13,7 @@ use oga_api::wire::{
     ClaimRequest, Complete, Fail, Heartbeat, Lease, Release, TaskKind, VerifyArtifact,
 };
 use oga_engine::search::HandOverCheckpoint;
-use oga_engine::search::{Checkpoint, SegmentResult, SegmentRun};
+use oga_engine::search::{evaluator_for, Checkpoint, SegmentResult, SegmentRun};
 use std::collections::HashMap;
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
@@ -434,6 +434,8 @@ fn compute(
             let segment = lease.segment.ok_or(TaskError::Fatal(
                 "a segment lease without its segment".into(),
             ))?;
+            // The search this segment task is (one of a portfolio's, or the job's own).
+            let problem = prepared.problem.member(segment.member);
             let mut run = match &lease.checkpoint_hash {
                 Some(h) => {
                     let checkpoint = Checkpoint::from_json(&cache.artifact(client, h)?)?;
@@ -442,7 +444,7 @@ fn compute(
                             "the checkpoint belongs to another segment".into(),
                         ));
                     }
-                    let run = SegmentRun::resume(&prepared.machine, &prepared.problem, checkpoint)?;
+                    let run = SegmentRun::resume(&prepared.machine, &problem, checkpoint)?;
                     eprintln!(
                         "oga-worker: resuming segment task {} from its checkpoint at step {}",
                         lease.task_id,
@@ -450,9 +452,9 @@ fn compute(
                     );
                     run
                 }
-                None => SegmentRun::start(&prepared.machine, &prepared.problem, segment),
+                None => SegmentRun::start(&prepared.machine, &problem, segment),
             };
-            let mut evaluator = job::evaluator(&prepared.problem);
+            let mut evaluator = evaluator_for(&problem);
             let stopped = drive(
                 lease,
                 stop,
@@ -483,8 +485,8 @@ fn compute(
             let timing = Timing::default();
             let t0 = Instant::now();
             let resuming = checkpoint.is_some();
-            let (results, seams) = {
-                let mut h = job::hand_over(&prepared, results, checkpoint)?;
+            let (results, seams, portfolio) = {
+                let (mut h, portfolio) = job::hand_over(&prepared, results, checkpoint)?;
                 if resuming {
                     eprintln!(
                         "oga-worker: resuming verify task {} from its checkpoint at step {}",
@@ -492,7 +494,7 @@ fn compute(
                         h.progress().0
                     );
                 }
-                let mut evaluator = job::evaluator(&prepared.problem);
+                let mut evaluator = evaluator_for(&prepared.problem);
                 if let Some(stopped) = drive(
                     lease,
                     stop,
@@ -504,10 +506,11 @@ fn compute(
                 ) {
                     return Ok(stopped);
                 }
-                h.finish()
+                let (results, seams) = h.finish();
+                (results, seams, portfolio)
             };
             let seams_s = t0.elapsed().as_secs_f64();
-            let outcome = job::report(&spec, prepared, results, seams, timing, seams_s)?;
+            let outcome = job::report(&spec, prepared, results, seams, portfolio, timing, seams_s)?;
             let artifact = VerifyArtifact {
                 report: outcome.report.clone(),
                 schedule: job::schedule_doc(&outcome.prepared.machine, &outcome.schedule),

@@ -44,6 +44,7 @@ fn every_received_object_refuses_an_unknown_field() {
         end: 3,
         warmup: 0,
         boundary: oga_engine::search::Boundary::Start,
+        member: None,
     };
     let drives = oga_engine::axis::PerAxis::from_fn(|a| {
         oga_engine::drive::DriveParams::new(&profile, a).at_rest(0.0)

@@ -151,6 +151,19 @@ impl Problem {
         self
     }
 
+    /// The problem of one search of a portfolio ([`super::options::Preset::members`]): the
+    /// candidate changes of `member` (the changes of `both` whose other level is 0, in the same
+    /// order), the same restart point, unmasked, so a gain the member does not tune stays at the
+    /// restart point's value. `None` is the problem itself.
+    pub fn member(&self, member: Option<Case>) -> Problem {
+        let mut p = self.clone();
+        if let Some(case) = member {
+            p.options.case = case;
+            p.candidates = Candidates::new(case, &p.options.levels);
+        }
+        p
+    }
+
     /// The lattice offsets nearest to `gains` for every tuned axis (zero for the others).
     pub fn offsets_of(&self, gains: &PerAxis<Gains>) -> PerAxis<Offsets> {
         let d = self.options.delta0;

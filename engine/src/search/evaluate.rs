@@ -8,7 +8,7 @@
 //!   exists to prove the separable evaluator exact: both return bit-identical outcomes.
 
 use super::candidates::{AxisLimits, Offsets, Problem};
-use super::options::MAX_HORIZON;
+use super::options::{EvaluatorKind, MAX_HORIZON};
 use crate::axis::{Axis, PerAxis};
 use crate::drive::{DriveState, Gains};
 use crate::kinematics::{fkt, RotaryTrig};
@@ -492,5 +492,13 @@ impl Evaluator for PerCombination {
             f64::INFINITY,
         );
         outcome(problem, k, best, hold_cost, scored)
+    }
+}
+
+/// The evaluator a problem's options name.
+pub fn evaluator_for(problem: &Problem) -> Box<dyn Evaluator> {
+    match problem.options.evaluator {
+        EvaluatorKind::Separable => Box::new(Separable::new(problem)),
+        EvaluatorKind::PerCombination => Box::new(PerCombination),
     }
 }

@@ -3,6 +3,7 @@
 //! - [`options`]: the search options and their limits.
 //! - [`candidates`]: the fixed problem — tuned axes, candidate changes, constraint limits.
 //! - [`evaluate`]: the two evaluators of one step, separable and per-combination.
+//! - [`portfolio`]: several searches of one segment (`preset: extended`), the best kept.
 //! - [`restart`]: the return of the gains to the restart point in non-cutting motion.
 //! - [`segment`]: a segment of steps as a resumable stepper, and its checkpoint.
 //! - [`verify`]: stitching segment schedules, repairing seams, checking the true stitched run.
@@ -10,13 +11,16 @@
 pub mod candidates;
 pub mod evaluate;
 pub mod options;
+pub mod portfolio;
 pub mod restart;
 pub mod segment;
 pub mod verify;
 
 pub use candidates::Problem;
-pub use evaluate::{Evaluator, PerCombination, SearchState, Separable, StepOutcome, Tally};
-pub use options::{Case, EvaluatorKind, Restart, SearchOptions};
+pub use evaluate::{
+    evaluator_for, Evaluator, PerCombination, SearchState, Separable, StepOutcome, Tally,
+};
+pub use options::{Case, EvaluatorKind, Preset, Restart, SearchOptions};
 pub use segment::{plan_segments, Boundary, Checkpoint, SegmentResult, SegmentRun, SegmentSpec};
 pub use verify::{
     repair_seams, stitch, verify, HandOver, HandOverCheckpoint, Schedule, SeamRepair, Verification,

@@ -113,6 +113,44 @@ impl Restart {
     }
 }
 
+/// How far the search looks beyond the paper's receding-horizon step (issue 12, DESIGN §8).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Default, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Preset {
+    /// Eq. 21 as the paper states it: each step tries every candidate change, held over the
+    /// horizon, and keeps the cheapest; one search per segment.
+    Paper,
+    /// The paper's search for `kp` and `kf`. For `both`, a portfolio: every segment is searched
+    /// three times from the same restart point — with both gains, with `KF` alone and with `KP`
+    /// alone (the candidate changes of `both` whose other level is 0) — and the search whose
+    /// segment has the lowest mean |ε_C| is kept; the pre-pass of `restart: prepass` runs for each
+    /// of the three and the start from which one of them did best on the first cutting run is
+    /// the restart point. The greedy `both` search is myopic: a `KP` move that pays within the
+    /// horizon can cost more later, so on `wave` with calibrated `K*` it does worse than `kf`.
+    #[default]
+    Extended,
+}
+
+impl Preset {
+    pub fn name(self) -> &'static str {
+        match self {
+            Preset::Paper => "paper",
+            Preset::Extended => "extended",
+        }
+    }
+
+    /// The searches each segment runs, in order of preference on a tie (`None`: the job's own
+    /// case, alone).
+    pub fn members(self, case: Case) -> Vec<Option<Case>> {
+        match (self, case) {
+            (Preset::Extended, Case::Both) => {
+                vec![Some(Case::Both), Some(Case::Kf), Some(Case::Kp)]
+            }
+            _ => vec![None],
+        }
+    }
+}
+
 /// Largest horizon `N` accepted, samples.
 pub const MAX_HORIZON: usize = 100;
 /// Largest number of levels per gain.
@@ -126,6 +164,9 @@ pub const MAX_COMBINATIONS: usize = 2_000_000;
 pub struct SearchOptions {
     /// Gains tuned: `kp`, `kf` or `both`.
     pub case: Case,
+    /// `paper` (Eq. 21 alone) or `extended` (for `both`, the best of three searches per
+    /// segment); see [`Preset`].
+    pub preset: Preset,
     /// Tuned axes; by default the axes that move while cutting.
     pub axes: Option<Vec<Axis>>,
     /// Horizon `N`, IPO samples (Eq. 15); 1 … 100.
@@ -173,6 +214,7 @@ impl Default for SearchOptions {
     fn default() -> Self {
         SearchOptions {
             case: Case::Both,
+            preset: Preset::Extended,
             axes: None,
             horizon: 25,
             delta0: 0.001,

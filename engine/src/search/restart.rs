@@ -9,7 +9,8 @@
 //! alone: a few horizon simulations per axis, no combination scoring.
 
 use super::candidates::{Offsets, Problem};
-use super::evaluate::{shifted, Evaluator, Response, SearchState, StepOutcome};
+use super::evaluate::{evaluator_for, shifted, Evaluator, Response, SearchState, StepOutcome};
+use super::options::Case;
 use super::segment::{Boundary, SegmentRun, SegmentSpec};
 use crate::axis::{Axis, PerAxis};
 use crate::contour::ErrorSummary;
@@ -126,6 +127,7 @@ pub fn prepass(
         end: last.max(1),
         warmup: 0,
         boundary: Boundary::Start,
+        member: None,
     };
     let mut run = SegmentRun::start(machine, problem, segment);
     while run.step(evaluator).is_some() {
@@ -153,6 +155,24 @@ pub struct PrepassOutcome {
     /// The start chosen as the restart point: the entry of `first_run_um` with the lowest error
     /// (0: `K*`).
     pub chosen: usize,
+    /// With a portfolio (`preset: extended`, case `both`): the search whose pre-pass gave the
+    /// restart point; `first_run_um` and `chosen` are then that search's.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub member: Option<Case>,
+    /// With a portfolio: the pre-pass of every search, in member order.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub members: Vec<MemberPrepass>,
+}
+
+/// The pre-pass of one search of a portfolio.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct MemberPrepass {
+    pub case: Case,
+    /// As [`PrepassOutcome::first_run_um`], for this search.
+    pub first_run_um: Vec<f64>,
+    /// As [`PrepassOutcome::chosen`], for this search.
+    pub chosen: usize,
 }
 
 /// The pre-pass: `runs` searches of the first cutting run, run `i + 1` starting where run `i`
@@ -173,6 +193,8 @@ pub fn prepass_restart(
         restart: problem.restart,
         first_run_um: Vec::new(),
         chosen: 0,
+        member: None,
+        members: Vec::new(),
     };
     let mut current = problem.clone();
     let mut best = f64::INFINITY;
@@ -191,6 +213,47 @@ pub fn prepass_restart(
         if current.restart == start {
             break;
         }
+    }
+    outcome
+}
+
+/// The pre-pass of a portfolio: [`prepass_restart`] for each of `members` (each with its own
+/// default number of runs unless the job sets `prepass_runs`), all from `K*`. The restart point
+/// is the start from which one of the searches did best on the first cutting run (the first
+/// member on a tie), so that search's pre-pass is the one a job of its own case would run.
+pub fn portfolio_prepass(
+    machine: &Machine,
+    problem: &Problem,
+    members: &[Option<Case>],
+    on_step: &mut dyn FnMut(),
+) -> PrepassOutcome {
+    let mut best: Option<PrepassOutcome> = None;
+    let mut all = Vec::new();
+    for &member in members {
+        let p = problem.member(member);
+        let mut ev = evaluator_for(&p);
+        let runs = p.options.prepass_runs();
+        let mut outcome = prepass_restart(machine, &p, runs, ev.as_mut(), on_step);
+        let case = member.unwrap_or(problem.options.case);
+        all.push(MemberPrepass {
+            case,
+            first_run_um: outcome.first_run_um.clone(),
+            chosen: outcome.chosen,
+        });
+        let error = |o: &PrepassOutcome| o.first_run_um.get(o.chosen).copied();
+        let better = match (&best, error(&outcome)) {
+            (_, None) => false,
+            (None, Some(_)) => true,
+            (Some(b), Some(e)) => error(b).is_none_or(|be| e < be),
+        };
+        if better || best.is_none() {
+            outcome.member = member;
+            best = Some(outcome);
+        }
+    }
+    let mut outcome = best.expect("a portfolio has at least one member");
+    if members.len() > 1 || members.first().is_some_and(|m| m.is_some()) {
+        outcome.members = all;
     }
     outcome
 }

@@ -8,7 +8,7 @@
 
 use super::candidates::{Offsets, Problem};
 use super::evaluate::{shifted, Evaluator, SearchState, StepOutcome, Tally};
-use super::options::{Restart, SearchOptions};
+use super::options::{Case, Restart, SearchOptions};
 use super::restart::{horizon_cuts, return_step};
 use crate::axis::{Axis, PerAxis};
 use crate::profile::FieldError;
@@ -53,6 +53,10 @@ pub struct SegmentSpec {
     /// What the segment's start is.
     #[serde(default)]
     pub boundary: Boundary,
+    /// With `preset: extended` and case `both`, which of the searches of the same steps this is
+    /// (`both`, `kf` or `kp`); `None`: the job's own case, the only search of these steps.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub member: Option<Case>,
 }
 
 impl SegmentSpec {
@@ -98,6 +102,8 @@ pub fn independent_boundaries(trajectory: &Trajectory, options: &SearchOptions) 
 /// than `segment_steps` are merged up to it, and only a run longer than it is split inside, into
 /// nearly equal inner segments with a warm-up of at most `warmup_steps` (inside the run). With
 /// `restart: carry`, every `segment_steps` steps with a warm-up, as before independent segments.
+/// With several searches per segment ([`super::options::Preset::members`]), each piece is listed
+/// once per search, in member order, with consecutive indices.
 pub fn plan_segments(trajectory: &Trajectory, options: &SearchOptions) -> Vec<SegmentSpec> {
     let steps = trajectory.len().saturating_sub(1);
     let size = options.segment_steps.max(1);
@@ -132,11 +138,13 @@ pub fn plan_segments(trajectory: &Trajectory, options: &SearchOptions) -> Vec<Se
             }
         }
     }
+    let members = options.preset.members(options.case);
     pieces
         .into_iter()
         .filter(|p| p.1 > p.0)
+        .flat_map(|p| members.iter().map(move |&m| (p, m)))
         .enumerate()
-        .map(|(index, (start, end, boundary, room))| {
+        .map(|(index, ((start, end, boundary, room), member))| {
             let (boundary, warmup) = match boundary {
                 _ if start == 0 => (Boundary::Start, 0),
                 Boundary::Independent => (Boundary::Independent, 0),
@@ -151,6 +159,7 @@ pub fn plan_segments(trajectory: &Trajectory, options: &SearchOptions) -> Vec<Se
                 end,
                 warmup,
                 boundary,
+                member,
             }
         })
         .collect()

@@ -1,0 +1,114 @@
+//! Search presets (issue 12): `paper` keeps the search as it was before presets, bit for bit;
+//! `extended` keeps, per segment, the best of the `both`, `kf` and `kp` searches.
+
+use oga_api::spec::{JobSpec, PartialAxes};
+use oga_engine::axis::PerAxis;
+use oga_engine::drive::Gains;
+use oga_engine::profile::MachineProfile;
+use oga_engine::search::{Case, Preset, Schedule};
+use oga_worker::job::{run_job, Outcome};
+use oga_worker::offline::example_wave;
+
+fn run(spec: &JobSpec) -> Outcome {
+    let profile = spec.validate().unwrap();
+    run_job(spec, profile, &mut |_, _| {}).unwrap()
+}
+
+/// The paper's fixed gains on Y, Z and A as `K*`.
+fn paper_gains() -> PartialAxes<Gains> {
+    let mut g: PerAxis<Gains> = MachineProfile::mikron_ucp710()
+        .axes
+        .map(|_, p| p.default_gains);
+    g.y = Gains { kp: 1.2, kf: 0.9 };
+    g.z = Gains { kp: 1.8, kf: 0.8 };
+    g.a = Gains { kp: 1.0, kf: 0.9 };
+    PartialAxes::from_all(&g)
+}
+
+/// FNV-1a over the bits of every gain of every sample.
+fn digest(schedule: &Schedule) -> u64 {
+    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    for row in schedule {
+        for (_, g) in row.iter() {
+            for bits in [g.kp.to_bits(), g.kf.to_bits()] {
+                for byte in bits.to_le_bytes() {
+                    h = (h ^ u64::from(byte)).wrapping_mul(0x0100_0000_01b3);
+                }
+            }
+        }
+    }
+    h
+}
+
+/// `wave --passes 1`, the paper's gains, three levels per gain (729 combinations per step).
+fn short_both() -> JobSpec {
+    let mut spec = example_wave(1);
+    spec.reference_gains = Some(paper_gains());
+    spec.search.case = Case::Both;
+    spec.search.levels = vec![-1, 0, 1];
+    spec
+}
+
+#[test]
+fn the_paper_preset_gives_the_schedule_of_the_search_before_presets_bit_for_bit() {
+    let mut spec = short_both();
+    spec.search.preset = Preset::Paper;
+    let o = run(&spec);
+    // Measured at commit dcbf513, the last one before presets existed.
+    assert_eq!(digest(&o.schedule), 0x5a63_03a6_5d92_a6b4);
+    assert_eq!(o.report.oga.mean_abs_um.to_bits(), 0x3fed_16a0_19f0_3ca1);
+    assert_eq!(o.report.search.searches_per_segment, 1);
+    assert!(o.report.segments.per_segment.iter().all(|s| s.member.is_none()));
+}
+
+/// The calibrated best fixed gains of `wave --passes 1` (`K*` of case `kf`, printed by
+/// `oga-worker run`), given so the test skips the calibration.
+fn calibrated_gains() -> PartialAxes<Gains> {
+    let mut g: PerAxis<Gains> = MachineProfile::mikron_ucp710()
+        .axes
+        .map(|_, p| p.default_gains);
+    g.y = Gains { kp: 2.5, kf: 0.79 };
+    g.z = Gains { kp: 2.7, kf: 0.78 };
+    g.a = Gains { kp: 2.7, kf: 0.78 };
+    PartialAxes::from_all(&g)
+}
+
+#[test]
+fn extended_both_is_never_worse_than_kp_or_kf_on_wave() {
+    for (name, gains) in [("paper", paper_gains()), ("calibrated", calibrated_gains())] {
+        let mut spec = short_both();
+        spec.reference_gains = Some(gains);
+        let mut run_case = |case: Case, preset: Preset| {
+            spec.search.case = case;
+            spec.search.preset = preset;
+            run(&spec).report
+        };
+        let kp = run_case(Case::Kp, Preset::Extended).oga.mean_abs_um;
+        let kf = run_case(Case::Kf, Preset::Extended).oga.mean_abs_um;
+        let paper = run_case(Case::Both, Preset::Paper).oga.mean_abs_um;
+        let extended = run_case(Case::Both, Preset::Extended);
+        let e = extended.oga.mean_abs_um;
+        assert!(
+            e <= kp.min(kf).min(paper),
+            "{name}: extended both {e} µm, kp {kp}, kf {kf}, paper's both {paper}"
+        );
+        assert_eq!(extended.oga.violations, 0, "{name}");
+        assert_eq!(extended.search.searches_per_segment, 3);
+        for s in &extended.segments.per_segment {
+            let kept = s.member.expect("every segment names the search kept");
+            let best = s
+                .searches
+                .iter()
+                .min_by(|a, b| a.mean_abs_um.total_cmp(&b.mean_abs_um))
+                .unwrap();
+            assert_eq!(s.searches.len(), 3, "{name}: both, kf and kp");
+            assert_eq!(kept, best.case, "{name}: the lowest error is kept");
+        }
+        if name == "calibrated" {
+            // Measured (3 levels per gain): kp 1.398, kf 0.180, the paper's both 0.294, extended
+            // 0.138 µm. The greedy both loses to kf here; that is what the portfolio is for.
+            assert!(paper > kf, "{name}: the paper's both {paper} µm vs kf {kf}");
+            assert!(e < kf, "{name}: extended {e} µm vs kf {kf}");
+        }
+    }
+}
