@@ -6,7 +6,8 @@
 # `restart: carry` runs as one segment (the old exact search with gains carried over).
 # Usage: bench/table4.sh [passes...]   (default: 1 10)
 # RESTARTS="prepass reference carry" picks the restart points compared (default: prepass);
-# REFS="calibrated paper" the reference gains (default: both).
+# REFS="calibrated paper" the reference gains (default: both); CASES="kp kf both" the cases
+# (default: all three); PRESET=paper|extended the search preset (default: the job's default).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 cargo build --release -p oga-worker >/dev/null
@@ -15,18 +16,21 @@ tmp=$(mktemp -d)
 passes=("${@:-1 10}")
 restarts=(${RESTARTS:-prepass})
 refs=(${REFS:-calibrated paper})
-echo "| part | reference | restart | case | REF mean µm | held at restart µm | OGA mean µm | improvement % | violations | segments (independent) | wall s (prepare + search) |"
-echo "|---|---|---|---|---|---|---|---|---|---|---|"
+cases=(${CASES:-kp kf both})
+echo "| part | reference | restart | case | preset (searches kept) | REF mean µm | held at restart µm | OGA mean µm | improvement % | violations | segments (independent) | wall s (prepare + search) |"
+echo "|---|---|---|---|---|---|---|---|---|---|---|---|"
 for p in ${passes[@]}; do
   $W example wave --passes "$p" > "$tmp/wave.json"
   for ref in ${refs[@]}; do
     for restart in ${restarts[@]}; do
-      for c in kp kf both; do
-        python3 - "$tmp/wave.json" "$tmp/job.json" "$c" "$ref" "$restart" <<'PY'
+      for c in ${cases[@]}; do
+        python3 - "$tmp/wave.json" "$tmp/job.json" "$c" "$ref" "$restart" "${PRESET:-}" <<'PY'
 import json, sys
-src, dst, case, ref, restart = sys.argv[1:]
+src, dst, case, ref, restart, preset = sys.argv[1:]
 s = json.load(open(src))
 s["search"]["case"] = case
+if preset:
+    s["search"]["preset"] = preset
 s["search"]["restart"] = restart
 if restart == "carry":
     s["search"]["segment_steps"] = 10**6  # one segment: the exact search, no seams
@@ -41,7 +45,11 @@ PY
 import json, sys
 r = json.load(open(sys.argv[1])); p, ref, c, t0, t1 = sys.argv[2:]
 e, s, h = r["elapsed_s"], r["segments"], r["restart"]
-print(f"| wave --passes {p} | {ref} | {h['kind']} | {c} | {r['ref']['mean_abs_um']:.3f} | {h['held_mean_abs_um']:.3f} | "
+preset = r["search"]["preset"]
+if r["search"]["searches_per_segment"] > 1:
+    kept = [m for m in ("both", "kf", "kp") for x in s["per_segment"] if x.get("member") == m]
+    preset += " (" + ", ".join(f"{m} {kept.count(m)}" for m in ("both", "kf", "kp") if m in kept) + ")"
+print(f"| wave --passes {p} | {ref} | {h['kind']} | {c} | {preset} | {r['ref']['mean_abs_um']:.3f} | {h['held_mean_abs_um']:.3f} | "
       f"{r['oga']['mean_abs_um']:.3f} | {r['oga']['improvement_pct']:.1f} | {r['oga']['violations']} | "
       f"{s['count']} ({s['independent_boundaries']}) | {float(t1)-float(t0):.1f} ({e['prepare']:.1f} + {e['search']:.1f}) |")
 PY

@@ -172,6 +172,8 @@ pub struct RestartMetrics {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 #[serde(deny_unknown_fields)]
 pub struct SegmentMetrics {
+    /// Segment searches (tasks): with a portfolio, every search of every piece, kept or not; the
+    /// pieces are `per_segment`.
     pub count: usize,
     /// Target steps per segment (`search.segment_steps`).
     pub steps_per_segment: usize,

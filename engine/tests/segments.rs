@@ -10,8 +10,8 @@ use oga_engine::search::restart::{prepass, prepass_restart};
 use oga_engine::search::segment::independent_boundaries;
 use oga_engine::search::verify::{check_constraints, stitch_offsets};
 use oga_engine::search::{
-    plan_segments, repair_seams, stitch, Boundary, Case, HandOver, HandOverCheckpoint, Problem,
-    Restart, SearchOptions, SegmentResult, SegmentRun, Separable, StepOutcome,
+    plan_segments, repair_seams, stitch, Boundary, Case, HandOver, HandOverCheckpoint, Preset,
+    Problem, Restart, SearchOptions, SegmentResult, SegmentRun, Separable, StepOutcome,
 };
 use oga_engine::trajectory::{Machine, Trajectory};
 use oga_engine::wave::{self, WaveOptions};
@@ -58,6 +58,14 @@ fn paper_gains() -> PerAxis<Gains> {
     g.z = Gains { kp: 1.8, kf: 0.8 };
     g.a = Gains { kp: 1.0, kf: 0.9 };
     g
+}
+
+/// The default options with one search per segment (`preset: paper`), for the plan's pieces.
+fn plan_options() -> SearchOptions {
+    SearchOptions {
+        preset: Preset::Paper,
+        ..SearchOptions::default()
+    }
 }
 
 fn options(case: Case, restart: Restart) -> SearchOptions {
@@ -118,7 +126,7 @@ fn bits<T: serde::Serialize + ?Sized>(v: &T) -> String {
 #[test]
 fn independent_boundaries_lie_one_horizon_before_each_pass_after_a_settled_link() {
     let m = three_passes();
-    let o = SearchOptions::default();
+    let o = plan_options();
     let links = stretches(&m.trajectory);
     assert_eq!(links.len(), 2, "three passes, two links");
     let boundaries = independent_boundaries(&m.trajectory, &o);
@@ -154,7 +162,7 @@ fn a_link_too_short_to_settle_gives_no_independent_boundary() {
     let (a, b) = stretches(&m.trajectory)[0];
     let mut o = SearchOptions {
         segment_steps: 100_000,
-        ..SearchOptions::default()
+        ..plan_options()
     };
     o.settle_steps = b - o.horizon - 1 - a + 1;
     assert!(independent_boundaries(&m.trajectory, &o).is_empty());
@@ -171,7 +179,7 @@ fn short_runs_merge_up_to_the_segment_size_and_long_runs_split_at_inner_seams() 
         &m.trajectory,
         &SearchOptions {
             segment_steps: 2000,
-            ..SearchOptions::default()
+            ..plan_options()
         },
     );
     assert_eq!(
@@ -182,7 +190,7 @@ fn short_runs_merge_up_to_the_segment_size_and_long_runs_split_at_inner_seams() 
     let o = SearchOptions {
         segment_steps: 400,
         warmup_steps: 100,
-        ..SearchOptions::default()
+        ..plan_options()
     };
     let split = plan_segments(&m.trajectory, &o);
     let boundaries = independent_boundaries(&m.trajectory, &o);
@@ -231,12 +239,40 @@ fn short_runs_merge_up_to_the_segment_size_and_long_runs_split_at_inner_seams() 
 }
 
 #[test]
+fn the_extended_preset_plans_each_piece_once_per_search_with_consecutive_indices() {
+    let m = three_passes();
+    let paper = plan_segments(&m.trajectory, &plan_options());
+    let extended = plan_segments(&m.trajectory, &SearchOptions::default());
+    assert_eq!(SearchOptions::default().preset, Preset::Extended);
+    assert_eq!(extended.len(), 3 * paper.len());
+    for (i, s) in extended.iter().enumerate() {
+        let piece = paper[i / 3];
+        assert_eq!(s.index, i);
+        assert_eq!(
+            (s.start, s.end, s.warmup, s.boundary),
+            (piece.start, piece.end, piece.warmup, piece.boundary)
+        );
+        assert_eq!(s.member, Some([Case::Both, Case::Kf, Case::Kp][i % 3]));
+    }
+    // kp and kf are searched once whatever the preset.
+    for case in [Case::Kp, Case::Kf] {
+        let o = SearchOptions {
+            case,
+            ..SearchOptions::default()
+        };
+        let plan = plan_segments(&m.trajectory, &o);
+        assert_eq!(plan.len(), paper.len());
+        assert!(plan.iter().all(|s| s.member.is_none()));
+    }
+}
+
+#[test]
 fn carry_cuts_every_segment_size_with_a_warm_up_as_before() {
     let m = three_passes();
     let o = SearchOptions {
         restart: Restart::Carry,
         segment_steps: 500,
-        ..SearchOptions::default()
+        ..plan_options()
     };
     let plan = plan_segments(&m.trajectory, &o);
     let steps = m.trajectory.len() - 1;

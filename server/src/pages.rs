@@ -11,6 +11,7 @@ use axum::response::Html;
 use oga_api::figures::Figures;
 use oga_api::report::Report;
 use oga_api::wire::JobView;
+use oga_engine::search::Case;
 use serde::Deserialize;
 use std::fmt::Write;
 
@@ -282,7 +283,16 @@ fn summary_table(report: &Report, wall_s: Option<f64>) -> String {
                 report.restart.held_improvement_pct
             ),
         ),
-        ("segments", "segments.count", seg.count.to_string()),
+        (
+            "search preset (searches per segment; with several, how often each was kept)",
+            "search.preset",
+            preset_summary(report),
+        ),
+        (
+            "segment searches (pieces of the part)",
+            "segments.count",
+            format!("{} ({} pieces)", seg.count, seg.per_segment.len()),
+        ),
         (
             "independent boundaries / inner seams",
             "segments.boundaries",
@@ -455,4 +465,30 @@ pub(crate) async fn job(
         }
     }
     Ok(page(&title, false, &body))
+}
+
+/// The preset, its searches per segment and, with a portfolio, how often each search was kept.
+fn preset_summary(report: &Report) -> String {
+    let search = &report.search;
+    let mut text = format!(
+        "{}, {} per segment",
+        search.preset.name(),
+        search.searches_per_segment
+    );
+    if search.searches_per_segment > 1 {
+        let kept: Vec<String> = [Case::Both, Case::Kf, Case::Kp]
+            .iter()
+            .map(|&c| {
+                let n = report
+                    .segments
+                    .per_segment
+                    .iter()
+                    .filter(|s| s.member == Some(c))
+                    .count();
+                format!("{} {n}", c.name())
+            })
+            .collect();
+        let _ = write!(text, ": kept {}", kept.join(", "));
+    }
+    text
 }

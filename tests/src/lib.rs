@@ -269,12 +269,14 @@ pub fn wave_job(case: oga_engine::search::Case, segment_steps: usize) -> oga_api
 
 /// A job long enough to interrupt mid-segment: one segment of `both` with 7 levels per gain
 /// (117 649 combinations per step) over a 40-sample horizon, restarting at `K*` so that
-/// `prepare` runs no pre-pass search (the tests interrupt the segment, not the pre-pass).
+/// `prepare` runs no pre-pass search (the tests interrupt the segment, not the pre-pass), and
+/// with the `paper` preset, so the segment is searched once.
 pub fn long_job() -> oga_api::spec::JobSpec {
     let mut spec = wave_job(oga_engine::search::Case::Both, 100_000);
     spec.search.levels = vec![-3, -2, -1, 0, 1, 2, 3];
     spec.search.horizon = 40;
     spec.search.restart = oga_engine::search::Restart::Reference;
+    spec.search.preset = oga_engine::search::Preset::Paper;
     spec
 }
 

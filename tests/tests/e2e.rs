@@ -128,6 +128,56 @@ fn a_job_of_independent_segments_gives_the_offline_schedule_bit_for_bit_with_one
 }
 
 #[test]
+fn a_portfolio_job_gives_the_offline_schedule_bit_for_bit_through_the_server() {
+    let dir = temp_dir("portfolio");
+    let server = TestServer::start(&dir.join("oga.db"), ServerOptions::default());
+    let client = server.client();
+    // Case both with the default preset (`extended`): each of the two passes is searched three
+    // times (both, kf, kp), six segment tasks, and the verify task keeps one search per pass.
+    let mut spec = wave_job(Case::Both, 1000);
+    spec.search.levels = vec![-1, 0, 1];
+    spec.name = Some("wave --passes 2, both, extended".into());
+    spec.trajectory = oga_api::spec::JobSpec::wave_example(2).trajectory;
+    let offline = offline_schedule(&spec, &dir);
+    let _workers = [
+        TestWorker::start(&server, "w1"),
+        TestWorker::start(&server, "w2"),
+    ];
+    let job = client
+        .submit_json(&serde_json::to_string(&spec).unwrap(), None)
+        .unwrap();
+    let done = wait_final(&client, &job.id, 3 * MINUTE);
+    assert_eq!(done.status, JobStatus::Done, "{done:?}");
+    assert!(
+        same_bits(&served_schedule(&server, &job.id), &offline),
+        "the schedule differs from `oga-worker run`"
+    );
+    let report = client.report(&job.id).unwrap();
+    assert_eq!(report["search"]["preset"], "extended");
+    assert_eq!(report["search"]["searches_per_segment"], 3);
+    assert_eq!(report["segments"]["count"], 6, "six segment tasks");
+    let pieces = report["segments"]["per_segment"].as_array().unwrap();
+    assert_eq!(pieces.len(), 2, "one kept search per pass");
+    for p in pieces {
+        let searches = p["searches"].as_array().unwrap();
+        let cases: Vec<&str> = searches
+            .iter()
+            .map(|s| s["case"].as_str().unwrap())
+            .collect();
+        assert_eq!(cases, ["both", "kf", "kp"]);
+        let best = searches
+            .iter()
+            .min_by(|a, b| {
+                let m = |s: &&serde_json::Value| s["mean_abs_um"].as_f64().unwrap();
+                m(a).total_cmp(&m(b))
+            })
+            .unwrap();
+        assert_eq!(p["member"], best["case"], "the lowest error is kept");
+    }
+    assert_eq!(report["oga"]["violations"], 0);
+}
+
+#[test]
 fn a_verify_killed_during_an_inner_seam_search_resumes_from_its_checkpoint() {
     let dir = temp_dir("kill-verify");
     let server = TestServer::start(

@@ -227,11 +227,16 @@ fn the_job_page_shows_every_plot_and_the_numbers_of_the_report() {
         );
     }
     assert_eq!(cell(&html, "oga.violations"), "0");
+    let pieces = report["segments"]["per_segment"].as_array().unwrap();
     assert_eq!(
         cell(&html, "segments.count"),
-        report["segments"]["count"].to_string()
+        format!("{} ({} pieces)", report["segments"]["count"], pieces.len())
     );
-
+    let preset = cell(&html, "search.preset");
+    assert!(
+        preset.starts_with(report["search"]["preset"].as_str().unwrap()),
+        "{preset}"
+    );
     let tuned: Vec<String> = report["search"]["tuned_axes"]
         .as_array()
         .unwrap()

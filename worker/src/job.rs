@@ -524,8 +524,9 @@ fn segment_metrics(
         .map(|s| s.end - s.start)
         .sum();
     let count = |b: Boundary| per_segment.iter().filter(|s| s.boundary == b).count();
+    let unkept: usize = portfolio.choices.iter().map(|c| c.searches.len() - 1).sum();
     SegmentMetrics {
-        count: results.len(),
+        count: results.len() + unkept,
         steps_per_segment: o.segment_steps,
         warmup_steps: o.warmup_steps,
         reconcile: o.reconcile,

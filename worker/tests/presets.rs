@@ -58,7 +58,12 @@ fn the_paper_preset_gives_the_schedule_of_the_search_before_presets_bit_for_bit(
     assert_eq!(digest(&o.schedule), 0x5a63_03a6_5d92_a6b4);
     assert_eq!(o.report.oga.mean_abs_um.to_bits(), 0x3fed_16a0_19f0_3ca1);
     assert_eq!(o.report.search.searches_per_segment, 1);
-    assert!(o.report.segments.per_segment.iter().all(|s| s.member.is_none()));
+    assert!(o
+        .report
+        .segments
+        .per_segment
+        .iter()
+        .all(|s| s.member.is_none()));
 }
 
 /// The calibrated best fixed gains of `wave --passes 1` (`K*` of case `kf`, printed by
