@@ -291,8 +291,10 @@ impl std::fmt::Display for Report {
         )?;
         writeln!(
             f,
-            "search       case {}, {} steps, {} combinations/step, {} evaluator, {:.1} s on {} threads",
+            "search       case {}, preset {}{}, {} steps, {} combinations/step, {} evaluator, {:.1} s on {} threads",
             self.search.case.name(),
+            self.search.preset.name(),
+            self.kept_searches(),
             self.search.steps,
             self.search.combinations_per_step,
             self.search.evaluator.name(),
@@ -352,5 +354,37 @@ impl std::fmt::Display for Report {
              boundaries, {} inner seams), {} samples searched again",
             self.oga.violations, s.count, s.independent_boundaries, s.inner_seams, s.seam_steps
         )
+    }
+}
+
+impl Report {
+    /// With several searches per segment: how many pieces kept each search (`both`, `kf`,
+    /// `kp`, in that order); empty with one search per segment.
+    pub fn kept_per_search(&self) -> Vec<(Case, usize)> {
+        if self.search.searches_per_segment < 2 {
+            return Vec::new();
+        }
+        [Case::Both, Case::Kf, Case::Kp]
+            .into_iter()
+            .map(|c| {
+                let pieces = &self.segments.per_segment;
+                (c, pieces.iter().filter(|s| s.member == Some(c)).count())
+            })
+            .collect()
+    }
+
+    /// ` (kept: both 6, kf 4)` with several searches per segment, else empty.
+    fn kept_searches(&self) -> String {
+        let kept: Vec<String> = self
+            .kept_per_search()
+            .into_iter()
+            .filter(|&(_, n)| n > 0)
+            .map(|(c, n)| format!("{} {n}", c.name()))
+            .collect();
+        if kept.is_empty() {
+            String::new()
+        } else {
+            format!(" (kept: {})", kept.join(", "))
+        }
     }
 }

@@ -11,7 +11,6 @@ use axum::response::Html;
 use oga_api::figures::Figures;
 use oga_api::report::Report;
 use oga_api::wire::JobView;
-use oga_engine::search::Case;
 use serde::Deserialize;
 use std::fmt::Write;
 
@@ -475,19 +474,12 @@ fn preset_summary(report: &Report) -> String {
         search.preset.name(),
         search.searches_per_segment
     );
-    if search.searches_per_segment > 1 {
-        let kept: Vec<String> = [Case::Both, Case::Kf, Case::Kp]
-            .iter()
-            .map(|&c| {
-                let n = report
-                    .segments
-                    .per_segment
-                    .iter()
-                    .filter(|s| s.member == Some(c))
-                    .count();
-                format!("{} {n}", c.name())
-            })
-            .collect();
+    let kept: Vec<String> = report
+        .kept_per_search()
+        .into_iter()
+        .map(|(c, n)| format!("{} {n}", c.name()))
+        .collect();
+    if !kept.is_empty() {
         let _ = write!(text, ": kept {}", kept.join(", "));
     }
     text
