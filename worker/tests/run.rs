@@ -49,8 +49,13 @@ fn oga_is_never_worse_than_ref_and_breaks_no_constraint_for_each_case() {
         assert_eq!(r.oga.violations, 0, "{name}: {:?}", r.oga.violation_samples);
         assert_eq!(r.search.case.name(), name);
         assert_eq!(
-            r.segments.count, 1,
+            r.segments.per_segment.len(),
+            1,
             "{name}: one pass is one independent run, shorter than the default segment size"
+        );
+        assert_eq!(
+            r.segments.count, r.search.searches_per_segment,
+            "{name}: each search of the piece is one segment task (three for both, extended)"
         );
         // The same K* on every case.
         assert_eq!(
