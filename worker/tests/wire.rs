@@ -192,6 +192,20 @@ fn every_received_object_refuses_an_unknown_field() {
             "JobSpec",
             refuses_unknown::<oga_api::spec::JobSpec>("JobSpec", example(&spec)),
         ),
+        (
+            "MemberError",
+            refuses_unknown::<oga_engine::search::portfolio::MemberError>(
+                "MemberError",
+                json!({"case": "kf", "mean_abs_um": 0.1}),
+            ),
+        ),
+        (
+            "MemberPrepass",
+            refuses_unknown::<oga_engine::search::restart::MemberPrepass>(
+                "MemberPrepass",
+                json!({"case": "kf", "first_run_um": [0.2, 0.1], "chosen": 1}),
+            ),
+        ),
     ];
     let failures: Vec<String> = cases.into_iter().filter_map(|(_, r)| r.err()).collect();
     assert!(failures.is_empty(), "{failures:#?}");
