@@ -14,15 +14,19 @@ fn run(spec: &JobSpec) -> Outcome {
     run_job(spec, profile, &mut |_, _| {}).unwrap()
 }
 
-/// The paper's fixed gains on Y, Z and A as `K*`.
-fn paper_gains() -> PartialAxes<Gains> {
+/// `K*` with the given (KP, KF) on Y, Z and A and the profile's defaults elsewhere.
+fn gains_yza(y: (f64, f64), z: (f64, f64), a: (f64, f64)) -> PartialAxes<Gains> {
     let mut g: PerAxis<Gains> = MachineProfile::mikron_ucp710()
         .axes
         .map(|_, p| p.default_gains);
-    g.y = Gains { kp: 1.2, kf: 0.9 };
-    g.z = Gains { kp: 1.8, kf: 0.8 };
-    g.a = Gains { kp: 1.0, kf: 0.9 };
+    let gains = |(kp, kf)| Gains { kp, kf };
+    (g.y, g.z, g.a) = (gains(y), gains(z), gains(a));
     PartialAxes::from_all(&g)
+}
+
+/// The paper's fixed gains on Y, Z and A as `K*`.
+fn paper_gains() -> PartialAxes<Gains> {
+    gains_yza((1.2, 0.9), (1.8, 0.8), (1.0, 0.9))
 }
 
 /// FNV-1a over the bits of every gain of every sample.
@@ -69,13 +73,7 @@ fn the_paper_preset_gives_the_schedule_of_the_search_before_presets_bit_for_bit(
 /// The calibrated best fixed gains of `wave --passes 1` (`K*` of case `kf`, printed by
 /// `oga-worker run`), given so the test skips the calibration.
 fn calibrated_gains() -> PartialAxes<Gains> {
-    let mut g: PerAxis<Gains> = MachineProfile::mikron_ucp710()
-        .axes
-        .map(|_, p| p.default_gains);
-    g.y = Gains { kp: 2.5, kf: 0.79 };
-    g.z = Gains { kp: 2.7, kf: 0.78 };
-    g.a = Gains { kp: 2.7, kf: 0.78 };
-    PartialAxes::from_all(&g)
+    gains_yza((2.5, 0.79), (2.7, 0.78), (2.7, 0.78))
 }
 
 #[test]
