@@ -47,8 +47,8 @@ r = json.load(open(sys.argv[1])); p, ref, c, t0, t1 = sys.argv[2:]
 e, s, h = r["elapsed_s"], r["segments"], r["restart"]
 preset = r["search"]["preset"]
 if r["search"]["searches_per_segment"] > 1:
-    kept = [m for m in ("both", "kf", "kp") for x in s["per_segment"] if x.get("member") == m]
-    preset += " (" + ", ".join(f"{m} {kept.count(m)}" for m in ("both", "kf", "kp") if m in kept) + ")"
+    kept = [x.get("member") for x in s["per_segment"]]
+    preset += " (" + ", ".join(f"{m} {kept.count(m)}" for m in dict.fromkeys(kept)) + ")"
 print(f"| wave --passes {p} | {ref} | {h['kind']} | {c} | {preset} | {r['ref']['mean_abs_um']:.3f} | {h['held_mean_abs_um']:.3f} | "
       f"{r['oga']['mean_abs_um']:.3f} | {r['oga']['improvement_pct']:.1f} | {r['oga']['violations']} | "
       f"{s['count']} ({s['independent_boundaries']}) | {float(t1)-float(t0):.1f} ({e['prepare']:.1f} + {e['search']:.1f}) |")

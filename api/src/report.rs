@@ -8,7 +8,7 @@ use oga_engine::contour::ErrorSummary;
 use oga_engine::drive::Gains;
 use oga_engine::search::portfolio::MemberError;
 use oga_engine::search::verify::{Exceedances, Violation};
-use oga_engine::search::{Boundary, Case, EvaluatorKind, Preset, Restart};
+use oga_engine::search::{Boundary, Case, EvaluatorKind, Member, Preset, Restart};
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 
@@ -122,10 +122,12 @@ pub struct DenseMetrics {
 pub struct SearchMetrics {
     #[schema(value_type = String)]
     pub case: Case,
-    /// `paper` or `extended` (for `both`: the best of three searches per segment).
+    /// `paper` or `extended` (the best of several searches per segment).
     #[schema(value_type = String)]
     pub preset: Preset,
-    /// Searches run per segment: 3 for `both` with `extended` (`both`, `kf`, `kp`), else 1.
+    /// Searches run per segment: with `extended`, 5 for `both` (`both`, `kf`, `kp`,
+    /// `kf_coarse`, `kp_coarse`) and 2 for `kp` or `kf` (with `levels` and `coarse_levels`);
+    /// with `paper`, 1.
     pub searches_per_segment: usize,
     #[schema(value_type = Vec<String>)]
     pub tuned_axes: Vec<Axis>,
@@ -217,10 +219,11 @@ pub struct SegmentReport {
     pub merged: bool,
     pub ref_mean_abs_um: f64,
     pub oga_mean_abs_um: f64,
-    /// With a portfolio: the search kept for this segment (`both`, `kf` or `kp`).
+    /// With a portfolio: the search kept for this segment (`both`, `kf`, `kp`, `kf_coarse` or
+    /// `kp_coarse`).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     #[schema(value_type = Option<String>)]
-    pub member: Option<Case>,
+    pub member: Option<Member>,
     /// With a portfolio: every search of this segment and its mean |ε_C| on the segment's
     /// cutting samples as searched, µm; the lowest is kept.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
@@ -358,18 +361,16 @@ impl std::fmt::Display for Report {
 }
 
 impl Report {
-    /// With several searches per segment: how many pieces kept each search (`both`, `kf`,
-    /// `kp`, in that order); empty with one search per segment.
-    pub fn kept_per_search(&self) -> Vec<(Case, usize)> {
-        if self.search.searches_per_segment < 2 {
-            return Vec::new();
-        }
-        [Case::Both, Case::Kf, Case::Kp]
+    /// With several searches per segment: how many pieces kept each search, in the preset's
+    /// member order; empty with one search per segment.
+    pub fn kept_per_search(&self) -> Vec<(Member, usize)> {
+        let pieces = &self.segments.per_segment;
+        self.search
+            .preset
+            .members(self.search.case)
             .into_iter()
-            .map(|c| {
-                let pieces = &self.segments.per_segment;
-                (c, pieces.iter().filter(|s| s.member == Some(c)).count())
-            })
+            .flatten()
+            .map(|m| (m, pieces.iter().filter(|s| s.member == Some(m)).count()))
             .collect()
     }
 

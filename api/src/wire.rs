@@ -217,6 +217,9 @@ pub struct Lease {
 pub struct Heartbeat {
     pub attempt: i64,
     pub steps_done: u64,
+    /// 0 while the worker does not know its progress yet (loading a checkpoint, choosing a
+    /// portfolio's searches): the progress the server holds then stands, so a resumed task never
+    /// appears to go back to step 0.
     pub steps_total: u64,
     /// The engine's checkpoint JSON, if the worker took one.
     #[serde(default)]

@@ -10,8 +10,8 @@ use oga_engine::search::restart::{prepass, prepass_restart};
 use oga_engine::search::segment::independent_boundaries;
 use oga_engine::search::verify::{check_constraints, stitch_offsets};
 use oga_engine::search::{
-    plan_segments, repair_seams, stitch, Boundary, Case, HandOver, HandOverCheckpoint, Preset,
-    Problem, Restart, SearchOptions, SegmentResult, SegmentRun, Separable, StepOutcome,
+    plan_segments, repair_seams, stitch, Boundary, Case, HandOver, HandOverCheckpoint, Member,
+    Preset, Problem, Restart, SearchOptions, SegmentResult, SegmentRun, Separable, StepOutcome,
 };
 use oga_engine::trajectory::{Machine, Trajectory};
 use oga_engine::wave::{self, WaveOptions};
@@ -68,11 +68,13 @@ fn plan_options() -> SearchOptions {
     }
 }
 
+/// One search per segment (`preset: paper`): these tests drive the segment mechanics, not the
+/// portfolio.
 fn options(case: Case, restart: Restart) -> SearchOptions {
     SearchOptions {
         case,
         restart,
-        ..SearchOptions::default()
+        ..plan_options()
     }
 }
 
@@ -244,25 +246,31 @@ fn the_extended_preset_plans_each_piece_once_per_search_with_consecutive_indices
     let paper = plan_segments(&m.trajectory, &plan_options());
     let extended = plan_segments(&m.trajectory, &SearchOptions::default());
     assert_eq!(SearchOptions::default().preset, Preset::Extended);
-    assert_eq!(extended.len(), 3 * paper.len());
+    let n = Member::ALL.len();
+    assert_eq!(extended.len(), n * paper.len());
     for (i, s) in extended.iter().enumerate() {
-        let piece = paper[i / 3];
+        let piece = paper[i / n];
         assert_eq!(s.index, i);
         assert_eq!(
             (s.start, s.end, s.warmup, s.boundary),
             (piece.start, piece.end, piece.warmup, piece.boundary)
         );
-        assert_eq!(s.member, Some([Case::Both, Case::Kf, Case::Kp][i % 3]));
+        assert_eq!(s.member, Some(Member::ALL[i % n]));
     }
-    // kp and kf are searched once whatever the preset.
-    for case in [Case::Kp, Case::Kf] {
+    // kp and kf: the case with `levels` and with `coarse_levels`.
+    for (case, members) in [
+        (Case::Kp, [Member::Kp, Member::KpCoarse]),
+        (Case::Kf, [Member::Kf, Member::KfCoarse]),
+    ] {
         let o = SearchOptions {
             case,
             ..SearchOptions::default()
         };
         let plan = plan_segments(&m.trajectory, &o);
-        assert_eq!(plan.len(), paper.len());
-        assert!(plan.iter().all(|s| s.member.is_none()));
+        assert_eq!(plan.len(), 2 * paper.len());
+        for (i, s) in plan.iter().enumerate() {
+            assert_eq!(s.member, Some(members[i % 2]), "{case:?}");
+        }
     }
 }
 
@@ -352,8 +360,7 @@ fn independent_segments_give_the_single_segment_schedule_with_a_residual_below_a
     assert_eq!(parts.len(), 2);
     assert_eq!(parts[1].segment.boundary, Boundary::Independent);
     let whole = run_all(m, &single);
-    let mut ev = Separable::new(&p);
-    let seams = repair_seams(m, &p, &mut parts, &mut ev, true, &mut || {
+    let seams = repair_seams(m, &p, &mut parts, true, &mut || {
         panic!("nothing is searched again at an independent boundary")
     });
     assert_eq!(seams.len(), 1);
@@ -442,10 +449,9 @@ fn a_hand_over_resumed_from_its_checkpoint_is_bit_identical() {
     let parts = run_all(m, &p);
     assert!(parts.iter().any(|s| s.segment.boundary == Boundary::Inner));
 
-    let mut ev = Separable::new(&p);
     let mut straight = HandOver::new(m, &p, parts.clone(), true);
     let mut searched = 0;
-    while let Some(s) = straight.step(&mut ev) {
+    while let Some(s) = straight.step() {
         searched += s as usize;
     }
     assert!(
@@ -457,7 +463,7 @@ fn a_hand_over_resumed_from_its_checkpoint_is_bit_identical() {
     let mut first = HandOver::new(m, &p, parts.clone(), true);
     let mut taken = 0;
     while taken < searched / 2 {
-        taken += first.step(&mut ev).unwrap() as usize;
+        taken += first.step().unwrap() as usize;
     }
     let text = first.checkpoint().to_json();
     assert!(
@@ -468,8 +474,7 @@ fn a_hand_over_resumed_from_its_checkpoint_is_bit_identical() {
     let cp = HandOverCheckpoint::from_json(&text).unwrap();
     assert_eq!(cp.to_json(), text, "checkpoint JSON round-trips exactly");
     let mut resumed = HandOver::resume(m, &p, parts.clone(), true, cp).unwrap();
-    let mut fresh = Separable::new(&p);
-    while resumed.step(&mut fresh).is_some() {}
+    while resumed.step().is_some() {}
     let (resumed, resumed_seams) = resumed.finish();
     assert_eq!(bits(&resumed), bits(&straight));
     assert_eq!(bits(&resumed_seams), bits(&straight_seams));
@@ -477,9 +482,48 @@ fn a_hand_over_resumed_from_its_checkpoint_is_bit_identical() {
     // A checkpoint of another job's segments is refused.
     let mut other = HandOver::new(m, &p, parts.clone(), true);
     while other.checkpoint().search.is_none() {
-        other.step(&mut ev).unwrap();
+        other.step().unwrap();
     }
     let mut cp = other.checkpoint();
     cp.search.as_mut().unwrap().segment.start += 1;
     assert!(HandOver::resume(m, &p, parts, true, cp).is_err());
+}
+
+#[test]
+fn a_kept_portfolio_search_is_searched_again_at_an_inner_seam_with_its_own_candidates() {
+    // Case both with the portfolio, one pass split at inner seams; keep the `kp_coarse` search
+    // of every piece. Its seam searches must be `kp_coarse` searches too: KF never moves.
+    let m = two_passes();
+    let mut o = options(Case::Both, Restart::Reference);
+    o.preset = Preset::Extended;
+    o.segment_steps = 300;
+    o.warmup_steps = 20;
+    let p = problem(m, &o);
+    let mut parts: Vec<SegmentResult> = plan_segments(&m.trajectory, &o)
+        .into_iter()
+        .filter(|s| s.member == Some(Member::KpCoarse))
+        .map(|s| {
+            let member = p.member(s.member);
+            let mut ev = Separable::new(&member);
+            SegmentRun::start(m, &member, s).run_to_end(&mut ev)
+        })
+        .collect();
+    assert!(parts.iter().any(|s| s.segment.boundary == Boundary::Inner));
+    let seams = repair_seams(m, &p, &mut parts, true, &mut || {});
+    let searched: usize = seams.iter().map(|s| s.steps).sum();
+    assert!(searched > 0, "the inner seams were searched again");
+    let offsets = stitch_offsets(m.trajectory.len(), &parts).unwrap();
+    for (k, o) in offsets.iter().enumerate() {
+        for a in TUNED {
+            assert_eq!(
+                o[a][1], 0,
+                "sample {k}: KF of {a} moved in a kp_coarse search"
+            );
+        }
+    }
+    let coarse_moves = offsets
+        .windows(2)
+        .filter(|w| TUNED.iter().any(|&a| (w[1][a][0] - w[0][a][0]).abs() == 8))
+        .count();
+    assert!(coarse_moves > 0, "the coarse levels were used");
 }

@@ -51,6 +51,8 @@ fn spec_json() -> &'static str {
     SPEC.get_or_init(|| {
         let mut spec = oga_api::spec::JobSpec::wave_example(1);
         spec.search.case = Case::Kf;
+        // One search per segment, so the plan has one task per piece.
+        spec.search.preset = oga_engine::search::Preset::Paper;
         spec.search.restart = oga_engine::search::Restart::Carry;
         spec.search.segment_steps = 10;
         spec.search.warmup_steps = 0;
@@ -353,6 +355,43 @@ async fn heartbeats_extend_the_lease_and_keep_the_checkpoint_for_the_next_attemp
         s.artifact(&hash).await.unwrap().unwrap().1,
         checkpoint.as_bytes()
     );
+}
+
+#[tokio::test]
+async fn a_heartbeat_that_does_not_know_its_progress_yet_keeps_the_progress_stored() {
+    let (s, clock) = clocked_store(
+        "progress-unknown",
+        Policy {
+            lease_ms: 200,
+            backoff_ms: 1,
+            ..Policy::default()
+        },
+    )
+    .await;
+    let (job_row, _) = s.submit(job(None, "p")).await.unwrap();
+    let job_id = job_row.id;
+    let c = s.claim("w1", "p").await.unwrap().unwrap();
+    s.heartbeat(&c.token, c.attempt, (5, 10), Some(r#"{"k":5}"#))
+        .await
+        .unwrap();
+    clock.advance(250);
+    assert_eq!(s.reap().await.unwrap(), 1);
+    clock.advance(10);
+    let again = s.claim("w2", "p").await.unwrap().unwrap();
+    // The next attempt is still loading its checkpoint: it reports 0 of 0.
+    s.heartbeat(&again.token, again.attempt, (0, 0), None)
+        .await
+        .unwrap();
+    let progress = |tasks: Vec<oga_server::store::TaskRow>| {
+        let t = tasks.iter().find(|t| t.id == again.task_id).unwrap();
+        (t.steps_done, t.steps_total)
+    };
+    let tasks = s.tasks(&job_id).await.unwrap();
+    assert_eq!(progress(tasks), (5, 10), "the stored progress stands");
+    s.heartbeat(&again.token, again.attempt, (6, 10), None)
+        .await
+        .unwrap();
+    assert_eq!(progress(s.tasks(&job_id).await.unwrap()), (6, 10));
 }
 
 #[tokio::test]

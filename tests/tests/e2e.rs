@@ -32,7 +32,13 @@ fn a_submitted_job_finishes_with_the_schedule_of_oga_worker_run() {
     );
     let report = server.client().report(&job.id).unwrap();
     assert_eq!(report["oga"]["violations"], 0);
-    assert_eq!(report["segments"]["count"], 3);
+    // Three pieces, each searched as `kf` and `kf_coarse` (the default preset, `extended`).
+    assert_eq!(
+        report["segments"]["per_segment"].as_array().unwrap().len(),
+        3
+    );
+    assert_eq!(report["search"]["searches_per_segment"], 2);
+    assert_eq!(report["segments"]["count"], 6);
     let json = server.client().schedule(&job.id).unwrap();
     assert_eq!(json["rows"].as_array().unwrap().len(), served.len());
 }
@@ -114,7 +120,7 @@ fn a_job_of_independent_segments_gives_the_offline_schedule_bit_for_bit_with_one
         );
         let report = client.report(&job.id).unwrap();
         let segments = &report["segments"];
-        assert_eq!(segments["count"], 3);
+        assert_eq!(segments["count"], 6, "three pieces, two searches each");
         assert_eq!(segments["independent_boundaries"], 2);
         assert_eq!(segments["inner_seams"], 0);
         assert_eq!(
@@ -132,8 +138,9 @@ fn a_portfolio_job_gives_the_offline_schedule_bit_for_bit_through_the_server() {
     let dir = temp_dir("portfolio");
     let server = TestServer::start(&dir.join("oga.db"), ServerOptions::default());
     let client = server.client();
-    // Case both with the default preset (`extended`): each of the two passes is searched three
-    // times (both, kf, kp), six segment tasks, and the verify task keeps one search per pass.
+    // Case both with the default preset (`extended`): each of the two passes is searched five
+    // times (both, kf, kp, kf_coarse, kp_coarse), ten segment tasks, and the verify task keeps
+    // one search per pass.
     let mut spec = wave_job(Case::Both, 1000);
     spec.search.levels = vec![-1, 0, 1];
     spec.name = Some("wave --passes 2, both, extended".into());
@@ -154,17 +161,17 @@ fn a_portfolio_job_gives_the_offline_schedule_bit_for_bit_through_the_server() {
     );
     let report = client.report(&job.id).unwrap();
     assert_eq!(report["search"]["preset"], "extended");
-    assert_eq!(report["search"]["searches_per_segment"], 3);
-    assert_eq!(report["segments"]["count"], 6, "six segment tasks");
+    assert_eq!(report["search"]["searches_per_segment"], 5);
+    assert_eq!(report["segments"]["count"], 10, "ten segment tasks");
     let pieces = report["segments"]["per_segment"].as_array().unwrap();
     assert_eq!(pieces.len(), 2, "one kept search per pass");
     for p in pieces {
         let searches = p["searches"].as_array().unwrap();
-        let cases: Vec<&str> = searches
+        let members: Vec<&str> = searches
             .iter()
-            .map(|s| s["case"].as_str().unwrap())
+            .map(|s| s["member"].as_str().unwrap())
             .collect();
-        assert_eq!(cases, ["both", "kf", "kp"]);
+        assert_eq!(members, ["both", "kf", "kp", "kf_coarse", "kp_coarse"]);
         let best = searches
             .iter()
             .min_by(|a, b| {
@@ -172,7 +179,7 @@ fn a_portfolio_job_gives_the_offline_schedule_bit_for_bit_through_the_server() {
                 m(a).total_cmp(&m(b))
             })
             .unwrap();
-        assert_eq!(p["member"], best["case"], "the lowest error is kept");
+        assert_eq!(p["member"], best["member"], "the lowest error is kept");
     }
     assert_eq!(report["oga"]["violations"], 0);
 }

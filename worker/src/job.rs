@@ -337,10 +337,8 @@ pub fn finish(
 ) -> Result<Outcome, CliError> {
     let t1 = Instant::now();
     let (mut h, portfolio) = hand_over(&prepared, results, None)?;
-    let mut ev = evaluator_for(&prepared.problem);
-    while h.step(ev.as_mut()).is_some() {}
+    while h.step().is_some() {}
     let (results, repairs) = h.finish();
-    drop(ev);
     let t_seams = t1.elapsed().as_secs_f64();
     report(spec, prepared, results, repairs, portfolio, timing, t_seams)
 }

@@ -494,13 +494,12 @@ fn compute(
                         h.progress().0
                     );
                 }
-                let mut evaluator = evaluator_for(&prepared.problem);
                 if let Some(stopped) = drive(
                     lease,
                     stop,
                     shared,
                     &mut h,
-                    |h| h.step(evaluator.as_mut()).is_some(),
+                    |h| h.step().is_some(),
                     |h| h.progress(),
                     |h| h.checkpoint().to_json(),
                 ) {

@@ -1,11 +1,13 @@
 //! Search presets (issue 12): `paper` keeps the search as it was before presets, bit for bit;
-//! `extended` keeps, per segment, the best of the `both`, `kf` and `kp` searches.
+//! `extended` keeps, per segment, the best of several searches: `both`, `kf`, `kp` and the coarse
+//! (multi-rate) `kf` and `kp` searches for `both`; the case with `levels` and with
+//! `coarse_levels` for `kp` and `kf`.
 
 use oga_api::spec::{JobSpec, PartialAxes};
 use oga_engine::axis::PerAxis;
 use oga_engine::drive::Gains;
 use oga_engine::profile::MachineProfile;
-use oga_engine::search::{Case, Preset, Schedule};
+use oga_engine::search::{Case, Member, Preset, Schedule};
 use oga_worker::job::{run_job, Outcome};
 use oga_worker::offline::example_wave;
 
@@ -96,7 +98,7 @@ fn extended_both_is_never_worse_than_kp_or_kf_on_wave() {
             "{name}: extended both {e} µm, kp {kp}, kf {kf}, paper's both {paper}"
         );
         assert_eq!(extended.oga.violations, 0, "{name}");
-        assert_eq!(extended.search.searches_per_segment, 3);
+        assert_eq!(extended.search.searches_per_segment, Member::ALL.len());
         for s in &extended.segments.per_segment {
             let kept = s.member.expect("every segment names the search kept");
             let best = s
@@ -104,14 +106,43 @@ fn extended_both_is_never_worse_than_kp_or_kf_on_wave() {
                 .iter()
                 .min_by(|a, b| a.mean_abs_um.total_cmp(&b.mean_abs_um))
                 .unwrap();
-            assert_eq!(s.searches.len(), 3, "{name}: both, kf and kp");
-            assert_eq!(kept, best.case, "{name}: the lowest error is kept");
+            let members: Vec<Member> = s.searches.iter().map(|m| m.member).collect();
+            assert_eq!(
+                members,
+                Member::ALL,
+                "{name}: every search, in member order"
+            );
+            assert_eq!(kept, best.member, "{name}: the lowest error is kept");
         }
         if name == "calibrated" {
-            // Measured (3 levels per gain): kp 1.398, kf 0.180, the paper's both 0.294, extended
-            // 0.138 µm. The greedy both loses to kf here; that is what the portfolio is for.
+            // Measured (3 levels per gain): extended kp 0.532, extended kf 0.180, the paper's both
+            // 0.294, extended both 0.138 µm (REF 2.297). The greedy both loses to kf here; that
+            // is what the portfolio is for.
             assert!(paper > kf, "{name}: the paper's both {paper} µm vs kf {kf}");
             assert!(e < kf, "{name}: extended {e} µm vs kf {kf}");
         }
     }
+}
+
+#[test]
+fn the_coarse_search_lets_kp_climb_further_than_the_paper_search_on_wave() {
+    // KP must climb far from the paper's gains; with `levels` it moves at most δ0 per sample.
+    let mut spec = short_both();
+    spec.search.case = Case::Kp;
+    spec.search.preset = Preset::Paper;
+    let paper = run(&spec).report;
+    spec.search.preset = Preset::Extended;
+    let extended = run(&spec).report;
+    let (p, e) = (paper.oga.mean_abs_um, extended.oga.mean_abs_um);
+    assert_eq!(extended.search.searches_per_segment, 2);
+    let kept: Vec<Option<Member>> = extended
+        .segments
+        .per_segment
+        .iter()
+        .map(|s| s.member)
+        .collect();
+    assert_eq!(kept, [Some(Member::KpCoarse)], "paper {p} µm, extended {e}");
+    // Measured (3 levels): the paper's kp 7.78 µm, the extended kp 1.99 µm (REF 12.81).
+    assert!(e < 0.5 * p, "extended kp {e} µm vs the paper's kp {p}");
+    assert_eq!(extended.oga.violations, 0);
 }

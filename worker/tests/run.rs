@@ -2,7 +2,7 @@
 
 use oga_api::report::GainsSource;
 use oga_api::spec::{JobSpec, PartialAxes};
-use oga_engine::search::Case;
+use oga_engine::search::{Case, Preset};
 use oga_worker::job::{run_job, Outcome};
 use oga_worker::offline::example_wave;
 use std::sync::OnceLock;
@@ -31,6 +31,14 @@ fn with_k_star(case: Case) -> JobSpec {
     spec
 }
 
+/// [`with_k_star`] with one search per segment (`preset: paper`), for the tests of the segment
+/// mechanics.
+fn one_search(case: Case) -> JobSpec {
+    let mut spec = with_k_star(case);
+    spec.search.preset = Preset::Paper;
+    spec
+}
+
 #[test]
 fn oga_is_never_worse_than_ref_and_breaks_no_constraint_for_each_case() {
     let (_, kf) = calibrated();
@@ -55,7 +63,7 @@ fn oga_is_never_worse_than_ref_and_breaks_no_constraint_for_each_case() {
         );
         assert_eq!(
             r.segments.count, r.search.searches_per_segment,
-            "{name}: each search of the piece is one segment task (three for both, extended)"
+            "{name}: each search of the piece is one segment task (five for both, two for kp and kf)"
         );
         // The same K* on every case.
         assert_eq!(
@@ -76,7 +84,7 @@ fn four_segments_stay_within_the_documented_gap_of_one() {
     // Measured on `wave --passes 1`, case kf, calibrated K*: 0.31291 µm with one segment and
     // the same with four (two seams searched again to their end, one merged); a merged seam keeps
     // the segment's own later choices, so the tolerance below allows 0.01 µm (3 %).
-    let mut one = with_k_star(Case::Kf);
+    let mut one = one_search(Case::Kf);
     one.search.segment_steps = 100_000;
     let mut four = one.clone();
     four.search.segment_steps = 184;
@@ -106,7 +114,7 @@ fn four_segments_stay_within_the_documented_gap_of_one() {
 
 #[test]
 fn reconcile_makes_segments_equal_to_a_single_segment() {
-    let mut one = with_k_star(Case::Kf);
+    let mut one = one_search(Case::Kf);
     one.search.segment_steps = 100_000;
     let mut many = one.clone();
     many.search.segment_steps = 250;

@@ -196,14 +196,14 @@ fn every_received_object_refuses_an_unknown_field() {
             "MemberError",
             refuses_unknown::<oga_engine::search::portfolio::MemberError>(
                 "MemberError",
-                json!({"case": "kf", "mean_abs_um": 0.1}),
+                json!({"member": "kf_coarse", "mean_abs_um": 0.1}),
             ),
         ),
         (
             "MemberPrepass",
             refuses_unknown::<oga_engine::search::restart::MemberPrepass>(
                 "MemberPrepass",
-                json!({"case": "kf", "first_run_um": [0.2, 0.1], "chosen": 1}),
+                json!({"member": "kp_coarse", "first_run_um": [0.2, 0.1], "chosen": 1}),
             ),
         ),
     ];

@@ -1,6 +1,6 @@
 //! The search problem: tuned axes, candidate gain changes and the constraint limits (Eqs. 17–21).
 
-use super::options::{Case, SearchOptions};
+use super::options::{Case, Member, SearchOptions};
 use crate::axis::{Axis, PerAxis};
 use crate::drive::Gains;
 use crate::profile::MachineProfile;
@@ -152,14 +152,14 @@ impl Problem {
     }
 
     /// The problem of one search of a portfolio ([`super::options::Preset::members`]): the
-    /// candidate changes of `member` (the changes of `both` whose other level is 0, in the same
-    /// order), the same restart point, unmasked, so a gain the member does not tune stays at the
-    /// restart point's value. `None` is the problem itself.
-    pub fn member(&self, member: Option<Case>) -> Problem {
+    /// member's case and candidate changes (with `levels`, the changes of `both` whose other
+    /// level is 0, in the same order), the same restart point, unmasked, so a gain the member
+    /// does not tune stays at the restart point's value. `None` is the problem itself.
+    pub fn member(&self, member: Option<Member>) -> Problem {
         let mut p = self.clone();
-        if let Some(case) = member {
-            p.options.case = case;
-            p.candidates = Candidates::new(case, &p.options.levels);
+        if let Some(m) = member {
+            p.options.case = m.case();
+            p.candidates = Candidates::new(m.case(), m.levels(&self.options));
         }
         p
     }
@@ -218,5 +218,19 @@ impl Problem {
             out[slot] = index % n;
             index /= n;
         }
+    }
+}
+
+/// A stepper borrows the caller's problem ([`super::SegmentRun`]).
+impl<'a> From<&'a Problem> for std::borrow::Cow<'a, Problem> {
+    fn from(problem: &'a Problem) -> Self {
+        std::borrow::Cow::Borrowed(problem)
+    }
+}
+
+/// A stepper owns a problem made for it (a portfolio member's, searched again at a seam).
+impl From<Problem> for std::borrow::Cow<'_, Problem> {
+    fn from(problem: Problem) -> Self {
+        std::borrow::Cow::Owned(problem)
     }
 }

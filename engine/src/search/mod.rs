@@ -20,7 +20,7 @@ pub use candidates::Problem;
 pub use evaluate::{
     evaluator_for, Evaluator, PerCombination, SearchState, Separable, StepOutcome, Tally,
 };
-pub use options::{Case, EvaluatorKind, Preset, Restart, SearchOptions};
+pub use options::{Case, EvaluatorKind, Member, Preset, Restart, SearchOptions};
 pub use segment::{plan_segments, Boundary, Checkpoint, SegmentResult, SegmentRun, SegmentSpec};
 pub use verify::{
     repair_seams, stitch, verify, HandOver, HandOverCheckpoint, Schedule, SeamRepair, Verification,

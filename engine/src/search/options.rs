@@ -117,16 +117,17 @@ impl Restart {
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Default, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum Preset {
-    /// Eq. 21 as the paper states it: each step tries every candidate change, held over the
-    /// horizon, and keeps the cheapest; one search per segment.
+    /// Eq. 21 as the paper states it: each step tries every candidate change of `levels`, held
+    /// over the horizon, and keeps the cheapest; one search per segment.
     Paper,
-    /// The paper's search for `kp` and `kf`. For `both`, a portfolio: every segment is searched
-    /// three times from the same restart point — with both gains, with `KF` alone and with `KP`
-    /// alone (the candidate changes of `both` whose other level is 0) — and the search whose
-    /// segment has the lowest mean |ε_C| is kept; the pre-pass of `restart: prepass` runs for each
-    /// of the three and the start from which one of them did best on the first cutting run is
-    /// the restart point. The greedy `both` search is myopic: a `KP` move that pays within the
-    /// horizon can cost more later, so on `wave` with calibrated `K*` it does worse than `kf`.
+    /// A portfolio: every segment is searched several times from the same restart point (see
+    /// [`Preset::members`]) and the search whose segment has the lowest mean |ε_C| is kept; the
+    /// pre-pass of `restart: prepass` runs for each search, and the start from which one of them
+    /// did best on the first cutting run is the restart point. Two kinds of myopia are covered:
+    /// the greedy `both` search takes a `KP` move that pays within the horizon and costs more
+    /// later (on `wave` with calibrated `K*` it did worse than `kf`), and a gain that must climb
+    /// far moves at most `max(levels)·δ0` per sample (multi-rate: the coarse searches also try
+    /// large moves, `coarse_levels`, with `δ0` near the optimum).
     #[default]
     Extended,
 }
@@ -140,13 +141,70 @@ impl Preset {
     }
 
     /// The searches each segment runs, in order of preference on a tie (`None`: the job's own
-    /// case, alone).
-    pub fn members(self, case: Case) -> Vec<Option<Case>> {
-        match (self, case) {
-            (Preset::Extended, Case::Both) => {
-                vec![Some(Case::Both), Some(Case::Kf), Some(Case::Kp)]
-            }
-            _ => vec![None],
+    /// case with `levels`, alone): for `both`, `both`, `kf`, `kp`, `kf_coarse`, `kp_coarse`; for
+    /// `kp` or `kf`, that case with `levels` and with `coarse_levels`.
+    pub fn members(self, case: Case) -> Vec<Option<Member>> {
+        let members: &[Member] = match (self, case) {
+            (Preset::Paper, _) => return vec![None],
+            (Preset::Extended, Case::Both) => &Member::ALL,
+            (Preset::Extended, Case::Kf) => &[Member::Kf, Member::KfCoarse],
+            (Preset::Extended, Case::Kp) => &[Member::Kp, Member::KpCoarse],
+        };
+        members.iter().copied().map(Some).collect()
+    }
+}
+
+/// One search of a portfolio ([`Preset::members`]): the gains it tunes and the candidate
+/// changes it tries.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Member {
+    /// Both gains, `levels`.
+    Both,
+    /// `KF` alone, `levels`.
+    Kf,
+    /// `KP` alone, `levels`.
+    Kp,
+    /// `KF` alone, `coarse_levels` (multi-rate).
+    KfCoarse,
+    /// `KP` alone, `coarse_levels` (multi-rate).
+    KpCoarse,
+}
+
+impl Member {
+    /// Every member, in order of preference on a tie.
+    pub const ALL: [Member; 5] = [
+        Member::Both,
+        Member::Kf,
+        Member::Kp,
+        Member::KfCoarse,
+        Member::KpCoarse,
+    ];
+
+    /// The gains the member tunes.
+    pub fn case(self) -> Case {
+        match self {
+            Member::Both => Case::Both,
+            Member::Kf | Member::KfCoarse => Case::Kf,
+            Member::Kp | Member::KpCoarse => Case::Kp,
+        }
+    }
+
+    /// The candidate changes the member tries, in steps of `δ0`.
+    pub fn levels(self, options: &SearchOptions) -> &[i32] {
+        match self {
+            Member::Both | Member::Kf | Member::Kp => &options.levels,
+            Member::KfCoarse | Member::KpCoarse => &options.coarse_levels,
+        }
+    }
+
+    pub fn name(self) -> &'static str {
+        match self {
+            Member::Both => "both",
+            Member::Kf => "kf",
+            Member::Kp => "kp",
+            Member::KfCoarse => "kf_coarse",
+            Member::KpCoarse => "kp_coarse",
         }
     }
 }
@@ -164,8 +222,8 @@ pub const MAX_COMBINATIONS: usize = 2_000_000;
 pub struct SearchOptions {
     /// Gains tuned: `kp`, `kf` or `both`.
     pub case: Case,
-    /// `paper` (Eq. 21 alone) or `extended` (for `both`, the best of three searches per
-    /// segment); see [`Preset`].
+    /// `paper` (Eq. 21 alone) or `extended` (the best of several searches per segment); see
+    /// [`Preset`].
     pub preset: Preset,
     /// Tuned axes; by default the axes that move while cutting.
     pub axes: Option<Vec<Axis>>,
@@ -175,6 +233,9 @@ pub struct SearchOptions {
     pub delta0: f64,
     /// Candidate changes as multiples of `δ0`; must contain 0 (holding).
     pub levels: Vec<i32>,
+    /// Candidate changes of the coarse (multi-rate) searches of `preset: extended`, as multiples
+    /// of `δ0`: large moves for a gain far from its optimum, `δ0` near it; must contain 0.
+    pub coarse_levels: Vec<i32>,
     /// Current-change limit as a share of the nominal current (Eq. 19), 0 … 1.
     pub k0: f64,
     /// `N_b`: samples behind `k` searched for the nearest reference contact point (Eq. 13).
@@ -219,6 +280,7 @@ impl Default for SearchOptions {
             horizon: 25,
             delta0: 0.001,
             levels: vec![-2, -1, 0, 1, 2],
+            coarse_levels: vec![-8, -1, 0, 1, 8],
             k0: 0.02,
             n_b: 50,
             receding_step: 1,
@@ -266,27 +328,8 @@ impl SearchOptions {
                 format!("must lie in (0, 0.1], got {}", self.delta0),
             ));
         }
-        if self.levels.is_empty() || self.levels.len() > MAX_LEVELS {
-            return Err(FieldError::new(
-                "levels",
-                format!("needs 1 … {MAX_LEVELS} levels, got {}", self.levels.len()),
-            ));
-        }
-        if !self.levels.windows(2).all(|w| w[0] < w[1]) {
-            return Err(FieldError::new("levels", "must be strictly increasing"));
-        }
-        if !self.levels.contains(&0) {
-            return Err(FieldError::new(
-                "levels",
-                "must contain 0 (holding the gains)",
-            ));
-        }
-        if self.levels.iter().any(|l| l.abs() > 100) {
-            return Err(FieldError::new(
-                "levels",
-                "each level must lie in −100 … 100",
-            ));
-        }
+        validate_levels("levels", &self.levels)?;
+        validate_levels("coarse_levels", &self.coarse_levels)?;
         if !self.k0.is_finite() || self.k0 <= 0.0 || self.k0 > 1.0 {
             return Err(FieldError::new(
                 "k0",
@@ -359,4 +402,25 @@ impl SearchOptions {
         }
         Ok(())
     }
+}
+
+/// A set of candidate changes: 1 … `MAX_LEVELS` strictly increasing levels in −100 … 100, 0
+/// among them (holding).
+fn validate_levels(field: &str, levels: &[i32]) -> Result<(), FieldError> {
+    if levels.is_empty() || levels.len() > MAX_LEVELS {
+        return Err(FieldError::new(
+            field,
+            format!("needs 1 … {MAX_LEVELS} levels, got {}", levels.len()),
+        ));
+    }
+    if !levels.windows(2).all(|w| w[0] < w[1]) {
+        return Err(FieldError::new(field, "must be strictly increasing"));
+    }
+    if !levels.contains(&0) {
+        return Err(FieldError::new(field, "must contain 0 (holding the gains)"));
+    }
+    if levels.iter().any(|l| l.abs() > 100) {
+        return Err(FieldError::new(field, "each level must lie in −100 … 100"));
+    }
+    Ok(())
 }

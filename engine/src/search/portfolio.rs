@@ -10,7 +10,7 @@
 
 use super::candidates::Problem;
 use super::evaluate::Tally;
-use super::options::Case;
+use super::options::Member;
 use super::segment::SegmentResult;
 use crate::contour::ErrorSummary;
 use crate::trajectory::Machine;
@@ -20,7 +20,7 @@ use serde::{Deserialize, Serialize};
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct MemberError {
-    pub case: Case,
+    pub member: Member,
     /// Mean |ε_C| over the piece's cutting samples, µm.
     pub mean_abs_um: f64,
 }
@@ -32,7 +32,7 @@ pub struct MemberChoice {
     pub start: usize,
     pub end: usize,
     /// The search kept: the lowest error, the first member on a tie.
-    pub kept: Case,
+    pub kept: Member,
     /// Every search of the piece, in member order.
     pub searches: Vec<MemberError>,
 }
@@ -91,7 +91,10 @@ pub fn choose(
         let searches: Vec<MemberError> = group
             .iter()
             .map(|r| MemberError {
-                case: r.segment.member.unwrap_or(problem.options.case),
+                member: r
+                    .segment
+                    .member
+                    .expect("a group of searches names its members"),
                 mean_abs_um: segment_error_um(machine, problem, r),
             })
             .collect();
@@ -105,7 +108,7 @@ pub fn choose(
         choices.push(MemberChoice {
             start: piece.0,
             end: piece.1,
-            kept: searches[best].case,
+            kept: searches[best].member,
             searches,
         });
         kept.push(group.swap_remove(best));

@@ -10,7 +10,7 @@
 
 use super::candidates::{Offsets, Problem};
 use super::evaluate::{evaluator_for, shifted, Evaluator, Response, SearchState, StepOutcome};
-use super::options::Case;
+use super::options::Member;
 use super::segment::{Boundary, SegmentRun, SegmentSpec};
 use crate::axis::{Axis, PerAxis};
 use crate::contour::ErrorSummary;
@@ -155,10 +155,10 @@ pub struct PrepassOutcome {
     /// The start chosen as the restart point: the entry of `first_run_um` with the lowest error
     /// (0: `K*`).
     pub chosen: usize,
-    /// With a portfolio (`preset: extended`, case `both`): the search whose pre-pass gave the
-    /// restart point; `first_run_um` and `chosen` are then that search's.
+    /// With a portfolio (`preset: extended`): the search whose pre-pass gave the restart point;
+    /// `first_run_um` and `chosen` are then that search's.
     #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub member: Option<Case>,
+    pub member: Option<Member>,
     /// With a portfolio: the pre-pass of every search, in member order.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub members: Vec<MemberPrepass>,
@@ -168,7 +168,7 @@ pub struct PrepassOutcome {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct MemberPrepass {
-    pub case: Case,
+    pub member: Member,
     /// As [`PrepassOutcome::first_run_um`], for this search.
     pub first_run_um: Vec<f64>,
     /// As [`PrepassOutcome::chosen`], for this search.
@@ -224,36 +224,41 @@ pub fn prepass_restart(
 pub fn portfolio_prepass(
     machine: &Machine,
     problem: &Problem,
-    members: &[Option<Case>],
+    members: &[Option<Member>],
     on_step: &mut dyn FnMut(),
 ) -> PrepassOutcome {
-    let mut best: Option<PrepassOutcome> = None;
-    let mut all = Vec::new();
-    for &member in members {
+    let mut run = |member: Option<Member>| {
         let p = problem.member(member);
-        let mut ev = evaluator_for(&p);
+        let mut evaluator = evaluator_for(&p);
         let runs = p.options.prepass_runs();
-        let mut outcome = prepass_restart(machine, &p, runs, ev.as_mut(), on_step);
-        let case = member.unwrap_or(problem.options.case);
+        prepass_restart(machine, &p, runs, evaluator.as_mut(), on_step)
+    };
+    let searches: Vec<Member> = members.iter().flatten().copied().collect();
+    if searches.is_empty() {
+        return run(None);
+    }
+    // The error from the chosen start; a search that cuts nothing never wins over one that does.
+    let error = |o: &PrepassOutcome| {
+        o.first_run_um
+            .get(o.chosen)
+            .copied()
+            .unwrap_or(f64::INFINITY)
+    };
+    let mut best: Option<PrepassOutcome> = None;
+    let mut all = Vec::with_capacity(searches.len());
+    for m in searches {
+        let mut outcome = run(Some(m));
         all.push(MemberPrepass {
-            case,
+            member: m,
             first_run_um: outcome.first_run_um.clone(),
             chosen: outcome.chosen,
         });
-        let error = |o: &PrepassOutcome| o.first_run_um.get(o.chosen).copied();
-        let better = match (&best, error(&outcome)) {
-            (_, None) => false,
-            (None, Some(_)) => true,
-            (Some(b), Some(e)) => error(b).is_none_or(|be| e < be),
-        };
-        if better || best.is_none() {
-            outcome.member = member;
+        outcome.member = Some(m);
+        if best.as_ref().is_none_or(|b| error(&outcome) < error(b)) {
             best = Some(outcome);
         }
     }
-    let mut outcome = best.expect("a portfolio has at least one member");
-    if members.len() > 1 || members.first().is_some_and(|m| m.is_some()) {
-        outcome.members = all;
-    }
+    let mut outcome = best.expect("a portfolio has at least one search");
+    outcome.members = all;
     outcome
 }

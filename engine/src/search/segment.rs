@@ -8,12 +8,13 @@
 
 use super::candidates::{Offsets, Problem};
 use super::evaluate::{shifted, Evaluator, SearchState, StepOutcome, Tally};
-use super::options::{Case, Restart, SearchOptions};
+use super::options::{Member, Restart, SearchOptions};
 use super::restart::{horizon_cuts, return_step};
 use crate::axis::{Axis, PerAxis};
 use crate::profile::FieldError;
 use crate::trajectory::{Machine, Trajectory};
 use serde::{Deserialize, Serialize};
+use std::borrow::Cow;
 
 /// How a segment's first step relates to what comes before it (DESIGN §12).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash, Serialize, Deserialize)]
@@ -53,10 +54,10 @@ pub struct SegmentSpec {
     /// What the segment's start is.
     #[serde(default)]
     pub boundary: Boundary,
-    /// With `preset: extended` and case `both`, which of the searches of the same steps this is
-    /// (`both`, `kf` or `kp`); `None`: the job's own case, the only search of these steps.
+    /// With `preset: extended`, which of the searches of the same steps this is; `None`: the
+    /// job's own case, the only search of these steps.
     #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub member: Option<Case>,
+    pub member: Option<Member>,
 }
 
 impl SegmentSpec {
@@ -208,7 +209,9 @@ pub struct SegmentResult {
 /// A segment being searched.
 pub struct SegmentRun<'a> {
     machine: &'a Machine,
-    problem: &'a Problem,
+    /// Borrowed from the caller, or owned where the hand-over searches a portfolio member's
+    /// segment again (the member's problem exists only for that search).
+    problem: Cow<'a, Problem>,
     cp: Checkpoint,
 }
 
@@ -220,10 +223,10 @@ impl<'a> SegmentRun<'a> {
         Self::from_state(machine, problem, segment, state)
     }
 
-    /// Starts a segment from a given state at its origin (used by `reconcile`).
+    /// Starts a segment from a given state at its origin (used by the hand-over's seam search).
     pub fn from_state(
         machine: &'a Machine,
-        problem: &'a Problem,
+        problem: impl Into<Cow<'a, Problem>>,
         segment: SegmentSpec,
         state: SearchState,
     ) -> Self {
@@ -231,7 +234,7 @@ impl<'a> SegmentRun<'a> {
         let steps = segment.end - segment.origin();
         SegmentRun {
             machine,
-            problem,
+            problem: problem.into(),
             cp: Checkpoint {
                 segment,
                 state,
@@ -245,9 +248,10 @@ impl<'a> SegmentRun<'a> {
     /// Continues from a checkpoint.
     pub fn resume(
         machine: &'a Machine,
-        problem: &'a Problem,
+        problem: impl Into<Cow<'a, Problem>>,
         checkpoint: Checkpoint,
     ) -> Result<Self, FieldError> {
+        let problem = problem.into();
         let s = &checkpoint.segment;
         let k = checkpoint.state.k;
         if k < s.origin() || k > s.end || s.end >= machine.trajectory.len() {
@@ -314,17 +318,22 @@ impl<'a> SegmentRun<'a> {
         &self.cp
     }
 
+    /// The problem searched.
+    pub fn problem(&self) -> &Problem {
+        &self.problem
+    }
+
     /// Searches one step and applies its choice for the receding step; `None` once done.
     pub fn step(&mut self, evaluator: &mut dyn Evaluator) -> Option<StepOutcome> {
         if self.is_done() {
             return None;
         }
         let outcome = if self.problem.returns()
-            && !horizon_cuts(self.machine, self.problem, self.cp.state.k)
+            && !horizon_cuts(self.machine, &self.problem, self.cp.state.k)
         {
-            return_step(self.machine, self.problem, &self.cp.state)
+            return_step(self.machine, &self.problem, &self.cp.state)
         } else {
-            evaluator.evaluate(self.machine, self.problem, &self.cp.state)
+            evaluator.evaluate(self.machine, &self.problem, &self.cp.state)
         };
         let state = &mut self.cp.state;
         for axis in Axis::ALL {

@@ -10,7 +10,7 @@
 //! DESIGN §7 on that true run.
 
 use super::candidates::{AxisLimits, Offsets, Problem, QUANTITY_NAMES};
-use super::evaluate::{Evaluator, SearchState};
+use super::evaluate::{evaluator_for, Evaluator, SearchState};
 use super::segment::{Boundary, Checkpoint, SegmentResult, SegmentRun, SegmentSpec};
 use crate::axis::{Axis, PerAxis};
 use crate::contour::ErrorSummary;
@@ -18,6 +18,7 @@ use crate::drive::Gains;
 use crate::profile::FieldError;
 use crate::trajectory::{Machine, Run};
 use serde::{Deserialize, Serialize};
+use std::borrow::Cow;
 
 /// A gain schedule: the gains of every axis for every IPO sample (sample 0 holds the first
 /// segment's start gains, which act nowhere; sample `k` the gains of the interval ending at `k`).
@@ -159,7 +160,10 @@ pub struct HandOver<'a> {
     truth: SearchState,
     repairs: Vec<SeamRepair>,
     replaced: Vec<SegmentResult>,
+    /// The seam search under way and its evaluator, made for the problem of the segment's own
+    /// search (a portfolio member's where the segment kept one).
     search: Option<SegmentRun<'a>>,
+    evaluator: Option<Box<dyn Evaluator>>,
     after_violation: bool,
 }
 
@@ -190,8 +194,23 @@ impl<'a> HandOver<'a> {
             repairs: Vec::new(),
             replaced: Vec::new(),
             search: None,
+            evaluator: None,
             after_violation: false,
         }
+    }
+
+    /// The problem a segment was searched with: the job's, or its portfolio member's.
+    fn problem_of(&self, segment: &SegmentSpec) -> Cow<'a, Problem> {
+        match segment.member {
+            None => Cow::Borrowed(self.problem),
+            member => Cow::Owned(self.problem.member(member)),
+        }
+    }
+
+    /// Starts (or resumes) a seam search with the evaluator of its problem.
+    fn begin_search(&mut self, run: SegmentRun<'a>) {
+        self.evaluator = Some(evaluator_for(run.problem()));
+        self.search = Some(run);
     }
 
     /// Continues a hand-over of the same `segments` from its checkpoint.
@@ -241,7 +260,9 @@ impl<'a> HandOver<'a> {
                     "the seam search belongs to another segment",
                 ));
             }
-            h.search = Some(SegmentRun::resume(machine, problem, search)?);
+            let member_problem = h.problem_of(&search.segment);
+            let run = SegmentRun::resume(machine, member_problem, search)?;
+            h.begin_search(run);
         }
         h.next = cp.next;
         h.truth = cp.truth;
@@ -279,11 +300,15 @@ impl<'a> HandOver<'a> {
 
     /// One step: a seam-search step (returns `Some(true)`), or the hand-over of one boundary
     /// without search (`Some(false)`); `None` once every segment is handed over.
-    pub fn step(&mut self, evaluator: &mut dyn Evaluator) -> Option<bool> {
+    pub fn step(&mut self) -> Option<bool> {
         if self.is_done() {
             return None;
         }
         if let Some(run) = self.search.as_mut() {
+            let evaluator = self
+                .evaluator
+                .as_deref_mut()
+                .expect("a seam search has its evaluator");
             let segment = &self.segments[self.next];
             let cp = run.checkpoint();
             let (k, began) = (cp.state.k, cp.segment.start);
@@ -311,12 +336,13 @@ impl<'a> HandOver<'a> {
             };
             self.record(own);
             if own != self.truth {
-                self.search = Some(SegmentRun::from_state(
+                let run = SegmentRun::from_state(
                     self.machine,
-                    self.problem,
+                    self.problem_of(&spec),
                     SegmentSpec { warmup: 0, ..spec },
                     self.truth,
-                ));
+                );
+                self.begin_search(run);
                 self.after_violation = false;
                 return Some(false);
             }
@@ -359,6 +385,7 @@ impl<'a> HandOver<'a> {
     /// if it met them, from where it met them; then hands the segment over again from its start.
     fn conclude(&mut self, met: bool) {
         let run = self.search.take().expect("a seam search is under way");
+        self.evaluator = None;
         let cp = run.checkpoint();
         let segment = &self.segments[self.next];
         let spec = segment.segment;
@@ -413,16 +440,17 @@ impl<'a> HandOver<'a> {
             let own = self.truth;
             self.record(own);
         }
-        self.search = Some(SegmentRun::from_state(
+        let run = SegmentRun::from_state(
             self.machine,
-            self.problem,
+            self.problem_of(&spec),
             SegmentSpec {
                 start: state.k,
                 warmup: 0,
                 ..spec
             },
             state,
-        ));
+        );
+        self.begin_search(run);
         self.after_violation = true;
     }
 
@@ -474,12 +502,11 @@ pub fn repair_seams(
     machine: &Machine,
     problem: &Problem,
     segments: &mut Vec<SegmentResult>,
-    evaluator: &mut dyn Evaluator,
     merge: bool,
     on_step: &mut dyn FnMut(),
 ) -> Vec<SeamRepair> {
     let mut h = HandOver::new(machine, problem, std::mem::take(segments), merge);
-    while let Some(searched) = h.step(evaluator) {
+    while let Some(searched) = h.step() {
         if searched {
             on_step();
         }

@@ -159,9 +159,10 @@ impl Store {
         Ok(())
     }
 
-    /// Extends a current lease, records progress and the checkpoint (deleting the one it
-    /// supersedes). Returns the new expiry and whether the worker must stop: the job was
-    /// cancelled or has failed (then the task is cancelled and the lease ended).
+    /// Extends a current lease, records progress (unless `steps.1` is 0: the worker does not know
+    /// it yet) and the checkpoint (deleting the one it supersedes). Returns the new expiry and
+    /// whether the worker must stop: the job was cancelled or has failed (then the task is
+    /// cancelled and the lease ended).
     pub async fn heartbeat(
         &self,
         token: &str,
@@ -192,11 +193,17 @@ impl Store {
         };
         let expires = now + self.policy.lease_ms;
         sqlx::query(
-            "UPDATE tasks SET lease_expires_ms = ?, steps_done = ?, steps_total = ?, \
+            "UPDATE tasks SET lease_expires_ms = ?, \
+             steps_done = CASE WHEN ? > 0 THEN ? ELSE steps_done END, \
+             steps_total = CASE WHEN ? > 0 THEN ? ELSE steps_total END, \
              checkpoint_hash = COALESCE(?, checkpoint_hash) WHERE id = ? AND lease_token = ? AND attempt = ? AND state = 'leased'",
         )
         .bind(expires)
+        // `steps_total = 0`: the worker does not know its progress yet (it is still loading a
+        // checkpoint, say), so the progress stored stands.
+        .bind(steps.1)
         .bind(steps.0)
+        .bind(steps.1)
         .bind(steps.1)
         .bind(&checkpoint_hash)
         .bind(task.id)
