@@ -70,6 +70,9 @@ fn each_bad_field_gets_its_own_error() {
         ("levels without zero", "search.levels", |v| {
             v["search"]["levels"] = json!([-1, 1])
         }),
+        ("coarse levels out of order", "search.coarse_levels", |v| {
+            v["search"]["coarse_levels"] = json!([8, 0, -8])
+        }),
         ("unknown case", "search.case", |v| {
             v["search"]["case"] = json!("all")
         }),

@@ -25,8 +25,10 @@ use oga_engine::search::{
     Problem, Restart, Schedule, SeamRepair, SegmentResult, SegmentRun, SegmentSpec, Verification,
 };
 use oga_engine::trajectory::{Machine, Run};
+use rayon::prelude::*;
 use std::collections::BTreeMap;
-use std::sync::Arc;
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::{Arc, Mutex};
 use std::time::Instant;
 
 /// The output of `prepare`: everything the segments and the verification need.
@@ -292,7 +294,7 @@ impl Outcome {
 pub fn run_job(
     spec: &JobSpec,
     profile: MachineProfile,
-    progress: &mut dyn FnMut(usize, usize),
+    progress: &mut (dyn FnMut(usize, usize) + Send),
 ) -> Result<Outcome, CliError> {
     let t0 = Instant::now();
     let prepared = prepare(spec, profile)?;
@@ -300,13 +302,18 @@ pub fn run_job(
     let t1 = Instant::now();
     let specs = segments(&prepared);
     let total: usize = specs.iter().map(|s| s.steps()).sum();
-    let mut done = 0;
+    // Segments (and a portfolio's searches of one piece) are independent of each other, so they
+    // run side by side, as on several workers; each result is a pure function of its spec, so
+    // the order of the work changes no bit. This matters for the small single-gain searches,
+    // whose steps are too short to keep both cores busy alone.
+    let done = AtomicUsize::new(0);
+    let progress = Mutex::new(progress);
     let results: Vec<SegmentResult> = specs
-        .iter()
+        .par_iter()
         .map(|&s| {
             run_segment(&prepared, s, &mut || {
-                done += 1;
-                progress(done, total);
+                let d = done.fetch_add(1, Ordering::Relaxed) + 1;
+                (progress.lock().expect("no panics while holding"))(d, total);
             })
         })
         .collect();
