@@ -8,6 +8,7 @@ use oga_engine::contour::ErrorSummary;
 use oga_engine::drive::Gains;
 use oga_engine::search::portfolio::MemberError;
 use oga_engine::search::verify::{Exceedances, Violation};
+use oga_engine::search::approximation::ApproximationCheck;
 use oga_engine::search::{Boundary, Case, EvaluatorKind, Member, Preset, Restart};
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
@@ -131,8 +132,14 @@ pub struct SearchMetrics {
     pub searches_per_segment: usize,
     #[schema(value_type = Vec<String>)]
     pub tuned_axes: Vec<Axis>,
+    /// The evaluator that ran for the job's own case (`auto` resolved): `separable`,
+    /// `per_combination` or `coordinate`.
     #[schema(value_type = String)]
     pub evaluator: EvaluatorKind,
+    /// With an approximate evaluator: its measured gap to the exact search on a window of steps.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[schema(value_type = Option<Object>)]
+    pub approximation: Option<ApproximationCheck>,
     pub horizon: usize,
     pub receding_step: usize,
     /// Search steps of every search, kept or not, warm-ups and seam searches included.
@@ -304,6 +311,23 @@ impl std::fmt::Display for Report {
             self.search.elapsed_s,
             self.search.threads
         )?;
+        if let Some(c) = &self.search.approximation {
+            writeln!(
+                f,
+                "approximate  {} vs {} on {} steps from k = {}: {} choices differ, {:.2} % of the \
+                 exact reduction missed (mean gap {:.3e} mm², max {:.3e}); {:.0} vs {:.0} scored/step",
+                c.evaluator.name(),
+                c.exact.name(),
+                c.steps,
+                c.from_step,
+                c.differing_choices,
+                c.missed_reduction_pct,
+                c.mean_gap_mm2,
+                c.max_gap_mm2,
+                c.scored_per_step[0],
+                c.scored_per_step[1]
+            )?;
+        }
         writeln!(
             f,
             "restart      {} (held there alone: {:.3} µm, {:.1} %)",

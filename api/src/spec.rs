@@ -401,11 +401,35 @@ impl JobSpec {
             passes,
             ..WaveOptions::default()
         };
+        Self::benchmark(
+            format!("wave --passes {passes}"),
+            wave::tool(&options),
+            wave::toolpath(&options),
+        )
+    }
+
+    /// The complete job spec of the five-axis `cone` benchmark with `contours` contours
+    /// (DESIGN §11).
+    pub fn cone_example(contours: usize) -> JobSpec {
+        use oga_engine::cone::{self, ConeOptions};
+        let options = ConeOptions {
+            contours,
+            ..ConeOptions::default()
+        };
+        Self::benchmark(
+            format!("cone --passes {contours}"),
+            cone::tool(&options),
+            cone::toolpath(&options),
+        )
+    }
+
+    /// A benchmark part on the built-in machine with the default search.
+    fn benchmark(name: String, tool: Tool, toolpath: Toolpath) -> JobSpec {
         JobSpec {
-            name: Some(format!("wave --passes {passes}")),
+            name: Some(name),
             machine: MachineSpec::Builtin(oga_engine::profile::MIKRON_UCP710.to_string()),
-            tool: Some(wave::tool(&options)),
-            trajectory: TrajectorySpec::Toolpath(wave::toolpath(&options)),
+            tool: Some(tool),
+            trajectory: TrajectorySpec::Toolpath(toolpath),
             search: SearchOptions::default(),
             reference_gains: None,
         }

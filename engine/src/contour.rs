@@ -246,6 +246,15 @@ impl ReferencePath {
         tool.contact_point(cl, u, &n)
     }
 
+    /// The offset of a simulated contact point at sample `k` from its nearest point on the
+    /// reference contact path, mm: `|offset| = |ε_C|`. Unlike the signed distance it is smooth in
+    /// the contact point (the distance to a curve in space has two perpendicular components),
+    /// so small axis moves add up in it to first order.
+    #[inline]
+    pub fn contour_offset(&self, cc: &Vector3<f64>, k: usize, window: Window) -> Vector3<f64> {
+        cc - self.cc.nearest(cc, k, window).point
+    }
+
     /// Signed contour error `ε_C` (Eq. 4) of a simulated contact point at sample `k`, mm:
     /// positive = material left (undercut), negative = gouge (overcut), by the reference normal.
     #[inline]

@@ -19,10 +19,12 @@
 //! - [`plan`]: the feedrate planner, CL tool path → setpoints at `Ts` (DESIGN §10).
 //! - [`program`]: APT/CL and G-code readers and writers (a CAM program ↔ a CL tool path).
 //! - [`wave`]: the `wave` benchmark tool path (DESIGN §11).
+//! - [`cone`]: the five-axis `cone` benchmark tool path after NAS 979 (DESIGN §11).
 //! - [`trajectory`]: a planned trajectory with its reference path, and constant-gain simulation.
 
 pub mod axis;
 pub mod calibrate;
+pub mod cone;
 pub mod contour;
 pub mod kinematics;
 pub mod plan;

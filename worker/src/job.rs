@@ -17,11 +17,11 @@ use oga_engine::contour::{improvement_pct, DenseReference, ErrorSummary};
 use oga_engine::drive::Gains;
 use oga_engine::profile::{FieldError, MachineProfile};
 use oga_engine::program::Notes;
-use oga_engine::search::options::MAX_COMBINATIONS;
+use oga_engine::search::options::{combinations_over_limit, MAX_COMBINATIONS};
 use oga_engine::search::portfolio::{choose, Portfolio};
 use oga_engine::search::restart::{portfolio_prepass, PrepassOutcome};
 use oga_engine::search::{
-    evaluator_for, plan_segments, stitch, verify, Boundary, Case, HandOver, HandOverCheckpoint,
+    approximation, evaluator_for, evaluator_kind, plan_segments, stitch, verify, Boundary, Case, HandOver, HandOverCheckpoint,
     Problem, Restart, Schedule, SeamRepair, SegmentResult, SegmentRun, SegmentSpec, Verification,
 };
 use oga_engine::trajectory::{Machine, Run};
@@ -63,12 +63,8 @@ pub fn prepare(spec: &JobSpec, profile: MachineProfile) -> Result<Prepared, CliE
         .into());
     }
     let combos = spec.search.combinations(tuned.len());
-    if combos > MAX_COMBINATIONS {
-        return Err(FieldError::new(
-            "search.levels",
-            format!("{combos} combinations per step exceed the limit {MAX_COMBINATIONS}"),
-        )
-        .into());
+    if combos > MAX_COMBINATIONS && spec.search.evaluator.resolve(combos).is_exact() {
+        return Err(FieldError::new("search.levels", combinations_over_limit(combos)).into());
     }
     let start = crate::offline::start_gains(spec, &machine.profile);
     let to_calibrate: Vec<Axis> = tuned
@@ -382,6 +378,12 @@ pub fn report(
         verification.improvement_pct,
     );
     let dense = dense_metrics(spec, &prepared, &run)?;
+    let approximation = approximation::window(
+        &prepared.machine,
+        &prepared.problem,
+        prepared.problem.options.approximation_steps,
+    )
+    .and_then(|w| approximation::measure(&prepared.machine, &prepared.problem, w));
     let t_verify = t2.elapsed().as_secs_f64();
 
     let cutting = &prepared.machine.trajectory.cutting;
@@ -424,7 +426,8 @@ pub fn report(
             preset: o.preset,
             searches_per_segment: o.preset.members(o.case).len(),
             tuned_axes: prepared.problem.tuned.clone(),
-            evaluator: o.evaluator,
+            evaluator: evaluator_kind(&prepared.problem),
+            approximation,
             horizon: o.horizon,
             receding_step: o.receding_step,
             steps: tally.steps as usize,

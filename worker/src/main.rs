@@ -2,6 +2,7 @@
 
 use clap::{Parser, Subcommand};
 use oga_api::identification::Identification;
+use oga_api::spec::JobSpec;
 use oga_engine::program::ProgramFormat;
 use oga_worker::recording::Recording;
 use oga_worker::CliError;
@@ -195,6 +196,16 @@ enum Example {
         #[arg(long, default_value = "json", value_parser = ["json", "apt", "gcode"])]
         format: String,
     },
+    /// The five-axis `cone` benchmark part after NAS 979 / ISO 10791-7 (DESIGN §11): all five
+    /// axes move while cutting.
+    Cone {
+        /// Number of constant-height finishing contours (1 mm apart).
+        #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u32).range(1..=30))]
+        passes: u32,
+        /// What to print: the JSON job spec, or the tool path as an APT/CL or G-code program.
+        #[arg(long, default_value = "json", value_parser = ["json", "apt", "gcode"])]
+        format: String,
+    },
     /// G-code of an excitation move for one axis (strokes at rising feeds with rests), to run
     /// on the machine while recording a trace for `identify`.
     Excitation {
@@ -230,23 +241,26 @@ impl ProgramArgs {
     }
 }
 
+/// Prints a benchmark part as its JSON job spec or as a program.
+fn print_example(spec: &JobSpec, name: &str, format: &str) -> Result<(), CliError> {
+    match ProgramFormat::from_name(format) {
+        None => outln!(
+            "{}",
+            serde_json::to_string_pretty(spec).expect("spec serialises")
+        ),
+        Some(format) => out!("{}", offline::example_program(spec, name, format)?),
+    }
+    Ok(())
+}
+
 fn run(cli: Cli) -> Result<(), CliError> {
     match cli.command {
         Command::Example {
             example: Example::Wave { passes, format },
-        } => match ProgramFormat::from_name(&format) {
-            None => {
-                let spec = offline::example_wave(passes as usize);
-                outln!(
-                    "{}",
-                    serde_json::to_string_pretty(&spec).expect("spec serialises")
-                );
-            }
-            Some(format) => out!(
-                "{}",
-                offline::example_wave_program(passes as usize, format)?
-            ),
-        },
+        } => print_example(&offline::example_wave(passes as usize), "wave", &format)?,
+        Command::Example {
+            example: Example::Cone { passes, format },
+        } => print_example(&JobSpec::cone_example(passes as usize), "cone", &format)?,
         Command::Example {
             example:
                 Example::Excitation {

@@ -30,17 +30,20 @@ pub fn example_wave(passes: usize) -> JobSpec {
     JobSpec::wave_example(passes)
 }
 
-/// The `wave` benchmark's tool path written as a program (APT with its `CUTTER/`, or G-code in
-/// the built-in machine's axes).
-pub fn example_wave_program(passes: usize, format: ProgramFormat) -> Result<String, CliError> {
-    let spec = JobSpec::wave_example(passes);
+/// A benchmark part's tool path written as a program (APT with its `CUTTER/`, or G-code in the
+/// built-in machine's axes); `name` names it in errors.
+pub fn example_program(
+    spec: &JobSpec,
+    name: &str,
+    format: ProgramFormat,
+) -> Result<String, CliError> {
     let profile = spec.validate()?;
     let TrajectorySpec::Toolpath(toolpath) = &spec.trajectory else {
-        unreachable!("the wave example is a tool path")
+        unreachable!("the benchmark parts are tool paths")
     };
     program::write(format, toolpath, spec.tool.as_ref(), &profile).map_err(|message| {
         CliError::File {
-            path: format!("wave.{}", format.name()),
+            path: format!("{name}.{}", format.name()),
             message,
         }
     })

@@ -7,11 +7,13 @@
 //! - [`PerCombination`]: simulates every axis for every combination, as the paper does. It
 //!   exists to prove the separable evaluator exact: both return bit-identical outcomes.
 
+use super::approximate::{Coordinate, Surrogate};
 use super::candidates::{AxisLimits, Offsets, Problem};
 use super::options::{EvaluatorKind, MAX_HORIZON};
 use crate::axis::{Axis, PerAxis};
 use crate::drive::{DriveState, Gains};
 use crate::kinematics::{fkt, RotaryTrig};
+use nalgebra::Vector3;
 use crate::trajectory::Machine;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
@@ -197,12 +199,17 @@ impl Response {
     }
 }
 
-/// Cost of one combination (Eq. 15): `Σ ε_C²` over the cutting samples `k+1 … k+N`, from one
-/// response per axis. Both evaluators call this, so their costs are bit-identical. The sum stops
-/// as soon as it exceeds `bound` (a cost already beaten), returning that partial sum: such a
-/// combination cannot be the arg-min, so the choice and its cost are unchanged.
+/// Walks the simulated contact points of one combination over the cutting samples `k+1 … k+N`,
+/// from one response per axis: `visit(j, sample, C_C)` for each, in order, until it returns
+/// `false`. Every evaluator's costs come from this one walk.
 #[inline]
-fn score(machine: &Machine, k: usize, horizon: usize, picks: [&Response; 5], bound: f64) -> f64 {
+fn walk_contacts(
+    machine: &Machine,
+    k: usize,
+    horizon: usize,
+    picks: [&Response; 5],
+    mut visit: impl FnMut(usize, usize, &Vector3<f64>) -> bool,
+) {
     let table = machine.profile.table_height_mm;
     let [x, y, z, a, c] = picks;
     let pose = |j: usize| {
@@ -217,7 +224,6 @@ fn score(machine: &Machine, k: usize, horizon: usize, picks: [&Response; 5], bou
     let reference = &machine.reference;
     let cutting = &machine.trajectory.cutting;
     let (mut before, mut here) = (pose(0), pose(1));
-    let mut cost = 0.0;
     for j in 1..=horizon {
         let after = pose(j + 1);
         let sample = k + j;
@@ -230,27 +236,67 @@ fn score(machine: &Machine, k: usize, horizon: usize, picks: [&Response; 5], bou
                 &after.cl,
                 &here.u,
             );
-            let e = reference.contour_error(&cc, sample, machine.window);
-            cost += e * e;
-            if cost > bound {
-                return cost;
+            if !visit(j, sample, &cc) {
+                return;
             }
         }
         before = here;
         here = after;
     }
+}
+
+/// Cost of one combination (Eq. 15): `Σ ε_C²` over the cutting samples `k+1 … k+N`. Every
+/// evaluator calls this, so their costs are bit-identical. The sum stops as soon as it exceeds
+/// `bound` (a cost already beaten), returning that partial sum: such a combination cannot be the
+/// arg-min, so the choice and its cost are unchanged.
+#[inline]
+pub(super) fn score(
+    machine: &Machine,
+    k: usize,
+    horizon: usize,
+    picks: [&Response; 5],
+    bound: f64,
+) -> f64 {
+    let mut cost = 0.0;
+    walk_contacts(machine, k, horizon, picks, |_, sample, cc| {
+        let e = machine.reference.contour_error(cc, sample, machine.window);
+        cost += e * e;
+        cost <= bound
+    });
     cost
+}
+
+/// Components per horizon slot of [`offsets`].
+pub(super) const OFFSET_DIMS: usize = 3;
+
+/// The contact-point offsets from the reference path of one combination (`|offset| = |ε_C|`),
+/// `[x, y, z]` per horizon slot `1 … N` (zero where not cutting).
+pub(super) fn offsets(
+    machine: &Machine,
+    k: usize,
+    horizon: usize,
+    picks: [&Response; 5],
+) -> [f64; OFFSET_DIMS * MAX_HORIZON] {
+    let mut out = [0.0; OFFSET_DIMS * MAX_HORIZON];
+    walk_contacts(machine, k, horizon, picks, |j, sample, cc| {
+        let r = machine
+            .reference
+            .contour_offset(cc, sample, machine.window);
+        out[OFFSET_DIMS * (j - 1)..OFFSET_DIMS * j].copy_from_slice(r.as_slice());
+        true
+    });
+    out
 }
 
 /// Ranking of a scored combination: cost, then smallest `Σ|δ|`, then lexicographic order.
 #[derive(Clone, Copy, Debug)]
-struct Ranked {
-    cost: f64,
-    level_sum: u32,
-    index: usize,
+pub(super) struct Ranked {
+    pub(super) cost: f64,
+    pub(super) level_sum: u32,
+    pub(super) index: usize,
 }
 
-fn rank(a: &Ranked, b: &Ranked) -> Ordering {
+pub(super) fn rank(a: &Ranked, b: &Ranked) -> Ordering {
     a.cost
         .total_cmp(&b.cost)
         .then(a.level_sum.cmp(&b.level_sum))
@@ -258,12 +304,13 @@ fn rank(a: &Ranked, b: &Ranked) -> Ordering {
 }
 
 /// The outcome of a step from the winning combination.
-fn outcome(
+pub(super) fn outcome(
     problem: &Problem,
     k: usize,
     best: Option<Ranked>,
     hold_cost: f64,
     scored: u64,
+    discarded: u64,
 ) -> StepOutcome {
     let mut levels = PerAxis::from_fn(|_| [0, 0]);
     let best = best.expect("holding is always feasible");
@@ -278,7 +325,7 @@ fn outcome(
         cost: best.cost,
         hold_cost,
         scored,
-        discarded: problem.combinations() as u64 - scored,
+        discarded,
         returning: false,
     }
 }
@@ -319,14 +366,11 @@ impl Separable {
     }
 }
 
-impl Evaluator for Separable {
-    fn evaluate(
-        &mut self,
-        machine: &Machine,
-        problem: &Problem,
-        state: &SearchState,
-    ) -> StepOutcome {
-        let (k, horizon) = (state.k, problem.options.horizon);
+impl Separable {
+    /// Simulates every tuned axis's own candidates (and every untuned axis's hold) over the
+    /// horizon, and marks the feasible ones (DESIGN §7).
+    pub(super) fn simulate_banks(&mut self, machine: &Machine, problem: &Problem, state: &SearchState) {
+        let horizon = problem.options.horizon;
         let hold_index = problem.candidates.hold;
         for axis in Axis::ALL {
             let tuned = problem.is_tuned(axis);
@@ -345,63 +389,127 @@ impl Evaluator for Separable {
                 r.check_against(&hold_response, &problem.limits[axis], horizon);
             }
         }
+    }
 
-        let banks = &self.banks;
-        let level_sums = &self.level_sums;
-        let pick_of = |picks: &[usize; 5], axis: Axis, slot: &mut usize| -> &Response {
+    /// The response of every axis for candidate `picks[slot]` of each tuned axis (in slot order),
+    /// the hold response for every untuned one.
+    pub(super) fn picked(&self, problem: &Problem, picks: &[usize; 5]) -> [&Response; 5] {
+        let mut slot = 0;
+        Axis::ALL.map(|axis| {
             if problem.is_tuned(axis) {
-                let r = &banks[axis][picks[*slot]];
-                *slot += 1;
+                let r = &self.banks[axis][picks[slot]];
+                slot += 1;
                 r
             } else {
-                &banks[axis][0]
+                &self.banks[axis][0]
             }
-        };
-        let combos = problem.combinations();
-        // Each rayon chunk keeps its best so far as the bound of its next scores.
-        let (best, scored) = (0..combos)
-            .into_par_iter()
+        })
+    }
+
+    /// Combinations whose every response is feasible (the exact search scores exactly these).
+    pub(super) fn feasible_combinations(&self, problem: &Problem) -> u64 {
+        problem
+            .tuned
+            .iter()
+            .map(|&a| self.banks[a].iter().filter(|r| r.feasible).count() as u64)
+            .product()
+    }
+
+    /// `Σ|δ|` of the combination `picks`.
+    pub(super) fn level_sum(&self, problem: &Problem, picks: &[usize; 5]) -> u32 {
+        picks[..problem.tuned.len()]
+            .iter()
+            .map(|&c| self.level_sums[c])
+            .sum()
+    }
+
+    /// Cost of holding every gain.
+    pub(super) fn hold_cost(&self, machine: &Machine, problem: &Problem, k: usize) -> f64 {
+        let picks = [problem.candidates.hold; 5];
+        score(
+            machine,
+            k,
+            problem.options.horizon,
+            self.picked(problem, &picks),
+            f64::INFINITY,
+        )
+    }
+
+    /// The best of the combinations `indices` yields (each a combination index and its picks),
+    /// and how many were feasible and scored. Each rayon chunk keeps its best so far as the
+    /// bound of its next scores.
+    pub(super) fn best_of<I>(
+        &self,
+        machine: &Machine,
+        problem: &Problem,
+        k: usize,
+        indices: I,
+    ) -> (Option<Ranked>, u64)
+    where
+        I: IndexedParallelIterator<Item = (usize, [usize; 5])>,
+    {
+        let horizon = problem.options.horizon;
+        indices
             .with_min_len(64)
             .fold(
                 || (None::<Ranked>, 0u64),
-                |(best, n), index| {
-                    let mut picks = [0; 5];
-                    problem.decode(index, &mut picks);
-                    let mut slot = 0;
-                    let chosen = Axis::ALL.map(|a| pick_of(&picks, a, &mut slot));
+                |(best, n), (index, picks)| {
+                    let chosen = self.picked(problem, &picks);
                     if !chosen.iter().all(|r| r.feasible) {
                         return (best, n);
                     }
-                    let level_sum = picks[..problem.tuned.len()]
-                        .iter()
-                        .map(|&c| level_sums[c])
-                        .sum();
                     let bound = best.map_or(f64::INFINITY, |b| b.cost);
                     let r = Ranked {
                         cost: score(machine, k, horizon, chosen, bound),
-                        level_sum,
+                        level_sum: self.level_sum(problem, &picks),
                         index,
                     };
-                    (
-                        Some(best.map_or(r, |b| if rank(&r, &b).is_lt() { r } else { b })),
-                        n + 1,
-                    )
+                    (Some(better(best, r)), n + 1)
                 },
             )
             .reduce(
                 || (None, 0),
                 |(a, na), (b, nb)| {
                     let best = match (a, b) {
-                        (Some(a), Some(b)) => Some(if rank(&b, &a).is_lt() { b } else { a }),
+                        (Some(a), Some(b)) => Some(better(Some(a), b)),
                         (a, b) => a.or(b),
                     };
                     (best, na + nb)
                 },
-            );
-        let hold_picks =
-            Axis::ALL.map(|a| &banks[a][if problem.is_tuned(a) { hold_index } else { 0 }]);
-        let hold_cost = score(machine, k, horizon, hold_picks, f64::INFINITY);
-        outcome(problem, k, best, hold_cost, scored)
+            )
+    }
+}
+
+/// The better of a best so far and a new ranking (the earlier one on a tie).
+fn better(best: Option<Ranked>, r: Ranked) -> Ranked {
+    match best {
+        Some(b) if !rank(&r, &b).is_lt() => b,
+        _ => r,
+    }
+}
+
+impl Evaluator for Separable {
+    fn evaluate(
+        &mut self,
+        machine: &Machine,
+        problem: &Problem,
+        state: &SearchState,
+    ) -> StepOutcome {
+        let k = state.k;
+        self.simulate_banks(machine, problem, state);
+        let combos = problem.combinations();
+        let (best, scored) = self.best_of(
+            machine,
+            problem,
+            k,
+            (0..combos).into_par_iter().map(|index| {
+                let mut picks = [0; 5];
+                problem.decode(index, &mut picks);
+                (index, picks)
+            }),
+        );
+        let hold_cost = self.hold_cost(machine, problem, k);
+        outcome(problem, k, best, hold_cost, scored, combos as u64 - scored)
     }
 }
 
@@ -484,6 +592,7 @@ impl Evaluator for PerCombination {
             .collect();
         let scored = results.iter().flatten().count() as u64;
         let best = results.into_iter().flatten().min_by(rank);
+        let discarded = combos as u64 - scored;
         let hold_cost = score(
             machine,
             k,
@@ -491,14 +600,22 @@ impl Evaluator for PerCombination {
             [&holds[0], &holds[1], &holds[2], &holds[3], &holds[4]],
             f64::INFINITY,
         );
-        outcome(problem, k, best, hold_cost, scored)
+        outcome(problem, k, best, hold_cost, scored, discarded)
     }
+}
+
+/// The evaluator that runs for a problem: its options' kind, `auto` resolved by the problem's
+/// combinations per step.
+pub fn evaluator_kind(problem: &Problem) -> EvaluatorKind {
+    problem.options.evaluator.resolve(problem.combinations())
 }
 
 /// The evaluator a problem's options name.
 pub fn evaluator_for(problem: &Problem) -> Box<dyn Evaluator> {
-    match problem.options.evaluator {
-        EvaluatorKind::Separable => Box::new(Separable::new(problem)),
+    match evaluator_kind(problem) {
+        EvaluatorKind::Auto | EvaluatorKind::Separable => Box::new(Separable::new(problem)),
         EvaluatorKind::PerCombination => Box::new(PerCombination),
+        EvaluatorKind::Coordinate => Box::new(Coordinate::new(problem)),
+        EvaluatorKind::Surrogate => Box::new(Surrogate::new(problem)),
     }
 }

@@ -57,24 +57,59 @@ impl TryFrom<String> for Case {
     }
 }
 
-/// How candidate combinations are evaluated; both give bit-identical costs and choices.
+/// How candidate combinations are evaluated. `separable` and `per_combination` are exact and give
+/// bit-identical costs and choices; `surrogate` and `coordinate` are approximate, for problems too large to score
+/// every combination (five tuned axes with `both`: 25⁵ ≈ 9.8 M per step), and a job that runs it
+/// measures its gap to the exact arg-min on a window of steps.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Default, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum EvaluatorKind {
+    /// `separable` where the combinations per step fit [`MAX_COMBINATIONS`], else `surrogate`;
+    /// the report names the evaluator that ran.
+    #[default]
+    Auto,
     /// One horizon simulation per axis per own candidate; combinations scored from the
     /// per-axis responses (DESIGN §8).
-    #[default]
     Separable,
     /// Simulates every combination, the paper's way; the slow reference.
     PerCombination,
+    /// Pairwise block-coordinate descent from holding on the separable responses: every pair of
+    /// tuned axes in turn is searched exhaustively with the other axes fixed, in sweeps until no
+    /// pair moves. Approximate: it can stop at a combination that no single pair improves.
+    Coordinate,
+    /// A pairwise-quadratic model of the signed contour errors, from one error walk per axis
+    /// candidate, minimised exactly by branch and bound; its best few combinations are scored
+    /// with the exact cost and the exact ranking picks among them. Approximate: the model is
+    /// first-order in the axes' interaction.
+    Surrogate,
 }
 
 impl EvaluatorKind {
     pub fn name(self) -> &'static str {
         match self {
+            EvaluatorKind::Auto => "auto",
             EvaluatorKind::Separable => "separable",
             EvaluatorKind::PerCombination => "per_combination",
+            EvaluatorKind::Coordinate => "coordinate",
+            EvaluatorKind::Surrogate => "surrogate",
         }
+    }
+
+    /// The evaluator that runs for `combinations` per step.
+    pub fn resolve(self, combinations: usize) -> EvaluatorKind {
+        match self {
+            EvaluatorKind::Auto if combinations <= MAX_COMBINATIONS => EvaluatorKind::Separable,
+            EvaluatorKind::Auto => EvaluatorKind::Surrogate,
+            kind => kind,
+        }
+    }
+
+    /// Whether it finds the exact arg-min (and so must score every combination).
+    pub fn is_exact(self) -> bool {
+        matches!(
+            self,
+            EvaluatorKind::Separable | EvaluatorKind::PerCombination
+        )
     }
 }
 
@@ -269,6 +304,10 @@ pub struct SearchOptions {
     pub reconcile: bool,
     /// How combinations are evaluated.
     pub evaluator: EvaluatorKind,
+    /// Steps on which an approximate evaluator is measured against the exact one, in the middle
+    /// of the first cutting run (`crate::search::approximation`); 0 … 200, 0 = not measured.
+    /// Each costs one exhaustive step (five axes with `both`: about 9.8 M combinations).
+    pub approximation_steps: usize,
 }
 
 impl Default for SearchOptions {
@@ -291,7 +330,8 @@ impl Default for SearchOptions {
             segment_steps: 1000,
             warmup_steps: 100,
             reconcile: false,
-            evaluator: EvaluatorKind::Separable,
+            evaluator: EvaluatorKind::Auto,
+            approximation_steps: 4,
         }
     }
 }
@@ -379,6 +419,12 @@ impl SearchOptions {
                 format!("must be at most 100000, got {}", self.settle_steps),
             ));
         }
+        if self.approximation_steps > 200 {
+            return Err(FieldError::new(
+                "approximation_steps",
+                format!("must lie in 0 … 200, got {}", self.approximation_steps),
+            ));
+        }
         if self.warmup_steps > 100_000 {
             return Err(FieldError::new(
                 "warmup_steps",
@@ -393,15 +439,23 @@ impl SearchOptions {
                 return Err(FieldError::new("axes", "an axis is named twice"));
             }
             let combos = self.combinations(axes.len());
-            if combos > MAX_COMBINATIONS {
+            if combos > MAX_COMBINATIONS && self.evaluator.resolve(combos).is_exact() {
                 return Err(FieldError::new(
                     "levels",
-                    format!("{combos} combinations per step exceed the limit {MAX_COMBINATIONS}"),
+                    combinations_over_limit(combos),
                 ));
             }
         }
         Ok(())
     }
+}
+
+/// Why an exact evaluator refuses a problem of `combos` combinations per step.
+pub fn combinations_over_limit(combos: usize) -> String {
+    format!(
+        "{combos} combinations per step exceed the exact evaluators' limit {MAX_COMBINATIONS}; \
+         use `evaluator: auto`, `surrogate` or `coordinate` (approximate, its gap to the exact search measured)"
+    )
 }
 
 /// A set of candidate changes: 1 … `MAX_LEVELS` strictly increasing levels in −100 … 100, 0
