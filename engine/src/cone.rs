@@ -15,8 +15,8 @@
 //!
 //! **Contours and links.** Contour `i` (`i = 0 … N−1`) lies at `h_i = h₀ + i·Δh` (`h₀` = 5 mm,
 //! `Δh` = 1 mm), starts and ends at `θ₀` = 90° and makes one full counter-clockwise turn; a
-//! rapid, non-cutting link goes straight up the cone to the next contour's start, where the tool
-//! axis is the same.
+//! rapid, non-cutting link goes straight up the cone to the next contour at `θ₀ − 2°` and along
+//! it to its start (a tangential lead-in, [`LEAD_IN_RAD`]).
 //!
 //! **Machine axes.** `A = ±acos(u_z)`: the first pose, from the machine's home `(A, C) = (0, 0)`,
 //! takes the branch `A > 0` (A ≈ 65°, C ≈ −5.5°), and every later pose the branch continuous with
@@ -81,6 +81,15 @@ impl Default for ConeOptions {
 
 /// Angle `θ₀` where every contour starts and ends, rad.
 pub const START_ANGLE: f64 = PI / 2.0;
+
+/// Arc of the tangential lead-in before each later contour, rad (2°).
+///
+/// The tool rests where a contour starts, and at rest Eq. 6 takes the feed direction of the
+/// nearest motion before: with a link straight up the cone, the reference contact points of a
+/// contour's first samples (11 samples, before the tip moves 10 µm per sample) would lie 20.8 µm
+/// off the cone (measured). A lead-in along the contour itself, at the contour's pose spacing,
+/// makes that motion tangent to the contour, as a CAM system's lead-in does.
+pub const LEAD_IN_RAD: f64 = 2.0 * PI / 180.0;
 
 impl ConeOptions {
     /// Height `h_i` of contour `i` along the cone axis, mm.
@@ -168,12 +177,15 @@ pub fn toolpath(options: &ConeOptions) -> Toolpath {
             })
             .collect();
         if let Some(previous) = blocks.last() {
+            // Up the cone to the lead-in, then along the next contour to its start.
             let from = *previous.poses.last().expect("contour has poses");
-            blocks.push(ToolpathBlock::new(
-                false,
-                options.link_feed_mm_min,
-                vec![from, poses[0]],
-            ));
+            let lead_in = (steps as f64 * LEAD_IN_RAD / (2.0 * PI)).ceil() as usize;
+            let mut link = vec![from];
+            link.extend((0..=lead_in).map(|s| {
+                let before = (lead_in - s) as f64;
+                pose(options, h, START_ANGLE - 2.0 * PI * before / steps as f64)
+            }));
+            blocks.push(ToolpathBlock::new(false, options.link_feed_mm_min, link));
         }
         blocks.push(ToolpathBlock::new(true, options.feed_mm_min, poses));
     }
