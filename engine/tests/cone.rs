@@ -10,7 +10,7 @@ use oga_engine::profile::MachineProfile;
 use oga_engine::program::{self, ProgramFormat};
 use oga_engine::search::approximation::{self, ApproximationCheck};
 use oga_engine::search::{
-    Case, EvaluatorKind, Evaluator, PerCombination, Preset, Problem, SearchOptions, SegmentRun,
+    Case, Evaluator, EvaluatorKind, PerCombination, Preset, Problem, SearchOptions, SegmentRun,
     SegmentSpec, Separable,
 };
 use oga_engine::trajectory::{Machine, Trajectory};
@@ -73,7 +73,9 @@ fn the_contact_points_lie_on_the_cone_at_their_contour_height() {
         for k in run.clone() {
             // Back into the cone's frame: the height along its axis, the distance from it.
             let p = rot.inverse() * (m.reference.cc.points()[k] - base);
-            let w = (p.z - h).abs().max((p.xy().norm() - options.radius(h)).abs());
+            let w = (p.z - h)
+                .abs()
+                .max((p.xy().norm() - options.radius(h)).abs());
             worst = worst.max(w);
         }
     }
@@ -87,8 +89,16 @@ fn a_sweeps_its_closed_form_range_and_c_turns_once_per_contour_without_unwinding
     let m = machine();
     let options = contours(2);
     let [a_min, a_max] = cone::a_range(&options);
-    assert!((a_min.to_degrees() - 65.1).abs() < 0.1, "{}", a_min.to_degrees());
-    assert!((a_max.to_degrees() - 85.0).abs() < 0.1, "{}", a_max.to_degrees());
+    assert!(
+        (a_min.to_degrees() - 65.1).abs() < 0.1,
+        "{}",
+        a_min.to_degrees()
+    );
+    assert!(
+        (a_max.to_degrees() - 85.0).abs() < 0.1,
+        "{}",
+        a_max.to_degrees()
+    );
     let sp = &m.trajectory.setpoints;
     let mut c_at_start = vec![];
     for run in contour_runs(&m.trajectory.cutting) {
@@ -202,11 +212,11 @@ fn the_surrogate_finds_the_exact_choices_on_a_five_axis_cone_window() {
 #[test]
 fn coordinate_descent_lies_between_holding_and_the_exact_search_on_the_cone() {
     let c = check(EvaluatorKind::Coordinate, vec![-1, 0, 1], 12);
-    assert!(c.mean_gap_mm2 >= 0.0 && c.max_gap_mm2 >= c.mean_gap_mm2, "{c:?}");
     assert!(
-        (0.0..=100.0).contains(&c.missed_reduction_pct),
+        c.mean_gap_mm2 >= 0.0 && c.max_gap_mm2 >= c.mean_gap_mm2,
         "{c:?}"
     );
+    assert!((0.0..=100.0).contains(&c.missed_reduction_pct), "{c:?}");
 }
 
 #[test]

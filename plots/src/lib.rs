@@ -34,7 +34,7 @@ const LIMIT_COLOUR: (u8, u8, u8) = (90, 90, 90);
 
 /// Every plot of a job, in page order.
 pub fn all(f: &Figures) -> Result<Vec<Plot>, String> {
-    let mut plots = vec![contour_error(f)?, histogram(f)?, feed(f)?];
+    let mut plots = vec![contour_error(f)?, histogram(f)?, feed(f)?, schedule(f)?];
     for a in &f.axes {
         plots.push(gains(f, a)?);
     }
@@ -139,6 +139,38 @@ fn feed(f: &Figures) -> Result<Plot, String> {
         "feed",
         "Programmed and planned feed along the path (Fig. 7b)",
         vec![panel],
+    )
+}
+
+/// The schedule at a glance: one panel per tuned axis (five where five are tuned), KP and KF.
+fn schedule(f: &Figures) -> Result<Plot, String> {
+    let t = time(f);
+    let labels: Vec<String> = f
+        .axes
+        .iter()
+        .map(|a| format!("{}: KP, KF", a.axis.name().to_uppercase()))
+        .collect();
+    let panels = f
+        .axes
+        .iter()
+        .zip(&labels)
+        .map(|(a, y_label)| Panel {
+            x_label: "time t (s)",
+            y_label,
+            lines: vec![
+                Line::new("KP", OGA_COLOUR, &t, wide(&a.kp)),
+                Line::new("KF", REF_COLOUR, &t, wide(&a.kf)),
+            ],
+            bars: vec![],
+        })
+        .collect();
+    chart::render(
+        "gain-schedule",
+        &format!(
+            "Gain schedule of the {} tuned axes (KP in (m/min)/mm or (rad/min)/mrad, KF dimensionless)",
+            f.axes.len()
+        ),
+        panels,
     )
 }
 

@@ -54,7 +54,7 @@ fn cell<'a>(html: &'a str, id: &str) -> &'a str {
     &e[e.find('>').unwrap() + 1..]
 }
 
-const PLOTS: [&str; 3] = ["contour-error", "histogram", "feed"];
+const PLOTS: [&str; 4] = ["contour-error", "histogram", "feed", "gain-schedule"];
 const AXIS_PLOTS: [&str; 3] = ["gains", "kinematics", "current"];
 
 #[test]
@@ -367,4 +367,63 @@ fn headless_chromium_renders_every_plot_of_the_job_page() {
         std::fs::metadata(&png).unwrap().len() > 10_000,
         "a screenshot"
     );
+}
+
+/// `cone --passes 1` with all five axes tuned (`both`, 3 levels per gain, the surrogate search):
+/// served as `oga-worker run` computes it, with the approximation measured in the report and a
+/// panel per tuned axis on the page.
+#[test]
+fn a_five_axis_cone_job_gives_the_offline_schedule_and_a_panel_per_tuned_axis() {
+    let dir = temp_dir("cone");
+    let server = TestServer::start(&dir.join("oga.db"), ServerOptions::default());
+    let _workers = [
+        TestWorker::start(&server, "w1"),
+        TestWorker::start(&server, "w2"),
+    ];
+    let mut spec = oga_api::spec::JobSpec::cone_example(1);
+    spec.search.case = Case::Both;
+    spec.search.preset = oga_engine::search::Preset::Paper;
+    spec.search.levels = vec![-1, 0, 1];
+    spec.search.evaluator = oga_engine::search::EvaluatorKind::Surrogate;
+    spec.search.prepass_runs = Some(1);
+    spec.search.approximation_steps = 2;
+    let machine = oga_engine::profile::MachineProfile::mikron_ucp710();
+    spec.reference_gains = Some(oga_api::spec::PartialAxes {
+        x: Some(machine.axes.x.default_gains),
+        y: Some(machine.axes.y.default_gains),
+        z: Some(machine.axes.z.default_gains),
+        a: Some(machine.axes.a.default_gains),
+        c: Some(machine.axes.c.default_gains),
+    });
+    let job = server
+        .client()
+        .submit_json(&serde_json::to_string(&spec).unwrap(), None)
+        .unwrap();
+    let done = wait_final(&server.client(), &job.id, 3 * MINUTE);
+    assert_eq!(done.status, JobStatus::Done, "{done:?}");
+    assert!(
+        same_bits(
+            &served_schedule(&server, &job.id),
+            &offline_schedule(&spec, &dir)
+        ),
+        "the served cone schedule differs from `oga-worker run`"
+    );
+    let report = server.client().report(&job.id).unwrap();
+    assert_eq!(
+        report["search"]["tuned_axes"],
+        serde_json::json!(["x", "y", "z", "a", "c"])
+    );
+    assert_eq!(report["search"]["evaluator"], "surrogate");
+    let check = &report["search"]["approximation"];
+    assert_eq!(check["exact"], "separable");
+    assert_eq!(check["steps"], 2);
+    assert_eq!(report["oga"]["violations"], 0);
+    let html = text(&server, &format!("/jobs/{}", job.id));
+    let overview = element(&html, "plot-gain-schedule", "</figure>");
+    for axis in ["X", "Y", "Z", "A", "C"] {
+        assert!(
+            overview.contains(&format!("{axis}: KP, KF")),
+            "no panel for {axis}"
+        );
+    }
 }

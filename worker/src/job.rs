@@ -21,8 +21,9 @@ use oga_engine::search::options::{combinations_over_limit, MAX_COMBINATIONS};
 use oga_engine::search::portfolio::{choose, Portfolio};
 use oga_engine::search::restart::{portfolio_prepass, PrepassOutcome};
 use oga_engine::search::{
-    approximation, evaluator_for, evaluator_kind, plan_segments, stitch, verify, Boundary, Case, HandOver, HandOverCheckpoint,
-    Problem, Restart, Schedule, SeamRepair, SegmentResult, SegmentRun, SegmentSpec, Verification,
+    approximation, evaluator_for, evaluator_kind, plan_segments, stitch, verify, Boundary, Case,
+    HandOver, HandOverCheckpoint, Problem, Restart, Schedule, SeamRepair, SegmentResult,
+    SegmentRun, SegmentSpec, Verification,
 };
 use oga_engine::trajectory::{Machine, Run};
 use rayon::prelude::*;

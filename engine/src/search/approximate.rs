@@ -167,7 +167,11 @@ impl Model {
         let h = e0.len();
         let unary = d
             .iter()
-            .map(|d| d.map_or(f64::INFINITY, |d| 2.0 * dot(e0, &d[..h]) + dot(&d[..h], &d[..h])))
+            .map(|d| {
+                d.map_or(f64::INFINITY, |d| {
+                    2.0 * dot(e0, &d[..h]) + dot(&d[..h], &d[..h])
+                })
+            })
             .collect();
         let mut model = Model {
             m,
@@ -294,7 +298,11 @@ impl Evaluator for Surrogate {
         let banks = &mut self.banks;
         banks.simulate_banks(machine, problem, state);
         let banks = &*banks;
-        let (n, m, hold) = (problem.candidates.len(), problem.tuned.len(), problem.candidates.hold);
+        let (n, m, hold) = (
+            problem.candidates.len(),
+            problem.tuned.len(),
+            problem.candidates.hold,
+        );
         let hold_picks = [hold; 5];
         let e0 = offsets(machine, k, horizon, banks.picked(problem, &hold_picks));
         // The offset change of each tuned slot's each candidate, the others holding.
@@ -328,8 +336,9 @@ impl Evaluator for Surrogate {
                     } else {
                         for t in 1..m {
                             let p = model.pair(0, t);
-                            open[t * n..(t + 1) * n]
-                                .copy_from_slice(&model.pairs[(p * n + c) * n..(p * n + c + 1) * n]);
+                            open[t * n..(t + 1) * n].copy_from_slice(
+                                &model.pairs[(p * n + c) * n..(p * n + c + 1) * n],
+                            );
                         }
                         branch(&model, 1, c, u, &open, &mut best, &mut leaves);
                     }
@@ -355,7 +364,13 @@ impl Evaluator for Surrogate {
             let mut picks = [0; 5];
             problem.decode(index, &mut picks);
             let r = Ranked {
-                cost: score(machine, k, horizon, banks.picked(problem, &picks), f64::INFINITY),
+                cost: score(
+                    machine,
+                    k,
+                    horizon,
+                    banks.picked(problem, &picks),
+                    f64::INFINITY,
+                ),
                 level_sum: banks.level_sum(problem, &picks),
                 index,
             };

@@ -8,7 +8,9 @@
 //! same state, and the approximate choice is applied.
 
 use super::candidates::Problem;
-use super::evaluate::{evaluator_for, evaluator_kind, Evaluator, SearchState, Separable, StepOutcome};
+use super::evaluate::{
+    evaluator_for, evaluator_kind, Evaluator, SearchState, Separable, StepOutcome,
+};
 use super::options::EvaluatorKind;
 use super::segment::{Boundary, SegmentRun, SegmentSpec};
 use crate::trajectory::Machine;
@@ -134,7 +136,10 @@ pub fn measure(
             0.0
         },
         scored_per_step: [
-            gaps.iter().map(|g| g.approximate.scored as f64).sum::<f64>() / n,
+            gaps.iter()
+                .map(|g| g.approximate.scored as f64)
+                .sum::<f64>()
+                / n,
             gaps.iter().map(|g| g.exact.scored as f64).sum::<f64>() / n,
         ],
     })

@@ -13,8 +13,8 @@ use super::options::{EvaluatorKind, MAX_HORIZON};
 use crate::axis::{Axis, PerAxis};
 use crate::drive::{DriveState, Gains};
 use crate::kinematics::{fkt, RotaryTrig};
-use nalgebra::Vector3;
 use crate::trajectory::Machine;
+use nalgebra::Vector3;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use std::cmp::Ordering;
@@ -279,9 +279,7 @@ pub(super) fn offsets(
 ) -> [f64; OFFSET_DIMS * MAX_HORIZON] {
     let mut out = [0.0; OFFSET_DIMS * MAX_HORIZON];
     walk_contacts(machine, k, horizon, picks, |j, sample, cc| {
-        let r = machine
-            .reference
-            .contour_offset(cc, sample, machine.window);
+        let r = machine.reference.contour_offset(cc, sample, machine.window);
         out[OFFSET_DIMS * (j - 1)..OFFSET_DIMS * j].copy_from_slice(r.as_slice());
         true
     });
@@ -369,7 +367,12 @@ impl Separable {
 impl Separable {
     /// Simulates every tuned axis's own candidates (and every untuned axis's hold) over the
     /// horizon, and marks the feasible ones (DESIGN §7).
-    pub(super) fn simulate_banks(&mut self, machine: &Machine, problem: &Problem, state: &SearchState) {
+    pub(super) fn simulate_banks(
+        &mut self,
+        machine: &Machine,
+        problem: &Problem,
+        state: &SearchState,
+    ) {
         let horizon = problem.options.horizon;
         let hold_index = problem.candidates.hold;
         for axis in Axis::ALL {

@@ -23,8 +23,8 @@ pub mod verify;
 pub use approximate::{Coordinate, Surrogate};
 pub use candidates::Problem;
 pub use evaluate::{
-    evaluator_for, evaluator_kind, Evaluator, PerCombination, SearchState, Separable,
-    StepOutcome, Tally,
+    evaluator_for, evaluator_kind, Evaluator, PerCombination, SearchState, Separable, StepOutcome,
+    Tally,
 };
 pub use options::{Case, EvaluatorKind, Member, Preset, Restart, SearchOptions};
 pub use segment::{plan_segments, Boundary, Checkpoint, SegmentResult, SegmentRun, SegmentSpec};

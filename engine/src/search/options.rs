@@ -440,10 +440,7 @@ impl SearchOptions {
             }
             let combos = self.combinations(axes.len());
             if combos > MAX_COMBINATIONS && self.evaluator.resolve(combos).is_exact() {
-                return Err(FieldError::new(
-                    "levels",
-                    combinations_over_limit(combos),
-                ));
+                return Err(FieldError::new("levels", combinations_over_limit(combos)));
             }
         }
         Ok(())
