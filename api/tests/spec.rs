@@ -76,6 +76,18 @@ fn each_bad_field_gets_its_own_error() {
         ("unknown case", "search.case", |v| {
             v["search"]["case"] = json!("all")
         }),
+        ("too many approximation steps", "search.approximation_steps", |v| {
+            v["search"]["approximation_steps"] = json!(201)
+        }),
+        (
+            "an exact evaluator beyond the combination limit",
+            "search.levels",
+            |v| {
+                v["search"]["case"] = json!("both");
+                v["search"]["axes"] = json!(["x", "y", "z", "a", "c"]);
+                v["search"]["evaluator"] = json!("separable")
+            },
+        ),
         ("k0 out of range", "search.k0", |v| {
             v["search"]["k0"] = json!(3.0)
         }),
