@@ -76,9 +76,11 @@ fn each_bad_field_gets_its_own_error() {
         ("unknown case", "search.case", |v| {
             v["search"]["case"] = json!("all")
         }),
-        ("too many approximation steps", "search.approximation_steps", |v| {
-            v["search"]["approximation_steps"] = json!(201)
-        }),
+        (
+            "too many approximation steps",
+            "search.approximation_steps",
+            |v| v["search"]["approximation_steps"] = json!(201),
+        ),
         (
             "an exact evaluator beyond the combination limit",
             "search.levels",

@@ -309,6 +309,11 @@ fn summary_table(report: &Report, wall_s: Option<f64>) -> String {
             report.search.combinations_per_step.to_string(),
         ),
         (
+            "evaluator (an approximate one measured against the exact search)",
+            "search.evaluator",
+            evaluator_summary(&report.search),
+        ),
+        (
             "wall time (first claim to done)",
             "wall_s",
             wall_s.map_or("–".into(), |s| format!("{s:.1} s")),
@@ -464,6 +469,25 @@ pub(crate) async fn job(
         }
     }
     Ok(page(&title, false, &body))
+}
+
+/// The evaluator that ran and, when it is approximate, its measured gap to the exact search.
+fn evaluator_summary(search: &oga_api::report::SearchMetrics) -> String {
+    let name = search.evaluator.name();
+    match &search.approximation {
+        None => format!("{name} (exact)"),
+        Some(c) => format!(
+            "{name}: {} of {} choices differ from {} from step {}, {:.2} % of its cost reduction \
+             missed; {:.0} vs {:.0} combinations scored per step",
+            c.differing_choices,
+            c.steps,
+            c.exact.name(),
+            c.from_step,
+            c.missed_reduction_pct,
+            c.scored_per_step[0],
+            c.scored_per_step[1]
+        ),
+    }
 }
 
 /// The preset, its searches per segment and, with a portfolio, how often each search was kept.

@@ -227,6 +227,7 @@ fn the_job_page_shows_every_plot_and_the_numbers_of_the_report() {
         );
     }
     assert_eq!(cell(&html, "oga.violations"), "0");
+    assert_eq!(cell(&html, "search.evaluator"), "separable (exact)");
     let pieces = report["segments"]["per_segment"].as_array().unwrap();
     assert_eq!(
         cell(&html, "segments.count"),
@@ -419,6 +420,14 @@ fn a_five_axis_cone_job_gives_the_offline_schedule_and_a_panel_per_tuned_axis() 
     assert_eq!(check["steps"], 2);
     assert_eq!(report["oga"]["violations"], 0);
     let html = text(&server, &format!("/jobs/{}", job.id));
+    let evaluator = cell(&html, "search.evaluator");
+    assert!(
+        evaluator.starts_with(&format!(
+            "surrogate: {} of 2 choices differ from separable",
+            check["differing_choices"]
+        )),
+        "{evaluator}"
+    );
     let overview = element(&html, "plot-gain-schedule", "</figure>");
     for axis in ["X", "Y", "Z", "A", "C"] {
         assert!(
