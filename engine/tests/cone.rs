@@ -245,3 +245,33 @@ fn separable_and_per_combination_agree_bit_for_bit_with_five_tuned_axes() {
     assert_eq!(fast.0, slow.0);
     assert_eq!(fast.1, slow.1);
 }
+
+#[test]
+fn the_surrogate_search_does_not_depend_on_the_thread_count() {
+    let p = problem(five_axes(vec![-2, -1, 0, 1, 2], EvaluatorKind::Surrogate));
+    let window = SegmentSpec {
+        warmup: 0,
+        ..approximation::window(machine(), &p, 30).unwrap()
+    };
+    let on = |threads: usize| {
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .unwrap();
+        pool.install(|| {
+            let mut run = SegmentRun::start(machine(), &p, window);
+            let mut ev = oga_engine::search::Surrogate::new(&p);
+            let mut log = vec![];
+            while let Some(o) = run.step(&mut ev) {
+                log.push(o);
+            }
+            (log, run.finish().offsets)
+        })
+    };
+    let one = on(1);
+    assert!(
+        one.0.iter().any(|o| o.levels != one.0[0].levels),
+        "the window moves the gains"
+    );
+    assert_eq!(one, on(3));
+}

@@ -237,6 +237,14 @@ impl Best {
     }
 }
 
+/// Whether a subtree whose bound is `bound` cannot hold a combination below `threshold`. The
+/// bound sums the same terms in another order than a leaf does, so it may round above a leaf's
+/// cost; the margin keeps such a leaf, so the best list, and the choice, do not depend on how
+/// the first axis's candidates are split over the threads.
+fn beyond(bound: f64, threshold: f64) -> bool {
+    bound - threshold > 1e-9 * (bound.abs() + threshold.abs())
+}
+
 /// Depth-first branch and bound over slots `depth … m`: `acc` is the model cost of the slots
 /// fixed so far, `open[t·n + c]` the pair terms of the open slot `t`'s candidate `c` against them.
 fn branch(
@@ -280,7 +288,7 @@ fn branch(
                 bound += model.pair_min[model.pair(t, t2)];
             }
         }
-        if bound > best.threshold() {
+        if beyond(bound, best.threshold()) {
             continue;
         }
         branch(model, depth + 1, index * n + c, here, &next, best, leaves);
