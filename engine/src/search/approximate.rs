@@ -5,7 +5,7 @@
 //! runs one measures its gap to the exact search (`super::approximation`).
 //!
 //! - [`Coordinate`]: pairwise block-coordinate descent from holding.
-//! - [`Surrogate`]: a pairwise-quadratic model of the signed contour errors, minimised exactly by
+//! - [`Surrogate`]: a pairwise-quadratic model of the contact-point offsets, minimised exactly by
 //!   branch and bound, its best few combinations rescored exactly.
 
 use super::candidates::Problem;
@@ -109,19 +109,22 @@ impl Evaluator for Coordinate {
 /// Combinations of the model's minimum that [`Surrogate`] rescores with the exact cost.
 pub const RESCORED: usize = 8;
 
-/// The surrogate search. The signed contour error is smooth in the axis positions, and a
-/// candidate moves them by µm, so over the horizon (slots `j = 1 … N`) it is additive in the
-/// axes to first order: with `e⁰_j` the error of holding and `d_{s,c,j}` the change when only
-/// tuned axis `s` takes candidate `c`,
+/// The surrogate search. A candidate moves the axes by µm, so over the horizon (slots
+/// `j = 1 … N`) the offset `r_j` of the simulated contact point from its nearest reference point
+/// (a 3-vector, `|r_j| = |ε_C|`, `ReferencePath::contour_offset`) is additive in the axes to
+/// first order: with `r⁰_j` the offset of holding and `d_{s,c,j}` its change when only tuned axis
+/// `s` takes candidate `c`,
 ///
-/// `J(c) ≈ Σ_j (e⁰_j + Σ_s d_{s,c_s,j})² = Σ e⁰² + Σ_s U_s(c_s) + Σ_{s<t} P_st(c_s, c_t)`,
+/// `J(c) ≈ Σ_j |r⁰_j + Σ_s d_{s,c_s,j}|² = Σ |r⁰|² + Σ_s U_s(c_s) + Σ_{s<t} P_st(c_s, c_t)`,
 ///
-/// with `U_s(c) = 2 e⁰·d_{s,c} + d_{s,c}·d_{s,c}` and `P_st(c, c') = 2 d_{s,c}·d_{t,c'}`. That
-/// needs `m·n + 1` error walks instead of `n^m` scores. The model is minimised exactly over the
-/// feasible candidates by a depth-first branch and bound (the bound adds, for every axis still
-/// open, its best `U + P` against the axes fixed so far, and the smallest entry of each open
-/// pair's table); its [`RESCORED`] best combinations and holding are scored exactly, and the
-/// exact ranking picks among them. Never worse than holding.
+/// with `U_s(c) = 2 r⁰·d_{s,c} + d_{s,c}·d_{s,c}` and `P_st(c, c') = 2 d_{s,c}·d_{t,c'}` (dot
+/// products over slots and components). The signed `ε_C` itself is not additive: a distance to a
+/// curve in space has two perpendicular components. That needs `m·n + 1` horizon walks instead
+/// of `n^m` scores. The model is minimised exactly over the feasible candidates by a depth-first
+/// branch and bound (the bound adds, for every axis still open, its best `U + P` against the axes
+/// fixed so far, and the smallest entry of each open pair's table); its [`RESCORED`] best
+/// combinations and holding are scored exactly, and the exact ranking picks among them. Never
+/// worse than holding.
 pub struct Surrogate {
     banks: Separable,
     /// Model leaves (complete combinations) evaluated, over all steps: against the feasible
@@ -162,14 +165,16 @@ impl Model {
         s * (2 * self.m - s - 1) / 2 + (t - s - 1)
     }
 
-    fn new(m: usize, n: usize, e0: &[f64], d: &[Option<Offsets>]) -> Model {
+    /// The model from the offsets of holding `r0` (its first `OFFSET_DIMS·N` values) and the
+    /// change `d[s·n + c]` of each slot's each candidate (`None`: infeasible).
+    fn new(m: usize, n: usize, r0: &[f64], d: &[Option<Offsets>]) -> Model {
         let dot = |a: &[f64], b: &[f64]| a.iter().zip(b).map(|(x, y)| x * y).sum::<f64>();
-        let h = e0.len();
+        let h = r0.len();
         let unary = d
             .iter()
             .map(|d| {
                 d.map_or(f64::INFINITY, |d| {
-                    2.0 * dot(e0, &d[..h]) + dot(&d[..h], &d[..h])
+                    2.0 * dot(r0, &d[..h]) + dot(&d[..h], &d[..h])
                 })
             })
             .collect();
@@ -186,14 +191,12 @@ impl Model {
                 let mut min = f64::INFINITY;
                 for c in 0..n {
                     for c2 in 0..n {
-                        let v = match (&d[s * n + c], &d[t * n + c2]) {
-                            (Some(a), Some(b)) => 2.0 * dot(&a[..h], &b[..h]),
-                            _ => 0.0,
-                        };
-                        if d[s * n + c].is_some() && d[t * n + c2].is_some() {
+                        // An infeasible candidate's unary term is +∞ already.
+                        if let (Some(a), Some(b)) = (&d[s * n + c], &d[t * n + c2]) {
+                            let v = 2.0 * dot(&a[..h], &b[..h]);
                             min = min.min(v);
+                            model.pairs[(p * n + c) * n + c2] = v;
                         }
-                        model.pairs[(p * n + c) * n + c2] = v;
                     }
                 }
                 model.pair_min[p] = if min.is_finite() { min } else { 0.0 };
@@ -312,7 +315,7 @@ impl Evaluator for Surrogate {
             problem.candidates.hold,
         );
         let hold_picks = [hold; 5];
-        let e0 = offsets(machine, k, horizon, banks.picked(problem, &hold_picks));
+        let r0 = offsets(machine, k, horizon, banks.picked(problem, &hold_picks));
         // The offset change of each tuned slot's each candidate, the others holding.
         let d: Vec<Option<Offsets>> = (0..m * n)
             .into_par_iter()
@@ -322,14 +325,14 @@ impl Evaluator for Surrogate {
                 let picked = banks.picked(problem, &p);
                 picked.iter().all(|r| r.feasible).then(|| {
                     let mut e = offsets(machine, k, horizon, picked);
-                    for (e, e0) in e.iter_mut().zip(&e0) {
-                        *e -= e0;
+                    for (e, r0) in e.iter_mut().zip(&r0) {
+                        *e -= r0;
                     }
                     e
                 })
             })
             .collect();
-        let model = Model::new(m, n, &e0[..OFFSET_DIMS * horizon], &d);
+        let model = Model::new(m, n, &r0[..OFFSET_DIMS * horizon], &d);
         // The first slot's candidates in parallel, each with its own best list.
         let (best, leaves) = (0..n)
             .into_par_iter()

@@ -77,8 +77,8 @@ pub enum EvaluatorKind {
     /// tuned axes in turn is searched exhaustively with the other axes fixed, in sweeps until no
     /// pair moves. Approximate: it can stop at a combination that no single pair improves.
     Coordinate,
-    /// A pairwise-quadratic model of the signed contour errors, from one error walk per axis
-    /// candidate, minimised exactly by branch and bound; its best few combinations are scored
+    /// A pairwise-quadratic model of the contact-point offsets from the reference path, from one
+    /// horizon walk per axis candidate, minimised exactly by branch and bound; its best few combinations are scored
     /// with the exact cost and the exact ranking picks among them. Approximate: the model is
     /// first-order in the axes' interaction.
     Surrogate,
