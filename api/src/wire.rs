@@ -164,11 +164,13 @@ pub struct JobList {
 #[serde(rename_all = "lowercase")]
 pub enum TaskKind {
     Prepare,
+    /// The pre-pass of one search (DESIGN §12), with `restart: prepass`.
+    Prepass,
     Segment,
     Verify,
 }
 
-words!(TaskKind { Prepare => "prepare", Segment => "segment", Verify => "verify" });
+words!(TaskKind { Prepare => "prepare", Prepass => "prepass", Segment => "segment", Verify => "verify" });
 
 /// The answer to a delivery (complete, fail, release).
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
@@ -200,8 +202,12 @@ pub struct Lease {
     pub kind: TaskKind,
     /// Artefact hash of the job spec.
     pub spec_hash: String,
-    /// Artefact hash of the prepared trajectory (segment and verify tasks).
+    /// Artefact hash of the prepared trajectory (prepass, segment and verify tasks).
     pub prepared_hash: Option<String>,
+    /// The search of a prepass task: a portfolio's member, or absent for the job's own search.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[schema(value_type = Option<String>)]
+    pub member: Option<oga_engine::search::options::Member>,
     /// The segment of a segment task (the engine's `SegmentSpec`).
     #[schema(value_type = Option<Object>)]
     pub segment: Option<SegmentSpec>,

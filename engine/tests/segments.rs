@@ -6,7 +6,9 @@ use oga_engine::contour::Window;
 use oga_engine::drive::Gains;
 use oga_engine::plan::plan;
 use oga_engine::profile::MachineProfile;
-use oga_engine::search::restart::{prepass, prepass_restart};
+use oga_engine::search::restart::{
+    combine_prepasses, member_prepass, prepass, prepass_restart, prepass_searches, PrepassOutcome,
+};
 use oga_engine::search::segment::independent_boundaries;
 use oga_engine::search::verify::{check_constraints, stitch_offsets};
 use oga_engine::search::{
@@ -526,4 +528,102 @@ fn a_kept_portfolio_search_is_searched_again_at_an_inner_seam_with_its_own_candi
         .filter(|w| TUNED.iter().any(|&a| (w[1][a][0] - w[0][a][0]).abs() == 8))
         .count();
     assert!(coarse_moves > 0, "the coarse levels were used");
+}
+
+/// A pre-pass outcome of `member` whose first run scored `first_run_um`, restarting at Y's KF
+/// `y_kf` steps.
+fn outcome_of(
+    member: Option<Member>,
+    first_run_um: &[f64],
+    chosen: usize,
+    y_kf: i32,
+) -> PrepassOutcome {
+    let mut restart = PerAxis::default();
+    restart[Axis::Y] = [0, y_kf];
+    PrepassOutcome {
+        restart,
+        first_run_um: first_run_um.to_vec(),
+        chosen,
+        member,
+        members: Vec::new(),
+    }
+}
+
+#[test]
+fn the_joined_pre_pass_restarts_where_the_best_search_chose_the_first_member_on_a_tie() {
+    let kf = outcome_of(Some(Member::Kf), &[2.0, 2.1], 0, 0);
+    let coarse = outcome_of(Some(Member::KfCoarse), &[3.0, 0.5], 1, 7);
+    let tie = outcome_of(Some(Member::Kp), &[0.5], 0, 9);
+    let nothing = outcome_of(Some(Member::Both), &[], 0, 0);
+    let joined = combine_prepasses(vec![nothing, kf.clone(), coarse.clone(), tie]).unwrap();
+    assert_eq!(joined.restart[Axis::Y], [0, 7], "{joined:?}");
+    assert_eq!((joined.member, joined.chosen), (Some(Member::KfCoarse), 1));
+    assert_eq!(joined.first_run_um, coarse.first_run_um);
+    let listed: Vec<(Member, usize)> = joined
+        .members
+        .iter()
+        .map(|m| (m.member, m.chosen))
+        .collect();
+    assert_eq!(
+        listed,
+        [
+            (Member::Both, 0),
+            (Member::Kf, 0),
+            (Member::KfCoarse, 1),
+            (Member::Kp, 0)
+        ],
+        "every search, in member order, a search that cut nothing too"
+    );
+    // Without a portfolio the job's own pre-pass is the outcome.
+    let own = outcome_of(None, &[2.0, 1.0], 1, 3);
+    assert_eq!(combine_prepasses(vec![own.clone()]), Some(own));
+    assert_eq!(combine_prepasses(Vec::new()), None);
+}
+
+#[test]
+fn the_pre_pass_searches_are_the_portfolio_the_jobs_own_search_or_none() {
+    let mut o = options(Case::Kf, Restart::Prepass);
+    o.preset = Preset::Extended;
+    assert_eq!(
+        prepass_searches(&o),
+        [Some(Member::Kf), Some(Member::KfCoarse)]
+    );
+    o.preset = Preset::Paper;
+    assert_eq!(prepass_searches(&o), [None]);
+    for restart in [Restart::Reference, Restart::Carry, Restart::Calibrated] {
+        o.restart = restart;
+        assert!(prepass_searches(&o).is_empty(), "{restart:?}");
+    }
+}
+
+#[test]
+fn a_pre_pass_joined_from_its_searches_is_the_pre_pass_of_each_in_one_process() {
+    // The server runs each search's pre-pass as a task and joins them; the outcome must be what
+    // the searches give one after the other.
+    let m = two_passes();
+    let mut o = options(Case::Kf, Restart::Prepass);
+    o.preset = Preset::Extended;
+    o.prepass_runs = Some(2);
+    let p = problem(m, &o);
+    let outcomes: Vec<PrepassOutcome> = prepass_searches(&o)
+        .into_iter()
+        .map(|member| member_prepass(m, &p, member, &mut || {}))
+        .collect();
+    for (outcome, member) in outcomes.iter().zip([Member::Kf, Member::KfCoarse]) {
+        let pm = p.member(Some(member));
+        let alone = prepass_restart(m, &pm, 2, &mut Separable::new(&pm), &mut || {});
+        assert_eq!(outcome.first_run_um, alone.first_run_um, "{member:?}");
+        assert_eq!(
+            (outcome.restart, outcome.chosen),
+            (alone.restart, alone.chosen)
+        );
+        assert_eq!(outcome.member, Some(member));
+    }
+    let joined = combine_prepasses(outcomes.clone()).unwrap();
+    let best = outcomes
+        .iter()
+        .min_by(|a, b| a.first_run_um[a.chosen].total_cmp(&b.first_run_um[b.chosen]))
+        .unwrap();
+    assert_eq!(joined.restart, best.restart);
+    assert_eq!(joined.members.len(), 2);
 }

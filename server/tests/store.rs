@@ -4,6 +4,8 @@ use oga_api::wire::{JobStatus, PreparedArtifact, TaskKind, VerifyArtifact};
 use oga_engine::axis::{Axis, PerAxis};
 use oga_engine::drive::DriveParams;
 use oga_engine::profile::MachineProfile;
+use oga_engine::search::options::Member;
+use oga_engine::search::restart::PrepassOutcome;
 use oga_engine::search::{plan_segments, Case, SearchState, SegmentResult, SegmentSpec};
 use oga_engine::trajectory::Trajectory;
 use oga_server::store::{NewJob, Policy, Store, StoreError};
@@ -60,6 +62,37 @@ fn spec_json() -> &'static str {
     })
 }
 
+/// [`spec_json`] with `restart: prepass` and the `extended` portfolio of case kf: two searches,
+/// kf and kf_coarse, so two pre-pass tasks.
+fn prepass_spec_json() -> &'static str {
+    static SPEC: std::sync::OnceLock<String> = std::sync::OnceLock::new();
+    SPEC.get_or_init(|| {
+        let mut spec = oga_api::spec::JobSpec::from_json(spec_json()).unwrap();
+        spec.search.preset = oga_engine::search::Preset::Extended;
+        spec.search.restart = oga_engine::search::Restart::Prepass;
+        serde_json::to_string(&spec).unwrap()
+    })
+}
+
+/// The pre-pass of `member` that ends with Y's KF `y_kf` steps above `K*`.
+fn prepass_done(
+    member: Option<Member>,
+    first_run_um: Vec<f64>,
+    chosen: usize,
+    y_kf: i32,
+) -> String {
+    let mut restart = PerAxis::default();
+    restart[Axis::Y] = [0, y_kf];
+    serde_json::to_string(&PrepassOutcome {
+        restart,
+        first_run_um,
+        chosen,
+        member,
+        members: Vec::new(),
+    })
+    .unwrap()
+}
+
 fn job<'a>(key: Option<&'a str>, body: &'a str) -> NewJob<'a> {
     NewJob {
         name: Some("t"),
@@ -84,10 +117,16 @@ fn trajectory(n: usize) -> Trajectory {
 
 /// The prepared artefact of a job with `n` segments, as the job's plan cuts its trajectory.
 fn prepared(n: usize) -> String {
+    prepared_for(spec_json(), n, n)
+}
+
+/// The prepared artefact of a job of `spec` on [`trajectory`]`(n)`, whose plan has `tasks`
+/// segment tasks.
+fn prepared_for(spec: &str, n: usize, tasks: usize) -> String {
     let trajectory = trajectory(n);
-    let spec = oga_api::spec::JobSpec::from_json(spec_json()).unwrap();
+    let spec = oga_api::spec::JobSpec::from_json(spec).unwrap();
     let segments = plan_segments(&trajectory, &spec.search);
-    assert_eq!(segments.len(), n);
+    assert_eq!(segments.len(), tasks);
     let gains = MachineProfile::mikron_ucp710()
         .axes
         .map(|_, p| p.default_gains);
@@ -118,6 +157,7 @@ fn segment_done(segment: SegmentSpec) -> String {
             drives,
             offsets: PerAxis::default(),
         },
+        error_um: segment.member.map(|_| 1.0),
     })
     .unwrap()
 }
@@ -257,6 +297,124 @@ async fn a_job_runs_through_prepare_segments_and_verify_to_done() {
         .unwrap()
         .iter()
         .all(|(_, n)| *n == 1));
+}
+
+#[tokio::test]
+async fn each_searchs_pre_pass_is_a_task_and_the_search_starts_from_the_best_of_them() {
+    let s = store("prepass", Policy::default()).await;
+    let (j, _) = s
+        .submit(NewJob {
+            spec_json: prepass_spec_json(),
+            ..job(None, "h")
+        })
+        .await
+        .unwrap();
+    let p = s.claim("w1", "h").await.unwrap().unwrap();
+    s.complete(
+        &p.token,
+        p.attempt,
+        &prepared_for(prepass_spec_json(), 2, 4),
+    )
+    .await
+    .unwrap();
+    let mut counts = state_of(&s, &j.id).await;
+    counts.sort();
+    assert_eq!(
+        counts,
+        vec![
+            ("prepare".into(), "done".into(), 1),
+            ("prepass".into(), "queued".into(), 2)
+        ],
+        "no segment before the restart point is known"
+    );
+    assert_eq!(
+        s.job(&j.id).await.unwrap().unwrap().phase.as_str(),
+        "prepare"
+    );
+    let a = s.claim("w1", "h").await.unwrap().unwrap();
+    let b = s.claim("w2", "h").await.unwrap().unwrap();
+    assert_eq!((a.kind, b.kind), (TaskKind::Prepass, TaskKind::Prepass));
+    assert_eq!(
+        (a.member, b.member),
+        (Some(Member::Kf), Some(Member::KfCoarse))
+    );
+    assert_eq!(
+        a.prepared_hash,
+        p_hash(&s, &j.id).await,
+        "the prepared job as delivered"
+    );
+    // Results that are not this task's pre-pass are refused; the lease stays.
+    for (field, body) in [
+        (
+            "result.member",
+            prepass_done(Some(Member::Kf), vec![1.0], 0, 0),
+        ),
+        ("result.member", prepass_done(None, vec![1.0], 0, 0)),
+        (
+            "result.first_run_um[1]",
+            prepass_done(b.member, vec![1.0, -1.0], 0, 0),
+        ),
+        (
+            "result.chosen",
+            prepass_done(b.member, vec![1.0, 2.0], 2, 0),
+        ),
+    ] {
+        match s.complete(&b.token, b.attempt, &body).await {
+            Err(StoreError::InvalidResult { field: f, .. }) => assert_eq!(f, field, "{body:.80}"),
+            other => panic!("{field}: {other:?}"),
+        }
+    }
+    // kf_coarse did best from where its first run ended (0.5 µm); kf best from K* (2.0 µm).
+    s.complete(
+        &b.token,
+        b.attempt,
+        &prepass_done(b.member, vec![3.0, 0.5], 1, 7),
+    )
+    .await
+    .unwrap();
+    assert!(
+        s.claim("w2", "h").await.unwrap().is_none(),
+        "the segments wait for every pre-pass"
+    );
+    s.complete(
+        &a.token,
+        a.attempt,
+        &prepass_done(a.member, vec![2.0], 0, 0),
+    )
+    .await
+    .unwrap();
+    let row = s.job(&j.id).await.unwrap().unwrap();
+    assert_eq!((row.phase.as_str(), row.steps_total), ("search", 40));
+    let seg = s.claim("w1", "h").await.unwrap().unwrap();
+    assert_eq!(seg.kind, TaskKind::Segment);
+    let hash = seg
+        .prepared_hash
+        .expect("a segment lease names the prepared job");
+    assert_ne!(
+        Some(hash.clone()),
+        a.prepared_hash,
+        "the joined artefact, not the first"
+    );
+    let (_, body) = s.artifact(&hash).await.unwrap().unwrap();
+    let joined: PreparedArtifact = serde_json::from_slice(&body).unwrap();
+    let outcome = joined.prepass.expect("the joined pre-pass");
+    assert_eq!(
+        joined.restart[Axis::Y],
+        [0, 7],
+        "kf_coarse's start is the restart point"
+    );
+    assert_eq!(outcome.restart, joined.restart);
+    assert_eq!(
+        (outcome.member, outcome.chosen),
+        (Some(Member::KfCoarse), 1)
+    );
+    let members: Vec<_> = outcome.members.iter().map(|m| m.member).collect();
+    assert_eq!(members, [Member::Kf, Member::KfCoarse]);
+    assert_eq!(joined.segments.len(), 4);
+}
+
+async fn p_hash(s: &Store, job: &str) -> Option<String> {
+    s.job(job).await.unwrap().unwrap().prepared_hash
 }
 
 #[tokio::test]
@@ -649,4 +807,62 @@ async fn a_prepared_job_whose_segments_are_not_the_plan_is_refused() {
         vec![("prepare".into(), "leased".into(), 1)],
         "no segment task was made"
     );
+}
+
+#[tokio::test]
+async fn a_database_of_the_schema_before_prepass_tasks_keeps_its_tasks_and_leases() {
+    // Build the schema of migrations 1–2 alone, as a server before prepass tasks left it.
+    let path = db_path("migrate-prepass");
+    let earlier = path.parent().unwrap().join("migrations");
+    std::fs::create_dir_all(&earlier).unwrap();
+    for (name, sql) in [
+        (
+            "0001_init.sql",
+            include_str!("../../migrations/0001_init.sql"),
+        ),
+        (
+            "0002_figures.sql",
+            include_str!("../../migrations/0002_figures.sql"),
+        ),
+    ] {
+        std::fs::write(earlier.join(name), sql).unwrap();
+    }
+    let options = sqlx::sqlite::SqliteConnectOptions::new()
+        .filename(&path)
+        .create_if_missing(true)
+        .foreign_keys(true);
+    let pool = sqlx::SqlitePool::connect_with(options).await.unwrap();
+    sqlx::migrate::Migrator::new(earlier.as_path())
+        .await
+        .unwrap()
+        .run(&pool)
+        .await
+        .unwrap();
+    for sql in [
+        "INSERT INTO artifacts VALUES ('s', 'application/json', 2, x'7b7d', 1)",
+        "INSERT INTO jobs (id, status, phase, search_case, spec_hash, body_hash, created_ms, updated_ms) \
+         VALUES ('j', 'running', 'search', 'kf', 's', 'b', 1, 1)",
+        "INSERT INTO tasks (id, job_id, kind, state, segment_json, attempt, max_failures, lease_token, steps_done, steps_total) \
+         VALUES (7, 'j', 'segment', 'leased', '{}', 2, 3, 'tok', 5, 10)",
+        "INSERT INTO leases VALUES ('tok', 7, 2, 'w', 'active', 1, NULL)",
+    ] {
+        sqlx::query(sql).execute(&pool).await.unwrap();
+    }
+    pool.close().await;
+
+    let s = Store::open(&path, Policy::default()).await.unwrap();
+    let tasks = s.tasks("j").await.unwrap();
+    assert_eq!(tasks.len(), 1);
+    let t = &tasks[0];
+    assert_eq!((t.id, t.kind, t.attempt), (7, TaskKind::Segment, 2));
+    assert_eq!((t.steps_done, t.steps_total), (5, 10));
+    assert_eq!(
+        s.lease_kind("tok", 2).await.unwrap(),
+        Some(TaskKind::Segment),
+        "the lease holds"
+    );
+    // New tasks take ids after the old ones.
+    let (j, _) = s.submit(job(None, "h")).await.unwrap();
+    let ids: Vec<i64> = s.tasks(&j.id).await.unwrap().iter().map(|t| t.id).collect();
+    assert!(ids.iter().all(|&id| id > 7), "{ids:?}");
 }

@@ -17,9 +17,12 @@ use oga_engine::contour::{improvement_pct, DenseReference, ErrorSummary};
 use oga_engine::drive::Gains;
 use oga_engine::profile::{FieldError, MachineProfile};
 use oga_engine::program::Notes;
+use oga_engine::search::options::Member;
 use oga_engine::search::options::{combinations_over_limit, MAX_COMBINATIONS};
-use oga_engine::search::portfolio::{choose, Portfolio};
-use oga_engine::search::restart::{portfolio_prepass, PrepassOutcome};
+use oga_engine::search::portfolio::{choose, measured, Portfolio};
+use oga_engine::search::restart::{
+    combine_prepasses, member_prepass, prepass_searches, PrepassOutcome,
+};
 use oga_engine::search::{
     approximation, evaluator_for, evaluator_kind, plan_segments, stitch, verify, Boundary, Case,
     HandOver, HandOverCheckpoint, Problem, Restart, Schedule, SeamRepair, SegmentResult,
@@ -49,8 +52,10 @@ pub struct Prepared {
     pub program: Option<Notes>,
 }
 
-/// Plans the trajectory, finds `K*` (or takes the job's reference gains) and simulates REF.
-pub fn prepare(spec: &JobSpec, profile: MachineProfile) -> Result<Prepared, CliError> {
+/// Plans the trajectory, finds `K*` (or takes the job's reference gains), the restart point when
+/// it is calibrated, and simulates REF: the `prepare` task. With `restart: prepass` the restart
+/// point is still `K*` here; the pre-pass of each search follows ([`Prepared::prepass_searches`]).
+pub fn prepare_base(spec: &JobSpec, profile: MachineProfile) -> Result<Prepared, CliError> {
     let (machine, program) = build_machine(spec, profile)?;
     let tuned = match &spec.search.axes {
         Some(axes) => axes.clone(),
@@ -102,17 +107,9 @@ pub fn prepare(spec: &JobSpec, profile: MachineProfile) -> Result<Prepared, CliE
         }
         _ => None,
     };
-    let mut prepass = None;
     let problem = match &restart_calibration {
         Some(c) => {
             let restart = problem.offsets_of(&c.gains);
-            problem.with_restart(restart)
-        }
-        None if spec.search.restart == Restart::Prepass => {
-            let members = spec.search.preset.members(spec.search.case);
-            let outcome = portfolio_prepass(&machine, &problem, &members, &mut || {});
-            let restart = outcome.restart;
-            prepass = Some(outcome);
             problem.with_restart(restart)
         }
         None => problem,
@@ -123,13 +120,46 @@ pub fn prepare(spec: &JobSpec, profile: MachineProfile) -> Result<Prepared, CliE
         reference_gains,
         calibration,
         restart_calibration,
-        prepass,
+        prepass: None,
         reference_run,
         program,
     })
 }
 
+/// [`prepare_base`] and then, with `restart: prepass`, the pre-pass of every search, side by
+/// side (each is a pure function of the prepared job, so the order changes no bit), joined as a
+/// server joins its `prepass` tasks.
+pub fn prepare(spec: &JobSpec, profile: MachineProfile) -> Result<Prepared, CliError> {
+    let prepared = prepare_base(spec, profile)?;
+    let searches = prepared.prepass_searches();
+    if searches.is_empty() {
+        return Ok(prepared);
+    }
+    let outcomes: Vec<PrepassOutcome> = searches
+        .par_iter()
+        .map(|&m| member_prepass(&prepared.machine, &prepared.problem, m, &mut || {}))
+        .collect();
+    let outcome = combine_prepasses(outcomes).expect("a job has at least one search");
+    Ok(prepared.with_prepass(outcome))
+}
+
 impl Prepared {
+    /// The searches whose pre-pass chooses the restart point (DESIGN §12): with `restart:
+    /// prepass`, one per search of the portfolio, until their outcome is joined in; else none.
+    pub fn prepass_searches(&self) -> Vec<Option<Member>> {
+        match self.prepass {
+            Some(_) => Vec::new(),
+            None => prepass_searches(&self.problem.options),
+        }
+    }
+
+    /// The job restarting where the joined pre-pass chose.
+    pub fn with_prepass(mut self, outcome: PrepassOutcome) -> Prepared {
+        self.problem = self.problem.with_restart(outcome.restart);
+        self.prepass = Some(outcome);
+        self
+    }
+
     /// The serialisable part, as a `prepare` task delivers it.
     pub fn artifact(&self) -> PreparedArtifact {
         PreparedArtifact {
@@ -200,7 +230,7 @@ pub fn run_segment(
     while run.step(ev.as_mut()).is_some() {
         on_step();
     }
-    run.finish()
+    measured(&prepared.machine, &prepared.problem, run.finish())
 }
 
 /// The hand-over of a job's segments to the true stitched run (DESIGN §12), fresh or resumed

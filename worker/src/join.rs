@@ -12,6 +12,8 @@ use oga_api::spec::JobSpec;
 use oga_api::wire::{
     ClaimRequest, Complete, Fail, Heartbeat, Lease, Release, TaskKind, VerifyArtifact,
 };
+use oga_engine::search::portfolio::measured;
+use oga_engine::search::restart::member_prepass;
 use oga_engine::search::HandOverCheckpoint;
 use oga_engine::search::{evaluator_for, Checkpoint, SegmentResult, SegmentRun};
 use std::collections::HashMap;
@@ -424,9 +426,30 @@ fn compute(
         TaskKind::Prepare => {
             let spec = cache.spec(client, &lease.spec_hash)?;
             let profile = spec.validate()?;
-            let prepared = job::prepare(&spec, profile)?;
+            let prepared = job::prepare_base(&spec, profile)?;
             Ok(Computed::Result(
                 serde_json::to_string(&prepared.artifact()).expect("artefacts serialise"),
+            ))
+        }
+        TaskKind::Prepass => {
+            // Not checkpointed: a pre-pass is a few searches of the first cutting run, so an
+            // interrupted one is run again from its start.
+            let prepared = cache.prepared(client, lease)?;
+            let mut steps = 0u64;
+            let outcome = member_prepass(
+                &prepared.machine,
+                &prepared.problem,
+                lease.member,
+                &mut || {
+                    steps += 1;
+                    shared.steps_done.store(steps, Ordering::SeqCst);
+                },
+            );
+            if interrupted(shared) {
+                return Ok(Computed::Dropped);
+            }
+            Ok(Computed::Result(
+                serde_json::to_string(&outcome).expect("outcomes serialise"),
             ))
         }
         TaskKind::Segment => {
@@ -465,7 +488,8 @@ fn compute(
                 |run| run.checkpoint().to_json(),
             );
             Ok(stopped.unwrap_or_else(|| {
-                Computed::Result(serde_json::to_string(&run.finish()).expect("results serialise"))
+                let result = measured(&prepared.machine, &prepared.problem, run.finish());
+                Computed::Result(serde_json::to_string(&result).expect("results serialise"))
             }))
         }
         TaskKind::Verify => {

@@ -59,6 +59,7 @@ fn every_received_object_refuses_an_unknown_field() {
         offsets: vec![Default::default(); 3],
         tally: Default::default(),
         start_state: state,
+        error_um: Some(0.5),
     };
     let checkpoint = Checkpoint {
         segment,

@@ -242,6 +242,11 @@ impl Member {
             Member::KpCoarse => "kp_coarse",
         }
     }
+
+    /// The member named `name` (as [`Member::name`] spells it).
+    pub fn from_name(name: &str) -> Option<Member> {
+        Member::ALL.into_iter().find(|m| m.name() == name)
+    }
 }
 
 /// Largest horizon `N` accepted, samples.

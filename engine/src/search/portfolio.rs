@@ -66,8 +66,18 @@ pub fn segment_error_um(machine: &Machine, problem: &Problem, result: &SegmentRe
     .mean_abs_um
 }
 
+/// `result` with its [`SegmentResult::error_um`] measured when it is a portfolio member's search
+/// (a segment task's last act).
+pub fn measured(machine: &Machine, problem: &Problem, mut result: SegmentResult) -> SegmentResult {
+    if result.segment.member.is_some() {
+        result.error_um = Some(segment_error_um(machine, problem, &result));
+    }
+    result
+}
+
 /// Keeps one search per piece: results whose specs name no member pass through; those that do
-/// are grouped by `(start, end)` and the one with the lowest [`segment_error_um`] is kept.
+/// are grouped by `(start, end)` and the one with the lowest [`segment_error_um`] is kept (as
+/// [`measured`] gave it, else measured here).
 pub fn choose(
     machine: &Machine,
     problem: &Problem,
@@ -95,7 +105,9 @@ pub fn choose(
                     .segment
                     .member
                     .expect("a group of searches names its members"),
-                mean_abs_um: segment_error_um(machine, problem, r),
+                mean_abs_um: r
+                    .error_um
+                    .unwrap_or_else(|| segment_error_um(machine, problem, r)),
             })
             .collect();
         let best = (1..searches.len()).fold(0, |b, i| {

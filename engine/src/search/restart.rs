@@ -10,7 +10,7 @@
 
 use super::candidates::{Offsets, Problem};
 use super::evaluate::{evaluator_for, shifted, Evaluator, Response, SearchState, StepOutcome};
-use super::options::Member;
+use super::options::{Member, Restart, SearchOptions};
 use super::segment::{Boundary, SegmentRun, SegmentSpec};
 use crate::axis::{Axis, PerAxis};
 use crate::contour::ErrorSummary;
@@ -217,25 +217,33 @@ pub fn prepass_restart(
     outcome
 }
 
-/// The pre-pass of a portfolio: [`prepass_restart`] for each of `members` (each with its own
-/// default number of runs unless the job sets `prepass_runs`), all from `K*`. The restart point
-/// is the start from which one of the searches did best on the first cutting run (the first
-/// member on a tie), so that search's pre-pass is the one a job of its own case would run.
-pub fn portfolio_prepass(
+/// The pre-pass of one search of a portfolio (`member`), or of the job's own search (`None`):
+/// [`prepass_restart`] from `K*` with the search's own default number of runs unless the job sets
+/// `prepass_runs`. The searches' pre-passes are independent of each other, so a server runs each
+/// as a task of its own and [`combine_prepasses`] joins them.
+pub fn member_prepass(
     machine: &Machine,
     problem: &Problem,
-    members: &[Option<Member>],
+    member: Option<Member>,
     on_step: &mut dyn FnMut(),
 ) -> PrepassOutcome {
-    let mut run = |member: Option<Member>| {
-        let p = problem.member(member);
-        let mut evaluator = evaluator_for(&p);
-        let runs = p.options.prepass_runs();
-        prepass_restart(machine, &p, runs, evaluator.as_mut(), on_step)
-    };
-    let searches: Vec<Member> = members.iter().flatten().copied().collect();
-    if searches.is_empty() {
-        return run(None);
+    let p = problem.member(member);
+    let mut evaluator = evaluator_for(&p);
+    let runs = p.options.prepass_runs();
+    let mut outcome = prepass_restart(machine, &p, runs, evaluator.as_mut(), on_step);
+    outcome.member = member;
+    outcome
+}
+
+/// The pre-pass of a portfolio from the [`member_prepass`] of each of its searches, in member
+/// order. The restart point is the start from which one of the searches did best on the first
+/// cutting run (the first member on a tie), so that search's pre-pass is the one a job of its own
+/// case would run. Without a portfolio (one outcome of the job's own search) it is that outcome.
+pub fn combine_prepasses(outcomes: Vec<PrepassOutcome>) -> Option<PrepassOutcome> {
+    if let [own] = outcomes.as_slice() {
+        if own.member.is_none() {
+            return outcomes.into_iter().next();
+        }
     }
     // The error from the chosen start; a search that cuts nothing never wins over one that does.
     let error = |o: &PrepassOutcome| {
@@ -244,21 +252,43 @@ pub fn portfolio_prepass(
             .copied()
             .unwrap_or(f64::INFINITY)
     };
+    let members: Vec<MemberPrepass> = outcomes
+        .iter()
+        .filter_map(|o| {
+            Some(MemberPrepass {
+                member: o.member?,
+                first_run_um: o.first_run_um.clone(),
+                chosen: o.chosen,
+            })
+        })
+        .collect();
     let mut best: Option<PrepassOutcome> = None;
-    let mut all = Vec::with_capacity(searches.len());
-    for m in searches {
-        let mut outcome = run(Some(m));
-        all.push(MemberPrepass {
-            member: m,
-            first_run_um: outcome.first_run_um.clone(),
-            chosen: outcome.chosen,
-        });
-        outcome.member = Some(m);
+    for outcome in outcomes.into_iter().filter(|o| o.member.is_some()) {
         if best.as_ref().is_none_or(|b| error(&outcome) < error(b)) {
             best = Some(outcome);
         }
     }
-    let mut outcome = best.expect("a portfolio has at least one search");
-    outcome.members = all;
-    outcome
+    let mut outcome = best?;
+    outcome.members = members;
+    Some(outcome)
+}
+
+/// The searches whose pre-pass chooses the restart point of a job (DESIGN §12): with `restart:
+/// prepass`, every search of the portfolio, or the job's own search (`None`) without one; with any
+/// other restart point, none.
+pub fn prepass_searches(options: &SearchOptions) -> Vec<Option<Member>> {
+    if options.restart != Restart::Prepass {
+        return Vec::new();
+    }
+    let searches: Vec<Option<Member>> = options
+        .preset
+        .members(options.case)
+        .into_iter()
+        .filter(Option::is_some)
+        .collect();
+    if searches.is_empty() {
+        vec![None]
+    } else {
+        searches
+    }
 }

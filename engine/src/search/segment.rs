@@ -204,6 +204,11 @@ pub struct SegmentResult {
     pub tally: Tally,
     /// The state at `start` the segment searched from.
     pub start_state: SearchState,
+    /// A portfolio member's search only: [`segment_error_um`](super::portfolio::segment_error_um)
+    /// of this result, µm, which the portfolio chooses by. The segment task measures it, beside
+    /// the other segments, so the verify task does not repeat one simulation per search.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub error_um: Option<f64>,
 }
 
 /// A segment being searched.
@@ -383,6 +388,7 @@ impl<'a> SegmentRun<'a> {
                 .cp
                 .start_state
                 .expect("the start is reached before the end"),
+            error_um: None,
         }
     }
 }

@@ -397,6 +397,7 @@ impl<'a> HandOver<'a> {
         }
         let tally = segment.tally.merged(cp.tally);
         let result = SegmentResult {
+            error_um: None,
             segment: spec,
             offsets,
             tally,

@@ -61,6 +61,7 @@ pub(crate) async fn claim(
             spec_hash: c.spec_hash,
             prepared_hash: c.prepared_hash,
             segment: c.segment,
+            member: c.member,
             checkpoint_hash: c.checkpoint_hash,
             segment_results: c.segment_results,
         })
@@ -82,10 +83,10 @@ async fn check_checkpoint(
         Some(TaskKind::Verify) => {
             oga_engine::search::HandOverCheckpoint::from_json(checkpoint)?;
         }
-        Some(TaskKind::Prepare) => {
+        Some(kind @ (TaskKind::Prepare | TaskKind::Prepass)) => {
             return Err(ApiError::Invalid {
                 field: "checkpoint".into(),
-                message: "a prepare task has no checkpoint".into(),
+                message: format!("a {} task has no checkpoint", kind.as_str()),
             })
         }
         None => return Err(ApiError::StaleLease),

@@ -6,10 +6,19 @@
 use super::rows::{Claimed, LeasedTask};
 use super::{Result, Store, StoreError};
 use oga_api::wire::{JobStatus, TaskKind};
+use oga_engine::search::options::Member;
 use sqlx::{Sqlite, Transaction};
 
-/// `id, job_id, kind, attempt, segment_json, checkpoint_hash` of a claimed task.
-type ClaimedRow = (i64, String, String, i64, Option<String>, Option<String>);
+/// `id, job_id, kind, attempt, segment_json, member, checkpoint_hash` of a claimed task.
+type ClaimedRow = (
+    i64,
+    String,
+    String,
+    i64,
+    Option<String>,
+    Option<String>,
+    Option<String>,
+);
 
 impl Store {
     /// Claims the most urgent queued task: one `UPDATE … WHERE id IN (SELECT … LIMIT 1) RETURNING`.
@@ -28,7 +37,7 @@ impl Store {
              WHERE id IN (SELECT t.id FROM tasks t JOIN jobs j ON j.id = t.job_id \
                           WHERE t.state = 'queued' AND t.not_before_ms <= ?4 AND j.status IN ('queued', 'running') \
                           ORDER BY t.priority DESC, t.id LIMIT 1) \
-             RETURNING id, job_id, kind, attempt, segment_json, checkpoint_hash",
+             RETURNING id, job_id, kind, attempt, segment_json, member, checkpoint_hash",
         )
         .bind(&token)
         .bind(expires)
@@ -46,7 +55,8 @@ impl Store {
         .bind(row.as_ref().map(|r| r.0))
         .execute(&mut *tx)
         .await?;
-        let Some((task_id, job_id, kind, attempt, segment_json, checkpoint_hash)) = row else {
+        let Some((task_id, job_id, kind, attempt, segment_json, member, checkpoint_hash)) = row
+        else {
             tx.commit().await?;
             return Ok(None);
         };
@@ -76,13 +86,19 @@ impl Store {
             .bind(&job_id)
             .fetch_all(&mut *tx)
             .await?,
-            TaskKind::Prepare | TaskKind::Segment => Vec::new(),
+            TaskKind::Prepare | TaskKind::Prepass | TaskKind::Segment => Vec::new(),
         };
         tx.commit().await?;
         let segment = segment_json
             .map(|s| serde_json::from_str(&s))
             .transpose()
             .map_err(|e| StoreError::Corrupt(format!("segment of task {task_id}: {e}")))?;
+        let member = member
+            .map(|m| {
+                Member::from_name(&m)
+                    .ok_or_else(|| StoreError::Corrupt(format!("member {m:?} of task {task_id}")))
+            })
+            .transpose()?;
         Ok(Some(Claimed {
             task_id,
             job_id,
@@ -93,6 +109,7 @@ impl Store {
             spec_hash,
             prepared_hash,
             segment,
+            member,
             checkpoint_hash,
             segment_results,
         }))
@@ -105,7 +122,7 @@ impl Store {
         attempt: i64,
     ) -> Result<LeasedTask> {
         sqlx::query_as(
-            "SELECT t.id, t.job_id, t.kind, j.status AS job_status, t.segment_json, t.checkpoint_hash \
+            "SELECT t.id, t.job_id, t.kind, j.status AS job_status, t.segment_json, t.member, t.checkpoint_hash \
              FROM tasks t JOIN jobs j ON j.id = t.job_id \
              WHERE t.lease_token = ? AND t.attempt = ? AND t.state = 'leased'",
         )

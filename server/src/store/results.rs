@@ -1,17 +1,21 @@
 //! A worker's result, checked against the job's plan before anything of it is stored, then
-//! filed: a prepared job becomes its segment tasks and the verify task; a segment may unblock
-//! the verify task; a verification becomes the job's report, schedule and figures.
+//! filed: a prepared job becomes its prepass tasks (with `restart: prepass`, one per search),
+//! or at once its segment tasks and the verify task; the last pre-pass joins them all into the
+//! restart point and starts the search; a segment may unblock the verify task; a verification
+//! becomes the job's report, schedule and figures.
 
 use super::rows::LeasedTask;
 use super::{Result, Store, StoreError};
 use oga_api::spec::JobSpec;
 use oga_api::wire::{PreparedArtifact, TaskKind, VerifyArtifact};
+use oga_engine::search::restart::{combine_prepasses, prepass_searches, PrepassOutcome};
 use oga_engine::search::{plan_segments, SegmentResult, SegmentSpec};
 use sqlx::{Sqlite, Transaction};
 
 /// A result that fits its task.
 pub(super) enum Checked {
     Prepared(Box<PreparedArtifact>),
+    Prepass,
     Segment,
     Verified(Box<VerifyArtifact>),
 }
@@ -98,6 +102,47 @@ impl Store {
                 }
                 Ok(Checked::Prepared(Box::new(prepared)))
             }
+            TaskKind::Prepass => {
+                let outcome: PrepassOutcome = parse(result, "pre-pass outcome")?;
+                let named = outcome.member.map(|m| m.name());
+                if named != task.member.as_deref() {
+                    return Err(StoreError::invalid(
+                        "result.member",
+                        format!(
+                            "is {}, this task is the pre-pass of {}",
+                            named.unwrap_or("absent"),
+                            task.member.as_deref().unwrap_or("the job's own search")
+                        ),
+                    ));
+                }
+                if let Some(k) = outcome
+                    .first_run_um
+                    .iter()
+                    .position(|e| !e.is_finite() || *e < 0.0)
+                {
+                    return Err(StoreError::invalid(
+                        format!("result.first_run_um[{k}]"),
+                        "must be a finite mean",
+                    ));
+                }
+                if outcome.chosen >= outcome.first_run_um.len().max(1) {
+                    return Err(StoreError::invalid(
+                        "result.chosen",
+                        format!(
+                            "is {}, the pre-pass scored {} starts",
+                            outcome.chosen,
+                            outcome.first_run_um.len()
+                        ),
+                    ));
+                }
+                if !outcome.members.is_empty() {
+                    return Err(StoreError::invalid(
+                        "result.members",
+                        "the pre-pass of one search names no other",
+                    ));
+                }
+                Ok(Checked::Prepass)
+            }
             TaskKind::Segment => {
                 let done: SegmentResult = parse(result, "segment result")?;
                 let own: SegmentSpec = task
@@ -123,6 +168,12 @@ impl Store {
                             "has {} entries for the {samples} samples of the segment",
                             done.offsets.len()
                         ),
+                    ));
+                }
+                if let Some(e) = done.error_um.filter(|e| !e.is_finite() || *e < 0.0) {
+                    return Err(StoreError::invalid(
+                        "result.error_um",
+                        format!("is {e}, not a finite mean"),
                     ));
                 }
                 if done.start_state.k != own.start {
@@ -190,38 +241,74 @@ impl Store {
     ) -> Result<()> {
         match checked {
             Checked::Prepared(prepared) => {
-                let steps: i64 = prepared.segments.iter().map(|s| s.steps() as i64).sum();
-                for s in &prepared.segments {
+                let spec = Self::job_spec(tx, &task.job_id).await?;
+                let searches = match prepared.prepass {
+                    Some(_) => Vec::new(),
+                    None => prepass_searches(&spec.search),
+                };
+                if searches.is_empty() {
+                    return self
+                        .start_search(tx, &task.job_id, &prepared, hash, now)
+                        .await;
+                }
+                for member in searches {
                     sqlx::query(
-                        "INSERT INTO tasks (job_id, kind, state, priority, segment_json, max_failures, steps_total) \
-                         SELECT id, 'segment', 'queued', priority, ?, ?, ? FROM jobs WHERE id = ?",
+                        "INSERT INTO tasks (job_id, kind, state, priority, member, max_failures) \
+                         SELECT id, 'prepass', 'queued', priority, ?, ? FROM jobs WHERE id = ?",
                     )
-                    .bind(serde_json::to_string(s).expect("segment specs serialise"))
+                    .bind(member.map(|m| m.name()))
                     .bind(self.policy.max_failures)
-                    .bind(s.steps() as i64)
                     .bind(&task.job_id)
                     .execute(&mut **tx)
                     .await?;
                 }
                 sqlx::query(
-                    "INSERT INTO tasks (job_id, kind, state, priority, max_failures) SELECT id, 'verify', 'blocked', priority, ? FROM jobs WHERE id = ?",
-                )
-                .bind(self.policy.max_failures)
-                .bind(&task.job_id)
-                .execute(&mut **tx)
-                .await?;
-                sqlx::query(
-                    "UPDATE jobs SET phase = 'search', prepared_hash = ?, steps_total = ?, ref_mean_um = ?, updated_ms = ? \
+                    "UPDATE jobs SET prepared_hash = ?, ref_mean_um = ?, updated_ms = ? \
                      WHERE id = ? AND phase = 'prepare'",
                 )
                 .bind(hash)
-                .bind(steps)
                 .bind(prepared.ref_mean_abs_um)
                 .bind(now)
                 .bind(&task.job_id)
                 .execute(&mut **tx)
                 .await?;
-                Self::unblock_verify(tx, &task.job_id, now).await?;
+            }
+            Checked::Prepass => {
+                let pending: i64 = sqlx::query_scalar(
+                    "SELECT COUNT(*) FROM tasks WHERE job_id = ? AND kind = 'prepass' AND state != 'done'",
+                )
+                .bind(&task.job_id)
+                .fetch_one(&mut **tx)
+                .await?;
+                if pending > 0 {
+                    return Ok(());
+                }
+                // Every search's pre-pass is in: join them, in the order the tasks were made
+                // (member order), as `oga-worker run` does.
+                let hashes: Vec<String> = sqlx::query_scalar(
+                    "SELECT result_hash FROM tasks WHERE job_id = ? AND kind = 'prepass' ORDER BY id",
+                )
+                .bind(&task.job_id)
+                .fetch_all(&mut **tx)
+                .await?;
+                let mut outcomes = Vec::with_capacity(hashes.len());
+                for h in &hashes {
+                    outcomes.push(
+                        serde_json::from_str::<PrepassOutcome>(&Self::artifact_text(tx, h).await?)
+                            .map_err(|e| StoreError::Corrupt(format!("pre-pass {h}: {e}")))?,
+                    );
+                }
+                let outcome = combine_prepasses(outcomes).ok_or_else(|| {
+                    StoreError::Corrupt(format!("job {} has no pre-pass", task.job_id))
+                })?;
+                let mut prepared = Self::prepared(tx, &task.job_id).await?;
+                prepared.restart = outcome.restart;
+                prepared.prepass = Some(outcome);
+                let body = serde_json::to_string(&prepared).expect("artefacts serialise");
+                let joined =
+                    Self::put_artifact(tx, "application/json", body.as_bytes(), now).await?;
+                self.start_search(tx, &task.job_id, &prepared, &joined, now)
+                    .await?;
             }
             Checked::Segment => Self::unblock_verify(tx, &task.job_id, now).await?,
             Checked::Verified(verified) => {
@@ -263,5 +350,49 @@ impl Store {
             }
         }
         Ok(())
+    }
+
+    /// Makes the segment tasks of a prepared job (`hash`: its artefact, with the restart point
+    /// final) and its blocked verify task, and moves the job to the search.
+    async fn start_search(
+        &self,
+        tx: &mut Transaction<'static, Sqlite>,
+        job_id: &str,
+        prepared: &PreparedArtifact,
+        hash: &str,
+        now: i64,
+    ) -> Result<()> {
+        let steps: i64 = prepared.segments.iter().map(|s| s.steps() as i64).sum();
+        for s in &prepared.segments {
+            sqlx::query(
+                "INSERT INTO tasks (job_id, kind, state, priority, segment_json, max_failures, steps_total) \
+                 SELECT id, 'segment', 'queued', priority, ?, ?, ? FROM jobs WHERE id = ?",
+            )
+            .bind(serde_json::to_string(s).expect("segment specs serialise"))
+            .bind(self.policy.max_failures)
+            .bind(s.steps() as i64)
+            .bind(job_id)
+            .execute(&mut **tx)
+            .await?;
+        }
+        sqlx::query(
+            "INSERT INTO tasks (job_id, kind, state, priority, max_failures) SELECT id, 'verify', 'blocked', priority, ? FROM jobs WHERE id = ?",
+        )
+        .bind(self.policy.max_failures)
+        .bind(job_id)
+        .execute(&mut **tx)
+        .await?;
+        sqlx::query(
+            "UPDATE jobs SET phase = 'search', prepared_hash = ?, steps_total = ?, ref_mean_um = ?, updated_ms = ? \
+             WHERE id = ? AND phase = 'prepare'",
+        )
+        .bind(hash)
+        .bind(steps)
+        .bind(prepared.ref_mean_abs_um)
+        .bind(now)
+        .bind(job_id)
+        .execute(&mut **tx)
+        .await?;
+        Self::unblock_verify(tx, job_id, now).await
     }
 }

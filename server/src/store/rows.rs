@@ -3,6 +3,7 @@
 //! silent default.
 
 use oga_api::wire::{JobStatus, Phase, TaskKind, TaskState};
+use oga_engine::search::options::Member;
 use oga_engine::search::{Case, SegmentSpec};
 
 /// A job row.
@@ -68,6 +69,8 @@ pub struct Claimed {
     pub spec_hash: String,
     pub prepared_hash: Option<String>,
     pub segment: Option<SegmentSpec>,
+    /// The search of a prepass task (`None`: the job's own).
+    pub member: Option<Member>,
     pub checkpoint_hash: Option<String>,
     pub segment_results: Vec<String>,
 }
@@ -82,6 +85,8 @@ pub(crate) struct LeasedTask {
     #[sqlx(try_from = "String")]
     pub job_status: JobStatus,
     pub segment_json: Option<String>,
+    /// The search of a prepass task, as [`Member::name`] spells it (`None`: the job's own).
+    pub member: Option<String>,
     pub checkpoint_hash: Option<String>,
 }
 
