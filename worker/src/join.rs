@@ -433,17 +433,14 @@ fn compute(
         }
         TaskKind::Prepass => {
             // Not checkpointed: a pre-pass is a few searches of the first cutting run, so an
-            // interrupted one is run again from its start.
+            // interrupted one is run again from its start. Its heartbeats carry no progress (the
+            // number of runs is known only at the end); the job's progress counts segments.
             let prepared = cache.prepared(client, lease)?;
-            let mut steps = 0u64;
             let outcome = member_prepass(
                 &prepared.machine,
                 &prepared.problem,
                 lease.member,
-                &mut || {
-                    steps += 1;
-                    shared.steps_done.store(steps, Ordering::SeqCst);
-                },
+                &mut || {},
             );
             if interrupted(shared) {
                 return Ok(Computed::Dropped);
