@@ -1,6 +1,7 @@
 -- A job with `restart: prepass` runs the pre-pass of each of its searches as a task of its own
 -- (kind 'prepass', the search in `member`: a `Member` name, NULL for the job's own search)
--- between its prepare task and its segment tasks. SQLite cannot change a CHECK constraint, so
+-- between its prepare task and its segment tasks; every job runs REF on the robustness check's
+-- perturbed models as a task of its own (kind 'reference') beside them. SQLite cannot change a CHECK constraint, so
 -- the tasks table is rebuilt. sqlx runs a migration in a transaction, where `PRAGMA foreign_keys`
 -- cannot be turned off; so the one table that refers to tasks, leases, is rebuilt with it (each
 -- copied aside, dropped child first, created again parent first, filled again), and every
@@ -12,7 +13,7 @@ DROP TABLE tasks;
 CREATE TABLE tasks (
     id               INTEGER PRIMARY KEY AUTOINCREMENT,
     job_id           TEXT NOT NULL REFERENCES jobs(id),
-    kind             TEXT NOT NULL CHECK (kind IN ('prepare', 'prepass', 'segment', 'verify')),
+    kind             TEXT NOT NULL CHECK (kind IN ('prepare', 'prepass', 'reference', 'segment', 'verify')),
     state            TEXT NOT NULL CHECK (state IN ('blocked', 'queued', 'leased', 'done', 'failed', 'cancelled')),
     priority         INTEGER NOT NULL DEFAULT 0,
     segment_json     TEXT,                 -- the engine's SegmentSpec for segment tasks

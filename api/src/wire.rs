@@ -166,11 +166,14 @@ pub enum TaskKind {
     Prepare,
     /// The pre-pass of one search (DESIGN §12), with `restart: prepass`.
     Prepass,
+    /// REF replayed on the perturbed models of the robustness check; it needs only the
+    /// prepared job, so it runs beside the pre-passes and segments.
+    Reference,
     Segment,
     Verify,
 }
 
-words!(TaskKind { Prepare => "prepare", Prepass => "prepass", Segment => "segment", Verify => "verify" });
+words!(TaskKind { Prepare => "prepare", Prepass => "prepass", Reference => "reference", Segment => "segment", Verify => "verify" });
 
 /// The answer to a delivery (complete, fail, release).
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
@@ -215,6 +218,9 @@ pub struct Lease {
     pub checkpoint_hash: Option<String>,
     /// Artefact hashes of the segment results (verify tasks), in segment order.
     pub segment_results: Vec<String>,
+    /// Artefact hash of the reference task's result (verify tasks).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub reference_result: Option<String>,
 }
 
 /// `POST /v1/leases/{token}/heartbeat`.

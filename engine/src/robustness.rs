@@ -148,25 +148,58 @@ pub struct Robustness {
     pub cases: Vec<Case>,
 }
 
-/// Replays `reference` (constant) and `schedule` (per sample) on every case of [`cases`].
+/// REF on every case of [`cases`], in their order: the mean |ε_C| over the cutting samples with
+/// the reference gains held, µm. It depends only on the prepared job, not on the search, so a
+/// server computes it as a task of its own beside the pre-passes and segments.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ReferenceOnModels {
+    pub mean_abs_um: Vec<f64>,
+}
+
+/// `machine` with the drive parameters of a perturbed model.
+fn perturbed(machine: &Machine, factors: &Factors) -> Machine {
+    let mut m = machine.clone();
+    m.profile = factors.apply(&machine.profile);
+    m.drives = PerAxis::from_fn(|a| DriveParams::new(&m.profile, a));
+    m
+}
+
+/// Replays `reference` (constant) on every case of [`cases`].
+pub fn reference_on_models(machine: &Machine, reference: PerAxis<Gains>) -> ReferenceOnModels {
+    let cutting = &machine.trajectory.cutting;
+    ReferenceOnModels {
+        mean_abs_um: cases()
+            .iter()
+            .map(|f| {
+                perturbed(machine, f)
+                    .simulate_constant(reference)
+                    .contour_summary(cutting)
+                    .mean_abs_um
+            })
+            .collect(),
+    }
+}
+
+/// Replays `schedule` (per sample) on every case of [`cases`], against REF on the same case
+/// (`reference`, from [`reference_on_models`]). `None` when `reference` does not have one mean
+/// per case.
 pub fn assess(
     machine: &Machine,
-    reference: PerAxis<Gains>,
+    reference: &ReferenceOnModels,
     schedule: &[PerAxis<Gains>],
     nominal_pct: f64,
-) -> Robustness {
+) -> Option<Robustness> {
+    let factors = cases();
+    if reference.mean_abs_um.len() != factors.len() {
+        return None;
+    }
     let cutting = &machine.trajectory.cutting;
-    let cases: Vec<Case> = cases()
+    let cases: Vec<Case> = factors
         .into_iter()
-        .map(|factors| {
-            let mut m = machine.clone();
-            m.profile = factors.apply(&machine.profile);
-            m.drives = PerAxis::from_fn(|a| DriveParams::new(&m.profile, a));
-            let r = m
-                .simulate_constant(reference)
-                .contour_summary(cutting)
-                .mean_abs_um;
-            let o = m
+        .zip(&reference.mean_abs_um)
+        .map(|(factors, &r)| {
+            let o = perturbed(machine, &factors)
                 .simulate(|k| schedule[k])
                 .contour_summary(cutting)
                 .mean_abs_um;
@@ -205,7 +238,7 @@ pub fn assess(
         })
         .map(|i| names[i].to_string())
         .expect("four parameters");
-    Robustness {
+    Some(Robustness {
         nominal_pct,
         worst_pct: worst.improvement_pct,
         worst_case: worst.label.clone(),
@@ -217,7 +250,7 @@ pub fn assess(
         },
         most_harmful,
         cases,
-    }
+    })
 }
 
 #[cfg(test)]

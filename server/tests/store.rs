@@ -74,6 +74,11 @@ fn prepass_spec_json() -> &'static str {
     })
 }
 
+/// REF on the perturbed models, as a reference task delivers it.
+fn reference_done(mean_abs_um: Vec<f64>) -> String {
+    serde_json::to_string(&oga_engine::robustness::ReferenceOnModels { mean_abs_um }).unwrap()
+}
+
 /// The pre-pass of `member` that ends with Y's KF `y_kf` steps above `K*`.
 fn prepass_done(
     member: Option<Member>,
@@ -262,6 +267,7 @@ async fn a_job_runs_through_prepare_segments_and_verify_to_done() {
         counts,
         vec![
             ("prepare".into(), "done".into(), 1),
+            ("reference".into(), "queued".into(), 1),
             ("segment".into(), "queued".into(), 2),
             ("verify".into(), "blocked".into(), 1)
         ]
@@ -273,16 +279,44 @@ async fn a_job_runs_through_prepare_segments_and_verify_to_done() {
     s.complete(&a.token, a.attempt, &segment_done(a.segment.unwrap()))
         .await
         .unwrap();
-    assert!(
-        s.claim("w1", "h").await.unwrap().is_none(),
-        "verify waits for every segment"
-    );
+    let r = s.claim("w1", "h").await.unwrap().unwrap();
+    assert_eq!(r.kind, TaskKind::Reference);
     s.complete(&b.token, b.attempt, &segment_done(b.segment.unwrap()))
+        .await
+        .unwrap();
+    assert!(
+        s.claim("w2", "h").await.unwrap().is_none(),
+        "verify waits for every segment and the reference"
+    );
+    let models = oga_engine::robustness::cases().len();
+    for (field, means) in [
+        ("result.mean_abs_um", vec![1.0; models - 1]),
+        ("result.mean_abs_um[2]", {
+            let mut m = vec![1.0; models];
+            m[2] = -1.0;
+            m
+        }),
+    ] {
+        match s
+            .complete(&r.token, r.attempt, &reference_done(means))
+            .await
+        {
+            Err(StoreError::InvalidResult { field: f, .. }) => assert_eq!(f, field),
+            other => panic!("{field}: {other:?}"),
+        }
+    }
+    s.complete(&r.token, r.attempt, &reference_done(vec![1.0; models]))
         .await
         .unwrap();
     let v = s.claim("w1", "h").await.unwrap().unwrap();
     assert_eq!(v.kind, TaskKind::Verify);
     assert_eq!(v.segment_results.len(), 2);
+    let reference = s.artifact(&v.reference_result.unwrap()).await.unwrap();
+    assert_eq!(
+        reference.unwrap().1,
+        reference_done(vec![1.0; models]).into_bytes(),
+        "the verify lease names the reference result"
+    );
     s.complete(&v.token, v.attempt, &verified(2)).await.unwrap();
     let row = s.job(&j.id).await.unwrap().unwrap();
     assert_eq!(
@@ -323,9 +357,10 @@ async fn each_searchs_pre_pass_is_a_task_and_the_search_starts_from_the_best_of_
         counts,
         vec![
             ("prepare".into(), "done".into(), 1),
-            ("prepass".into(), "queued".into(), 2)
+            ("prepass".into(), "queued".into(), 2),
+            ("reference".into(), "queued".into(), 1)
         ],
-        "no segment before the restart point is known"
+        "no segment before the restart point is known; the reference needs none"
     );
     assert_eq!(
         s.job(&j.id).await.unwrap().unwrap().phase.as_str(),
@@ -372,8 +407,10 @@ async fn each_searchs_pre_pass_is_a_task_and_the_search_starts_from_the_best_of_
     )
     .await
     .unwrap();
-    assert!(
-        s.claim("w2", "h").await.unwrap().is_none(),
+    let r = s.claim("w2", "h").await.unwrap().unwrap();
+    assert_eq!(
+        r.kind,
+        TaskKind::Reference,
         "the segments wait for every pre-pass"
     );
     s.complete(

@@ -17,6 +17,7 @@ use oga_engine::contour::{improvement_pct, DenseReference, ErrorSummary};
 use oga_engine::drive::Gains;
 use oga_engine::profile::{FieldError, MachineProfile};
 use oga_engine::program::Notes;
+use oga_engine::robustness::{assess, reference_on_models, ReferenceOnModels};
 use oga_engine::search::options::Member;
 use oga_engine::search::options::{combinations_over_limit, MAX_COMBINATIONS};
 use oga_engine::search::portfolio::{choose, measured, Portfolio};
@@ -333,33 +334,44 @@ pub fn run_job(
     // run side by side, as on several workers; each result is a pure function of its spec, so
     // the order of the work changes no bit. This matters for the small single-gain searches,
     // whose steps are too short to keep both cores busy alone.
+    // REF on the perturbed models needs only the prepared job: beside the segments, as the
+    // server's reference task.
     let done = AtomicUsize::new(0);
     let progress = Mutex::new(progress);
-    let results: Vec<SegmentResult> = specs
-        .par_iter()
-        .map(|&s| {
-            run_segment(&prepared, s, &mut || {
-                let d = done.fetch_add(1, Ordering::Relaxed) + 1;
-                (progress.lock().expect("no panics while holding"))(d, total);
-            })
-        })
-        .collect();
+    let (results, reference) = rayon::join(
+        || -> Vec<SegmentResult> {
+            specs
+                .par_iter()
+                .map(|&s| {
+                    run_segment(&prepared, s, &mut || {
+                        let d = done.fetch_add(1, Ordering::Relaxed) + 1;
+                        (progress.lock().expect("no panics while holding"))(d, total);
+                    })
+                })
+                .collect()
+        },
+        || reference_on_models(&prepared.machine, prepared.reference_gains),
+    );
     finish(
         spec,
         Arc::new(prepared),
         results,
+        &reference,
         Timing {
             prepare_s: t_prepare,
             segments_s: t1.elapsed().as_secs_f64(),
+            seams_s: 0.0,
         },
     )
 }
 
-/// Wall times of the phases before the hand-over, s.
+/// Wall times of the phases before the report, s.
 #[derive(Clone, Copy, Debug, Default)]
 pub struct Timing {
     pub prepare_s: f64,
     pub segments_s: f64,
+    /// The hand-over.
+    pub seams_s: f64,
 }
 
 /// Hands the segments over in one go, stitches, verifies and reports: the `verify` task.
@@ -367,28 +379,30 @@ pub fn finish(
     spec: &JobSpec,
     prepared: Arc<Prepared>,
     results: Vec<SegmentResult>,
-    timing: Timing,
+    reference: &ReferenceOnModels,
+    mut timing: Timing,
 ) -> Result<Outcome, CliError> {
     let t1 = Instant::now();
     let (mut h, portfolio) = hand_over(&prepared, results, None)?;
     while h.step().is_some() {}
     let (results, repairs) = h.finish();
-    let t_seams = t1.elapsed().as_secs_f64();
-    report(spec, prepared, results, repairs, portfolio, timing, t_seams)
+    timing.seams_s = t1.elapsed().as_secs_f64();
+    report(
+        spec, prepared, results, repairs, portfolio, reference, timing,
+    )
 }
 
-/// Stitches handed-over segments, verifies the true run and builds the report; `seams_s` is the
-/// wall time of the hand-over.
+/// Stitches handed-over segments, verifies the true run and builds the report.
 pub fn report(
     spec: &JobSpec,
     prepared: Arc<Prepared>,
     results: Vec<SegmentResult>,
     seams: Vec<SeamRepair>,
     portfolio: Portfolio,
+    reference: &ReferenceOnModels,
     timing: Timing,
-    seams_s: f64,
 ) -> Result<Outcome, CliError> {
-    let t_search = timing.segments_s + seams_s;
+    let t_search = timing.segments_s + timing.seams_s;
     let t_prepare = timing.prepare_s;
 
     let t2 = Instant::now();
@@ -402,12 +416,18 @@ pub fn report(
         &prepared.reference_run,
     );
     let restart = restart_metrics(&prepared, &verification);
-    let robustness = oga_engine::robustness::assess(
+    let robustness = assess(
         &prepared.machine,
-        prepared.reference_gains,
+        reference,
         &schedule,
         verification.improvement_pct,
-    );
+    )
+    .ok_or_else(|| {
+        FieldError::new(
+            "reference.mean_abs_um",
+            "needs one mean per perturbed model of the robustness check",
+        )
+    })?;
     let dense = dense_metrics(spec, &prepared, &run)?;
     let approximation = approximation::window(
         &prepared.machine,

@@ -12,6 +12,7 @@ use oga_api::spec::JobSpec;
 use oga_api::wire::{
     ClaimRequest, Complete, Fail, Heartbeat, Lease, Release, TaskKind, VerifyArtifact,
 };
+use oga_engine::robustness::{reference_on_models, ReferenceOnModels};
 use oga_engine::search::portfolio::measured;
 use oga_engine::search::restart::member_prepass;
 use oga_engine::search::HandOverCheckpoint;
@@ -449,6 +450,13 @@ fn compute(
                 serde_json::to_string(&outcome).expect("outcomes serialise"),
             ))
         }
+        TaskKind::Reference => {
+            let prepared = cache.prepared(client, lease)?;
+            let reference = reference_on_models(&prepared.machine, prepared.reference_gains);
+            Ok(Computed::Result(
+                serde_json::to_string(&reference).expect("results serialise"),
+            ))
+        }
         TaskKind::Segment => {
             let prepared = cache.prepared(client, lease)?;
             let segment = lease.segment.ok_or(TaskError::Fatal(
@@ -502,8 +510,13 @@ fn compute(
                 Some(h) => Some(HandOverCheckpoint::from_json(&cache.artifact(client, h)?)?),
                 None => None,
             };
-            // Wall times of the earlier tasks are the server's to report.
-            let timing = Timing::default();
+            let reference: ReferenceOnModels = {
+                let h = lease.reference_result.as_ref().ok_or(TaskError::Fatal(
+                    "a verify lease without the reference task's result".into(),
+                ))?;
+                serde_json::from_str(&cache.artifact(client, h)?)
+                    .map_err(|e| TaskError::Fatal(e.to_string()))?
+            };
             let t0 = Instant::now();
             let resuming = checkpoint.is_some();
             let (results, seams, portfolio) = {
@@ -529,8 +542,14 @@ fn compute(
                 let (results, seams) = h.finish();
                 (results, seams, portfolio)
             };
-            let seams_s = t0.elapsed().as_secs_f64();
-            let outcome = job::report(&spec, prepared, results, seams, portfolio, timing, seams_s)?;
+            // Wall times of the earlier tasks are the server's to report.
+            let timing = Timing {
+                seams_s: t0.elapsed().as_secs_f64(),
+                ..Timing::default()
+            };
+            let outcome = job::report(
+                &spec, prepared, results, seams, portfolio, &reference, timing,
+            )?;
             let artifact = VerifyArtifact {
                 report: outcome.report.clone(),
                 schedule: job::schedule_doc(&outcome.prepared.machine, &outcome.schedule),

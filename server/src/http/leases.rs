@@ -64,6 +64,7 @@ pub(crate) async fn claim(
             member: c.member,
             checkpoint_hash: c.checkpoint_hash,
             segment_results: c.segment_results,
+            reference_result: c.reference_result,
         })
         .into_response()),
     }
@@ -83,7 +84,7 @@ async fn check_checkpoint(
         Some(TaskKind::Verify) => {
             oga_engine::search::HandOverCheckpoint::from_json(checkpoint)?;
         }
-        Some(kind @ (TaskKind::Prepare | TaskKind::Prepass)) => {
+        Some(kind @ (TaskKind::Prepare | TaskKind::Prepass | TaskKind::Reference)) => {
             return Err(ApiError::Invalid {
                 field: "checkpoint".into(),
                 message: format!("a {} task has no checkpoint", kind.as_str()),

@@ -79,14 +79,25 @@ impl Store {
                 .bind(&job_id)
                 .fetch_one(&mut *tx)
                 .await?;
-        let segment_results = match kind {
-            TaskKind::Verify => sqlx::query_scalar(
-                "SELECT result_hash FROM tasks WHERE job_id = ? AND kind = 'segment' ORDER BY id",
-            )
-            .bind(&job_id)
-            .fetch_all(&mut *tx)
-            .await?,
-            TaskKind::Prepare | TaskKind::Prepass | TaskKind::Segment => Vec::new(),
+        let (segment_results, reference_result) = match kind {
+            TaskKind::Verify => (
+                sqlx::query_scalar(
+                    "SELECT result_hash FROM tasks WHERE job_id = ? AND kind = 'segment' ORDER BY id",
+                )
+                .bind(&job_id)
+                .fetch_all(&mut *tx)
+                .await?,
+                sqlx::query_scalar(
+                    "SELECT result_hash FROM tasks WHERE job_id = ? AND kind = 'reference'",
+                )
+                .bind(&job_id)
+                .fetch_optional(&mut *tx)
+                .await?
+                .flatten(),
+            ),
+            TaskKind::Prepare | TaskKind::Prepass | TaskKind::Reference | TaskKind::Segment => {
+                (Vec::new(), None)
+            }
         };
         tx.commit().await?;
         let segment = segment_json
@@ -112,6 +123,7 @@ impl Store {
             member,
             checkpoint_hash,
             segment_results,
+            reference_result,
         }))
     }
 
@@ -271,7 +283,7 @@ impl Store {
         Ok(())
     }
 
-    /// Queues the verify task once every segment of the job is done.
+    /// Queues the verify task once every segment of the job and its reference task are done.
     pub(super) async fn unblock_verify(
         tx: &mut Transaction<'static, Sqlite>,
         job_id: &str,
@@ -279,7 +291,7 @@ impl Store {
     ) -> Result<()> {
         let changed = sqlx::query(
             "UPDATE tasks SET state = 'queued' WHERE job_id = ?1 AND kind = 'verify' AND state = 'blocked' \
-             AND NOT EXISTS (SELECT 1 FROM tasks WHERE job_id = ?1 AND kind = 'segment' AND state != 'done')",
+             AND NOT EXISTS (SELECT 1 FROM tasks WHERE job_id = ?1 AND kind IN ('segment', 'reference') AND state != 'done')",
         )
         .bind(job_id)
         .execute(&mut **tx)

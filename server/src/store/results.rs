@@ -1,13 +1,15 @@
 //! A worker's result, checked against the job's plan before anything of it is stored, then
 //! filed: a prepared job becomes its prepass tasks (with `restart: prepass`, one per search),
 //! or at once its segment tasks and the verify task; the last pre-pass joins them all into the
-//! restart point and starts the search; a segment may unblock the verify task; a verification
-//! becomes the job's report, schedule and figures.
+//! restart point and starts the search; the reference task (REF on the perturbed models) runs
+//! beside them; a segment or the reference may unblock the verify task; a verification becomes
+//! the job's report, schedule and figures.
 
 use super::rows::LeasedTask;
 use super::{Result, Store, StoreError};
 use oga_api::spec::JobSpec;
 use oga_api::wire::{PreparedArtifact, TaskKind, VerifyArtifact};
+use oga_engine::robustness::{self, ReferenceOnModels};
 use oga_engine::search::restart::{combine_prepasses, prepass_searches, PrepassOutcome};
 use oga_engine::search::{plan_segments, SegmentResult, SegmentSpec};
 use sqlx::{Sqlite, Transaction};
@@ -16,6 +18,7 @@ use sqlx::{Sqlite, Transaction};
 pub(super) enum Checked {
     Prepared(Box<PreparedArtifact>),
     Prepass,
+    Reference,
     Segment,
     Verified(Box<VerifyArtifact>),
 }
@@ -143,6 +146,30 @@ impl Store {
                 }
                 Ok(Checked::Prepass)
             }
+            TaskKind::Reference => {
+                let done: ReferenceOnModels = parse(result, "reference on the perturbed models")?;
+                let models = robustness::cases().len();
+                if done.mean_abs_um.len() != models {
+                    return Err(StoreError::invalid(
+                        "result.mean_abs_um",
+                        format!(
+                            "has {} entries for the {models} perturbed models",
+                            done.mean_abs_um.len()
+                        ),
+                    ));
+                }
+                if let Some(k) = done
+                    .mean_abs_um
+                    .iter()
+                    .position(|e| !e.is_finite() || *e < 0.0)
+                {
+                    return Err(StoreError::invalid(
+                        format!("result.mean_abs_um[{k}]"),
+                        "must be a finite mean",
+                    ));
+                }
+                Ok(Checked::Reference)
+            }
             TaskKind::Segment => {
                 let done: SegmentResult = parse(result, "segment result")?;
                 let own: SegmentSpec = task
@@ -262,6 +289,8 @@ impl Store {
                     .execute(&mut **tx)
                     .await?;
                 }
+                // After the pre-passes, so the longest work is claimed first.
+                self.add_reference_task(tx, &task.job_id).await?;
                 sqlx::query(
                     "UPDATE jobs SET prepared_hash = ?, ref_mean_um = ?, updated_ms = ? \
                      WHERE id = ? AND phase = 'prepare'",
@@ -310,7 +339,9 @@ impl Store {
                 self.start_search(tx, &task.job_id, &prepared, &joined, now)
                     .await?;
             }
-            Checked::Segment => Self::unblock_verify(tx, &task.job_id, now).await?,
+            Checked::Reference | Checked::Segment => {
+                Self::unblock_verify(tx, &task.job_id, now).await?
+            }
             Checked::Verified(verified) => {
                 let report = serde_json::to_string(&verified.report).expect("reports serialise");
                 let report_hash =
@@ -352,6 +383,24 @@ impl Store {
         Ok(())
     }
 
+    /// Makes the job's reference task unless it has one.
+    async fn add_reference_task(
+        &self,
+        tx: &mut Transaction<'static, Sqlite>,
+        job_id: &str,
+    ) -> Result<()> {
+        sqlx::query(
+            "INSERT INTO tasks (job_id, kind, state, priority, max_failures) \
+             SELECT id, 'reference', 'queued', priority, ?1 FROM jobs WHERE id = ?2 \
+             AND NOT EXISTS (SELECT 1 FROM tasks WHERE job_id = ?2 AND kind = 'reference')",
+        )
+        .bind(self.policy.max_failures)
+        .bind(job_id)
+        .execute(&mut **tx)
+        .await?;
+        Ok(())
+    }
+
     /// Makes the segment tasks of a prepared job (`hash`: its artefact, with the restart point
     /// final) and its blocked verify task, and moves the job to the search.
     async fn start_search(
@@ -375,6 +424,7 @@ impl Store {
             .execute(&mut **tx)
             .await?;
         }
+        self.add_reference_task(tx, job_id).await?;
         sqlx::query(
             "INSERT INTO tasks (job_id, kind, state, priority, max_failures) SELECT id, 'verify', 'blocked', priority, ? FROM jobs WHERE id = ?",
         )

@@ -73,6 +73,7 @@ pub struct Claimed {
     pub member: Option<Member>,
     pub checkpoint_hash: Option<String>,
     pub segment_results: Vec<String>,
+    pub reference_result: Option<String>,
 }
 
 /// What the server knows of a lease's task.
