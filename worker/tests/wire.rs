@@ -84,7 +84,7 @@ fn every_received_object_refuses_an_unknown_field() {
     };
     let lease = json!({"token": "t", "attempt": 1, "expires_ms": 1, "heartbeat_ms": 1, "task_id": 1,
         "job_id": "j", "kind": "segment", "spec_hash": "s", "prepared_hash": null, "segment": null,
-        "checkpoint_hash": null, "segment_results": []});
+        "checkpoint_hash": null, "segment_results": [], "member": "kf", "reference_result": "r"});
     let view = json!({"id": "j", "name": null, "submitter": null, "status": "queued", "phase": "prepare",
         "case": "kf", "priority": 0, "progress": {"steps_done": 0, "steps_total": 0}, "eta_s": null,
         "ref_mean_abs_um": null, "oga_mean_abs_um": null, "error": null, "created_ms": 0, "updated_ms": 0,
@@ -192,6 +192,21 @@ fn every_received_object_refuses_an_unknown_field() {
         (
             "JobSpec",
             refuses_unknown::<oga_api::spec::JobSpec>("JobSpec", example(&spec)),
+        ),
+        (
+            "PrepassOutcome",
+            refuses_unknown::<oga_engine::search::restart::PrepassOutcome>(
+                "PrepassOutcome",
+                json!({"restart": example(&oga_engine::axis::PerAxis::<[i32; 2]>::default()),
+                    "first_run_um": [1.0], "chosen": 0, "member": "kf"}),
+            ),
+        ),
+        (
+            "ReferenceOnModels",
+            refuses_unknown::<oga_engine::robustness::ReferenceOnModels>(
+                "ReferenceOnModels",
+                json!({"mean_abs_um": [1.0]}),
+            ),
         ),
         (
             "MemberError",
