@@ -284,7 +284,7 @@ fn execute_accounted(
         std::thread::spawn(move || heartbeats(&client, &lease, &shared))
     };
     let (t, fetched) = (Instant::now(), cache.fetch_s);
-    let computed = compute(client, lease, stop, &shared, cache);
+    let computed = crate::on_pool(|| compute(client, lease, stop, &shared, cache));
     let fetch = cache.fetch_s - fetched;
     account.fetch_s += fetch;
     account.compute_s += t.elapsed().as_secs_f64() - fetch;

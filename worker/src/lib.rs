@@ -20,6 +20,15 @@ pub mod recording;
 pub mod spool;
 pub mod trace;
 
+/// Runs `f` on a thread of rayon's pool, so that the engine's parallel loops inside it run on the
+/// pool directly. Called from outside the pool, each of them hands its work to the pool and waits
+/// for it, step after step: with `--threads 1` the caller and the pool's one thread then both
+/// keep a core busy (measured with `top -H`: a `join` worker of one thread used 1.8 cores, and
+/// its tasks ran up to 30 % slower than `run --threads 1`).
+pub fn on_pool<R: Send>(f: impl FnOnce() -> R + Send) -> R {
+    rayon::scope(|_| f())
+}
+
 /// A failure reported to the user as one line, naming the problem.
 #[derive(Debug, thiserror::Error)]
 pub enum CliError {

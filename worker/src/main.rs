@@ -453,9 +453,11 @@ fn run(cli: Cli) -> Result<(), CliError> {
                 )
                 .expect("valid template"),
             );
-            let outcome = job::run_job(&spec, profile, &mut |done, total| {
-                bar.set_length(total as u64);
-                bar.set_position(done as u64);
+            let outcome = oga_worker::on_pool(|| {
+                job::run_job(&spec, profile, &mut |done, total| {
+                    bar.set_length(total as u64);
+                    bar.set_position(done as u64);
+                })
             })?;
             bar.finish_and_clear();
             outcome.write(&outputs)?;
