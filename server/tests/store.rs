@@ -393,6 +393,14 @@ async fn each_searchs_pre_pass_is_a_task_and_the_search_starts_from_the_best_of_
             "result.chosen",
             prepass_done(b.member, vec![1.0, 2.0], 2, 0),
         ),
+        (
+            "result.chosen",
+            prepass_done(b.member, vec![1.0, 0.5], 0, 0),
+        ),
+        (
+            "result.restart",
+            prepass_done(b.member, vec![0.5, 1.0], 0, 3),
+        ),
     ] {
         match s.complete(&b.token, b.attempt, &body).await {
             Err(StoreError::InvalidResult { field: f, .. }) => assert_eq!(f, field, "{body:.80}"),
@@ -902,4 +910,55 @@ async fn a_database_of_the_schema_before_prepass_tasks_keeps_its_tasks_and_lease
     let (j, _) = s.submit(job(None, "h")).await.unwrap();
     let ids: Vec<i64> = s.tasks(&j.id).await.unwrap().iter().map(|t| t.id).collect();
     assert!(ids.iter().all(|&id| id > 7), "{ids:?}");
+}
+
+#[tokio::test]
+async fn pre_passes_that_finish_after_their_job_was_cancelled_make_no_tasks() {
+    let s = store("prepass-cancelled", Policy::default()).await;
+    let (j, _) = s
+        .submit(NewJob {
+            spec_json: prepass_spec_json(),
+            ..job(None, "h")
+        })
+        .await
+        .unwrap();
+    let p = s.claim("w1", "h").await.unwrap().unwrap();
+    s.complete(
+        &p.token,
+        p.attempt,
+        &prepared_for(prepass_spec_json(), 2, 4),
+    )
+    .await
+    .unwrap();
+    let a = s.claim("w1", "h").await.unwrap().unwrap();
+    let b = s.claim("w2", "h").await.unwrap().unwrap();
+    assert!(s.cancel(&j.id).await.unwrap());
+    s.complete(
+        &a.token,
+        a.attempt,
+        &prepass_done(a.member, vec![2.0], 0, 0),
+    )
+    .await
+    .unwrap();
+    s.complete(
+        &b.token,
+        b.attempt,
+        &prepass_done(b.member, vec![3.0, 0.5], 1, 7),
+    )
+    .await
+    .unwrap();
+    let kinds: Vec<String> = state_of(&s, &j.id)
+        .await
+        .into_iter()
+        .map(|(k, _, _)| k)
+        .collect();
+    assert!(
+        !kinds.iter().any(|k| k == "segment" || k == "verify"),
+        "{kinds:?}"
+    );
+    let row = s.job(&j.id).await.unwrap().unwrap();
+    assert_eq!(
+        (row.status.as_str(), row.phase.as_str()),
+        ("cancelled", "prepare")
+    );
 }

@@ -510,12 +510,12 @@ fn compute(
                 Some(h) => Some(HandOverCheckpoint::from_json(&cache.artifact(client, h)?)?),
                 None => None,
             };
-            let reference: ReferenceOnModels = {
-                let h = lease.reference_result.as_ref().ok_or(TaskError::Fatal(
-                    "a verify lease without the reference task's result".into(),
-                ))?;
-                serde_json::from_str(&cache.artifact(client, h)?)
-                    .map_err(|e| TaskError::Fatal(e.to_string()))?
+            // A job that was past its prepare task when the server gained reference tasks has
+            // none: the verify task computes it (the same pure function, so the same bits).
+            let reference: ReferenceOnModels = match &lease.reference_result {
+                Some(h) => serde_json::from_str(&cache.artifact(client, h)?)
+                    .map_err(|e| TaskError::Fatal(e.to_string()))?,
+                None => reference_on_models(&prepared.machine, prepared.reference_gains),
             };
             let t0 = Instant::now();
             let resuming = checkpoint.is_some();

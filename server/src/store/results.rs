@@ -8,7 +8,7 @@
 use super::rows::LeasedTask;
 use super::{Result, Store, StoreError};
 use oga_api::spec::JobSpec;
-use oga_api::wire::{PreparedArtifact, TaskKind, VerifyArtifact};
+use oga_api::wire::{JobStatus, PreparedArtifact, TaskKind, VerifyArtifact};
 use oga_engine::robustness::{self, ReferenceOnModels};
 use oga_engine::search::restart::{combine_prepasses, prepass_searches, PrepassOutcome};
 use oga_engine::search::{plan_segments, SegmentResult, SegmentSpec};
@@ -128,14 +128,31 @@ impl Store {
                         "must be a finite mean",
                     ));
                 }
-                if outcome.chosen >= outcome.first_run_um.len().max(1) {
+                let first_minimum = (0..outcome.first_run_um.len()).fold(0, |b, i| {
+                    if outcome.first_run_um[i] < outcome.first_run_um[b] {
+                        i
+                    } else {
+                        b
+                    }
+                });
+                if outcome.chosen >= outcome.first_run_um.len().max(1)
+                    || outcome.chosen != first_minimum
+                {
                     return Err(StoreError::invalid(
                         "result.chosen",
                         format!(
-                            "is {}, the pre-pass scored {} starts",
+                            "is {}, not the start with the lowest of the {} errors scored",
                             outcome.chosen,
                             outcome.first_run_um.len()
                         ),
+                    ));
+                }
+                // From the first start, `K*`, the restart point is where the job already stands.
+                let base = Self::prepared(tx, &task.job_id).await?;
+                if outcome.chosen == 0 && outcome.restart != base.restart {
+                    return Err(StoreError::invalid(
+                        "result.restart",
+                        "differs from the prepared job's, but the chosen start is the first",
                     ));
                 }
                 if !outcome.members.is_empty() {
@@ -195,6 +212,12 @@ impl Store {
                             "has {} entries for the {samples} samples of the segment",
                             done.offsets.len()
                         ),
+                    ));
+                }
+                if done.error_um.is_some() != own.member.is_some() {
+                    return Err(StoreError::invalid(
+                        "result.error_um",
+                        "is measured for a portfolio's search, and only for one",
                     ));
                 }
                 if let Some(e) = done.error_um.filter(|e| !e.is_finite() || *e < 0.0) {
@@ -266,7 +289,11 @@ impl Store {
         hash: &str,
         now: i64,
     ) -> Result<()> {
+        // A job that failed or was cancelled while other tasks of it were leased gets no new
+        // tasks from their results.
+        let live = matches!(task.job_status, JobStatus::Queued | JobStatus::Running);
         match checked {
+            Checked::Prepared(_) | Checked::Prepass if !live => {}
             Checked::Prepared(prepared) => {
                 let spec = Self::job_spec(tx, &task.job_id).await?;
                 let searches = match prepared.prepass {
