@@ -60,7 +60,7 @@ def served(spec, workers, d):
 for case in cases:
     spec = json.loads(json.dumps(base))
     spec["search"]["case"] = case
-    d = tempfile.mkdtemp()
+    d = tempfile.mkdtemp(); print("dir", d, flush=True)
     t_off, r_off, s_off = offline(spec, d)
     t1, r1, s1 = served(spec, 1, d)
     t2, r2, s2 = served(spec, 2, d)

@@ -171,9 +171,14 @@ pub enum TaskKind {
     Reference,
     Segment,
     Verify,
+    /// The job's schedule replayed on the first perturbed models of the robustness check
+    /// (`oga_engine::robustness::TASK_MODELS`), beside the verify task, which replays the rest.
+    /// Only a job whose boundaries are all independent has one: its hand-over searches nothing,
+    /// so both tasks stitch the same schedule cheaply.
+    Robustness,
 }
 
-words!(TaskKind { Prepare => "prepare", Prepass => "prepass", Reference => "reference", Segment => "segment", Verify => "verify" });
+words!(TaskKind { Prepare => "prepare", Prepass => "prepass", Reference => "reference", Segment => "segment", Verify => "verify", Robustness => "robustness" });
 
 /// The answer to a delivery (complete, fail, release).
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
@@ -216,11 +221,16 @@ pub struct Lease {
     pub segment: Option<SegmentSpec>,
     /// Artefact hash of the last checkpoint of an earlier attempt.
     pub checkpoint_hash: Option<String>,
-    /// Artefact hashes of the segment results (verify tasks), in segment order.
+    /// Artefact hashes of the segment results (verify and robustness tasks), in segment order.
     pub segment_results: Vec<String>,
     /// Artefact hash of the reference task's result (verify tasks).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub reference_result: Option<String>,
+    /// A verify task of a job with a robustness task: it replays the schedule only on the
+    /// perturbed models that task does not, and leaves the report's robustness to the server,
+    /// which joins both.
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub robustness_task: bool,
 }
 
 /// `POST /v1/leases/{token}/heartbeat`.
@@ -326,6 +336,11 @@ pub struct VerifyArtifact {
     /// The series the job page plots.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub figures: Option<Box<crate::figures::Figures>>,
+    /// With a robustness task (`Lease::robustness_task`): the schedule on the perturbed models
+    /// that task leaves to the verify; the report's robustness is then absent until the server
+    /// joins the two.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub on_models: Option<oga_engine::robustness::ScheduleOnModels>,
 }
 
 /// A gain schedule as served: one row per IPO sample.

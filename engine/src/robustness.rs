@@ -181,6 +181,44 @@ pub fn reference_on_models(machine: &Machine, reference: PerAxis<Gains>) -> Refe
     }
 }
 
+/// The schedule replayed on cases `from..from + mean_abs_um.len()` of [`cases`]: the mean |ε_C|
+/// over the cutting samples of each, µm. A server replays the first [`TASK_MODELS`] cases in a
+/// `robustness` task beside the verify task, which replays the rest.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ScheduleOnModels {
+    pub from: usize,
+    pub mean_abs_um: Vec<f64>,
+}
+
+/// The cases of [`cases`] a server's `robustness` task replays the schedule on; its verify task
+/// replays the others. On `wave --passes 10` (kf) the verify's own work (stitch, the true run,
+/// §7 checks, report) is about as long as 3 replays, so with 9 here both end together
+/// (ARCHITECTURE.md).
+pub const TASK_MODELS: usize = 9;
+
+/// Replays `schedule` (per sample) on the cases `models` of [`cases`].
+pub fn schedule_on_models(
+    machine: &Machine,
+    schedule: &[PerAxis<Gains>],
+    models: std::ops::Range<usize>,
+) -> ScheduleOnModels {
+    let cutting = &machine.trajectory.cutting;
+    let factors = cases();
+    ScheduleOnModels {
+        from: models.start,
+        mean_abs_um: factors[models]
+            .iter()
+            .map(|f| {
+                perturbed(machine, f)
+                    .simulate(|k| schedule[k])
+                    .contour_summary(cutting)
+                    .mean_abs_um
+            })
+            .collect(),
+    }
+}
+
 /// Replays `schedule` (per sample) on every case of [`cases`], against REF on the same case
 /// (`reference`, from [`reference_on_models`]). `None` when `reference` does not have one mean
 /// per case.
@@ -190,26 +228,45 @@ pub fn assess(
     schedule: &[PerAxis<Gains>],
     nominal_pct: f64,
 ) -> Option<Robustness> {
+    if reference.mean_abs_um.len() != cases().len() {
+        return None;
+    }
+    let oga = schedule_on_models(machine, schedule, 0..cases().len());
+    summarize(reference, &[oga], nominal_pct)
+}
+
+/// The robustness of a schedule from REF and the schedule on every case of [`cases`]
+/// (`schedule`: replays that together cover each case once, in any split) and the improvement on
+/// the nominal model, %. `None` unless both cover every case.
+pub fn summarize(
+    reference: &ReferenceOnModels,
+    schedule: &[ScheduleOnModels],
+    nominal_pct: f64,
+) -> Option<Robustness> {
     let factors = cases();
     if reference.mean_abs_um.len() != factors.len() {
         return None;
     }
-    let cutting = &machine.trajectory.cutting;
+    let mut oga = vec![None; factors.len()];
+    for part in schedule {
+        for (i, &m) in part.mean_abs_um.iter().enumerate() {
+            let slot = oga.get_mut(part.from + i)?;
+            if slot.replace(m).is_some() {
+                return None;
+            }
+        }
+    }
+    let oga: Vec<f64> = oga.into_iter().collect::<Option<_>>()?;
     let cases: Vec<Case> = factors
         .into_iter()
         .zip(&reference.mean_abs_um)
-        .map(|(factors, &r)| {
-            let o = perturbed(machine, &factors)
-                .simulate(|k| schedule[k])
-                .contour_summary(cutting)
-                .mean_abs_um;
-            Case {
-                label: factors.label(),
-                factors,
-                ref_mean_abs_um: r,
-                oga_mean_abs_um: o,
-                improvement_pct: crate::contour::improvement_pct(r, o),
-            }
+        .zip(oga)
+        .map(|((factors, &r), o)| Case {
+            label: factors.label(),
+            factors,
+            ref_mean_abs_um: r,
+            oga_mean_abs_um: o,
+            improvement_pct: crate::contour::improvement_pct(r, o),
         })
         .collect();
     let worst = cases
@@ -271,6 +328,42 @@ mod tests {
             assert!((f.current_lag - 1.0).abs() <= CURRENT_LAG);
         }
         assert_eq!(c, cases(), "seeded: the same cases every time");
+    }
+
+    fn means(from: usize, to: usize) -> ScheduleOnModels {
+        ScheduleOnModels {
+            from,
+            mean_abs_um: (from..to).map(|i| 0.1 + 0.01 * i as f64).collect(),
+        }
+    }
+
+    #[test]
+    fn the_schedule_replayed_in_parts_summarises_as_in_one_and_each_case_must_come_once() {
+        let n = cases().len();
+        let reference = ReferenceOnModels {
+            mean_abs_um: (0..n).map(|i| 1.0 + 0.1 * i as f64).collect(),
+        };
+        let whole = summarize(&reference, &[means(0, n)], 90.0).expect("every case");
+        let split = [means(TASK_MODELS, n), means(0, TASK_MODELS)];
+        assert_eq!(summarize(&reference, &split, 90.0), Some(whole.clone()));
+        assert_eq!(whole.cases.len(), n);
+        assert_eq!(whole.cases[3].oga_mean_abs_um, 0.13);
+        assert_eq!(
+            summarize(&reference, &[means(0, n - 1)], 90.0),
+            None,
+            "one missing"
+        );
+        let twice = [means(0, n), means(n - 1, n)];
+        assert_eq!(summarize(&reference, &twice, 90.0), None, "one twice");
+        assert_eq!(
+            summarize(&reference, &[means(1, n + 1)], 90.0),
+            None,
+            "past the last"
+        );
+        let short = ReferenceOnModels {
+            mean_abs_um: vec![1.0; n - 1],
+        };
+        assert_eq!(summarize(&short, &[means(0, n)], 90.0), None);
     }
 
     #[test]

@@ -4,6 +4,7 @@ use oga_api::wire::{JobStatus, PreparedArtifact, TaskKind, VerifyArtifact};
 use oga_engine::axis::{Axis, PerAxis};
 use oga_engine::drive::DriveParams;
 use oga_engine::profile::MachineProfile;
+use oga_engine::robustness::{ScheduleOnModels, TASK_MODELS};
 use oga_engine::search::options::Member;
 use oga_engine::search::restart::PrepassOutcome;
 use oga_engine::search::{plan_segments, Case, SearchState, SegmentResult, SegmentSpec};
@@ -190,8 +191,25 @@ fn verified(n: usize) -> String {
         report,
         schedule,
         figures: None,
+        on_models: None,
     })
     .unwrap()
+}
+
+/// [`verified`] of a job with a robustness task: the verify's share of the replays, no robustness.
+fn verified_share(n: usize, share: &ScheduleOnModels) -> String {
+    let mut v: VerifyArtifact = serde_json::from_str(&verified(n)).unwrap();
+    v.report.robustness = None;
+    v.on_models = Some(share.clone());
+    serde_json::to_string(&v).unwrap()
+}
+
+/// The schedule on the perturbed models `from..to`, as replays deliver it.
+fn on_models(from: usize, to: usize) -> ScheduleOnModels {
+    ScheduleOnModels {
+        from,
+        mean_abs_um: (from..to).map(|i| 0.2 + 0.01 * i as f64).collect(),
+    }
 }
 
 /// The report of a short real run (one pass of `wave`, 40 steps), for its shape.
@@ -961,4 +979,130 @@ async fn pre_passes_that_finish_after_their_job_was_cancelled_make_no_tasks() {
         (row.status.as_str(), row.phase.as_str()),
         ("cancelled", "prepare")
     );
+}
+
+/// Runs a one-segment job (every boundary independent, so it has a robustness task) to the point
+/// where its verify and robustness tasks are leased, and checks what each lease names.
+async fn verify_and_robustness_leased(
+    s: &Store,
+    key: &str,
+) -> (
+    String,
+    oga_server::store::Claimed,
+    oga_server::store::Claimed,
+) {
+    let (j, _) = s.submit(job(Some(key), key)).await.unwrap();
+    let c = s.claim("w1", "h").await.unwrap().unwrap();
+    s.complete(&c.token, c.attempt, &prepared(1)).await.unwrap();
+    let mut counts = state_of(s, &j.id).await;
+    counts.sort();
+    assert_eq!(
+        counts,
+        vec![
+            ("prepare".into(), "done".into(), 1),
+            ("reference".into(), "queued".into(), 1),
+            ("robustness".into(), "blocked".into(), 1),
+            ("segment".into(), "queued".into(), 1),
+            ("verify".into(), "blocked".into(), 1)
+        ]
+    );
+    let models = oga_engine::robustness::cases().len();
+    for _ in 0..2 {
+        let t = s.claim("w1", "h").await.unwrap().unwrap();
+        let body = match t.kind {
+            TaskKind::Segment => segment_done(t.segment.unwrap()),
+            TaskKind::Reference => reference_done(vec![1.0; models]),
+            other => panic!("{other:?} before the segments and the reference are done"),
+        };
+        s.complete(&t.token, t.attempt, &body).await.unwrap();
+    }
+    let v = s.claim("w1", "h").await.unwrap().unwrap();
+    let r = s.claim("w2", "h").await.unwrap().unwrap();
+    assert_eq!((v.kind, r.kind), (TaskKind::Verify, TaskKind::Robustness));
+    assert!(
+        v.robustness_task,
+        "the verify lease says the robustness task replays the rest"
+    );
+    assert_eq!((v.segment_results.len(), r.segment_results.len()), (1, 1));
+    assert_eq!(r.reference_result, None);
+    assert!(!r.robustness_task);
+    (j.id, v, r)
+}
+
+#[tokio::test]
+async fn the_robustness_task_replays_beside_the_verify_and_the_later_of_the_two_finishes_the_job() {
+    let s = store("robustness", Policy::default()).await;
+    let models = oga_engine::robustness::cases().len();
+    let reference = oga_engine::robustness::ReferenceOnModels {
+        mean_abs_um: vec![1.0; models],
+    };
+    let (first, own) = (on_models(0, TASK_MODELS), on_models(TASK_MODELS, models));
+    for verify_first in [true, false] {
+        let key = if verify_first { "v-first" } else { "r-first" };
+        let (job_id, v, r) = verify_and_robustness_leased(&s, key).await;
+        let refused = |field: &'static str| {
+            move |e: std::result::Result<(), StoreError>| match e {
+                Err(StoreError::InvalidResult { field: f, .. }) => assert_eq!(f, field),
+                other => panic!("{field}: {other:?}"),
+            }
+        };
+        // What does not fit is refused and changes nothing.
+        refused("result.on_models")(s.complete(&v.token, v.attempt, &verified(1)).await);
+        let mut whole: VerifyArtifact = serde_json::from_str(&verified(1)).unwrap();
+        whole.on_models = Some(own.clone());
+        refused("result.report.robustness")(
+            s.complete(&v.token, v.attempt, &serde_json::to_string(&whole).unwrap())
+                .await,
+        );
+        refused("result.on_models.from")(
+            s.complete(&v.token, v.attempt, &verified_share(1, &first))
+                .await,
+        );
+        let json = |m: &ScheduleOnModels| serde_json::to_string(m).unwrap();
+        refused("result.from")(s.complete(&r.token, r.attempt, &json(&own)).await);
+        refused("result.mean_abs_um")(
+            s.complete(&r.token, r.attempt, &json(&on_models(0, TASK_MODELS - 1)))
+                .await,
+        );
+        let mut negative = first.clone();
+        negative.mean_abs_um[1] = -0.5;
+        refused("result.mean_abs_um[1]")(s.complete(&r.token, r.attempt, &json(&negative)).await);
+        let running = || async { s.job(&job_id).await.unwrap().unwrap().status };
+        if verify_first {
+            s.complete(&v.token, v.attempt, &verified_share(1, &own))
+                .await
+                .unwrap();
+            assert_eq!(
+                running().await,
+                JobStatus::Running,
+                "waits for the robustness task"
+            );
+            s.complete(&r.token, r.attempt, &json(&first))
+                .await
+                .unwrap();
+        } else {
+            s.complete(&r.token, r.attempt, &json(&first))
+                .await
+                .unwrap();
+            assert_eq!(
+                running().await,
+                JobStatus::Running,
+                "waits for the verify task"
+            );
+            s.complete(&v.token, v.attempt, &verified_share(1, &own))
+                .await
+                .unwrap();
+        }
+        assert_eq!(running().await, JobStatus::Done);
+        let hashes = s.result_hashes(&job_id).await.unwrap().unwrap();
+        let (_, body) = s.artifact(&hashes.report).await.unwrap().unwrap();
+        let report: oga_api::report::Report = serde_json::from_slice(&body).unwrap();
+        let nominal = report.oga.improvement_pct;
+        assert_eq!(
+            report.robustness,
+            oga_engine::robustness::summarize(&reference, &[first.clone(), own.clone()], nominal),
+            "the report's robustness is joined from REF and both shares of the replays"
+        );
+        assert_eq!(report.robustness.unwrap().cases.len(), models);
+    }
 }

@@ -17,7 +17,10 @@ use oga_engine::contour::{improvement_pct, DenseReference, ErrorSummary};
 use oga_engine::drive::Gains;
 use oga_engine::profile::{FieldError, MachineProfile};
 use oga_engine::program::Notes;
-use oga_engine::robustness::{assess, reference_on_models, ReferenceOnModels};
+use oga_engine::robustness::{
+    assess, cases, reference_on_models, schedule_on_models, ReferenceOnModels, ScheduleOnModels,
+    TASK_MODELS,
+};
 use oga_engine::search::options::Member;
 use oga_engine::search::options::{combinations_over_limit, MAX_COMBINATIONS};
 use oga_engine::search::portfolio::{choose, measured, Portfolio};
@@ -302,6 +305,18 @@ pub struct Outcome {
     pub schedule: Schedule,
     pub prepared: Arc<Prepared>,
     pub run: Run,
+    /// With [`Replays::VerifyShare`]: the schedule on the verify's share of the perturbed models.
+    pub on_models: Option<ScheduleOnModels>,
+}
+
+/// Where the schedule's replays on the perturbed models of the robustness check run.
+#[derive(Clone, Copy, Debug)]
+pub enum Replays<'a> {
+    /// All in the report's process, against REF on the same models: the robustness is whole.
+    All(&'a ReferenceOnModels),
+    /// A verify task of a job with a robustness task: only the models that task leaves
+    /// (`TASK_MODELS..`); the report's robustness is left to the server, which joins both.
+    VerifyShare,
 }
 
 impl Outcome {
@@ -356,7 +371,7 @@ pub fn run_job(
         spec,
         Arc::new(prepared),
         results,
-        &reference,
+        Replays::All(&reference),
         Timing {
             prepare_s: t_prepare,
             segments_s: t1.elapsed().as_secs_f64(),
@@ -379,7 +394,7 @@ pub fn finish(
     spec: &JobSpec,
     prepared: Arc<Prepared>,
     results: Vec<SegmentResult>,
-    reference: &ReferenceOnModels,
+    replays: Replays<'_>,
     mut timing: Timing,
 ) -> Result<Outcome, CliError> {
     let t1 = Instant::now();
@@ -387,9 +402,27 @@ pub fn finish(
     while h.step().is_some() {}
     let (results, repairs) = h.finish();
     timing.seams_s = t1.elapsed().as_secs_f64();
-    report(
-        spec, prepared, results, repairs, portfolio, reference, timing,
-    )
+    report(spec, prepared, results, repairs, portfolio, replays, timing)
+}
+
+/// A robustness task: the segments handed over and stitched as the verify task does (for a plan
+/// whose boundaries are all independent, a replay that searches nothing), and the schedule on
+/// the first [`TASK_MODELS`] perturbed models.
+pub fn robustness_share(
+    prepared: &Prepared,
+    results: Vec<SegmentResult>,
+) -> Result<ScheduleOnModels, CliError> {
+    let (mut h, _) = hand_over(prepared, results, None)?;
+    while h.step().is_some() {}
+    let (results, _) = h.finish();
+    let n = prepared.machine.trajectory.len();
+    let schedule =
+        stitch(&prepared.problem, n, &results).map_err(|e| FieldError::new("segments", e))?;
+    Ok(schedule_on_models(
+        &prepared.machine,
+        &schedule,
+        0..TASK_MODELS,
+    ))
 }
 
 /// Stitches handed-over segments, verifies the true run and builds the report.
@@ -399,7 +432,7 @@ pub fn report(
     results: Vec<SegmentResult>,
     seams: Vec<SeamRepair>,
     portfolio: Portfolio,
-    reference: &ReferenceOnModels,
+    replays: Replays<'_>,
     timing: Timing,
 ) -> Result<Outcome, CliError> {
     let t_search = timing.segments_s + timing.seams_s;
@@ -416,18 +449,28 @@ pub fn report(
         &prepared.reference_run,
     );
     let restart = restart_metrics(&prepared, &verification);
-    let robustness = assess(
-        &prepared.machine,
-        reference,
-        &schedule,
-        verification.improvement_pct,
-    )
-    .ok_or_else(|| {
-        FieldError::new(
-            "reference.mean_abs_um",
-            "needs one mean per perturbed model of the robustness check",
-        )
-    })?;
+    let (robustness, on_models) = match replays {
+        Replays::All(reference) => {
+            let whole = assess(
+                &prepared.machine,
+                reference,
+                &schedule,
+                verification.improvement_pct,
+            )
+            .ok_or_else(|| {
+                FieldError::new(
+                    "reference.mean_abs_um",
+                    "needs one mean per perturbed model of the robustness check",
+                )
+            })?;
+            (Some(whole), None)
+        }
+        Replays::VerifyShare => {
+            let models = TASK_MODELS..cases().len();
+            let share = schedule_on_models(&prepared.machine, &schedule, models);
+            (None, Some(share))
+        }
+    };
     let dense = dense_metrics(spec, &prepared, &run)?;
     let approximation = approximation::window(
         &prepared.machine,
@@ -491,7 +534,7 @@ pub fn report(
         restart,
         segments,
         dense,
-        robustness: Some(robustness),
+        robustness,
         elapsed_s: BTreeMap::from([
             ("prepare".to_string(), t_prepare),
             ("search".to_string(), t_search),
@@ -503,6 +546,7 @@ pub fn report(
         schedule,
         prepared,
         run,
+        on_models,
     })
 }
 

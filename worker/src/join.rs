@@ -4,7 +4,7 @@
 //! One task at a time per process, using all its threads for the combinations. The loop is a
 //! thin wrapper around [`execute`], which runs one lease to its end.
 
-use crate::job::{self, Prepared, Timing};
+use crate::job::{self, Prepared, Replays, Timing};
 use crate::spool::{Delivery, Message, Spool};
 use crate::CliError;
 use oga_api::client::{Client, ClientError};
@@ -497,25 +497,43 @@ fn compute(
                 Computed::Result(serde_json::to_string(&result).expect("results serialise"))
             }))
         }
+        TaskKind::Robustness => {
+            // Not checkpointed: with every boundary independent the hand-over searches nothing,
+            // so an interrupted one is run again from its start (about as long as the verify).
+            let prepared = cache.prepared(client, lease)?;
+            let results = segment_results(client, lease, cache)?;
+            let share = job::robustness_share(&prepared, results)?;
+            if interrupted(shared) {
+                return Ok(Computed::Dropped);
+            }
+            Ok(Computed::Result(
+                serde_json::to_string(&share).expect("results serialise"),
+            ))
+        }
         TaskKind::Verify => {
             let spec = cache.spec(client, &lease.spec_hash)?;
             let prepared = cache.prepared(client, lease)?;
-            let mut results = Vec::with_capacity(lease.segment_results.len());
-            for h in &lease.segment_results {
-                let r: SegmentResult = serde_json::from_str(&cache.artifact(client, h)?)
-                    .map_err(|e| TaskError::Fatal(e.to_string()))?;
-                results.push(r);
-            }
+            let results = segment_results(client, lease, cache)?;
             let checkpoint = match &lease.checkpoint_hash {
                 Some(h) => Some(HandOverCheckpoint::from_json(&cache.artifact(client, h)?)?),
                 None => None,
             };
             // A job that was past its prepare task when the server gained reference tasks has
             // none: the verify task computes it (the same pure function, so the same bits).
-            let reference: ReferenceOnModels = match &lease.reference_result {
-                Some(h) => serde_json::from_str(&cache.artifact(client, h)?)
-                    .map_err(|e| TaskError::Fatal(e.to_string()))?,
-                None => reference_on_models(&prepared.machine, prepared.reference_gains),
+            let reference: Option<ReferenceOnModels> = match &lease.reference_result {
+                _ if lease.robustness_task => None,
+                Some(h) => Some(
+                    serde_json::from_str(&cache.artifact(client, h)?)
+                        .map_err(|e| TaskError::Fatal(e.to_string()))?,
+                ),
+                None => Some(reference_on_models(
+                    &prepared.machine,
+                    prepared.reference_gains,
+                )),
+            };
+            let replays = match &reference {
+                Some(r) => Replays::All(r),
+                None => Replays::VerifyShare,
             };
             let t0 = Instant::now();
             let resuming = checkpoint.is_some();
@@ -547,19 +565,33 @@ fn compute(
                 seams_s: t0.elapsed().as_secs_f64(),
                 ..Timing::default()
             };
-            let outcome = job::report(
-                &spec, prepared, results, seams, portfolio, &reference, timing,
-            )?;
+            let outcome = job::report(&spec, prepared, results, seams, portfolio, replays, timing)?;
             let artifact = VerifyArtifact {
                 report: outcome.report.clone(),
                 schedule: job::schedule_doc(&outcome.prepared.machine, &outcome.schedule),
                 figures: Some(Box::new(outcome.figures())),
+                on_models: outcome.on_models.clone(),
             };
             Ok(Computed::Result(
                 serde_json::to_string(&artifact).expect("artefacts serialise"),
             ))
         }
     }
+}
+
+/// The results of the lease's segments, in segment order (verify and robustness tasks).
+fn segment_results(
+    client: &Client,
+    lease: &Lease,
+    cache: &mut Cache,
+) -> Result<Vec<SegmentResult>, TaskError> {
+    let mut results = Vec::with_capacity(lease.segment_results.len());
+    for h in &lease.segment_results {
+        let r: SegmentResult = serde_json::from_str(&cache.artifact(client, h)?)
+            .map_err(|e| TaskError::Fatal(e.to_string()))?;
+        results.push(r);
+    }
+    Ok(results)
 }
 
 /// Steps a resumable computation until `step` says it is done, publishing its progress and (every

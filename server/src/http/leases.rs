@@ -65,6 +65,7 @@ pub(crate) async fn claim(
             checkpoint_hash: c.checkpoint_hash,
             segment_results: c.segment_results,
             reference_result: c.reference_result,
+            robustness_task: c.robustness_task,
         })
         .into_response()),
     }
@@ -84,7 +85,12 @@ async fn check_checkpoint(
         Some(TaskKind::Verify) => {
             oga_engine::search::HandOverCheckpoint::from_json(checkpoint)?;
         }
-        Some(kind @ (TaskKind::Prepare | TaskKind::Prepass | TaskKind::Reference)) => {
+        Some(
+            kind @ (TaskKind::Prepare
+            | TaskKind::Prepass
+            | TaskKind::Reference
+            | TaskKind::Robustness),
+        ) => {
             return Err(ApiError::Invalid {
                 field: "checkpoint".into(),
                 message: format!("a {} task has no checkpoint", kind.as_str()),

@@ -79,14 +79,19 @@ impl Store {
                 .bind(&job_id)
                 .fetch_one(&mut *tx)
                 .await?;
-        let (segment_results, reference_result) = match kind {
+        let segment_results = match kind {
+            TaskKind::Verify | TaskKind::Robustness => sqlx::query_scalar(
+                "SELECT result_hash FROM tasks WHERE job_id = ? AND kind = 'segment' ORDER BY id",
+            )
+            .bind(&job_id)
+            .fetch_all(&mut *tx)
+            .await?,
+            TaskKind::Prepare | TaskKind::Prepass | TaskKind::Reference | TaskKind::Segment => {
+                Vec::new()
+            }
+        };
+        let (reference_result, robustness_task) = match kind {
             TaskKind::Verify => (
-                sqlx::query_scalar(
-                    "SELECT result_hash FROM tasks WHERE job_id = ? AND kind = 'segment' ORDER BY id",
-                )
-                .bind(&job_id)
-                .fetch_all(&mut *tx)
-                .await?,
                 sqlx::query_scalar(
                     "SELECT result_hash FROM tasks WHERE job_id = ? AND kind = 'reference'",
                 )
@@ -94,10 +99,14 @@ impl Store {
                 .fetch_optional(&mut *tx)
                 .await?
                 .flatten(),
+                sqlx::query_scalar(
+                    "SELECT EXISTS (SELECT 1 FROM tasks WHERE job_id = ? AND kind = 'robustness')",
+                )
+                .bind(&job_id)
+                .fetch_one(&mut *tx)
+                .await?,
             ),
-            TaskKind::Prepare | TaskKind::Prepass | TaskKind::Reference | TaskKind::Segment => {
-                (Vec::new(), None)
-            }
+            _ => (None, false),
         };
         tx.commit().await?;
         let segment = segment_json
@@ -124,6 +133,7 @@ impl Store {
             checkpoint_hash,
             segment_results,
             reference_result,
+            robustness_task,
         }))
     }
 
@@ -283,14 +293,15 @@ impl Store {
         Ok(())
     }
 
-    /// Queues the verify task once every segment of the job and its reference task are done.
+    /// Queues the verify task (and the robustness task, when the job has one) once every segment
+    /// of the job and its reference task are done.
     pub(super) async fn unblock_verify(
         tx: &mut Transaction<'static, Sqlite>,
         job_id: &str,
         now: i64,
     ) -> Result<()> {
         let changed = sqlx::query(
-            "UPDATE tasks SET state = 'queued' WHERE job_id = ?1 AND kind = 'verify' AND state = 'blocked' \
+            "UPDATE tasks SET state = 'queued' WHERE job_id = ?1 AND kind IN ('verify', 'robustness') AND state = 'blocked' \
              AND NOT EXISTS (SELECT 1 FROM tasks WHERE job_id = ?1 AND kind IN ('segment', 'reference') AND state != 'done')",
         )
         .bind(job_id)

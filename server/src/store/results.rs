@@ -2,16 +2,17 @@
 //! filed: a prepared job becomes its prepass tasks (with `restart: prepass`, one per search),
 //! or at once its segment tasks and the verify task; the last pre-pass joins them all into the
 //! restart point and starts the search; the reference task (REF on the perturbed models) runs
-//! beside them; a segment or the reference may unblock the verify task; a verification becomes
-//! the job's report, schedule and figures.
+//! beside them; a segment or the reference may unblock the verify task (and the robustness task
+//! beside it); a verification becomes the job's report, schedule and figures, joined with the
+//! robustness task's replays when the job has one.
 
 use super::rows::LeasedTask;
 use super::{Result, Store, StoreError};
 use oga_api::spec::JobSpec;
 use oga_api::wire::{JobStatus, PreparedArtifact, TaskKind, VerifyArtifact};
-use oga_engine::robustness::{self, ReferenceOnModels};
+use oga_engine::robustness::{self, ReferenceOnModels, ScheduleOnModels, TASK_MODELS};
 use oga_engine::search::restart::{combine_prepasses, prepass_searches, PrepassOutcome};
-use oga_engine::search::{plan_segments, SegmentResult, SegmentSpec};
+use oga_engine::search::{plan_segments, Boundary, SegmentResult, SegmentSpec};
 use sqlx::{Sqlite, Transaction};
 
 /// A result that fits its task.
@@ -20,7 +21,55 @@ pub(super) enum Checked {
     Prepass,
     Reference,
     Segment,
+    Robustness,
     Verified(Box<VerifyArtifact>),
+}
+
+/// Refuses `means` unless it has `expected` finite, non-negative entries (µm); `field` names it.
+fn check_means(means: &[f64], expected: usize, field: &str, what: &str) -> Result<()> {
+    if means.len() != expected {
+        return Err(StoreError::invalid(
+            field,
+            format!("has {} entries for the {expected} {what}", means.len()),
+        ));
+    }
+    if let Some(k) = means.iter().position(|e| !e.is_finite() || *e < 0.0) {
+        return Err(StoreError::invalid(
+            format!("{field}[{k}]"),
+            "must be a finite mean",
+        ));
+    }
+    Ok(())
+}
+
+/// Refuses a replay of the schedule that is not on the perturbed models `models`.
+fn check_on_models(
+    part: &ScheduleOnModels,
+    models: std::ops::Range<usize>,
+    field: &str,
+) -> Result<()> {
+    if part.from != models.start {
+        return Err(StoreError::invalid(
+            format!("{field}.from"),
+            format!(
+                "is {}, the replays here start at model {}",
+                part.from, models.start
+            ),
+        ));
+    }
+    check_means(
+        &part.mean_abs_um,
+        models.len(),
+        &format!("{field}.mean_abs_um"),
+        "perturbed models replayed here",
+    )
+}
+
+/// Whether a job of this plan gets a robustness task: when every boundary is independent and
+/// the hand-over may keep segments as they are (no `reconcile`), so stitching the schedule is a
+/// replay, not a search, and the robustness task can do it beside the verify task.
+pub(super) fn has_robustness_task(segments: &[SegmentSpec], reconcile: bool) -> bool {
+    !reconcile && segments.iter().all(|s| s.boundary != Boundary::Inner)
 }
 
 fn parse<T: serde::de::DeserializeOwned>(text: &str, what: &str) -> Result<T> {
@@ -165,27 +214,18 @@ impl Store {
             }
             TaskKind::Reference => {
                 let done: ReferenceOnModels = parse(result, "reference on the perturbed models")?;
-                let models = robustness::cases().len();
-                if done.mean_abs_um.len() != models {
-                    return Err(StoreError::invalid(
-                        "result.mean_abs_um",
-                        format!(
-                            "has {} entries for the {models} perturbed models",
-                            done.mean_abs_um.len()
-                        ),
-                    ));
-                }
-                if let Some(k) = done
-                    .mean_abs_um
-                    .iter()
-                    .position(|e| !e.is_finite() || *e < 0.0)
-                {
-                    return Err(StoreError::invalid(
-                        format!("result.mean_abs_um[{k}]"),
-                        "must be a finite mean",
-                    ));
-                }
+                check_means(
+                    &done.mean_abs_um,
+                    robustness::cases().len(),
+                    "result.mean_abs_um",
+                    "perturbed models",
+                )?;
                 Ok(Checked::Reference)
+            }
+            TaskKind::Robustness => {
+                let done: ScheduleOnModels = parse(result, "schedule on the perturbed models")?;
+                check_on_models(&done, 0..TASK_MODELS, "result")?;
+                Ok(Checked::Robustness)
             }
             TaskKind::Segment => {
                 let done: SegmentResult = parse(result, "segment result")?;
@@ -274,6 +314,38 @@ impl Store {
                             verified.report.segments.count
                         ),
                     ));
+                }
+                let robustness_task = Self::task_state(tx, &task.job_id, "robustness")
+                    .await?
+                    .is_some();
+                match (&verified.on_models, robustness_task) {
+                    (Some(part), true) => {
+                        check_on_models(
+                            part,
+                            TASK_MODELS..robustness::cases().len(),
+                            "result.on_models",
+                        )?;
+                        if verified.report.robustness.is_some() {
+                            return Err(StoreError::invalid(
+                                "result.report.robustness",
+                                "is joined by the server from the job's robustness task",
+                            ));
+                        }
+                    }
+                    (None, true) => {
+                        return Err(StoreError::invalid(
+                            "result.on_models",
+                            "is missing: the job has a robustness task, and the verify task \
+                             replays the schedule on the perturbed models that task does not",
+                        ))
+                    }
+                    (Some(_), false) => {
+                        return Err(StoreError::invalid(
+                            "result.on_models",
+                            "the job has no robustness task: the report's robustness is whole",
+                        ))
+                    }
+                    (None, false) => {}
                 }
                 Ok(Checked::Verified(Box::new(verified)))
             }
@@ -369,44 +441,120 @@ impl Store {
             Checked::Reference | Checked::Segment => {
                 Self::unblock_verify(tx, &task.job_id, now).await?
             }
+            // The verify task and the robustness task end in either order; the later one
+            // finishes the job.
+            Checked::Robustness => {
+                if live
+                    && Self::task_state(tx, &task.job_id, "verify")
+                        .await?
+                        .as_deref()
+                        == Some("done")
+                {
+                    let verified = Self::task_artifact(tx, &task.job_id, "verify").await?;
+                    self.finish_job(tx, task, verified, now).await?;
+                }
+            }
             Checked::Verified(verified) => {
-                let report = serde_json::to_string(&verified.report).expect("reports serialise");
-                let report_hash =
-                    Self::put_artifact(tx, "application/json", report.as_bytes(), now).await?;
-                let schedule =
-                    serde_json::to_string(&verified.schedule).expect("schedules serialise");
-                let schedule_hash =
-                    Self::put_artifact(tx, "application/json", schedule.as_bytes(), now).await?;
-                let figures_hash = match &verified.figures {
-                    Some(f) => {
-                        let body = serde_json::to_string(f).expect("figures serialise");
-                        Some(
-                            Self::put_artifact(tx, "application/json", body.as_bytes(), now)
-                                .await?,
-                        )
-                    }
-                    None => None,
-                };
-                sqlx::query("INSERT INTO results (job_id, report_hash, schedule_hash, figures_hash, created_ms) VALUES (?, ?, ?, ?, ?)")
-                    .bind(&task.job_id)
-                    .bind(&report_hash)
-                    .bind(&schedule_hash)
-                    .bind(&figures_hash)
-                    .bind(now)
-                    .execute(&mut **tx)
-                    .await?;
-                sqlx::query(
-                    "UPDATE jobs SET status = 'done', phase = 'finished', oga_mean_um = ?1, ref_mean_um = ?2, \
-                     updated_ms = ?3, finished_ms = ?3 WHERE id = ?4 AND status = 'running'",
-                )
-                .bind(verified.report.oga.mean_abs_um)
-                .bind(verified.report.reference.mean_abs_um)
-                .bind(now)
-                .bind(&task.job_id)
-                .execute(&mut **tx)
-                .await?;
+                let waits = verified.on_models.is_some()
+                    && Self::task_state(tx, &task.job_id, "robustness")
+                        .await?
+                        .as_deref()
+                        != Some("done");
+                if !waits {
+                    self.finish_job(tx, task, *verified, now).await?;
+                }
             }
         }
+        Ok(())
+    }
+
+    /// The state of the job's task of `kind` (one of a kind), `None` when it has none.
+    async fn task_state(
+        tx: &mut Transaction<'static, Sqlite>,
+        job_id: &str,
+        kind: &str,
+    ) -> Result<Option<String>> {
+        Ok(
+            sqlx::query_scalar("SELECT state FROM tasks WHERE job_id = ? AND kind = ? LIMIT 1")
+                .bind(job_id)
+                .bind(kind)
+                .fetch_optional(&mut **tx)
+                .await?,
+        )
+    }
+
+    /// The result of the job's done task of `kind` (one of a kind).
+    async fn task_artifact<T: serde::de::DeserializeOwned>(
+        tx: &mut Transaction<'static, Sqlite>,
+        job_id: &str,
+        kind: &str,
+    ) -> Result<T> {
+        let hash: Option<String> = sqlx::query_scalar(
+            "SELECT result_hash FROM tasks WHERE job_id = ? AND kind = ? AND state = 'done' LIMIT 1",
+        )
+        .bind(job_id)
+        .bind(kind)
+        .fetch_optional(&mut **tx)
+        .await?
+        .flatten();
+        let hash = hash
+            .ok_or_else(|| StoreError::Corrupt(format!("job {job_id} has no done {kind} task")))?;
+        serde_json::from_str(&Self::artifact_text(tx, &hash).await?)
+            .map_err(|e| StoreError::Corrupt(format!("result {hash} of the {kind} task: {e}")))
+    }
+
+    /// Stores a verification as the job's report, schedule and figures and ends the job. With a
+    /// robustness task, the report's robustness is first joined from REF and the schedule on the
+    /// perturbed models: the reference task's, the robustness task's and the verify's own.
+    async fn finish_job(
+        &self,
+        tx: &mut Transaction<'static, Sqlite>,
+        task: &LeasedTask,
+        mut verified: VerifyArtifact,
+        now: i64,
+    ) -> Result<()> {
+        if let Some(own) = verified.on_models.take() {
+            let reference: ReferenceOnModels =
+                Self::task_artifact(tx, &task.job_id, "reference").await?;
+            let first: ScheduleOnModels =
+                Self::task_artifact(tx, &task.job_id, "robustness").await?;
+            let nominal = verified.report.oga.improvement_pct;
+            let joined = robustness::summarize(&reference, &[first, own], nominal);
+            verified.report.robustness = Some(joined.ok_or_else(|| {
+                StoreError::Corrupt(format!("job {}: the replays miss a model", task.job_id))
+            })?);
+        }
+        let report = serde_json::to_string(&verified.report).expect("reports serialise");
+        let report_hash =
+            Self::put_artifact(tx, "application/json", report.as_bytes(), now).await?;
+        let schedule = serde_json::to_string(&verified.schedule).expect("schedules serialise");
+        let schedule_hash =
+            Self::put_artifact(tx, "application/json", schedule.as_bytes(), now).await?;
+        let figures_hash = match &verified.figures {
+            Some(f) => {
+                let body = serde_json::to_string(f).expect("figures serialise");
+                Some(Self::put_artifact(tx, "application/json", body.as_bytes(), now).await?)
+            }
+            None => None,
+        };
+        sqlx::query("INSERT INTO results (job_id, report_hash, schedule_hash, figures_hash, created_ms) VALUES (?, ?, ?, ?, ?)")
+            .bind(&task.job_id)
+            .bind(&report_hash)
+            .bind(&schedule_hash)
+            .bind(&figures_hash)
+            .bind(now)
+            .execute(&mut **tx)
+            .await?;
+        sqlx::query(
+            "UPDATE jobs SET status = 'done', phase = 'finished', oga_mean_um = ?1, ref_mean_um = ?2, \
+             updated_ms = ?3, finished_ms = ?3 WHERE id = ?4 AND status = 'running'",
+        )
+        .bind(verified.report.oga.mean_abs_um)
+        .bind(verified.report.reference.mean_abs_um)
+        .bind(now)
+        .bind(&task.job_id)
+        .execute(&mut **tx)
+        .await?;
         Ok(())
     }
 
@@ -429,7 +577,8 @@ impl Store {
     }
 
     /// Makes the segment tasks of a prepared job (`hash`: its artefact, with the restart point
-    /// final) and its blocked verify task, and moves the job to the search.
+    /// final), its blocked verify task and, when [`has_robustness_task`], its blocked robustness
+    /// task, and moves the job to the search.
     async fn start_search(
         &self,
         tx: &mut Transaction<'static, Sqlite>,
@@ -459,6 +608,16 @@ impl Store {
         .bind(job_id)
         .execute(&mut **tx)
         .await?;
+        let spec = Self::job_spec(tx, job_id).await?;
+        if has_robustness_task(&prepared.segments, spec.search.reconcile) {
+            sqlx::query(
+                "INSERT INTO tasks (job_id, kind, state, priority, max_failures) SELECT id, 'robustness', 'blocked', priority, ? FROM jobs WHERE id = ?",
+            )
+            .bind(self.policy.max_failures)
+            .bind(job_id)
+            .execute(&mut **tx)
+            .await?;
+        }
         sqlx::query(
             "UPDATE jobs SET phase = 'search', prepared_hash = ?, steps_total = ?, ref_mean_um = ?, updated_ms = ? \
              WHERE id = ? AND phase = 'prepare'",

@@ -74,6 +74,8 @@ pub struct Claimed {
     pub checkpoint_hash: Option<String>,
     pub segment_results: Vec<String>,
     pub reference_result: Option<String>,
+    /// A verify task whose job has a robustness task.
+    pub robustness_task: bool,
 }
 
 /// What the server knows of a lease's task.
