@@ -8,6 +8,9 @@
 # searched again at independent boundaries and at inner seams.
 # Usage: bench/workers.sh [passes] [cases…]   e.g. bench/workers.sh 10 both kf
 # OGA_RESTART=carry selects the restart point (default: the job's default).
+# OGA_REPEAT=n runs the three n times, interleaved (offline, 1 worker, 2 workers, offline, …), so
+# a drift of the machine's speed during the run touches all three alike; the ratios are those of
+# the medians, and each round's ratios are printed too.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 passes=${1:-10}
@@ -57,19 +60,29 @@ def served(spec, workers, d):
     finally:
         srv.terminate(); srv.wait()
 
+repeat = int(os.environ.get("OGA_REPEAT", "1"))
+median = lambda xs: sorted(xs)[len(xs) // 2] if len(xs) % 2 else 0.5 * sum(sorted(xs)[len(xs) // 2 - 1:len(xs) // 2 + 1])
 for case in cases:
     spec = json.loads(json.dumps(base))
     spec["search"]["case"] = case
-    d = tempfile.mkdtemp(); print("dir", d, flush=True)
-    t_off, r_off, s_off = offline(spec, d)
-    t1, r1, s1 = served(spec, 1, d)
-    t2, r2, s2 = served(spec, 2, d)
+    rounds = []
+    for i in range(repeat):
+        d = tempfile.mkdtemp()
+        t_off, r_off, s_off = offline(spec, d)
+        t1, r1, s1 = served(spec, 1, d)
+        t2, r2, s2 = served(spec, 2, d)
+        rounds.append((t_off, t1, t2))
+        same = "bit-identical" if s_off == s1 == s2 else "DIFFERENT"
+        robust = "identical" if r_off["robustness"] == r1["robustness"] == r2["robustness"] else "DIFFERENT"
+        print(f"  {case} round {i + 1} ({d}): offline {t_off:.1f} s, 1 worker {t1:.1f} s, 2 workers {t2:.1f} s; "
+              f"{t1 / t2:.2f}x, {t_off / t2:.2f}x; schedules {same}, robustness {robust}", flush=True)
+    t_off, t1, t2 = (median([r[i] for r in rounds]) for i in range(3))
     seg = r2["segments"]
-    same = "bit-identical" if s_off == s1 == s2 else "DIFFERENT"
-    print(f"wave --passes {passes}, case {case}, paper gains, restart {r2['restart']['kind']}: "
+    print(f"wave --passes {passes}, case {case}, paper gains, restart {r2['restart']['kind']}, "
+          f"median of {repeat}: "
           f"offline 1 thread {t_off:.1f} s, 1 worker {t1:.1f} s, 2 workers {t2:.1f} s; "
           f"2 workers vs 1 worker {t1 / t2:.2f}x, vs offline {t_off / t2:.2f}x; "
-          f"OGA {r2['oga']['mean_abs_um']:.3f} µm ({r2['oga']['improvement_pct']:.1f} %), schedules {same}; "
+          f"OGA {r2['oga']['mean_abs_um']:.3f} µm ({r2['oga']['improvement_pct']:.1f} %); "
           f"{seg['count']} segments ({seg['independent_boundaries']} independent boundaries, {seg['inner_seams']} inner seams), "
           f"samples searched again {seg['seam_steps']}, independent share {seg['independent_share']:.3f}, "
           f"largest residual {seg['max_independent_residual_nm']} nm; prepare {r_off['elapsed_s']['prepare']:.1f} s of the offline run")
