@@ -84,7 +84,7 @@ fn every_received_object_refuses_an_unknown_field() {
     };
     let lease = json!({"token": "t", "attempt": 1, "expires_ms": 1, "heartbeat_ms": 1, "task_id": 1,
         "job_id": "j", "kind": "segment", "spec_hash": "s", "prepared_hash": null, "segment": null,
-        "checkpoint_hash": null, "segment_results": [], "member": "kf", "reference_result": "r"});
+        "checkpoint_hash": null, "segment_results": [], "member": "kf", "reference_result": "r", "robustness_task": true});
     let view = json!({"id": "j", "name": null, "submitter": null, "status": "queued", "phase": "prepare",
         "case": "kf", "priority": 0, "progress": {"steps_done": 0, "steps_total": 0}, "eta_s": null,
         "ref_mean_abs_um": null, "oga_mean_abs_um": null, "error": null, "created_ms": 0, "updated_ms": 0,
@@ -186,7 +186,15 @@ fn every_received_object_refuses_an_unknown_field() {
             "VerifyArtifact",
             refuses_unknown::<VerifyArtifact>(
                 "VerifyArtifact",
-                json!({"report": report, "schedule": example(&doc)}),
+                json!({"report": report, "schedule": example(&doc),
+                    "on_models": {"from": 9, "mean_abs_um": [1.0, 2.0, 3.0]}}),
+            ),
+        ),
+        (
+            "ScheduleOnModels",
+            refuses_unknown::<oga_engine::robustness::ScheduleOnModels>(
+                "ScheduleOnModels",
+                json!({"from": 0, "mean_abs_um": [1.0]}),
             ),
         ),
         (
