@@ -5,6 +5,8 @@
 # outside compute (claims, artefact downloads, deliveries) against the compute time, and the
 # heartbeat time that ran beside the compute.
 # Usage: bench/overhead.sh [workers] [segment_steps] [case]   (default: 16 300 kf)
+# OGA_NICE=n starts the workers with `--nice n` (default 10, the worker's default; 0: the server's
+# priority, so on this 2-core machine the server competes with 16 computing workers).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 workers=${1:-16}
@@ -30,7 +32,8 @@ try:
             time.sleep(0.1)
     for i in range(workers):
         log = open(os.path.join(d, f"w{i}.log"), "w")
-        procs.append(subprocess.Popen(["target/release/oga-worker", "join", "--server", url, "--threads", "1", "--name", f"w{i}"],
+        procs.append(subprocess.Popen(["target/release/oga-worker", "join", "--server", url, "--threads", "1", "--name", f"w{i}",
+                                       "--nice", os.environ.get("OGA_NICE", "10")],
                                       stdout=subprocess.DEVNULL, stderr=log))
     t0 = time.time()
     req = urllib.request.Request(url + "/v1/jobs", data=json.dumps(spec).encode(), headers={"content-type": "application/json"})

@@ -43,3 +43,23 @@ pub enum CliError {
     #[error("{0}")]
     Threads(#[from] rayon::ThreadPoolBuildError),
 }
+
+/// Sets the calling thread's niceness to `nice`, so the threads it starts afterwards compute at a
+/// lower CPU priority than the rest of the machine (`join --nice`).
+#[cfg(unix)]
+pub fn lower_priority(nice: i32) -> std::io::Result<()> {
+    // SAFETY: `setpriority` only changes the scheduling priority of the calling thread (`who` 0);
+    // it reads and writes no memory of ours.
+    let r = unsafe { libc::setpriority(libc::PRIO_PROCESS as _, 0, nice) };
+    if r == 0 {
+        Ok(())
+    } else {
+        Err(std::io::Error::last_os_error())
+    }
+}
+
+/// Priorities are left as they are where there is no `setpriority`.
+#[cfg(not(unix))]
+pub fn lower_priority(_nice: i32) -> std::io::Result<()> {
+    Ok(())
+}

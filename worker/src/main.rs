@@ -103,6 +103,11 @@ enum Command {
         /// (default: <temp dir>/oga-worker-spool/<name>).
         #[arg(long)]
         spool: Option<PathBuf>,
+        /// CPU niceness of the worker (0–19; 0 keeps the priority it started with). A worker
+        /// computes flat out; lowered, it yields to whatever else the machine runs — the server
+        /// and its pages beside local workers, a CAM session on a workstation.
+        #[arg(long, default_value_t = 10, value_parser = clap::value_parser!(i32).range(0..=19))]
+        nice: i32,
     },
     /// Plan a job's trajectory and simulate it with constant gains; or, with --replay, simulate
     /// a recorded trace's setpoints on a profile and compare.
@@ -384,7 +389,15 @@ fn run(cli: Cli) -> Result<(), CliError> {
             threads,
             name,
             spool,
+            nice,
         } => {
+            // First, so every thread the worker starts inherits it (Linux keeps a niceness per
+            // thread).
+            if nice > 0 {
+                if let Err(e) = oga_worker::lower_priority(nice) {
+                    eprintln!("oga-worker: cannot lower the priority to nice {nice}: {e}");
+                }
+            }
             if let Some(n) = threads {
                 rayon::ThreadPoolBuilder::new()
                     .num_threads(n.max(1))

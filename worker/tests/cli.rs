@@ -277,3 +277,63 @@ fn simulate_with_the_schedule_of_run_reproduces_the_reports_oga_figures() {
         "{err}"
     );
 }
+
+/// The niceness of every thread of process `pid` (field 19 of `/proc/<pid>/task/<tid>/stat`).
+#[cfg(target_os = "linux")]
+fn thread_niceness(pid: u32) -> Vec<i32> {
+    let Ok(tasks) = std::fs::read_dir(format!("/proc/{pid}/task")) else {
+        return Vec::new();
+    };
+    tasks
+        .filter_map(|t| std::fs::read_to_string(t.ok()?.path().join("stat")).ok())
+        .filter_map(|stat| {
+            // After the command name in parentheses: state is field 3, nice field 19.
+            let rest = &stat[stat.rfind(')')? + 2..];
+            rest.split(' ').nth(16)?.parse().ok()
+        })
+        .collect()
+}
+
+#[cfg(target_os = "linux")]
+#[test]
+fn a_joined_worker_computes_at_the_niceness_it_is_given_on_every_thread() {
+    // Port 9 on loopback refuses: the worker retries with backoff and never gets a task.
+    let mut child = worker()
+        .args([
+            "join",
+            "--server",
+            "http://127.0.0.1:9",
+            "--threads",
+            "1",
+            "--nice",
+            "7",
+        ])
+        .args(["--name", "nice-test"])
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    let deadline = std::time::Instant::now() + std::time::Duration::from_secs(10);
+    let mut seen = Vec::new();
+    while std::time::Instant::now() < deadline {
+        seen = thread_niceness(child.id());
+        if seen.len() >= 2 {
+            break;
+        }
+        std::thread::sleep(std::time::Duration::from_millis(50));
+    }
+    let _ = child.kill();
+    let _ = child.wait();
+    assert!(seen.len() >= 2, "the main thread and rayon's: {seen:?}");
+    assert!(seen.iter().all(|&n| n == 7), "{seen:?}");
+}
+
+#[test]
+fn a_niceness_beyond_19_is_refused() {
+    let out = worker()
+        .args(["join", "--server", "http://127.0.0.1:9", "--nice", "20"])
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("--nice"));
+}
