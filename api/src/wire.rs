@@ -82,7 +82,8 @@ words!(Phase { Prepare => "prepare", Search => "search", Verify => "verify", Fin
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, utoipa::ToSchema)]
 #[serde(rename_all = "lowercase")]
 pub enum TaskState {
-    /// Waits for other tasks (verify, until every segment is done).
+    /// Waits for other tasks (verify and robustness, until every segment and the reference are
+    /// done).
     Blocked,
     Queued,
     Leased,
@@ -173,8 +174,9 @@ pub enum TaskKind {
     Verify,
     /// The job's schedule replayed on the first perturbed models of the robustness check
     /// (`oga_engine::robustness::TASK_MODELS`), beside the verify task, which replays the rest.
-    /// Only a job whose boundaries are all independent has one: its hand-over searches nothing,
-    /// so both tasks stitch the same schedule cheaply.
+    /// Only a job whose boundaries are all independent has one: its hand-over is then mostly a
+    /// replay of the true run (a seam search at such a boundary merges at its first step unless
+    /// a kept gain change breaks §7), so both tasks stitch the same schedule cheaply.
     Robustness,
 }
 
@@ -210,7 +212,7 @@ pub struct Lease {
     pub kind: TaskKind,
     /// Artefact hash of the job spec.
     pub spec_hash: String,
-    /// Artefact hash of the prepared trajectory (prepass, segment and verify tasks).
+    /// Artefact hash of the prepared trajectory (every task after `prepare`).
     pub prepared_hash: Option<String>,
     /// The search of a prepass task: a portfolio's member, or absent for the job's own search.
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -343,6 +345,26 @@ pub struct VerifyArtifact {
     pub on_models: Option<oga_engine::robustness::ScheduleOnModels>,
 }
 
+/// Hex sha256 of a body: the name of an artefact in the server's store.
+pub fn content_hash(body: &[u8]) -> String {
+    use sha2::{Digest, Sha256};
+    Sha256::digest(body)
+        .iter()
+        .map(|b| format!("{b:02x}"))
+        .collect()
+}
+
+/// Output of a `robustness` task: the schedule on its share of the perturbed models, and which
+/// schedule that was.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RobustnessShare {
+    /// [`ScheduleDoc::content_hash`] of the schedule replayed: the server joins the share only
+    /// with a verification of the same schedule.
+    pub schedule: String,
+    pub on_models: oga_engine::robustness::ScheduleOnModels,
+}
+
 /// A gain schedule as served: one row per IPO sample.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 #[serde(deny_unknown_fields)]
@@ -367,6 +389,15 @@ pub struct ScheduleRow {
 }
 
 impl ScheduleDoc {
+    /// The name the server's store gives this schedule as an artefact (its JSON's sha256).
+    pub fn content_hash(&self) -> String {
+        content_hash(
+            serde_json::to_string(self)
+                .expect("schedules serialise")
+                .as_bytes(),
+        )
+    }
+
     /// CSV: a comment line with units and sampling, a header `t_s,s_mm,KP_<axis>,KF_<axis>…`,
     /// then one row per IPO sample (shortest round-trip decimal of every f64).
     pub fn to_csv(&self) -> String {

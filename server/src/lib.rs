@@ -1,7 +1,9 @@
 //! # OGA job server
 //!
-//! Orchestrates and stores; workers compute. A job becomes tasks — `prepare`, `segment` ×n,
-//! `verify` — that workers lease over HTTP (DESIGN §12–13).
+//! Orchestrates and stores; workers compute. A job becomes tasks — `prepare`, `prepass` (one per
+//! search, with `restart: prepass`), `reference`, `segment` ×n, `verify` and, when every
+//! boundary is independent, `robustness` beside it — that workers lease over HTTP (DESIGN
+//! §12–13).
 //!
 //! ## Layout
 //! - [`store`]: SQLite storage; every state transition is one guarded statement.

@@ -1,6 +1,6 @@
 //! Every state transition of the store, one guarded statement each.
 
-use oga_api::wire::{JobStatus, PreparedArtifact, TaskKind, VerifyArtifact};
+use oga_api::wire::{JobStatus, PreparedArtifact, RobustnessShare, TaskKind, VerifyArtifact};
 use oga_engine::axis::{Axis, PerAxis};
 use oga_engine::drive::DriveParams;
 use oga_engine::profile::MachineProfile;
@@ -1058,15 +1058,31 @@ async fn the_robustness_task_replays_beside_the_verify_and_the_later_of_the_two_
             s.complete(&v.token, v.attempt, &verified_share(1, &first))
                 .await,
         );
-        let json = |m: &ScheduleOnModels| serde_json::to_string(m).unwrap();
-        refused("result.from")(s.complete(&r.token, r.attempt, &json(&own)).await);
-        refused("result.mean_abs_um")(
+        let schedule = serde_json::from_str::<VerifyArtifact>(&verified(1))
+            .unwrap()
+            .schedule
+            .content_hash();
+        let share = |schedule: &str, on_models: &ScheduleOnModels| {
+            serde_json::to_string(&RobustnessShare {
+                schedule: schedule.to_string(),
+                on_models: on_models.clone(),
+            })
+            .unwrap()
+        };
+        let json = |m: &ScheduleOnModels| share(&schedule, m);
+        refused("result.on_models.from")(s.complete(&r.token, r.attempt, &json(&own)).await);
+        refused("result.on_models.mean_abs_um")(
             s.complete(&r.token, r.attempt, &json(&on_models(0, TASK_MODELS - 1)))
                 .await,
         );
         let mut negative = first.clone();
         negative.mean_abs_um[1] = -0.5;
-        refused("result.mean_abs_um[1]")(s.complete(&r.token, r.attempt, &json(&negative)).await);
+        refused("result.on_models.mean_abs_um[1]")(
+            s.complete(&r.token, r.attempt, &json(&negative)).await,
+        );
+        // Both must have replayed the same schedule: the later completion is refused otherwise.
+        let mut other: VerifyArtifact = serde_json::from_str(&verified_share(1, &own)).unwrap();
+        other.schedule.rows[3].gains[1][0] = 1.25;
         let running = || async { s.job(&job_id).await.unwrap().unwrap().status };
         if verify_first {
             s.complete(&v.token, v.attempt, &verified_share(1, &own))
@@ -1076,6 +1092,11 @@ async fn the_robustness_task_replays_beside_the_verify_and_the_later_of_the_two_
                 running().await,
                 JobStatus::Running,
                 "waits for the robustness task"
+            );
+            let elsewhere = other.schedule.content_hash();
+            refused("result.schedule")(
+                s.complete(&r.token, r.attempt, &share(&elsewhere, &first))
+                    .await,
             );
             s.complete(&r.token, r.attempt, &json(&first))
                 .await
@@ -1088,6 +1109,10 @@ async fn the_robustness_task_replays_beside_the_verify_and_the_later_of_the_two_
                 running().await,
                 JobStatus::Running,
                 "waits for the verify task"
+            );
+            refused("result.schedule")(
+                s.complete(&v.token, v.attempt, &serde_json::to_string(&other).unwrap())
+                    .await,
             );
             s.complete(&v.token, v.attempt, &verified_share(1, &own))
                 .await

@@ -10,7 +10,7 @@ use oga_api::report::{
     SegmentMetrics, SegmentReport,
 };
 use oga_api::spec::JobSpec;
-use oga_api::wire::{PreparedArtifact, ScheduleDoc, ScheduleRow};
+use oga_api::wire::{PreparedArtifact, RobustnessShare, ScheduleDoc, ScheduleRow};
 use oga_engine::axis::{Axis, PerAxis};
 use oga_engine::calibrate::{calibrate, calibrate_gains, Calibration};
 use oga_engine::contour::{improvement_pct, DenseReference, ErrorSummary};
@@ -406,23 +406,23 @@ pub fn finish(
 }
 
 /// A robustness task: the segments handed over and stitched as the verify task does (for a plan
-/// whose boundaries are all independent, a replay that searches nothing), and the schedule on
-/// the first [`TASK_MODELS`] perturbed models.
+/// whose boundaries are all independent, mostly a replay of the true run: a seam search starts
+/// only where a kept gain change breaks §7 from the true state), and the schedule on the first
+/// [`TASK_MODELS`] perturbed models, named by the schedule it replayed.
 pub fn robustness_share(
     prepared: &Prepared,
     results: Vec<SegmentResult>,
-) -> Result<ScheduleOnModels, CliError> {
+) -> Result<RobustnessShare, CliError> {
     let (mut h, _) = hand_over(prepared, results, None)?;
     while h.step().is_some() {}
     let (results, _) = h.finish();
     let n = prepared.machine.trajectory.len();
     let schedule =
         stitch(&prepared.problem, n, &results).map_err(|e| FieldError::new("segments", e))?;
-    Ok(schedule_on_models(
-        &prepared.machine,
-        &schedule,
-        0..TASK_MODELS,
-    ))
+    Ok(RobustnessShare {
+        schedule: schedule_doc(&prepared.machine, &schedule).content_hash(),
+        on_models: schedule_on_models(&prepared.machine, &schedule, 0..TASK_MODELS),
+    })
 }
 
 /// Stitches handed-over segments, verifies the true run and builds the report.

@@ -498,8 +498,9 @@ fn compute(
             }))
         }
         TaskKind::Robustness => {
-            // Not checkpointed: with every boundary independent the hand-over searches nothing,
-            // so an interrupted one is run again from its start (about as long as the verify).
+            // Not checkpointed: with every boundary independent the hand-over is mostly a replay
+            // of the true run, so an interrupted one is run again from its start (about as long
+            // as the verify).
             let prepared = cache.prepared(client, lease)?;
             let results = segment_results(client, lease, cache)?;
             let share = job::robustness_share(&prepared, results)?;

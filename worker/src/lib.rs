@@ -44,12 +44,18 @@ pub enum CliError {
     Threads(#[from] rayon::ThreadPoolBuildError),
 }
 
-/// Sets the calling thread's niceness to `nice`, so the threads it starts afterwards compute at a
-/// lower CPU priority than the rest of the machine (`join --nice`).
+/// Raises the calling thread's niceness to `nice` (never lowers it: a worker started nicer stays
+/// so), so the threads it starts afterwards compute at a lower CPU priority than the rest of the
+/// machine (`join --nice`).
 #[cfg(unix)]
 pub fn lower_priority(nice: i32) -> std::io::Result<()> {
-    // SAFETY: `setpriority` only changes the scheduling priority of the calling thread (`who` 0);
-    // it reads and writes no memory of ours.
+    // SAFETY: `getpriority` and `setpriority` read and change only the scheduling priority of the
+    // calling thread (`who` 0); they touch no memory of ours. `getpriority` cannot fail for the
+    // calling thread, so its -1 is a niceness, not an error.
+    let current = unsafe { libc::getpriority(libc::PRIO_PROCESS as _, 0) };
+    if current >= nice {
+        return Ok(());
+    }
     let r = unsafe { libc::setpriority(libc::PRIO_PROCESS as _, 0, nice) };
     if r == 0 {
         Ok(())

@@ -325,7 +325,16 @@ fn a_joined_worker_computes_at_the_niceness_it_is_given_on_every_thread() {
     let _ = child.kill();
     let _ = child.wait();
     assert!(seen.len() >= 2, "the main thread and rayon's: {seen:?}");
-    assert!(seen.iter().all(|&n| n == 7), "{seen:?}");
+    // Never below what it inherited (a test runner may itself run nicer than 7).
+    let inherited = thread_niceness(std::process::id())
+        .into_iter()
+        .max()
+        .unwrap_or(0);
+    let expected = inherited.max(7);
+    assert!(
+        seen.iter().all(|&n| n == expected),
+        "{seen:?}, expected {expected}"
+    );
 }
 
 #[test]

@@ -191,6 +191,13 @@ fn every_received_object_refuses_an_unknown_field() {
             ),
         ),
         (
+            "RobustnessShare",
+            refuses_unknown::<oga_api::wire::RobustnessShare>(
+                "RobustnessShare",
+                json!({"schedule": "ab", "on_models": {"from": 0, "mean_abs_um": [1.0]}}),
+            ),
+        ),
+        (
             "ScheduleOnModels",
             refuses_unknown::<oga_engine::robustness::ScheduleOnModels>(
                 "ScheduleOnModels",

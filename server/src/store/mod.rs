@@ -24,7 +24,6 @@ mod stats;
 
 pub use rows::*;
 
-use sha2::{Digest, Sha256};
 use sqlx::sqlite::{
     SqliteConnectOptions, SqliteJournalMode, SqlitePool, SqlitePoolOptions, SqliteSynchronous,
 };
@@ -49,13 +48,7 @@ pub fn system_clock() -> Clock {
     Arc::new(now_ms)
 }
 
-/// Hex sha256 of a body: the name of an artefact.
-pub fn content_hash(body: &[u8]) -> String {
-    Sha256::digest(body)
-        .iter()
-        .map(|b| format!("{b:02x}"))
-        .collect()
-}
+pub use oga_api::wire::content_hash;
 
 /// Storage errors.
 #[derive(Debug, thiserror::Error)]

@@ -9,7 +9,7 @@
 use super::rows::LeasedTask;
 use super::{Result, Store, StoreError};
 use oga_api::spec::JobSpec;
-use oga_api::wire::{JobStatus, PreparedArtifact, TaskKind, VerifyArtifact};
+use oga_api::wire::{JobStatus, PreparedArtifact, RobustnessShare, TaskKind, VerifyArtifact};
 use oga_engine::robustness::{self, ReferenceOnModels, ScheduleOnModels, TASK_MODELS};
 use oga_engine::search::restart::{combine_prepasses, prepass_searches, PrepassOutcome};
 use oga_engine::search::{plan_segments, Boundary, SegmentResult, SegmentSpec};
@@ -66,8 +66,9 @@ fn check_on_models(
 }
 
 /// Whether a job of this plan gets a robustness task: when every boundary is independent and
-/// the hand-over may keep segments as they are (no `reconcile`), so stitching the schedule is a
-/// replay, not a search, and the robustness task can do it beside the verify task.
+/// the hand-over may keep segments as they are (no `reconcile`), so stitching the schedule is
+/// mostly a replay of the true run (a seam search there merges at its first step unless a kept
+/// gain change breaks §7), and the robustness task can do it beside the verify task.
 pub(super) fn has_robustness_task(segments: &[SegmentSpec], reconcile: bool) -> bool {
     !reconcile && segments.iter().all(|s| s.boundary != Boundary::Inner)
 }
@@ -223,8 +224,22 @@ impl Store {
                 Ok(Checked::Reference)
             }
             TaskKind::Robustness => {
-                let done: ScheduleOnModels = parse(result, "schedule on the perturbed models")?;
-                check_on_models(&done, 0..TASK_MODELS, "result")?;
+                let done: RobustnessShare = parse(result, "robustness share")?;
+                check_on_models(&done.on_models, 0..TASK_MODELS, "result.on_models")?;
+                if Self::task_state(tx, &task.job_id, "verify")
+                    .await?
+                    .as_deref()
+                    == Some("done")
+                {
+                    let verified: VerifyArtifact =
+                        Self::task_artifact(tx, &task.job_id, "verify").await?;
+                    if verified.schedule.content_hash() != done.schedule {
+                        return Err(StoreError::invalid(
+                            "result.schedule",
+                            "is not the schedule the verify task stitched",
+                        ));
+                    }
+                }
                 Ok(Checked::Robustness)
             }
             TaskKind::Segment => {
@@ -331,6 +346,20 @@ impl Store {
                                 "is joined by the server from the job's robustness task",
                             ));
                         }
+                        if Self::task_state(tx, &task.job_id, "robustness")
+                            .await?
+                            .as_deref()
+                            == Some("done")
+                        {
+                            let share: RobustnessShare =
+                                Self::task_artifact(tx, &task.job_id, "robustness").await?;
+                            if verified.schedule.content_hash() != share.schedule {
+                                return Err(StoreError::invalid(
+                                    "result.schedule",
+                                    "is not the schedule the robustness task replayed",
+                                ));
+                            }
+                        }
                     }
                     (None, true) => {
                         return Err(StoreError::invalid(
@@ -343,6 +372,13 @@ impl Store {
                         return Err(StoreError::invalid(
                             "result.on_models",
                             "the job has no robustness task: the report's robustness is whole",
+                        ))
+                    }
+                    (None, false) if verified.report.robustness.is_none() => {
+                        return Err(StoreError::invalid(
+                            "result.report.robustness",
+                            "is missing: the job has no robustness task, so the verify replays \
+                             the schedule on every perturbed model",
                         ))
                     }
                     (None, false) => {}
@@ -454,6 +490,7 @@ impl Store {
                     self.finish_job(tx, task, verified, now).await?;
                 }
             }
+            Checked::Verified(_) if !live => {}
             Checked::Verified(verified) => {
                 let waits = verified.on_models.is_some()
                     && Self::task_state(tx, &task.job_id, "robustness")
@@ -516,10 +553,10 @@ impl Store {
         if let Some(own) = verified.on_models.take() {
             let reference: ReferenceOnModels =
                 Self::task_artifact(tx, &task.job_id, "reference").await?;
-            let first: ScheduleOnModels =
+            let first: RobustnessShare =
                 Self::task_artifact(tx, &task.job_id, "robustness").await?;
             let nominal = verified.report.oga.improvement_pct;
-            let joined = robustness::summarize(&reference, &[first, own], nominal);
+            let joined = robustness::summarize(&reference, &[first.on_models, own], nominal);
             verified.report.robustness = Some(joined.ok_or_else(|| {
                 StoreError::Corrupt(format!("job {}: the replays miss a model", task.job_id))
             })?);
