@@ -21,8 +21,10 @@ pub(super) enum Checked {
     Prepass,
     Reference,
     Segment,
-    Robustness,
-    Verified(Box<VerifyArtifact>),
+    /// With the verification, when the verify task is already done.
+    Robustness(Box<RobustnessShare>, Option<Box<VerifyArtifact>>),
+    /// With the robustness task's share, when it is already done.
+    Verified(Box<VerifyArtifact>, Option<Box<RobustnessShare>>),
 }
 
 /// Refuses `means` unless it has `expected` finite, non-negative entries (µm); `field` names it.
@@ -226,21 +228,18 @@ impl Store {
             TaskKind::Robustness => {
                 let done: RobustnessShare = parse(result, "robustness share")?;
                 check_on_models(&done.on_models, 0..TASK_MODELS, "result.on_models")?;
-                if Self::task_state(tx, &task.job_id, "verify")
-                    .await?
-                    .as_deref()
-                    == Some("done")
+                let verified: Option<VerifyArtifact> =
+                    Self::done_artifact(tx, &task.job_id, "verify").await?;
+                if verified
+                    .as_ref()
+                    .is_some_and(|v| v.schedule.content_hash() != done.schedule)
                 {
-                    let verified: VerifyArtifact =
-                        Self::task_artifact(tx, &task.job_id, "verify").await?;
-                    if verified.schedule.content_hash() != done.schedule {
-                        return Err(StoreError::invalid(
-                            "result.schedule",
-                            "is not the schedule the verify task stitched",
-                        ));
-                    }
+                    return Err(StoreError::invalid(
+                        "result.schedule",
+                        "is not the schedule the verify task stitched",
+                    ));
                 }
-                Ok(Checked::Robustness)
+                Ok(Checked::Robustness(Box::new(done), verified.map(Box::new)))
             }
             TaskKind::Segment => {
                 let done: SegmentResult = parse(result, "segment result")?;
@@ -333,6 +332,7 @@ impl Store {
                 let robustness_task = Self::task_state(tx, &task.job_id, "robustness")
                     .await?
                     .is_some();
+                let mut share = None;
                 match (&verified.on_models, robustness_task) {
                     (Some(part), true) => {
                         check_on_models(
@@ -346,19 +346,17 @@ impl Store {
                                 "is joined by the server from the job's robustness task",
                             ));
                         }
-                        if Self::task_state(tx, &task.job_id, "robustness")
-                            .await?
-                            .as_deref()
-                            == Some("done")
+                        share =
+                            Self::done_artifact::<RobustnessShare>(tx, &task.job_id, "robustness")
+                                .await?;
+                        if share
+                            .as_ref()
+                            .is_some_and(|r| verified.schedule.content_hash() != r.schedule)
                         {
-                            let share: RobustnessShare =
-                                Self::task_artifact(tx, &task.job_id, "robustness").await?;
-                            if verified.schedule.content_hash() != share.schedule {
-                                return Err(StoreError::invalid(
-                                    "result.schedule",
-                                    "is not the schedule the robustness task replayed",
-                                ));
-                            }
+                            return Err(StoreError::invalid(
+                                "result.schedule",
+                                "is not the schedule the robustness task replayed",
+                            ));
                         }
                     }
                     (None, true) => {
@@ -383,7 +381,7 @@ impl Store {
                     }
                     (None, false) => {}
                 }
-                Ok(Checked::Verified(Box::new(verified)))
+                Ok(Checked::Verified(Box::new(verified), share.map(Box::new)))
             }
         }
     }
@@ -479,26 +477,17 @@ impl Store {
             }
             // The verify task and the robustness task end in either order; the later one
             // finishes the job.
-            Checked::Robustness => {
-                if live
-                    && Self::task_state(tx, &task.job_id, "verify")
-                        .await?
-                        .as_deref()
-                        == Some("done")
-                {
-                    let verified = Self::task_artifact(tx, &task.job_id, "verify").await?;
-                    self.finish_job(tx, task, verified, now).await?;
-                }
+            Checked::Robustness(share, Some(verified)) if live => {
+                self.finish_job(tx, task, *verified, Some(*share), now)
+                    .await?
             }
-            Checked::Verified(_) if !live => {}
-            Checked::Verified(verified) => {
-                let waits = verified.on_models.is_some()
-                    && Self::task_state(tx, &task.job_id, "robustness")
-                        .await?
-                        .as_deref()
-                        != Some("done");
+            Checked::Robustness(..) => {}
+            Checked::Verified(_, _) if !live => {}
+            Checked::Verified(verified, share) => {
+                let waits = verified.on_models.is_some() && share.is_none();
                 if !waits {
-                    self.finish_job(tx, task, *verified, now).await?;
+                    self.finish_job(tx, task, *verified, share.map(|s| *s), now)
+                        .await?;
                 }
             }
         }
@@ -520,12 +509,12 @@ impl Store {
         )
     }
 
-    /// The result of the job's done task of `kind` (one of a kind).
-    async fn task_artifact<T: serde::de::DeserializeOwned>(
+    /// The result of the job's task of `kind` (one of a kind) once it is done; `None` before.
+    async fn done_artifact<T: serde::de::DeserializeOwned>(
         tx: &mut Transaction<'static, Sqlite>,
         job_id: &str,
         kind: &str,
-    ) -> Result<T> {
+    ) -> Result<Option<T>> {
         let hash: Option<String> = sqlx::query_scalar(
             "SELECT result_hash FROM tasks WHERE job_id = ? AND kind = ? AND state = 'done' LIMIT 1",
         )
@@ -534,27 +523,32 @@ impl Store {
         .fetch_optional(&mut **tx)
         .await?
         .flatten();
-        let hash = hash
-            .ok_or_else(|| StoreError::Corrupt(format!("job {job_id} has no done {kind} task")))?;
+        let Some(hash) = hash else {
+            return Ok(None);
+        };
         serde_json::from_str(&Self::artifact_text(tx, &hash).await?)
+            .map(Some)
             .map_err(|e| StoreError::Corrupt(format!("result {hash} of the {kind} task: {e}")))
     }
 
     /// Stores a verification as the job's report, schedule and figures and ends the job. With a
-    /// robustness task, the report's robustness is first joined from REF and the schedule on the
-    /// perturbed models: the reference task's, the robustness task's and the verify's own.
+    /// robustness task (its `share`, checked against the verification), the report's robustness is
+    /// first joined from REF and the schedule on the perturbed models: the reference task's, the
+    /// robustness task's and the verify's own.
     async fn finish_job(
         &self,
         tx: &mut Transaction<'static, Sqlite>,
         task: &LeasedTask,
         mut verified: VerifyArtifact,
+        share: Option<RobustnessShare>,
         now: i64,
     ) -> Result<()> {
         if let Some(own) = verified.on_models.take() {
-            let reference: ReferenceOnModels =
-                Self::task_artifact(tx, &task.job_id, "reference").await?;
-            let first: RobustnessShare =
-                Self::task_artifact(tx, &task.job_id, "robustness").await?;
+            let corrupt = |what: &str| StoreError::Corrupt(format!("job {}: {what}", task.job_id));
+            let reference: ReferenceOnModels = Self::done_artifact(tx, &task.job_id, "reference")
+                .await?
+                .ok_or_else(|| corrupt("the reference task is not done"))?;
+            let first = share.ok_or_else(|| corrupt("the robustness task is not done"))?;
             let nominal = verified.report.oga.improvement_pct;
             let joined = robustness::summarize(&reference, &[first.on_models, own], nominal);
             verified.report.robustness = Some(joined.ok_or_else(|| {
