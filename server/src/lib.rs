@@ -67,6 +67,16 @@ pub async fn serve(
     let store = Store::open(&config.db, config.policy)
         .await
         .map_err(|e| format!("{}: {e}", config.db.display()))?;
+    let renewed = store
+        .renew_every_lease()
+        .await
+        .map_err(|e| format!("{}: {e}", config.db.display()))?;
+    if renewed > 0 {
+        tracing::info!(
+            renewed,
+            "gave the leases held before the start one lease length"
+        );
+    }
     let state = AppState::new(
         store.clone(),
         config.tokens.clone(),

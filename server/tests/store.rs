@@ -817,6 +817,33 @@ async fn a_worker_holds_no_task_after_its_lease_failed_was_released_or_expired()
 }
 
 #[tokio::test]
+async fn a_server_that_starts_again_charges_its_absence_to_no_lease() {
+    let (s, clock, job, a, b) = two_leased_segments("restart-grace").await;
+    let lease = s.policy.lease_ms;
+    // Both leases were last renewed at the claim; the server went away and starts again just
+    // before they would expire. Neither worker could reach it meanwhile.
+    clock.advance(lease - 100);
+    let restarted = s.clone();
+    assert_eq!(restarted.renew_every_lease().await.unwrap(), 2);
+    // The worker of `a` delivers 2 s after the start, past the expiry the claim gave it.
+    clock.advance(2_000);
+    assert_eq!(restarted.reap().await.unwrap(), 0, "the absence counted");
+    restarted
+        .complete(&a.token, a.attempt, &segment_done(a.segment.unwrap()))
+        .await
+        .unwrap();
+    // The worker of `b` died during the outage: its lease expires one lease after the start.
+    clock.advance(lease - 2_000 + 1);
+    assert_eq!(restarted.reap().await.unwrap(), 1);
+    let tasks = restarted.tasks(&job).await.unwrap();
+    let failures: Vec<i64> = [a.task_id, b.task_id]
+        .iter()
+        .map(|id| tasks.iter().find(|t| t.id == *id).unwrap().failures)
+        .collect();
+    assert_eq!(failures, vec![0, 1]);
+}
+
+#[tokio::test]
 async fn results_that_do_not_fit_their_task_are_refused_and_change_nothing() {
     let (s, _, job, a, _) = two_leased_segments("checked-results").await;
     let segment = a.segment.unwrap();

@@ -405,7 +405,7 @@ fn chaos_killed_workers_and_a_killed_server_end_with_every_job_done_exactly_once
         std::thread::sleep(Duration::from_millis(300));
     }
     let (rt, store) = open_store(&db);
-    let mut counted = 0;
+    let (mut counted, mut failed) = (0, Vec::new());
     for id in &ids {
         let v = server.client().job(id).unwrap();
         assert_eq!(v.status, JobStatus::Done, "{v:?}");
@@ -414,12 +414,17 @@ fn chaos_killed_workers_and_a_killed_server_end_with_every_job_done_exactly_once
             completions.iter().all(|(_, n)| *n == 1),
             "{id}: {completions:?}"
         );
-        counted += failures(&server, id).iter().map(|(_, n, _)| n).sum::<i64>();
+        for (kind, n, error) in failures(&server, id) {
+            if n > 0 {
+                counted += n;
+                failed.push(format!("{id} {kind:?}: {n} ({error:?})"));
+            }
+        }
     }
     // A killed worker's lease expires once (one failure each); the outage adds none.
     assert!(
         counted <= kills,
-        "{counted} failures counted for {kills} killed workers and one server outage"
+        "{counted} failures counted for {kills} killed workers and one server outage: {failed:#?}"
     );
     drop(workers);
 }

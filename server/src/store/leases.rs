@@ -415,6 +415,26 @@ impl Store {
         Ok(())
     }
 
+    /// Gives every live lease one full lease length from now; returns how many there are. A
+    /// server calls it once as it starts, before its reaper: while it was away no worker could
+    /// renew or deliver, so its absence is not charged to them. An outage shorter than the lease
+    /// then counts no failure whatever the phase of the heartbeats, or of a delivery's backoff,
+    /// when it began; a worker that died meanwhile is reaped one lease after the start.
+    pub async fn renew_every_lease(&self) -> Result<usize> {
+        let mut tx = self.write().await?;
+        let until = self.now_ms() + self.policy.lease_ms;
+        let renewed = sqlx::query(
+            "UPDATE tasks SET lease_expires_ms = MAX(COALESCE(lease_expires_ms, 0), ?) \
+             WHERE state = 'leased'",
+        )
+        .bind(until)
+        .execute(&mut *tx)
+        .await?
+        .rows_affected();
+        tx.commit().await?;
+        Ok(renewed as usize)
+    }
+
     /// Returns every expired lease's task to the queue with its last checkpoint (or fails it
     /// after too many failures). Returns how many leases expired.
     pub async fn reap(&self) -> Result<usize> {
