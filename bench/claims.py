@@ -23,7 +23,7 @@ try:
         urllib.request.urlopen(urllib.request.Request(url + "/v1/jobs", data=body, headers={"content-type": "application/json", "idempotency-key": f"c{i}"}))
     claimed, errors, lock = [0], [0], threading.Lock()
     def worker(n):
-        claim = json.dumps({"worker": f"fake-{n}", "host": "bench"}).encode()
+        claim = json.dumps({"worker": f"fake-{n}", "host": "bench", "protocol": 1}).encode()
         deadline = time.time() + 120
         while time.time() < deadline:
             try:

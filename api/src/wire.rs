@@ -189,6 +189,13 @@ pub struct Accepted {
     pub accepted: bool,
 }
 
+/// The worker protocol of this build: which task kinds and lease fields a worker parses. Raised
+/// whenever a lease gains a kind or a field that a worker before it could not parse (1: the
+/// `robustness` kind and `Lease::robustness_task`; the workers before it sent no protocol).
+/// A server leases work only to workers of its own protocol, so a worker of another version
+/// is told so at its claim instead of taking a lease it cannot run.
+pub const WORKER_PROTOCOL: u32 = 1;
+
 /// `POST /v1/leases`: a worker asks for work.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 #[serde(deny_unknown_fields)]
@@ -196,6 +203,11 @@ pub struct ClaimRequest {
     /// Stable worker name (one per process).
     pub worker: String,
     pub host: String,
+    /// The worker's [`WORKER_PROTOCOL`]; it must be the server's. Absent (a worker from before
+    /// protocols) reads as 0 and is refused like any other.
+    #[serde(default)]
+    #[schema(required = true, minimum = 1, maximum = 1)]
+    pub protocol: u32,
 }
 
 /// A granted lease: the task and everything needed to run it.

@@ -1,6 +1,8 @@
 //! End-to-end: the real `oga-server` and `oga-worker` binaries on loopback, temp databases.
 
-use oga_api::wire::{ClaimRequest, Complete, Heartbeat, JobStatus, Phase, TaskKind, TaskState};
+use oga_api::wire::{
+    ClaimRequest, Complete, Heartbeat, JobStatus, Phase, TaskKind, TaskState, WORKER_PROTOCOL,
+};
 use oga_e2e::*;
 use oga_engine::search::Case;
 use std::process::Command;
@@ -361,6 +363,7 @@ fn a_stale_lease_cannot_heartbeat_or_complete() {
             .claim(&ClaimRequest {
                 worker: name.into(),
                 host: "test".into(),
+                protocol: WORKER_PROTOCOL,
             })
             .unwrap()
     };

@@ -428,3 +428,63 @@ fn chaos_killed_workers_and_a_killed_server_end_with_every_job_done_exactly_once
     );
     drop(workers);
 }
+
+#[test]
+fn a_claim_of_another_worker_protocol_is_refused_and_leases_nothing() {
+    let dir = temp_dir("protocol");
+    let server = TestServer::start(&dir.join("oga.db"), ServerOptions::default());
+    let job = server
+        .client()
+        .submit_json(
+            &serde_json::to_string(&wave_job(Case::Kf, 40)).unwrap(),
+            None,
+        )
+        .unwrap();
+    let claim = |body: &str| {
+        send(
+            reqwest::Method::POST,
+            &format!("{}/v1/leases", server.url),
+            None,
+            Some(body.into()),
+        )
+    };
+    // A worker from before protocols sends none; a newer one a higher number.
+    for body in [
+        r#"{"worker":"old","host":"h"}"#,
+        r#"{"worker":"new","host":"h","protocol":2}"#,
+    ] {
+        let answer = claim(body);
+        assert_eq!(problem(&answer), (422, Some("protocol".into())), "{body}");
+        assert!(answer
+            .2
+            .contains("run the oga-worker of the server's version"));
+    }
+    let (rt, store) = open_store(&server.db);
+    let tasks = rt.block_on(store.tasks(&job.id)).unwrap();
+    assert!(
+        tasks
+            .iter()
+            .all(|t| t.state == oga_api::wire::TaskState::Queued && t.attempt == 0),
+        "{tasks:?}"
+    );
+    // The document names the one protocol served (the schema's bounds are literals).
+    let (_, _, doc) = send(
+        reqwest::Method::GET,
+        &format!("{}/v1/openapi.json", server.url),
+        None,
+        None,
+    );
+    let doc: serde_json::Value = serde_json::from_str(&doc).unwrap();
+    let field = &doc["components"]["schemas"]["ClaimRequest"]["properties"]["protocol"];
+    assert_eq!(field["minimum"], oga_api::wire::WORKER_PROTOCOL, "{field}");
+    assert_eq!(field["maximum"], oga_api::wire::WORKER_PROTOCOL, "{field}");
+    // A worker of the server's protocol gets the job's first task.
+    let body = format!(
+        r#"{{"worker":"current","host":"h","protocol":{}}}"#,
+        oga_api::wire::WORKER_PROTOCOL
+    );
+    let (status, _, lease) = claim(&body);
+    assert_eq!(status, 200, "{lease}");
+    let lease: oga_api::wire::Lease = serde_json::from_str(&lease).unwrap();
+    assert_eq!((lease.kind, lease.attempt), (TaskKind::Prepare, 1));
+}

@@ -1,7 +1,7 @@
 //! The web pages and the schedule exports, with the real server and workers on loopback.
 
 use oga_api::export::{read_halstreamer, JointMap};
-use oga_api::wire::{ClaimRequest, Fail, JobStatus, ScheduleDoc};
+use oga_api::wire::{ClaimRequest, Fail, JobStatus, ScheduleDoc, WORKER_PROTOCOL};
 use oga_e2e::*;
 use oga_engine::search::Case;
 use std::path::PathBuf;
@@ -111,6 +111,7 @@ fn the_queue_page_lists_a_submitted_job_with_its_progress() {
         .claim(&ClaimRequest {
             worker: "flaky".into(),
             host: "cell-3".into(),
+            protocol: WORKER_PROTOCOL,
         })
         .unwrap()
         .expect("the prepare task");

@@ -11,6 +11,7 @@ use oga_api::client::{Client, ClientError};
 use oga_api::spec::JobSpec;
 use oga_api::wire::{
     ClaimRequest, Complete, Fail, Heartbeat, Lease, Release, TaskKind, VerifyArtifact,
+    WORKER_PROTOCOL,
 };
 use oga_engine::robustness::{reference_on_models, ReferenceOnModels};
 use oga_engine::search::portfolio::measured;
@@ -190,6 +191,7 @@ pub fn join(options: &JoinOptions, stop: &AtomicBool) -> Result<Accounting, CliE
     let claim = ClaimRequest {
         worker: options.name.clone(),
         host: options.host.clone(),
+        protocol: WORKER_PROTOCOL,
     };
     while !stop.load(Ordering::SeqCst) {
         // What an earlier run (or an outage) left undelivered goes first.
@@ -234,6 +236,13 @@ pub fn join(options: &JoinOptions, stop: &AtomicBool) -> Result<Accounting, CliE
             Ok(None) => {
                 sleep_unless(stop, options.poll);
                 account.idle_s += idle.elapsed().as_secs_f64();
+            }
+            // A server of another version: no claim of this worker will ever be granted.
+            Err(e) if e.problem().and_then(|p| p.field.as_deref()) == Some("protocol") => {
+                return Err(CliError::File {
+                    path: options.server.clone(),
+                    message: e.to_string(),
+                });
             }
             Err(ClientError::Problem { status, detail, .. }) if status == 401 || status == 403 => {
                 return Err(CliError::File {

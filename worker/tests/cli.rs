@@ -346,3 +346,75 @@ fn a_niceness_beyond_19_is_refused() {
     assert_eq!(out.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&out.stderr).contains("--nice"));
 }
+
+/// Answers every request on a loopback port with `status` and the problem `body`, for up to
+/// `answers` requests; returns the address and the request bodies seen.
+fn fake_server(
+    status: &'static str,
+    body: &'static str,
+    answers: usize,
+) -> (String, std::sync::mpsc::Receiver<String>) {
+    use std::io::{BufRead, BufReader, Read, Write};
+    let listener = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
+    let address = format!("http://{}", listener.local_addr().unwrap());
+    let (seen, bodies) = std::sync::mpsc::channel();
+    std::thread::spawn(move || {
+        for stream in listener.incoming().take(answers) {
+            let Ok(mut stream) = stream else { continue };
+            let mut reader = BufReader::new(stream.try_clone().unwrap());
+            let mut length = 0;
+            let mut line = String::new();
+            while reader.read_line(&mut line).is_ok_and(|n| n > 0) && line != "\r\n" {
+                let lower = line.to_ascii_lowercase();
+                if let Some(v) = lower.strip_prefix("content-length:") {
+                    length = v.trim().parse().unwrap_or(0);
+                }
+                line.clear();
+            }
+            let mut request = vec![0; length];
+            let _ = reader.read_exact(&mut request);
+            let _ = seen.send(String::from_utf8_lossy(&request).into_owned());
+            let _ = write!(
+                stream,
+                "HTTP/1.1 {status}\r\ncontent-type: application/problem+json\r\n\
+                 content-length: {}\r\nconnection: close\r\n\r\n{body}",
+                body.len()
+            );
+        }
+    });
+    (address, bodies)
+}
+
+#[test]
+fn a_worker_refused_for_its_protocol_stops_and_says_why() {
+    let (server, bodies) = fake_server(
+        "422 Unprocessable Entity",
+        r#"{"type":"https://oga.example/problems/invalid-field","title":"invalid field","status":422,"detail":"protocol: this server leases work to workers of protocol 2, the worker speaks 1: run the oga-worker of the server's version","field":"protocol"}"#,
+        20,
+    );
+    let mut child = worker()
+        .args(["join", "--server", &server, "--threads", "1", "--nice", "0"])
+        .args(["--name", "protocol-test"])
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let deadline = std::time::Instant::now() + std::time::Duration::from_secs(20);
+    let status = loop {
+        if let Some(status) = child.try_wait().unwrap() {
+            break status;
+        }
+        if std::time::Instant::now() > deadline {
+            let _ = child.kill();
+            panic!("the worker kept claiming from a server of another protocol");
+        }
+        std::thread::sleep(std::time::Duration::from_millis(50));
+    };
+    let mut stderr = String::new();
+    std::io::Read::read_to_string(&mut child.stderr.take().unwrap(), &mut stderr).unwrap();
+    assert!(!status.success());
+    assert!(stderr.contains("protocol 2"), "{stderr}");
+    let claim: Value = serde_json::from_str(&bodies.recv().unwrap()).unwrap();
+    assert_eq!(claim["protocol"], oga_api::wire::WORKER_PROTOCOL);
+    assert_eq!(bodies.try_iter().count(), 0, "one claim, no retries");
+}

@@ -9,7 +9,7 @@ use axum::http::{header, StatusCode};
 use axum::response::{IntoResponse, Response};
 use oga_api::wire::{
     Accepted, ClaimRequest, Complete, Fail, Heartbeat, HeartbeatReply, Lease, Problem, Release,
-    TaskKind,
+    TaskKind, WORKER_PROTOCOL,
 };
 
 type Problems = Problem;
@@ -22,6 +22,26 @@ fn check_worker_name(name: &str, field: &str) -> Result<(), ApiError> {
         });
     }
     Ok(())
+}
+
+/// A worker of another protocol could not run every lease this server hands out (an older
+/// one fails to parse a newer kind, and each such lease would expire as a failure of its job),
+/// so it gets none.
+fn check_protocol(protocol: u32) -> Result<(), ApiError> {
+    if protocol == WORKER_PROTOCOL {
+        return Ok(());
+    }
+    let theirs = match protocol {
+        0 => "none (a worker from before protocols)".to_string(),
+        p => p.to_string(),
+    };
+    Err(ApiError::Invalid {
+        field: "protocol".into(),
+        message: format!(
+            "this server leases work to workers of protocol {WORKER_PROTOCOL}, the worker \
+             speaks {theirs}: run the oga-worker of the server's version"
+        ),
+    })
 }
 
 /// A lease token has 64 hex digits; anything else cannot be a current lease.
@@ -48,6 +68,7 @@ pub(crate) async fn claim(
 ) -> Result<Response, ApiError> {
     check_worker_name(&req.worker, "worker")?;
     check_worker_name(&req.host, "host")?;
+    check_protocol(req.protocol)?;
     match state.store.claim(&req.worker, &req.host).await? {
         None => Ok(StatusCode::NO_CONTENT.into_response()),
         Some(c) => Ok(axum::Json(Lease {
