@@ -21,9 +21,12 @@ try:
     body = json.dumps(spec).encode()
     for i in range(jobs):
         urllib.request.urlopen(urllib.request.Request(url + "/v1/jobs", data=body, headers={"content-type": "application/json", "idempotency-key": f"c{i}"}))
+    # The server's one worker protocol, from its own document.
+    doc = json.load(urllib.request.urlopen(url + "/v1/openapi.json"))
+    protocol = doc["components"]["schemas"]["ClaimRequest"]["properties"]["protocol"]["minimum"]
     claimed, errors, lock = [0], [0], threading.Lock()
     def worker(n):
-        claim = json.dumps({"worker": f"fake-{n}", "host": "bench", "protocol": 1}).encode()
+        claim = json.dumps({"worker": f"fake-{n}", "host": "bench", "protocol": protocol}).encode()
         deadline = time.time() + 120
         while time.time() < deadline:
             try:

@@ -208,6 +208,12 @@ pub struct ClaimRequest {
     #[serde(default)]
     #[schema(required = true, minimum = 1, maximum = 1)]
     pub protocol: u32,
+    /// Names this claim (1–64 letters, digits or `-`). A worker that gets no answer sends the
+    /// claim again with the same key, and is answered with the lease that claim already
+    /// granted, not a second one; without a key every claim is new.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[schema(pattern = "^[A-Za-z0-9-]{1,64}$")]
+    pub claim_key: Option<String>,
 }
 
 /// A granted lease: the task and everything needed to run it.

@@ -3,9 +3,16 @@
 use crate::Config;
 use std::net::SocketAddr;
 use std::path::PathBuf;
-use std::time::Duration;
+use std::time::{Duration, Instant};
 use tokio::process::Command;
 use tokio::sync::watch;
+
+/// Pause before a worker that exited is started again.
+const RESTART_PAUSE: Duration = Duration::from_millis(500);
+/// A worker that ran at least this long before it exited is restarted after [`RESTART_PAUSE`];
+/// one that exited sooner waits twice as long as the last time, up to [`MAX_RESTART_PAUSE`].
+const STABLE_RUN: Duration = Duration::from_secs(10);
+const MAX_RESTART_PAUSE: Duration = Duration::from_secs(30);
 
 /// The `oga-worker` binary: beside this executable, else on the `PATH`.
 pub fn worker_binary() -> PathBuf {
@@ -36,7 +43,9 @@ pub fn spawn(
             let mut stop = stop.clone();
             tokio::spawn(async move {
                 let name = format!("local-{}-{i}", std::process::id());
+                let mut pause = RESTART_PAUSE;
                 loop {
+                    let started = Instant::now();
                     let mut cmd = Command::new(worker_binary());
                     cmd.args(["join", "--server", &url, "--name", &name]).kill_on_drop(true);
                     if threads > 0 {
@@ -54,8 +63,14 @@ pub fn spawn(
                     };
                     tokio::select! {
                         status = child.wait() => {
-                            tracing::warn!(worker = %name, ?status, "local worker exited; restarting");
-                            tokio::time::sleep(Duration::from_millis(500)).await;
+                            // One that keeps exiting at once (another version's binary, say)
+                            // is restarted ever more slowly.
+                            pause = if started.elapsed() < STABLE_RUN { (pause * 2).min(MAX_RESTART_PAUSE) } else { RESTART_PAUSE };
+                            tracing::warn!(worker = %name, ?status, pause_s = pause.as_secs_f64(), "local worker exited; restarting");
+                            tokio::select! {
+                                _ = tokio::time::sleep(pause) => {}
+                                _ = stop.changed() => return,
+                            }
                         }
                         _ = stop.changed() => {
                             // Ask for a checkpoint and a release first, then insist.

@@ -844,6 +844,45 @@ async fn a_server_that_starts_again_charges_its_absence_to_no_lease() {
 }
 
 #[tokio::test]
+async fn a_claim_sent_again_under_its_key_gets_the_lease_it_was_granted() {
+    let (s, clock) = clocked_store("claim-key", Policy::default()).await;
+    let (j, _) = s.submit(job(None, "h")).await.unwrap();
+    let p = s.claim("w0", "h").await.unwrap().unwrap();
+    s.complete(&p.token, p.attempt, &prepared(3)).await.unwrap();
+    let a = s.claim_keyed("w1", "h", Some("k1")).await.unwrap().unwrap();
+    // The answer was lost; the worker sends the claim again a while later.
+    clock.advance(s.policy.lease_ms - 1_000);
+    let again = s.claim_keyed("w1", "h", Some("k1")).await.unwrap().unwrap();
+    assert_eq!(
+        (again.task_id, again.attempt, &again.token),
+        (a.task_id, a.attempt, &a.token)
+    );
+    assert!(again.expires_ms > a.expires_ms, "the lease is extended");
+    clock.advance(2_000);
+    assert_eq!(s.reap().await.unwrap(), 0, "past the first expiry");
+    // Another worker's claim under the same key, or a new key, is a new claim.
+    let b = s.claim_keyed("w2", "h", Some("k1")).await.unwrap().unwrap();
+    let c = s.claim_keyed("w1", "h", Some("k2")).await.unwrap().unwrap();
+    let ids = [a.task_id, b.task_id, c.task_id];
+    assert!(
+        ids[0] != ids[1] && ids[1] != ids[2] && ids[0] != ids[2],
+        "{ids:?}"
+    );
+    // Once the lease ended, its key grants nothing again.
+    s.complete(&a.token, a.attempt, &segment_done(a.segment.unwrap()))
+        .await
+        .unwrap();
+    let after = s.claim_keyed("w1", "h", Some("k1")).await.unwrap();
+    assert!(after.is_none_or(|l| l.task_id != a.task_id));
+    let leases = s.leases(&j.id).await.unwrap();
+    assert_eq!(
+        leases.iter().filter(|l| l.task_id == a.task_id).count(),
+        1,
+        "one lease row for the claim sent twice"
+    );
+}
+
+#[tokio::test]
 async fn results_that_do_not_fit_their_task_are_refused_and_change_nothing() {
     let (s, _, job, a, _) = two_leased_segments("checked-results").await;
     let segment = a.segment.unwrap();

@@ -364,6 +364,7 @@ fn a_stale_lease_cannot_heartbeat_or_complete() {
                 worker: name.into(),
                 host: "test".into(),
                 protocol: WORKER_PROTOCOL,
+                claim_key: None,
             })
             .unwrap()
     };

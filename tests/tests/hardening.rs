@@ -299,6 +299,20 @@ fn the_openapi_document_describes_bodies_responses_limits_and_tokens() {
     );
 }
 
+/// The lines of worker logs other than tasks completed, to say why a test failed.
+fn unusual_lines(logs: &[std::path::PathBuf]) -> String {
+    logs.iter()
+        .flat_map(|path| {
+            let text = std::fs::read_to_string(path).unwrap_or_default();
+            text.lines()
+                .filter(|l| !l.ends_with(": Completed"))
+                .map(|l| format!("{}: {l}", path.display()))
+                .collect::<Vec<_>>()
+        })
+        .collect::<Vec<_>>()
+        .join("\n")
+}
+
 /// Every task's failures of a job, with the last error of those that failed.
 fn failures(server: &TestServer, job: &str) -> Vec<(TaskKind, i64, Option<String>)> {
     let (rt, store) = open_store(&server.db);
@@ -329,8 +343,9 @@ fn a_server_outage_shorter_than_the_lease_counts_no_failure_and_loses_no_result(
         .client()
         .submit_json(&serde_json::to_string(&spec).unwrap(), None)
         .unwrap();
-    let _w1 = TestWorker::start(&server, "w1");
-    let _w2 = TestWorker::start(&server, "w2");
+    let logs = [dir.join("w1.log"), dir.join("w2.log")];
+    let _w1 = TestWorker::start_logged(&server, "w1", &logs[0]);
+    let _w2 = TestWorker::start_logged(&server, "w2", &logs[1]);
     wait_for(&server.client(), &job.id, 2 * MINUTE, |v| {
         v.progress.steps_done > 100
     });
@@ -342,7 +357,8 @@ fn a_server_outage_shorter_than_the_lease_counts_no_failure_and_loses_no_result(
     let counted = failures(&restarted, &job.id);
     assert!(
         counted.iter().all(|(_, n, _)| *n == 0),
-        "a server outage of 2 s counted failures: {counted:?}"
+        "a server outage of 2 s counted failures: {counted:?}\n{}",
+        unusual_lines(&logs)
     );
     let (rt, store) = open_store(&db);
     let completions = rt.block_on(store.completions(&job.id)).unwrap();
@@ -376,9 +392,13 @@ fn chaos_killed_workers_and_a_killed_server_end_with_every_job_done_exactly_once
             .unwrap();
         ids.push(job.id);
     }
-    let mut workers: Vec<TestWorker> = (0..3)
-        .map(|i| TestWorker::start(&server, &format!("w{i}")))
-        .collect();
+    let mut logs = Vec::new();
+    let mut logged = |server: &TestServer, name: String| {
+        let log = dir.join(format!("{name}.log"));
+        logs.push(log.clone());
+        TestWorker::start_logged(server, &name, &log)
+    };
+    let mut workers: Vec<TestWorker> = (0..3).map(|i| logged(&server, format!("w{i}"))).collect();
     let progress = |server: &TestServer| -> usize {
         ids.iter()
             .filter(|id| server.client().job(id).unwrap().status.is_final())
@@ -393,7 +413,7 @@ fn chaos_killed_workers_and_a_killed_server_end_with_every_job_done_exactly_once
         }
         worker.kill();
         kills += 1;
-        *worker = TestWorker::start(&server, &format!("w{i}-again"));
+        *worker = logged(&server, format!("w{i}-again"));
     }
     // Then the server, for 1.5 s: shorter than the lease.
     server.kill();
@@ -405,7 +425,7 @@ fn chaos_killed_workers_and_a_killed_server_end_with_every_job_done_exactly_once
         std::thread::sleep(Duration::from_millis(300));
     }
     let (rt, store) = open_store(&db);
-    let (mut counted, mut failed) = (0, Vec::new());
+    let (mut counted, mut failed, mut expired) = (0, Vec::new(), Vec::new());
     for id in &ids {
         let v = server.client().job(id).unwrap();
         assert_eq!(v.status, JobStatus::Done, "{v:?}");
@@ -420,11 +440,27 @@ fn chaos_killed_workers_and_a_killed_server_end_with_every_job_done_exactly_once
                 failed.push(format!("{id} {kind:?}: {n} ({error:?})"));
             }
         }
+        let leases = rt.block_on(store.leases(id)).unwrap();
+        expired.extend(
+            leases
+                .into_iter()
+                .filter(|l| l.state == "expired")
+                .map(|l| l.worker_id),
+        );
     }
-    // A killed worker's lease expires once (one failure each); the outage adds none.
+    // Every failure is an expired lease, of a killed worker (a worker killed while it held
+    // nothing leaves none), at most one each; the outage expires none.
+    expired.sort();
+    let killed: Vec<String> = (0..kills).map(|i| format!("w{i}")).collect();
     assert!(
-        counted <= kills,
-        "{counted} failures counted for {kills} killed workers and one server outage: {failed:#?}"
+        expired.iter().all(|w| killed.contains(w)) && expired.windows(2).all(|p| p[0] != p[1]),
+        "leases expired of {expired:?}; killed: {killed:?}\n{}",
+        unusual_lines(&logs)
+    );
+    assert_eq!(
+        counted,
+        expired.len() as i64,
+        "failures that are no expiry: {failed:#?}"
     );
     drop(workers);
 }

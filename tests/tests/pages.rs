@@ -112,6 +112,7 @@ fn the_queue_page_lists_a_submitted_job_with_its_progress() {
             worker: "flaky".into(),
             host: "cell-3".into(),
             protocol: WORKER_PROTOCOL,
+            claim_key: None,
         })
         .unwrap()
         .expect("the prepare task");

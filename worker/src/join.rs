@@ -188,11 +188,15 @@ pub fn join(options: &JoinOptions, stop: &AtomicBool) -> Result<Accounting, CliE
     let mut cache = Cache::default();
     let mut account = Accounting::default();
     let mut backoff = Duration::from_millis(200);
-    let claim = ClaimRequest {
+    // A claim keeps its key until it is answered, so a claim whose answer was lost (the server
+    // granted a lease and died, say) is answered with that lease when it is sent again.
+    let new_claim = || ClaimRequest {
         worker: options.name.clone(),
         host: options.host.clone(),
         protocol: WORKER_PROTOCOL,
+        claim_key: Some(uuid::Uuid::new_v4().simple().to_string()),
     };
+    let mut claim = new_claim();
     while !stop.load(Ordering::SeqCst) {
         // What an earlier run (or an outage) left undelivered goes first.
         for (path, d) in spool.pending() {
@@ -211,6 +215,9 @@ pub fn join(options: &JoinOptions, stop: &AtomicBool) -> Result<Accounting, CliE
         }
         let idle = Instant::now();
         let claimed = client.claim(&claim);
+        if claimed.is_ok() {
+            claim = new_claim();
+        }
         match claimed {
             Ok(Some(lease)) => {
                 account.claim_s += idle.elapsed().as_secs_f64();

@@ -348,10 +348,12 @@ fn a_niceness_beyond_19_is_refused() {
 }
 
 /// Answers every request on a loopback port with `status` and the problem `body`, for up to
-/// `answers` requests; returns the address and the request bodies seen.
+/// `answers` requests, after closing the first `unanswered` connections without an answer;
+/// returns the address and the request bodies seen.
 fn fake_server(
     status: &'static str,
     body: &'static str,
+    unanswered: usize,
     answers: usize,
 ) -> (String, std::sync::mpsc::Receiver<String>) {
     use std::io::{BufRead, BufReader, Read, Write};
@@ -359,7 +361,7 @@ fn fake_server(
     let address = format!("http://{}", listener.local_addr().unwrap());
     let (seen, bodies) = std::sync::mpsc::channel();
     std::thread::spawn(move || {
-        for stream in listener.incoming().take(answers) {
+        for (n, stream) in listener.incoming().take(unanswered + answers).enumerate() {
             let Ok(mut stream) = stream else { continue };
             let mut reader = BufReader::new(stream.try_clone().unwrap());
             let mut length = 0;
@@ -374,6 +376,9 @@ fn fake_server(
             let mut request = vec![0; length];
             let _ = reader.read_exact(&mut request);
             let _ = seen.send(String::from_utf8_lossy(&request).into_owned());
+            if n < unanswered {
+                continue;
+            }
             let _ = write!(
                 stream,
                 "HTTP/1.1 {status}\r\ncontent-type: application/problem+json\r\n\
@@ -390,6 +395,7 @@ fn a_worker_refused_for_its_protocol_stops_and_says_why() {
     let (server, bodies) = fake_server(
         "422 Unprocessable Entity",
         r#"{"type":"https://oga.example/problems/invalid-field","title":"invalid field","status":422,"detail":"protocol: this server leases work to workers of protocol 2, the worker speaks 1: run the oga-worker of the server's version","field":"protocol"}"#,
+        0,
         20,
     );
     let mut child = worker()
@@ -417,4 +423,38 @@ fn a_worker_refused_for_its_protocol_stops_and_says_why() {
     let claim: Value = serde_json::from_str(&bodies.recv().unwrap()).unwrap();
     assert_eq!(claim["protocol"], oga_api::wire::WORKER_PROTOCOL);
     assert_eq!(bodies.try_iter().count(), 0, "one claim, no retries");
+}
+
+#[test]
+fn a_claim_without_an_answer_is_sent_again_under_the_same_key() {
+    // The first claim's connection closes unanswered (a server killed after it granted the
+    // lease); the second is refused for its protocol, which ends the worker.
+    let (server, bodies) = fake_server(
+        "422 Unprocessable Entity",
+        r#"{"type":"https://oga.example/problems/invalid-field","title":"invalid field","status":422,"detail":"protocol: another protocol","field":"protocol"}"#,
+        1,
+        20,
+    );
+    let mut child = worker()
+        .args(["join", "--server", &server, "--threads", "1", "--nice", "0"])
+        .args(["--name", "claim-key-test"])
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    let deadline = std::time::Instant::now() + std::time::Duration::from_secs(20);
+    while child.try_wait().unwrap().is_none() {
+        if std::time::Instant::now() > deadline {
+            let _ = child.kill();
+            panic!("the worker did not stop");
+        }
+        std::thread::sleep(std::time::Duration::from_millis(50));
+    }
+    let claims: Vec<Value> = bodies
+        .try_iter()
+        .map(|b| serde_json::from_str(&b).unwrap())
+        .collect();
+    assert_eq!(claims.len(), 2, "{claims:?}");
+    assert!(claims[0]["claim_key"].is_string(), "{claims:?}");
+    assert_eq!(claims[0]["claim_key"], claims[1]["claim_key"]);
 }

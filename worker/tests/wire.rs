@@ -106,7 +106,10 @@ fn every_received_object_refuses_an_unknown_field() {
     let cases: Vec<(&str, Result<(), String>)> = vec![
         (
             "ClaimRequest",
-            refuses_unknown::<ClaimRequest>("ClaimRequest", json!({"worker": "w", "host": "h"})),
+            refuses_unknown::<ClaimRequest>(
+                "ClaimRequest",
+                json!({"worker": "w", "host": "h", "protocol": 1}),
+            ),
         ),
         (
             "Heartbeat",

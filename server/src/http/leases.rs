@@ -44,6 +44,20 @@ fn check_protocol(protocol: u32) -> Result<(), ApiError> {
     })
 }
 
+/// A claim key is 1–64 ASCII letters, digits or `-` (the schema's pattern).
+fn check_claim_key(key: &str) -> Result<(), ApiError> {
+    if key.is_empty()
+        || key.len() > 64
+        || !key.bytes().all(|b| b.is_ascii_alphanumeric() || b == b'-')
+    {
+        return Err(ApiError::Invalid {
+            field: "claim_key".into(),
+            message: "must be 1 … 64 letters, digits or `-`".into(),
+        });
+    }
+    Ok(())
+}
+
 /// A lease token has 64 hex digits; anything else cannot be a current lease.
 fn check_token(token: &str) -> Result<(), ApiError> {
     if token.len() != 64 || !token.bytes().all(|b| b.is_ascii_hexdigit()) {
@@ -69,7 +83,14 @@ pub(crate) async fn claim(
     check_worker_name(&req.worker, "worker")?;
     check_worker_name(&req.host, "host")?;
     check_protocol(req.protocol)?;
-    match state.store.claim(&req.worker, &req.host).await? {
+    if let Some(key) = &req.claim_key {
+        check_claim_key(key)?;
+    }
+    match state
+        .store
+        .claim_keyed(&req.worker, &req.host, req.claim_key.as_deref())
+        .await?
+    {
         None => Ok(StatusCode::NO_CONTENT.into_response()),
         Some(c) => Ok(axum::Json(Lease {
             token: c.token,

@@ -23,28 +23,51 @@ type ClaimedRow = (
 impl Store {
     /// Claims the most urgent queued task: one `UPDATE … WHERE id IN (SELECT … LIMIT 1) RETURNING`.
     pub async fn claim(&self, worker: &str, host: &str) -> Result<Option<Claimed>> {
+        self.claim_keyed(worker, host, None).await
+    }
+
+    /// [`Store::claim`] under a claim key. A claim whose key (and worker) names a lease that is
+    /// still current is answered with that lease again, extended, rather than a second one: the
+    /// worker sent it again because it never got the first answer.
+    pub async fn claim_keyed(
+        &self,
+        worker: &str,
+        host: &str,
+        key: Option<&str>,
+    ) -> Result<Option<Claimed>> {
         let mut tx = self.write().await?;
         let now = self.now_ms();
-        let token = format!(
-            "{}{}",
-            uuid::Uuid::new_v4().simple(),
-            uuid::Uuid::new_v4().simple()
-        );
         let expires = now + self.policy.lease_ms;
-        let row: Option<ClaimedRow> = sqlx::query_as(
-            "UPDATE tasks SET state = 'leased', attempt = attempt + 1, lease_token = ?1, lease_expires_ms = ?2, \
-             worker_id = ?3, started_ms = COALESCE(started_ms, ?4) \
-             WHERE id IN (SELECT t.id FROM tasks t JOIN jobs j ON j.id = t.job_id \
-                          WHERE t.state = 'queued' AND t.not_before_ms <= ?4 AND j.status IN ('queued', 'running') \
-                          ORDER BY t.priority DESC, t.id LIMIT 1) \
-             RETURNING id, job_id, kind, attempt, segment_json, member, checkpoint_hash",
-        )
-        .bind(&token)
-        .bind(expires)
-        .bind(worker)
-        .bind(now)
-        .fetch_optional(&mut *tx)
-        .await?;
+        let granted = match key {
+            Some(key) => Self::granted_before(&mut tx, worker, key, expires).await?,
+            None => None,
+        };
+        let (row, token) = match granted {
+            Some((row, token)) => (Some(row), token),
+            None => {
+                let token = format!(
+                    "{}{}",
+                    uuid::Uuid::new_v4().simple(),
+                    uuid::Uuid::new_v4().simple()
+                );
+                let row = Self::lease_next(&mut tx, worker, &token, expires, now).await?;
+                if let Some(r) = &row {
+                    sqlx::query(
+                        "INSERT INTO leases (token, task_id, attempt, worker_id, state, claimed_ms, claim_key) \
+                         VALUES (?, ?, ?, ?, 'active', ?, ?)",
+                    )
+                    .bind(&token)
+                    .bind(r.0)
+                    .bind(r.3)
+                    .bind(worker)
+                    .bind(now)
+                    .bind(key)
+                    .execute(&mut *tx)
+                    .await?;
+                }
+                (row, token)
+            }
+        };
         sqlx::query(
             "INSERT INTO workers (id, name, host, last_seen_ms, current_task) VALUES (?1, ?1, ?2, ?3, ?4) \
              ON CONFLICT (id) DO UPDATE SET host = ?2, last_seen_ms = ?3, current_task = ?4",
@@ -61,14 +84,6 @@ impl Store {
             return Ok(None);
         };
         let kind = TaskKind::try_from(kind).map_err(|e| StoreError::Corrupt(e.to_string()))?;
-        sqlx::query("INSERT INTO leases (token, task_id, attempt, worker_id, state, claimed_ms) VALUES (?, ?, ?, ?, 'active', ?)")
-            .bind(&token)
-            .bind(task_id)
-            .bind(attempt)
-            .bind(worker)
-            .bind(now)
-            .execute(&mut *tx)
-            .await?;
         sqlx::query("UPDATE jobs SET status = 'running', started_ms = ?1, updated_ms = ?1 WHERE id = ?2 AND status = 'queued'")
             .bind(now)
             .bind(&job_id)
@@ -135,6 +150,60 @@ impl Store {
             reference_result,
             robustness_task,
         }))
+    }
+
+    /// Leases the most urgent claimable task to `worker` under `token`.
+    async fn lease_next(
+        tx: &mut Transaction<'static, Sqlite>,
+        worker: &str,
+        token: &str,
+        expires: i64,
+        now: i64,
+    ) -> Result<Option<ClaimedRow>> {
+        Ok(sqlx::query_as(
+            "UPDATE tasks SET state = 'leased', attempt = attempt + 1, lease_token = ?1, lease_expires_ms = ?2, \
+             worker_id = ?3, started_ms = COALESCE(started_ms, ?4) \
+             WHERE id IN (SELECT t.id FROM tasks t JOIN jobs j ON j.id = t.job_id \
+                          WHERE t.state = 'queued' AND t.not_before_ms <= ?4 AND j.status IN ('queued', 'running') \
+                          ORDER BY t.priority DESC, t.id LIMIT 1) \
+             RETURNING id, job_id, kind, attempt, segment_json, member, checkpoint_hash",
+        )
+        .bind(token)
+        .bind(expires)
+        .bind(worker)
+        .bind(now)
+        .fetch_optional(&mut **tx)
+        .await?)
+    }
+
+    /// The lease an earlier claim of `worker` under `key` granted, if it is still current,
+    /// extended to `expires`; with its token.
+    async fn granted_before(
+        tx: &mut Transaction<'static, Sqlite>,
+        worker: &str,
+        key: &str,
+        expires: i64,
+    ) -> Result<Option<(ClaimedRow, String)>> {
+        let token: Option<String> = sqlx::query_scalar(
+            "SELECT l.token FROM leases l JOIN tasks t ON t.id = l.task_id AND t.lease_token = l.token \
+             WHERE l.worker_id = ? AND l.claim_key = ? AND l.state = 'active' AND t.state = 'leased'",
+        )
+        .bind(worker)
+        .bind(key)
+        .fetch_optional(&mut **tx)
+        .await?;
+        let Some(token) = token else {
+            return Ok(None);
+        };
+        let row: ClaimedRow = sqlx::query_as(
+            "UPDATE tasks SET lease_expires_ms = MAX(lease_expires_ms, ?) WHERE lease_token = ? AND state = 'leased' \
+             RETURNING id, job_id, kind, attempt, segment_json, member, checkpoint_hash",
+        )
+        .bind(expires)
+        .bind(&token)
+        .fetch_one(&mut **tx)
+        .await?;
+        Ok(Some((row, token)))
     }
 
     /// The task of a current lease, inside a write transaction.

@@ -128,6 +128,19 @@ pub struct WorkerRow {
     pub current_task: Option<i64>,
 }
 
+/// One claim of a task, from the lease ledger.
+#[derive(Clone, Debug, PartialEq, sqlx::FromRow)]
+pub struct LeaseRow {
+    pub task_id: i64,
+    pub attempt: i64,
+    /// The claiming worker's name.
+    pub worker_id: String,
+    /// `active`, `completed`, `failed`, `expired`, `released` or `cancelled`.
+    pub state: String,
+    pub claimed_ms: i64,
+    pub ended_ms: Option<i64>,
+}
+
 /// A task failure for the queue page.
 #[derive(Clone, Debug, PartialEq, sqlx::FromRow)]
 pub struct FailureRow {

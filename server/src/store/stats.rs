@@ -1,6 +1,6 @@
 //! What the pages, `/metrics` and the tests count: tasks, failures, workers, durations.
 
-use super::rows::{FailureRow, TaskRow, WorkerRow, TASK_COLUMNS};
+use super::rows::{FailureRow, LeaseRow, TaskRow, WorkerRow, TASK_COLUMNS};
 use super::{Result, Store};
 use oga_api::wire::TaskKind;
 
@@ -83,6 +83,18 @@ impl Store {
              ORDER BY last_seen_ms DESC",
         )
         .bind(since_ms)
+        .fetch_all(&self.reader)
+        .await?)
+    }
+
+    /// Every claim of a job's tasks, in claim order.
+    pub async fn leases(&self, job_id: &str) -> Result<Vec<LeaseRow>> {
+        Ok(sqlx::query_as(
+            "SELECT l.task_id, l.attempt, l.worker_id, l.state, l.claimed_ms, l.ended_ms \
+             FROM leases l JOIN tasks t ON t.id = l.task_id WHERE t.job_id = ? \
+             ORDER BY l.claimed_ms, l.task_id, l.attempt",
+        )
+        .bind(job_id)
         .fetch_all(&self.reader)
         .await?)
     }
