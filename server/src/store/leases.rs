@@ -123,7 +123,8 @@ impl Store {
             ),
             _ => (None, false),
         };
-        tx.commit().await?;
+        // Parsed before the commit: a task that cannot be handed out is not leased (a claim sent
+        // again under its key would otherwise get the same broken lease back, forever).
         let segment = segment_json
             .map(|s| serde_json::from_str(&s))
             .transpose()
@@ -134,6 +135,7 @@ impl Store {
                     .ok_or_else(|| StoreError::Corrupt(format!("member {m:?} of task {task_id}")))
             })
             .transpose()?;
+        tx.commit().await?;
         Ok(Some(Claimed {
             task_id,
             job_id,
@@ -186,7 +188,9 @@ impl Store {
     ) -> Result<Option<(ClaimedRow, String)>> {
         let token: Option<String> = sqlx::query_scalar(
             "SELECT l.token FROM leases l JOIN tasks t ON t.id = l.task_id AND t.lease_token = l.token \
-             WHERE l.worker_id = ? AND l.claim_key = ? AND l.state = 'active' AND t.state = 'leased'",
+             JOIN jobs j ON j.id = t.job_id \
+             WHERE l.worker_id = ? AND l.claim_key = ? AND l.state = 'active' AND t.state = 'leased' \
+             AND j.status IN ('queued', 'running')",
         )
         .bind(worker)
         .bind(key)
@@ -196,7 +200,7 @@ impl Store {
             return Ok(None);
         };
         let row: ClaimedRow = sqlx::query_as(
-            "UPDATE tasks SET lease_expires_ms = MAX(lease_expires_ms, ?) WHERE lease_token = ? AND state = 'leased' \
+            "UPDATE tasks SET lease_expires_ms = MAX(COALESCE(lease_expires_ms, 0), ?) WHERE lease_token = ? AND state = 'leased' \
              RETURNING id, job_id, kind, attempt, segment_json, member, checkpoint_hash",
         )
         .bind(expires)
