@@ -390,17 +390,12 @@ fn fake_server(
     (address, bodies)
 }
 
-#[test]
-fn a_worker_refused_for_its_protocol_stops_and_says_why() {
-    let (server, bodies) = fake_server(
-        "422 Unprocessable Entity",
-        r#"{"type":"https://oga.example/problems/invalid-field","title":"invalid field","status":422,"detail":"protocol: this server leases work to workers of protocol 2, the worker speaks 1: run the oga-worker of the server's version","field":"protocol"}"#,
-        0,
-        20,
-    );
+/// Runs `oga-worker join` against `server` until it exits (at most 20 s); its status and
+/// standard error.
+fn join_until_it_exits(server: &str, name: &str) -> (std::process::ExitStatus, String) {
     let mut child = worker()
-        .args(["join", "--server", &server, "--threads", "1", "--nice", "0"])
-        .args(["--name", "protocol-test"])
+        .args(["join", "--server", server, "--threads", "1", "--nice", "0"])
+        .args(["--name", name])
         .stdout(std::process::Stdio::null())
         .stderr(std::process::Stdio::piped())
         .spawn()
@@ -412,12 +407,24 @@ fn a_worker_refused_for_its_protocol_stops_and_says_why() {
         }
         if std::time::Instant::now() > deadline {
             let _ = child.kill();
-            panic!("the worker kept claiming from a server of another protocol");
+            panic!("the worker {name} did not stop");
         }
         std::thread::sleep(std::time::Duration::from_millis(50));
     };
     let mut stderr = String::new();
     std::io::Read::read_to_string(&mut child.stderr.take().unwrap(), &mut stderr).unwrap();
+    (status, stderr)
+}
+
+#[test]
+fn a_worker_refused_for_its_protocol_stops_and_says_why() {
+    let (server, bodies) = fake_server(
+        "422 Unprocessable Entity",
+        r#"{"type":"https://oga.example/problems/invalid-field","title":"invalid field","status":422,"detail":"protocol: this server leases work to workers of protocol 2, the worker speaks 1: run the oga-worker of the server's version","field":"protocol"}"#,
+        0,
+        20,
+    );
+    let (status, stderr) = join_until_it_exits(&server, "protocol-test");
     assert!(!status.success());
     assert!(stderr.contains("protocol 2"), "{stderr}");
     let claim: Value = serde_json::from_str(&bodies.recv().unwrap()).unwrap();
@@ -435,21 +442,7 @@ fn a_claim_without_an_answer_is_sent_again_under_the_same_key() {
         1,
         20,
     );
-    let mut child = worker()
-        .args(["join", "--server", &server, "--threads", "1", "--nice", "0"])
-        .args(["--name", "claim-key-test"])
-        .stdout(std::process::Stdio::null())
-        .stderr(std::process::Stdio::null())
-        .spawn()
-        .unwrap();
-    let deadline = std::time::Instant::now() + std::time::Duration::from_secs(20);
-    while child.try_wait().unwrap().is_none() {
-        if std::time::Instant::now() > deadline {
-            let _ = child.kill();
-            panic!("the worker did not stop");
-        }
-        std::thread::sleep(std::time::Duration::from_millis(50));
-    }
+    join_until_it_exits(&server, "claim-key-test");
     let claims: Vec<Value> = bodies
         .try_iter()
         .map(|b| serde_json::from_str(&b).unwrap())
