@@ -44,6 +44,12 @@ pub struct TrajectorySummary {
     pub path_length_mm: f64,
     #[schema(value_type = Vec<String>)]
     pub moving_axes: Vec<Axis>,
+    /// What the planner made of the tool path: how far the planned path lies from the
+    /// programmed points, its rests and their causes, programmed against planned time; absent
+    /// for setpoints given directly.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[schema(value_type = Option<Object>)]
+    pub plan: Option<oga_engine::plan::PlanSummary>,
 }
 
 /// Summary of |ε_C| over the cutting samples, µm.

@@ -3,12 +3,13 @@
 use oga_engine::axis::{Axis, PerAxis};
 use oga_engine::drive::Gains;
 use oga_engine::kinematics::Joints;
-use oga_engine::plan::Toolpath;
+use oga_engine::plan::{PathTolerance, PlanSummary, Toolpath};
 use oga_engine::profile::{FieldError, MachineProfile};
-use oga_engine::program::{self, Program, ProgramFormat};
+use oga_engine::program::{self, AxisPosition, Program, ProgramFormat, ReadOptions};
 use oga_engine::search::SearchOptions;
 use oga_engine::tool::Tool;
 use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
 
 /// Largest number of IPO samples or tool-path poses a job may carry (the planner's bound).
 pub use oga_engine::plan::MAX_SAMPLES;
@@ -59,14 +60,155 @@ pub enum TrajectorySpec {
     Program(ProgramSpec),
 }
 
-/// A program inline in the spec.
+/// A program inline in the spec, with what the machine's controller would add to it.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct ProgramSpec {
-    /// `apt` (APT/CL data) or `gcode` (ISO G-code in machine axes).
+    /// `apt` (APT/CL data) or `gcode` (ISO G-code, in machine axes or with TCP).
     pub format: ProgramFormat,
     /// The program text.
     pub text: String,
+    /// How far the planned path may lie from the programmed points when the program states no
+    /// tolerance (`G64 P`, `INTOL`/`OUTTOL`), mm; default
+    /// [`PathTolerance::DEFAULT`] (0.005 mm). The controller's smoothing tolerance
+    /// (`CYCLE832`, cycle 32, `G64 P`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub path_tolerance_mm: Option<f64>,
+    /// How far the planned tool axis may turn from a programmed one, degrees; default 0.1.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub orientation_tolerance_deg: Option<f64>,
+    /// G-code words that switch tool-tip control on, besides `G43.4` and `G43.5` (default
+    /// `["M428"]`, LinuxCNC's XYZAC configurations).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub tcp_on: Option<Vec<String>>,
+    /// G-code words that switch it off, besides `G49` (default `["M429"]`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub tcp_off: Option<Vec<String>>,
+    /// Work offsets by code (`G54` … `G59`, `G59.1` … `G59.3`), added to the program's
+    /// coordinates; a code the program selects and this leaves out is zero.
+    #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
+    pub work_offsets: BTreeMap<String, AxisPosition>,
+    /// Where the machine stands before the program, in machine axes: a first move that leaves
+    /// axes out takes them from here. Default: the profile's home.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub start: Option<AxisPosition>,
+}
+
+/// Most TCP words a job names.
+pub const MAX_TCP_WORDS: usize = 8;
+
+impl ProgramSpec {
+    /// A program with every controller setting at its default.
+    pub fn new(format: ProgramFormat, text: String) -> Self {
+        ProgramSpec {
+            format,
+            text,
+            path_tolerance_mm: None,
+            orientation_tolerance_deg: None,
+            tcp_on: None,
+            tcp_off: None,
+            work_offsets: BTreeMap::new(),
+            start: None,
+        }
+    }
+
+    /// What the reader takes from the job; errors name the field under `trajectory.program`.
+    pub fn read_options(&self, profile: &MachineProfile) -> Result<ReadOptions, FieldError> {
+        let mut options = ReadOptions::for_profile(profile);
+        let words = |field: &str, given: &Option<Vec<String>>, into: &mut Vec<String>| {
+            let Some(given) = given else { return Ok(()) };
+            if given.len() > MAX_TCP_WORDS {
+                return Err(FieldError::new(
+                    field,
+                    format!("at most {MAX_TCP_WORDS} words, got {}", given.len()),
+                ));
+            }
+            for (i, w) in given.iter().enumerate() {
+                let ok = w.len() <= 12
+                    && matches!(w.as_bytes().first(), Some(b'M' | b'm'))
+                    && w[1..].chars().all(|c| c.is_ascii_digit() || c == '.')
+                    && w[1..].chars().any(|c| c.is_ascii_digit());
+                if !ok {
+                    return Err(FieldError::new(
+                        format!("{field}[{i}]"),
+                        "must be an M word such as M428",
+                    ));
+                }
+            }
+            *into = given.iter().map(|w| canonical_m_word(w)).collect();
+            Ok(())
+        };
+        words("tcp_on", &self.tcp_on, &mut options.tcp_on)?;
+        words("tcp_off", &self.tcp_off, &mut options.tcp_off)?;
+        if let Some(w) = options.tcp_on.iter().find(|w| options.tcp_off.contains(w)) {
+            return Err(FieldError::new(
+                "tcp_off",
+                format!("{w} cannot switch TCP both on and off"),
+            ));
+        }
+        for (code, offset) in &self.work_offsets {
+            if !WORK_OFFSET_CODES.contains(&code.as_str()) {
+                return Err(FieldError::new(
+                    "work_offsets",
+                    format!(
+                        "`{}` is not a work offset; give G54 … G59, G59.1 … G59.3",
+                        oga_engine::program::quoted(code)
+                    ),
+                ));
+            }
+            offset
+                .validate()
+                .map_err(|e| e.within(&format!("work_offsets.{code}")))?;
+        }
+        options.work_offsets = self.work_offsets.clone();
+        if let Some(start) = &self.start {
+            start.validate().map_err(|e| e.within("start"))?;
+            options.start = start.joints();
+        }
+        Ok(options)
+    }
+
+    /// The tolerance the path is planned within: the program's stated one (held within
+    /// [`PathTolerance::POSITION_RANGE_MM`]), else the job's, else the default; the orientation
+    /// tolerance the job's or the default.
+    pub fn tolerance(&self, stated_mm: Option<f64>) -> Result<PathTolerance, FieldError> {
+        let [lo, hi] = PathTolerance::POSITION_RANGE_MM;
+        let tolerance = PathTolerance {
+            position_mm: match stated_mm {
+                Some(t) => t.clamp(lo, hi),
+                None => self
+                    .path_tolerance_mm
+                    .unwrap_or(PathTolerance::DEFAULT.position_mm),
+            },
+            orientation_deg: self
+                .orientation_tolerance_deg
+                .unwrap_or(PathTolerance::DEFAULT.orientation_deg),
+        };
+        tolerance.validate().map_err(|e| {
+            let field = match e.field.as_str() {
+                "position_mm" => "path_tolerance_mm",
+                _ => "orientation_tolerance_deg",
+            };
+            FieldError::new(field, e.message)
+        })?;
+        Ok(tolerance)
+    }
+}
+
+/// The work offsets a G-code program can select.
+pub const WORK_OFFSET_CODES: [&str; 9] = [
+    "G54", "G55", "G56", "G57", "G58", "G59", "G59.1", "G59.2", "G59.3",
+];
+
+/// `m428` → `M428`, `M0428` → `M428`: the form the reader compares.
+fn canonical_m_word(w: &str) -> String {
+    let digits = w[1..].trim_start_matches('0');
+    let digits = if digits.is_empty() || digits.starts_with('.') {
+        format!("0{digits}")
+    } else {
+        digits.to_string()
+    };
+    format!("M{digits}")
 }
 
 /// Axis setpoints sampled at the profile's `Ts`.
@@ -131,6 +273,8 @@ pub struct PreparedSpec {
     pub trajectory: oga_engine::trajectory::Trajectory,
     /// What the reader applied and ignored, when the trajectory is a program.
     pub program: Option<program::Notes>,
+    /// What the planner made of the tool path; `None` for setpoints given directly.
+    pub plan: Option<PlanSummary>,
 }
 
 /// The JSON of a job whose trajectory is a program: `rest` (the other fields of a spec; the
@@ -147,7 +291,7 @@ pub fn program_job_json(
             serde_json::json!({ "builtin": oga_engine::profile::MIKRON_UCP710 }),
         )])
     });
-    let program = TrajectorySpec::Program(ProgramSpec { format, text });
+    let program = TrajectorySpec::Program(ProgramSpec::new(format, text));
     object.insert(
         "trajectory".into(),
         serde_json::to_value(program).expect("specs serialise"),
@@ -280,13 +424,21 @@ fn validate_toolpath(tp: &Toolpath, ts: f64, field: &str) -> Result<(), FieldErr
 
 impl JobSpec {
     /// The program of the trajectory, read for `profile`; `None` for other trajectories.
+    /// The tool path is planned within the tolerance the program states or the job gives
+    /// (DESIGN §10, "Programs as posts write them").
     fn program(&self, profile: &MachineProfile) -> Result<Option<Program>, FieldError> {
-        match &self.trajectory {
-            TrajectorySpec::Program(p) => program::parse(p.format, &p.text, profile)
-                .map(Some)
-                .map_err(|e| e.in_field("trajectory.program.text")),
-            _ => Ok(None),
-        }
+        let TrajectorySpec::Program(p) = &self.trajectory else {
+            return Ok(None);
+        };
+        let field = "trajectory.program";
+        let options = p.read_options(profile).map_err(|e| e.within(field))?;
+        let mut program = program::parse_with(p.format, &p.text, profile, &options)
+            .map_err(|e| e.in_field("trajectory.program.text"))?;
+        program.toolpath.tolerance = Some(
+            p.tolerance(program.notes.tolerance_mm)
+                .map_err(|e| e.within(field))?,
+        );
+        Ok(Some(program))
     }
 
     /// The cutting tool: the spec's, else the program's `CUTTER/`; refused when both are given
@@ -324,6 +476,7 @@ impl JobSpec {
         profile: &MachineProfile,
     ) -> Result<oga_engine::trajectory::Trajectory, FieldError> {
         self.trajectory_with(self.program(profile)?, profile)
+            .map(|(t, _)| t)
     }
 
     /// The planned path at `per_sample` points per IPO sample ([`oga_engine::plan::dense_path`]);
@@ -358,28 +511,35 @@ impl JobSpec {
         let program = self.program(profile)?;
         let tool = self.tool_with(program.as_ref().and_then(|p| p.tool))?;
         let notes = program.as_ref().map(|p| p.notes.clone());
+        let (trajectory, plan) = self.trajectory_with(program, profile)?;
         Ok(PreparedSpec {
             tool,
-            trajectory: self.trajectory_with(program, profile)?,
+            trajectory,
             program: notes,
+            plan,
         })
     }
 
-    /// The trajectory, with `program` the one [`JobSpec::program`] read.
+    /// The trajectory and what the planner made of it, with `program` the one
+    /// [`JobSpec::program`] read.
     fn trajectory_with(
         &self,
         program: Option<Program>,
         profile: &MachineProfile,
-    ) -> Result<oga_engine::trajectory::Trajectory, FieldError> {
+    ) -> Result<(oga_engine::trajectory::Trajectory, Option<PlanSummary>), FieldError> {
         use oga_engine::trajectory::Trajectory;
+        let planned = |tp: &Toolpath, field: &str| {
+            oga_engine::plan::plan(profile, tp)
+                .map(|mut p| {
+                    let summary = std::mem::take(&mut p.summary);
+                    (Trajectory::from_plan(p), Some(summary))
+                })
+                .map_err(|e| e.within(field))
+        };
         match (&self.trajectory, program) {
-            (TrajectorySpec::Toolpath(tp), _) => oga_engine::plan::plan(profile, tp)
-                .map(Trajectory::from_plan)
-                .map_err(|e| e.within("trajectory.toolpath")),
+            (TrajectorySpec::Toolpath(tp), _) => planned(tp, "trajectory.toolpath"),
             (TrajectorySpec::Program(_), Some(program)) => {
-                oga_engine::plan::plan(profile, &program.toolpath)
-                    .map(Trajectory::from_plan)
-                    .map_err(|e| e.within("trajectory.program"))
+                planned(&program.toolpath, "trajectory.program")
             }
             (TrajectorySpec::Program(_), None) => unreachable!("a program trajectory is read"),
             (TrajectorySpec::Setpoints(sp), _) => {
@@ -387,7 +547,10 @@ impl JobSpec {
                     .cutting
                     .clone()
                     .unwrap_or_else(|| vec![true; sp.samples.len()]);
-                Ok(Trajectory::from_setpoints(sp.samples.clone(), cutting))
+                Ok((
+                    Trajectory::from_setpoints(sp.samples.clone(), cutting),
+                    None,
+                ))
             }
         }
     }

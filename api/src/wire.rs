@@ -342,6 +342,9 @@ pub struct PreparedArtifact {
     /// What the pre-pass found, with `restart: prepass`.
     #[serde(default)]
     pub prepass: Option<oga_engine::search::restart::PrepassOutcome>,
+    /// What the planner made of the tool path.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub plan: Option<oga_engine::plan::PlanSummary>,
     pub segments: Vec<SegmentSpec>,
     /// Mean |ε_C| of REF, µm.
     pub ref_mean_abs_um: f64,

@@ -189,5 +189,5 @@ pub fn toolpath(options: &ConeOptions) -> Toolpath {
         }
         blocks.push(ToolpathBlock::new(true, options.feed_mm_min, poses));
     }
-    Toolpath { blocks }
+    Toolpath::new(blocks)
 }

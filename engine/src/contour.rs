@@ -128,6 +128,43 @@ impl Polyline {
     }
 }
 
+/// Cosine of the largest angle between a simulated tool tip's direction and the reference feed
+/// direction for which the simulated one is taken (30°): a tip that settles after a rest at a
+/// corner moves a few micrometres in any direction, and a normal from that would swing its
+/// contact point around the tool.
+pub const MIN_FEED_AGREEMENT: f64 = 0.866_025_403_784_438_6;
+
+/// Every `None` replaced by the value of the nearest `Some` (the earlier one on a tie); all
+/// `None` stay so. A sample where the tool starts from rest takes the direction it leaves in,
+/// not that of the move before the rest (a rapid, a link), which would put its contact point on
+/// another side of the tool; a sample of a plunge takes the normal of the nearest sideways cut.
+fn hold_nearest(values: Vec<Option<Vector3<f64>>>) -> Vec<Option<Vector3<f64>>> {
+    let n = values.len();
+    let mut before: Vec<Option<(usize, Vector3<f64>)>> = Vec::with_capacity(n);
+    let mut last = None;
+    for (k, d) in values.iter().enumerate() {
+        if let Some(v) = d {
+            last = Some((k, *v));
+        }
+        before.push(last);
+    }
+    let mut out = values;
+    let mut next = None;
+    for k in (0..n).rev() {
+        match out[k] {
+            Some(v) => next = Some((k, v)),
+            None => {
+                out[k] = match (before[k], next) {
+                    (Some((kb, vb)), Some((ka, va))) => Some(if ka - k < k - kb { va } else { vb }),
+                    (Some((_, v)), None) | (None, Some((_, v))) => Some(v),
+                    (None, None) => None,
+                }
+            }
+        }
+    }
+    out
+}
+
 /// The reference path of a trajectory: poses, feed directions, normals and contact points per IPO
 /// sample, with the contact and tool-tip polylines.
 #[derive(Clone, Debug)]
@@ -173,33 +210,24 @@ impl ReferencePath {
         let u: Vec<_> = poses.iter().map(|p| p.u).collect();
         let n_samples = cl.len();
         // Feed direction by central differences, one-sided at the ends; samples at rest take the
-        // direction of the nearest moving sample (before, else after).
-        let mut f: Vec<Option<Vector3<f64>>> = (0..n_samples)
+        // direction of the nearest moving sample.
+        let f: Vec<Option<Vector3<f64>>> = (0..n_samples)
             .map(|k| {
                 let before = &cl[k.saturating_sub(stride)];
                 let after = &cl[(k + stride).min(n_samples - 1)];
                 feed_direction(before, after)
             })
             .collect();
-        let mut last = None;
-        for d in f.iter_mut() {
-            match d {
-                Some(v) => last = Some(*v),
-                None => *d = last,
-            }
-        }
-        let mut next = None;
-        for d in f.iter_mut().rev() {
-            match d {
-                Some(v) => next = Some(*v),
-                None => *d = next,
-            }
-        }
+        let f = hold_nearest(f);
         let f: Vec<_> = f
             .into_iter()
             .map(|d| d.unwrap_or_else(|| Vector3::new(1.0, 0.0, 0.0)))
             .collect();
-        let n: Vec<_> = f.iter().zip(&u).map(|(f, u)| Tool::normal(f, u)).collect();
+        let n = hold_nearest(f.iter().zip(&u).map(|(f, u)| Tool::normal(f, u)).collect())
+            .into_iter()
+            .zip(&u)
+            .map(|(n, u)| n.unwrap_or(*u))
+            .collect::<Vec<_>>();
         let cc: Vec<_> = (0..n_samples)
             .map(|k| tool.contact_point(&cl[k], &u[k], &n[k]))
             .collect();
@@ -241,8 +269,12 @@ impl ReferencePath {
         cl_after: &Vector3<f64>,
         u: &Vector3<f64>,
     ) -> Vector3<f64> {
-        let f = feed_direction(cl_before, cl_after).unwrap_or(self.f[k]);
-        let n = Tool::normal(&f, u);
+        // The simulated tip's own direction, unless it rests or points elsewhere than the path
+        // (settling after a rest at a corner): then the path's.
+        let f = feed_direction(cl_before, cl_after)
+            .filter(|f| f.dot(&self.f[k]) >= MIN_FEED_AGREEMENT)
+            .unwrap_or(self.f[k]);
+        let n = Tool::normal(&f, u).unwrap_or(self.n[k]);
         tool.contact_point(cl, u, &n)
     }
 

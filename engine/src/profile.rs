@@ -171,6 +171,10 @@ pub struct MachineProfile {
     pub table_height_mm: f64,
     /// The five drives.
     pub axes: PerAxis<AxisProfile>,
+    /// Where the machine stands before a program, `[X, Y, Z, A, C]` in mm and rad: a program
+    /// whose first move leaves axes out starts them here. Absent: the machine zero.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub home: Option<crate::kinematics::Joints>,
 }
 
 impl MachineProfile {
@@ -252,7 +256,13 @@ impl MachineProfile {
                     default_gains: Gains { kp: 1.0, kf: 0.9 },
                 },
             },
+            home: None,
         }
+    }
+
+    /// The home position ([`MachineProfile::home`], the machine zero when absent).
+    pub fn home(&self) -> crate::kinematics::Joints {
+        self.home.unwrap_or([0.0; 5])
     }
 
     /// A built-in profile by name.
@@ -330,6 +340,20 @@ impl MachineProfile {
         }
         positive("coulomb_smoothing_rad_s", self.coulomb_smoothing_rad_s)?;
         finite("table_height_mm", self.table_height_mm)?;
+        if let Some(home) = &self.home {
+            if let Some(v) = home
+                .iter()
+                .find(|v| !v.is_finite() || v.abs() > crate::plan::MAX_COORDINATE_MM)
+            {
+                return Err(FieldError::new(
+                    "home",
+                    format!(
+                        "values must be finite within ±{}, got {v}",
+                        crate::plan::MAX_COORDINATE_MM
+                    ),
+                ));
+            }
+        }
         for (axis, p) in self.axes.iter() {
             p.validate(axis)
                 .map_err(|e| e.within(&format!("axes.{}", axis.name())))?;

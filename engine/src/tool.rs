@@ -46,10 +46,14 @@ impl Tool {
     }
 
     /// Surface normal at the contact point for zero yaw and non-zero tilt:
-    /// `n = ((f × u)/‖f × u‖) × f`, with `f` the unit feed direction and `u` the tool axis.
+    /// `n = ((f × u)/‖f × u‖) × f`, with `f` the unit feed direction and `u` the tool axis;
+    /// `None` for a move along the tool axis (a plunge or a retract, `‖f × u‖` below
+    /// [`MIN_TILT_SIN`]), where Eq. 5 defines no contact point.
     #[inline]
-    pub fn normal(f: &Vector3<f64>, u: &Vector3<f64>) -> Vector3<f64> {
-        f.cross(u).normalize().cross(f)
+    pub fn normal(f: &Vector3<f64>, u: &Vector3<f64>) -> Option<Vector3<f64>> {
+        let c = f.cross(u);
+        let length = c.norm();
+        (length >= MIN_TILT_SIN).then(|| c.unscale(length).cross(f))
     }
 
     /// Contact point (Eq. 5): `C_C = C_L − r(n − u) − R·((u × n)/‖u × n‖) × u`.
@@ -67,6 +71,14 @@ impl Tool {
         cc
     }
 }
+
+/// The smallest angle between the feed direction and the tool axis (or its opposite) for which
+/// the contact point is taken from Eq. 5, degrees: closer to the axis the move plunges or
+/// retracts, the normal `(f × u) × f` turns with round-off, and the normal of the nearest
+/// sample that cuts sideways stands in. The planner does not count such samples as cutting.
+pub const MIN_TILT_DEG: f64 = 10.0;
+/// `sin(MIN_TILT_DEG)`.
+pub const MIN_TILT_SIN: f64 = 0.173_648_177_666_930_35;
 
 /// Shortest chord, mm, over which a feed direction is taken from tool-tip motion. Starting from
 /// rest, friction makes the axes break away one after the other, so over a few micrometres the

@@ -127,5 +127,5 @@ pub fn toolpath(options: &WaveOptions) -> Toolpath {
         }
         blocks.push(ToolpathBlock::new(true, options.feed_mm_min, poses));
     }
-    Toolpath { blocks }
+    Toolpath::new(blocks)
 }

@@ -8,7 +8,7 @@
 
 use nalgebra::{Rotation3, Vector3};
 use oga_engine::kinematics::{fkt_joints, Joints};
-use oga_engine::plan::{plan, Toolpath};
+use oga_engine::plan::{plan, StopCause, Toolpath, ToolpathBlock};
 use oga_engine::profile::MachineProfile;
 use oga_engine::program::arc::{Arc, DEFAULT_TOLERANCE_MM};
 use oga_engine::program::{self, Program, ProgramFormat};
@@ -132,11 +132,18 @@ fn a_commercial_post_apt_of_wave_plans_to_the_json_setpoints() {
     // The MCS frame moves every pose by round-off only (~1e-14 mm); the planner amplifies it.
     assert!(worst < 1e-6, "setpoints differ by {worst:e}");
     for word in [
-        "PARTNO", "MACHIN", "MODE", "PPRINT", "LOADTL", "SEQNO", "SPINDL", "TLAXIS", "INSERT",
-        "OPSTOP", "$$",
+        "PARTNO", "MACHIN", "MODE", "PPRINT", "LOADTL", "SEQNO", "SPINDL", "TLAXIS", "INSERT", "$$",
     ] {
         assert!(count(&p, "ignored", word) >= 1, "{word}: {:?}", p.notes);
     }
+    // `OPSTOP` and `END` rest the machine after the last move; `LOADTL/1` loads the one tool.
+    assert_eq!(count(&p, "applied", "OPSTOP"), 1);
+    assert_eq!(count(&p, "applied", "END"), 1);
+    assert_eq!(p.notes.tool_number, Some(1));
+    assert_eq!(
+        p.toolpath.blocks.last().unwrap().stop,
+        Some(StopCause::OptionalStop)
+    );
     assert_eq!(count(&p, "ignored", "CSI_TOOL_PATH"), 2);
     assert_eq!(count(&p, "ignored", "COOLNT"), 2);
     assert_eq!(count(&p, "applied", "MCS"), 1);
@@ -185,14 +192,27 @@ fn nx_cl_print(tp: &Toolpath) -> String {
 }
 
 #[test]
-fn an_nx_cl_print_of_wave_with_an_arc_lead_in_plans_to_the_json_setpoints() {
+fn an_nx_cl_print_of_wave_with_an_arc_lead_in_blends_the_lead_in_into_the_wave() {
     let tp = wave1();
     let p = apt(&nx_cl_print(&tp));
     assert_eq!(p.tool, Some(wave::tool(&WaveOptions::default())));
-    let worst = tail_difference(&p.toolpath, &tp);
+    // The rapid, then one block the machine runs without a stop: the plunge and the arc at
+    // 500 mm/min blend into the wave at 3000 mm/min, each move at its own feed.
+    assert_eq!(p.toolpath.blocks.len(), 2);
+    let cut = &p.toolpath.blocks[1];
+    let wave = &tp.blocks[0].poses;
+    assert_eq!(&cut.poses[cut.poses.len() - wave.len() + 1..], &wave[1..]);
+    let feeds = cut.feeds_mm_min.as_ref().expect("two feeds");
+    assert_eq!(feeds.first(), Some(&500.0));
+    assert_eq!(feeds.last(), Some(&3000.0));
+    assert_eq!(p.notes.tolerance_mm, Some(1e-4));
+    // No rest between the lead-in and the wave: the program's end is the only one.
+    let planned = plan(&mikron(), &p.toolpath).unwrap();
     assert_eq!(
-        worst, 0.0,
-        "the wave after the lead-in differs by {worst:e}"
+        planned.summary.stops,
+        [(StopCause::ProgramEnd, 1)].into(),
+        "{:?}",
+        planned.summary
     );
     assert_eq!(count(&p, "applied", "CIRCLE"), 1);
     assert_eq!(count(&p, "applied", "MSYS"), 1);
@@ -200,9 +220,10 @@ fn an_nx_cl_print_of_wave_with_an_arc_lead_in_plans_to_the_json_setpoints() {
     assert_eq!(count(&p, "ignored", "TOOL PATH"), 1);
     assert_eq!(count(&p, "ignored", "END-OF-PATH"), 1);
     assert_eq!(count(&p, "ignored", "PAINT"), 4);
-    // The plunge and the arc (one block at 500 mm/min): radius 10 mm, a quarter turn
-    // counter-clockwise about +Z, chords within 1e-4 mm.
-    let arc = &p.toolpath.blocks[1];
+    // The plunge and the arc at 500 mm/min: radius 10 mm, a quarter turn counter-clockwise
+    // about +Z, chords within 1e-4 mm.
+    let arc_end = feeds.iter().position(|&f| f == 3000.0).unwrap();
+    let arc = ToolpathBlock::new(true, 500.0, cut.poses[1..arc_end].to_vec());
     let [x0, y0, ..] = tp.blocks[0].poses[0];
     let centre = (x0, y0 - 10.0);
     assert!(arc.poses.len() > 10, "{} chords", arc.poses.len());
@@ -239,39 +260,45 @@ fn wave_gcode_moves(tp: &Toolpath) -> Vec<String> {
         .collect()
 }
 
-/// `wave --passes 1` as a Mastercam-style five-axis post writes it: `%`, an `O` number,
-/// comments, safe-start modes, tool change, `G43.4 H` (TCP), a 3+2 lead-in at the wave's first
-/// tilt in inverse time (`G93`) with an `R`-form `G3` and a helical `G2` by `I J`, then `G94`
-/// and the part with `N` numbers, `M5 M9`, `M30`.
+/// `wave --passes 1` as a Mastercam-style five-axis post writes it with tool-tip control: `%`,
+/// an `O` number, comments, safe-start modes, tool change, `G43.4 H` (TCP on: `X Y Z` the tool
+/// tip in workpiece coordinates, `A C` the tool axis), a 3+2 lead-in at the wave's first tilt in
+/// inverse time (`G93`) with an `R`-form `G3` and a helical `G2` by `I J`, then `G94` and the
+/// part with `N` numbers, `M5 M9`, `G49` (TCP off), `M30`.
 fn mastercam(tp: &Toolpath) -> String {
     let moves = wave_gcode_moves(tp);
-    let q0 = gcode(&format!("G0 {}\n", &moves[0][3..])).toolpath.blocks[0]
-        .joints
-        .clone();
-    let q0: Joints = q0.unwrap()[0];
-    let first = moves[0].split_whitespace().collect::<Vec<_>>();
-    let (a, c) = (first[4], first[5]);
-    let [x0, y0, z0, ..] = q0;
+    let poses = &tp.blocks[0].poses;
+    // The rotary words of each move, as this project's writer gives them.
+    let rotary: Vec<(String, String)> = moves
+        .iter()
+        .map(|line| {
+            let w: Vec<&str> = line.split_whitespace().collect();
+            (w[4].to_string(), w[5].to_string())
+        })
+        .collect();
+    let (a, c) = &rotary[0];
+    let [x0, y0, z0, ..] = poses[0];
     let mut out = String::from("%\nO1001 (WAVE 1 PASS)\n(DATE=16-12-26 TIME=13:30)\n");
     out += "(T1 | BALL 10 | H1)\n";
     out += "N100 G90 G21 G17 G40 G49 G80 G94\n";
     out += "N110 T1 M6\n";
     out += "N120 S12000 M3\n";
+    out += "N125 G43.4 H1\n";
     out += &format!(
         "N130 G0 X{} Y{} Z{} {a} {c}\n",
         x0 - 20.0,
         y0 - 20.0,
         z0 + 50.0
     );
-    out += &format!("N140 G43.4 H1 Z{} M8\n", z0 + 20.0);
+    out += &format!("N140 Z{} M8\n", z0 + 20.0);
     out += &format!("N150 G93 G1 Z{} F200.\n", z0 + 1.0);
     out += &format!("N160 G3 X{} Y{} R10. F381.97\n", x0 - 10.0, y0 - 10.0);
     out += &format!("N170 G2 X{x0} Y{y0} Z{z0} I10. J0. F95.493\n");
     out += "N180 G94\n";
     let mut n = 190;
-    for (i, line) in moves.iter().enumerate() {
-        let words = if i == 0 { &line[..] } else { &line[3..] };
-        out += &format!("N{n} {words}\n");
+    for (i, (p, (a, c))) in poses.iter().zip(&rotary).enumerate() {
+        let (mode, feed) = if i == 0 { ("G1 ", " F3000") } else { ("", "") };
+        out += &format!("N{n} {mode}X{} Y{} Z{} {a} {c}{feed}\n", p[0], p[1], p[2]);
         n += 10;
     }
     out += &format!(
@@ -284,37 +311,55 @@ fn mastercam(tp: &Toolpath) -> String {
 }
 
 #[test]
-fn a_mastercam_style_gcode_of_wave_with_a_3_plus_2_lead_in_plans_to_the_json_setpoints() {
+fn a_mastercam_style_tcp_gcode_of_wave_reads_to_the_wave_through_the_ikt() {
     let tp = wave1();
     let text = mastercam(&tp);
     let p = gcode(&text);
-    let worst = tail_difference(&p.toolpath, &tp);
-    assert!(
-        worst < 1e-9,
-        "the wave after the lead-in differs by {worst:e}"
-    );
+    // The rapid, then one block without a stop: the lead-in blends into the wave.
+    assert_eq!(p.toolpath.blocks.len(), 2);
+    let cut = &p.toolpath.blocks[1];
+    let wave = &tp.blocks[0].poses;
+    let tail = cut.poses.len() - wave.len();
+    // With TCP the tool tips are the program's, and the IKT of each pose with the program's
+    // rotary words as its branch gives the machine axes the machine-axis program has.
+    let machine = gcode(&program::write(ProgramFormat::Gcode, &tp, None, &mikron()).unwrap());
+    let want = machine.toolpath.blocks[0].joints.clone().unwrap();
+    let got = &cut.joints.as_ref().unwrap()[tail..];
+    let worst = got
+        .iter()
+        .zip(&want)
+        .flat_map(|(a, b)| a.iter().zip(b).map(|(x, y)| (x - y).abs()))
+        .fold(0.0, f64::max);
+    assert!(worst < 1e-9, "the wave's axes differ by {worst:e}");
+    for (got, want) in cut.poses[tail..].iter().zip(wave) {
+        for i in 0..3 {
+            assert!((got[i] - want[i]).abs() < 1e-9, "{got:?} vs {want:?}");
+        }
+    }
     assert_eq!(count(&p, "applied", "G93"), 1);
     assert_eq!(count(&p, "applied", "G2"), 1);
     assert_eq!(count(&p, "applied", "G3"), 1);
-    for word in [
-        "G43.4", "G17", "G40", "G49", "G80", "G94", "T", "M6", "S", "M3", "N",
-    ] {
+    assert_eq!(count(&p, "applied", "G43.4"), 1);
+    assert_eq!(count(&p, "applied", "G49"), 2);
+    for word in ["G17", "G40", "G80", "G94", "T", "M6", "S", "M3", "N"] {
         assert!(count(&p, "ignored", word) >= 1, "{word}: {:?}", p.notes);
     }
+    assert_eq!(p.notes.tool_number, Some(1));
     assert!(count(&p, "ignored", "comment") >= 3);
     // Inverse time: the plunge of 19 mm with F200 (0.3 s) runs at 19·200 = 3 800 mm/min; the
     // quarter circle of radius 10 mm with F381.97 at π·5·381.97 ≈ 6 000 mm/min, both from the
-    // tool tip's path length (the tilt is constant, so the tip moves as the linear axes do).
-    let feeds: Vec<f64> = p.toolpath.blocks.iter().map(|b| b.feed_mm_min).collect();
-    assert!((feeds[1] - 3800.0).abs() < 1e-6, "{feeds:?}");
+    // tool tip's path length.
+    let feeds = cut.feeds_mm_min.as_ref().unwrap();
+    assert!((feeds[0] - 3800.0).abs() < 1e-6, "{feeds:?}");
     // The chords are shorter than the arc by about φ²/24 per chord (8e-6 here); the feed keeps
     // the move's programmed duration over the chords the machine runs.
     let quarter = 10.0 * std::f64::consts::FRAC_PI_2;
     assert!(
-        (feeds[2] / (quarter * 381.97) - 1.0).abs() < 1e-4,
+        (feeds[1] / (quarter * 381.97) - 1.0).abs() < 1e-4,
         "{feeds:?}"
     );
-    assert!(feeds[2] < quarter * 381.97, "{feeds:?}");
+    assert!(feeds[1] < quarter * 381.97, "{feeds:?}");
+    assert_eq!(feeds[tail], 3000.0);
 }
 
 #[test]
@@ -465,7 +510,9 @@ fn lexical_forms_of_real_files_are_read() {
         // A text statement's `$` is text: the move after it is not swallowed.
         "PPRINT COST $5 $$ not a comment either\nFEDRAT/600,MMPM\nGOTO/1,2,3,0,0,1\nGOTO/4,5,6\nFINI\n",
     ] {
-        let p = apt(text);
+        let mut p = apt(text);
+        // Lines differ where a statement continues: the poses do not.
+        p.toolpath.blocks[0].lines = plain.toolpath.blocks[0].lines.clone();
         assert_eq!(p.toolpath, plain.toolpath, "{text:?}");
     }
     let g = gcode("\u{feff}%\r\ng0 x0 y0 z0 a0 c0\r\nG 1 X 10. F 600\r\n%\r\n");

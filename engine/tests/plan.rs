@@ -73,9 +73,7 @@ fn a_sharp_corner_meets_every_axis_limit() {
             .into_iter()
             .skip(1),
     );
-    let path = Toolpath {
-        blocks: vec![ToolpathBlock::new(true, 3000.0, poses)],
-    };
+    let path = Toolpath::new(vec![ToolpathBlock::new(true, 3000.0, poses)]);
     let p = plan(&profile, &path).unwrap();
     assert_limits_and_rest(&p, &profile);
 }
@@ -83,13 +81,11 @@ fn a_sharp_corner_meets_every_axis_limit() {
 #[test]
 fn a_long_straight_line_reaches_the_programmed_feed() {
     let profile = MachineProfile::mikron_ucp710();
-    let path = Toolpath {
-        blocks: vec![ToolpathBlock::new(
-            true,
-            3000.0,
-            line([0.0, 0.0, 0.0], [300.0, 0.0, 0.0], 5.0),
-        )],
-    };
+    let path = Toolpath::new(vec![ToolpathBlock::new(
+        true,
+        3000.0,
+        line([0.0, 0.0, 0.0], [300.0, 0.0, 0.0], 5.0),
+    )]);
     let p = plan(&profile, &path).unwrap();
     assert_limits_and_rest(&p, &profile);
     let top = feed(&p, &profile).into_iter().fold(0.0, f64::max);
@@ -194,13 +190,11 @@ fn a_path_the_machine_would_need_hours_to_run_is_refused_with_an_error_not_an_al
     ] {
         slow.axes[axis].v_max = 1e-3;
     }
-    let path = Toolpath {
-        blocks: vec![ToolpathBlock::new(
-            true,
-            3000.0,
-            line([0.0, 0.0, 0.0], [100.0, 0.0, 0.0], 1.0),
-        )],
-    };
+    let path = Toolpath::new(vec![ToolpathBlock::new(
+        true,
+        3000.0,
+        line([0.0, 0.0, 0.0], [100.0, 0.0, 0.0], 1.0),
+    )]);
     let err = plan(&slow, &path).unwrap_err();
     assert!(err.field.starts_with("blocks"), "{err}");
     assert!(err.message.contains("samples"), "{err}");
@@ -226,9 +220,7 @@ fn feeds_coordinates_and_durations_beyond_the_bounds_name_their_field() {
         ),
     ];
     for (feed, poses, field) in cases {
-        let path = Toolpath {
-            blocks: vec![ToolpathBlock::new(true, feed, poses)],
-        };
+        let path = Toolpath::new(vec![ToolpathBlock::new(true, feed, poses)]);
         let err = path.validate_for(profile.ipo_period_s).unwrap_err();
         assert_eq!(err.field, field, "{feed} mm/min: {err}");
         assert_eq!(plan(&profile, &path).unwrap_err().field, field);
@@ -250,9 +242,7 @@ fn the_dense_path_passes_through_the_setpoints_and_follows_the_curve_between_the
             [radius * a.cos(), radius * a.sin(), 0.0, 0.0, 0.0, 1.0]
         })
         .collect();
-    let tp = Toolpath {
-        blocks: vec![ToolpathBlock::new(true, 6000.0, poses)],
-    };
+    let tp = Toolpath::new(vec![ToolpathBlock::new(true, 6000.0, poses)]);
     let planned = plan(&profile, &tp).unwrap();
     let per_sample = 10;
     let dense = oga_engine::plan::dense_path(&profile, &tp, per_sample).unwrap();

@@ -1,6 +1,6 @@
 //! APT / CL and G-code programs: each construct, line-numbered errors, and round trips.
 
-use oga_engine::plan::{plan, Toolpath, ToolpathBlock};
+use oga_engine::plan::{plan, StopCause, Toolpath, ToolpathBlock};
 use oga_engine::profile::MachineProfile;
 use oga_engine::program::{self, ProgramError, ProgramFormat};
 use oga_engine::tool::Tool;
@@ -26,21 +26,20 @@ fn rapid() -> f64 {
 #[test]
 fn apt_goto_with_six_values_carries_the_tool_axis_and_three_values_keep_it() {
     let p = apt("MULTAX\nFEDRAT/600,MMPM\nGOTO/1,2,3,0,0.6,0.8\nGOTO/4,5,6\n").unwrap();
-    assert_eq!(
-        p.toolpath.blocks,
-        vec![ToolpathBlock::new(
-            true,
-            600.0,
-            vec![
-                [1.0, 2.0, 3.0, 0.0, 0.6, 0.8],
-                [4.0, 5.0, 6.0, 0.0, 0.6, 0.8]
-            ],
-        )]
+    let mut want = ToolpathBlock::new(
+        true,
+        600.0,
+        vec![
+            [1.0, 2.0, 3.0, 0.0, 0.6, 0.8],
+            [4.0, 5.0, 6.0, 0.0, 0.6, 0.8],
+        ],
     );
+    want.lines = Some(vec![3, 4]);
+    assert_eq!(p.toolpath.blocks, vec![want]);
 }
 
 #[test]
-fn apt_rapid_applies_to_the_next_goto_only_and_feed_changes_split_blocks() {
+fn apt_rapid_applies_to_the_next_goto_only_and_feed_changes_blend() {
     let p = apt(
         "FEDRAT/MMPM,500\nRAPID\nGOTO/0,0,10\nGOTO/0,0,0\nGOTO/1,0,0\nFEDRAT/250\nGOTO/2,0,0\n",
     )
@@ -51,10 +50,12 @@ fn apt_rapid_applies_to_the_next_goto_only_and_feed_changes_split_blocks() {
         .iter()
         .map(|b| (b.cutting, b.feed_mm_min, b.poses.len()))
         .collect();
+    assert_eq!(shape, vec![(false, rapid(), 1), (true, 500.0, 3)]);
     assert_eq!(
-        shape,
-        vec![(false, rapid(), 1), (true, 500.0, 2), (true, 250.0, 1)]
+        p.toolpath.blocks[1].feeds_mm_min,
+        Some(vec![500.0, 500.0, 250.0])
     );
+    assert_eq!(p.toolpath.blocks[0].stop, Some(StopCause::MotionKind));
 }
 
 #[test]
@@ -76,7 +77,7 @@ fn apt_inches_convert_positions_and_feeds_to_mm() {
     let b = &p.toolpath.blocks;
     assert_eq!(b[0].feed_mm_min, 254.0);
     assert_eq!(b[0].poses[0][..3], [25.4, 50.8, 12.7]);
-    assert_eq!(b[1].feed_mm_min, 20.0);
+    assert_eq!(b[0].feeds_mm_min, Some(vec![254.0, 20.0]));
 }
 
 #[test]
@@ -154,7 +155,6 @@ const MALFORMED_APT: &[(&str, usize, usize, &str)] = &[
 ];
 
 const MALFORMED_GCODE: &[(&str, usize, usize, &str)] = &[
-    ("G0 X0 Y0 Z0 A0\n", 1, 4, "X0"),
     ("G0 X0 Y0 Z0 A0 C0\nG1 X1\n", 2, 4, "X1"),
     ("G0 X0 Y0 Z0 A0 C0\nG2 X1 Y1 I1 J0\n", 2, 4, "X1"),
     ("G0 X0 Y0 Z0 A0 C0\nG1 X1 B10 F100\n", 2, 7, "B10"),
@@ -165,7 +165,8 @@ const MALFORMED_GCODE: &[(&str, usize, usize, &str)] = &[
     ("G0 X0 Y0 Z0 A0 C0\nG1 Xabc F1\n", 2, 4, "Xabc"),
     ("G0 X0 Y0 Z0 A0 C0\nM30\nG1 X1 F1\n", 3, 1, "G1"),
     ("G91 G0 X0 Y0 Z0 A0 C0\n", 1, 8, "X0"),
-    ("G0 X0 Y0 Z0 A0 C0\nG54\n", 2, 1, "G54"),
+    ("G0 X0 Y0 Z0 A0 C0\nT1 M6\nT2 M6\n", 3, 4, "M6"),
+    ("G0 X0 Y0 Z0 A0 C0\nM6\n", 2, 1, "M6"),
     ("G0 X0 Y0 Z0 A0 C0\n#1=5\n", 2, 1, "#1=5"),
 ];
 
@@ -261,20 +262,22 @@ fn toolpaths() -> impl Strategy<Value = Toolpath> {
             [x, y, z, c.sin() * sin_a, c.cos() * sin_a, cos_a]
         });
     let block = (prop::collection::vec(pose, 1..6), 1u32..20_000);
-    prop::collection::vec(block, 1..6).prop_map(|blocks| Toolpath {
-        blocks: blocks
-            .into_iter()
-            .enumerate()
-            .map(|(b, (poses, feed))| {
-                let cutting = b % 2 == 0;
-                let feed = if cutting {
-                    f64::from(feed) / 2.0
-                } else {
-                    MachineProfile::mikron_ucp710().rapid_feed_mm_min()
-                };
-                ToolpathBlock::new(cutting, feed, poses)
-            })
-            .collect(),
+    prop::collection::vec(block, 1..6).prop_map(|blocks| {
+        Toolpath::new(
+            blocks
+                .into_iter()
+                .enumerate()
+                .map(|(b, (poses, feed))| {
+                    let cutting = b % 2 == 0;
+                    let feed = if cutting {
+                        f64::from(feed) / 2.0
+                    } else {
+                        MachineProfile::mikron_ucp710().rapid_feed_mm_min()
+                    };
+                    ToolpathBlock::new(cutting, feed, poses)
+                })
+                .collect(),
+        )
     })
 }
 
@@ -285,8 +288,13 @@ proptest! {
     fn writing_a_tool_path_as_apt_and_reading_it_back_gives_the_same_poses(tp in toolpaths()) {
         let m = mikron();
         let text = program::write(ProgramFormat::Apt, &tp, None, &m).unwrap();
-        let back = program::parse(ProgramFormat::Apt, &text, &m).unwrap();
-        prop_assert_eq!(back.toolpath, tp);
+        let mut back = program::parse(ProgramFormat::Apt, &text, &m).unwrap().toolpath;
+        // What the reader adds from the text: the lines, why blocks end.
+        for b in &mut back.blocks {
+            b.lines = None;
+            b.stop = None;
+        }
+        prop_assert_eq!(back, tp);
     }
 
     #[test]

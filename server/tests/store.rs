@@ -144,6 +144,7 @@ fn prepared_for(spec: &str, n: usize, tasks: usize) -> String {
         restart: Default::default(),
         restart_calibration: None,
         prepass: None,
+        plan: None,
         segments,
         ref_mean_abs_um: 2.0,
     })

@@ -3,7 +3,7 @@
 //! The same three phases are the server's `prepare`, `segment` and `verify` tasks; here they run
 //! one after the other, the segments sequentially, each using every thread for its combinations.
 
-use crate::offline::{build_machine, gains_map, trajectory_summary};
+use crate::offline::{build_machine, gains_map, trajectory_summary, Provenance};
 use crate::CliError;
 use oga_api::report::{
     ContourMetrics, DenseMetrics, GainsSource, OgaMetrics, Report, RestartMetrics, SearchMetrics,
@@ -15,6 +15,7 @@ use oga_engine::axis::{Axis, PerAxis};
 use oga_engine::calibrate::{calibrate, calibrate_gains, Calibration};
 use oga_engine::contour::{improvement_pct, DenseReference, ErrorSummary};
 use oga_engine::drive::Gains;
+use oga_engine::plan::PlanSummary;
 use oga_engine::profile::{FieldError, MachineProfile};
 use oga_engine::program::Notes;
 use oga_engine::robustness::{
@@ -54,13 +55,15 @@ pub struct Prepared {
     pub reference_run: Run,
     /// What the program's reader applied and ignored, when the trajectory is a program.
     pub program: Option<Notes>,
+    /// What the planner made of the tool path.
+    pub plan: Option<PlanSummary>,
 }
 
 /// Plans the trajectory, finds `K*` (or takes the job's reference gains), the restart point when
 /// it is calibrated, and simulates REF: the `prepare` task. With `restart: prepass` the restart
 /// point is still `K*` here; the pre-pass of each search follows ([`Prepared::prepass_searches`]).
 pub fn prepare_base(spec: &JobSpec, profile: MachineProfile) -> Result<Prepared, CliError> {
-    let (machine, program) = build_machine(spec, profile)?;
+    let (machine, Provenance { program, plan }) = build_machine(spec, profile)?;
     let tuned = match &spec.search.axes {
         Some(axes) => axes.clone(),
         None => machine.trajectory.moving_axes(),
@@ -127,6 +130,7 @@ pub fn prepare_base(spec: &JobSpec, profile: MachineProfile) -> Result<Prepared,
         prepass: None,
         reference_run,
         program,
+        plan,
     })
 }
 
@@ -174,6 +178,7 @@ impl Prepared {
             restart: self.problem.restart,
             restart_calibration: self.restart_calibration.clone(),
             prepass: self.prepass.clone(),
+            plan: self.plan.clone(),
             segments: segments(self),
             ref_mean_abs_um: self
                 .reference_run
@@ -213,6 +218,7 @@ impl Prepared {
             prepass: artifact.prepass,
             reference_run,
             program,
+            plan: artifact.plan,
         })
     }
 }
@@ -490,7 +496,7 @@ pub fn report(
     let report = Report {
         job: spec.name.clone(),
         machine: prepared.machine.profile.name.clone(),
-        trajectory: trajectory_summary(&prepared.machine),
+        trajectory: trajectory_summary(&prepared.machine, prepared.plan.as_ref()),
         program: prepared.program.clone(),
         reference_gains: gains_map(&prepared.reference_gains),
         reference_gains_source: if prepared.calibration.is_some() {

@@ -7,6 +7,7 @@ use oga_engine::axis::PerAxis;
 use oga_engine::contour::{ErrorSummary, Window};
 use oga_engine::drive::Gains;
 use oga_engine::kinematics::fkt_joints;
+use oga_engine::plan::PlanSummary;
 use oga_engine::profile::MachineProfile;
 use oga_engine::program::{self, Notes, ProgramFormat};
 use oga_engine::search::Schedule;
@@ -179,23 +180,34 @@ impl std::fmt::Display for StabilityReport {
     }
 }
 
-/// The machine of a job with its planned trajectory.
-/// The machine of a job, and the notes of its program (when it is one).
+/// What a job's trajectory was made from: its program's notes (when it is one) and what the
+/// planner made of its tool path (unless it is setpoints).
+#[derive(Clone, Debug, Default)]
+pub struct Provenance {
+    pub program: Option<Notes>,
+    pub plan: Option<PlanSummary>,
+}
+
+/// The machine of a job with its planned trajectory, and where the trajectory came from.
 pub fn build_machine(
     spec: &JobSpec,
     profile: MachineProfile,
-) -> Result<(Machine, Option<Notes>), CliError> {
+) -> Result<(Machine, Provenance), CliError> {
     let PreparedSpec {
         tool,
         trajectory,
         program,
+        plan,
     } = spec.prepare(&profile)?;
     trajectory.validate()?;
     let window = Window {
         behind: spec.search.n_b,
         ahead: spec.search.horizon,
     };
-    Ok((Machine::new(profile, tool, window, trajectory), program))
+    Ok((
+        Machine::new(profile, tool, window, trajectory),
+        Provenance { program, plan },
+    ))
 }
 
 pub use oga_api::report::TrajectorySummary;
@@ -239,7 +251,7 @@ impl RunSummary {
     }
 }
 
-pub fn trajectory_summary(machine: &Machine) -> TrajectorySummary {
+pub fn trajectory_summary(machine: &Machine, plan: Option<&PlanSummary>) -> TrajectorySummary {
     let t = &machine.trajectory;
     TrajectorySummary {
         samples: t.len(),
@@ -247,6 +259,7 @@ pub fn trajectory_summary(machine: &Machine) -> TrajectorySummary {
         duration_s: t.duration_s(machine.profile.ipo_period_s),
         path_length_mm: *machine.reference.s_mm.last().unwrap_or(&0.0),
         moving_axes: t.moving_axes(),
+        plan: plan.cloned(),
     }
 }
 
@@ -289,6 +302,9 @@ pub struct SimulateReport {
     pub machine: String,
     pub gains: BTreeMap<String, Gains>,
     pub trajectory: TrajectorySummary,
+    /// What the program's reader applied, ignored and took from the job.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub program: Option<Notes>,
     pub feed: FeedSummary,
     #[serde(rename = "ref")]
     pub reference: RunSummary,
@@ -327,13 +343,14 @@ pub fn simulate(
     schedule: Option<(&str, &ScheduleDoc)>,
 ) -> Result<(Machine, Run, Schedule, SimulateReport), CliError> {
     let gains = simulate_gains(spec, &profile);
-    let (machine, _) = build_machine(spec, profile)?;
+    let (machine, provenance) = build_machine(spec, profile)?;
     let run = machine.simulate_constant(gains);
     let cutting = &machine.trajectory.cutting;
     let mut report = SimulateReport {
         machine: machine.profile.name.clone(),
         gains: gains_map(&gains),
-        trajectory: trajectory_summary(&machine),
+        trajectory: trajectory_summary(&machine, provenance.plan.as_ref()),
+        program: provenance.program,
         feed: feed_summary(&machine),
         reference: RunSummary::of(&run, cutting),
         schedule: None,
@@ -445,6 +462,9 @@ impl std::fmt::Display for SimulateReport {
             self.feed.planned_min_mm_s,
             self.feed.planned_max_mm_s
         )?;
+        if let Some(plan) = &t.plan {
+            writeln!(f, "{plan}")?;
+        }
         let gains: Vec<String> = self
             .gains
             .iter()

@@ -60,6 +60,13 @@ impl JointSpline {
         JointSpline { s, q, m }
     }
 
+    /// The cubic spline through `q` at `s` with the second derivatives `m` at the knots (a
+    /// natural spline has zero ones at its ends).
+    pub(super) fn from_knots(s: Vec<f64>, q: Vec<Joints>, m: Vec<Joints>) -> Self {
+        debug_assert!(s.len() >= 2 && q.len() == s.len() && m.len() == s.len());
+        JointSpline { s, q, m }
+    }
+
     pub(super) fn length(&self) -> f64 {
         *self.s.last().expect("spline has knots")
     }

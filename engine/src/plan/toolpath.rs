@@ -22,9 +22,112 @@ pub const FEED_RANGE_MM_MIN: [f64; 2] = [1.0, 1_000_000.0];
 pub struct Toolpath {
     /// Blocks, each planned rest to rest; a block starts where the previous one ended.
     pub blocks: Vec<ToolpathBlock>,
+    /// How far the planned path may lie from the programmed points (a CNC's look-ahead fits
+    /// them within it, DESIGN §10 "Programs as posts write them"); absent, the path goes exactly
+    /// through every point (a spline through them), as for a path computed to full precision.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub tolerance: Option<PathTolerance>,
 }
 
-/// One block of a tool path: consecutive poses at one programmed feed.
+/// The tolerance a CNC's look-ahead smooths a program within (LinuxCNC `G64 P`, Sinumerik
+/// `CYCLE832`, Heidenhain cycle 32, an APT program's `INTOL`/`OUTTOL`).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PathTolerance {
+    /// Largest distance of the planned tool tip from a programmed point, mm.
+    pub position_mm: f64,
+    /// Largest angle of the planned tool axis from a programmed one, degrees.
+    pub orientation_deg: f64,
+}
+
+impl PathTolerance {
+    /// The tolerance of a program that states none (`trajectory.program.path_tolerance_mm`):
+    /// 5 µm, a finishing setting of the CNCs' smoothing cycles and above the rounding of a post
+    /// that writes 3 decimals, and 0.1°, above the rounding of a unit tool axis written with 3
+    /// decimals (5e-4 per component, up to 0.05°). Chosen by the rounding benchmark (README).
+    pub const DEFAULT: PathTolerance = PathTolerance {
+        position_mm: 0.005,
+        orientation_deg: 0.1,
+    };
+    /// Accepted range of [`PathTolerance::position_mm`], mm.
+    pub const POSITION_RANGE_MM: [f64; 2] = [1e-4, 1.0];
+    /// Accepted range of [`PathTolerance::orientation_deg`], degrees.
+    pub const ORIENTATION_RANGE_DEG: [f64; 2] = [1e-4, 5.0];
+
+    /// The orientation tolerance, rad.
+    pub fn orientation_rad(&self) -> f64 {
+        self.orientation_deg.to_radians()
+    }
+
+    /// Checks both values against their ranges; errors name `position_mm` or `orientation_deg`.
+    pub fn validate(&self) -> Result<(), FieldError> {
+        let check = |field: &str, v: f64, [lo, hi]: [f64; 2], unit: &str| {
+            if (lo..=hi).contains(&v) {
+                Ok(())
+            } else {
+                Err(FieldError::new(
+                    field,
+                    format!("must lie in {lo} … {hi} {unit}, got {v:?}"),
+                ))
+            }
+        };
+        check(
+            "position_mm",
+            self.position_mm,
+            Self::POSITION_RANGE_MM,
+            "mm",
+        )?;
+        check(
+            "orientation_deg",
+            self.orientation_deg,
+            Self::ORIENTATION_RANGE_DEG,
+            "degrees",
+        )
+    }
+}
+
+/// Why the machine comes to rest after a block (the planner plans each block rest to rest).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum StopCause {
+    /// The block ends as a tool path's blocks do: each one is planned rest to rest.
+    BlockEnd,
+    /// A change between rapid and feed motion (`G0` ↔ `G1`, `RAPID`).
+    MotionKind,
+    /// A dwell (`G4`, `DELAY/`).
+    Dwell,
+    /// A program stop (`M0`, `STOP`).
+    ProgramStop,
+    /// An optional stop (`M1`, `OPSTOP`).
+    OptionalStop,
+    /// Exact stop (`G61` modal, `G9` on the block).
+    ExactStop,
+    /// The end of a machining section (APT `END`).
+    End,
+    /// A corner the path cannot blend within its tolerance: the planner stops there.
+    Corner,
+    /// The end of the program.
+    ProgramEnd,
+}
+
+impl StopCause {
+    pub fn name(self) -> &'static str {
+        match self {
+            StopCause::BlockEnd => "block_end",
+            StopCause::MotionKind => "motion_kind",
+            StopCause::Dwell => "dwell",
+            StopCause::ProgramStop => "program_stop",
+            StopCause::OptionalStop => "optional_stop",
+            StopCause::ExactStop => "exact_stop",
+            StopCause::End => "end",
+            StopCause::Corner => "corner",
+            StopCause::ProgramEnd => "program_end",
+        }
+    }
+}
+
+/// One block of a tool path: consecutive poses the machine runs without stopping, at one
+/// programmed feed or at a feed per move.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct ToolpathBlock {
@@ -43,6 +146,19 @@ pub struct ToolpathBlock {
     /// stands still for `⌈dwell_s / Ts⌉` samples, which do not cut.
     #[serde(default, skip_serializing_if = "is_zero")]
     pub dwell_s: f64,
+    /// The programmed feed of the move that ends at each pose, mm/min (the first: the move from
+    /// where the previous block ended), when the moves of the block differ in feed (a program's
+    /// `F` words, `G93` inverse-time moves): the planner blends through them without stopping.
+    /// Absent, every move runs at `feed_mm_min`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub feeds_mm_min: Option<Vec<f64>>,
+    /// The program line of each pose (from 1), when the path was read from a program: the
+    /// report names moves and stops by it.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub lines: Option<Vec<u32>>,
+    /// Why the machine rests after this block; absent: [`StopCause::BlockEnd`].
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub stop: Option<StopCause>,
 }
 
 fn is_zero(v: &f64) -> bool {
@@ -61,7 +177,17 @@ impl ToolpathBlock {
             poses,
             joints: None,
             dwell_s: 0.0,
+            feeds_mm_min: None,
+            lines: None,
+            stop: None,
         }
+    }
+
+    /// The programmed feed of the move that ends at pose `i`, mm/min.
+    pub fn feed_into(&self, i: usize) -> f64 {
+        self.feeds_mm_min
+            .as_ref()
+            .map_or(self.feed_mm_min, |f| f[i])
     }
 
     /// Pose `i` with its machine axes, when given.
@@ -71,10 +197,21 @@ impl ToolpathBlock {
 }
 
 impl Toolpath {
+    /// A tool path through its points exactly (no [`Toolpath::tolerance`]).
+    pub fn new(blocks: Vec<ToolpathBlock>) -> Self {
+        Toolpath {
+            blocks,
+            tolerance: None,
+        }
+    }
+
     /// Checks the shape of the path; errors name the block and pose.
     pub fn validate(&self) -> Result<(), FieldError> {
         if self.blocks.is_empty() {
             return Err(FieldError::new("blocks", "the tool path has no block"));
+        }
+        if let Some(t) = &self.tolerance {
+            t.validate().map_err(|e| e.within("tolerance"))?;
         }
         for (b, block) in self.blocks.iter().enumerate() {
             let at = |f: &str| format!("blocks[{b}].{f}");
@@ -102,6 +239,32 @@ impl Toolpath {
                     at("poses"),
                     "a block needs at least one pose",
                 ));
+            }
+            let per_pose = |field: &str, len: usize| {
+                if len == block.poses.len() {
+                    Ok(())
+                } else {
+                    Err(FieldError::new(
+                        at(field),
+                        format!("has {len} entries for {} poses", block.poses.len()),
+                    ))
+                }
+            };
+            if let Some(feeds) = &block.feeds_mm_min {
+                per_pose("feeds_mm_min", feeds.len())?;
+                if let Some((i, f)) = feeds
+                    .iter()
+                    .enumerate()
+                    .find(|(_, f)| !(lo..=hi).contains(*f))
+                {
+                    return Err(FieldError::new(
+                        at(&format!("feeds_mm_min[{i}]")),
+                        format!("must be a feed in {lo} … {hi} mm/min, got {f:?}"),
+                    ));
+                }
+            }
+            if let Some(lines) = &block.lines {
+                per_pose("lines", lines.len())?;
             }
             if let Some(joints) = &block.joints {
                 if joints.len() != block.poses.len() {
@@ -161,11 +324,10 @@ impl Toolpath {
         let mut last: Option<Vector3<f64>> = None;
         let mut duration = 0.0;
         for block in &self.blocks {
-            let feed_mm_s = block.feed_mm_min / 60.0;
-            for p in &block.poses {
+            for (i, p) in block.poses.iter().enumerate() {
                 let cl = Vector3::new(p[0], p[1], p[2]);
                 if let Some(l) = last {
-                    duration += (cl - l).norm() / feed_mm_s;
+                    duration += (cl - l).norm() / (block.feed_into(i) / 60.0);
                 }
                 last = Some(cl);
             }

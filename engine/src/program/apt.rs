@@ -6,8 +6,8 @@
 //! | kind | statements |
 //! |---|---|
 //! | motion | `GOTO/x,y,z[,i,j,k]`, `FROM/`, `RAPID`, `FEDRAT/f[,MMPM\|IPM\|MMPR\|IPR]`, `MULTAX[/ON\|OFF]` |
-//! | applied | `UNITS/MM\|INCHES`; `CIRCLE/xc,yc,zc,i,j,k,r[,…]` + its end `GOTO` (chords within `INTOL`/`OUTTOL`/`TOLER`, else 1e-4 mm); `MCS/` (4 rows of 3: X, Y, Z axes and origin), NX `MSYS/` (origin, X, Y axes), `TRACUT/` (3 rows of 4) and `/NOMORE`; `DELAY/t` or `DELAY/REV,n` (a dwell); `STOP` (a rest of [`STOP_REST_S`]); `CUTTER/`, NX `TLDATA/MILL,…` (the tool) |
-//! | accepted, listed | `PARTNO` `PPRINT` `REMARK` `INSERT` (text), `MODE` `CSI_*` `SEQNO` `OPSTOP` `TLAXIS` `SPINDL` `COOLNT` `LOADTL` `LOAD` `SELCTL` `MACHIN` `TOOL PATH` `TOOLNO` `PAINT` `END-OF-PATH` `CLRSRF` `CLEARP` `DISPLY`, `CUTCOM/OFF`, `CYCLE/OFF`, `$$` comments |
+//! | applied | `UNITS/MM\|INCHES`; `CIRCLE/xc,yc,zc,i,j,k,r[,…]` + its end `GOTO` (chords within `INTOL`/`OUTTOL`/`TOLER`, else 1e-4 mm); `INTOL`/`OUTTOL`/`TOLER` (also the path tolerance, the larger of the two); `MCS/` (4 rows of 3: X, Y, Z axes and origin), NX `MSYS/` (origin, X, Y axes), `TRACUT/` (3 rows of 4) and `/NOMORE`; `DELAY/t` or `DELAY/REV,n` (a dwell); `STOP` (a rest of [`STOP_REST_S`]), `OPSTOP` and `END` (rests); `FINI` (the end); `CUTTER/`, NX `TLDATA/MILL,…` (the tool); `LOADTL/n` (the job's one tool) |
+//! | accepted, listed | `PARTNO` `PPRINT` `REMARK` `INSERT` (text), `MODE` `CSI_*` `SEQNO` `TLAXIS` `SPINDL` `COOLNT` `LOAD` `SELCTL` `MACHIN` `TOOL PATH` `TOOLNO` `PAINT` `END-OF-PATH` `CLRSRF` `CLEARP` `DISPLY`, `CUTCOM/OFF`, `CYCLE/OFF`, `$$` comments |
 //! | refused | `CUTCOM/LEFT\|RIGHT\|…`, `CYCLE/…`, `RETRCT`, `GOHOME`, `ROTABL`, `ROTHED`, `ROTATE`, `PREFUN`, `AUXFUN`, every other word |
 //!
 //! Lexical forms: major words in any case, spaces around `/` and `,`, `$$` comments at a line's
@@ -19,7 +19,7 @@ use super::arc::{
 };
 use super::frame::Frame;
 use super::{number, Blocks, Motion, Notes, Program, ProgramError, Word, STOP_REST_S};
-use crate::plan::{Toolpath, MAX_DWELL_S};
+use crate::plan::{StopCause, Toolpath, MAX_DWELL_S};
 use crate::profile::MachineProfile;
 use crate::tool::Tool;
 use nalgebra::Vector3;
@@ -33,11 +33,9 @@ const TEXT_WORDS: &[&str] = &["PARTNO", "PPRINT", "REMARK", "INSERT"];
 const IGNORED_WORDS: &[&str] = &[
     "MODE",
     "SEQNO",
-    "OPSTOP",
     "TLAXIS",
     "SPINDL",
     "COOLNT",
-    "LOADTL",
     "LOAD",
     "SELCTL",
     "MACHIN",
@@ -318,7 +316,48 @@ pub fn parse(text: &str, profile: &MachineProfile) -> Result<Program, ProgramErr
                 if let Some(arc) = r.arc {
                     return Err(arc_without_end(arc));
                 }
-                ended = Some(st.place(word.at).0)
+                if major == "FINI" {
+                    ended = Some(st.place(word.at).0);
+                } else if r.blocks.rest(StopCause::End, 0.0) {
+                    // `END` stops the machine at the end of a section; `FINI` ends the program.
+                    r.notes.applied("END");
+                } else {
+                    r.notes.ignored("END (before the first move)");
+                }
+            }
+            "OPSTOP" => {
+                if r.blocks.rest(StopCause::OptionalStop, 0.0) {
+                    r.notes.applied("OPSTOP");
+                } else {
+                    r.notes.ignored("OPSTOP (before the first move)");
+                }
+            }
+            "LOADTL" => {
+                let a = args();
+                let tool = match a.first().and_then(|(_, w)| number(w)) {
+                    Some(n) if n >= 0.0 && n.fract() == 0.0 && n <= u32::MAX as f64 => n as u32,
+                    _ => {
+                        return Err(st.error(
+                            word.at,
+                            word.text,
+                            "LOADTL takes the tool number first",
+                        ))
+                    }
+                };
+                match r.notes.tool_number {
+                    Some(loaded) if loaded != tool => {
+                        return Err(st.error(
+                            word.at,
+                            word.text,
+                            format!(
+                                "a change from tool {loaded} to tool {tool}: a job optimises one \
+                                 tool's path; split the program at its tool changes"
+                            ),
+                        ))
+                    }
+                    _ => r.notes.tool_number = Some(tool),
+                }
+                r.notes.ignored("LOADTL");
             }
             "CUTCOM" if first_arg() == "OFF" => r.notes.ignored("CUTCOM/OFF"),
             "CUTCOM" => {
@@ -393,6 +432,9 @@ pub fn parse(text: &str, profile: &MachineProfile) -> Result<Program, ProgramErr
                     "OUTTOL" => r.outtol = t,
                     _ => (r.intol, r.outtol) = (t, t),
                 }
+                // The band the CAM system kept the points in: the path may lie as far from them.
+                let band = r.intol.max(r.outtol);
+                r.notes.tolerance_mm = (band > 0.0).then_some(band);
                 r.notes.applied(&major);
             }
             "MCS" | "MSYS" | "TRACUT" => {
@@ -452,7 +494,7 @@ pub fn parse(text: &str, profile: &MachineProfile) -> Result<Program, ProgramErr
                 }
             }
             "STOP" => {
-                if r.blocks.dwell(STOP_REST_S) {
+                if r.blocks.rest(StopCause::ProgramStop, STOP_REST_S) {
                     r.notes.applied("STOP");
                 } else {
                     r.notes.ignored("STOP (before the first move)");
@@ -485,7 +527,7 @@ pub fn parse(text: &str, profile: &MachineProfile) -> Result<Program, ProgramErr
                 };
                 match r.arc.take() {
                     Some(arc) => r.push_arc(&st, &word, arc, motion, pose)?,
-                    None => r.blocks.push(motion, pose, None),
+                    None => r.blocks.push(motion, pose, None, st.place(word.at).0),
                 }
                 r.moves += 1;
             }
@@ -732,7 +774,7 @@ impl Reader {
                 let u = (u0 * (1.0 - f) + u1 * f).normalize();
                 [p.x, p.y, p.z, u.x, u.y, u.z]
             };
-            self.blocks.push(motion, pose, None);
+            self.blocks.push(motion, pose, None, st.place(word.at).0);
         }
         Ok(())
     }
@@ -886,18 +928,28 @@ pub fn write(
         let r = t.tube_radius_mm;
         let _ = writeln!(out, "CUTTER/{},{}", 2.0 * (t.torus_radius_mm + r), r);
     }
+    if let Some(t) = &toolpath.tolerance {
+        let _ = writeln!(out, "INTOL/{}", t.position_mm);
+        let _ = writeln!(out, "OUTTOL/{}", t.position_mm);
+    }
     let mut feed = None;
     for b in 0..toolpath.blocks.len() {
         let motion = Blocks::kind(toolpath, b, profile)?;
-        if let Motion::Feed(f) = motion {
-            if feed != Some(f) {
-                let _ = writeln!(out, "FEDRAT/{f},MMPM");
-                feed = Some(f);
-            }
-        }
-        for p in Blocks::poses_to_write(toolpath, b) {
-            if motion == Motion::Rapid {
-                let _ = writeln!(out, "RAPID");
+        let block = &toolpath.blocks[b];
+        let poses = Blocks::poses_to_write(toolpath, b);
+        let first = block.poses.len() - poses.len();
+        for (i, p) in poses.iter().enumerate() {
+            match motion {
+                Motion::Rapid => {
+                    let _ = writeln!(out, "RAPID");
+                }
+                Motion::Feed(_) => {
+                    let f = block.feed_into(first + i);
+                    if feed != Some(f) {
+                        let _ = writeln!(out, "FEDRAT/{f},MMPM");
+                        feed = Some(f);
+                    }
+                }
             }
             let _ = writeln!(
                 out,
@@ -905,7 +957,7 @@ pub fn write(
                 p[0], p[1], p[2], p[3], p[4], p[5]
             );
         }
-        let dwell = toolpath.blocks[b].dwell_s;
+        let dwell = block.dwell_s;
         if dwell > 0.0 {
             let _ = writeln!(out, "DELAY/{dwell}");
         }

@@ -17,7 +17,7 @@ pub mod frame;
 pub mod gcode;
 
 use crate::kinematics::Joints;
-use crate::plan::{Toolpath, ToolpathBlock};
+use crate::plan::{StopCause, Toolpath, ToolpathBlock};
 use crate::profile::{FieldError, MachineProfile};
 use crate::tool::Tool;
 use serde::{Deserialize, Serialize};
@@ -78,16 +78,22 @@ pub struct ProgramError {
 /// Most characters of a word an error quotes.
 pub const QUOTE_CHARS: usize = 40;
 
+/// `text` cut to [`QUOTE_CHARS`] characters (with `…` when cut): how errors quote what a user
+/// wrote.
+pub fn quoted(text: &str) -> String {
+    let mut out: String = text.chars().take(QUOTE_CHARS).collect();
+    if text.chars().nth(QUOTE_CHARS).is_some() {
+        out.push('…');
+    }
+    out
+}
+
 impl ProgramError {
     pub fn new(line: usize, column: usize, word: &str, message: impl Into<String>) -> Self {
-        let mut quoted: String = word.chars().take(QUOTE_CHARS).collect();
-        if word.chars().nth(QUOTE_CHARS).is_some() {
-            quoted.push('…');
-        }
         ProgramError {
             line,
             column,
-            word: quoted,
+            word: quoted(word),
             message: message.into(),
         }
     }
@@ -109,16 +115,30 @@ pub struct Program {
 }
 
 /// Every word a reader applied beyond plain moves and every word it accepted without effect on
-/// the path, each once with its count, so that nothing a program says is silent.
-#[derive(Clone, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+/// the path, each once with its count, so that nothing a program says is silent; and what it
+/// took from the job where the program left something open.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Notes {
     /// Words that changed the path or its timing: arcs, frames, dwells, stops, units, feeds per
-    /// revolution or inverse time, tolerances, tool data.
+    /// revolution or inverse time, tolerances, tool data, TCP, work offsets.
     pub applied: BTreeMap<String, usize>,
     /// Words accepted without effect on the path: text, modes, spindle, coolant, tool change,
     /// optional stops, comments.
     pub ignored: BTreeMap<String, usize>,
+    /// The work offsets the program selected, as the job gives them (`G54` … `G59`).
+    #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
+    pub work_offsets: BTreeMap<String, AxisPosition>,
+    /// The start position, when the first move left axes out (they start there), with the axes
+    /// taken from it.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub start: Option<StartTaken>,
+    /// The tool the program loads (`T n M6`, `LOADTL/n`); a change to another is refused.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub tool_number: Option<u32>,
+    /// The tolerance the program states (`G64 P`, `INTOL`/`OUTTOL`/`TOLER`), mm.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub tolerance_mm: Option<f64>,
 }
 
 impl Notes {
@@ -131,6 +151,114 @@ impl Notes {
     }
 }
 
+/// Axis values as a job gives them: mm for X Y Z, degrees for A C.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct AxisPosition {
+    #[serde(default)]
+    pub x_mm: f64,
+    #[serde(default)]
+    pub y_mm: f64,
+    #[serde(default)]
+    pub z_mm: f64,
+    #[serde(default)]
+    pub a_deg: f64,
+    #[serde(default)]
+    pub c_deg: f64,
+}
+
+impl AxisPosition {
+    /// `[X, Y, Z, A, C]` in mm and rad.
+    pub fn joints(&self) -> Joints {
+        [
+            self.x_mm,
+            self.y_mm,
+            self.z_mm,
+            self.a_deg.to_radians(),
+            self.c_deg.to_radians(),
+        ]
+    }
+
+    /// From `[X, Y, Z, A, C]` in mm and rad.
+    pub fn of_joints(q: &Joints) -> Self {
+        AxisPosition {
+            x_mm: q[0],
+            y_mm: q[1],
+            z_mm: q[2],
+            a_deg: q[3].to_degrees(),
+            c_deg: q[4].to_degrees(),
+        }
+    }
+
+    /// Checks every value is finite and within the coordinate bound; errors name the field.
+    pub fn validate(&self) -> Result<(), FieldError> {
+        let fields = [
+            ("x_mm", self.x_mm),
+            ("y_mm", self.y_mm),
+            ("z_mm", self.z_mm),
+            ("a_deg", self.a_deg),
+            ("c_deg", self.c_deg),
+        ];
+        for (name, v) in fields {
+            if !v.is_finite() || v.abs() > crate::plan::MAX_COORDINATE_MM {
+                return Err(FieldError::new(
+                    name,
+                    format!(
+                        "must be a finite number within ±{}, got {v}",
+                        crate::plan::MAX_COORDINATE_MM
+                    ),
+                ));
+            }
+        }
+        Ok(())
+    }
+}
+
+/// The start position a first move took its missing axes from.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct StartTaken {
+    pub position: AxisPosition,
+    /// The axes taken from it (`x` … `c`).
+    pub axes: Vec<String>,
+}
+
+/// What a reader takes from the job where a program leaves something to the machine.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ReadOptions {
+    /// Words that switch TCP on and off (`M428`, `M429` for LinuxCNC's XYZAC configurations)
+    /// besides `G43.4`, `G43.5` and `G49`; upper case, as written after the letter (`M428`).
+    pub tcp_on: Vec<String>,
+    pub tcp_off: Vec<String>,
+    /// Work offsets by code (`G54` … `G59`), added to the program's coordinates.
+    pub work_offsets: BTreeMap<String, AxisPosition>,
+    /// Where the machine stands before the program, in machine axes (mm, rad): a first move
+    /// that leaves axes out starts from it.
+    pub start: Joints,
+}
+
+/// LinuxCNC's XYZAC table-rotary-tilting configurations remap `M428` (TCP on) and `M429`
+/// (TCP off).
+pub const LINUXCNC_TCP_ON: &str = "M428";
+pub const LINUXCNC_TCP_OFF: &str = "M429";
+
+impl ReadOptions {
+    /// The defaults: LinuxCNC's TCP words, no work offsets, the profile's home as the start.
+    pub fn for_profile(profile: &MachineProfile) -> Self {
+        ReadOptions {
+            tcp_on: vec![LINUXCNC_TCP_ON.into()],
+            tcp_off: vec![LINUXCNC_TCP_OFF.into()],
+            work_offsets: BTreeMap::new(),
+            start: profile.home(),
+        }
+    }
+
+    /// The offset of `code`: the job's, else zero.
+    pub fn work_offset(&self, code: &str) -> AxisPosition {
+        self.work_offsets.get(code).copied().unwrap_or_default()
+    }
+}
+
 /// A program stop (`STOP`, `M0`) waits for the operator; it is planned as a rest of this long,
 /// s, enough for the drives to settle (DESIGN §12 can start an independent segment there).
 pub const STOP_REST_S: f64 = 1.0;
@@ -138,11 +266,22 @@ pub const STOP_REST_S: f64 = 1.0;
 /// Largest program accepted, bytes.
 pub const MAX_PROGRAM_BYTES: usize = 64 * 1024 * 1024;
 
-/// Parses a program of either format for `profile` (G-code needs its kinematics).
+/// Parses a program of either format for `profile` (G-code needs its kinematics) with the
+/// default [`ReadOptions`].
 pub fn parse(
     format: ProgramFormat,
     text: &str,
     profile: &MachineProfile,
+) -> Result<Program, ProgramError> {
+    parse_with(format, text, profile, &ReadOptions::for_profile(profile))
+}
+
+/// Parses a program of either format for `profile` with what the job gives beyond it.
+pub fn parse_with(
+    format: ProgramFormat,
+    text: &str,
+    profile: &MachineProfile,
+    options: &ReadOptions,
 ) -> Result<Program, ProgramError> {
     if text.len() > MAX_PROGRAM_BYTES {
         return Err(ProgramError::new(
@@ -156,7 +295,7 @@ pub fn parse(
     let text = text.strip_prefix('\u{feff}').unwrap_or(text);
     let program = match format {
         ProgramFormat::Apt => apt::parse(text, profile)?,
-        ProgramFormat::Gcode => gcode::parse(text, profile)?,
+        ProgramFormat::Gcode => gcode::parse(text, profile, options)?,
     };
     if program.toolpath.blocks.is_empty() {
         return Err(ProgramError::new(
@@ -192,7 +331,9 @@ pub enum Motion {
     Rapid,
 }
 
-/// Groups moves into tool-path blocks: a new block starts whenever the kind or the feed changes.
+/// Groups moves into tool-path blocks, each one the machine runs without stopping: a new block
+/// starts after a rest (a stop, a dwell, an exact stop) and where rapid and feed motion change;
+/// a change of feed inside a block is blended, with the feed of each move kept.
 #[derive(Debug)]
 pub struct Blocks {
     rapid_feed_mm_min: f64,
@@ -211,36 +352,56 @@ impl Blocks {
     }
 
     /// Appends a move to the pose `[x, y, z, i, j, k]` (mm, unit tool axis), with its machine
-    /// axes when the program gives them (every move of a program gives them, or none does).
-    pub fn push(&mut self, motion: Motion, pose: [f64; 6], joints: Option<Joints>) {
+    /// axes when the program gives them (every move of a program gives them, or none does),
+    /// programmed on `line`.
+    pub fn push(&mut self, motion: Motion, pose: [f64; 6], joints: Option<Joints>, line: usize) {
         let (cutting, feed) = match motion {
             Motion::Feed(f) => (true, f),
             Motion::Rapid => (false, self.rapid_feed_mm_min),
         };
+        let line = u32::try_from(line).unwrap_or(u32::MAX);
         let closed = std::mem::take(&mut self.closed);
         match self.blocks.last_mut() {
-            Some(b) if !closed && b.cutting == cutting && b.feed_mm_min == feed => {
+            Some(b) if !closed && b.cutting == cutting => {
+                if b.feeds_mm_min.is_none() && feed != b.feed_mm_min {
+                    b.feeds_mm_min = Some(vec![b.feed_mm_min; b.poses.len()]);
+                }
+                if let Some(feeds) = &mut b.feeds_mm_min {
+                    feeds.push(feed);
+                }
                 b.poses.push(pose);
                 if let (Some(all), Some(q)) = (&mut b.joints, joints) {
                     all.push(q);
                 }
+                b.lines.get_or_insert_with(Vec::new).push(line);
             }
-            _ => self.blocks.push(ToolpathBlock {
-                cutting,
-                feed_mm_min: feed,
-                poses: vec![pose],
-                joints: joints.map(|q| vec![q]),
-                dwell_s: 0.0,
-            }),
+            last => {
+                if let Some(b) = last {
+                    b.stop.get_or_insert(StopCause::MotionKind);
+                }
+                self.blocks.push(ToolpathBlock {
+                    cutting,
+                    feed_mm_min: feed,
+                    poses: vec![pose],
+                    joints: joints.map(|q| vec![q]),
+                    dwell_s: 0.0,
+                    feeds_mm_min: None,
+                    lines: Some(vec![line]),
+                    stop: None,
+                })
+            }
         }
     }
 
-    /// A rest of `seconds` after the last move (a dwell or a stop); the next move starts a new
-    /// block. `false` when no move came yet: the machine rests at the start anyway.
-    pub fn dwell(&mut self, seconds: f64) -> bool {
+    /// A rest of `seconds` after the last move (a dwell, a stop, an exact stop with 0 s) for
+    /// `cause`; the next move starts a new block. `false` when no move came yet: the machine
+    /// rests at the start anyway.
+    pub fn rest(&mut self, cause: StopCause, seconds: f64) -> bool {
         match self.blocks.last_mut() {
             Some(b) => {
                 b.dwell_s += seconds;
+                // A dwell after a stop keeps the stop's cause, the more telling one.
+                b.stop.get_or_insert(cause);
                 self.closed = true;
                 true
             }
@@ -248,25 +409,35 @@ impl Blocks {
         }
     }
 
+    /// A dwell of `seconds` after the last move ([`Blocks::rest`] for a dwell).
+    pub fn dwell(&mut self, seconds: f64) -> bool {
+        self.rest(StopCause::Dwell, seconds)
+    }
+
     /// The last pose pushed, if any.
     pub fn last_pose(&self) -> Option<&[f64; 6]> {
         self.blocks.last().and_then(|b| b.poses.last())
     }
 
-    pub fn finish(self) -> Toolpath {
-        Toolpath {
-            blocks: self.blocks,
+    /// The tool path, through its points exactly (the job gives the tolerance, from what the
+    /// program states in [`Notes::tolerance_mm`]).
+    pub fn finish(mut self) -> Toolpath {
+        if let Some(last) = self.blocks.last_mut() {
+            if last.stop == Some(StopCause::MotionKind) {
+                last.stop = None;
+            }
         }
+        Toolpath::new(self.blocks)
     }
 
     /// How a writer programs the moves of `block`: rapid if it does not cut (then its feed must
-    /// be the rapid feed), else at its feed. Two neighbouring blocks of the same kind and feed
-    /// would merge when read back, so they are refused.
+    /// be the rapid feed), else at its feed. Two neighbouring blocks of the same kind without a
+    /// rest between them would be read back as one block, so they are refused.
     pub fn kind(toolpath: &Toolpath, b: usize, profile: &MachineProfile) -> Result<Motion, String> {
         let block = &toolpath.blocks[b];
         let motion = if block.cutting {
             Motion::Feed(block.feed_mm_min)
-        } else if block.feed_mm_min == profile.rapid_feed_mm_min() {
+        } else if block.feed_mm_min == profile.rapid_feed_mm_min() && block.feeds_mm_min.is_none() {
             Motion::Rapid
         } else {
             return Err(format!(
@@ -278,12 +449,16 @@ impl Blocks {
         };
         if b > 0 {
             let prev = &toolpath.blocks[b - 1];
-            let merges = prev.dwell_s == 0.0;
-            if merges && prev.cutting == block.cutting && prev.feed_mm_min == block.feed_mm_min {
+            if prev.dwell_s == 0.0 && prev.cutting == block.cutting {
                 return Err(format!(
-                    "blocks {} and {b} have the same kind and feed; a program cannot keep them \
-                     apart",
-                    b - 1
+                    "blocks {} and {b} are both {} without a rest between them; a program \
+                     cannot keep them apart (a CNC blends them)",
+                    b - 1,
+                    if block.cutting {
+                        "feed moves"
+                    } else {
+                        "rapids"
+                    }
                 ));
             }
         }
