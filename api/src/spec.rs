@@ -70,7 +70,7 @@ pub struct ProgramSpec {
     pub text: String,
     /// How far the planned path may lie from the programmed points when the program states no
     /// tolerance (`G64 P`, `INTOL`/`OUTTOL`), mm; default
-    /// [`PathTolerance::DEFAULT`] (0.005 mm). The controller's smoothing tolerance
+    /// [`PathTolerance::DEFAULT`] (0.01 mm). The controller's smoothing tolerance
     /// (`CYCLE832`, cycle 32, `G64 P`).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub path_tolerance_mm: Option<f64>,

@@ -17,6 +17,14 @@ fn valid() -> Value {
     })
 }
 
+/// A G-code program trajectory with `field` set to `value`.
+fn program_with(field: &str, value: Value) -> Value {
+    let mut program = json!({"format": "gcode",
+        "text": "G0 X0 Y0 Z130 A0 C0\nG1 X10 F600\n"});
+    program[field] = value;
+    json!({ "program": program })
+}
+
 fn error_of(doc: &Value) -> (String, String) {
     let e = match JobSpec::from_json(&doc.to_string()) {
         Err(e) => e,
@@ -140,6 +148,59 @@ fn each_bad_field_gets_its_own_error() {
                 "text": "CUTTER/6\nFEDRAT/100\nGOTO/0,0,0\nGOTO/10,0,0\n"}})
         }),
         (
+            "a path tolerance beyond a millimetre",
+            "trajectory.program.path_tolerance_mm",
+            |v| v["trajectory"] = program_with("path_tolerance_mm", json!(2.0)),
+        ),
+        (
+            "a zero path tolerance",
+            "trajectory.program.path_tolerance_mm",
+            |v| v["trajectory"] = program_with("path_tolerance_mm", json!(0.0)),
+        ),
+        (
+            "an orientation tolerance of 10°",
+            "trajectory.program.orientation_tolerance_deg",
+            |v| v["trajectory"] = program_with("orientation_tolerance_deg", json!(10.0)),
+        ),
+        (
+            "a TCP word that is not an M word",
+            "trajectory.program.tcp_on[1]",
+            |v| v["trajectory"] = program_with("tcp_on", json!(["M428", "G43.4"])),
+        ),
+        (
+            "a word that switches TCP on and off",
+            "trajectory.program.tcp_off",
+            |v| {
+                v["trajectory"] = program_with("tcp_on", json!(["M128"]));
+                v["trajectory"]["program"]["tcp_off"] = json!(["M128"]);
+            },
+        ),
+        (
+            "an offset that is not a work offset",
+            "trajectory.program.work_offsets",
+            |v| v["trajectory"] = program_with("work_offsets", json!({"G99": {}})),
+        ),
+        (
+            "an offset of a kilometre",
+            "trajectory.program.work_offsets.G54.x_mm",
+            |v| v["trajectory"] = program_with("work_offsets", json!({"G54": {"x_mm": 1e6}})),
+        ),
+        (
+            "an unknown offset field",
+            "trajectory.program.work_offsets.G54.b_deg",
+            |v| v["trajectory"] = program_with("work_offsets", json!({"G54": {"b_deg": 1.0}})),
+        ),
+        (
+            "a start beyond the coordinate bound",
+            "trajectory.program.start.a_deg",
+            |v| v["trajectory"] = program_with("start", json!({"a_deg": 1e300})),
+        ),
+        (
+            "an unknown program field",
+            "trajectory.program.tolerance",
+            |v| v["trajectory"] = program_with("tolerance", json!(0.01)),
+        ),
+        (
             "inline profile with a bad inertia",
             "machine.profile.axes.z.inertia_kg_m2",
             |v| {
@@ -196,4 +257,28 @@ fn an_inline_program_plans_like_the_same_tool_path_and_brings_its_cutter() {
         program.prepare_trajectory(&profile).unwrap(),
         toolpath.prepare_trajectory(&profile).unwrap()
     );
+}
+
+#[test]
+fn a_programs_stated_tolerance_wins_over_the_jobs_and_the_jobs_over_the_default() {
+    let plan_of = |text: &str, job: Option<f64>| {
+        let mut doc = valid();
+        let mut program = json!({"format": "apt", "text": text});
+        if let Some(t) = job {
+            program["path_tolerance_mm"] = json!(t);
+        }
+        doc["trajectory"] = json!({ "program": program });
+        let spec = JobSpec::from_json(&doc.to_string()).unwrap();
+        let profile = spec.validate().unwrap();
+        let prepared = spec.prepare(&profile).unwrap();
+        prepared.plan.unwrap().tolerance.unwrap().position_mm
+    };
+    let moves = "FEDRAT/3000\nGOTO/0,0,0\nGOTO/10,0,0\nGOTO/20,1,0\n";
+    assert_eq!(plan_of(moves, None), 0.01);
+    assert_eq!(plan_of(moves, Some(0.003)), 0.003);
+    let stated = format!("INTOL/0.002\nOUTTOL/0.004\n{moves}");
+    assert_eq!(plan_of(&stated, Some(0.003)), 0.004);
+    // A stated tolerance below the planner's range is raised to it.
+    let tight = format!("TOLER/0.00001\n{moves}");
+    assert_eq!(plan_of(&tight, None), 1e-4);
 }

@@ -7,7 +7,7 @@
 //! at full precision, because a post's 4 decimals would move the path by up to 5e-5 mm.
 
 use nalgebra::{Rotation3, Vector3};
-use oga_engine::kinematics::{fkt_joints, Joints};
+use oga_engine::kinematics::fkt_joints;
 use oga_engine::plan::{plan, StopCause, Toolpath, ToolpathBlock};
 use oga_engine::profile::MachineProfile;
 use oga_engine::program::arc::{Arc, DEFAULT_TOLERANCE_MM};

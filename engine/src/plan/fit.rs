@@ -60,8 +60,6 @@ impl Deviation {
 pub(super) struct Fit {
     pub spline: JointSpline,
     pub deviation: Deviation,
-    /// Passes the fit needed (0: two points, a straight chord).
-    pub passes: usize,
 }
 
 /// Fits the axis positions `q` at chord lengths `s` (strictly increasing) whose programmed poses
@@ -118,11 +116,7 @@ pub(super) fn fit(
     if m == 2 {
         let spline = JointSpline::from_knots(ks, kq, vec![[0.0; 5]; 2]);
         let (deviation, _) = measure(&spline);
-        return Fit {
-            spline,
-            deviation,
-            passes: 0,
-        };
+        return Fit { spline, deviation };
     }
     // Weights ∝ the spacing around each knot (the data term approximates ∫(q − g)² ds), so that
     // the kernel width is ℓ wherever the points are dense or sparse; `λ = ℓ⁴`.
@@ -147,11 +141,7 @@ pub(super) fn fit(
         let spline = smoothing_spline(&ks, &kq, &h, &inverse_weight, lambda);
         let (deviation, ratios) = measure(&spline);
         if deviation.max_mm <= tol_mm && deviation.max_rad <= tol_rad {
-            return Fit {
-                spline,
-                deviation,
-                passes,
-            };
+            return Fit { spline, deviation };
         }
         // Tighten the knots around every point beyond the refit share: the point's own knot
         // interval and its neighbours.
@@ -162,9 +152,7 @@ pub(super) fn fit(
                 k += 1;
             }
             if r > REFIT_SHARE {
-                for j in k.saturating_sub(1)..(k + 3).min(m) {
-                    boost[j] = true;
-                }
+                boost[k.saturating_sub(1)..(k + 3).min(m)].fill(true);
             }
         }
         for (w, b) in inverse_weight.iter_mut().zip(boost) {
@@ -178,11 +166,7 @@ pub(super) fn fit(
     let zero = vec![0.0; m];
     let spline = smoothing_spline(&ks, &kq, &h, &zero, lambda);
     let (deviation, _) = measure(&spline);
-    Fit {
-        spline,
-        deviation,
-        passes: passes + 1,
-    }
+    Fit { spline, deviation }
 }
 
 /// Angle between two unit vectors, rad (accurate for small angles, unlike `acos`).
@@ -347,8 +331,8 @@ impl Pentadiagonal {
                 z[k] -= self.l2[k - 2] * z[k - 2];
             }
         }
-        for k in 0..n {
-            z[k] /= self.d[k];
+        for (z, d) in z.iter_mut().zip(&self.d) {
+            *z /= d;
         }
         for k in (0..n).rev() {
             if k + 1 < n {

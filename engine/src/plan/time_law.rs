@@ -8,7 +8,7 @@ use crate::axis::Axis;
 use crate::kinematics::fkt_joints;
 use crate::plan::Kinematic;
 use crate::profile::FieldError;
-use crate::tool::{MIN_TILT_DEG, MIN_TILT_SIN};
+use crate::tool::MIN_TILT_SIN;
 
 /// Share of each axis limit granted to the path-geometry terms (`q'ṡ`, `q''ṡ²`, `q'''ṡ³`).
 const GEOMETRY_SHARE: [f64; 3] = [1.0, 0.9, 0.9];
@@ -334,7 +334,7 @@ impl BlockPlan {
         (mean_speed >= 0.9 * v && self.binding[i] != Bound::Feed).then_some(self.binding[i])
     }
 
-    /// Whether the tool tip moves within [`MIN_TILT_DEG`] of the tool axis at `s`: a plunge or
+    /// Whether the tool tip moves within [`crate::tool::MIN_TILT_DEG`] of the tool axis at `s`: a plunge or
     /// a retract, where Eq. 5 defines no contact point.
     pub(super) fn plunges_at(&self, table_height: f64, s: f64) -> bool {
         let length = self.spline.length();

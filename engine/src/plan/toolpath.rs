@@ -42,11 +42,14 @@ pub struct PathTolerance {
 
 impl PathTolerance {
     /// The tolerance of a program that states none (`trajectory.program.path_tolerance_mm`):
-    /// 5 µm, a finishing setting of the CNCs' smoothing cycles and above the rounding of a post
-    /// that writes 3 decimals, and 0.1°, above the rounding of a unit tool axis written with 3
-    /// decimals (5e-4 per component, up to 0.05°). Chosen by the rounding benchmark (README).
+    /// 0.01 mm, the finishing setting of the CNCs' smoothing cycles (`CYCLE832(0.01)`, cycle 32
+    /// `T0.01`) and ten times the rounding of a post that writes 3 decimals; 0.1°, above the
+    /// rounding of a unit tool axis written with 3 decimals (5e-4 per component, up to 0.05°).
+    /// Chosen by the rounding benchmark (`bench/rounding.sh`): at 5 µm a 3-decimal APT `wave`
+    /// plans 1.2 % more samples than the exact one and its REF lies 4.2 % lower; at 10 µm,
+    /// 0.8 % and 1.5 %.
     pub const DEFAULT: PathTolerance = PathTolerance {
-        position_mm: 0.005,
+        position_mm: 0.01,
         orientation_deg: 0.1,
     };
     /// Accepted range of [`PathTolerance::position_mm`], mm.

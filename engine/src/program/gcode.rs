@@ -898,7 +898,7 @@ impl Reader<'_> {
             }
         }
         let norm = v.norm();
-        if !(norm > 1e-9) {
+        if norm.is_nan() || norm <= 1e-9 {
             let w = line.ijk.iter().flatten().next().expect("given").1;
             return Err(line.error(&w, "the tool axis (I, J, K) must not be zero"));
         }
