@@ -783,7 +783,7 @@ fn sigterm_makes_a_worker_checkpoint_and_release_its_lease() {
 }
 
 #[test]
-fn an_uploaded_apt_program_gives_the_schedule_of_the_json_tool_path() {
+fn an_uploaded_apt_program_gives_the_schedule_of_the_same_program_inline() {
     let dir = temp_dir("upload");
     let server = TestServer::start(&dir.join("oga.db"), ServerOptions::default());
     let client = server.client();
@@ -894,8 +894,14 @@ fn an_uploaded_apt_program_gives_the_schedule_of_the_json_tool_path() {
     let uploaded = client
         .submit_program("wave.apt", &apt, Some(&rest))
         .unwrap();
+    // The same program inline in a JSON spec, with the tool its CUTTER/ gives.
+    let mut inline = spec.clone();
+    inline.trajectory = oga_api::spec::TrajectorySpec::Program(oga_api::spec::ProgramSpec::new(
+        oga_engine::program::ProgramFormat::Apt,
+        apt.clone(),
+    ));
     let submitted = client
-        .submit_json(&serde_json::to_string(&spec).unwrap(), None)
+        .submit_json(&serde_json::to_string(&inline).unwrap(), None)
         .unwrap();
     let _w1 = TestWorker::start(&server, "w1");
     let _w2 = TestWorker::start(&server, "w2");
@@ -915,22 +921,26 @@ fn an_uploaded_apt_program_gives_the_schedule_of_the_json_tool_path() {
             .json()
             .unwrap();
     let ignored = &report["program"]["ignored"];
-    for word in [
-        "MACHIN",
-        "MODE",
-        "CSI_TOOL_PATH",
-        "SPINDL",
-        "COOLNT",
-        "OPSTOP",
-        "$$",
-    ] {
+    for word in ["MACHIN", "MODE", "CSI_TOOL_PATH", "SPINDL", "COOLNT", "$$"] {
         assert_eq!(ignored[word], 1, "{word}: {}", report["program"]);
     }
-    assert_eq!(
-        report["program"]["applied"]["UNITS"], 1,
-        "{}",
-        report["program"]
+    for word in ["UNITS", "OPSTOP"] {
+        assert_eq!(
+            report["program"]["applied"][word], 1,
+            "{word}: {}",
+            report["program"]
+        );
+    }
+    // Planned within the default tolerance, every point measured; the optional stop is the
+    // last rest.
+    let plan = &report["trajectory"]["plan"];
+    assert_eq!(plan["tolerance"]["position_mm"], 0.01, "{plan}");
+    assert!(
+        plan["deviation"]["max_um"].as_f64().unwrap() <= 10.0,
+        "{plan}"
     );
+    assert_eq!(plan["deviation"]["points"], 805, "{plan}");
+    assert_eq!(plan["stops"]["optional_stop"], 1, "{plan}");
 }
 
 #[test]

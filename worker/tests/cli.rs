@@ -141,7 +141,7 @@ fn stdout_of(args: &[&str]) -> String {
 }
 
 #[test]
-fn simulate_reads_the_wave_as_apt_and_as_gcode_like_its_json() {
+fn simulate_reads_the_wave_as_apt_and_as_gcode_alike_within_the_path_tolerance() {
     let json = temp_file("wave-p.json", &stdout_of(&["example", "wave"]));
     let apt = temp_file(
         "wave.apt",
@@ -157,12 +157,28 @@ fn simulate_reads_the_wave_as_apt_and_as_gcode_like_its_json() {
         json_of(c.output().unwrap())
     };
     let reference = simulate(&[json.as_os_str()]);
+    // The JSON tool path goes through every point; a program is planned within the default
+    // tolerance, as a CNC's look-ahead plans it.
+    assert!(reference["trajectory"]["plan"]["tolerance"].is_null());
     // The APT program alone: the built-in machine and the program's CUTTER/.
     let from_apt = simulate(&["--program".as_ref(), apt.as_os_str()]);
-    assert_eq!(from_apt["ref"], reference["ref"]);
+    assert_eq!(
+        from_apt["trajectory"]["plan"]["tolerance"]["position_mm"],
+        0.01
+    );
     // G-code carries no tool geometry: the job file gives it, the program the trajectory.
     let from_gcode = simulate(&[json.as_os_str(), "--program".as_ref(), nc.as_os_str()]);
-    assert_eq!(from_gcode["ref"], reference["ref"]);
+    assert_eq!(
+        from_gcode["trajectory"]["samples"],
+        from_apt["trajectory"]["samples"]
+    );
+    let mean = |r: &serde_json::Value| r["ref"]["mean_abs_um"].as_f64().unwrap();
+    assert!(
+        (mean(&from_gcode) / mean(&from_apt) - 1.0).abs() < 1e-6,
+        "APT {} µm, G-code {} µm",
+        mean(&from_apt),
+        mean(&from_gcode)
+    );
     // Without a tool, G-code is refused and the message says what to give.
     let out = worker()
         .args(["simulate", "--program"])
@@ -184,7 +200,7 @@ fn simulate_reads_the_wave_as_apt_and_as_gcode_like_its_json() {
         .arg(&txt)
         .output()
         .unwrap();
-    assert_eq!(json_of(forced)["ref"], reference["ref"]);
+    assert_eq!(json_of(forced)["ref"], from_apt["ref"]);
 }
 
 #[test]
