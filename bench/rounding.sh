@@ -44,8 +44,15 @@ with tempfile.TemporaryDirectory() as d:
     for fmt in formats:
         exact_text = subprocess.check_output([W, "example", "wave", "--passes", "1", "--format", fmt], text=True)
         base = None
-        for label in ["exact"] + decimals:
-            text = exact_text if label == "exact" else rounded(exact_text, fmt, int(label))
+        # The exact program with its feed 0.3 % lower and higher: the path does not change, the
+        # time law a little; how far the search's result moves with that is the spread any
+        # change of the trajectory meets (the rows marked "spread").
+        feed = re.compile(r"(FEDRAT/|F)3000(,MMPM)?")
+        spread = [("exact, feed −0.3 % (spread)", feed.sub(lambda m: f"{m.group(1)}2991{m.group(2) or ''}", exact_text)),
+                  ("exact, feed +0.3 % (spread)", feed.sub(lambda m: f"{m.group(1)}3009{m.group(2) or ''}", exact_text))]
+        variants = [("exact", exact_text)] + spread + [
+            (f"{d} decimals", rounded(exact_text, fmt, int(d))) for d in decimals]
+        for label, text in variants:
             ext = "apt" if fmt == "apt" else "ngc"
             path = os.path.join(d, f"wave.{ext}")
             open(path, "w").write(text)
@@ -55,7 +62,7 @@ with tempfile.TemporaryDirectory() as d:
             row = (t["samples"], r["ref"]["mean_abs_um"], r["oga"]["improvement_pct"])
             if base is None:
                 base = row
-            name = f"{fmt} {label}" + ("" if label == "exact" else " decimals")
+            name = f"{fmt} {label}"
             print(f"| {name} | {t['samples']} | {plan['planned_cutting_s']:.3f} | "
                   f"{plan['deviation']['max_um']:.2f} / {plan['deviation']['mean_um']:.2f} | "
                   f"{r['ref']['mean_abs_um']:.3f} | {r['oga']['mean_abs_um']:.3f} | {r['oga']['improvement_pct']:.2f} | "

@@ -299,6 +299,9 @@ impl std::fmt::Display for Report {
             })
             .collect();
         writeln!(f, "job          {}", self.job.as_deref().unwrap_or("-"))?;
+        if let Some(plan) = &self.trajectory.plan {
+            writeln!(f, "{plan}")?;
+        }
         writeln!(
             f,
             "K* (KP/KF)   {} ({})",

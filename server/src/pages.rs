@@ -320,6 +320,9 @@ fn summary_table(report: &Report, wall_s: Option<f64>) -> String {
         ),
     ];
     rows.extend(fixed.map(|(label, id, value)| (label.to_string(), id, value)));
+    if let Some(plan) = &report.trajectory.plan {
+        rows.splice(0..0, plan_rows(plan));
+    }
     if let Some(d) = &report.dense {
         rows.insert(
             2,
@@ -344,6 +347,71 @@ fn summary_table(report: &Report, wall_s: Option<f64>) -> String {
     }
     t.push_str("</table>");
     t
+}
+
+/// What the planner made of the tool path: the path's distance from the programmed points
+/// beside the contour errors above, the rests and their causes, programmed against planned time.
+fn plan_rows(plan: &oga_engine::plan::PlanSummary) -> Vec<(String, &'static str, String)> {
+    let d = &plan.deviation;
+    let deviation = match &plan.tolerance {
+        Some(t) => format!(
+            "max {:.2} µm, mean {:.2} µm, tool axis max {:.4}° over {} points (measured; \
+             tolerance {:.1} µm, {:.2}°)",
+            d.max_um,
+            d.mean_um,
+            d.max_orientation_deg,
+            d.points,
+            1e3 * t.position_mm,
+            t.orientation_deg
+        ),
+        None => "0: through every programmed point (by construction)".to_string(),
+    };
+    let causes: Vec<String> = plan
+        .stops
+        .iter()
+        .map(|(c, n)| format!("{} {n}", c.name()))
+        .collect();
+    let stops = format!(
+        "{} ({}); near stops inside a run {}; plunge samples not counted as cutting {}",
+        plan.stops.values().sum::<usize>(),
+        causes.join(", "),
+        plan.near_stops,
+        plan.plunge_samples
+    );
+    let m = &plan.slow_moves;
+    let limits: Vec<String> = m.by_limit.iter().map(|(k, n)| format!("{k} {n}")).collect();
+    let time = format!(
+        "cutting {:.2} s planned for {:.2} s programmed (all motion {:.2} s for {:.2} s); {} of \
+         {} moves more than 10 % slower{}",
+        plan.planned_cutting_s,
+        plan.programmed_cutting_s,
+        plan.planned_s,
+        plan.programmed_s,
+        m.count,
+        m.moves,
+        if limits.is_empty() {
+            String::new()
+        } else {
+            format!(" ({})", limits.join(", "))
+        }
+    );
+    vec![
+        (
+            "planned path from the programmed points".to_string(),
+            "trajectory.plan.deviation",
+            deviation,
+        ),
+        (
+            "rests of the planned motion".to_string(),
+            "trajectory.plan.stops",
+            stops,
+        ),
+        (
+            "planned against programmed time".to_string(),
+            "trajectory.plan.time",
+            time,
+        ),
+    ]
 }
 
 /// The schedule and `K*` replayed on perturbed models, one row per model; each cell's id names

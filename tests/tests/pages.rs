@@ -230,6 +230,20 @@ fn the_job_page_shows_every_plot_and_the_numbers_of_the_report() {
     }
     assert_eq!(cell(&html, "oga.violations"), "0");
     assert_eq!(cell(&html, "search.evaluator"), "separable (exact)");
+    // A JSON tool path goes through every point; its rests are its blocks'.
+    assert!(
+        cell(&html, "trajectory.plan.deviation").contains("by construction"),
+        "{}",
+        cell(&html, "trajectory.plan.deviation")
+    );
+    let stops = report["trajectory"]["plan"]["stops"].as_object().unwrap();
+    let total: u64 = stops.values().map(|v| v.as_u64().unwrap()).sum();
+    assert!(
+        cell(&html, "trajectory.plan.stops").starts_with(&format!("{total} (")),
+        "{}",
+        cell(&html, "trajectory.plan.stops")
+    );
+    assert!(cell(&html, "trajectory.plan.time").contains("programmed"));
     let pieces = report["segments"]["per_segment"].as_array().unwrap();
     assert_eq!(
         cell(&html, "segments.count"),
