@@ -196,6 +196,13 @@ pub struct SegmentMetrics {
     pub reconcile: bool,
     /// Boundaries independent by construction.
     pub independent_boundaries: usize,
+    /// Seams inside long cutting runs where the gains returned to the restart point over the
+    /// `anchor_steps` before them (`search.anchor_every`): independent like the above, at the
+    /// price of those steps' improvement.
+    #[serde(default)]
+    pub anchored_seams: usize,
+    #[serde(default)]
+    pub anchor_steps: usize,
     /// Boundaries inside a cutting run (or every boundary with `restart: carry`).
     pub inner_seams: usize,
     /// Share of the steps in segments that start at sample 0 or at an independent boundary and
@@ -208,6 +215,9 @@ pub struct SegmentMetrics {
     /// Largest residual at an independent boundary: position difference between the restart
     /// prefix and the true stitched state, nm (nrad for rotary axes); measured.
     pub max_independent_residual_nm: Option<f64>,
+    /// The same at the anchored seams; measured.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub max_anchored_residual_nm: Option<f64>,
     pub per_segment: Vec<SegmentReport>,
 }
 
@@ -387,8 +397,13 @@ impl std::fmt::Display for Report {
         write!(
             f,
             "constraints  {} violations (checked on the true run); {} segments ({} independent \
-             boundaries, {} inner seams), {} samples searched again",
-            self.oga.violations, s.count, s.independent_boundaries, s.inner_seams, s.seam_steps
+             boundaries, {} anchored seams, {} inner seams), {} samples searched again",
+            self.oga.violations,
+            s.count,
+            s.independent_boundaries,
+            s.anchored_seams,
+            s.inner_seams,
+            s.seam_steps
         )
     }
 }

@@ -38,6 +38,7 @@ fn main() {
         end: 250,
         warmup: 0,
         member: None,
+        anchor: 0,
     };
     let time = |ev: &mut dyn Evaluator| {
         let t = Instant::now();

@@ -459,19 +459,45 @@ pub fn mean_abs_contour_error(
     poses: &[Pose],
     cutting: &[bool],
 ) -> f64 {
-    let mut sum = 0.0;
-    let mut count = 0usize;
-    for k in (0..poses.len()).filter(|&k| cutting[k]) {
-        sum += sample_contour_error(reference, tool, window, poses, k)
-            .1
-            .abs();
-        count += 1;
-    }
+    let (sum, count) =
+        contour_error_sum(reference, tool, window, poses, 0, 0..poses.len(), cutting);
     if count == 0 {
         0.0
     } else {
         sum / count as f64
     }
+}
+
+/// `Σ |ε_C|` (mm) and the count over the cutting samples `counted` of a stretch of a run whose
+/// poses are `poses`, pose `i` being sample `first + i`: the same arithmetic as [`evaluate`] on
+/// each sample whose neighbours the stretch holds.
+pub fn contour_error_sum(
+    reference: &ReferencePath,
+    tool: &Tool,
+    window: Window,
+    poses: &[Pose],
+    first: usize,
+    counted: std::ops::Range<usize>,
+    cutting: &[bool],
+) -> (f64, usize) {
+    let mut sum = 0.0;
+    let mut count = 0usize;
+    for k in counted.filter(|&k| cutting[k]) {
+        let i = k - first;
+        let n = poses.len();
+        let p = &poses[i];
+        let cc = reference.simulated_contact(
+            tool,
+            k,
+            &poses[i.saturating_sub(1)].cl,
+            &p.cl,
+            &poses[(i + 1).min(n - 1)].cl,
+            &p.u,
+        );
+        sum += reference.contour_error(&cc, k, window).abs();
+        count += 1;
+    }
+    (sum, count)
 }
 
 /// `100·(REF − OGA)/REF` of two mean errors, %: the improvement every figure quotes; 0 when REF

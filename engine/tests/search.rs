@@ -58,6 +58,7 @@ fn window(start: usize, steps: usize, warmup: usize) -> SegmentSpec {
         warmup,
         boundary: Boundary::Inner,
         member: None,
+        anchor: 0,
     }
 }
 

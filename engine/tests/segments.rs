@@ -223,6 +223,7 @@ fn short_runs_merge_up_to_the_segment_size_and_long_runs_split_at_inner_seams() 
                     "warm-up inside the run"
                 );
             }
+            Boundary::Anchored => panic!("no run here is longer than anchor_every"),
         }
     }
     assert_eq!(covered, steps);
@@ -626,4 +627,108 @@ fn a_pre_pass_joined_from_its_searches_is_the_pre_pass_of_each_in_one_process() 
         .unwrap();
     assert_eq!(joined.restart, best.restart);
     assert_eq!(joined.members.len(), 2);
+}
+
+/// One cutting block over `wave`'s pass there and back, without a link: a long cutting run.
+fn there_and_back() -> &'static Machine {
+    static MACHINE: OnceLock<Machine> = OnceLock::new();
+    MACHINE.get_or_init(|| {
+        let profile = MachineProfile::mikron_ucp710();
+        let options = WaveOptions::default();
+        let mut poses = wave::toolpath(&options).blocks[0].poses.clone();
+        let back: Vec<[f64; 6]> = poses.iter().rev().skip(1).copied().collect();
+        poses.extend(back);
+        let path = oga_engine::plan::Toolpath::new(vec![oga_engine::plan::ToolpathBlock::new(
+            true,
+            options.feed_mm_min,
+            poses,
+        )]);
+        let trajectory = Trajectory::from_plan(plan(&profile, &path).unwrap());
+        Machine::new(
+            profile,
+            wave::tool(&options),
+            Window {
+                behind: 50,
+                ahead: 25,
+            },
+            trajectory,
+        )
+    })
+}
+
+#[test]
+fn a_long_cutting_run_splits_at_anchored_seams_that_nothing_is_searched_again_at() {
+    let m = there_and_back();
+    let o = SearchOptions {
+        segment_steps: 100_000,
+        anchor_every: 1000,
+        anchor_steps: 60,
+        ..options(Case::Kf, Restart::Reference)
+    };
+    let p = problem(m, &o);
+    let plan = plan_segments(&m.trajectory, &o);
+    let kinds: Vec<(Boundary, usize, usize)> = plan
+        .iter()
+        .map(|s| (s.boundary, s.warmup, s.anchor))
+        .collect();
+    assert_eq!(
+        kinds,
+        [(Boundary::Start, 0, 60), (Boundary::Anchored, 0, 0)],
+        "{plan:?}"
+    );
+    assert!(
+        m.trajectory.cutting[plan[1].start],
+        "the seam lies inside cutting"
+    );
+    let mut parts = run_all(m, &p);
+    // The first piece ends at the restart point: the next one starts from the restart prefix.
+    assert_eq!(*parts[0].offsets.last().unwrap(), p.restart);
+    let seams = repair_seams(m, &p, &mut parts, true, &mut || {
+        panic!("nothing is searched again at an anchored seam")
+    });
+    assert_eq!(seams.len(), 1);
+    assert_eq!(seams[0].boundary, Boundary::Anchored);
+    assert_eq!((seams[0].steps, seams[0].gain_gap_steps), (0, 0));
+    // 60 steps at K* in the middle of a pass at 50 mm/s leave the drives a few nanometres from
+    // the restart prefix: far below the contour errors, and measured in the report.
+    assert!(
+        seams[0].residual_nm < 10.0,
+        "residual {} nm",
+        seams[0].residual_nm
+    );
+}
+
+#[test]
+fn anchor_options_outside_their_ranges_are_refused_by_name() {
+    for (o, field) in [
+        (
+            SearchOptions {
+                anchor_every: 500,
+                ..SearchOptions::default()
+            },
+            "anchor_every",
+        ),
+        (
+            SearchOptions {
+                anchor_steps: 5,
+                ..SearchOptions::default()
+            },
+            "anchor_steps",
+        ),
+        (
+            SearchOptions {
+                anchor_every: 1000,
+                anchor_steps: 400,
+                ..SearchOptions::default()
+            },
+            "anchor_steps",
+        ),
+    ] {
+        assert_eq!(o.validate().unwrap_err().field, field);
+    }
+    let off = SearchOptions {
+        anchor_every: 0,
+        ..SearchOptions::default()
+    };
+    assert!(off.validate().is_ok());
 }

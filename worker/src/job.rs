@@ -640,6 +640,8 @@ fn segment_metrics(
         warmup_steps: o.warmup_steps,
         reconcile: o.reconcile,
         independent_boundaries: count(Boundary::Independent),
+        anchored_seams: count(Boundary::Anchored),
+        anchor_steps: o.anchor_steps,
         inner_seams: count(Boundary::Inner),
         independent_share: independent as f64 / total.max(1) as f64,
         warmup_steps_searched: results.iter().map(|r| r.segment.warmup).sum(),
@@ -647,6 +649,11 @@ fn segment_metrics(
         max_independent_residual_nm: seams
             .iter()
             .filter(|s| s.boundary == Boundary::Independent)
+            .map(|s| s.residual_nm)
+            .reduce(f64::max),
+        max_anchored_residual_nm: seams
+            .iter()
+            .filter(|s| s.boundary == Boundary::Anchored)
             .map(|s| s.residual_nm)
             .reduce(f64::max),
         per_segment,

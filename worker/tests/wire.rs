@@ -45,6 +45,7 @@ fn every_received_object_refuses_an_unknown_field() {
         warmup: 0,
         boundary: oga_engine::search::Boundary::Start,
         member: None,
+        anchor: 0,
     };
     let drives = oga_engine::axis::PerAxis::from_fn(|a| {
         oga_engine::drive::DriveParams::new(&profile, a).at_rest(0.0)

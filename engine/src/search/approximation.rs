@@ -89,6 +89,7 @@ pub fn window(machine: &Machine, problem: &Problem, steps: usize) -> Option<Segm
         warmup: start - origin,
         boundary: Boundary::Independent,
         member: None,
+        anchor: 0,
     })
 }
 

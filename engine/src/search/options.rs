@@ -303,6 +303,15 @@ pub struct SearchOptions {
     pub segment_steps: usize,
     /// Warm-up steps searched before a segment's first step at an inner seam (DESIGN §12).
     pub warmup_steps: usize,
+    /// A cutting run longer than this many steps is split at anchored seams into pieces of
+    /// nearly equal length up to it, each a segment of its own (DESIGN §12, "long cutting
+    /// runs"); 0 = never: a long run is split at inner seams only. 0 or 1 000 … 1 000 000.
+    pub anchor_every: usize,
+    /// Steps before an anchored seam in which the gains return to the restart point, as in
+    /// non-cutting motion, so the next piece starts from the restart prefix independently, with
+    /// no warm-up and nothing searched again; 10 … 1 000. What the split costs is these steps'
+    /// improvement.
+    pub anchor_steps: usize,
     /// At the hand-over, search every segment whose start differs from the true stitched state
     /// again in full from the true state, never merging where the gains meet: the schedule then
     /// equals a single-segment search (slower; for comparison).
@@ -334,6 +343,8 @@ impl Default for SearchOptions {
             settle_steps: 50,
             segment_steps: 1000,
             warmup_steps: 100,
+            anchor_every: 4000,
+            anchor_steps: 100,
             reconcile: false,
             evaluator: EvaluatorKind::Auto,
             approximation_steps: 4,
@@ -434,6 +445,26 @@ impl SearchOptions {
             return Err(FieldError::new(
                 "warmup_steps",
                 format!("must be at most 100000, got {}", self.warmup_steps),
+            ));
+        }
+        if self.anchor_every != 0 && !(1000..=1_000_000).contains(&self.anchor_every) {
+            return Err(FieldError::new(
+                "anchor_every",
+                format!(
+                    "must be 0 or lie in 1000 … 1000000, got {}",
+                    self.anchor_every
+                ),
+            ));
+        }
+        if !(10..=1000).contains(&self.anchor_steps)
+            || (self.anchor_every > 0 && 4 * self.anchor_steps > self.anchor_every)
+        {
+            return Err(FieldError::new(
+                "anchor_steps",
+                format!(
+                    "must lie in 10 … 1000 and be at most a quarter of anchor_every, got {}",
+                    self.anchor_steps
+                ),
             ));
         }
         if let Some(axes) = &self.axes {

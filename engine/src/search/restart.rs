@@ -109,7 +109,13 @@ pub fn at_restart(problem: &Problem, state: &SearchState) -> bool {
         .all(|&a| state.offsets[a] == problem.restart[a])
 }
 
-/// One pre-pass run: the first cutting run searched with `problem` from its restart point.
+/// Most steps of the first cutting run a pre-pass run searches: the restart point is chosen on a
+/// bounded window, whatever the length of the run (a finishing pass of `wave` or a `cone`
+/// contour is shorter; a 20-minute run of a real part is not).
+pub const PREPASS_WINDOW_STEPS: usize = 2000;
+
+/// One pre-pass run: the first cutting run, up to [`PREPASS_WINDOW_STEPS`] of it, searched with
+/// `problem` from its restart point.
 /// Returns the offsets at its last cutting sample and the mean |ε_C| of the run as searched
 /// (µm, over its cutting samples); `None` when nothing cuts. `on_step` is called after each step.
 pub fn prepass(
@@ -120,7 +126,8 @@ pub fn prepass(
 ) -> Option<(PerAxis<Offsets>, f64)> {
     let cutting = &machine.trajectory.cutting;
     let first = cutting.iter().position(|&c| c)?;
-    let last = first + cutting[first..].iter().take_while(|&&c| c).count() - 1;
+    let run = cutting[first..].iter().take_while(|&&c| c).count();
+    let last = first + run.min(PREPASS_WINDOW_STEPS) - 1;
     let segment = SegmentSpec {
         index: 0,
         start: 0,
@@ -128,6 +135,7 @@ pub fn prepass(
         warmup: 0,
         boundary: Boundary::Start,
         member: None,
+        anchor: 0,
     };
     let mut run = SegmentRun::start(machine, problem, segment);
     while run.step(evaluator).is_some() {

@@ -30,6 +30,10 @@ pub enum Boundary {
     /// the seam search at verify.
     #[default]
     Inner,
+    /// Inside a long cutting run, where the previous piece returned the gains to the restart
+    /// point over its last `anchor` steps: like [`Boundary::Independent`], the piece starts from
+    /// the restart prefix with no warm-up and its schedule is kept.
+    Anchored,
 }
 
 impl Boundary {
@@ -38,6 +42,7 @@ impl Boundary {
             Boundary::Start => "start",
             Boundary::Independent => "independent",
             Boundary::Inner => "inner",
+            Boundary::Anchored => "anchored",
         }
     }
 }
@@ -58,6 +63,14 @@ pub struct SegmentSpec {
     /// job's own case, the only search of these steps.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub member: Option<Member>,
+    /// Steps before `end` in which the gains return to the restart point (an anchored seam
+    /// follows the segment); 0 otherwise.
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub anchor: usize,
+}
+
+fn is_zero(v: &usize) -> bool {
+    *v == 0
 }
 
 impl SegmentSpec {
@@ -100,18 +113,21 @@ pub fn independent_boundaries(trajectory: &Trajectory, options: &SearchOptions) 
 
 /// Splits the steps `0 … samples−2` (one per IPO sample after the first) into segments
 /// (DESIGN §12). With a restart point, at the independent boundaries: runs between them shorter
-/// than `segment_steps` are merged up to it, and only a run longer than it is split inside, into
-/// nearly equal inner segments with a warm-up of at most `warmup_steps` (inside the run). With
+/// than `segment_steps` are merged up to it; a run longer than `anchor_every` is split at
+/// anchored seams into pieces of at most that length, one segment each; and a run longer than
+/// `segment_steps` only is split into nearly equal inner segments with a warm-up of at most
+/// `warmup_steps` (inside the run). With
 /// `restart: carry`, every `segment_steps` steps with a warm-up, as before independent segments.
 /// With several searches per segment ([`super::options::Preset::members`]), each piece is listed
 /// once per search, in member order, with consecutive indices.
 pub fn plan_segments(trajectory: &Trajectory, options: &SearchOptions) -> Vec<SegmentSpec> {
     let steps = trajectory.len().saturating_sub(1);
     let size = options.segment_steps.max(1);
-    let mut pieces: Vec<(usize, usize, Boundary, usize)> = Vec::new();
+    // (start, end, boundary, room for a warm-up, anchor steps at the end)
+    let mut pieces: Vec<(usize, usize, Boundary, usize, usize)> = Vec::new();
     if options.restart == Restart::Carry {
         for start in (0..steps).step_by(size) {
-            pieces.push((start, (start + size).min(steps), Boundary::Inner, 0));
+            pieces.push((start, (start + size).min(steps), Boundary::Inner, 0, 0));
         }
     } else {
         let mut starts = vec![0];
@@ -126,6 +142,20 @@ pub fn plan_segments(trajectory: &Trajectory, options: &SearchOptions) -> Vec<Se
             }
         }
         for (block_start, block_end) in merged {
+            let anchored = anchored_pieces(block_start, block_end, options);
+            if anchored.len() > 1 {
+                // A long run: pieces between anchored seams, each one segment.
+                for (i, (a, b, anchor)) in anchored.into_iter().enumerate() {
+                    let kind = if i == 0 {
+                        Boundary::Independent
+                    } else {
+                        Boundary::Anchored
+                    };
+                    pieces.push((a, b, kind, 0, anchor));
+                }
+                continue;
+            }
+            // A run longer than the segment size is split at inner seams.
             let len = block_end - block_start;
             let n = len.div_ceil(size).max(1);
             for i in 0..n {
@@ -135,7 +165,7 @@ pub fn plan_segments(trajectory: &Trajectory, options: &SearchOptions) -> Vec<Se
                 } else {
                     Boundary::Inner
                 };
-                pieces.push((a, b, kind, a - block_start));
+                pieces.push((a, b, kind, a - block_start, 0));
             }
         }
     }
@@ -145,10 +175,10 @@ pub fn plan_segments(trajectory: &Trajectory, options: &SearchOptions) -> Vec<Se
         .filter(|p| p.1 > p.0)
         .flat_map(|p| members.iter().map(move |&m| (p, m)))
         .enumerate()
-        .map(|(index, ((start, end, boundary, room), member))| {
+        .map(|(index, ((start, end, boundary, room, anchor), member))| {
             let (boundary, warmup) = match boundary {
                 _ if start == 0 => (Boundary::Start, 0),
-                Boundary::Independent => (Boundary::Independent, 0),
+                Boundary::Independent | Boundary::Anchored => (boundary, 0),
                 _ if options.restart == Restart::Carry => {
                     (Boundary::Inner, options.warmup_steps.min(start))
                 }
@@ -161,7 +191,31 @@ pub fn plan_segments(trajectory: &Trajectory, options: &SearchOptions) -> Vec<Se
                 warmup,
                 boundary,
                 member,
+                anchor,
             }
+        })
+        .collect()
+}
+
+/// The pieces of the independent run `[start, end)` between anchored seams, with the anchor
+/// steps at the end of each but the last: a run longer than `anchor_every` is cut into the
+/// fewest nearly equal pieces of at most that length; a shorter one is one piece.
+fn anchored_pieces(
+    start: usize,
+    end: usize,
+    options: &SearchOptions,
+) -> Vec<(usize, usize, usize)> {
+    let every = options.anchor_every;
+    let len = end - start;
+    if every == 0 || len <= every {
+        return vec![(start, end, 0)];
+    }
+    let n = len.div_ceil(every);
+    (0..n)
+        .map(|i| {
+            let (a, b) = (start + i * len / n, start + (i + 1) * len / n);
+            let anchor = if i + 1 < n { options.anchor_steps } else { 0 };
+            (a, b, anchor)
         })
         .collect()
 }
@@ -333,8 +387,10 @@ impl<'a> SegmentRun<'a> {
         if self.is_done() {
             return None;
         }
-        let outcome = if self.problem.returns()
-            && !horizon_cuts(self.machine, &self.problem, self.cp.state.k)
+        let s = &self.cp.segment;
+        let anchoring = s.anchor > 0 && self.cp.state.k + s.anchor >= s.end;
+        let outcome = if anchoring
+            || self.problem.returns() && !horizon_cuts(self.machine, &self.problem, self.cp.state.k)
         {
             return_step(self.machine, &self.problem, &self.cp.state)
         } else {

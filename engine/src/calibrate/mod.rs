@@ -22,6 +22,12 @@ use crate::trajectory::Machine;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
+mod windowed;
+
+/// Trajectories longer than this many samples are calibrated on representative windows, coarse
+/// to fine ([`windowed`]); shorter ones on the whole grid over the whole trajectory.
+pub const WHOLE_GRID_MAX_SAMPLES: usize = 20_000;
+
 /// Grid step of KP, (m/min)/mm (Table 3).
 pub const KP_STEP: f64 = 0.1;
 /// Grid step of KF (Table 3).
@@ -124,7 +130,40 @@ pub fn calibrate_gains(
     case: Case,
     starts: usize,
 ) -> Result<Calibration, FieldError> {
+    let method = if machine.trajectory.len() > WHOLE_GRID_MAX_SAMPLES {
+        Method::Windowed
+    } else {
+        Method::WholeGrid
+    };
+    calibrate_with(machine, tuned, start, case, starts, method)
+}
+
+/// How `K*` is searched.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Method {
+    /// Every grid value of every axis over the whole trajectory (DESIGN §9).
+    WholeGrid,
+    /// Representative windows, each axis's grid coarse to fine, `K*` checked on the whole
+    /// ([`windowed`]).
+    Windowed,
+}
+
+/// [`calibrate_gains`] by the given method (a benchmark compares the two on one part).
+pub fn calibrate_with(
+    machine: &Machine,
+    tuned: &[Axis],
+    start: PerAxis<Gains>,
+    case: Case,
+    starts: usize,
+    method: Method,
+) -> Result<Calibration, FieldError> {
     check_ranges(&machine.profile, tuned)?;
+    if method == Method::Windowed {
+        let mut tuned = tuned.to_vec();
+        tuned.sort();
+        tuned.dedup();
+        return Ok(windowed::calibrate(machine, &tuned, start, case, starts));
+    }
     let grids: PerAxis<Vec<Gains>> = PerAxis::from_fn(|a| {
         let p = &machine.profile.axes[a];
         let s = start[a];
@@ -183,7 +222,7 @@ pub fn calibrate_gains(
         gains: PerAxis::from_fn(|a| grids[a][current[a]]),
         method: format!(
             "{}; checked: {}",
-            method(case),
+            method_of(case),
             check
                 .as_ref()
                 .map_or("no (calibration_starts 0)", |c| c.report.method.as_str())
@@ -196,7 +235,7 @@ pub fn calibrate_gains(
     })
 }
 
-fn method(case: Case) -> String {
+fn method_of(case: Case) -> String {
     match case {
             Case::Both => format!(
                 "grid KP step {KP_STEP}, KF step {KF_STEP} over the admissible ranges; coordinate descent over the \

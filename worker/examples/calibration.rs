@@ -1,0 +1,65 @@
+//! Calibration of `K*` by both methods on one job, side by side (the long-part issue's
+//! benchmark): `cargo run --release -p oga-worker --example calibration -- job.json [whole]`.
+//! Prints, per method, the wall time, the simulations and contour evaluations, `K*` of the tuned
+//! axes and its mean |ε_C| on the whole trajectory; with both, the gap between them.
+
+use oga_engine::calibrate::{calibrate_with, Method};
+use oga_worker::offline::{build_machine, load_job, start_gains};
+use std::time::Instant;
+
+fn main() {
+    let mut args = std::env::args().skip(1);
+    let job = args.next().expect("give a job spec file");
+    let whole = args.next().is_some_and(|a| a == "whole");
+    let (spec, profile) = load_job(Some(std::path::Path::new(&job)), None).expect("a valid job");
+    let (machine, _) = build_machine(&spec, profile).expect("a plannable job");
+    let tuned = spec
+        .search
+        .axes
+        .clone()
+        .unwrap_or_else(|| machine.trajectory.moving_axes());
+    let start = start_gains(&spec, &machine.profile);
+    let mut methods = vec![Method::Windowed];
+    if whole {
+        methods.push(Method::WholeGrid);
+    }
+    println!(
+        "{} samples, tuned {:?}, case both, {} checking starts",
+        machine.trajectory.len(),
+        tuned,
+        spec.search.calibration_starts
+    );
+    let mut means = Vec::new();
+    for method in methods {
+        let t = Instant::now();
+        let c = calibrate_with(
+            &machine,
+            &tuned,
+            start,
+            oga_engine::search::Case::Both,
+            spec.search.calibration_starts,
+            method,
+        )
+        .expect("admissible ranges");
+        let gains: Vec<String> = tuned
+            .iter()
+            .map(|&a| format!("{a} {:.2}/{:.2}", c.gains[a].kp, c.gains[a].kf))
+            .collect();
+        println!(
+            "{method:?}: {:.1} s, {} simulations, {} evaluations, K* {}, mean |ε_C| on the whole {:.4} µm",
+            t.elapsed().as_secs_f64(),
+            c.simulations,
+            c.evaluations,
+            gains.join(", "),
+            c.mean_abs_um
+        );
+        means.push(c.mean_abs_um);
+    }
+    if let [windowed, whole] = means[..] {
+        println!(
+            "gap: windowed − whole grid = {:+.4} µm ({:+.2} %)",
+            windowed - whole,
+            100.0 * (windowed / whole - 1.0)
+        );
+    }
+}
