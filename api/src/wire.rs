@@ -422,22 +422,34 @@ impl ScheduleDoc {
     /// CSV: a comment line with units and sampling, a header `t_s,s_mm,KP_<axis>,KF_<axis>…`,
     /// then one row per IPO sample (shortest round-trip decimal of every f64).
     pub fn to_csv(&self) -> String {
-        let mut out = format!(
+        self.csv_chunks(usize::MAX).collect()
+    }
+
+    /// [`ScheduleDoc::to_csv`] in pieces of at most `rows` rows (the first with the comment and
+    /// the header): a server streams a schedule of 300 000 rows without holding its text whole.
+    pub fn csv_chunks(&self, rows: usize) -> impl Iterator<Item = String> + '_ {
+        use std::fmt::Write;
+        let mut head = format!(
             "# OGA gain schedule; one row per IPO sample, Ts = {} s; KP in {}, KF dimensionless\n",
             self.ipo_period_s, self.kp_unit
         );
-        out.push_str("t_s,s_mm");
+        head.push_str("t_s,s_mm");
         for a in &self.axes {
-            out.push_str(&format!(",KP_{a},KF_{a}"));
+            let _ = write!(head, ",KP_{a},KF_{a}");
         }
-        out.push('\n');
-        for r in &self.rows {
-            out.push_str(&format!("{},{}", r.t_s, r.s_mm));
-            for g in &r.gains {
-                out.push_str(&format!(",{},{}", g[0], g[1]));
+        head.push('\n');
+        let rows = rows.max(1);
+        let body = self.rows.chunks(rows).map(|chunk| {
+            let mut out = String::new();
+            for r in chunk {
+                let _ = write!(out, "{},{}", r.t_s, r.s_mm);
+                for g in &r.gains {
+                    let _ = write!(out, ",{},{}", g[0], g[1]);
+                }
+                out.push('\n');
             }
-            out.push('\n');
-        }
-        out
+            out
+        });
+        std::iter::once(head).chain(body)
     }
 }

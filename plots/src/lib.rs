@@ -34,7 +34,11 @@ const LIMIT_COLOUR: (u8, u8, u8) = (90, 90, 90);
 
 /// Every plot of a job, in page order.
 pub fn all(f: &Figures) -> Result<Vec<Plot>, String> {
-    let mut plots = vec![contour_error(f)?, histogram(f)?, feed(f)?, schedule(f)?];
+    let mut plots = vec![contour_error(f)?];
+    if let Some(worst) = worst_window(f)? {
+        plots.push(worst);
+    }
+    plots.extend([histogram(f)?, feed(f)?, schedule(f)?]);
     for a in &f.axes {
         plots.push(gains(f, a)?);
     }
@@ -76,6 +80,51 @@ fn contour_error(f: &Figures) -> Result<Plot, String> {
         bars: vec![],
     };
     chart::render("contour-error", title, vec![panel])
+}
+
+/// Samples of the full-resolution window of a long part's worst contour error.
+pub const WORST_WINDOW: usize = 1000;
+
+/// A part longer than [`MAX_POINTS`] samples is drawn as an envelope; this plot shows, at full
+/// resolution, the [`WORST_WINDOW`] samples around OGA's largest |ε_C|, REF beside it. `None` for
+/// a part short enough to be drawn whole.
+fn worst_window(f: &Figures) -> Result<Option<Plot>, String> {
+    let n = f.s_mm.len();
+    if n <= MAX_POINTS {
+        return Ok(None);
+    }
+    let Some(worst) = (0..n)
+        .filter(|&k| f.cutting[k])
+        .max_by(|&a, &b| f.eps_c_oga_um[a].abs().total_cmp(&f.eps_c_oga_um[b].abs()))
+    else {
+        return Ok(None);
+    };
+    let from = worst
+        .saturating_sub(WORST_WINDOW / 2)
+        .min(n - WORST_WINDOW.min(n));
+    let to = (from + WORST_WINDOW).min(n);
+    let part = |v: &[f32]| -> Vec<f64> {
+        (from..to)
+            .map(|k| if f.cutting[k] { v[k] as f64 } else { f64::NAN })
+            .collect()
+    };
+    let s: Vec<f64> = f.s_mm[from..to].iter().map(|&x| x as f64).collect();
+    let title = format!(
+        "Contour error at full resolution around OGA's largest |ε_C| (samples {from} … {}, t = {:.1} … {:.1} s)",
+        to - 1,
+        from as f64 * f.ipo_period_s,
+        (to - 1) as f64 * f.ipo_period_s
+    );
+    let panel = Panel {
+        x_label: "arc length s (mm)",
+        y_label: "ε_C (µm)",
+        lines: vec![
+            Line::new("REF", REF_COLOUR, &s, part(&f.eps_c_ref_um)),
+            Line::new("OGA", OGA_COLOUR, &s, part(&f.eps_c_oga_um)),
+        ],
+        bars: vec![],
+    };
+    chart::render("contour-error-worst", &title, vec![panel]).map(Some)
 }
 
 fn histogram(f: &Figures) -> Result<Plot, String> {

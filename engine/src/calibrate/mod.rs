@@ -2,6 +2,10 @@
 //! the best fixed gains `K*` on the paper's grid (0.1 for KP, 0.01 for KF) minimising mean
 //! `|ε_C|` over the whole trajectory.
 //!
+//! By default `K*` is searched on representative windows, each axis's grid coarse to fine, and
+//! checked on the whole trajectory ([`windowed`], [`Method::Windowed`]). The method below
+//! ([`Method::WholeGrid`]) is kept to measure it against.
+//!
 //! Each axis's full-trajectory response is simulated once per grid value and kept; the joint
 //! search over axes is coordinate descent — for each tuned axis in turn, every grid value with the
 //! other axes fixed — repeated until no axis moves. Coordinate descent can stop where no single
@@ -23,10 +27,6 @@ use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 mod windowed;
-
-/// Trajectories longer than this many samples are calibrated on representative windows, coarse
-/// to fine ([`windowed`]); shorter ones on the whole grid over the whole trajectory.
-pub const WHOLE_GRID_MAX_SAMPLES: usize = 20_000;
 
 /// Grid step of KP, (m/min)/mm (Table 3).
 pub const KP_STEP: f64 = 0.1;
@@ -130,21 +130,19 @@ pub fn calibrate_gains(
     case: Case,
     starts: usize,
 ) -> Result<Calibration, FieldError> {
-    let method = if machine.trajectory.len() > WHOLE_GRID_MAX_SAMPLES {
-        Method::Windowed
-    } else {
-        Method::WholeGrid
-    };
-    calibrate_with(machine, tuned, start, case, starts, method)
+    calibrate_with(machine, tuned, start, case, starts, Method::Windowed)
 }
 
 /// How `K*` is searched.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Method {
-    /// Every grid value of every axis over the whole trajectory (DESIGN §9).
+    /// Every grid value of every axis over the whole trajectory, each coordinate-descent sweep
+    /// scanning an axis's whole grid (DESIGN §9 as first built). Kept to measure the other
+    /// against: its descent stops in local optima (on `wave --passes 1` at 2.297 µm, where fixed
+    /// gains of 0.853 µm exist), and its cost grows with samples × grid values.
     WholeGrid,
     /// Representative windows, each axis's grid coarse to fine, `K*` checked on the whole
-    /// ([`windowed`]).
+    /// ([`windowed`]): the default.
     Windowed,
 }
 

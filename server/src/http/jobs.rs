@@ -364,37 +364,49 @@ pub(crate) async fn schedule(
     }
     let doc: ScheduleDoc =
         serde_json::from_slice(&body).map_err(|e| ApiError::Internal(e.to_string()))?;
-    let text = match format {
-        ScheduleFormat::Csv => doc.to_csv(),
-        ScheduleFormat::Hal => hal_snippet(&doc, servo, &map, &format!("oga-{id}.halstreamer"))?,
+    // The parsed schedule is the one copy held from here on: long files are streamed.
+    drop(body);
+    match format {
+        ScheduleFormat::Hal => {
+            let text = hal_snippet(&doc, servo, &map, &format!("oga-{id}.halstreamer"))?;
+            Ok(([(header::CONTENT_TYPE, "text/plain; charset=utf-8")], text).into_response())
+        }
+        ScheduleFormat::Csv => Ok(stream_chunks("text/csv; charset=utf-8", move |send| {
+            for chunk in doc.csv_chunks(STREAM_CHUNK_LINES) {
+                if !send(chunk) {
+                    break;
+                }
+            }
+        })),
         ScheduleFormat::Halstreamer => {
             // Checked here, streamed from a thread: a long file is never held whole.
             drop(halstreamer_chunks(&doc, servo, &map, STREAM_CHUNK_LINES)?);
-            let (tx, rx) = tokio::sync::mpsc::channel::<Result<String, std::io::Error>>(4);
-            tokio::task::spawn_blocking(move || {
+            Ok(stream_chunks("text/plain; charset=utf-8", move |send| {
                 let chunks = halstreamer_chunks(&doc, servo, &map, STREAM_CHUNK_LINES)
                     .expect("checked above");
                 for chunk in chunks {
-                    if tx.blocking_send(Ok(chunk)).is_err() {
-                        break; // the client went away
+                    if !send(chunk) {
+                        break;
                     }
                 }
-            });
-            let stream = tokio_stream::wrappers::ReceiverStream::new(rx);
-            return Ok((
-                [(header::CONTENT_TYPE, "text/plain; charset=utf-8")],
-                Body::from_stream(stream),
-            )
-                .into_response());
+            }))
         }
         ScheduleFormat::Json => unreachable!("answered above"),
-    };
-    let media = if format == ScheduleFormat::Csv {
-        "text/csv; charset=utf-8"
-    } else {
-        "text/plain; charset=utf-8"
-    };
-    Ok(([(header::CONTENT_TYPE, media)], text).into_response())
+    }
+}
+
+/// A response streamed from a blocking thread: `produce` sends its chunks in order through
+/// `send`, which answers `false` once the client went away.
+fn stream_chunks(
+    media: &'static str,
+    produce: impl FnOnce(&mut dyn FnMut(String) -> bool) + Send + 'static,
+) -> Response {
+    let (tx, rx) = tokio::sync::mpsc::channel::<Result<String, std::io::Error>>(4);
+    tokio::task::spawn_blocking(move || {
+        produce(&mut |chunk| tx.blocking_send(Ok(chunk)).is_ok());
+    });
+    let stream = tokio_stream::wrappers::ReceiverStream::new(rx);
+    ([(header::CONTENT_TYPE, media)], Body::from_stream(stream)).into_response()
 }
 
 /// The report: metrics, constraint checks, segments, search summary.

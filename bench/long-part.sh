@@ -1,0 +1,48 @@
+#!/usr/bin/env bash
+# A long real part optimised offline (the long-parts issue): LinuxCNC's impeller (give its path,
+# see bench/impeller.sh) planned with the default path tolerance, ball end r 3 mm, case CASE
+# (default kf) with all five axes tuned, preset PRESET (default paper), horizon HORIZON (default
+# 75: the default 25 diverges on this part, docs/design/long-parts.md), calibrated K*, on every
+# core (`oga-worker run`). FIRST=n keeps the first n program lines. Prints the wall time and its
+# phases, the calibration's evaluations, REF with K* and OGA, the segments (independent,
+# anchored, inner) and the samples searched again, and the search's cost per step.
+# Usage: bench/long-part.sh path/to/impeller-7bl-xyzac.ngc
+set -euo pipefail
+cd "$(dirname "$0")/.."
+program=${1:?give the path of impeller-7bl-xyzac.ngc}
+cargo build --release -p oga-worker >/dev/null
+python3 - "$program" <<'PY'
+import json, os, subprocess, sys, tempfile, time
+path = sys.argv[1]
+W = "target/release/oga-worker"
+text = open(path).read()
+if os.environ.get("FIRST"):
+    text = "\n".join(text.splitlines()[: int(os.environ["FIRST"])]) + "\n"
+spec = json.loads(subprocess.check_output([W, "example", "wave", "--passes", "1"]))
+spec["tool"] = {"torus_radius_mm": 0.0, "tube_radius_mm": 3.0}
+spec["search"].update({
+    "case": os.environ.get("CASE", "kf"),
+    "preset": os.environ.get("PRESET", "paper"),
+    "axes": ["x", "y", "z", "a", "c"],
+    "horizon": int(os.environ.get("HORIZON", "75")),
+})
+spec["trajectory"] = {"program": {"format": "gcode", "text": text}}
+with tempfile.TemporaryDirectory() as d:
+    job = os.path.join(d, "job.json")
+    json.dump(spec, open(job, "w"))
+    t0 = time.time()
+    r = json.loads(subprocess.check_output([W, "run", job, "--json"]))
+    wall = time.time() - t0
+s, e, c = r["segments"], r["elapsed_s"], r["calibration"] or {}
+steps = r["search"]["steps"]
+print(f"{r['trajectory']['samples']} samples ({r['trajectory']['cutting_samples']} cutting), case {spec['search']['case']}, "
+      f"horizon {spec['search']['horizon']}, {r['search']['threads']} threads")
+print(f"wall {wall:.0f} s ({wall / 60:.1f} min): prepare {e.get('prepare', 0):.0f} s (K*: {c.get('evaluations', 0)} evaluations, "
+      f"{c.get('simulations', 0)} simulations), search {e.get('search', 0):.0f} s for {steps} steps "
+      f"({1000 * e.get('search', 0) / max(steps, 1):.2f} ms per step), verify {e.get('verify', 0):.0f} s")
+print(f"REF with K* {r['ref']['mean_abs_um']:.4f} µm → OGA {r['oga']['mean_abs_um']:.4f} µm: {r['oga']['improvement_pct']:.2f} % "
+      f"({r['dense']['improvement_pct']:.2f} % against the planned path), {r['oga']['violations']} violations")
+print(f"segments {s['count']}: {s['independent_boundaries']} independent, {s.get('anchored_seams', 0)} anchored "
+      f"(residual {s.get('max_anchored_residual_nm')} nm), {s['inner_seams']} inner; {s['seam_steps']} of {steps} samples "
+      f"searched again ({100 * s['seam_steps'] / max(steps, 1):.1f} %)")
+PY
