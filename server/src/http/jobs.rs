@@ -13,12 +13,14 @@ use serde::Deserialize;
 
 /// The JSON of a job row.
 pub async fn view(store: &Store, row: &JobRow) -> Result<JobView, ApiError> {
-    let (done, total) = store.progress(&row.id).await?;
+    let (done, total, search_started) = store.progress(&row.id).await?;
     let total = total.max(row.steps_total);
     let status = row.status;
-    let eta_s = match (row.started_ms, status) {
+    // The search phase's rate since its first segment started: the prepare phase (planning,
+    // calibration, pre-pass), which on a long part takes minutes, does not slow it down.
+    let eta_s = match (search_started, status) {
         (Some(started), JobStatus::Running) if done > 0 && total > done => {
-            let elapsed = (store.now_ms() - started) as f64 / 1000.0;
+            let elapsed = (store.now_ms() - started).max(0) as f64 / 1000.0;
             Some(elapsed * (total - done) as f64 / done as f64)
         }
         _ => None,

@@ -83,11 +83,13 @@ impl Store {
         .await?)
     }
 
-    /// Search steps done and in all over a job's segment tasks.
-    pub async fn progress(&self, job_id: &str) -> Result<(i64, i64)> {
-        let r: (i64, i64) = sqlx::query_as(
+    /// Search steps done and in all over a job's segment tasks, and when the first of them
+    /// started (the search phase's start, ms).
+    pub async fn progress(&self, job_id: &str) -> Result<(i64, i64, Option<i64>)> {
+        let r: (i64, i64, Option<i64>) = sqlx::query_as(
             "SELECT COALESCE(SUM(CASE WHEN state = 'done' THEN steps_total ELSE steps_done END), 0), \
-             COALESCE(SUM(steps_total), 0) FROM tasks WHERE job_id = ? AND kind = 'segment'",
+             COALESCE(SUM(steps_total), 0), MIN(started_ms) FROM tasks \
+             WHERE job_id = ? AND kind = 'segment'",
         )
         .bind(job_id)
         .fetch_one(&self.reader)
