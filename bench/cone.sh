@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Runs `oga-worker run` on the five-axis `cone --passes N` (DESIGN §11, default 1 contour) for
+# Runs `oga-worker run` on the five-axis `cone --passes N` (docs/model.md §11, default 1 contour) for
 # the cases kp, kf and both with all five axes tuned, once with the calibrated K* as reference
 # and once with the profile's default gains as the job's reference gains, and prints a Markdown
 # table: REF → OGA, improvement, violations, limit exceedances (OGA vs REF, samples), the

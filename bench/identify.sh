@@ -32,7 +32,7 @@ for axis, inertia, viscous, coulomb, load in [
     a["viscous_nms_per_rad"] *= viscous
     a["coulomb_nm"] *= coulomb
     a["load_torque_nm"] = load
-    # A heavier drive is stable for a smaller KP (DESIGN §4): keep the range inside its bound.
+    # A heavier drive is stable for a smaller KP (docs/model.md §4): keep the range inside its bound.
     a["kp_range"][1] = round(a["kp_range"][1] * 0.85, 2)
 json.dump(p, open("truth.json", "w"), indent=1)
 EOF

@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Server overhead at scale (DESIGN §14): 16 worker processes of one thread on loopback share one
+# Server overhead at scale (docs/model.md §14): 16 worker processes of one thread on loopback share one
 # `wave --passes 10` job cut into small segments, the paper's gains as reference. Each worker
 # prints its own accounting when it stops (SIGTERM); this sums them and prints the time spent
 # outside compute (claims, artefact downloads, deliveries) against the compute time, and the

@@ -2,7 +2,7 @@
 # Runs `oga-worker run` on `wave --passes 1` and `--passes 10` for the cases kp, kf, both, once
 # with the calibrated K* as reference and once with the paper's fixed gains as the job's
 # reference gains, and prints a Markdown table to set beside the paper's Table 4.
-# Each job runs with its default segment plan (independent segments at the links, DESIGN §12);
+# Each job runs with its default segment plan (independent segments at the links, docs/model.md §12);
 # `restart: carry` runs as one segment (the old exact search with gains carried over).
 # Usage: bench/table4.sh [passes...]   (default: 1 10)
 # RESTARTS="prepass reference carry" picks the restart points compared (default: prepass);

@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# One job across machines (DESIGN §12, §14): `wave --passes N` (default 10), the paper's gains as
+# One job across machines (docs/model.md §12, §14): `wave --passes N` (default 10), the paper's gains as
 # reference, for each case given (default: both kf), side by side in one run:
 #   - `oga-worker run --threads 1` (the offline single thread, the same segment plan),
 #   - the real server on loopback with 1 worker of one thread,

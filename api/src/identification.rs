@@ -84,7 +84,7 @@ impl Identification {
 /// `base` with the fitted parameters of `fits` set, later files overriding earlier ones. The
 /// Coulomb smoothing, one value for the whole machine, becomes the inverse-variance mean of every
 /// fitted one (the plain mean where one has no interval). A fitted inertia or velocity loop
-/// moves the stability bound of KP (DESIGN §4): a KP range that now reaches beyond it is
+/// moves the stability bound of KP (docs/model.md §4): a KP range that now reaches beyond it is
 /// narrowed to end just inside (two decimals), as the built-in ranges do, and said so in the
 /// returned notes; a range whose lower end is already unstable is refused. The result is
 /// validated.

@@ -17,7 +17,7 @@ use std::collections::BTreeMap;
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, utoipa::ToSchema)]
 #[serde(rename_all = "lowercase")]
 pub enum GainsSource {
-    /// Calibrated on the paper's grid (DESIGN §9).
+    /// Calibrated on the paper's grid (docs/model.md §9).
     Calibrated,
     /// Given by the job (`reference_gains`).
     Job,
@@ -75,7 +75,7 @@ pub struct OgaMetrics {
     pub tracking_mean_um: f64,
     /// `100·(REF − OGA)/REF` of mean |ε_C|.
     pub improvement_pct: f64,
-    /// Samples where a quantity exceeds its limit *and* what holding the gains gives (DESIGN §7),
+    /// Samples where a quantity exceeds its limit *and* what holding the gains gives (docs/model.md §7),
     /// found by checking the true stitched run. 0 by construction: the search and the hand-over
     /// admit no such change; this count is the check.
     pub violations: usize,
@@ -159,7 +159,7 @@ pub struct SearchMetrics {
     pub elapsed_s: f64,
 }
 
-/// The restart point and what it alone gives (DESIGN §12).
+/// The restart point and what it alone gives (docs/model.md §12).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 #[serde(deny_unknown_fields)]
 pub struct RestartMetrics {
@@ -183,7 +183,7 @@ pub struct RestartMetrics {
     pub held_improvement_pct: f64,
 }
 
-/// The segments and their boundaries (DESIGN §12).
+/// The segments and their boundaries (docs/model.md §12).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 #[serde(deny_unknown_fields)]
 pub struct SegmentMetrics {

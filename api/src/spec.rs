@@ -329,8 +329,8 @@ impl JobSpec {
             })?,
             MachineSpec::Profile(p) => {
                 p.validate().map_err(|e| e.within("machine.profile"))?;
-                // A whole profile must keep every KP range inside its stability bound (DESIGN
-                // §4); refused here, at submit, rather than when a worker calibrates it.
+                // A whole profile must keep every KP range inside its stability bound
+                // (docs/model.md §4); refused here, at submit, rather than when a worker calibrates it.
                 oga_engine::stability::check_ranges(p, &Axis::ALL)
                     .map_err(|e| e.within("machine.profile"))?;
                 (**p).clone()
@@ -425,7 +425,7 @@ fn validate_toolpath(tp: &Toolpath, ts: f64, field: &str) -> Result<(), FieldErr
 impl JobSpec {
     /// The program of the trajectory, read for `profile`; `None` for other trajectories.
     /// The tool path is planned within the tolerance the program states or the job gives
-    /// (DESIGN §10, "Programs as posts write them").
+    /// (docs/model.md §10, "Programs as posts write them").
     fn program(&self, profile: &MachineProfile) -> Result<Option<Program>, FieldError> {
         let TrajectorySpec::Program(p) = &self.trajectory else {
             return Ok(None);
@@ -557,7 +557,7 @@ impl JobSpec {
 }
 
 impl JobSpec {
-    /// The complete job spec of the `wave` benchmark with `passes` passes (DESIGN §11).
+    /// The complete job spec of the `wave` benchmark with `passes` passes (docs/model.md §11).
     pub fn wave_example(passes: usize) -> JobSpec {
         use oga_engine::wave::{self, WaveOptions};
         let options = WaveOptions {
@@ -572,7 +572,7 @@ impl JobSpec {
     }
 
     /// The complete job spec of the five-axis `cone` benchmark with `contours` contours
-    /// (DESIGN §11).
+    /// (docs/model.md §11).
     pub fn cone_example(contours: usize) -> JobSpec {
         use oga_engine::cone::{self, ConeOptions};
         let options = ConeOptions {

@@ -1,4 +1,4 @@
-//! The HTTP API's request and response bodies (DESIGN §13).
+//! The HTTP API's request and response bodies (docs/model.md §13).
 
 use oga_engine::search::SegmentSpec;
 use serde::{Deserialize, Serialize};
@@ -63,7 +63,7 @@ impl JobStatus {
     }
 }
 
-/// Where a job is in its life (DESIGN §12).
+/// Where a job is in its life (docs/model.md §12).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, utoipa::ToSchema)]
 #[serde(rename_all = "lowercase")]
 pub enum Phase {
@@ -166,7 +166,7 @@ pub struct JobList {
 #[serde(rename_all = "lowercase")]
 pub enum TaskKind {
     Prepare,
-    /// The pre-pass of one search (DESIGN §12), with `restart: prepass`.
+    /// The pre-pass of one search (docs/model.md §12), with `restart: prepass`.
     Prepass,
     /// REF replayed on the perturbed models of the robustness check; it needs only the
     /// prepared job, so it runs beside the pre-passes and segments.
@@ -334,7 +334,7 @@ pub struct PreparedArtifact {
     pub tuned: Vec<oga_engine::axis::Axis>,
     pub reference_gains: oga_engine::axis::PerAxis<oga_engine::drive::Gains>,
     pub calibration: Option<oga_engine::calibrate::Calibration>,
-    /// Lattice offsets from `K*` of the restart gains (DESIGN §12).
+    /// Lattice offsets from `K*` of the restart gains (docs/model.md §12).
     #[serde(default)]
     pub restart: oga_engine::axis::PerAxis<oga_engine::search::candidates::Offsets>,
     /// The calibration of the restart gains, when they are not `K*`.

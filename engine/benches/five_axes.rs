@@ -1,4 +1,4 @@
-//! Cost per step of `both` against the number of tuned axes on the `cone` (DESIGN §11), and the
+//! Cost per step of `both` against the number of tuned axes on the `cone` (docs/model.md §11), and the
 //! approximate evaluators measured against the exact one, in one run on the same windows.
 //!
 //! For 2 … 5 tuned axes (Y A, Y A C, X Y A C, X Y Z A C) on the same window of `cone --passes 1`

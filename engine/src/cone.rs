@@ -1,4 +1,4 @@
-//! The five-axis benchmark `cone` (DESIGN §11), after NAS 979 / ISO 10791-7: a cone frustum
+//! The five-axis benchmark `cone` (docs/model.md §11), after NAS 979 / ISO 10791-7: a cone frustum
 //! finished by constant-height contours, generated as a CL tool path as a CAM system sends it.
 //!
 //! **Geometry.** In the cone's own frame K (axis `+z_K`, base in `z_K = 0`) the surface point at
@@ -20,7 +20,7 @@
 //!
 //! **Machine axes.** `A = ±acos(u_z)`: the first pose, from the machine's home `(A, C) = (0, 0)`,
 //! takes the branch `A > 0` (A ≈ 65°, C ≈ −5.5°), and every later pose the branch continuous with
-//! the one before (DESIGN §5). `u_z(θ) = sin β (cos λ cos α sin θ + sin λ cos θ) + cos β cos λ sin α`,
+//! the one before (docs/model.md §5). `u_z(θ) = sin β (cos λ cos α sin θ + sin λ cos θ) + cos β cos λ sin α`,
 //! so A sweeps `acos(u_z)` over `[A_min, A_max]` ≈ 65.1° … 85.0° once per turn ([`a_range`]).
 //! The azimuth of `u` grows by 360° per turn, so C falls by exactly 360° per contour; C is an
 //! endless rotary table and is **not unwound**: the links keep C, and after contour `i` it stands
@@ -31,7 +31,7 @@ use crate::tool::Tool;
 use nalgebra::{Rotation3, Vector3};
 use std::f64::consts::PI;
 
-/// Parameters of the benchmark; [`ConeOptions::default`] gives DESIGN §11.
+/// Parameters of the benchmark; [`ConeOptions::default`] gives docs/model.md §11.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct ConeOptions {
     /// Number of finishing contours.

@@ -1,4 +1,4 @@
-//! Kinematics of the table-table A/C machine (DESIGN §5).
+//! Kinematics of the table-table A/C machine (docs/model.md §5).
 //!
 //! Machine frame M with the spindle along `+Z_M`; `(X, Y, Z)` is the tool tip in M. The workpiece
 //! frame W sits on the C table, `h_A` above the A axis. A point maps W → M by

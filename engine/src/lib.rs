@@ -6,20 +6,20 @@
 //!
 //! ## Layout
 //! - [`axis`]: the five machine axes and per-axis containers.
-//! - [`calibrate`]: the best fixed gains `K*` on the paper's grid (DESIGN §9).
+//! - [`calibrate`]: the best fixed gains `K*` on the paper's grid (docs/model.md §9).
 //! - [`search`]: the receding-horizon search, its evaluators, segments and verification.
 //! - [`robustness`]: a schedule replayed on perturbed models (inertia, friction, current lag).
-//! - [`profile`]: the machine profile (every per-axis parameter of DESIGN §3) and its validation.
-//! - [`drive`]: the cascaded feed-drive simulator of one axis (DESIGN §3).
-//! - [`identify`]: fits an axis's drive parameters to a recorded servo trace (DESIGN §3).
-//! - [`stability`]: gain and phase margins of the linearised position loop (DESIGN §4, Eq. 17).
-//! - [`kinematics`]: FKT and IKT of the table-table A/C machine (DESIGN §5).
+//! - [`profile`]: the machine profile (every per-axis parameter of docs/model.md §3) and its validation.
+//! - [`drive`]: the cascaded feed-drive simulator of one axis (docs/model.md §3).
+//! - [`identify`]: fits an axis's drive parameters to a recorded servo trace (docs/model.md §3).
+//! - [`stability`]: gain and phase margins of the linearised position loop (docs/model.md §4, Eq. 17).
+//! - [`kinematics`]: FKT and IKT of the table-table A/C machine (docs/model.md §5).
 //! - [`tool`]: tool geometry and the contact point (Eqs. 5–6).
 //! - [`contour`]: contour errors against the reference contact path (Eqs. 1–4, 13).
-//! - [`plan`]: the feedrate planner, CL tool path → setpoints at `Ts` (DESIGN §10).
+//! - [`plan`]: the feedrate planner, CL tool path → setpoints at `Ts` (docs/model.md §10).
 //! - [`program`]: APT/CL and G-code readers and writers (a CAM program ↔ a CL tool path).
-//! - [`wave`]: the `wave` benchmark tool path (DESIGN §11).
-//! - [`cone`]: the five-axis `cone` benchmark tool path after NAS 979 (DESIGN §11).
+//! - [`wave`]: the `wave` benchmark tool path (docs/model.md §11).
+//! - [`cone`]: the five-axis `cone` benchmark tool path after NAS 979 (docs/model.md §11).
 //! - [`trajectory`]: a planned trajectory with its reference path, and constant-gain simulation.
 
 pub mod axis;
@@ -45,7 +45,7 @@ pub use axis::{Axis, PerAxis};
 pub use nalgebra::Vector3;
 
 /// Conversion of a position-loop gain `KP` as CNCs display it, in (m/min)/mm or
-/// (rad/min)/mrad, to the loop gain `Kv` in 1/s (DESIGN §2): `Kv = KP · 1000/60`.
+/// (rad/min)/mrad, to the loop gain `Kv` in 1/s (docs/model.md §2): `Kv = KP · 1000/60`.
 pub fn kv_from_kp(kp: f64) -> f64 {
     kp * 1000.0 / 60.0
 }

@@ -1,8 +1,8 @@
-//! Machine profile: every per-axis parameter of the feed-drive model (DESIGN §3) as data.
+//! Machine profile: every per-axis parameter of the feed-drive model (docs/model.md §3) as data.
 //!
 //! A profile is a file the user can write (JSON or TOML); [`MachineProfile::validate`] rejects
 //! non-finite, non-positive or inconsistent values and names the offending field. The stability of
-//! the KP ranges (DESIGN §4) is checked by [`crate::stability::check_ranges`], which the
+//! the KP ranges (docs/model.md §4) is checked by [`crate::stability::check_ranges`], which the
 //! calibration calls before anything is simulated.
 
 use crate::axis::{Axis, PerAxis};
@@ -163,11 +163,11 @@ pub struct MachineProfile {
     pub velocity_period_s: f64,
     /// Current-loop lag time constant `τi`, s.
     pub current_lag_s: f64,
-    /// Current-loop transport delay in velocity-loop cycles (1.5 in DESIGN §3); 0 … 4.
+    /// Current-loop transport delay in velocity-loop cycles (1.5 in docs/model.md §3); 0 … 4.
     pub current_delay_cycles: f64,
     /// Coulomb friction smoothing speed `ωs`, motor rad/s.
     pub coulomb_smoothing_rad_s: f64,
-    /// Height `h_A` of the table face above the A axis, mm (DESIGN §5).
+    /// Height `h_A` of the table face above the A axis, mm (docs/model.md §5).
     pub table_height_mm: f64,
     /// The five drives.
     pub axes: PerAxis<AxisProfile>,
@@ -178,7 +178,7 @@ pub struct MachineProfile {
 }
 
 impl MachineProfile {
-    /// The built-in `mikron-ucp710` profile (DESIGN §3 table).
+    /// The built-in `mikron-ucp710` profile (docs/model.md §3 table).
     pub fn mikron_ucp710() -> Self {
         let two_pi = 2.0 * PI;
         let rpm = two_pi / 60.0;

@@ -1,6 +1,6 @@
 //! How a schedule computed on the nominal model fares on perturbed ones.
 //!
-//! A real machine differs from its profile by far more than two implementations of DESIGN do.
+//! A real machine differs from its profile by far more than two implementations of the model (docs/model.md) do.
 //! [`assess`] replays the reference gains and the schedule on profiles whose inertia (±10 %),
 //! Coulomb and viscous friction (±20 %) and current-loop lag `τi` (±20 %) are changed on every
 //! axis, one at a time, and in a few seeded random combinations within the same bounds, and
@@ -194,7 +194,7 @@ pub struct ScheduleOnModels {
 /// The cases of [`cases`] a server's `robustness` task replays the schedule on; its verify task
 /// replays the others. On `wave --passes 10` (kf) the verify's own work (stitch, the true run,
 /// §7 checks, report) is about as long as 3 replays, so with 9 here both end together
-/// (ARCHITECTURE.md).
+/// (docs/design/robustness.md).
 pub const TASK_MODELS: usize = 9;
 
 /// Replays `schedule` (per sample) on the cases `models` of [`cases`].

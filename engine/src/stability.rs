@@ -1,4 +1,4 @@
-//! Gain and phase margins of the linearised position loop (DESIGN §4, Eq. 17).
+//! Gain and phase margins of the linearised position loop (docs/model.md §4, Eq. 17).
 //!
 //! With `s = jω`: `Gi = e^(−d·Tv·s)/(1+τi·s)`, `P = 1/(J·s+B)`, `Cv = Kpv·(1+1/(Tn·s))`,
 //! `Lv = Cv·Gi·P`, `Tvel = Lv/(1+Lv)`, `Lp = Kv·Tvel·e^(−Tp·s)/s`. The margins come from a
@@ -189,7 +189,7 @@ pub fn analyse(profile: &MachineProfile) -> PerAxis<AxisStability> {
     })
 }
 
-/// Refuses a profile whose KP range of `axes` reaches beyond the stability bound (DESIGN §9.1).
+/// Refuses a profile whose KP range of `axes` reaches beyond the stability bound (docs/model.md §9.1).
 pub fn check_ranges(profile: &MachineProfile, axes: &[Axis]) -> Result<(), FieldError> {
     for &axis in axes {
         let bound = PositionLoop::new(profile, axis).max_admissible_kp();

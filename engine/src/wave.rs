@@ -1,4 +1,4 @@
-//! The `wave` benchmark (DESIGN §11), generated as a CL tool path exactly as a CAM system would
+//! The `wave` benchmark (docs/model.md §11), generated as a CL tool path exactly as a CAM system would
 //! send it, so that it goes through the planner like any user's path.
 //!
 //! Surface `z = h(y) = 6·sin(2πy/100) + 1.2·sin(2πy/40 + 0.7)` mm, `y ∈ [0, 100]`, independent of
@@ -12,7 +12,7 @@ use crate::tool::Tool;
 use nalgebra::Vector3;
 use std::f64::consts::PI;
 
-/// Parameters of the benchmark; [`WaveOptions::default`] gives DESIGN §11.
+/// Parameters of the benchmark; [`WaveOptions::default`] gives docs/model.md §11.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct WaveOptions {
     /// Number of finishing passes.

@@ -1,4 +1,4 @@
-//! `K*` (DESIGN §9): the windowed coarse-to-fine calibration of long parts against the whole
+//! `K*` (docs/model.md §9): the windowed coarse-to-fine calibration of long parts against the whole
 //! grid over the whole trajectory.
 
 use oga_engine::axis::{Axis, PerAxis};

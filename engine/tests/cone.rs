@@ -1,4 +1,4 @@
-//! The five-axis `cone` benchmark (DESIGN §11, after NAS 979): its geometry against closed forms,
+//! The five-axis `cone` benchmark (docs/model.md §11, after NAS 979): its geometry against closed forms,
 //! its three program forms, and the five-axis search on a short window, where the approximate
 //! evaluators are measured against the exact one.
 

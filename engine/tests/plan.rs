@@ -1,4 +1,4 @@
-//! Feedrate planner (DESIGN §10) and the `wave` geometry (DESIGN §11).
+//! Feedrate planner (docs/model.md §10) and the `wave` geometry (docs/model.md §11).
 
 use oga_engine::kinematics::{ikt, Pose};
 use oga_engine::plan::{check_limits, limits, plan, PlannedTrajectory, Toolpath, ToolpathBlock};

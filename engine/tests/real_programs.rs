@@ -1,4 +1,4 @@
-//! Programs as CAM posts write them (DESIGN §10, "Programs as posts write them"): rounded
+//! Programs as CAM posts write them (docs/model.md §10, "Programs as posts write them"): rounded
 //! coordinates, inverse-time moves in TCP mode, work offsets, a first move that leaves axes
 //! out, tool words; planned within a tolerance, blended through block transitions.
 

@@ -1,4 +1,4 @@
-//! Independent segments (DESIGN §12): the return of the gains in non-cutting motion, the segment
+//! Independent segments (docs/model.md §12): the return of the gains in non-cutting motion, the segment
 //! plan at standstills, and the resumable hand-over at inner seams.
 
 use oga_engine::axis::{Axis, PerAxis};
@@ -327,7 +327,7 @@ fn the_gains_return_to_the_restart_point_in_a_link_and_hold_there_within_the_lim
     for s in &link {
         assert_eq!(s.returning, s.k + o.horizon < b, "step {}", s.k);
     }
-    // The jump or ramp keeps the rule of DESIGN §7 on the true run.
+    // The jump or ramp keeps the rule of docs/model.md §7 on the true run.
     let schedule = stitch(&p, m.trajectory.len(), &results).unwrap();
     let (violations, _) = check_constraints(m, &p, &schedule);
     assert!(violations.is_empty(), "{violations:?}");

@@ -1,4 +1,4 @@
-//! Stability margins of the position loop (DESIGN §4).
+//! Stability margins of the position loop (docs/model.md §4).
 
 use oga_engine::axis::Axis;
 use oga_engine::profile::MachineProfile;

@@ -2,8 +2,8 @@
 //!
 //! Orchestrates and stores; workers compute. A job becomes tasks — `prepare`, `prepass` (one per
 //! search, with `restart: prepass`), `reference`, `segment` ×n, `verify` and, when every
-//! boundary is independent, `robustness` beside it — that workers lease over HTTP (DESIGN
-//! §12–13).
+//! boundary is independent, `robustness` beside it — that workers lease over HTTP
+//! (docs/model.md §12–13).
 //!
 //! ## Layout
 //! - [`store`]: SQLite storage; every state transition is one guarded statement.

@@ -258,7 +258,7 @@ fn summary_table(report: &Report, wall_s: Option<f64>) -> String {
             format!("{:.2} %", report.oga.improvement_pct),
         ),
         (
-            "constraint violations (DESIGN §7 rule, checked on the true stitched run; 0 by construction)",
+            "constraint violations (docs/model.md §7 rule, checked on the true stitched run; 0 by construction)",
             "oga.violations",
             report.oga.violations.to_string(),
         ),

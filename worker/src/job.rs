@@ -100,7 +100,7 @@ pub fn prepare_base(spec: &JobSpec, profile: MachineProfile) -> Result<Prepared,
     let reference_gains = calibration.as_ref().map_or(start, |c| c.gains);
     let reference_run = machine.simulate_constant(reference_gains);
     let problem = Problem::new(&machine.profile, &spec.search, &tuned, reference_gains);
-    // The restart point (DESIGN §12): `K*`, or the best fixed values of the gains the case tunes.
+    // The restart point (docs/model.md §12): `K*`, or the best fixed values of the gains the case tunes.
     let calibrated_k_star = calibration.is_some() && to_calibrate.len() == tuned.len();
     let restart_calibration = match spec.search.restart {
         Restart::Calibrated if !(calibrated_k_star && spec.search.case == Case::Both) => {
@@ -152,7 +152,7 @@ pub fn prepare(spec: &JobSpec, profile: MachineProfile) -> Result<Prepared, CliE
 }
 
 impl Prepared {
-    /// The searches whose pre-pass chooses the restart point (DESIGN §12): with `restart:
+    /// The searches whose pre-pass chooses the restart point (docs/model.md §12): with `restart:
     /// prepass`, one per search of the portfolio, until their outcome is joined in; else none.
     pub fn prepass_searches(&self) -> Vec<Option<Member>> {
         match self.prepass {
@@ -243,7 +243,7 @@ pub fn run_segment(
     measured(&prepared.machine, &prepared.problem, run.finish())
 }
 
-/// The hand-over of a job's segments to the true stitched run (DESIGN §12), fresh or resumed
+/// The hand-over of a job's segments to the true stitched run (docs/model.md §12), fresh or resumed
 /// from a verify task's checkpoint; with `reconcile` every differing segment is searched again.
 /// Where a segment was searched several times (`preset: extended`), the best search is kept
 /// first (deterministically, so a resumed hand-over sees the same segments).

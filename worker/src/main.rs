@@ -120,8 +120,8 @@ enum Command {
         /// Machine profile file (JSON, or TOML by extension) in place of the spec's machine.
         #[arg(long)]
         profile: Option<PathBuf>,
-        /// A recorded trace (CSV, see README): replay its setpoints with its gains and print how
-        /// far the simulated position and current lie from the recorded ones.
+        /// A recorded trace (CSV, see docs/reference.md): replay its setpoints with its gains and
+        /// print how far the simulated position and current lie from the recorded ones.
         #[arg(long, conflicts_with = "program")]
         replay: Option<PathBuf>,
         /// Gains of the replayed trace where it has no `AXIS_kp`/`AXIS_kf` columns, e.g.
@@ -143,7 +143,7 @@ enum Command {
     /// Fit an axis's drive parameters (J, B, Tc, load; optionally ωs, Kpv, Tn) to a recorded
     /// trace; prints the fit as JSON (for `profile merge`) and a summary on stderr.
     Identify {
-        /// The recorded trace (CSV with a header; see README).
+        /// The recorded trace (CSV with a header; see docs/reference.md).
         trace: PathBuf,
         /// Axes to fit, e.g. --axis y --axis z or --axis y,z.
         #[arg(long = "axis", required = true, value_delimiter = ',')]
@@ -192,7 +192,7 @@ enum ProfileCommand {
 
 #[derive(Subcommand)]
 enum Example {
-    /// The `wave` benchmark part (DESIGN §11).
+    /// The `wave` benchmark part (docs/model.md §11).
     Wave {
         /// Number of zig-zag finishing passes.
         #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u32).range(1..=200))]
@@ -201,7 +201,7 @@ enum Example {
         #[arg(long, default_value = "json", value_parser = ["json", "apt", "gcode"])]
         format: String,
     },
-    /// The five-axis `cone` benchmark part after NAS 979 / ISO 10791-7 (DESIGN §11): all five
+    /// The five-axis `cone` benchmark part after NAS 979 / ISO 10791-7 (docs/model.md §11): all five
     /// axes move while cutting.
     Cone {
         /// Number of constant-height finishing contours (1 mm apart).

@@ -103,7 +103,7 @@ fn four_segments_stay_within_the_documented_gap_of_one() {
         four.report.oga.mean_abs_um
     );
     // Where a seam search merges, the segment's own later choices were made from another drive
-    // state; the hand-over checks each against DESIGN §7 from the true state and searches again
+    // state; the hand-over checks each against docs/model.md §7 from the true state and searches again
     // where one breaks it (here one did: the Y jerk at sample 340, before that check existed).
     assert_eq!(
         four.report.oga.violations, 0,

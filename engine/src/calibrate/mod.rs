@@ -1,4 +1,4 @@
-//! Calibration before the search (DESIGN §9): stable-admissible KP bounds, admissible ranges, and
+//! Calibration before the search (docs/model.md §9): stable-admissible KP bounds, admissible ranges, and
 //! the best fixed gains `K*` on the paper's grid (0.1 for KP, 0.01 for KF) minimising mean
 //! `|ε_C|` over the whole trajectory.
 //!
@@ -137,7 +137,7 @@ pub fn calibrate_gains(
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Method {
     /// Every grid value of every axis over the whole trajectory, each coordinate-descent sweep
-    /// scanning an axis's whole grid (DESIGN §9 as first built). Kept to measure the other
+    /// scanning an axis's whole grid (docs/model.md §9 as first built). Kept to measure the other
     /// against: its descent stops in local optima (on `wave --passes 1` at 2.297 µm, where fixed
     /// gains of 0.853 µm exist), and its cost grows with samples × grid values.
     WholeGrid,

@@ -1,4 +1,4 @@
-//! `K*` of a long part (DESIGN §9 at scale): the grid search on representative windows of the
+//! `K*` of a long part (docs/model.md §9 at scale): the grid search on representative windows of the
 //! trajectory, each axis's KP × KF grid searched coarse to fine, `K*` checked on the whole.
 //!
 //! The full method simulates every axis over the whole trajectory once per grid value and

@@ -1,10 +1,10 @@
-//! Feed-drive simulator of one axis (DESIGN §3).
+//! Feed-drive simulator of one axis (docs/model.md §3).
 //!
 //! The cascade runs at three rates: the IPO setpoint arrives every `Ts`; the position loop
 //! (P + velocity feed-forward) runs every `Tp` on a linearly interpolated setpoint and its output
 //! takes effect one `Tp` later; the velocity PI, the current loop and the mechanics run every `Tv`.
 //! Axes are independent: an axis's response depends only on its own setpoints and gains, which is
-//! what lets the search evaluate combinations exactly from per-axis responses (DESIGN §8).
+//! what lets the search evaluate combinations exactly from per-axis responses (docs/model.md §8).
 //!
 //! The whole state of a drive is the small `Copy` struct [`DriveState`], so any instant can be
 //! captured, serialised and resumed bit for bit.
@@ -237,7 +237,7 @@ impl DriveParams {
     }
 }
 
-/// Complete state of one drive between two IPO samples (DESIGN §3). `Copy`, so capture and resume
+/// Complete state of one drive between two IPO samples (docs/model.md §3). `Copy`, so capture and resume
 /// are exact.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -269,7 +269,7 @@ pub struct DriveState {
 }
 
 /// Simulated quantities of one axis at one IPO sample. Velocity, acceleration and jerk are
-/// backward differences of the simulated position at `Ts` (DESIGN §7).
+/// backward differences of the simulated position at `Ts` (docs/model.md §7).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct DriveSample {

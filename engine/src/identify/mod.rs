@@ -1,8 +1,8 @@
-//! Identification of one feed drive's parameters from a recorded servo trace (DESIGN §3).
+//! Identification of one feed drive's parameters from a recorded servo trace (docs/model.md §3).
 //!
 //! A machine's maker knows `J`, `B`, `Tc`, `T_load` and the velocity-loop settings; a workshop
 //! does not, but its CNC records, per servo period, the position setpoint, the actual position
-//! and the motor current. [`identify`] fits the parameters of the DESIGN §3 model to such a
+//! and the motor current. [`identify`] fits the parameters of the docs/model.md §3 model to such a
 //! record by *output-error* least squares: every evaluation replays the recorded setpoints with
 //! the gains that were active through the very simulator the search uses ([`replay`]), and the
 //! residual is the difference between the replayed and the measured position and current. So a
@@ -316,7 +316,7 @@ pub fn residuals(record: &AxisRecord, replay: &[DriveSample]) -> Residuals {
     }
 }
 
-/// Fits `options.parameters()` of `axis` to `record`, starting from `base` (DESIGN §3 model).
+/// Fits `options.parameters()` of `axis` to `record`, starting from `base` (docs/model.md §3 model).
 pub fn identify(
     base: &MachineProfile,
     axis: Axis,

@@ -1,4 +1,4 @@
-//! A start for the fit from the measured current alone: the mechanics of DESIGN §3,
+//! A start for the fit from the measured current alone: the mechanics of docs/model.md §3,
 //! `kT·i = J·ω̇ + B·ω + Tc·tanh(ω/ωs) + T_load`, is linear in `J`, `B`, `Tc`, `T_load`, so a
 //! linear least-squares fit on `ω`, `ω̇` from central differences of the measured position gives
 //! them directly. It ignores the current loop's lag and the 6 ms differences, which is why it

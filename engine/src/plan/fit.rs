@@ -1,4 +1,4 @@
-//! The path a CNC's look-ahead plans through rounded points (DESIGN §10, "Programs as posts
+//! The path a CNC's look-ahead plans through rounded points (docs/model.md §10, "Programs as posts
 //! write them"): a cubic smoothing spline of the axis positions over the chord length, each
 //! programmed point within the tolerance.
 //!

@@ -1,4 +1,4 @@
-//! Kinematic limits of the axes and the check of planned setpoints against them (DESIGN §10,
+//! Kinematic limits of the axes and the check of planned setpoints against them (docs/model.md §10,
 //! step 5).
 
 use crate::axis::{Axis, PerAxis};

@@ -1,4 +1,4 @@
-//! Feedrate planner: CL tool path + programmed feed → axis setpoints at `Ts` (DESIGN §10).
+//! Feedrate planner: CL tool path + programmed feed → axis setpoints at `Ts` (docs/model.md §10).
 //!
 //! Each block of the tool path (a cutting pass or a non-cutting link) is planned rest to rest:
 //! 1. IKT of every pose with branch continuity (or the block's own machine axes); a cubic spline

@@ -1,4 +1,4 @@
-//! The joint-space spline `q(s)` over the tool-tip chord length (DESIGN §10, step 1).
+//! The joint-space spline `q(s)` over the tool-tip chord length (docs/model.md §10, step 1).
 
 use crate::kinematics::Joints;
 

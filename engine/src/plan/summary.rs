@@ -1,4 +1,4 @@
-//! What the planner made of a tool path (DESIGN §10): how far the planned path lies from the
+//! What the planner made of a tool path (docs/model.md §10): how far the planned path lies from the
 //! programmed points, where and why the machine stops, and where the planned time exceeds the
 //! programmed one and what bounds it.
 

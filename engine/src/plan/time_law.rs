@@ -1,4 +1,4 @@
-//! One block's time law (DESIGN §10, steps 2–4): the feed-limit curve on a fine grid in `s`,
+//! One block's time law (docs/model.md §10, steps 2–4): the feed-limit curve on a fine grid in `s`,
 //! forward and backward passes in the `(s, ṡ)` plane, and the moving average of `s(t)`.
 
 use super::spline::JointSpline;

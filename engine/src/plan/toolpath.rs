@@ -1,4 +1,4 @@
-//! The CL tool path a job gives (DESIGN §10): blocks of poses in the workpiece frame with a
+//! The CL tool path a job gives (docs/model.md §10): blocks of poses in the workpiece frame with a
 //! programmed feed, and the bounds on what a tool path may ask of the planner.
 
 use crate::kinematics::{Joints, Pose};
@@ -23,7 +23,7 @@ pub struct Toolpath {
     /// Blocks, each planned rest to rest; a block starts where the previous one ended.
     pub blocks: Vec<ToolpathBlock>,
     /// How far the planned path may lie from the programmed points (a CNC's look-ahead fits
-    /// them within it, DESIGN §10 "Programs as posts write them"); absent, the path goes exactly
+    /// them within it, docs/model.md §10 "Programs as posts write them"); absent, the path goes exactly
     /// through every point (a spline through them), as for a path computed to full precision.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub tolerance: Option<PathTolerance>,

@@ -1,7 +1,7 @@
 //! APT / CL data as CAM post-processors write it (ISO 3592 / CAM-I CL words; the dialects of
 //! NX CL prints, CATIA, Fusion/CAMplete and commercial APT posts).
 //!
-//! Every statement falls in one of three kinds (README, "Programs"):
+//! Every statement falls in one of three kinds (docs/reference.md, "Programs"):
 //!
 //! | kind | statements |
 //! |---|---|
@@ -538,7 +538,7 @@ pub fn parse(text: &str, profile: &MachineProfile) -> Result<Program, ProgramErr
                 return Err(st.error(
                     word.at,
                     word.text,
-                    "unsupported statement (README, \"Programs\", lists the APT words OGA \
+                    "unsupported statement (docs/reference.md, \"Programs\", lists the APT words OGA \
                      applies, accepts and refuses)",
                 ));
             }

@@ -1,5 +1,5 @@
 //! Coordinate frames a program may put its poses in (`MCS/`, `MSYS/`, `TRACUT/`): a rigid
-//! transform `p_w = R·p + t` from the program's frame into the workpiece frame of DESIGN §5.
+//! transform `p_w = R·p + t` from the program's frame into the workpiece frame of docs/model.md §5.
 //! Tool axes turn with `R` only. A matrix as written is rounded to the program's decimals, so a
 //! rotation within [`ORTHONORMAL_TOLERANCE`] of orthonormal is replaced by its nearest rotation
 //! (the polar factor `U·Vᵀ` of its SVD); one further off — a scaling or a shear — is refused.

@@ -13,7 +13,7 @@
 //! | refused | `G41` `G42` (cutter compensation), `G68` `G68.2` `G68.3` (tilted planes), canned cycles `G73`–`G89`, `G28` `G30` `G53` `G10` `G92` (homing and offsets set by the program), `#` parameters, `O` subroutines and control words, `M98` `M99`, a change to another tool, every other word |
 //!
 //! Every move becomes a CL pose: by the FKT of the machine axes without TCP, through the IKT
-//! of its tool-tip pose with TCP (DESIGN §5), the rotary words choosing the branch. A first move
+//! of its tool-tip pose with TCP (docs/model.md §5), the rotary words choosing the branch. A first move
 //! that leaves axes out takes them from the job's start position (the profile's home by
 //! default), listed in the notes. Errors name line, column and word.
 

@@ -260,7 +260,7 @@ impl ReadOptions {
 }
 
 /// A program stop (`STOP`, `M0`) waits for the operator; it is planned as a rest of this long,
-/// s, enough for the drives to settle (DESIGN §12 can start an independent segment there).
+/// s, enough for the drives to settle (docs/model.md §12 can start an independent segment there).
 pub const STOP_REST_S: f64 = 1.0;
 
 /// Largest program accepted, bytes.

@@ -111,7 +111,7 @@ pub struct Problem {
     pub limits: PerAxis<AxisLimits>,
     /// `K*`, the origin of the gain lattice.
     pub reference: PerAxis<Gains>,
-    /// Lattice offsets of the restart gains (DESIGN §12): where every segment starts and where the
+    /// Lattice offsets of the restart gains (docs/model.md §12): where every segment starts and where the
     /// tuned gains return during non-cutting motion; zero (`K*`) unless set.
     pub restart: PerAxis<Offsets>,
 }

@@ -1,7 +1,7 @@
 //! Scoring the candidate combinations of one step (Eqs. 14–16), with two evaluators that share
 //! one contract and one scoring function:
 //!
-//! - [`Separable`]: axes are dynamically independent (DESIGN §3), so each axis is simulated once
+//! - [`Separable`]: axes are dynamically independent (docs/model.md §3), so each axis is simulated once
 //!   per *own* candidate over the horizon, and every combination is scored from those per-axis
 //!   responses — FKT, contact point, distance — in parallel, in preallocated buffers.
 //! - [`PerCombination`]: simulates every axis for every combination, as the paper does. It
@@ -50,7 +50,7 @@ pub struct StepOutcome {
     pub scored: u64,
     /// Combinations discarded by a constraint or a gain range.
     pub discarded: u64,
-    /// A return step (DESIGN §12): no cutting sample in the horizon, so the gains moved towards
+    /// A return step (docs/model.md §12): no cutting sample in the horizon, so the gains moved towards
     /// the restart point instead of being searched; `scored` and `discarded` are then 0.
     #[serde(default)]
     pub returning: bool,
@@ -99,7 +99,7 @@ impl Tally {
 #[derive(Clone, Debug)]
 pub(super) struct Response {
     gains: Gains,
-    /// Inside the gain ranges and not worse than holding on any constraint (DESIGN §7).
+    /// Inside the gain ranges and not worse than holding on any constraint (docs/model.md §7).
     pub(super) feasible: bool,
     /// Positions at `k, k+1, …, k+N+1`.
     position: [f64; SLOTS],
@@ -187,7 +187,7 @@ impl Response {
         }
     }
 
-    /// DESIGN §7: discarded if some quantity exceeds its limit *and* what holding gives there.
+    /// docs/model.md §7: discarded if some quantity exceeds its limit *and* what holding gives there.
     pub(super) fn check_against(&mut self, hold: &Response, limits: &AxisLimits, horizon: usize) {
         self.feasible = limits.admits(self.gains)
             && (0..horizon).all(|j| {
@@ -344,7 +344,7 @@ pub fn shifted(current: Offsets, levels: Offsets) -> Offsets {
     [current[0] + levels[0], current[1] + levels[1]]
 }
 
-/// The fast, exact evaluator (DESIGN §8).
+/// The fast, exact evaluator (docs/model.md §8).
 pub struct Separable {
     /// Per axis: one response per own candidate (tuned) or the hold response only (untuned).
     banks: PerAxis<Vec<Response>>,
@@ -366,7 +366,7 @@ impl Separable {
 
 impl Separable {
     /// Simulates every tuned axis's own candidates (and every untuned axis's hold) over the
-    /// horizon, and marks the feasible ones (DESIGN §7).
+    /// horizon, and marks the feasible ones (docs/model.md §7).
     pub(super) fn simulate_banks(
         &mut self,
         machine: &Machine,
@@ -527,7 +527,7 @@ impl Evaluator for PerCombination {
         state: &SearchState,
     ) -> StepOutcome {
         let (k, horizon) = (state.k, problem.options.horizon);
-        // The hold responses are the reference of the constraint rule (DESIGN §7).
+        // The hold responses are the reference of the constraint rule (docs/model.md §7).
         let holds: Vec<Response> = Axis::ALL
             .iter()
             .map(|&a| {

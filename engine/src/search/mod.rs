@@ -1,4 +1,4 @@
-//! Receding-horizon gain search (DESIGN §8, Eqs. 7–21).
+//! Receding-horizon gain search (docs/model.md §8, Eqs. 7–21).
 //!
 //! - [`options`]: the search options and their limits.
 //! - [`candidates`]: the fixed problem — tuned axes, candidate changes, constraint limits.

@@ -1,4 +1,4 @@
-//! Options of the receding-horizon search (DESIGN §8, §12), with their defaults and limits.
+//! Options of the receding-horizon search (docs/model.md §8, §12), with their defaults and limits.
 
 use crate::axis::Axis;
 use crate::profile::FieldError;
@@ -69,7 +69,7 @@ pub enum EvaluatorKind {
     #[default]
     Auto,
     /// One horizon simulation per axis per own candidate; combinations scored from the
-    /// per-axis responses (DESIGN §8).
+    /// per-axis responses (docs/model.md §8).
     Separable,
     /// Simulates every combination, the paper's way; the slow reference.
     PerCombination,
@@ -114,14 +114,14 @@ impl EvaluatorKind {
 }
 
 /// Where every cutting run that follows a long enough non-cutting stretch starts its gains
-/// (DESIGN §12): the schedule returns the tuned gains there during the stretch and holds them, so
+/// (docs/model.md §12): the schedule returns the tuned gains there during the stretch and holds them, so
 /// the run's segment is independent of everything before it.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Default, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum Restart {
     /// `K*`, the job's reference gains (the REF run's gains).
     Reference,
-    /// The calibrated best fixed gains (DESIGN §9), computed in `prepare` even when the job gives
+    /// The calibrated best fixed gains (docs/model.md §9), computed in `prepare` even when the job gives
     /// its reference gains; rounded to the gain lattice `K* + n·δ0`.
     Calibrated,
     /// Where a pre-pass ends (the default): in `prepare`, before the segments, the search runs
@@ -148,7 +148,7 @@ impl Restart {
     }
 }
 
-/// How far the search looks beyond the paper's receding-horizon step (issue 12, DESIGN §8).
+/// How far the search looks beyond the paper's receding-horizon step (issue 12, docs/model.md §8).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Default, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum Preset {
@@ -256,7 +256,7 @@ pub const MAX_LEVELS: usize = 9;
 /// Largest number of combinations scored per step.
 pub const MAX_COMBINATIONS: usize = 2_000_000;
 
-/// Search options; every field has the default of DESIGN §8/§12.
+/// Search options; every field has the default of docs/model.md §8/§12.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct SearchOptions {
@@ -282,7 +282,7 @@ pub struct SearchOptions {
     pub n_b: usize,
     /// Samples each chosen change is applied before the next search; 1 … N/2.
     pub receding_step: usize,
-    /// Where cutting runs restart their gains after non-cutting motion (DESIGN §12).
+    /// Where cutting runs restart their gains after non-cutting motion (docs/model.md §12).
     pub restart: Restart,
     /// Pre-pass runs for `restart: prepass`: each searches the first cutting run from where the
     /// previous one ended, stopping early once it stops changing, and the start from which the
@@ -295,16 +295,16 @@ pub struct SearchOptions {
     /// coordinate descent stops. Each start costs about one more calibration descent.
     pub calibration_starts: usize,
     /// Samples a non-cutting stretch must leave between its start and an independent segment
-    /// boundary, for the gains to return and the drive states to converge (DESIGN §12); the
+    /// boundary, for the gains to return and the drive states to converge (docs/model.md §12); the
     /// boundary also lies `horizon + 1` samples before the next cutting sample.
     pub settle_steps: usize,
-    /// Target steps per segment task (DESIGN §12): independent runs shorter than this are merged
+    /// Target steps per segment task (docs/model.md §12): independent runs shorter than this are merged
     /// up to it, and only a run longer than it is split inside (at inner seams).
     pub segment_steps: usize,
-    /// Warm-up steps searched before a segment's first step at an inner seam (DESIGN §12).
+    /// Warm-up steps searched before a segment's first step at an inner seam (docs/model.md §12).
     pub warmup_steps: usize,
     /// A cutting run longer than this many steps is split at anchored seams into pieces of
-    /// nearly equal length up to it, each a segment of its own (DESIGN §12, "long cutting
+    /// nearly equal length up to it, each a segment of its own (docs/model.md §12, "long cutting
     /// runs"); 0 = never: a long run is split at inner seams only. 0 or 1 000 … 1 000 000.
     pub anchor_every: usize,
     /// Steps before an anchored seam in which the gains return to the restart point, as in

@@ -4,7 +4,7 @@
 //! Every search of a piece starts from the same state (the restart prefix, or the same warm-up
 //! origin at an inner seam) and, at an independent boundary, ends with the gains back at the
 //! restart point, so a piece's searches are interchangeable: keeping one per piece still gives a
-//! schedule that the hand-over and DESIGN §7's check treat like any other. The choice is made on
+//! schedule that the hand-over and docs/model.md §7's check treat like any other. The choice is made on
 //! the piece's own cutting samples, simulated with the restart gains before and after it; at an
 //! independent boundary that is the true stitched run up to the residual reported there.
 

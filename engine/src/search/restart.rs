@@ -1,11 +1,11 @@
-//! Return of the gains to the restart point during non-cutting motion (DESIGN §12).
+//! Return of the gains to the restart point during non-cutting motion (docs/model.md §12).
 //!
 //! When no sample of the horizon cuts, every candidate costs 0 and the tie-break of Eq. 21 would
 //! hold the gains wherever the last cut left them, so they would drift from run to run. Instead
 //! each tuned axis moves towards its restart offsets as fast as the constraints allow: the whole
-//! way at once when the DESIGN §7 rule admits the jump (always where the drive is at rest), else
+//! way at once when the docs/model.md §7 rule admits the jump (always where the drive is at rest), else
 //! the largest admissible part of it (halving the remaining distance), else the candidate change
-//! that comes closest. Axes are independent (DESIGN §3) and the cost is 0, so each axis is decided
+//! that comes closest. Axes are independent (docs/model.md §3) and the cost is 0, so each axis is decided
 //! alone: a few horizon simulations per axis, no combination scoring.
 
 use super::candidates::{Offsets, Problem};
@@ -189,7 +189,7 @@ pub struct MemberPrepass {
 /// later run then starts there. The end of the last run is not scored and so not chosen; with
 /// one run the restart point is `K*`. Scoring by the searched run, not by the gains held, matters:
 /// held fixed, end gains of `kp` and `kf` searches are often worse than `K*` although searches
-/// from them do better (measured on `wave`: DESIGN §12 notes in ARCHITECTURE.md).
+/// from them do better (measured on `wave`: docs/design/segments.md).
 pub fn prepass_restart(
     machine: &Machine,
     problem: &Problem,
@@ -281,7 +281,7 @@ pub fn combine_prepasses(outcomes: Vec<PrepassOutcome>) -> Option<PrepassOutcome
     Some(outcome)
 }
 
-/// The searches whose pre-pass chooses the restart point of a job (DESIGN §12): with `restart:
+/// The searches whose pre-pass chooses the restart point of a job (docs/model.md §12): with `restart:
 /// prepass`, every search of the portfolio, or the job's own search (`None`) without one; with any
 /// other restart point, none.
 pub fn prepass_searches(options: &SearchOptions) -> Vec<Option<Member>> {

@@ -1,4 +1,4 @@
-//! Segments of the search and their checkpoints (DESIGN §12).
+//! Segments of the search and their checkpoints (docs/model.md §12).
 //!
 //! A segment searches the steps `[start, end)`: it starts from the state of the whole prefix
 //! simulated with `K*` up to `start − W`, searches the `W` warm-up steps, and keeps what it
@@ -16,7 +16,7 @@ use crate::trajectory::{Machine, Trajectory};
 use serde::{Deserialize, Serialize};
 use std::borrow::Cow;
 
-/// How a segment's first step relates to what comes before it (DESIGN §12).
+/// How a segment's first step relates to what comes before it (docs/model.md §12).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum Boundary {
@@ -85,7 +85,7 @@ impl SegmentSpec {
     }
 }
 
-/// Independent boundaries of a trajectory (DESIGN §12): one per non-cutting stretch that follows a
+/// Independent boundaries of a trajectory (docs/model.md §12): one per non-cutting stretch that follows a
 /// cutting sample and is long enough, at the step `b − N − 1` before its next cutting sample `b`
 /// (so the next segment may still pre-adjust its gains in the stretch's last `N` samples), and at
 /// least `settle_steps` after the stretch's first sample (for the return and the convergence).
@@ -112,7 +112,7 @@ pub fn independent_boundaries(trajectory: &Trajectory, options: &SearchOptions) 
 }
 
 /// Splits the steps `0 … samples−2` (one per IPO sample after the first) into segments
-/// (DESIGN §12). With a restart point, at the independent boundaries: runs between them shorter
+/// (docs/model.md §12). With a restart point, at the independent boundaries: runs between them shorter
 /// than `segment_steps` are merged up to it; a run longer than `anchor_every` is split at
 /// anchored seams into pieces of at most that length, one segment each; and a run longer than
 /// `segment_steps` only is split into nearly equal inner segments with a warm-up of at most

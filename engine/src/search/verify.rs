@@ -1,5 +1,5 @@
 //! Stitching segment schedules, handing segments over to the true stitched run, and verifying
-//! it (DESIGN §12).
+//! it (docs/model.md §12).
 //!
 //! A segment starts from the restart prefix (plus a warm-up at an inner seam), so at a boundary
 //! the true stitched state may differ from the segment's own start. At an independent boundary
@@ -7,7 +7,7 @@
 //! converged, so only a residual of nanometres is left and the schedule is kept ([`SeamRepair`]
 //! reports it). At an inner seam [`HandOver`] searches on from the true state until the gains
 //! meet the segment's own. [`verify`] then simulates the stitched schedule and checks the rule of
-//! DESIGN §7 on that true run.
+//! docs/model.md §7 on that true run.
 
 use super::candidates::{AxisLimits, Offsets, Problem, QUANTITY_NAMES};
 use super::evaluate::{evaluator_for, Evaluator, SearchState};
@@ -117,7 +117,7 @@ pub struct HandOverCheckpoint {
     pub replaced: Vec<SegmentResult>,
     /// The seam search under way in segment `next`; its segment's `start` is where it began.
     pub search: Option<Checkpoint>,
-    /// Whether that search began where a kept choice broke the rule of DESIGN §7 (it may then
+    /// Whether that search began where a kept choice broke the rule of docs/model.md §7 (it may then
     /// merge only after its first step).
     #[serde(default)]
     pub after_violation: bool,
@@ -148,7 +148,7 @@ impl HandOverCheckpoint {
 ///
 /// A kept choice was made from the segment's own state, not the true one, so the true run is
 /// simulated sample by sample as it is handed over and every kept gain change is checked against
-/// the rule of DESIGN §7 from the true state; where one breaks it, the search takes over again
+/// the rule of docs/model.md §7 from the true state; where one breaks it, the search takes over again
 /// from the sample before (and may merge again later). The stitched run therefore keeps the
 /// rule everywhere, by construction.
 pub struct HandOver<'a> {
@@ -414,7 +414,7 @@ impl<'a> HandOver<'a> {
     }
 
     /// Simulates segment `next`'s kept schedule from the true state, checking each kept gain
-    /// change against the rule of DESIGN §7 from the true state; moves on at the segment's end,
+    /// change against the rule of docs/model.md §7 from the true state; moves on at the segment's end,
     /// or starts a search where a kept change breaks the rule.
     fn advance_truth(&mut self) {
         let segment = &self.segments[self.next];
@@ -463,7 +463,7 @@ impl<'a> HandOver<'a> {
 }
 
 /// Whether changing the gains to `offsets` for the sample after `state` breaks the rule of
-/// DESIGN §7 on some axis: a quantity over its limit and over what holding the gains gives, or a
+/// docs/model.md §7 on some axis: a quantity over its limit and over what holding the gains gives, or a
 /// gain outside its range.
 fn breaks_rule(
     machine: &Machine,
@@ -518,7 +518,7 @@ pub fn repair_seams(
 }
 
 /// A sample of the true run where a quantity exceeds its limit *and* what holding the previous
-/// sample's gains from the true state would give there (the rule of DESIGN §7), or a gain
+/// sample's gains from the true state would give there (the rule of docs/model.md §7), or a gain
 /// outside its range.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]

@@ -1,4 +1,4 @@
-//! The HTTP API (DESIGN §13).
+//! The HTTP API (docs/model.md §13).
 //!
 //! - [`error`]: `ApiError`, every answer that is not a success, as problem+json.
 //! - [`extract`]: body, query and path extractors whose rejections are problems; body limits.

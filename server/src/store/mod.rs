@@ -1,4 +1,4 @@
-//! Storage of jobs, tasks, leases, artefacts and results in SQLite (DESIGN §12).
+//! Storage of jobs, tasks, leases, artefacts and results in SQLite (docs/model.md §12).
 //!
 //! WAL journal, `synchronous = FULL`, `busy_timeout` on every connection through the connect
 //! options, and every write in a `BEGIN IMMEDIATE` transaction on a single-connection writer
