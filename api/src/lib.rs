@@ -13,6 +13,8 @@
 //!   tests; the server does not link it.
 //! - [`figures`]: the per-sample series of a finished job that its plots show.
 //! - [`export`]: schedule exports (CSV, LinuxCNC halstreamer + HAL) and their readers.
+//! - [`workflow`]: the job's task graph as a pure function, which the server's store and
+//!   `oga-worker run` both walk.
 //! - [`identification`]: drive parameters fitted to a recorded trace, and their merge into a
 //!   machine profile.
 
@@ -24,5 +26,6 @@ pub mod identification;
 pub mod report;
 pub mod spec;
 pub mod wire;
+pub mod workflow;
 
 pub use spec::{JobSpec, MachineSpec, PartialAxes, TrajectorySpec};

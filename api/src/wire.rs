@@ -201,8 +201,15 @@ pub const WORKER_PROTOCOL: u32 = 1;
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 #[serde(deny_unknown_fields)]
 pub struct ClaimRequest {
-    /// Stable worker name (one per process).
+    /// Stable worker name (one per process): 1–64 printable characters without spaces, `/`,
+    /// `\` or `..` ([`worker_name_problem`]).
+    #[schema(
+        min_length = 1,
+        max_length = 64,
+        pattern = r"^(?!.*\.\.)(?!\.$)[^/\\\s\x00-\x1f\x7f-\x9f]{1,64}$"
+    )]
     pub worker: String,
+    #[schema(min_length = 1, max_length = 200)]
     pub host: String,
     /// The worker's [`WORKER_PROTOCOL`]; it must be the server's. Absent (a worker from before
     /// protocols) reads as 0 and is refused like any other.
@@ -387,6 +394,25 @@ pub struct RobustnessShare {
     pub on_models: oga_engine::robustness::ScheduleOnModels,
 }
 
+/// Why `name` cannot name a worker, `None` when it can: 1–64 printable characters, no path
+/// separator and no `..` (a worker's name is also its spool directory's).
+pub fn worker_name_problem(name: &str) -> Option<&'static str> {
+    let count = name.chars().count();
+    if count == 0 || count > 64 {
+        Some("must be 1 … 64 characters")
+    } else if name.chars().any(|c| c.is_control() || c.is_whitespace()) {
+        Some("must be printable characters without spaces")
+    } else if name.contains(['/', '\\']) || name.contains("..") || name == "." {
+        Some("must not contain `/`, `\\` or `..` (it names a directory)")
+    } else {
+        None
+    }
+}
+
+/// The unit of every `KP` a schedule gives, as CNCs display it: the server stores only schedules
+/// in this unit, so an export's header is never a worker's text.
+pub const KP_UNIT: &str = "(m/min)/mm for X Y Z, (rad/min)/mrad for A C";
+
 /// A gain schedule as served: one row per IPO sample.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 #[serde(deny_unknown_fields)]
@@ -396,7 +422,7 @@ pub struct ScheduleDoc {
     /// Axis order of the gain columns.
     #[schema(value_type = Vec<String>)]
     pub axes: Vec<oga_engine::axis::Axis>,
-    /// `KP` unit, as CNCs display it.
+    /// `KP` unit, as CNCs display it: [`KP_UNIT`].
     pub kp_unit: String,
     pub rows: Vec<ScheduleRow>,
 }

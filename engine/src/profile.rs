@@ -97,9 +97,8 @@ impl AxisProfile {
 
     fn validate(&self, axis: Axis) -> Result<(), FieldError> {
         match (self.transmission, axis.is_rotary()) {
-            (Transmission::LeadMm(v), false) | (Transmission::GearRatio(v), true) => {
-                positive("transmission", v)?
-            }
+            (Transmission::LeadMm(v), false) => plausible("transmission", v, [0.1, 1e3])?,
+            (Transmission::GearRatio(v), true) => plausible("transmission", v, [0.1, 1e4])?,
             (Transmission::LeadMm(_), true) => {
                 return Err(FieldError::new(
                     "transmission",
@@ -113,13 +112,19 @@ impl AxisProfile {
                 ))
             }
         }
-        positive("inertia_kg_m2", self.inertia_kg_m2)?;
+        plausible("inertia_kg_m2", self.inertia_kg_m2, [1e-6, 10.0])?;
         non_negative("viscous_nms_per_rad", self.viscous_nms_per_rad)?;
+        plausible("viscous_nms_per_rad", self.viscous_nms_per_rad, [0.0, 1e3])?;
         non_negative("coulomb_nm", self.coulomb_nm)?;
-        finite("load_torque_nm", self.load_torque_nm)?;
-        positive("torque_constant_nm_per_a", self.torque_constant_nm_per_a)?;
-        positive("nominal_current_a", self.nominal_current_a)?;
-        positive("max_current_a", self.max_current_a)?;
+        plausible("coulomb_nm", self.coulomb_nm, [0.0, 1e3])?;
+        plausible("load_torque_nm", self.load_torque_nm, [-1e4, 1e4])?;
+        plausible(
+            "torque_constant_nm_per_a",
+            self.torque_constant_nm_per_a,
+            [0.01, 100.0],
+        )?;
+        plausible("nominal_current_a", self.nominal_current_a, [0.01, 2e3])?;
+        plausible("max_current_a", self.max_current_a, [0.01, 2e3])?;
         if self.max_current_a < self.nominal_current_a {
             return Err(FieldError::new(
                 "max_current_a",
@@ -136,11 +141,20 @@ impl AxisProfile {
                 format!("holding the load needs {hold:.3} A, beyond max_current_a"),
             ));
         }
-        positive("velocity_kp_nms_per_rad", self.velocity_kp_nms_per_rad)?;
-        positive("velocity_tn_s", self.velocity_tn_s)?;
-        positive("v_max", self.v_max)?;
-        positive("a_max", self.a_max)?;
-        positive("j_max", self.j_max)?;
+        plausible(
+            "velocity_kp_nms_per_rad",
+            self.velocity_kp_nms_per_rad,
+            [1e-4, 1e4],
+        )?;
+        plausible("velocity_tn_s", self.velocity_tn_s, [1e-5, 10.0])?;
+        let [v, a, j] = if axis.is_rotary() {
+            PLAUSIBLE_ROTARY_LIMITS
+        } else {
+            PLAUSIBLE_LINEAR_LIMITS
+        };
+        plausible("v_max", self.v_max, v)?;
+        plausible("a_max", self.a_max, a)?;
+        plausible("j_max", self.j_max, j)?;
         range("kp_range", self.kp_range, true)?;
         range("kf_range", self.kf_range, false)?;
         self.default_gains
@@ -311,9 +325,9 @@ impl MachineProfile {
         if self.name.trim().is_empty() {
             return Err(FieldError::new("name", "must not be empty"));
         }
-        positive("ipo_period_s", self.ipo_period_s)?;
-        positive("position_period_s", self.position_period_s)?;
-        positive("velocity_period_s", self.velocity_period_s)?;
+        plausible("ipo_period_s", self.ipo_period_s, [1e-4, 0.1])?;
+        plausible("position_period_s", self.position_period_s, [1e-5, 0.1])?;
+        plausible("velocity_period_s", self.velocity_period_s, [1e-6, 0.01])?;
         divides(
             "position_period_s",
             self.position_period_s,
@@ -330,7 +344,7 @@ impl MachineProfile {
                 "loop periods must lie between 1 µs (velocity) and 100 ms (IPO)",
             ));
         }
-        positive("current_lag_s", self.current_lag_s)?;
+        plausible("current_lag_s", self.current_lag_s, [1e-6, 0.1])?;
         finite("current_delay_cycles", self.current_delay_cycles)?;
         if !(0.0..=4.0).contains(&self.current_delay_cycles) {
             return Err(FieldError::new(
@@ -338,7 +352,11 @@ impl MachineProfile {
                 format!("must lie in [0, 4], got {}", self.current_delay_cycles),
             ));
         }
-        positive("coulomb_smoothing_rad_s", self.coulomb_smoothing_rad_s)?;
+        plausible(
+            "coulomb_smoothing_rad_s",
+            self.coulomb_smoothing_rad_s,
+            [1e-3, 1e4],
+        )?;
         finite("table_height_mm", self.table_height_mm)?;
         if let Some(home) = &self.home {
             if let Some(v) = home
@@ -369,6 +387,27 @@ fn finite(field: &str, v: f64) -> Result<(), FieldError> {
         Err(FieldError::new(
             field,
             format!("must be a finite number, got {v}"),
+        ))
+    }
+}
+
+/// What a machine tool's linear feed drive can have: `V_max` 0.1 mm/s … 20 m/s, `A_max`
+/// 1 mm/s² … 1 000 m/s², `J_max` 10 mm/s³ … 10⁶ m/s³ (beyond them a value is a typo or a unit
+/// error, and the simulation would not mean anything).
+const PLAUSIBLE_LINEAR_LIMITS: [[f64; 2]; 3] = [[0.1, 2e4], [1.0, 1e6], [10.0, 1e9]];
+
+/// The same for a rotary axis, in rad/s, rad/s², rad/s³.
+const PLAUSIBLE_ROTARY_LIMITS: [[f64; 2]; 3] = [[1e-3, 1e3], [1e-3, 1e5], [1e-2, 1e8]];
+
+/// Refuses a value that is not finite or lies outside the physically plausible `[lo, hi]`.
+fn plausible(field: &str, v: f64, [lo, hi]: [f64; 2]) -> Result<(), FieldError> {
+    finite(field, v)?;
+    if (lo..=hi).contains(&v) {
+        Ok(())
+    } else {
+        Err(FieldError::new(
+            field,
+            format!("{v} lies outside the physically plausible range {lo} … {hi}"),
         ))
     }
 }

@@ -11,27 +11,38 @@
 //!   plan is a pure function of the spec).
 //! - [`check_figures`]: the report's headline figures are those of the schedule simulated once
 //!   more, by the server: REF and OGA mean |ε_C| and the improvement.
+//! - [`check_lattice`]: the gain offsets a segment or a pre-pass delivers are lattice points of
+//!   the job's tuned axes whose gains lie in the profile's ranges.
+//!
+//! - [`check_prepared`], [`check_prepass`], [`check_segment`]: a result is one of its task
+//!   (its segment, its search, the plan of the job's segments), with finite errors.
+//!
+//! [`check_delivery`] runs the checks a task's result needs, before the store's transaction (they
+//! simulate and plan, which must not hold the write lock); the store then checks what it alone
+//! knows (segment plans, task counts, the other tasks' results).
 
 use oga_api::report::Report;
 use oga_api::spec::JobSpec;
-use oga_api::wire::{PreparedArtifact, ScheduleDoc, KP_UNIT};
+use oga_api::wire::{PreparedArtifact, ScheduleDoc, TaskKind, VerifyArtifact, KP_UNIT};
 use oga_engine::axis::{Axis, PerAxis};
 use oga_engine::contour::{improvement_pct, Window};
 use oga_engine::drive::Gains;
 use oga_engine::profile::{FieldError, MachineProfile};
+use oga_engine::search::candidates::{Offsets, Problem};
+use oga_engine::search::restart::PrepassOutcome;
+use oga_engine::search::{plan_segments, SegmentResult, SegmentSpec};
 use oga_engine::trajectory::{Machine, Trajectory};
+use serde::de::DeserializeOwned;
 
 /// Relative difference under which a re-simulated figure equals the reported one (the engine is
 /// deterministic, so they are bit-identical when the worker ran this server's code).
 pub const FIGURE_TOLERANCE: f64 = 1e-9;
 
-/// Checks a schedule against the job's profile and planned trajectory (see the module docs);
-/// errors name the field under `schedule`.
-pub fn check_schedule(
-    schedule: &ScheduleDoc,
-    profile: &MachineProfile,
-    trajectory: &Trajectory,
-) -> Result<(), FieldError> {
+/// Checks what an export writes: the axes once each in axis order, the server's units, the
+/// profile's IPO period, and every gain finite and inside the profile's ranges (Eq. 20; the
+/// profile's own check keeps the ranges inside the stability bounds). Errors name the field
+/// under `schedule`.
+pub fn check_gains(schedule: &ScheduleDoc, profile: &MachineProfile) -> Result<(), FieldError> {
     let at = |f: &str| format!("schedule.{f}");
     if schedule.axes != Axis::ALL {
         return Err(FieldError::new(
@@ -52,9 +63,39 @@ pub fn check_schedule(
             format!("must be the profile's IPO period {ts} s"),
         ));
     }
+    for (k, row) in schedule.rows.iter().enumerate() {
+        if row.gains.len() != Axis::ALL.len() {
+            return Err(FieldError::new(
+                at(&format!("rows[{k}].gains")),
+                "needs one [KP, KF] per axis",
+            ));
+        }
+        for (axis, &[kp, kf]) in Axis::ALL.iter().zip(&row.gains) {
+            let p = &profile.axes[*axis];
+            Gains { kp, kf }
+                .validate_in(p.kp_range, p.kf_range)
+                .map_err(|e| {
+                    FieldError::new(
+                        at(&format!("rows[{k}].gains.{}.{}", axis.name(), e.field)),
+                        e.message,
+                    )
+                })?;
+        }
+    }
+    Ok(())
+}
+
+/// Checks a schedule against the job's profile and planned trajectory: [`check_gains`], and one
+/// row per planned sample at `k·Ts` with an arc length that starts at 0 and never decreases.
+pub fn check_schedule(
+    schedule: &ScheduleDoc,
+    profile: &MachineProfile,
+    trajectory: &Trajectory,
+) -> Result<(), FieldError> {
+    check_gains(schedule, profile)?;
     if schedule.rows.len() != trajectory.len() {
         return Err(FieldError::new(
-            at("rows"),
+            "schedule.rows",
             format!(
                 "has {} rows for the {} planned samples",
                 schedule.rows.len(),
@@ -62,9 +103,10 @@ pub fn check_schedule(
             ),
         ));
     }
+    let ts = profile.ipo_period_s;
     let mut last_s = 0.0;
     for (k, row) in schedule.rows.iter().enumerate() {
-        let field = |f: &str| at(&format!("rows[{k}].{f}"));
+        let field = |f: &str| format!("schedule.rows[{k}].{f}");
         if row.t_s != k as f64 * ts {
             return Err(FieldError::new(field("t_s"), format!("must be {k}·Ts")));
         }
@@ -76,22 +118,6 @@ pub fn check_schedule(
             ));
         }
         last_s = row.s_mm;
-        if row.gains.len() != Axis::ALL.len() {
-            return Err(FieldError::new(field("gains"), "needs one [KP, KF] per axis"));
-        }
-        for (axis, &[kp, kf]) in Axis::ALL.iter().zip(&row.gains) {
-            let p = &profile.axes[*axis];
-            let inside = |v: f64, [lo, hi]: [f64; 2]| v.is_finite() && v >= lo && v <= hi;
-            if !inside(kp, p.kp_range) || !inside(kf, p.kf_range) {
-                return Err(FieldError::new(
-                    field(&format!("gains.{}", axis.name())),
-                    format!(
-                        "KP {kp}, KF {kf} lie outside the profile's ranges KP {:?}, KF {:?}",
-                        p.kp_range, p.kf_range
-                    ),
-                ));
-            }
-        }
     }
     Ok(())
 }
@@ -165,7 +191,11 @@ pub fn check_figures(
         .contour_summary(cutting)
         .mean_abs_um;
     let figures = [
-        ("report.ref.mean_abs_um", report.reference.mean_abs_um, reference),
+        (
+            "report.reference.mean_abs_um",
+            report.reference.mean_abs_um,
+            reference,
+        ),
         ("report.oga.mean_abs_um", report.oga.mean_abs_um, oga),
         (
             "report.oga.improvement_pct",
@@ -185,4 +215,233 @@ pub fn check_figures(
         }
     }
     Ok(())
+}
+
+/// Checks that every offset lies on the lattice of the job's tuned axes (zero on the others) with
+/// its gains inside the profile's ranges; `field(i)` names entry `i`.
+pub fn check_lattice<'a>(
+    problem: &Problem,
+    profile: &MachineProfile,
+    offsets: impl IntoIterator<Item = &'a PerAxis<Offsets>>,
+    field: impl Fn(usize) -> String,
+) -> Result<(), FieldError> {
+    for (i, o) in offsets.into_iter().enumerate() {
+        for axis in Axis::ALL {
+            let at = |f: &str| format!("{}.{}{f}", field(i), axis.name());
+            if !problem.is_tuned(axis) && o[axis] != [0, 0] {
+                return Err(FieldError::new(
+                    at(""),
+                    "moves an axis the job does not tune",
+                ));
+            }
+            let p = &profile.axes[axis];
+            problem
+                .gains_at(axis, o[axis])
+                .validate_in(p.kp_range, p.kf_range)
+                .map_err(|e| FieldError::new(at(""), format!("gives {}", e.message)))?;
+        }
+    }
+    Ok(())
+}
+
+/// What the server knows of a task when its result arrives: the job's spec and, once prepared,
+/// its prepared artefact (JSON texts, as stored).
+pub struct TaskContext {
+    pub kind: TaskKind,
+    pub spec: String,
+    pub prepared: Option<String>,
+}
+
+/// Runs the checks of [`TaskContext::kind`]'s result that need the engine (see the module docs).
+/// A result that does not parse passes here: the store names its field.
+pub fn check_delivery(context: &TaskContext, result: &str) -> Result<(), FieldError> {
+    let corrupt = |what: &str, e: String| FieldError::new("server", format!("{what}: {e}"));
+    let spec =
+        JobSpec::from_json(&context.spec).map_err(|e| corrupt("the job's spec", e.to_string()))?;
+    let profile = spec.validate()?;
+    let prepared = || -> Result<PreparedArtifact, FieldError> {
+        let text = context
+            .prepared
+            .as_deref()
+            .ok_or_else(|| corrupt("the job", "is not prepared".into()))?;
+        serde_json::from_str(text).map_err(|e| corrupt("the prepared artefact", e.to_string()))
+    };
+    let problem =
+        |p: &PreparedArtifact| Problem::new(&profile, &spec.search, &p.tuned, p.reference_gains);
+    match context.kind {
+        TaskKind::Prepare => {
+            let Some(delivered) = parsed::<PreparedArtifact>(result) else {
+                return Ok(());
+            };
+            check_plan(&spec, &delivered.trajectory)?;
+            let p = problem(&delivered);
+            check_lattice(&p, &profile, [&delivered.restart], |_| {
+                "result.restart".into()
+            })
+        }
+        TaskKind::Prepass => {
+            let Some(outcome) = parsed::<PrepassOutcome>(result) else {
+                return Ok(());
+            };
+            let p = problem(&prepared()?);
+            check_lattice(&p, &profile, [&outcome.restart], |_| {
+                "result.restart".into()
+            })
+        }
+        TaskKind::Segment => {
+            let Some(done) = parsed::<SegmentResult>(result) else {
+                return Ok(());
+            };
+            let p = problem(&prepared()?);
+            check_lattice(&p, &profile, &done.offsets, |i| {
+                format!("result.offsets[{i}]")
+            })
+        }
+        TaskKind::Verify => {
+            let Some(verified) = parsed::<VerifyArtifact>(result) else {
+                return Ok(());
+            };
+            let prepared = prepared()?;
+            check_schedule(&verified.schedule, &profile, &prepared.trajectory)
+                .map_err(|e| e.within("result"))?;
+            if verified.report.search.tuned_axes != problem(&prepared).tuned {
+                return Err(FieldError::new(
+                    "result.report.search.tuned_axes",
+                    "are not the axes the job tunes",
+                ));
+            }
+            check_figures(&spec, &prepared, &verified.schedule, &verified.report)
+                .map_err(|e| e.within("result"))
+        }
+        // Means on the perturbed models: checked for shape by the store; replaying them is the
+        // robustness task itself (ARCHITECTURE.md, "Trust boundary").
+        TaskKind::Reference | TaskKind::Robustness => Ok(()),
+    }
+}
+
+fn parsed<T: DeserializeOwned>(text: &str) -> Option<T> {
+    serde_json::from_str(text).ok()
+}
+
+/// A prepared job: a valid trajectory, an axis to tune, a finite REF, and the segments
+/// `plan_segments` makes of that trajectory with the spec's options.
+pub fn check_prepared(spec: &JobSpec, prepared: &PreparedArtifact) -> Result<(), FieldError> {
+    prepared
+        .trajectory
+        .validate()
+        .map_err(|e| e.within("result.trajectory"))?;
+    if prepared.tuned.is_empty() {
+        return Err(FieldError::new("result.tuned", "names no axis"));
+    }
+    check_mean("result.ref_mean_abs_um", prepared.ref_mean_abs_um)?;
+    let plan = plan_segments(&prepared.trajectory, &spec.search);
+    if prepared.segments != plan {
+        return Err(FieldError::new(
+            "result.segments",
+            format!(
+                "{} segments differ from the job's plan of {} segments for this trajectory",
+                prepared.segments.len(),
+                plan.len()
+            ),
+        ));
+    }
+    Ok(())
+}
+
+/// A pre-pass of the task's search (`member`, `None` for the job's own): finite errors, the
+/// first of the lowest-scoring starts chosen and, when that is the first start (`K*`), the
+/// job's own restart point `base`; no other search's pre-pass inside.
+pub fn check_prepass(
+    outcome: &PrepassOutcome,
+    member: Option<&str>,
+    base: &PerAxis<Offsets>,
+) -> Result<(), FieldError> {
+    let named = outcome.member.map(|m| m.name());
+    if named != member {
+        return Err(FieldError::new(
+            "result.member",
+            format!(
+                "is {}, this task is the pre-pass of {}",
+                named.unwrap_or("absent"),
+                member.unwrap_or("the job's own search")
+            ),
+        ));
+    }
+    for (k, &e) in outcome.first_run_um.iter().enumerate() {
+        check_mean(&format!("result.first_run_um[{k}]"), e)?;
+    }
+    let errors = &outcome.first_run_um;
+    let first_minimum = (0..errors.len()).fold(0, |b, i| if errors[i] < errors[b] { i } else { b });
+    if outcome.chosen >= errors.len().max(1) || outcome.chosen != first_minimum {
+        return Err(FieldError::new(
+            "result.chosen",
+            format!(
+                "is {}, not the start with the lowest of the {} errors scored",
+                outcome.chosen,
+                errors.len()
+            ),
+        ));
+    }
+    if outcome.chosen == 0 && outcome.restart != *base {
+        return Err(FieldError::new(
+            "result.restart",
+            "differs from the prepared job's, but the chosen start is the first",
+        ));
+    }
+    if !outcome.members.is_empty() {
+        return Err(FieldError::new(
+            "result.members",
+            "the pre-pass of one search names no other",
+        ));
+    }
+    Ok(())
+}
+
+/// A segment result of the task's segment `own`: one offset per sample, the start state at its
+/// start, and a finite error exactly when it is a portfolio's search.
+pub fn check_segment(own: &SegmentSpec, done: &SegmentResult) -> Result<(), FieldError> {
+    if done.segment != *own {
+        return Err(FieldError::new(
+            "result.segment",
+            format!("is not this task's segment ({}…{})", own.start, own.end),
+        ));
+    }
+    let samples = own.end.saturating_sub(own.start);
+    if done.offsets.len() != samples {
+        return Err(FieldError::new(
+            "result.offsets",
+            format!(
+                "has {} entries for the {samples} samples of the segment",
+                done.offsets.len()
+            ),
+        ));
+    }
+    if done.error_um.is_some() != own.member.is_some() {
+        return Err(FieldError::new(
+            "result.error_um",
+            "is measured for a portfolio's search, and only for one",
+        ));
+    }
+    if let Some(e) = done.error_um {
+        check_mean("result.error_um", e)?;
+    }
+    if done.start_state.k != own.start {
+        return Err(FieldError::new(
+            "result.start_state.k",
+            format!(
+                "is {}, the segment starts at {}",
+                done.start_state.k, own.start
+            ),
+        ));
+    }
+    Ok(())
+}
+
+/// Refuses a mean error (µm) that is not finite or is negative.
+fn check_mean(field: &str, e: f64) -> Result<(), FieldError> {
+    if e.is_finite() && e >= 0.0 {
+        Ok(())
+    } else {
+        Err(FieldError::new(field, format!("is {e}, not a finite mean")))
+    }
 }

@@ -6,6 +6,8 @@
 //! (docs/model.md §12–13).
 //!
 //! ## Layout
+//! - [`checks`]: what a worker's result must say, as pure functions (the trust boundary).
+//! - [`connections`]: the accept loop, with a header-read timeout and a bounded shutdown.
 //! - [`store`]: SQLite storage; every state transition is one guarded statement.
 //! - [`http`]: routes, authentication, problem+json errors.
 //! - [`metrics`], [`openapi`]: `/metrics` and `/v1/openapi.json`.
@@ -14,6 +16,8 @@
 //!
 //! `main.rs` only parses arguments and calls [`serve`] or [`demo::run`].
 
+pub mod checks;
+pub mod connections;
 pub mod demo;
 pub mod http;
 pub mod local_workers;
@@ -106,18 +110,27 @@ pub async fn serve(
     tracing::info!(%addr, db = %config.db.display(), "OGA server listening");
     let app = http::router(state);
     // Stop the local workers while the API still answers, so they can hand their leases back.
-    let result = axum::serve(listener, app)
-        .with_graceful_shutdown(async move {
-            shutdown.await;
-            let _ = stop_tx.send(true);
-            if let Some(w) = workers {
-                let _ = w.await;
-            }
-        })
-        .await
-        .map_err(|e| e.to_string());
+    connections::serve(listener, app, async move {
+        shutdown.await;
+        let _ = stop_tx.send(true);
+        if let Some(w) = workers {
+            let _ = w.await;
+        }
+    })
+    .await;
     let _ = reaper.await;
-    result
+    Ok(())
+}
+
+/// Makes a write beyond the file-size limit (`ulimit -f`) fail with `EFBIG`, which the store
+/// answers with 503, instead of killing the server with `SIGXFSZ`.
+pub fn ignore_file_size_signal() {
+    #[cfg(unix)]
+    // SAFETY: setting a signal's disposition to `SIG_IGN` installs no handler of ours and
+    // touches no memory; it is done once, at start.
+    unsafe {
+        libc::signal(libc::SIGXFSZ, libc::SIG_IGN);
+    }
 }
 
 /// Resolves on ctrl-c or SIGTERM.

@@ -5,12 +5,14 @@
 //! With tokens configured, a browser cannot send a bearer header, so pages (and the downloads
 //! they link) also accept the client token as `?token=…`, and the links carry it.
 
-use crate::http::{job_row_or_404, view, ApiError, AppState, BrowserAuth, Path, Query};
+use crate::http::{
+    job_row_or_404, parse_cursor, view, ApiError, AppState, BrowserAuth, Path, Query,
+};
 use axum::extract::State;
 use axum::response::Html;
 use oga_api::figures::Figures;
 use oga_api::report::Report;
-use oga_api::wire::JobView;
+use oga_api::wire::{JobStatus, JobView};
 use serde::Deserialize;
 use std::fmt::Write;
 
@@ -20,6 +22,55 @@ pub(crate) struct PageQuery {
     /// Read by [`BrowserAuth`].
     #[allow(dead_code)]
     token: Option<String>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+pub(crate) struct QueueQuery {
+    /// Read by [`BrowserAuth`].
+    #[allow(dead_code)]
+    token: Option<String>,
+    /// Where the page of jobs starts: the `older jobs` link of the page before.
+    cursor: Option<String>,
+}
+
+/// Jobs per page of the queue page (and most running jobs listed above it).
+const QUEUE_PAGE_JOBS: i64 = 100;
+
+/// Writes a table of `rows` with the HTML id `id`; returns whether one of them still moves.
+async fn job_table(
+    state: &AppState,
+    rows: &[crate::store::JobRow],
+    id: &str,
+    carry: &str,
+    body: &mut String,
+) -> Result<bool, ApiError> {
+    let _ = write!(
+        body,
+        "<table id=\"{id}\"><tr><th class=\"l\">job</th><th class=\"l\">submitter</th><th>case</th>\
+         <th>status</th><th class=\"l\">progress</th><th>REF mean |ε_C| µm</th><th>OGA mean |ε_C| µm</th></tr>",
+    );
+    let mut moving = false;
+    for row in rows {
+        let v = view(&state.store, row).await?;
+        moving |= !v.status.is_final();
+        let name = v.name.as_deref().unwrap_or(&v.id);
+        let _ = write!(
+            body,
+            "<tr data-job=\"{id}\"><td class=\"l\"><a href=\"/jobs/{id}{carry}\">{}</a></td><td class=\"l\">{}</td>\
+             <td>{}</td><td>{}</td><td class=\"l\">{}</td><td>{}</td><td>{}</td></tr>",
+            escape(name),
+            escape(v.submitter.as_deref().unwrap_or("")),
+            escape(v.case.name()),
+            escape(v.status.as_str()),
+            progress_cell(&v),
+            um(v.ref_mean_abs_um),
+            um(v.oga_mean_abs_um),
+            id = escape(&v.id),
+        );
+    }
+    body.push_str("</table>");
+    Ok(moving)
 }
 
 /// A worker not heard from for this long is shown as gone, ms.
@@ -104,34 +155,38 @@ fn progress_cell(v: &JobView) -> String {
 pub(crate) async fn queue(
     State(state): State<AppState>,
     auth: BrowserAuth,
-    Query(_query): Query<PageQuery>,
+    Query(query): Query<QueueQuery>,
 ) -> Result<Html<String>, ApiError> {
     let carry = carry(&auth);
-    let mut body = String::from("<h1>OGA queue</h1><h2>Jobs</h2>");
-    body.push_str(
-        "<table id=\"jobs\"><tr><th class=\"l\">job</th><th class=\"l\">submitter</th><th>case</th>\
-         <th>status</th><th class=\"l\">progress</th><th>REF mean |ε_C| µm</th><th>OGA mean |ε_C| µm</th></tr>",
-    );
+    let after = query.cursor.as_deref().map(parse_cursor).transpose()?;
+    let mut body = String::from("<h1>OGA queue</h1>");
     let mut moving = false;
-    for row in state.store.jobs(None, None, 100).await? {
-        let v = view(&state.store, &row).await?;
-        moving |= !v.status.is_final();
-        let name = v.name.as_deref().unwrap_or(&v.id);
+    // The running jobs first, on every page: the page of all jobs may not reach them.
+    let running = state
+        .store
+        .jobs(Some(JobStatus::Running), None, QUEUE_PAGE_JOBS)
+        .await?;
+    if !running.is_empty() {
+        body.push_str("<h2>Running</h2>");
+        moving = true;
+        job_table(&state, &running, "running", &carry, &mut body).await?;
+    }
+    body.push_str("<h2>Jobs</h2>");
+    let rows = state.store.jobs(None, after, QUEUE_PAGE_JOBS).await?;
+    moving |= job_table(&state, &rows, "jobs", &carry, &mut body).await?;
+    if rows.len() as i64 == QUEUE_PAGE_JOBS {
+        let last = rows.last().expect("a full page");
+        let token = auth.token.as_deref().map_or_else(String::new, |t| {
+            format!("&amp;token={}", escape(&percent_encode(t)))
+        });
         let _ = write!(
             body,
-            "<tr data-job=\"{id}\"><td class=\"l\"><a href=\"/jobs/{id}{carry}\">{}</a></td><td class=\"l\">{}</td>\
-             <td>{}</td><td>{}</td><td class=\"l\">{}</td><td>{}</td><td>{}</td></tr>",
-            escape(name),
-            escape(v.submitter.as_deref().unwrap_or("")),
-            escape(v.case.name()),
-            escape(v.status.as_str()),
-            progress_cell(&v),
-            um(v.ref_mean_abs_um),
-            um(v.oga_mean_abs_um),
-            id = escape(&v.id),
+            "<p><a id=\"older\" href=\"/?cursor={}_{}{token}\">older jobs</a></p>",
+            last.created_ms,
+            escape(&percent_encode(&last.id))
         );
     }
-    body.push_str("</table><h2>Workers</h2><table id=\"workers\"><tr><th class=\"l\">name</th>\
+    body.push_str("<h2>Workers</h2><table id=\"workers\"><tr><th class=\"l\">name</th>\
                    <th class=\"l\">host</th><th>last heartbeat</th><th class=\"l\">current task</th></tr>");
     let now = state.store.now_ms();
     for w in state.store.workers(now - HIDDEN_AFTER_MS).await? {

@@ -339,50 +339,93 @@ impl Outcome {
     }
 }
 
-/// Runs a whole job; `progress(done, total)` is called after each search step.
+/// Runs a whole job in one process, walking the task graph a server walks
+/// ([`oga_api::workflow::steps`]): the tasks a step makes run here, side by side where the
+/// server would lease them to several workers (each result is a pure function of its task, so
+/// the order changes no bit). `progress(done, total)` is called after each search step.
 pub fn run_job(
     spec: &JobSpec,
     profile: MachineProfile,
     progress: &mut (dyn FnMut(usize, usize) + Send),
 ) -> Result<Outcome, CliError> {
+    use oga_api::workflow::{steps, Completed, Step};
     let t0 = Instant::now();
-    let prepared = prepare(spec, profile)?;
-    let t_prepare = t0.elapsed().as_secs_f64();
-    let t1 = Instant::now();
-    let specs = segments(&prepared);
-    let total: usize = specs.iter().map(|s| s.steps()).sum();
-    // Segments (and a portfolio's searches of one piece) are independent of each other, so they
-    // run side by side, as on several workers; each result is a pure function of its spec, so
-    // the order of the work changes no bit. This matters for the small single-gain searches,
-    // whose steps are too short to keep both cores busy alone.
-    // REF on the perturbed models needs only the prepared job: beside the segments, as the
-    // server's reference task.
-    let done = AtomicUsize::new(0);
-    let progress = Mutex::new(progress);
-    let (results, reference) = rayon::join(
-        || -> Vec<SegmentResult> {
-            specs
-                .par_iter()
-                .map(|&s| {
-                    run_segment(&prepared, s, &mut || {
-                        let d = done.fetch_add(1, Ordering::Relaxed) + 1;
-                        (progress.lock().expect("no panics while holding"))(d, total);
-                    })
-                })
-                .collect()
+    let mut prepared = prepare_base(spec, profile)?;
+    let mut timing = Timing::default();
+    let mut prepasses = Vec::new();
+    let mut searched: Option<(Vec<SegmentResult>, ReferenceOnModels)> = None;
+    let mut verify = None;
+    let mut finished = false;
+    let mut pending: std::collections::VecDeque<Step> = steps(
+        Completed::Prepare {
+            prepasses: prepared.prepass_searches(),
         },
-        || reference_on_models(&prepared.machine, prepared.reference_gains),
-    );
+        true,
+    )
+    .into();
+    let progress = Mutex::new(progress);
+    while let Some(step) = pending.pop_front() {
+        match step {
+            Step::MakePrepasses(searches) => {
+                prepasses = searches
+                    .par_iter()
+                    .map(|&m| member_prepass(&prepared.machine, &prepared.problem, m, &mut || {}))
+                    .collect();
+                pending.extend(steps(Completed::Prepass { pending: 0 }, true));
+            }
+            Step::JoinPrepasses => {
+                let joined = combine_prepasses(std::mem::take(&mut prepasses))
+                    .expect("a job has at least one search");
+                prepared = prepared.with_prepass(joined);
+            }
+            Step::StartSearch => {
+                timing.prepare_s = t0.elapsed().as_secs_f64();
+                let t1 = Instant::now();
+                let specs = segments(&prepared);
+                let total: usize = specs.iter().map(|s| s.steps()).sum();
+                let done = AtomicUsize::new(0);
+                // Segments (and a portfolio's searches of one piece) are independent of each
+                // other; this matters for the small single-gain searches, whose steps are too
+                // short to keep both cores busy alone. REF on the perturbed models needs only the
+                // prepared job: beside them, as the server's reference task.
+                let (results, reference) = rayon::join(
+                    || -> Vec<SegmentResult> {
+                        specs
+                            .par_iter()
+                            .map(|&s| {
+                                run_segment(&prepared, s, &mut || {
+                                    let d = done.fetch_add(1, Ordering::Relaxed) + 1;
+                                    (progress.lock().expect("no panics while holding"))(d, total);
+                                })
+                            })
+                            .collect()
+                    },
+                    || reference_on_models(&prepared.machine, prepared.reference_gains),
+                );
+                timing.segments_s = t1.elapsed().as_secs_f64();
+                searched = Some((results, reference));
+            }
+            // Every segment and the reference are done once the search ran: the verify task,
+            // which here replays the schedule on every perturbed model itself.
+            Step::UnblockVerify => {
+                let Some((results, reference)) = searched.take() else {
+                    continue;
+                };
+                verify = Some((results, reference));
+                pending.extend(steps(Completed::Verify { waits: false }, true));
+            }
+            Step::FinishJob => finished = true,
+        }
+    }
+    // The verification, last: it takes the prepared job.
+    let (results, reference) = verify.expect("the task graph reaches the verify task");
+    assert!(finished, "the task graph ends with the verification");
     finish(
         spec,
         Arc::new(prepared),
         results,
         Replays::All(&reference),
-        Timing {
-            prepare_s: t_prepare,
-            segments_s: t1.elapsed().as_secs_f64(),
-            seams_s: 0.0,
-        },
+        timing,
     )
 }
 
@@ -732,7 +775,7 @@ pub fn schedule_doc(machine: &Machine, schedule: &Schedule) -> ScheduleDoc {
     ScheduleDoc {
         ipo_period_s: ts,
         axes: Axis::ALL.to_vec(),
-        kp_unit: "(m/min)/mm for X Y Z, (rad/min)/mrad for A C".into(),
+        kp_unit: oga_api::wire::KP_UNIT.into(),
         rows: schedule
             .iter()
             .enumerate()

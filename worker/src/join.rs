@@ -244,22 +244,20 @@ pub fn join(options: &JoinOptions, stop: &AtomicBool) -> Result<Accounting, CliE
                 sleep_unless(stop, options.poll);
                 account.idle_s += idle.elapsed().as_secs_f64();
             }
-            // A server of another version: no claim of this worker will ever be granted.
-            Err(e) if e.problem().and_then(|p| p.field.as_deref()) == Some("protocol") => {
+            // A refusal no retry can change (another protocol, a bad token, a name the server
+            // does not take): the worker stops with the server's reason.
+            Err(e)
+                if e.status()
+                    .is_some_and(|s| (400..500).contains(&s) && s != 408 && s != 429) =>
+            {
                 return Err(CliError::File {
                     path: options.server.clone(),
-                    message: e.to_string(),
-                });
-            }
-            Err(ClientError::Problem { status, detail, .. }) if status == 401 || status == 403 => {
-                return Err(CliError::File {
-                    path: options.server.clone(),
-                    message: format!("{status}: {detail}"),
+                    message: format!("the server refuses this worker's claims: {e}"),
                 });
             }
             Err(e) => {
                 eprintln!(
-                    "oga-worker {}: server unreachable ({e}); retrying in {:.1} s",
+                    "oga-worker {}: no answer to the claim ({e}); retrying in {:.1} s",
                     options.name,
                     backoff.as_secs_f64()
                 );
@@ -285,6 +283,17 @@ pub fn execute(client: &Client, lease: &Lease, stop: &AtomicBool, cache: &mut Ca
     execute_accounted(client, lease, stop, cache, &mut Accounting::default(), None)
 }
 
+/// The result a lease's task computes, without delivering it (for tests that play a worker
+/// which tampers with what it computed); `Err` with the task's error.
+pub fn compute_result(client: &Client, lease: &Lease, cache: &mut Cache) -> Result<String, String> {
+    let (stop, shared) = (AtomicBool::new(false), Shared::default());
+    match crate::on_pool(|| compute(client, lease, &stop, &shared, cache)) {
+        Ok(Computed::Result(result)) => Ok(result),
+        Ok(Computed::Stopped(_) | Computed::Dropped) => Err("the task stopped".into()),
+        Err(e) => Err(e.to_string()),
+    }
+}
+
 /// [`execute`], adding where the time went to `account`.
 fn execute_accounted(
     client: &Client,
@@ -300,7 +309,19 @@ fn execute_accounted(
         std::thread::spawn(move || heartbeats(&client, &lease, &shared))
     };
     let (t, fetched) = (Instant::now(), cache.fetch_s);
-    let computed = crate::on_pool(|| compute(client, lease, stop, &shared, cache));
+    let computed = crate::on_pool(|| {
+        std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+            compute(client, lease, stop, &shared, cache)
+        }))
+        .unwrap_or_else(|panic| {
+            let cause = panic
+                .downcast_ref::<String>()
+                .map(String::as_str)
+                .or_else(|| panic.downcast_ref::<&str>().copied())
+                .unwrap_or("a panic");
+            Err(TaskError::Fatal(format!("the computation failed: {cause}")))
+        })
+    });
     let fetch = cache.fetch_s - fetched;
     account.fetch_s += fetch;
     account.compute_s += t.elapsed().as_secs_f64() - fetch;
@@ -377,6 +398,25 @@ fn deliver(
     match sent {
         Ok(()) => done,
         Err(e) if e.status() == Some(409) => Outcome::Lost,
+        Err(e) if answered && matches!(delivery.message, Message::Complete(_)) => {
+            // The server refused the result (it does not fit the task): the same computation
+            // would give it again, so the task fails with the server's reason at once instead of
+            // waiting, leased, for its lease to expire.
+            let error = format!("the server refused the result: {e}");
+            let fail = Delivery {
+                task_id: lease.task_id,
+                token: lease.token.clone(),
+                message: Message::Fail(Fail {
+                    attempt,
+                    error: error.clone(),
+                    retryable: false,
+                }),
+            };
+            if let Err(e) = fail.send(client, patience, stop) {
+                eprintln!("oga-worker: could not report the refused result as a failure: {e}");
+            }
+            Outcome::Failed(error)
+        }
         Err(e) if answered => Outcome::Failed(format!("the server refused the delivery: {e}")),
         Err(e) => Outcome::Failed(format!(
             "could not reach the server ({e}); the delivery waits in the spool"

@@ -96,8 +96,9 @@ enum Command {
         /// Threads for the combinations (all cores by default).
         #[arg(long)]
         threads: Option<usize>,
-        /// Worker name (host and process id by default).
-        #[arg(long)]
+        /// Worker name, 1–64 printable characters without `/`, `\` or `..` (host and process
+        /// id by default).
+        #[arg(long, value_parser = worker_name)]
         name: Option<String>,
         /// Directory where finished results wait until the server answers them
         /// (default: <temp dir>/oga-worker-spool/<name>).
@@ -404,12 +405,9 @@ fn run(cli: Cli) -> Result<(), CliError> {
                     .build_global()?;
             }
             let host = hostname();
-            let name = name.unwrap_or_else(|| format!("{host}-{}", std::process::id()));
-            let spool = spool.unwrap_or_else(|| {
-                std::env::temp_dir()
-                    .join("oga-worker-spool")
-                    .join(name.replace(['/', '\\'], "_"))
-            });
+            let name = name.unwrap_or_else(|| default_worker_name(&host));
+            let spool =
+                spool.unwrap_or_else(|| std::env::temp_dir().join("oga-worker-spool").join(&name));
             let options = oga_worker::join::JoinOptions {
                 name,
                 host,
@@ -606,6 +604,31 @@ fn create(path: &std::path::Path) -> Result<std::fs::File, CliError> {
         path: path.display().to_string(),
         message: e.to_string(),
     })
+}
+
+/// `--name`, checked as the server checks it.
+fn worker_name(name: &str) -> Result<String, String> {
+    match oga_api::wire::worker_name_problem(name) {
+        None => Ok(name.to_string()),
+        Some(problem) => Err(format!("a worker name {problem}")),
+    }
+}
+
+/// `<host>-<pid>`, with what a worker name cannot hold replaced and the host cut to fit.
+fn default_worker_name(host: &str) -> String {
+    let pid = std::process::id().to_string();
+    let host: String = host
+        .chars()
+        .map(|c| {
+            if c.is_alphanumeric() || c == '-' || c == '_' {
+                c
+            } else {
+                '_'
+            }
+        })
+        .take(63 - pid.len())
+        .collect();
+    format!("{host}-{pid}")
 }
 
 fn main() -> ExitCode {

@@ -34,11 +34,25 @@ fn constant_time_eq(a: &str, b: &str) -> bool {
     a.len() == b.len() && bool::from(a.as_bytes().ct_eq(b.as_bytes()))
 }
 
-fn bearer(headers: &HeaderMap) -> Option<&str> {
-    headers
-        .get(header::AUTHORIZATION)
-        .and_then(|v| v.to_str().ok())
-        .and_then(|v| v.strip_prefix("Bearer "))
+/// The bearer token of the `Authorization` header: the scheme matched case-insensitively
+/// (RFC 9110 §11.1), `None` without one; a request with two `Authorization` headers is refused,
+/// since a proxy and the server could each read another one.
+fn bearer(headers: &HeaderMap) -> Result<Option<&str>, ApiError> {
+    let mut values = headers.get_all(header::AUTHORIZATION).iter();
+    let Some(value) = values.next() else {
+        return Ok(None);
+    };
+    if values.next().is_some() {
+        return Err(ApiError::Malformed(
+            "the request carries more than one Authorization header; send one".into(),
+        ));
+    }
+    Ok(value.to_str().ok().and_then(|v| {
+        let (scheme, token) = v.split_once(' ')?;
+        scheme
+            .eq_ignore_ascii_case("bearer")
+            .then(|| token.trim_matches(' '))
+    }))
 }
 
 /// Checks `presented` against the role's token: 401 unless it is the role's own, 403 when it is
@@ -69,7 +83,7 @@ impl FromRequestParts<AppState> for ClientAuth {
     type Rejection = ApiError;
 
     async fn from_request_parts(parts: &mut Parts, state: &AppState) -> Result<Self, ApiError> {
-        check(&state.tokens, Role::Client, bearer(&parts.headers)).map(|_| ClientAuth)
+        check(&state.tokens, Role::Client, bearer(&parts.headers)?).map(|_| ClientAuth)
     }
 }
 
@@ -80,7 +94,7 @@ impl FromRequestParts<AppState> for WorkerAuth {
     type Rejection = ApiError;
 
     async fn from_request_parts(parts: &mut Parts, state: &AppState) -> Result<Self, ApiError> {
-        check(&state.tokens, Role::Worker, bearer(&parts.headers)).map(|_| WorkerAuth)
+        check(&state.tokens, Role::Worker, bearer(&parts.headers)?).map(|_| WorkerAuth)
     }
 }
 
@@ -105,7 +119,8 @@ impl FromRequestParts<AppState> for BrowserAuth {
             axum::extract::Query::<TokenParameter>::try_from_uri(&parts.uri)
                 .ok()
                 .and_then(|q| q.0.token);
-        let presented = query.as_deref().or_else(|| bearer(&parts.headers));
+        let header = bearer(&parts.headers)?;
+        let presented = query.as_deref().or(header);
         check(&state.tokens, Role::Client, presented)?;
         Ok(BrowserAuth { token: query })
     }
@@ -122,7 +137,7 @@ impl FromRequestParts<AppState> for MetricsAuth {
 
     async fn from_request_parts(parts: &mut Parts, state: &AppState) -> Result<Self, ApiError> {
         let t = &state.tokens;
-        let presented = bearer(&parts.headers);
+        let presented = bearer(&parts.headers)?;
         if let (Some(m), Some(p)) = (&t.metrics, presented) {
             if constant_time_eq(p, m) {
                 return Ok(MetricsAuth);

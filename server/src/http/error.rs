@@ -6,6 +6,7 @@ use crate::store::StoreError;
 use axum::http::{header, HeaderValue, StatusCode};
 use axum::response::{IntoResponse, Response};
 use oga_api::wire::Problem;
+use oga_engine::program::quoted;
 
 /// Every error of the API; each becomes an `application/problem+json` answer.
 #[derive(Debug, thiserror::Error)]
@@ -41,12 +42,21 @@ pub enum ApiError {
     #[error("the request URI exceeds {MAX_URI_BYTES} bytes")]
     UriTooLong,
     /// 422: an idempotency key reused with another body.
-    #[error("the Idempotency-Key was used with a different body")]
+    #[error("the Idempotency-Key was used by this submitter with a different body or priority")]
     IdempotencyConflict,
+    /// 503: the database cannot write (a full disk, a file-size limit); nothing was stored,
+    /// and the request may be sent again once the storage is back.
+    #[error("the server cannot store anything now ({0}); nothing of this request was stored")]
+    Unavailable(String),
     /// 500: details are logged, never shown.
     #[error("internal error")]
     Internal(String),
 }
+
+/// Marks a response whose request failed for want of storage, so the router's layer records it
+/// in the store ([`crate::store::Store::note_fault`]) and `/healthz` answers 503.
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct StorageFault;
 
 impl ApiError {
     fn status(&self) -> StatusCode {
@@ -62,6 +72,7 @@ impl ApiError {
             ApiError::TooLarge => StatusCode::PAYLOAD_TOO_LARGE,
             ApiError::MethodNotAllowed => StatusCode::METHOD_NOT_ALLOWED,
             ApiError::UriTooLong => StatusCode::URI_TOO_LONG,
+            ApiError::Unavailable(_) => StatusCode::SERVICE_UNAVAILABLE,
             ApiError::Internal(_) => StatusCode::INTERNAL_SERVER_ERROR,
         }
     }
@@ -79,6 +90,7 @@ impl ApiError {
             ApiError::MethodNotAllowed => "method-not-allowed",
             ApiError::UriTooLong => "uri-too-long",
             ApiError::IdempotencyConflict => "idempotency-conflict",
+            ApiError::Unavailable(_) => "storage-unavailable",
             ApiError::Internal(_) => "internal",
         }
     }
@@ -86,6 +98,9 @@ impl ApiError {
 
 impl From<StoreError> for ApiError {
     fn from(e: StoreError) -> Self {
+        if e.is_storage_fault() {
+            return ApiError::Unavailable(e.to_string());
+        }
         match e {
             StoreError::StaleLease => ApiError::StaleLease,
             StoreError::IdempotencyConflict => ApiError::IdempotencyConflict,
@@ -105,6 +120,37 @@ impl From<oga_engine::profile::FieldError> for ApiError {
     }
 }
 
+/// Most characters of a problem's `detail`.
+const DETAIL_CHARS: usize = 2_000;
+
+/// `text` with every part between backticks or double quotes cut to
+/// [`oga_engine::program::QUOTE_CHARS`] characters, and the whole to [`DETAIL_CHARS`]: a
+/// problem quotes what a request said, it does not echo it (a 20 MB field name is not sent
+/// back).
+fn cut_quotes(text: &str) -> String {
+    let mut out = String::new();
+    let mut rest = text;
+    while let Some(open) = rest.find(['`', '"']) {
+        let mark = rest[open..].chars().next().expect("found");
+        out.push_str(&rest[..=open]);
+        let after = &rest[open + 1..];
+        let Some(close) = after.find(mark) else {
+            out.push_str(&quoted(after));
+            rest = "";
+            break;
+        };
+        out.push_str(&quoted(&after[..close]));
+        out.push(mark);
+        rest = &after[close + 1..];
+    }
+    out.push_str(rest);
+    if out.chars().nth(DETAIL_CHARS).is_some() {
+        out = out.chars().take(DETAIL_CHARS).collect();
+        out.push('…');
+    }
+    out
+}
+
 impl IntoResponse for ApiError {
     fn into_response(self) -> Response {
         if let ApiError::Internal(detail) = &self {
@@ -112,14 +158,21 @@ impl IntoResponse for ApiError {
         }
         let status = self.status();
         let field = match &self {
-            ApiError::Invalid { field, .. } => Some(field.clone()),
+            ApiError::Invalid { field, .. } => {
+                Some(field.split('.').map(quoted).collect::<Vec<_>>().join("."))
+            }
             _ => None,
         };
         let problem = Problem {
             type_: format!("https://oga.invalid/problems/{}", self.slug()),
             title: status.canonical_reason().unwrap_or("error").to_string(),
             status: status.as_u16(),
-            detail: self.to_string(),
+            detail: match (&self, &field) {
+                (ApiError::Invalid { message, .. }, Some(f)) => {
+                    format!("{f}: {}", cut_quotes(message))
+                }
+                _ => cut_quotes(&self.to_string()),
+            },
             field,
         };
         let mut response = (
@@ -131,11 +184,38 @@ impl IntoResponse for ApiError {
             header::CONTENT_TYPE,
             HeaderValue::from_static("application/problem+json"),
         );
+        if matches!(self, ApiError::Unavailable(_)) {
+            response.extensions_mut().insert(StorageFault);
+            response
+                .headers_mut()
+                .insert(header::RETRY_AFTER, HeaderValue::from_static("5"));
+        }
         if status == StatusCode::UNAUTHORIZED {
             response
                 .headers_mut()
                 .insert(header::WWW_AUTHENTICATE, HeaderValue::from_static("Bearer"));
         }
         response
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::cut_quotes;
+
+    #[test]
+    fn a_problem_quotes_at_most_forty_characters_of_what_it_was_sent() {
+        let long = "x".repeat(20_000_000);
+        let detail = cut_quotes(&format!("unknown field `{long}`, expected one of `a`, `b`"));
+        assert_eq!(
+            detail,
+            format!(
+                "unknown field `{}…`, expected one of `a`, `b`",
+                "x".repeat(40)
+            )
+        );
+        let unclosed = cut_quotes(&format!("bad value \"{long}"));
+        assert_eq!(unclosed, format!("bad value \"{}…", "x".repeat(40)));
+        assert!(cut_quotes(&long).chars().count() <= 2_001);
     }
 }

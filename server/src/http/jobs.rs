@@ -77,12 +77,12 @@ pub fn validated_spec(body: &[u8]) -> Result<(JobSpec, String), ApiError> {
 
 /// Submit a job: a JSON spec, or `multipart/form-data` with a `program` file (APT/CL or G-code)
 /// and an optional `spec` part (the JSON spec without `trajectory`). Honours `Idempotency-Key`:
-/// the same key and spec return the same job (200), the same key with another spec is refused
-/// (422).
+/// a key is its submitter's; the same submitter, key, spec and priority return the same job
+/// (200), the same key with another spec or priority is refused (422).
 #[utoipa::path(post, path = "/v1/jobs", tag = "jobs",
     params(("priority" = Option<i64>, Query, minimum = -1000, maximum = 1000, description = "−1000 … 1000, higher first"),
            ("submitter" = Option<String>, Query, description = "who submits"),
-           ("Idempotency-Key" = Option<String>, Header, description = "1 … 200 characters; the same key and spec return the same job")),
+           ("Idempotency-Key" = Option<String>, Header, description = "1 … 200 characters, scoped to the submitter; the same key, spec and priority return the same job")),
     request_body(description = "A job spec (JSON), or a multipart upload of a program",
         content((Object = "application/json"), (crate::openapi::ProgramUpload = "multipart/form-data"))),
     security(("client" = [])),
@@ -169,7 +169,7 @@ pub(crate) struct ListQuery {
 }
 
 /// A cursor `created_ms_id`, both parts required.
-fn parse_cursor(c: &str) -> Result<(i64, String), ApiError> {
+pub(crate) fn parse_cursor(c: &str) -> Result<(i64, String), ApiError> {
     let malformed = || ApiError::Invalid {
         field: "cursor".into(),
         message: "malformed cursor; pass `next_cursor` of the previous page".into(),
@@ -349,7 +349,7 @@ pub(crate) async fn schedule(
     let wants_csv = headers
         .get(header::ACCEPT)
         .and_then(|v| v.to_str().ok())
-        .is_some_and(|v| v.contains("text/csv"));
+        .is_some_and(prefers_csv);
     let format = q.format.unwrap_or(if wants_csv {
         ScheduleFormat::Csv
     } else {
@@ -361,11 +361,12 @@ pub(crate) async fn schedule(
         None => JointMap::identity(),
     };
     let body = result_artifact(&state, &id, true).await?;
+    let doc: ScheduleDoc =
+        serde_json::from_slice(&body).map_err(|e| ApiError::Internal(e.to_string()))?;
+    check_export(&state, &id, &doc).await?;
     if format == ScheduleFormat::Json {
         return Ok(([(header::CONTENT_TYPE, "application/json")], body).into_response());
     }
-    let doc: ScheduleDoc =
-        serde_json::from_slice(&body).map_err(|e| ApiError::Internal(e.to_string()))?;
     // The parsed schedule is the one copy held from here on: long files are streamed.
     drop(body);
     match format {
@@ -395,6 +396,60 @@ pub(crate) async fn schedule(
         }
         ScheduleFormat::Json => unreachable!("answered above"),
     }
+}
+
+/// The quality an `Accept` header gives `media` (`type/subtype`): that of the most specific range
+/// that matches it (`type/subtype`, then `type/*`, then `*/*`; RFC 9110 §12.5.1), 0 when none
+/// does.
+fn quality(accept: &str, media: &str) -> f64 {
+    let kind = media.split('/').next().unwrap_or("");
+    let mut best: Option<(u8, f64)> = None;
+    for range in accept.split(',') {
+        let mut parts = range.split(';').map(str::trim);
+        let name = parts.next().unwrap_or("").to_ascii_lowercase();
+        let specificity = if name == media {
+            3
+        } else if name.strip_suffix("/*") == Some(kind) {
+            2
+        } else if name == "*/*" {
+            1
+        } else {
+            continue;
+        };
+        let q = parts
+            .filter_map(|p| p.split_once('='))
+            .find(|(k, _)| k.trim().eq_ignore_ascii_case("q"))
+            .and_then(|(_, v)| v.trim().parse::<f64>().ok())
+            .filter(|q| (0.0..=1.0).contains(q))
+            .unwrap_or(1.0);
+        if best.is_none_or(|(s, _)| specificity > s) {
+            best = Some((specificity, q));
+        }
+    }
+    best.map_or(0.0, |(_, q)| q)
+}
+
+/// Whether an `Accept` header prefers CSV to JSON (JSON on a tie: it is the default).
+fn prefers_csv(accept: &str) -> bool {
+    let csv = quality(accept, "text/csv");
+    csv > 0.0 && csv > quality(accept, "application/json")
+}
+
+/// Checks the gains an export writes against the job's profile once more
+/// ([`crate::checks::check_gains`]): a stored schedule that fails is an internal error, never a
+/// file for a machine.
+async fn check_export(state: &AppState, id: &str, doc: &ScheduleDoc) -> Result<(), ApiError> {
+    let spec = state
+        .store
+        .job_spec_text(id)
+        .await?
+        .ok_or_else(|| ApiError::NotFound(format!("job {id}")))?;
+    let profile = oga_api::spec::JobSpec::from_json(&spec)
+        .map_err(|e| ApiError::Internal(format!("spec of job {id}: {e}")))?
+        .validate()
+        .map_err(|e| ApiError::Internal(format!("profile of job {id}: {e}")))?;
+    crate::checks::check_gains(doc, &profile)
+        .map_err(|e| ApiError::Internal(format!("stored schedule of job {id}: {e}")))
 }
 
 /// A response streamed from a blocking thread: `produce` sends its chunks in order through
@@ -429,4 +484,21 @@ pub(crate) async fn report(
 ) -> Result<Response, ApiError> {
     let body = result_artifact(&state, &id, false).await?;
     Ok(([(header::CONTENT_TYPE, "application/json")], body).into_response())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::prefers_csv;
+
+    #[test]
+    fn accept_is_read_with_its_q_values() {
+        assert!(prefers_csv("text/csv"));
+        assert!(prefers_csv("application/json;q=0.5, text/csv"));
+        assert!(prefers_csv("Text/CSV; Q=0.9, */*;q=0.1"));
+        assert!(!prefers_csv("text/csv;q=0"));
+        assert!(!prefers_csv("*/*"));
+        assert!(!prefers_csv("text/csv;q=0.5, application/json"));
+        assert!(!prefers_csv("text/*;q=0.4, application/*"));
+        assert!(!prefers_csv("text/html"));
+    }
 }

@@ -14,10 +14,10 @@ use oga_api::wire::{
 
 type Problems = Problem;
 
-fn check_worker_name(name: &str, field: &str) -> Result<(), ApiError> {
+fn check_host(name: &str) -> Result<(), ApiError> {
     if name.is_empty() || name.len() > 200 {
         return Err(ApiError::Invalid {
-            field: field.into(),
+            field: "host".into(),
             message: "must be 1 … 200 characters".into(),
         });
     }
@@ -80,8 +80,13 @@ pub(crate) async fn claim(
     _: WorkerAuth,
     Json(req): Json<ClaimRequest>,
 ) -> Result<Response, ApiError> {
-    check_worker_name(&req.worker, "worker")?;
-    check_worker_name(&req.host, "host")?;
+    if let Some(problem) = oga_api::wire::worker_name_problem(&req.worker) {
+        return Err(ApiError::Invalid {
+            field: "worker".into(),
+            message: problem.into(),
+        });
+    }
+    check_host(&req.host)?;
     check_protocol(req.protocol)?;
     if let Some(key) = &req.claim_key {
         check_claim_key(key)?;
@@ -180,7 +185,8 @@ pub(crate) async fn heartbeat(
     Ok(axum::Json(HeartbeatReply { expires_ms, cancel }))
 }
 
-/// Deliver a task's result; it is checked against the job's plan before it is accepted.
+/// Deliver a task's result; it is checked against what the server knows (the job's plan, the
+/// profile's ranges, the schedule simulated again) before it is accepted.
 #[utoipa::path(post, path = "/v1/leases/{token}/complete", tag = "leases", params(("token" = String, Path)),
     request_body = Complete, security(("worker" = [])),
     responses((status = 200, description = "Accepted", body = Accepted),
@@ -197,7 +203,19 @@ pub(crate) async fn complete(
     Json(c): Json<Complete>,
 ) -> Result<axum::Json<Accepted>, ApiError> {
     check_token(&token)?;
-    state.store.complete(&token, c.attempt, &c.result).await?;
+    let context = state
+        .store
+        .task_context(&token, c.attempt)
+        .await?
+        .ok_or(ApiError::StaleLease)?;
+    // Planning and simulating take seconds on a long part: on a blocking thread, before the
+    // store's write transaction.
+    let result = tokio::task::spawn_blocking(move || {
+        crate::checks::check_delivery(&context, &c.result).map(|()| c.result)
+    })
+    .await
+    .map_err(|e| ApiError::Internal(format!("result check: {e}")))??;
+    state.store.complete(&token, c.attempt, &result).await?;
     Ok(axum::Json(Accepted { accepted: true }))
 }
 

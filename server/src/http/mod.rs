@@ -17,7 +17,7 @@ pub(crate) use auth::{BrowserAuth, ClientAuth, MetricsAuth, WorkerAuth};
 pub use error::ApiError;
 pub(crate) use extract::{Path, Query};
 pub use extract::{MAX_BODY_BYTES, MAX_URI_BYTES};
-pub(crate) use jobs::job_row_or_404;
+pub(crate) use jobs::{job_row_or_404, parse_cursor};
 pub use jobs::{validated_spec, view};
 
 use crate::store::Store;
@@ -71,14 +71,36 @@ pub fn router(state: AppState) -> Router {
         .method_not_allowed_fallback(|| async { ApiError::MethodNotAllowed })
         .layer(DefaultBodyLimit::max(MAX_BODY_BYTES))
         .layer(axum::middleware::from_fn(extract::limit_uri))
+        .layer(axum::middleware::from_fn_with_state(
+            state.clone(),
+            note_storage_faults,
+        ))
         .with_state(state)
 }
 
-/// Liveness and database check.
+/// Records in the store every answer that failed for want of storage ([`error::StorageFault`]).
+async fn note_storage_faults(
+    State(state): State<AppState>,
+    request: axum::extract::Request,
+    next: axum::middleware::Next,
+) -> axum::response::Response {
+    let response = next.run(request).await;
+    if response.extensions().get::<error::StorageFault>().is_some() {
+        state
+            .store
+            .mark_write_fault("a request failed for want of storage");
+    }
+    response
+}
+
+/// Liveness and database check: 503 while the database does not answer or, after a write
+/// failed for want of storage, until a write works again.
 #[utoipa::path(get, path = "/healthz", tag = "service",
     responses((status = 200, description = "ok", body = String, content_type = "text/plain"),
-               (status = 500, description = "The database does not answer", body = oga_api::wire::Problem, content_type = "application/problem+json")))]
+               (status = 503, description = "The database cannot read or write", body = oga_api::wire::Problem, content_type = "application/problem+json")))]
 pub(crate) async fn healthz(State(state): State<AppState>) -> Result<&'static str, ApiError> {
-    state.store.job_counts().await?;
+    let unhealthy = |e: crate::store::StoreError| ApiError::Unavailable(e.to_string());
+    state.store.check_writes().await.map_err(unhealthy)?;
+    state.store.job_counts().await.map_err(unhealthy)?;
     Ok("ok\n")
 }

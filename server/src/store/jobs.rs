@@ -6,18 +6,25 @@ use oga_api::wire::JobStatus;
 
 impl Store {
     /// Creates a job and its `prepare` task, or returns the job an idempotency key already made.
-    /// Returns the job and whether it was created now.
+    /// Returns the job and whether it was created now. A key is its submitter's: two submitters
+    /// may use the same key for two jobs; the same submitter's key sent again with another body
+    /// or another priority is a conflict.
     pub async fn submit(&self, job: NewJob<'_>) -> Result<(JobRow, bool)> {
         let mut tx = self.write().await?;
-        if let Some(key) = job.idempotency_key {
-            let existing: Option<(String, String)> =
-                sqlx::query_as("SELECT id, body_hash FROM jobs WHERE idempotency_key = ?")
-                    .bind(key)
-                    .fetch_optional(&mut *tx)
-                    .await?;
-            if let Some((id, body_hash)) = existing {
+        // Stored scoped by the submitter (the column is unique): `submitter \u{1f} key`.
+        let scoped_key = job
+            .idempotency_key
+            .map(|k| format!("{}\u{1f}{k}", job.submitter.unwrap_or("")));
+        if let Some(key) = &scoped_key {
+            let existing: Option<(String, String, i64)> = sqlx::query_as(
+                "SELECT id, body_hash, priority FROM jobs WHERE idempotency_key = ?",
+            )
+            .bind(key)
+            .fetch_optional(&mut *tx)
+            .await?;
+            if let Some((id, body_hash, priority)) = existing {
                 tx.commit().await?;
-                if body_hash != job.body_hash {
+                if body_hash != job.body_hash || priority != job.priority {
                     return Err(StoreError::IdempotencyConflict);
                 }
                 let row = self.job(&id).await?.ok_or(StoreError::NotFound)?;
@@ -38,7 +45,7 @@ impl Store {
         .bind(job.priority)
         .bind(job.search_case.name())
         .bind(&spec_hash)
-        .bind(job.idempotency_key)
+        .bind(&scoped_key)
         .bind(job.body_hash)
         .bind(now)
         .bind(now)
@@ -119,6 +126,20 @@ impl Store {
             .await?;
         tx.commit().await?;
         Ok(changed == 1)
+    }
+
+    /// The spec a job was submitted with (its JSON text); `None` for an unknown job.
+    pub async fn job_spec_text(&self, job_id: &str) -> Result<Option<String>> {
+        let body: Option<Vec<u8>> = sqlx::query_scalar(
+            "SELECT a.body FROM jobs j JOIN artifacts a ON a.hash = j.spec_hash WHERE j.id = ?",
+        )
+        .bind(job_id)
+        .fetch_optional(&self.reader)
+        .await?;
+        body.map(|b| {
+            String::from_utf8(b).map_err(|e| StoreError::Corrupt(format!("spec of {job_id}: {e}")))
+        })
+        .transpose()
     }
 
     /// The artefact hashes of a finished job's result.

@@ -242,6 +242,35 @@ impl Store {
             .map_err(|e| StoreError::Corrupt(e.to_string()))
     }
 
+    /// What the server knows of a current lease's task ([`crate::checks::TaskContext`]), read
+    /// without the write lock; `None` when the lease is not current.
+    pub async fn task_context(
+        &self,
+        token: &str,
+        attempt: i64,
+    ) -> Result<Option<crate::checks::TaskContext>> {
+        let row: Option<(String, Vec<u8>, Option<Vec<u8>>)> = sqlx::query_as(
+            "SELECT t.kind, s.body, p.body FROM tasks t JOIN jobs j ON j.id = t.job_id \
+             JOIN artifacts s ON s.hash = j.spec_hash LEFT JOIN artifacts p ON p.hash = j.prepared_hash \
+             WHERE t.lease_token = ? AND t.attempt = ? AND t.state = 'leased'",
+        )
+        .bind(token)
+        .bind(attempt)
+        .fetch_optional(&self.reader)
+        .await?;
+        let Some((kind, spec, prepared)) = row else {
+            return Ok(None);
+        };
+        let text = |body: Vec<u8>| {
+            String::from_utf8(body).map_err(|e| StoreError::Corrupt(format!("artefact: {e}")))
+        };
+        Ok(Some(crate::checks::TaskContext {
+            kind: TaskKind::try_from(kind).map_err(|e| StoreError::Corrupt(e.to_string()))?,
+            spec: text(spec)?,
+            prepared: prepared.map(text).transpose()?,
+        }))
+    }
+
     pub(super) async fn end_lease(
         tx: &mut Transaction<'static, Sqlite>,
         token: &str,

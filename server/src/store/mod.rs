@@ -30,6 +30,7 @@ use sqlx::sqlite::{
 use sqlx::{Sqlite, Transaction};
 use std::path::Path;
 use std::str::FromStr;
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::time::{Duration, SystemTime, UNIX_EPOCH};
 
@@ -73,6 +74,37 @@ pub enum StoreError {
     Migration(#[from] sqlx::migrate::MigrateError),
 }
 
+impl From<oga_engine::profile::FieldError> for StoreError {
+    fn from(e: oga_engine::profile::FieldError) -> Self {
+        StoreError::InvalidResult {
+            field: e.field,
+            message: e.message,
+        }
+    }
+}
+
+impl StoreError {
+    /// Whether the database could not write or read its files (a full disk, a file-size limit,
+    /// an I/O error): the request may succeed once the storage is back, and nothing of it was
+    /// stored (its transaction rolled back).
+    pub fn is_storage_fault(&self) -> bool {
+        /// SQLite's primary result codes `SQLITE_IOERR`, `SQLITE_FULL`, `SQLITE_CANTOPEN`.
+        const FAULTS: [i64; 3] = [10, 13, 14];
+        match self {
+            StoreError::Database(sqlx::Error::Database(e)) => e
+                .code()
+                .and_then(|c| c.parse::<i64>().ok())
+                .is_some_and(|c| FAULTS.contains(&(c & 0xff))),
+            StoreError::Database(
+                sqlx::Error::Io(_)
+                | sqlx::Error::InvalidSavePointStatement
+                | sqlx::Error::WorkerCrashed,
+            ) => true,
+            _ => false,
+        }
+    }
+}
+
 impl StoreError {
     pub(crate) fn invalid(field: impl Into<String>, message: impl Into<String>) -> Self {
         StoreError::InvalidResult {
@@ -112,6 +144,9 @@ pub struct Store {
     reader: SqlitePool,
     pub policy: Policy,
     clock: Clock,
+    /// Set when a write failed for want of storage ([`StoreError::is_storage_fault`]), cleared
+    /// by the first write that succeeds in [`Store::check_writes`].
+    write_fault: Arc<AtomicBool>,
 }
 
 impl std::fmt::Debug for Store {
@@ -152,6 +187,7 @@ impl Store {
             reader,
             policy,
             clock,
+            write_fault: Arc::default(),
         })
     }
 
@@ -160,8 +196,71 @@ impl Store {
         (self.clock)()
     }
 
+    /// A write transaction on the writer connection. When SQLite rolled back a failed write
+    /// itself (a full disk does), the driver's own `ROLLBACK` fails and the connection counts a
+    /// transaction that no longer exists, refusing every `BEGIN` after it: that connection is
+    /// closed and a fresh one opened, so the next write works once space is back.
     async fn write(&self) -> Result<Transaction<'static, Sqlite>> {
-        Ok(self.writer.begin_with("BEGIN IMMEDIATE").await?)
+        match self.writer.begin_with("BEGIN IMMEDIATE").await {
+            Err(sqlx::Error::InvalidSavePointStatement) => {
+                tracing::warn!("the writer connection lost track of a failed write; reopening it");
+                let _ = self.writer.acquire().await?.close().await;
+                self.begun(self.writer.begin_with("BEGIN IMMEDIATE").await)
+            }
+            begun => self.begun(begun),
+        }
+    }
+
+    fn begun(
+        &self,
+        begun: std::result::Result<Transaction<'static, Sqlite>, sqlx::Error>,
+    ) -> Result<Transaction<'static, Sqlite>> {
+        begun.map_err(|e| {
+            let e = StoreError::from(e);
+            self.note_fault(&e);
+            e
+        })
+    }
+
+    /// Records `e` when it is a storage fault, so `/healthz` answers 503 until a write works.
+    pub fn note_fault(&self, e: &StoreError) {
+        if e.is_storage_fault() {
+            self.mark_write_fault(&e.to_string());
+        }
+    }
+
+    /// Records that a write failed for want of storage (`cause`, for the log).
+    pub fn mark_write_fault(&self, cause: &str) {
+        if !self.write_fault.swap(true, Ordering::SeqCst) {
+            tracing::error!(
+                cause,
+                "a write failed for want of storage; /healthz answers 503"
+            );
+        }
+    }
+
+    /// Whether the store can write: after a storage fault, a small write is tried again
+    /// (and its success clears the fault); otherwise a read.
+    pub async fn check_writes(&self) -> Result<()> {
+        if !self.write_fault.load(Ordering::SeqCst) {
+            return Ok(());
+        }
+        let mut tx = self.write().await?;
+        let probed = sqlx::query(
+            "INSERT INTO health (id, probed_ms) VALUES (1, ?1) \
+             ON CONFLICT (id) DO UPDATE SET probed_ms = ?1",
+        )
+        .bind(self.now_ms())
+        .execute(&mut *tx)
+        .await;
+        let committed = match probed {
+            Ok(_) => tx.commit().await,
+            Err(e) => Err(e),
+        };
+        committed.map_err(StoreError::from)?;
+        self.write_fault.store(false, Ordering::SeqCst);
+        tracing::info!("writes work again");
+        Ok(())
     }
 
     /// Stores an artefact (idempotent by content) and returns its hash.

@@ -1,18 +1,17 @@
-//! A worker's result, checked against the job's plan before anything of it is stored, then
-//! filed: a prepared job becomes its prepass tasks (with `restart: prepass`, one per search),
-//! or at once its segment tasks and the verify task; the last pre-pass joins them all into the
-//! restart point and starts the search; the reference task (REF on the perturbed models) runs
-//! beside them; a segment or the reference may unblock the verify task (and the robustness task
-//! beside it); a verification becomes the job's report, schedule and figures, joined with the
-//! robustness task's replays when the job has one.
+//! A worker's result, checked against what the store knows of its job (the other tasks'
+//! results, the plan of its segments) before anything of it is stored, then filed: the steps
+//! its completion means for the job come from [`oga_api::workflow::steps`], a pure function
+//! that `oga-worker run` walks too, and are executed here in the transaction that files it.
 
 use super::rows::LeasedTask;
 use super::{Result, Store, StoreError};
+use crate::checks;
 use oga_api::spec::JobSpec;
 use oga_api::wire::{JobStatus, PreparedArtifact, RobustnessShare, TaskKind, VerifyArtifact};
+use oga_api::workflow::{self, Completed, Step};
 use oga_engine::robustness::{self, ReferenceOnModels, ScheduleOnModels, TASK_MODELS};
 use oga_engine::search::restart::{combine_prepasses, prepass_searches, PrepassOutcome};
-use oga_engine::search::{plan_segments, Boundary, SegmentResult, SegmentSpec};
+use oga_engine::search::{Boundary, SegmentResult, SegmentSpec};
 use sqlx::{Sqlite, Transaction};
 
 /// A result that fits its task.
@@ -131,88 +130,14 @@ impl Store {
         match task.kind {
             TaskKind::Prepare => {
                 let prepared: PreparedArtifact = parse(result, "prepared job")?;
-                prepared.trajectory.validate().map_err(|e| {
-                    StoreError::invalid(format!("result.trajectory.{}", e.field), e.message)
-                })?;
-                if prepared.tuned.is_empty() {
-                    return Err(StoreError::invalid("result.tuned", "names no axis"));
-                }
-                if !prepared.ref_mean_abs_um.is_finite() || prepared.ref_mean_abs_um < 0.0 {
-                    return Err(StoreError::invalid(
-                        "result.ref_mean_abs_um",
-                        "must be a finite mean",
-                    ));
-                }
                 let spec = Self::job_spec(tx, &task.job_id).await?;
-                let plan = plan_segments(&prepared.trajectory, &spec.search);
-                if prepared.segments != plan {
-                    return Err(StoreError::invalid(
-                        "result.segments",
-                        format!(
-                            "{} segments differ from the job's plan of {} segments for this trajectory",
-                            prepared.segments.len(),
-                            plan.len()
-                        ),
-                    ));
-                }
+                checks::check_prepared(&spec, &prepared)?;
                 Ok(Checked::Prepared(Box::new(prepared)))
             }
             TaskKind::Prepass => {
                 let outcome: PrepassOutcome = parse(result, "pre-pass outcome")?;
-                let named = outcome.member.map(|m| m.name());
-                if named != task.member.as_deref() {
-                    return Err(StoreError::invalid(
-                        "result.member",
-                        format!(
-                            "is {}, this task is the pre-pass of {}",
-                            named.unwrap_or("absent"),
-                            task.member.as_deref().unwrap_or("the job's own search")
-                        ),
-                    ));
-                }
-                if let Some(k) = outcome
-                    .first_run_um
-                    .iter()
-                    .position(|e| !e.is_finite() || *e < 0.0)
-                {
-                    return Err(StoreError::invalid(
-                        format!("result.first_run_um[{k}]"),
-                        "must be a finite mean",
-                    ));
-                }
-                let first_minimum = (0..outcome.first_run_um.len()).fold(0, |b, i| {
-                    if outcome.first_run_um[i] < outcome.first_run_um[b] {
-                        i
-                    } else {
-                        b
-                    }
-                });
-                if outcome.chosen >= outcome.first_run_um.len().max(1)
-                    || outcome.chosen != first_minimum
-                {
-                    return Err(StoreError::invalid(
-                        "result.chosen",
-                        format!(
-                            "is {}, not the start with the lowest of the {} errors scored",
-                            outcome.chosen,
-                            outcome.first_run_um.len()
-                        ),
-                    ));
-                }
-                // From the first start, `K*`, the restart point is where the job already stands.
                 let base = Self::prepared(tx, &task.job_id).await?;
-                if outcome.chosen == 0 && outcome.restart != base.restart {
-                    return Err(StoreError::invalid(
-                        "result.restart",
-                        "differs from the prepared job's, but the chosen start is the first",
-                    ));
-                }
-                if !outcome.members.is_empty() {
-                    return Err(StoreError::invalid(
-                        "result.members",
-                        "the pre-pass of one search names no other",
-                    ));
-                }
+                checks::check_prepass(&outcome, task.member.as_deref(), &base.restart)?;
                 Ok(Checked::Prepass)
             }
             TaskKind::Reference => {
@@ -252,43 +177,7 @@ impl Store {
                     .ok_or_else(|| {
                         StoreError::Corrupt(format!("task {} has no segment", task.id))
                     })?;
-                if done.segment != own {
-                    return Err(StoreError::invalid(
-                        "result.segment",
-                        format!("is not this task's segment ({}…{})", own.start, own.end),
-                    ));
-                }
-                let samples = own.end.saturating_sub(own.start);
-                if done.offsets.len() != samples {
-                    return Err(StoreError::invalid(
-                        "result.offsets",
-                        format!(
-                            "has {} entries for the {samples} samples of the segment",
-                            done.offsets.len()
-                        ),
-                    ));
-                }
-                if done.error_um.is_some() != own.member.is_some() {
-                    return Err(StoreError::invalid(
-                        "result.error_um",
-                        "is measured for a portfolio's search, and only for one",
-                    ));
-                }
-                if let Some(e) = done.error_um.filter(|e| !e.is_finite() || *e < 0.0) {
-                    return Err(StoreError::invalid(
-                        "result.error_um",
-                        format!("is {e}, not a finite mean"),
-                    ));
-                }
-                if done.start_state.k != own.start {
-                    return Err(StoreError::invalid(
-                        "result.start_state.k",
-                        format!(
-                            "is {}, the segment starts at {}",
-                            done.start_state.k, own.start
-                        ),
-                    ));
-                }
+                checks::check_segment(&own, &done)?;
                 Ok(Checked::Segment)
             }
             TaskKind::Verify => {
@@ -386,7 +275,8 @@ impl Store {
         }
     }
 
-    /// Files a checked result (stored as `hash`) and moves the job on.
+    /// Files a checked result (stored as `hash`) and moves the job on: what the completion means
+    /// for the job is [`workflow::steps`]; this executes the steps.
     pub(super) async fn file_result(
         &self,
         tx: &mut Transaction<'static, Sqlite>,
@@ -395,103 +285,131 @@ impl Store {
         hash: &str,
         now: i64,
     ) -> Result<()> {
-        // A job that failed or was cancelled while other tasks of it were leased gets no new
-        // tasks from their results.
         let live = matches!(task.job_status, JobStatus::Queued | JobStatus::Running);
-        match checked {
-            Checked::Prepared(_) | Checked::Prepass if !live => {}
-            Checked::Prepared(prepared) => {
-                let spec = Self::job_spec(tx, &task.job_id).await?;
-                let searches = match prepared.prepass {
+        let job = &task.job_id;
+        // What the steps work on: the prepared job (as its artefact `hash`) and the verification.
+        let mut prepared: Option<(PreparedArtifact, String)> = None;
+        let mut finish: Option<(VerifyArtifact, Option<RobustnessShare>)> = None;
+        let completed = match checked {
+            Checked::Prepared(p) => {
+                let prepasses = match p.prepass {
                     Some(_) => Vec::new(),
-                    None => prepass_searches(&spec.search),
+                    None => prepass_searches(&Self::job_spec(tx, job).await?.search),
                 };
-                if searches.is_empty() {
-                    return self
-                        .start_search(tx, &task.job_id, &prepared, hash, now)
-                        .await;
-                }
-                for member in searches {
-                    sqlx::query(
-                        "INSERT INTO tasks (job_id, kind, state, priority, member, max_failures) \
-                         SELECT id, 'prepass', 'queued', priority, ?, ? FROM jobs WHERE id = ?",
-                    )
-                    .bind(member.map(|m| m.name()))
-                    .bind(self.policy.max_failures)
-                    .bind(&task.job_id)
-                    .execute(&mut **tx)
-                    .await?;
-                }
-                // After the pre-passes, so the longest work is claimed first.
-                self.add_reference_task(tx, &task.job_id).await?;
-                sqlx::query(
-                    "UPDATE jobs SET prepared_hash = ?, ref_mean_um = ?, updated_ms = ? \
-                     WHERE id = ? AND phase = 'prepare'",
-                )
-                .bind(hash)
-                .bind(prepared.ref_mean_abs_um)
-                .bind(now)
-                .bind(&task.job_id)
-                .execute(&mut **tx)
-                .await?;
+                prepared = Some((*p, hash.to_string()));
+                Completed::Prepare { prepasses }
             }
             Checked::Prepass => {
                 let pending: i64 = sqlx::query_scalar(
                     "SELECT COUNT(*) FROM tasks WHERE job_id = ? AND kind = 'prepass' AND state != 'done'",
                 )
-                .bind(&task.job_id)
+                .bind(job)
                 .fetch_one(&mut **tx)
                 .await?;
-                if pending > 0 {
-                    return Ok(());
+                Completed::Prepass {
+                    pending: pending as usize,
                 }
-                // Every search's pre-pass is in: join them, in the order the tasks were made
-                // (member order), as `oga-worker run` does.
-                let hashes: Vec<String> = sqlx::query_scalar(
-                    "SELECT result_hash FROM tasks WHERE job_id = ? AND kind = 'prepass' ORDER BY id",
-                )
-                .bind(&task.job_id)
-                .fetch_all(&mut **tx)
-                .await?;
-                let mut outcomes = Vec::with_capacity(hashes.len());
-                for h in &hashes {
-                    outcomes.push(
-                        serde_json::from_str::<PrepassOutcome>(&Self::artifact_text(tx, h).await?)
-                            .map_err(|e| StoreError::Corrupt(format!("pre-pass {h}: {e}")))?,
-                    );
-                }
-                let outcome = combine_prepasses(outcomes).ok_or_else(|| {
-                    StoreError::Corrupt(format!("job {} has no pre-pass", task.job_id))
-                })?;
-                let mut prepared = Self::prepared(tx, &task.job_id).await?;
-                prepared.restart = outcome.restart;
-                prepared.prepass = Some(outcome);
-                let body = serde_json::to_string(&prepared).expect("artefacts serialise");
-                let joined =
-                    Self::put_artifact(tx, "application/json", body.as_bytes(), now).await?;
-                self.start_search(tx, &task.job_id, &prepared, &joined, now)
-                    .await?;
             }
-            Checked::Reference | Checked::Segment => {
-                Self::unblock_verify(tx, &task.job_id, now).await?
+            Checked::Reference | Checked::Segment => Completed::SearchPart,
+            Checked::Robustness(share, verified) => {
+                let done = verified.is_some();
+                finish = verified.map(|v| (*v, Some(*share)));
+                Completed::Robustness { verified: done }
             }
-            // The verify task and the robustness task end in either order; the later one
-            // finishes the job.
-            Checked::Robustness(share, Some(verified)) if live => {
-                self.finish_job(tx, task, *verified, Some(*share), now)
-                    .await?
-            }
-            Checked::Robustness(..) => {}
-            Checked::Verified(_, _) if !live => {}
             Checked::Verified(verified, share) => {
                 let waits = verified.on_models.is_some() && share.is_none();
-                if !waits {
-                    self.finish_job(tx, task, *verified, share.map(|s| *s), now)
-                        .await?;
+                finish = Some((*verified, share.map(|s| *s)));
+                Completed::Verify { waits }
+            }
+        };
+        for step in workflow::steps(completed, live) {
+            match step {
+                Step::MakePrepasses(searches) => {
+                    let (p, hash) = prepared.as_ref().expect("a prepare result");
+                    self.make_prepasses(tx, job, &searches, p, hash, now)
+                        .await?
+                }
+                Step::JoinPrepasses => prepared = Some(self.join_prepasses(tx, job, now).await?),
+                Step::StartSearch => {
+                    let (p, hash) = prepared.as_ref().expect("a prepared job");
+                    self.start_search(tx, job, p, hash, now).await?
+                }
+                Step::UnblockVerify => Self::unblock_verify(tx, job, now).await?,
+                Step::FinishJob => {
+                    let (verified, share) = finish.take().expect("a verification");
+                    self.finish_job(tx, task, verified, share, now).await?
                 }
             }
         }
         Ok(())
+    }
+
+    /// One pre-pass task per search (member order) and the reference task beside them; the job
+    /// is prepared (`hash`: its artefact) with the restart point still to choose.
+    async fn make_prepasses(
+        &self,
+        tx: &mut Transaction<'static, Sqlite>,
+        job: &str,
+        searches: &[Option<oga_engine::search::options::Member>],
+        prepared: &PreparedArtifact,
+        hash: &str,
+        now: i64,
+    ) -> Result<()> {
+        for member in searches {
+            sqlx::query(
+                "INSERT INTO tasks (job_id, kind, state, priority, member, max_failures) \
+                 SELECT id, 'prepass', 'queued', priority, ?, ? FROM jobs WHERE id = ?",
+            )
+            .bind(member.map(|m| m.name()))
+            .bind(self.policy.max_failures)
+            .bind(job)
+            .execute(&mut **tx)
+            .await?;
+        }
+        // After the pre-passes, so the longest work is claimed first.
+        self.add_reference_task(tx, job).await?;
+        sqlx::query(
+            "UPDATE jobs SET prepared_hash = ?, ref_mean_um = ?, updated_ms = ? \
+             WHERE id = ? AND phase = 'prepare'",
+        )
+        .bind(hash)
+        .bind(prepared.ref_mean_abs_um)
+        .bind(now)
+        .bind(job)
+        .execute(&mut **tx)
+        .await?;
+        Ok(())
+    }
+
+    /// Joins every search's pre-pass, in the order the tasks were made (member order), as
+    /// `oga-worker run` does, into the prepared job; returns it and its new artefact's hash.
+    async fn join_prepasses(
+        &self,
+        tx: &mut Transaction<'static, Sqlite>,
+        job: &str,
+        now: i64,
+    ) -> Result<(PreparedArtifact, String)> {
+        let hashes: Vec<String> = sqlx::query_scalar(
+            "SELECT result_hash FROM tasks WHERE job_id = ? AND kind = 'prepass' ORDER BY id",
+        )
+        .bind(job)
+        .fetch_all(&mut **tx)
+        .await?;
+        let mut outcomes = Vec::with_capacity(hashes.len());
+        for h in &hashes {
+            outcomes.push(
+                serde_json::from_str::<PrepassOutcome>(&Self::artifact_text(tx, h).await?)
+                    .map_err(|e| StoreError::Corrupt(format!("pre-pass {h}: {e}")))?,
+            );
+        }
+        let outcome = combine_prepasses(outcomes)
+            .ok_or_else(|| StoreError::Corrupt(format!("job {job} has no pre-pass")))?;
+        let mut prepared = Self::prepared(tx, job).await?;
+        prepared.restart = outcome.restart;
+        prepared.prepass = Some(outcome);
+        let body = serde_json::to_string(&prepared).expect("artefacts serialise");
+        let joined = Self::put_artifact(tx, "application/json", body.as_bytes(), now).await?;
+        Ok((prepared, joined))
     }
 
     /// The state of the job's task of `kind` (one of a kind), `None` when it has none.
@@ -609,7 +527,7 @@ impl Store {
 
     /// Makes the segment tasks of a prepared job (`hash`: its artefact, with the restart point
     /// final), its blocked verify task and, when [`has_robustness_task`], its blocked robustness
-    /// task, and moves the job to the search.
+    /// task, and moves the job to the search ([`Step::StartSearch`]).
     async fn start_search(
         &self,
         tx: &mut Transaction<'static, Sqlite>,
@@ -660,6 +578,6 @@ impl Store {
         .bind(job_id)
         .execute(&mut **tx)
         .await?;
-        Self::unblock_verify(tx, job_id, now).await
+        Ok(())
     }
 }
