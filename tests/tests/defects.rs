@@ -200,3 +200,177 @@ fn the_queue_page_pages_its_jobs_and_always_shows_the_running_ones() {
         "{older}"
     );
 }
+
+/// A request a stand-in server received: method, path, body.
+type Received = (String, String, String);
+
+/// A stand-in server on loopback that answers every request with `answer(method, path)` (status
+/// and JSON body) and records what it received; it serves at most 200 connections.
+fn stand_in(
+    answer: impl Fn(&str, &str) -> (u16, String) + Send + Sync + 'static,
+) -> (String, std::sync::Arc<std::sync::Mutex<Vec<Received>>>) {
+    use std::io::{BufRead, BufReader, Read, Write};
+    let listener = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
+    let url = format!("http://{}", listener.local_addr().unwrap());
+    let received = std::sync::Arc::new(std::sync::Mutex::new(Vec::new()));
+    let log = received.clone();
+    let answer = std::sync::Arc::new(answer);
+    std::thread::spawn(move || {
+        for stream in listener.incoming().take(200) {
+            let Ok(mut stream) = stream else { continue };
+            let (log, answer) = (log.clone(), answer.clone());
+            std::thread::spawn(move || {
+                let mut reader = BufReader::new(stream.try_clone().unwrap());
+                let mut line = String::new();
+                reader.read_line(&mut line).unwrap();
+                let mut parts = line.split_whitespace();
+                let (method, path) = (
+                    parts.next().unwrap_or("").to_string(),
+                    parts.next().unwrap_or("").to_string(),
+                );
+                let mut length = 0;
+                loop {
+                    let mut header = String::new();
+                    reader.read_line(&mut header).unwrap();
+                    if header.trim().is_empty() {
+                        break;
+                    }
+                    if let Some((k, v)) = header.split_once(':') {
+                        if k.eq_ignore_ascii_case("content-length") {
+                            length = v.trim().parse().unwrap();
+                        }
+                    }
+                }
+                let mut body = vec![0; length];
+                reader.read_exact(&mut body).unwrap();
+                let (status, text) = answer(&method, &path);
+                let media = if status >= 400 {
+                    "application/problem+json"
+                } else {
+                    "application/json"
+                };
+                let _ = write!(
+                    stream,
+                    "HTTP/1.1 {status} X\r\nContent-Type: {media}\r\nContent-Length: {}\r\nConnection: close\r\n\r\n{text}",
+                    text.len()
+                );
+                log.lock().unwrap().push((
+                    method,
+                    path,
+                    String::from_utf8_lossy(&body).into_owned(),
+                ));
+            });
+        }
+    });
+    (url, received)
+}
+
+fn problem_json(status: u16, field: &str, detail: &str) -> String {
+    serde_json::json!({
+        "type": "https://oga.invalid/problems/invalid-field", "title": "Unprocessable Entity",
+        "status": status, "detail": detail, "field": field
+    })
+    .to_string()
+}
+
+#[test]
+fn a_worker_whose_result_is_refused_fails_the_task_with_the_servers_reason_at_once() {
+    let spec = serde_json::to_string(&wave_job(Case::Kf, 500)).unwrap();
+    let spec_hash = oga_api::wire::content_hash(spec.as_bytes());
+    let token = "a".repeat(64);
+    let (url, received) = {
+        let (spec, spec_hash) = (spec.clone(), spec_hash.clone());
+        stand_in(move |method, path| match (method, path) {
+            ("GET", p) if p == format!("/v1/artifacts/{spec_hash}") => (200, spec.clone()),
+            ("POST", p) if p.ends_with("/heartbeat") => {
+                (200, r#"{"expires_ms":0,"cancel":false}"#.into())
+            }
+            ("POST", p) if p.ends_with("/complete") => (
+                422,
+                problem_json(
+                    422,
+                    "result.trajectory.setpoints[0]",
+                    "result.trajectory.setpoints[0]: differs from the server's plan",
+                ),
+            ),
+            ("POST", p) if p.ends_with("/fail") => (200, r#"{"accepted":true}"#.into()),
+            _ => (404, problem_json(404, "path", "not here")),
+        })
+    };
+    let lease = oga_api::wire::Lease {
+        token: token.clone(),
+        attempt: 1,
+        expires_ms: 0,
+        heartbeat_ms: 60_000,
+        task_id: 7,
+        job_id: "job".into(),
+        kind: oga_api::wire::TaskKind::Prepare,
+        spec_hash,
+        prepared_hash: None,
+        segment: None,
+        member: None,
+        checkpoint_hash: None,
+        segment_results: Vec::new(),
+        reference_result: None,
+        robustness_task: false,
+    };
+    let client = oga_api::client::Client::new(&url, None);
+    let stop = std::sync::atomic::AtomicBool::new(false);
+    let outcome = oga_worker::join::execute(
+        &client,
+        &lease,
+        &stop,
+        &mut oga_worker::join::Cache::default(),
+    );
+    let oga_worker::join::Outcome::Failed(error) = outcome else {
+        panic!("{outcome:?}");
+    };
+    assert!(error.contains("differs from the server's plan"), "{error}");
+    let received = received.lock().unwrap();
+    let fail = received
+        .iter()
+        .find(|(m, p, _)| m == "POST" && *p == format!("/v1/leases/{token}/fail"))
+        .unwrap_or_else(|| panic!("no failure reported: {received:?}"));
+    let body: serde_json::Value = serde_json::from_str(&fail.2).unwrap();
+    assert_eq!(body["retryable"], false, "{body}");
+    assert!(
+        body["error"]
+            .as_str()
+            .unwrap()
+            .contains("result.trajectory.setpoints[0]"),
+        "{body}"
+    );
+}
+
+#[test]
+fn a_worker_whose_claims_are_refused_for_good_exits_with_the_servers_message() {
+    let (url, received) =
+        stand_in(|_, _| (422, problem_json(422, "host", "must be 1 … 200 characters")));
+    let mut worker = Command::new(binary("oga-worker"))
+        .args(["join", "--server", &url, "--name", "refused"])
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let deadline = std::time::Instant::now() + std::time::Duration::from_secs(30);
+    let status = loop {
+        if let Some(status) = worker.try_wait().unwrap() {
+            break status;
+        }
+        if std::time::Instant::now() > deadline {
+            let _ = worker.kill();
+            panic!("the worker kept claiming");
+        }
+        std::thread::sleep(std::time::Duration::from_millis(50));
+    };
+    assert!(!status.success());
+    let mut err = String::new();
+    std::io::Read::read_to_string(&mut worker.stderr.take().unwrap(), &mut err).unwrap();
+    assert!(err.contains("must be 1 … 200 characters"), "{err}");
+    let claims = received
+        .lock()
+        .unwrap()
+        .iter()
+        .filter(|(_, p, _)| p == "/v1/leases")
+        .count();
+    assert_eq!(claims, 1, "claimed {claims} times");
+}
