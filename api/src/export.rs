@@ -14,7 +14,7 @@
 
 use crate::wire::{ScheduleDoc, ScheduleRow};
 use oga_engine::axis::Axis;
-use oga_engine::profile::FieldError;
+use oga_engine::error::FieldError;
 
 /// Which LinuxCNC joint each exported axis drives (its `pid.N`).
 #[derive(Clone, Debug, PartialEq)]

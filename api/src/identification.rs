@@ -2,8 +2,9 @@
 //! fitted to a recorded trace, per axis, with their intervals and the fit's residuals.
 
 use oga_engine::axis::Axis;
+use oga_engine::error::FieldError;
 use oga_engine::identify::{AxisFit, Estimate, Parameter, Residuals};
-use oga_engine::profile::{FieldError, MachineProfile};
+use oga_engine::profile::MachineProfile;
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 

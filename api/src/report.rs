@@ -3,9 +3,9 @@
 //! definition for every process that writes or reads it.
 
 use oga_engine::axis::Axis;
+use oga_engine::axis::Gains;
 use oga_engine::calibrate::Calibration;
 use oga_engine::contour::ErrorSummary;
-use oga_engine::drive::Gains;
 use oga_engine::search::approximation::ApproximationCheck;
 use oga_engine::search::portfolio::MemberError;
 use oga_engine::search::verify::{Exceedances, Violation};

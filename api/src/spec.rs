@@ -1,10 +1,11 @@
 //! The job spec: what a client submits.
 
+use oga_engine::axis::Gains;
 use oga_engine::axis::{Axis, PerAxis};
-use oga_engine::drive::Gains;
+use oga_engine::error::FieldError;
 use oga_engine::kinematics::Joints;
 use oga_engine::plan::{PathTolerance, PlanSummary, Toolpath};
-use oga_engine::profile::{FieldError, MachineProfile};
+use oga_engine::profile::MachineProfile;
 use oga_engine::program::{self, AxisPosition, Program, ProgramFormat, ReadOptions};
 use oga_engine::search::SearchOptions;
 use oga_engine::tool::Tool;

@@ -339,7 +339,7 @@ pub struct Problem {
 pub struct PreparedArtifact {
     pub trajectory: oga_engine::trajectory::Trajectory,
     pub tuned: Vec<oga_engine::axis::Axis>,
-    pub reference_gains: oga_engine::axis::PerAxis<oga_engine::drive::Gains>,
+    pub reference_gains: oga_engine::axis::PerAxis<oga_engine::axis::Gains>,
     pub calibration: Option<oga_engine::calibrate::Calibration>,
     /// Lattice offsets from `K*` of the restart gains (docs/model.md §12).
     #[serde(default)]

@@ -3,8 +3,9 @@
 
 use criterion::{black_box, criterion_group, criterion_main, Criterion, Throughput};
 use oga_engine::axis::Axis;
+use oga_engine::axis::Gains;
 use oga_engine::contour::{ReferencePath, Window};
-use oga_engine::drive::{DriveParams, DriveSample, Gains};
+use oga_engine::drive::{DriveParams, DriveSample};
 use oga_engine::plan::plan;
 use oga_engine::profile::MachineProfile;
 use oga_engine::wave::{self, WaveOptions};

@@ -1,6 +1,7 @@
-//! The five machine axes of a table-table five-axis machine and a container holding one value per
-//! axis.
+//! The five machine axes of a table-table five-axis machine, a container holding one value per
+//! axis, and the position-loop gains of one axis.
 
+use crate::error::FieldError;
 use serde::{Deserialize, Serialize};
 use std::fmt;
 use std::ops::{Index, IndexMut};
@@ -117,5 +118,36 @@ impl<T> IndexMut<Axis> for PerAxis<T> {
             Axis::A => &mut self.a,
             Axis::C => &mut self.c,
         }
+    }
+}
+
+/// Position-loop gains of one axis.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Gains {
+    /// Proportional gain `KP`, (m/min)/mm for linear axes, (rad/min)/mrad for rotary axes.
+    pub kp: f64,
+    /// Velocity feed-forward gain `KF`, dimensionless (1 = full feed-forward).
+    pub kf: f64,
+}
+
+impl Gains {
+    /// Checks both gains against admissible ranges (Eq. 20); the error names `kp` or `kf`.
+    pub fn validate_in(&self, kp_range: [f64; 2], kf_range: [f64; 2]) -> Result<(), FieldError> {
+        for (field, v, r) in [("kp", self.kp, kp_range), ("kf", self.kf, kf_range)] {
+            if !v.is_finite() {
+                return Err(FieldError::new(
+                    field,
+                    format!("must be a finite number, got {v}"),
+                ));
+            }
+            if v < r[0] - 1e-12 || v > r[1] + 1e-12 {
+                return Err(FieldError::new(
+                    field,
+                    format!("{v} lies outside the admissible range [{}, {}]", r[0], r[1]),
+                ));
+            }
+        }
+        Ok(())
     }
 }

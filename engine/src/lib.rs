@@ -34,6 +34,7 @@ pub mod trajectory;
 pub mod wave;
 
 pub mod drive;
+pub mod error;
 pub mod identify;
 
 pub mod profile;

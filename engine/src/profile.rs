@@ -5,38 +5,13 @@
 //! the KP ranges (docs/model.md §4) is checked by [`crate::stability::check_ranges`], which the
 //! calibration calls before anything is simulated.
 
-use crate::axis::{Axis, PerAxis};
-use crate::drive::Gains;
+use crate::axis::{Axis, Gains, PerAxis};
+use crate::error::FieldError;
 use serde::{Deserialize, Serialize};
 use std::f64::consts::PI;
 
 /// Name of the built-in profile.
 pub const MIKRON_UCP710: &str = "mikron-ucp710";
-
-/// A validation failure, naming the field by its path (`axes.z.inertia_kg_m2`).
-#[derive(Debug, Clone, PartialEq, thiserror::Error)]
-#[error("{field}: {message}")]
-pub struct FieldError {
-    /// Dotted path of the offending field.
-    pub field: String,
-    /// What is wrong with it.
-    pub message: String,
-}
-
-impl FieldError {
-    pub fn new(field: impl Into<String>, message: impl Into<String>) -> Self {
-        FieldError {
-            field: field.into(),
-            message: message.into(),
-        }
-    }
-
-    /// Prefixes the field path, so nested validators can report full paths.
-    pub fn within(mut self, parent: &str) -> Self {
-        self.field = format!("{parent}.{}", self.field);
-        self
-    }
-}
 
 /// How motor rotation maps to axis motion.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]

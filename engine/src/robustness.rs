@@ -7,8 +7,9 @@
 //! reports the improvement of the schedule over the reference gains on each. The schedule and the
 //! reference gains are not re-optimised: this is the schedule the machine would run.
 
+use crate::axis::Gains;
 use crate::axis::PerAxis;
-use crate::drive::{DriveParams, Gains};
+use crate::drive::DriveParams;
 use crate::profile::MachineProfile;
 use crate::trajectory::Machine;
 use serde::{Deserialize, Serialize};

@@ -5,8 +5,9 @@
 //! logarithmic frequency sweep with the unwrapped phase, refined by bisection at each crossing.
 
 use crate::axis::{Axis, PerAxis};
+use crate::error::FieldError;
 use crate::kv_from_kp;
-use crate::profile::{FieldError, MachineProfile};
+use crate::profile::MachineProfile;
 use nalgebra::Complex;
 use serde::{Deserialize, Serialize};
 use std::f64::consts::PI;

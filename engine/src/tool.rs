@@ -1,6 +1,6 @@
 //! Tool geometry and the tool contact point (Eqs. 5–6).
 
-use crate::profile::FieldError;
+use crate::error::FieldError;
 use nalgebra::Vector3;
 use serde::{Deserialize, Serialize};
 

@@ -1,12 +1,14 @@
 //! A prepared trajectory (setpoints at `Ts` with cutting flags), its reference path, and the
 //! simulation of the whole machine along it with a gain schedule.
 
+use crate::axis::Gains;
 use crate::axis::{Axis, PerAxis};
 use crate::contour::{evaluate, ErrorSummary, ReferencePath, RunErrors, Window};
-use crate::drive::{DriveParams, DriveSample, DriveState, Gains};
+use crate::drive::{DriveParams, DriveSample, DriveState};
+use crate::error::FieldError;
 use crate::kinematics::Joints;
 use crate::plan::PlannedTrajectory;
-use crate::profile::{FieldError, MachineProfile};
+use crate::profile::MachineProfile;
 use crate::tool::Tool;
 use serde::{Deserialize, Serialize};
 

@@ -1,7 +1,8 @@
 //! Feed-drive simulator against closed-form results.
 
 use oga_engine::axis::Axis;
-use oga_engine::drive::{DriveParams, DriveSample, Gains};
+use oga_engine::axis::Gains;
+use oga_engine::drive::{DriveParams, DriveSample};
 use oga_engine::kv_from_kp;
 use oga_engine::profile::MachineProfile;
 

@@ -1,9 +1,9 @@
 //! Receding-horizon search: evaluator exactness, holding, resume, determinism, calibration.
 
+use oga_engine::axis::Gains;
 use oga_engine::axis::{Axis, PerAxis};
 use oga_engine::calibrate::{calibrate, KF_STEP, KP_STEP};
 use oga_engine::contour::Window;
-use oga_engine::drive::Gains;
 use oga_engine::plan::plan;
 use oga_engine::profile::MachineProfile;
 use oga_engine::search::{

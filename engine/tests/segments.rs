@@ -1,9 +1,9 @@
 //! Independent segments (docs/model.md §12): the return of the gains in non-cutting motion, the segment
 //! plan at standstills, and the resumable hand-over at inner seams.
 
+use oga_engine::axis::Gains;
 use oga_engine::axis::{Axis, PerAxis};
 use oga_engine::contour::Window;
-use oga_engine::drive::Gains;
 use oga_engine::plan::plan;
 use oga_engine::profile::MachineProfile;
 use oga_engine::search::restart::{

@@ -24,10 +24,11 @@
 use oga_api::report::Report;
 use oga_api::spec::JobSpec;
 use oga_api::wire::{PreparedArtifact, ScheduleDoc, TaskKind, VerifyArtifact, KP_UNIT};
+use oga_engine::axis::Gains;
 use oga_engine::axis::{Axis, PerAxis};
 use oga_engine::contour::{improvement_pct, Window};
-use oga_engine::drive::Gains;
-use oga_engine::profile::{FieldError, MachineProfile};
+use oga_engine::error::FieldError;
+use oga_engine::profile::MachineProfile;
 use oga_engine::search::candidates::{Offsets, Problem};
 use oga_engine::search::restart::PrepassOutcome;
 use oga_engine::search::{plan_segments, SegmentResult, SegmentSpec};

@@ -38,7 +38,7 @@ fn honest() -> &'static Honest {
 /// A change to an honest schedule.
 type Tamper = fn(&mut ScheduleDoc);
 
-fn field_of(e: oga_engine::profile::FieldError) -> String {
+fn field_of(e: oga_engine::error::FieldError) -> String {
     e.field
 }
 

@@ -256,7 +256,7 @@ pub fn wave_job(case: oga_engine::search::Case, segment_steps: usize) -> oga_api
     let mut spec = oga_api::spec::JobSpec::wave_example(1);
     spec.search.case = case;
     spec.search.segment_steps = segment_steps;
-    let g = |kp, kf| Some(oga_engine::drive::Gains { kp, kf });
+    let g = |kp, kf| Some(oga_engine::axis::Gains { kp, kf });
     spec.reference_gains = Some(oga_api::spec::PartialAxes {
         x: None,
         y: g(1.2, 0.9),

@@ -4,8 +4,9 @@
 use crate::recording::Recording;
 use crate::CliError;
 use oga_api::identification::{AxisIdentification, Identification};
+use oga_engine::axis::Gains;
 use oga_engine::axis::{Axis, PerAxis};
-use oga_engine::drive::{DriveSample, Gains};
+use oga_engine::drive::DriveSample;
 use oga_engine::identify::{self, AxisFit, AxisRecord, IdentifyOptions, Residuals};
 use oga_engine::profile::MachineProfile;
 use std::fmt::Write as _;

@@ -11,12 +11,13 @@ use oga_api::report::{
 };
 use oga_api::spec::JobSpec;
 use oga_api::wire::{PreparedArtifact, RobustnessShare, ScheduleDoc, ScheduleRow};
+use oga_engine::axis::Gains;
 use oga_engine::axis::{Axis, PerAxis};
 use oga_engine::calibrate::{calibrate, calibrate_gains, Calibration};
 use oga_engine::contour::{improvement_pct, DenseReference, ErrorSummary};
-use oga_engine::drive::Gains;
+use oga_engine::error::FieldError;
 use oga_engine::plan::PlanSummary;
-use oga_engine::profile::{FieldError, MachineProfile};
+use oga_engine::profile::MachineProfile;
 use oga_engine::program::Notes;
 use oga_engine::robustness::{
     assess, cases, reference_on_models, schedule_on_models, ReferenceOnModels, ScheduleOnModels,

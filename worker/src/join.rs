@@ -146,8 +146,8 @@ enum TaskError {
     Fatal(String),
 }
 
-impl From<oga_engine::profile::FieldError> for TaskError {
-    fn from(e: oga_engine::profile::FieldError) -> Self {
+impl From<oga_engine::error::FieldError> for TaskError {
+    fn from(e: oga_engine::error::FieldError) -> Self {
         TaskError::Fatal(e.to_string())
     }
 }

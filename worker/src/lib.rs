@@ -35,7 +35,7 @@ pub enum CliError {
     #[error("{path}: {message}")]
     File { path: String, message: String },
     #[error("{0}")]
-    Spec(#[from] oga_engine::profile::FieldError),
+    Spec(#[from] oga_engine::error::FieldError),
     #[error("{0}")]
     Io(#[from] std::io::Error),
     #[error("{0}")]

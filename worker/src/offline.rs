@@ -3,9 +3,9 @@
 use crate::CliError;
 use oga_api::spec::{program_job_json, JobSpec, PreparedSpec, TrajectorySpec};
 use oga_api::wire::ScheduleDoc;
+use oga_engine::axis::Gains;
 use oga_engine::axis::PerAxis;
 use oga_engine::contour::{ErrorSummary, Window};
-use oga_engine::drive::Gains;
 use oga_engine::kinematics::fkt_joints;
 use oga_engine::plan::PlanSummary;
 use oga_engine::profile::MachineProfile;
@@ -66,7 +66,7 @@ pub fn load_job(
 ) -> Result<(JobSpec, MachineProfile), CliError> {
     let in_file = |path: &Path| {
         let path = path.display().to_string();
-        move |e: oga_engine::profile::FieldError| CliError::File {
+        move |e: oga_engine::error::FieldError| CliError::File {
             path: path.clone(),
             message: e.to_string(),
         }

@@ -12,8 +12,8 @@
 //! format, so a simulated trace reads back.
 
 use crate::CliError;
+use oga_engine::axis::Gains;
 use oga_engine::axis::{Axis, PerAxis};
-use oga_engine::drive::Gains;
 use oga_engine::identify::AxisRecord;
 use std::f64::consts::PI;
 use std::path::Path;

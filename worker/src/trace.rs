@@ -1,8 +1,8 @@
 //! The per-sample CSV trace of a simulated run, so anyone can check the numbers.
 
 use crate::CliError;
+use oga_engine::axis::Gains;
 use oga_engine::axis::{Axis, PerAxis};
-use oga_engine::drive::Gains;
 use oga_engine::trajectory::{Machine, Run};
 use std::io::Write;
 

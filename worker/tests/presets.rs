@@ -4,8 +4,8 @@
 //! `coarse_levels` for `kp` and `kf`.
 
 use oga_api::spec::{JobSpec, PartialAxes};
+use oga_engine::axis::Gains;
 use oga_engine::axis::PerAxis;
-use oga_engine::drive::Gains;
 use oga_engine::profile::MachineProfile;
 use oga_engine::search::{Case, Member, Preset, Schedule};
 use oga_worker::job::{run_job, Outcome};

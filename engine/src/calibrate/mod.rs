@@ -15,11 +15,11 @@
 //! `starts` seeded random grid points. `K*` is the best point found, and the gap says
 //! how far the descent alone was from it.
 
+use crate::axis::Gains;
 use crate::axis::{Axis, PerAxis};
 use crate::contour::mean_abs_contour_error;
-use crate::drive::Gains;
+use crate::error::FieldError;
 use crate::kinematics::{fkt, Pose, RotaryTrig};
-use crate::profile::FieldError;
 use crate::search::options::Case;
 use crate::stability::check_ranges;
 use crate::trajectory::Machine;

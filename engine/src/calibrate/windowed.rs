@@ -20,9 +20,10 @@
 //!    report gives both beside the windows' figure.
 
 use super::{Calibration, CalibrationCheck, KF_STEP, KP_STEP};
+use crate::axis::Gains;
 use crate::axis::{Axis, PerAxis};
 use crate::contour::contour_error_sum;
-use crate::drive::{DriveState, Gains};
+use crate::drive::DriveState;
 use crate::kinematics::{fkt, Pose, RotaryTrig};
 use crate::search::options::Case;
 use crate::trajectory::Machine;

@@ -9,41 +9,10 @@
 //! The whole state of a drive is the small `Copy` struct [`DriveState`], so any instant can be
 //! captured, serialised and resumed bit for bit.
 
-use crate::axis::Axis;
+use crate::axis::{Axis, Gains};
 use crate::kv_from_kp;
-use crate::profile::{FieldError, MachineProfile};
+use crate::profile::MachineProfile;
 use serde::{Deserialize, Serialize};
-
-/// Position-loop gains of one axis.
-#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct Gains {
-    /// Proportional gain `KP`, (m/min)/mm for linear axes, (rad/min)/mrad for rotary axes.
-    pub kp: f64,
-    /// Velocity feed-forward gain `KF`, dimensionless (1 = full feed-forward).
-    pub kf: f64,
-}
-
-impl Gains {
-    /// Checks both gains against admissible ranges (Eq. 20); the error names `kp` or `kf`.
-    pub fn validate_in(&self, kp_range: [f64; 2], kf_range: [f64; 2]) -> Result<(), FieldError> {
-        for (field, v, r) in [("kp", self.kp, kp_range), ("kf", self.kf, kf_range)] {
-            if !v.is_finite() {
-                return Err(FieldError::new(
-                    field,
-                    format!("must be a finite number, got {v}"),
-                ));
-            }
-            if v < r[0] - 1e-12 || v > r[1] + 1e-12 {
-                return Err(FieldError::new(
-                    field,
-                    format!("{v} lies outside the admissible range [{}, {}]", r[0], r[1]),
-                ));
-            }
-        }
-        Ok(())
-    }
-}
 
 /// Maximum current-loop transport delay, in velocity-loop cycles, that the state can hold.
 const MAX_DELAY_CYCLES: usize = 4;

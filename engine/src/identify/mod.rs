@@ -25,8 +25,10 @@ mod least_squares;
 mod regression;
 
 use crate::axis::Axis;
-use crate::drive::{DriveParams, DriveSample, Gains};
-use crate::profile::{AxisProfile, FieldError, MachineProfile};
+use crate::axis::Gains;
+use crate::drive::{DriveParams, DriveSample};
+use crate::error::FieldError;
+use crate::profile::{AxisProfile, MachineProfile};
 use serde::{Deserialize, Serialize};
 
 /// A recorded run of one axis at the IPO period `Ts` of the profile it is fitted on.

@@ -1,5 +1,5 @@
 use super::*;
-use crate::drive::Gains;
+use crate::axis::Gains;
 use proptest::prelude::*;
 use std::f64::consts::PI;
 

@@ -31,8 +31,9 @@ pub use toolpath::{
 };
 
 use crate::axis::Axis;
+use crate::error::FieldError;
 use crate::kinematics::{fkt_joints, ikt, Joints, Pose};
-use crate::profile::{FieldError, MachineProfile};
+use crate::profile::MachineProfile;
 use fit::Deviation;
 use nalgebra::Vector3;
 use serde::{Deserialize, Serialize};

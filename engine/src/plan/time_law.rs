@@ -5,9 +5,9 @@ use super::spline::JointSpline;
 use super::summary::Bound;
 use super::toolpath::MAX_SAMPLES;
 use crate::axis::Axis;
+use crate::error::FieldError;
 use crate::kinematics::fkt_joints;
 use crate::plan::Kinematic;
-use crate::profile::FieldError;
 use crate::tool::MIN_TILT_SIN;
 
 /// Share of each axis limit granted to the path-geometry terms (`q'ṡ`, `q''ṡ²`, `q'''ṡ³`).

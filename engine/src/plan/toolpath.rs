@@ -1,8 +1,8 @@
 //! The CL tool path a job gives (docs/model.md §10): blocks of poses in the workpiece frame with a
 //! programmed feed, and the bounds on what a tool path may ask of the planner.
 
+use crate::error::FieldError;
 use crate::kinematics::{Joints, Pose};
-use crate::profile::FieldError;
 use nalgebra::Vector3;
 use serde::{Deserialize, Serialize};
 

@@ -16,9 +16,10 @@ pub mod degrees;
 pub mod frame;
 pub mod gcode;
 
+use crate::error::FieldError;
 use crate::kinematics::Joints;
 use crate::plan::{StopCause, Toolpath, ToolpathBlock};
-use crate::profile::{FieldError, MachineProfile};
+use crate::profile::MachineProfile;
 use crate::tool::Tool;
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;

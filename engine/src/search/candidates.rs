@@ -1,8 +1,8 @@
 //! The search problem: tuned axes, candidate gain changes and the constraint limits (Eqs. 17–21).
 
 use super::options::{Case, Member, SearchOptions};
+use crate::axis::Gains;
 use crate::axis::{Axis, PerAxis};
-use crate::drive::Gains;
 use crate::profile::MachineProfile;
 
 /// Gain offsets of one axis from `K*`, in steps of `δ0`: the gains are `K* + offset·δ0`, computed

@@ -10,8 +10,9 @@
 use super::approximate::{Coordinate, Surrogate};
 use super::candidates::{AxisLimits, Offsets, Problem};
 use super::options::{EvaluatorKind, MAX_HORIZON};
+use crate::axis::Gains;
 use crate::axis::{Axis, PerAxis};
-use crate::drive::{DriveState, Gains};
+use crate::drive::DriveState;
 use crate::kinematics::{fkt, RotaryTrig};
 use crate::trajectory::Machine;
 use nalgebra::Vector3;

@@ -1,7 +1,7 @@
 //! Options of the receding-horizon search (docs/model.md §8, §12), with their defaults and limits.
 
 use crate::axis::Axis;
-use crate::profile::FieldError;
+use crate::error::FieldError;
 use serde::{Deserialize, Serialize};
 
 /// Which gains the search tunes.

@@ -11,7 +11,7 @@ use super::evaluate::{shifted, Evaluator, SearchState, StepOutcome, Tally};
 use super::options::{Member, Restart, SearchOptions};
 use super::restart::{horizon_cuts, return_step};
 use crate::axis::{Axis, PerAxis};
-use crate::profile::FieldError;
+use crate::error::FieldError;
 use crate::trajectory::{Machine, Trajectory};
 use serde::{Deserialize, Serialize};
 use std::borrow::Cow;

@@ -12,10 +12,10 @@
 use super::candidates::{AxisLimits, Offsets, Problem, QUANTITY_NAMES};
 use super::evaluate::{evaluator_for, Evaluator, SearchState};
 use super::segment::{Boundary, Checkpoint, SegmentResult, SegmentRun, SegmentSpec};
+use crate::axis::Gains;
 use crate::axis::{Axis, PerAxis};
 use crate::contour::ErrorSummary;
-use crate::drive::Gains;
-use crate::profile::FieldError;
+use crate::error::FieldError;
 use crate::trajectory::{Machine, Run};
 use serde::{Deserialize, Serialize};
 use std::borrow::Cow;

@@ -111,8 +111,8 @@ impl From<StoreError> for ApiError {
     }
 }
 
-impl From<oga_engine::profile::FieldError> for ApiError {
-    fn from(e: oga_engine::profile::FieldError) -> Self {
+impl From<oga_engine::error::FieldError> for ApiError {
+    fn from(e: oga_engine::error::FieldError) -> Self {
         ApiError::Invalid {
             field: e.field,
             message: e.message,

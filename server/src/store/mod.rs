@@ -74,8 +74,8 @@ pub enum StoreError {
     Migration(#[from] sqlx::migrate::MigrateError),
 }
 
-impl From<oga_engine::profile::FieldError> for StoreError {
-    fn from(e: oga_engine::profile::FieldError) -> Self {
+impl From<oga_engine::error::FieldError> for StoreError {
+    fn from(e: oga_engine::error::FieldError) -> Self {
         StoreError::InvalidResult {
             field: e.field,
             message: e.message,
