@@ -253,30 +253,53 @@ pub struct TaskContext {
     pub prepared: Option<String>,
 }
 
+/// Why [`check_delivery`] did not accept a result.
+#[derive(Debug)]
+pub enum Refusal {
+    /// The result does not fit the task: the worker's fault, with the field named.
+    Invalid(FieldError),
+    /// What the server stored of the job cannot be read: the server's fault, not the worker's
+    /// (answered 500, which the worker retries).
+    Server(String),
+}
+
 /// Runs the checks of [`TaskContext::kind`]'s result that need the engine (see the module docs).
 /// A result that does not parse passes here: the store names its field.
-pub fn check_delivery(context: &TaskContext, result: &str) -> Result<(), FieldError> {
-    let corrupt = |what: &str, e: String| FieldError::new("server", format!("{what}: {e}"));
-    let spec =
-        JobSpec::from_json(&context.spec).map_err(|e| corrupt("the job's spec", e.to_string()))?;
-    let profile = spec.validate()?;
-    let prepared = || -> Result<PreparedArtifact, FieldError> {
-        let text = context
-            .prepared
-            .as_deref()
-            .ok_or_else(|| corrupt("the job", "is not prepared".into()))?;
-        serde_json::from_str(text).map_err(|e| corrupt("the prepared artefact", e.to_string()))
+pub fn check_delivery(context: &TaskContext, result: &str) -> Result<(), Refusal> {
+    let corrupt = |what: &str, e: &dyn std::fmt::Display| Refusal::Server(format!("{what}: {e}"));
+    let spec = JobSpec::from_json(&context.spec).map_err(|e| corrupt("the job's spec", &e))?;
+    let profile = spec.validate().map_err(|e| corrupt("the job's spec", &e))?;
+    let prepared = match (&context.prepared, context.kind) {
+        (_, TaskKind::Prepare) => None,
+        (None, _) => return Err(Refusal::Server("the job is not prepared".into())),
+        (Some(text), _) => Some(
+            serde_json::from_str::<PreparedArtifact>(text)
+                .map_err(|e| corrupt("the prepared artefact", &e))?,
+        ),
     };
+    fits(context.kind, &spec, &profile, prepared.as_ref(), result).map_err(Refusal::Invalid)
+}
+
+/// [`check_delivery`] on what the server has read: `prepared` is `Some` for every task but
+/// `prepare`.
+fn fits(
+    kind: TaskKind,
+    spec: &JobSpec,
+    profile: &MachineProfile,
+    prepared: Option<&PreparedArtifact>,
+    result: &str,
+) -> Result<(), FieldError> {
     let problem =
-        |p: &PreparedArtifact| Problem::new(&profile, &spec.search, &p.tuned, p.reference_gains);
-    match context.kind {
+        |p: &PreparedArtifact| Problem::new(profile, &spec.search, &p.tuned, p.reference_gains);
+    let prepared = || prepared.expect("read by check_delivery");
+    match kind {
         TaskKind::Prepare => {
             let Some(delivered) = parsed::<PreparedArtifact>(result) else {
                 return Ok(());
             };
-            check_plan(&spec, &delivered.trajectory)?;
+            check_plan(spec, &delivered.trajectory)?;
             let p = problem(&delivered);
-            check_lattice(&p, &profile, [&delivered.restart], |_| {
+            check_lattice(&p, profile, [&delivered.restart], |_| {
                 "result.restart".into()
             })
         }
@@ -284,17 +307,15 @@ pub fn check_delivery(context: &TaskContext, result: &str) -> Result<(), FieldEr
             let Some(outcome) = parsed::<PrepassOutcome>(result) else {
                 return Ok(());
             };
-            let p = problem(&prepared()?);
-            check_lattice(&p, &profile, [&outcome.restart], |_| {
-                "result.restart".into()
-            })
+            let p = problem(prepared());
+            check_lattice(&p, profile, [&outcome.restart], |_| "result.restart".into())
         }
         TaskKind::Segment => {
             let Some(done) = parsed::<SegmentResult>(result) else {
                 return Ok(());
             };
-            let p = problem(&prepared()?);
-            check_lattice(&p, &profile, &done.offsets, |i| {
+            let p = problem(prepared());
+            check_lattice(&p, profile, &done.offsets, |i| {
                 format!("result.offsets[{i}]")
             })
         }
@@ -302,16 +323,16 @@ pub fn check_delivery(context: &TaskContext, result: &str) -> Result<(), FieldEr
             let Some(verified) = parsed::<VerifyArtifact>(result) else {
                 return Ok(());
             };
-            let prepared = prepared()?;
-            check_schedule(&verified.schedule, &profile, &prepared.trajectory)
+            let prepared = prepared();
+            check_schedule(&verified.schedule, profile, &prepared.trajectory)
                 .map_err(|e| e.within("result"))?;
-            if verified.report.search.tuned_axes != problem(&prepared).tuned {
+            if verified.report.search.tuned_axes != problem(prepared).tuned {
                 return Err(FieldError::new(
                     "result.report.search.tuned_axes",
                     "are not the axes the job tunes",
                 ));
             }
-            check_figures(&spec, &prepared, &verified.schedule, &verified.report)
+            check_figures(spec, prepared, &verified.schedule, &verified.report)
                 .map_err(|e| e.within("result"))
         }
         // Means on the perturbed models: checked for shape by the store; replaying them is the

@@ -53,23 +53,32 @@ fn a_connection_that_never_finishes_its_headers_is_closed_after_the_timeout() {
 }
 
 #[test]
-fn sigterm_ends_the_server_while_a_connection_stalls_in_its_headers() {
+fn sigterm_ends_the_server_within_its_grace_while_a_request_waits_for_its_body() {
     let dir = temp_dir("stalled-shutdown");
     let mut server = TestServer::start(&dir.join("oga.db"), ServerOptions::default());
-    let _held = stalled(&server);
+    // A whole request head, and never the 100 bytes of body it announces: a request in flight.
+    let address = server.url.trim_start_matches("http://");
+    let mut held = TcpStream::connect(address).unwrap();
+    held.write_all(
+        b"POST /v1/jobs HTTP/1.1\r\nHost: oga\r\nContent-Type: application/json\r\nContent-Length: 100\r\n\r\n{",
+    )
+    .unwrap();
+    std::thread::sleep(Duration::from_millis(300));
+    let t0 = Instant::now();
     // SAFETY: sends SIGTERM to the server process this test started.
     let sent = unsafe { libc::kill(server.child.id() as libc::pid_t, libc::SIGTERM) };
     assert_eq!(sent, 0);
-    let deadline = Instant::now()
-        + oga_server::connections::SHUTDOWN_GRACE
-        + oga_server::connections::HEADER_READ_TIMEOUT
-        + Duration::from_secs(10);
+    let deadline = t0 + oga_server::connections::SHUTDOWN_GRACE + Duration::from_secs(5);
     loop {
         if let Some(status) = server.child.try_wait().unwrap() {
             assert!(status.success(), "{status}");
             break;
         }
-        assert!(Instant::now() < deadline, "the server did not end");
+        assert!(
+            Instant::now() < deadline,
+            "the server did not end within its grace"
+        );
         std::thread::sleep(Duration::from_millis(100));
     }
+    drop(held);
 }

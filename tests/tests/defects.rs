@@ -244,6 +244,13 @@ fn stand_in(
                 let mut body = vec![0; length];
                 reader.read_exact(&mut body).unwrap();
                 let (status, text) = answer(&method, &path);
+                // Logged before the answer: a test that reads the log once its call returned
+                // sees every request of it.
+                log.lock().unwrap().push((
+                    method,
+                    path,
+                    String::from_utf8_lossy(&body).into_owned(),
+                ));
                 let media = if status >= 400 {
                     "application/problem+json"
                 } else {
@@ -254,11 +261,6 @@ fn stand_in(
                     "HTTP/1.1 {status} X\r\nContent-Type: {media}\r\nContent-Length: {}\r\nConnection: close\r\n\r\n{text}",
                     text.len()
                 );
-                log.lock().unwrap().push((
-                    method,
-                    path,
-                    String::from_utf8_lossy(&body).into_owned(),
-                ));
             });
         }
     });

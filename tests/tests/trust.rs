@@ -165,6 +165,13 @@ fn tampered_results_are_refused_naming_the_field_and_the_job_ends_with_the_offli
         if lease.kind == TaskKind::Prepare {
             tuned_axis = honest_value["tuned"][0].as_str().unwrap().to_string();
         }
+        // Any kind: a result with characters after its JSON would be stored unreadable.
+        let trailing = Complete {
+            attempt: lease.attempt,
+            result: format!("{honest} x"),
+        };
+        let e = worker.complete(&lease.token, &trailing).unwrap_err();
+        assert_eq!(e.status(), Some(422), "trailing characters: {e}");
         for (what, tamper, field) in tampers(lease.kind) {
             let mut v = honest_value.clone();
             tamper(&mut v, &tuned_axis);

@@ -244,12 +244,10 @@ pub fn join(options: &JoinOptions, stop: &AtomicBool) -> Result<Accounting, CliE
                 sleep_unless(stop, options.poll);
                 account.idle_s += idle.elapsed().as_secs_f64();
             }
-            // A refusal no retry can change (another protocol, a bad token, a name the server
-            // does not take): the worker stops with the server's reason.
-            Err(e)
-                if e.status()
-                    .is_some_and(|s| (400..500).contains(&s) && s != 408 && s != 429) =>
-            {
+            // A refusal no retry can change (a bad token, or a claim the server does not take:
+            // another protocol, a name or host it refuses): the worker stops with the server's
+            // reason. Other 4xx (a proxy's 404 during a deploy) are retried.
+            Err(e) if matches!(e.status(), Some(401 | 403 | 422)) => {
                 return Err(CliError::File {
                     path: options.server.clone(),
                     message: format!("the server refuses this worker's claims: {e}"),

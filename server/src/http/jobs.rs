@@ -444,10 +444,15 @@ async fn check_export(state: &AppState, id: &str, doc: &ScheduleDoc) -> Result<(
         .job_spec_text(id)
         .await?
         .ok_or_else(|| ApiError::NotFound(format!("job {id}")))?;
-    let profile = oga_api::spec::JobSpec::from_json(&spec)
-        .map_err(|e| ApiError::Internal(format!("spec of job {id}: {e}")))?
-        .validate()
-        .map_err(|e| ApiError::Internal(format!("profile of job {id}: {e}")))?;
+    let spec = oga_api::spec::JobSpec::from_json(&spec)
+        .map_err(|e| ApiError::Internal(format!("spec of job {id}: {e}")))?;
+    // The profile's ranges as the job was run on them, not the whole spec validated again: a
+    // finished job keeps its exports whatever a later version would refuse at submit.
+    let profile = match spec.machine {
+        oga_api::MachineSpec::Builtin(name) => oga_engine::profile::MachineProfile::builtin(&name)
+            .ok_or_else(|| ApiError::Internal(format!("job {id}: unknown machine {name}")))?,
+        oga_api::MachineSpec::Profile(p) => *p,
+    };
     crate::checks::check_gains(doc, &profile)
         .map_err(|e| ApiError::Internal(format!("stored schedule of job {id}: {e}")))
 }

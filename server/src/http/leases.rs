@@ -214,7 +214,12 @@ pub(crate) async fn complete(
         crate::checks::check_delivery(&context, &c.result).map(|()| c.result)
     })
     .await
-    .map_err(|e| ApiError::Internal(format!("result check: {e}")))??;
+    .map_err(|e| ApiError::Internal(format!("result check: {e}")))?
+    .map_err(|refusal| match refusal {
+        crate::checks::Refusal::Invalid(e) => ApiError::from(e),
+        // Answered 500, which the worker retries: the task is not failed for the server's fault.
+        crate::checks::Refusal::Server(e) => ApiError::Internal(e),
+    })?;
     state.store.complete(&token, c.attempt, &result).await?;
     Ok(axum::Json(Accepted { accepted: true }))
 }

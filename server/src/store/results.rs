@@ -74,9 +74,11 @@ pub(super) fn has_robustness_task(segments: &[SegmentSpec], reconcile: bool) -> 
     !reconcile && segments.iter().all(|s| s.boundary != Boundary::Inner)
 }
 
+/// `text` as one JSON document of `T` and nothing after it (a result with trailing characters
+/// would be stored as an artefact no one can read back).
 fn parse<T: serde::de::DeserializeOwned>(text: &str, what: &str) -> Result<T> {
     let de = &mut serde_json::Deserializer::from_str(text);
-    serde_path_to_error::deserialize(de).map_err(|e| {
+    let value = serde_path_to_error::deserialize(&mut *de).map_err(|e| {
         let path = e.path().to_string();
         let field = if path == "." {
             "result".to_string()
@@ -84,7 +86,10 @@ fn parse<T: serde::de::DeserializeOwned>(text: &str, what: &str) -> Result<T> {
             format!("result.{path}")
         };
         StoreError::invalid(field, format!("not a {what}: {}", e.into_inner()))
-    })
+    })?;
+    de.end()
+        .map_err(|e| StoreError::invalid("result", format!("not a {what}: {e}")))?;
+    Ok(value)
 }
 
 impl Store {
