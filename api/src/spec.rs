@@ -386,7 +386,7 @@ impl JobSpec {
                             format!("values must be finite numbers, got {v}"),
                         ));
                     }
-                    let bound = oga_engine::plan::MAX_COORDINATE_MM;
+                    let bound = oga_engine::axis::MAX_COORDINATE_MM;
                     if let Some(v) = q.iter().find(|v| v.abs() > bound) {
                         return Err(FieldError::new(
                             at(&format!("samples[{k}]")),

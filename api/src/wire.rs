@@ -349,7 +349,7 @@ pub struct PreparedArtifact {
     pub restart_calibration: Option<oga_engine::calibrate::Calibration>,
     /// What the pre-pass found, with `restart: prepass`.
     #[serde(default)]
-    pub prepass: Option<oga_engine::search::restart::PrepassOutcome>,
+    pub prepass: Option<oga_engine::search::prepass::PrepassOutcome>,
     /// What the planner made of the tool path.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub plan: Option<oga_engine::plan::PlanSummary>,

@@ -151,3 +151,7 @@ impl Gains {
         Ok(())
     }
 }
+
+/// Largest coordinate of a tool-tip position or a linear machine axis, mm (100 m, far beyond any
+/// machine's travel: it only keeps the planner's fine grid finite).
+pub const MAX_COORDINATE_MM: f64 = 100_000.0;

@@ -336,13 +336,13 @@ impl MachineProfile {
         if let Some(home) = &self.home {
             if let Some(v) = home
                 .iter()
-                .find(|v| !v.is_finite() || v.abs() > crate::plan::MAX_COORDINATE_MM)
+                .find(|v| !v.is_finite() || v.abs() > crate::axis::MAX_COORDINATE_MM)
             {
                 return Err(FieldError::new(
                     "home",
                     format!(
                         "values must be finite within ±{}, got {v}",
-                        crate::plan::MAX_COORDINATE_MM
+                        crate::axis::MAX_COORDINATE_MM
                     ),
                 ));
             }

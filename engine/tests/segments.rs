@@ -6,7 +6,7 @@ use oga_engine::axis::{Axis, PerAxis};
 use oga_engine::contour::Window;
 use oga_engine::plan::plan;
 use oga_engine::profile::MachineProfile;
-use oga_engine::search::restart::{
+use oga_engine::search::prepass::{
     combine_prepasses, member_prepass, prepass, prepass_restart, prepass_searches, PrepassOutcome,
 };
 use oga_engine::search::segment::independent_boundaries;

@@ -30,7 +30,7 @@ use oga_engine::contour::{improvement_pct, Window};
 use oga_engine::error::FieldError;
 use oga_engine::profile::MachineProfile;
 use oga_engine::search::candidates::{Offsets, Problem};
-use oga_engine::search::restart::PrepassOutcome;
+use oga_engine::search::prepass::PrepassOutcome;
 use oga_engine::search::{plan_segments, SegmentResult, SegmentSpec};
 use oga_engine::trajectory::{Machine, Trajectory};
 use serde::de::DeserializeOwned;

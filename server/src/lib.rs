@@ -9,8 +9,8 @@
 //! - [`checks`]: what a worker's result must say, as pure functions (the trust boundary).
 //! - [`connections`]: the accept loop, with a header-read timeout and a bounded shutdown.
 //! - [`store`]: SQLite storage; every state transition is one guarded statement.
-//! - [`http`]: routes, authentication, problem+json errors.
-//! - [`metrics`], [`openapi`]: `/metrics` and `/v1/openapi.json`.
+//! - [`http`]: routes, authentication, problem+json errors, the pages, `/metrics` and
+//!   `/v1/openapi.json`.
 //! - [`local_workers`]: `oga-worker` child processes, restarted when they die.
 //! - [`demo`]: `oga-server demo`, the README's main command.
 //!
@@ -21,11 +21,7 @@ pub mod connections;
 pub mod demo;
 pub mod http;
 pub mod local_workers;
-pub mod metrics;
-pub mod openapi;
-pub mod pages;
 pub mod store;
-pub mod upload;
 
 use http::{AppState, Tokens};
 use std::future::Future;

@@ -6,7 +6,7 @@ use oga_engine::drive::DriveParams;
 use oga_engine::profile::MachineProfile;
 use oga_engine::robustness::{ScheduleOnModels, TASK_MODELS};
 use oga_engine::search::options::Member;
-use oga_engine::search::restart::PrepassOutcome;
+use oga_engine::search::prepass::PrepassOutcome;
 use oga_engine::search::{plan_segments, Case, SearchState, SegmentResult, SegmentSpec};
 use oga_engine::trajectory::Trajectory;
 use oga_server::store::{NewJob, Policy, Store, StoreError};

@@ -26,11 +26,11 @@ use oga_engine::robustness::{
 use oga_engine::search::options::Member;
 use oga_engine::search::options::{combinations_over_limit, MAX_COMBINATIONS};
 use oga_engine::search::portfolio::{choose, measured, Portfolio};
-use oga_engine::search::restart::{
+use oga_engine::search::prepass::{
     combine_prepasses, member_prepass, prepass_searches, PrepassOutcome,
 };
 use oga_engine::search::{
-    approximation, evaluator_for, evaluator_kind, plan_segments, stitch, verify, Boundary, Case,
+    evaluator_for, evaluator_kind, gap, plan_segments, stitch, verify, Boundary, Case,
     HandOver, HandOverCheckpoint, Problem, Restart, Schedule, SeamRepair, SegmentResult,
     SegmentRun, SegmentSpec, Verification,
 };
@@ -522,12 +522,12 @@ pub fn report(
         }
     };
     let dense = dense_metrics(spec, &prepared, &run)?;
-    let approximation = approximation::window(
+    let approximation = gap::window(
         &prepared.machine,
         &prepared.problem,
         prepared.problem.options.approximation_steps,
     )
-    .and_then(|w| approximation::measure(&prepared.machine, &prepared.problem, w));
+    .and_then(|w| gap::measure(&prepared.machine, &prepared.problem, w));
     let t_verify = t2.elapsed().as_secs_f64();
 
     let cutting = &prepared.machine.trajectory.cutting;

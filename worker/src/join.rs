@@ -15,7 +15,7 @@ use oga_api::wire::{
 };
 use oga_engine::robustness::{reference_on_models, ReferenceOnModels};
 use oga_engine::search::portfolio::measured;
-use oga_engine::search::restart::member_prepass;
+use oga_engine::search::prepass::member_prepass;
 use oga_engine::search::HandOverCheckpoint;
 use oga_engine::search::{evaluator_for, Checkpoint, SegmentResult, SegmentRun};
 use std::collections::HashMap;

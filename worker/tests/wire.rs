@@ -214,7 +214,7 @@ fn every_received_object_refuses_an_unknown_field() {
         ),
         (
             "PrepassOutcome",
-            refuses_unknown::<oga_engine::search::restart::PrepassOutcome>(
+            refuses_unknown::<oga_engine::search::prepass::PrepassOutcome>(
                 "PrepassOutcome",
                 json!({"restart": example(&oga_engine::axis::PerAxis::<[i32; 2]>::default()),
                     "first_run_um": [1.0], "chosen": 0, "member": "kf"}),
@@ -236,7 +236,7 @@ fn every_received_object_refuses_an_unknown_field() {
         ),
         (
             "MemberPrepass",
-            refuses_unknown::<oga_engine::search::restart::MemberPrepass>(
+            refuses_unknown::<oga_engine::search::prepass::MemberPrepass>(
                 "MemberPrepass",
                 json!({"member": "kp_coarse", "first_run_um": [0.2, 0.1], "chosen": 1}),
             ),

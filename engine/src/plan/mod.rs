@@ -27,7 +27,7 @@ pub use limits::{check_limits, limits, Kinematic, KinematicLimits, LimitViolatio
 pub use summary::{PathDeviation, PlanSummary, PlannedStop, SlowMove, SlowMoves};
 pub use toolpath::{
     pose_of, PathTolerance, StopCause, Toolpath, ToolpathBlock, FEED_RANGE_MM_MIN,
-    MAX_COORDINATE_MM, MAX_DWELL_S, MAX_SAMPLES,
+    MAX_DWELL_S, MAX_SAMPLES,
 };
 
 use crate::axis::Axis;

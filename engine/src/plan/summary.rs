@@ -3,10 +3,8 @@
 //! programmed one and what bounds it.
 
 use super::fit::Deviation;
-use super::time_law::BlockPlan;
+use super::time_law::{BlockPlan, Bound};
 use super::toolpath::{PathTolerance, StopCause};
-use crate::axis::Axis;
-use crate::plan::Kinematic;
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 
@@ -122,25 +120,6 @@ pub(super) struct BlockRecord {
     pub feeds: Vec<f64>,
     pub lines: Vec<Option<u32>>,
     pub cause: StopCause,
-}
-
-/// What bounds a cell of the feed-limit curve.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub(super) enum Bound {
-    Feed,
-    Axis(Axis, Kinematic),
-    /// Lowered by the check of the sampled setpoints.
-    Sampled,
-}
-
-impl Bound {
-    fn name(self) -> String {
-        match self {
-            Bound::Feed => "feed".into(),
-            Bound::Axis(a, k) => format!("{a} {}", k.name()),
-            Bound::Sampled => "sampled check".into(),
-        }
-    }
 }
 
 /// Summarises a plan: `origin` gives each sample's block and chord length (`usize::MAX` at

@@ -2,13 +2,32 @@
 //! forward and backward passes in the `(s, ṡ)` plane, and the moving average of `s(t)`.
 
 use super::spline::JointSpline;
-use super::summary::Bound;
 use super::toolpath::MAX_SAMPLES;
 use crate::axis::Axis;
 use crate::error::FieldError;
 use crate::kinematics::fkt_joints;
 use crate::plan::Kinematic;
 use crate::tool::MIN_TILT_SIN;
+
+/// What bounds a cell of the feed-limit curve.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub(super) enum Bound {
+    Feed,
+    Axis(Axis, Kinematic),
+    /// Lowered by the check of the sampled setpoints.
+    Sampled,
+}
+
+impl Bound {
+    pub(super) fn name(self) -> String {
+        match self {
+            Bound::Feed => "feed".into(),
+            Bound::Axis(a, k) => format!("{a} {}", k.name()),
+            Bound::Sampled => "sampled check".into(),
+        }
+    }
+}
+
 
 /// Share of each axis limit granted to the path-geometry terms (`q'ṡ`, `q''ṡ²`, `q'''ṡ³`).
 const GEOMETRY_SHARE: [f64; 3] = [1.0, 0.9, 0.9];

@@ -1,6 +1,7 @@
 //! The CL tool path a job gives (docs/model.md §10): blocks of poses in the workpiece frame with a
 //! programmed feed, and the bounds on what a tool path may ask of the planner.
 
+use crate::axis::MAX_COORDINATE_MM;
 use crate::error::FieldError;
 use crate::kinematics::{Joints, Pose};
 use nalgebra::Vector3;
@@ -10,9 +11,6 @@ use serde::{Deserialize, Serialize};
 /// motion at `Ts` = 6 ms (the paper's part lasts 52 s). The search, the calibration and the
 /// stored artefacts all grow with it.
 pub const MAX_SAMPLES: usize = 500_000;
-/// Largest coordinate of a tool-tip position or a linear machine axis, mm (100 m, far beyond any
-/// machine's travel: it only keeps the planner's fine grid finite).
-pub const MAX_COORDINATE_MM: f64 = 100_000.0;
 /// Programmed feeds accepted, mm/min.
 pub const FEED_RANGE_MM_MIN: [f64; 2] = [1.0, 1_000_000.0];
 

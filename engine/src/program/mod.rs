@@ -201,12 +201,12 @@ impl AxisPosition {
             ("c_deg", self.c_deg),
         ];
         for (name, v) in fields {
-            if !v.is_finite() || v.abs() > crate::plan::MAX_COORDINATE_MM {
+            if !v.is_finite() || v.abs() > crate::axis::MAX_COORDINATE_MM {
                 return Err(FieldError::new(
                     name,
                     format!(
                         "must be a finite number within ±{}, got {v}",
-                        crate::plan::MAX_COORDINATE_MM
+                        crate::axis::MAX_COORDINATE_MM
                     ),
                 ));
             }

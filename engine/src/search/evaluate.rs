@@ -7,9 +7,8 @@
 //! - [`PerCombination`]: simulates every axis for every combination, as the paper does. It
 //!   exists to prove the separable evaluator exact: both return bit-identical outcomes.
 
-use super::approximate::{Coordinate, Surrogate};
 use super::candidates::{AxisLimits, Offsets, Problem};
-use super::options::{EvaluatorKind, MAX_HORIZON};
+use super::options::MAX_HORIZON;
 use crate::axis::Gains;
 use crate::axis::{Axis, PerAxis};
 use crate::drive::DriveState;
@@ -605,21 +604,5 @@ impl Evaluator for PerCombination {
             f64::INFINITY,
         );
         outcome(problem, k, best, hold_cost, scored, discarded)
-    }
-}
-
-/// The evaluator that runs for a problem: its options' kind, `auto` resolved by the problem's
-/// combinations per step.
-pub fn evaluator_kind(problem: &Problem) -> EvaluatorKind {
-    problem.options.evaluator.resolve(problem.combinations())
-}
-
-/// The evaluator a problem's options name.
-pub fn evaluator_for(problem: &Problem) -> Box<dyn Evaluator> {
-    match evaluator_kind(problem) {
-        EvaluatorKind::Auto | EvaluatorKind::Separable => Box::new(Separable::new(problem)),
-        EvaluatorKind::PerCombination => Box::new(PerCombination),
-        EvaluatorKind::Coordinate => Box::new(Coordinate::new(problem)),
-        EvaluatorKind::Surrogate => Box::new(Surrogate::new(problem)),
     }
 }

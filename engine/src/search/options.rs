@@ -319,7 +319,7 @@ pub struct SearchOptions {
     /// How combinations are evaluated.
     pub evaluator: EvaluatorKind,
     /// Steps on which an approximate evaluator is measured against the exact one, in the middle
-    /// of the first cutting run (`crate::search::approximation`); 0 … 200, 0 = not measured.
+    /// of the first cutting run (`crate::search::gap`); 0 … 200, 0 = not measured.
     /// Each costs one exhaustive step (five axes with `both`: about 9.8 M combinations).
     pub approximation_steps: usize,
 }

@@ -10,7 +10,8 @@
 //! docs/model.md §7 on that true run.
 
 use super::candidates::{AxisLimits, Offsets, Problem, QUANTITY_NAMES};
-use super::evaluate::{evaluator_for, Evaluator, SearchState};
+use super::evaluate::{Evaluator, SearchState};
+use super::evaluator_for;
 use super::segment::{Boundary, Checkpoint, SegmentResult, SegmentRun, SegmentSpec};
 use crate::axis::Gains;
 use crate::axis::{Axis, PerAxis};

@@ -84,7 +84,7 @@ pub fn validated_spec(body: &[u8]) -> Result<(JobSpec, String), ApiError> {
            ("submitter" = Option<String>, Query, description = "who submits"),
            ("Idempotency-Key" = Option<String>, Header, description = "1 … 200 characters, scoped to the submitter; the same key, spec and priority return the same job")),
     request_body(description = "A job spec (JSON), or a multipart upload of a program",
-        content((Object = "application/json"), (crate::openapi::ProgramUpload = "multipart/form-data"))),
+        content((Object = "application/json"), (super::upload::ProgramUpload = "multipart/form-data"))),
     security(("client" = [])),
     responses((status = 202, description = "The job, created", body = JobView),
                (status = 200, description = "The job an idempotency key already created", body = JobView),
@@ -126,7 +126,7 @@ pub(crate) async fn submit(
     }
     let body = if is_multipart(&headers) {
         let _permit = body_permit(&state, &headers).await?;
-        crate::upload::spec_from_form(req).await?
+        super::upload::spec_from_form(req).await?
     } else {
         body_bytes(req, &state).await?.to_vec()
     };

@@ -5,12 +5,19 @@
 //! - [`auth`]: the roles as typed extractors, checked before anything else of a request.
 //! - [`jobs`]: the client side (submit, list, show, cancel, schedule, report).
 //! - [`leases`]: the worker side (claim, heartbeat, complete, fail, release, artefacts).
+//! - [`upload`]: a CAM program uploaded as `multipart/form-data`, turned into a job spec.
+//! - [`pages`]: the queue and job pages (HTML, server-side SVG figures).
+//! - [`metrics`], [`openapi`]: `/metrics` and `/v1/openapi.json`.
 
 mod auth;
 mod error;
 mod extract;
 pub(crate) mod jobs;
 pub(crate) mod leases;
+pub mod metrics;
+pub mod openapi;
+pub mod pages;
+pub(crate) mod upload;
 
 pub use auth::Tokens;
 pub(crate) use auth::{BrowserAuth, ClientAuth, MetricsAuth, WorkerAuth};
@@ -62,11 +69,11 @@ pub fn router(state: AppState) -> Router {
         .route("/v1/leases/{token}/fail", post(leases::fail))
         .route("/v1/leases/{token}/release", post(leases::release))
         .route("/v1/artifacts/{hash}", get(leases::artifact))
-        .route("/v1/openapi.json", get(crate::openapi::serve))
+        .route("/v1/openapi.json", get(openapi::serve))
         .route("/healthz", get(healthz))
-        .route("/", get(crate::pages::queue))
-        .route("/jobs/{id}", get(crate::pages::job))
-        .route("/metrics", get(crate::metrics::serve))
+        .route("/", get(pages::queue))
+        .route("/jobs/{id}", get(pages::job))
+        .route("/metrics", get(metrics::serve))
         .fallback(|| async { ApiError::NotFound("route".into()) })
         .method_not_allowed_fallback(|| async { ApiError::MethodNotAllowed })
         .layer(DefaultBodyLimit::max(MAX_BODY_BYTES))

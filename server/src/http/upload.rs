@@ -12,12 +12,28 @@
 //! then goes through the same validation as a JSON submission; the job is created only if all
 //! of it is valid.
 
-use crate::http::ApiError;
+use super::ApiError;
 use axum::extract::{FromRequest, Multipart, Request};
 use axum::http::StatusCode;
 use oga_api::spec::program_job_json;
 use oga_engine::program::ProgramFormat;
 use serde_json::Value;
+use utoipa::ToSchema;
+
+/// The multipart form of `POST /v1/jobs` (`curl -F program=@part.cl`); no other part is
+/// accepted.
+#[derive(ToSchema, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+#[allow(dead_code)]
+pub struct ProgramUpload {
+    /// The program file: APT/CL (`.apt` `.cl` `.cls`) or G-code (`.nc` `.gcode` `.ngc`).
+    #[schema(format = Binary, value_type = String)]
+    program: Vec<u8>,
+    /// The JSON job spec without `trajectory`.
+    spec: Option<String>,
+    /// `apt` or `gcode`, when the file name does not tell.
+    format: Option<String>,
+}
 
 /// Reads the parts of an upload into the JSON bytes of the job spec.
 pub async fn spec_from_form(req: Request) -> Result<Vec<u8>, ApiError> {

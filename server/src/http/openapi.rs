@@ -5,22 +5,7 @@
 
 use axum::response::IntoResponse;
 use utoipa::openapi::security::{HttpAuthScheme, HttpBuilder, SecurityScheme};
-use utoipa::{Modify, OpenApi, ToSchema};
-
-/// The multipart form of `POST /v1/jobs` (`curl -F program=@part.cl`); no other part is
-/// accepted.
-#[derive(ToSchema, serde::Deserialize)]
-#[serde(deny_unknown_fields)]
-#[allow(dead_code)]
-pub struct ProgramUpload {
-    /// The program file: APT/CL (`.apt` `.cl` `.cls`) or G-code (`.nc` `.gcode` `.ngc`).
-    #[schema(format = Binary, value_type = String)]
-    program: Vec<u8>,
-    /// The JSON job spec without `trajectory`.
-    spec: Option<String>,
-    /// `apt` or `gcode`, when the file name does not tell.
-    format: Option<String>,
-}
+use utoipa::{Modify, OpenApi};
 
 struct BearerTokens;
 
@@ -53,24 +38,24 @@ impl Modify for BearerTokens {
             Without tokens configured (loopback only) every endpoint is open."
     ),
     paths(
-        crate::http::jobs::submit,
-        crate::http::jobs::list,
-        crate::http::jobs::job,
-        crate::http::jobs::cancel,
-        crate::http::jobs::spec,
-        crate::http::jobs::schedule,
-        crate::http::jobs::report,
-        crate::http::leases::claim,
-        crate::http::leases::heartbeat,
-        crate::http::leases::complete,
-        crate::http::leases::fail,
-        crate::http::leases::release,
-        crate::http::leases::artifact,
-        crate::http::healthz,
-        crate::metrics::serve
+        super::jobs::submit,
+        super::jobs::list,
+        super::jobs::job,
+        super::jobs::cancel,
+        super::jobs::spec,
+        super::jobs::schedule,
+        super::jobs::report,
+        super::leases::claim,
+        super::leases::heartbeat,
+        super::leases::complete,
+        super::leases::fail,
+        super::leases::release,
+        super::leases::artifact,
+        super::healthz,
+        super::metrics::serve
     ),
     components(schemas(
-        ProgramUpload,
+        super::upload::ProgramUpload,
         oga_api::wire::JobStatus,
         oga_api::wire::ScheduleFormat,
         oga_api::wire::Phase,
@@ -83,7 +68,7 @@ pub struct ApiDoc;
 /// The document of this server: without tokens configured (loopback only) every endpoint is
 /// open, so the security requirements and the 401/403 answers are left out.
 pub async fn serve(
-    axum::extract::State(state): axum::extract::State<crate::http::AppState>,
+    axum::extract::State(state): axum::extract::State<super::AppState>,
 ) -> impl IntoResponse {
     let mut doc = ApiDoc::openapi();
     let t = &state.tokens;

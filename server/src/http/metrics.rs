@@ -1,6 +1,6 @@
 //! `GET /metrics`: Prometheus text — queue depth per state, active leases, task durations.
 
-use crate::http::{ApiError, AppState, MetricsAuth};
+use super::{ApiError, AppState, MetricsAuth};
 use axum::extract::State;
 use axum::http::header;
 use axum::response::IntoResponse;

@@ -8,9 +8,8 @@
 //! same state, and the approximate choice is applied.
 
 use super::candidates::Problem;
-use super::evaluate::{
-    evaluator_for, evaluator_kind, Evaluator, SearchState, Separable, StepOutcome,
-};
+use super::evaluate::{Evaluator, SearchState, Separable, StepOutcome};
+use super::{evaluator_for, evaluator_kind};
 use super::options::EvaluatorKind;
 use super::segment::{Boundary, SegmentRun, SegmentSpec};
 use crate::trajectory::Machine;
