@@ -30,9 +30,9 @@ use oga_engine::search::prepass::{
     combine_prepasses, member_prepass, prepass_searches, PrepassOutcome,
 };
 use oga_engine::search::{
-    evaluator_for, evaluator_kind, gap, plan_segments, stitch, verify, Boundary, Case,
-    HandOver, HandOverCheckpoint, Problem, Restart, Schedule, SeamRepair, SegmentResult,
-    SegmentRun, SegmentSpec, Verification,
+    evaluator_for, evaluator_kind, gap, plan_segments, stitch, verify, Boundary, Case, HandOver,
+    HandOverCheckpoint, Problem, Restart, Schedule, SeamRepair, SegmentResult, SegmentRun,
+    SegmentSpec, Verification,
 };
 use oga_engine::trajectory::{Machine, Run};
 use rayon::prelude::*;

@@ -26,8 +26,8 @@ pub mod toolpath;
 pub use limits::{check_limits, limits, Kinematic, KinematicLimits, LimitViolation};
 pub use summary::{PathDeviation, PlanSummary, PlannedStop, SlowMove, SlowMoves};
 pub use toolpath::{
-    pose_of, PathTolerance, StopCause, Toolpath, ToolpathBlock, FEED_RANGE_MM_MIN,
-    MAX_DWELL_S, MAX_SAMPLES,
+    pose_of, PathTolerance, StopCause, Toolpath, ToolpathBlock, FEED_RANGE_MM_MIN, MAX_DWELL_S,
+    MAX_SAMPLES,
 };
 
 use crate::axis::Axis;

@@ -28,7 +28,6 @@ impl Bound {
     }
 }
 
-
 /// Share of each axis limit granted to the path-geometry terms (`q'ṡ`, `q''ṡ²`, `q'''ṡ³`).
 const GEOMETRY_SHARE: [f64; 3] = [1.0, 0.9, 0.9];
 /// Share of each axis limit granted to the tangential terms (`q's̈`, `q's⃛`).

@@ -9,9 +9,9 @@
 
 use super::candidates::Problem;
 use super::evaluate::{Evaluator, SearchState, Separable, StepOutcome};
-use super::{evaluator_for, evaluator_kind};
 use super::options::EvaluatorKind;
 use super::segment::{Boundary, SegmentRun, SegmentSpec};
+use super::{evaluator_for, evaluator_kind};
 use crate::trajectory::Machine;
 use serde::{Deserialize, Serialize};
 

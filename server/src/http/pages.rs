@@ -5,9 +5,7 @@
 //! With tokens configured, a browser cannot send a bearer header, so pages (and the downloads
 //! they link) also accept the client token as `?token=…`, and the links carry it.
 
-use super::{
-    job_row_or_404, parse_cursor, view, ApiError, AppState, BrowserAuth, Path, Query,
-};
+use super::{job_row_or_404, parse_cursor, view, ApiError, AppState, BrowserAuth, Path, Query};
 use axum::extract::State;
 use axum::response::Html;
 use oga_api::figures::Figures;
