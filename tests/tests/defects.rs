@@ -324,7 +324,7 @@ fn a_worker_whose_result_is_refused_fails_the_task_with_the_servers_reason_at_on
         &stop,
         &mut oga_worker::join::Cache::default(),
     );
-    let oga_worker::join::Outcome::Failed(error) = outcome else {
+    let oga_worker::join::LeaseEnd::Failed(error) = outcome else {
         panic!("{outcome:?}");
     };
     assert!(error.contains("differs from the server's plan"), "{error}");

@@ -1,10 +1,12 @@
 //! End-to-end: the real `oga-server` and `oga-worker` binaries on loopback, temp databases.
 
+use oga_api::report::Report;
 use oga_api::wire::{
     ClaimRequest, Complete, Heartbeat, JobStatus, Phase, TaskKind, TaskState, WORKER_PROTOCOL,
 };
 use oga_e2e::*;
-use oga_engine::search::Case;
+use oga_engine::plan::StopCause;
+use oga_engine::search::{Case, Member, Preset};
 use std::process::Command;
 use std::time::{Duration, Instant};
 
@@ -33,14 +35,12 @@ fn a_submitted_job_finishes_with_the_schedule_of_oga_worker_run() {
         "the distributed schedule differs from `oga-worker run`"
     );
     let report = server.client().report(&job.id).unwrap();
-    assert_eq!(report["oga"]["violations"], 0);
+    let report: Report = serde_json::from_value(report).unwrap();
+    assert_eq!(report.oga.violations, 0);
     // Three pieces, each searched as `kf` and `kf_coarse` (the default preset, `extended`).
-    assert_eq!(
-        report["segments"]["per_segment"].as_array().unwrap().len(),
-        3
-    );
-    assert_eq!(report["search"]["searches_per_segment"], 2);
-    assert_eq!(report["segments"]["count"], 6);
+    assert_eq!(report.segments.per_segment.len(), 3);
+    assert_eq!(report.search.searches_per_segment, 2);
+    assert_eq!(report.segments.count, 6);
     let json = server.client().schedule(&job.id).unwrap();
     assert_eq!(json["rows"].as_array().unwrap().len(), served.len());
 }
@@ -121,17 +121,18 @@ fn a_job_of_independent_segments_gives_the_offline_schedule_bit_for_bit_with_one
             "{count} workers: the schedule differs from `oga-worker run`"
         );
         let report = client.report(&job.id).unwrap();
-        let segments = &report["segments"];
-        assert_eq!(segments["count"], 6, "three pieces, two searches each");
-        assert_eq!(segments["independent_boundaries"], 2);
-        assert_eq!(segments["inner_seams"], 0);
+        let report: Report = serde_json::from_value(report).unwrap();
+        let segments = &report.segments;
+        assert_eq!(segments.count, 6, "three pieces, two searches each");
+        assert_eq!(segments.independent_boundaries, 2);
+        assert_eq!(segments.inner_seams, 0);
         assert_eq!(
-            segments["seam_steps"], 0,
+            segments.seam_steps, 0,
             "nothing is searched again at an independent boundary"
         );
-        assert_eq!(segments["independent_share"], 1.0);
-        assert!(segments["max_independent_residual_nm"].as_f64().unwrap() < 1e-3);
-        assert_eq!(report["oga"]["violations"], 0);
+        assert_eq!(segments.independent_share, 1.0);
+        assert!(segments.max_independent_residual_nm.unwrap() < 1e-3);
+        assert_eq!(report.oga.violations, 0);
     }
 }
 
@@ -162,28 +163,32 @@ fn a_portfolio_job_gives_the_offline_schedule_bit_for_bit_through_the_server() {
         "the schedule differs from `oga-worker run`"
     );
     let report = client.report(&job.id).unwrap();
-    assert_eq!(report["search"]["preset"], "extended");
-    assert_eq!(report["search"]["searches_per_segment"], 5);
-    assert_eq!(report["segments"]["count"], 10, "ten segment tasks");
-    let pieces = report["segments"]["per_segment"].as_array().unwrap();
+    let report: Report = serde_json::from_value(report).unwrap();
+    assert_eq!(report.search.preset, Preset::Extended);
+    assert_eq!(report.search.searches_per_segment, 5);
+    assert_eq!(report.segments.count, 10, "ten segment tasks");
+    let pieces = &report.segments.per_segment;
     assert_eq!(pieces.len(), 2, "one kept search per pass");
     for p in pieces {
-        let searches = p["searches"].as_array().unwrap();
-        let members: Vec<&str> = searches
-            .iter()
-            .map(|s| s["member"].as_str().unwrap())
-            .collect();
-        assert_eq!(members, ["both", "kf", "kp", "kf_coarse", "kp_coarse"]);
+        let searches = &p.searches;
+        let members: Vec<Member> = searches.iter().map(|s| s.member).collect();
+        assert_eq!(
+            members,
+            [
+                Member::Both,
+                Member::Kf,
+                Member::Kp,
+                Member::KfCoarse,
+                Member::KpCoarse
+            ]
+        );
         let best = searches
             .iter()
-            .min_by(|a, b| {
-                let m = |s: &&serde_json::Value| s["mean_abs_um"].as_f64().unwrap();
-                m(a).total_cmp(&m(b))
-            })
+            .min_by(|a, b| a.mean_abs_um.total_cmp(&b.mean_abs_um))
             .unwrap();
-        assert_eq!(p["member"], best["member"], "the lowest error is kept");
+        assert_eq!(p.member, Some(best.member), "the lowest error is kept");
     }
-    assert_eq!(report["oga"]["violations"], 0);
+    assert_eq!(report.oga.violations, 0);
 }
 
 #[test]
@@ -278,7 +283,8 @@ fn a_verify_killed_during_an_inner_seam_search_resumes_from_its_checkpoint() {
         "the second worker did not resume the verify task from its checkpoint:\n{said}"
     );
     let report = client.report(&job.id).unwrap();
-    assert!(report["segments"]["seam_steps"].as_u64().unwrap() > 0);
+    let report: Report = serde_json::from_value(report).unwrap();
+    assert!(report.segments.seam_steps > 0);
     assert!(
         same_bits(
             &served_schedule(&server, &job.id),
@@ -324,9 +330,9 @@ fn killing_the_server_mid_job_loses_nothing_and_runs_nothing_twice() {
     assert_eq!(done.status, JobStatus::Done, "{done:?}");
     let (rt, store) = open_store(&db);
     let completions = rt.block_on(store.completions(&job.id)).unwrap();
-    let segments = restarted.client().report(&job.id).unwrap()["segments"]["count"]
-        .as_u64()
-        .unwrap() as usize;
+    let report = restarted.client().report(&job.id).unwrap();
+    let report: Report = serde_json::from_value(report).unwrap();
+    let segments = report.segments.count;
     assert!(segments >= 4);
     assert_eq!(
         completions.iter().filter(|(k, _)| k == "segment").count(),
@@ -915,32 +921,28 @@ fn an_uploaded_apt_program_gives_the_schedule_of_the_same_program_inline() {
     );
     assert!(!a.is_empty());
     assert!(same_bits(&a, &b), "the uploaded program's schedule differs");
-    let report: serde_json::Value =
+    let report: Report =
         reqwest::blocking::get(format!("{}/v1/jobs/{}/report", server.url, uploaded.id))
             .unwrap()
             .json()
             .unwrap();
-    let ignored = &report["program"]["ignored"];
+    let program = report.program.as_ref().expect("program notes");
+    let (applied, ignored) = (&program.applied, &program.ignored);
     for word in ["MACHIN", "MODE", "CSI_TOOL_PATH", "SPINDL", "COOLNT", "$$"] {
-        assert_eq!(ignored[word], 1, "{word}: {}", report["program"]);
+        assert_eq!(ignored.get(word), Some(&1), "{word}: {program:?}");
     }
     for word in ["UNITS", "OPSTOP"] {
-        assert_eq!(
-            report["program"]["applied"][word], 1,
-            "{word}: {}",
-            report["program"]
-        );
+        assert_eq!(applied.get(word), Some(&1), "{word}: {program:?}");
     }
     // Planned within the default tolerance, every point measured; the optional stop is the
     // last rest.
-    let plan = &report["trajectory"]["plan"];
-    assert_eq!(plan["tolerance"]["position_mm"], 0.01, "{plan}");
-    assert!(
-        plan["deviation"]["max_um"].as_f64().unwrap() <= 10.0,
-        "{plan}"
-    );
-    assert_eq!(plan["deviation"]["points"], 805, "{plan}");
-    assert_eq!(plan["stops"]["optional_stop"], 1, "{plan}");
+    let plan = report.trajectory.plan.as_ref().expect("a plan");
+    let tolerance = plan.tolerance.map(|t| t.position_mm);
+    assert_eq!(tolerance, Some(0.01), "{plan}");
+    assert!(plan.deviation.max_um <= 10.0, "{plan}");
+    assert_eq!(plan.deviation.points, 805, "{plan}");
+    let optional_stops = plan.stops.get(&StopCause::OptionalStop);
+    assert_eq!(optional_stops, Some(&1), "{plan}");
 }
 
 #[test]
@@ -1014,7 +1016,9 @@ fn a_job_submitted_with_its_own_machine_profile_is_stored_and_run_on_it() {
     let _worker = TestWorker::start(&server, "w");
     let done = wait_final(&client, &job.id, 2 * MINUTE);
     assert_eq!(done.status, JobStatus::Done, "{done:?}");
-    assert_eq!(client.report(&job.id).unwrap()["machine"], "fitted");
+    let report = client.report(&job.id).unwrap();
+    let report: Report = serde_json::from_value(report).unwrap();
+    assert_eq!(report.machine, "fitted");
     assert!(
         same_bits(
             &served_schedule(&server, &job.id),

@@ -1,9 +1,11 @@
 //! The web pages and the schedule exports, with the real server and workers on loopback.
 
 use oga_api::export::{read_halstreamer, JointMap};
+use oga_api::report::Report;
 use oga_api::wire::{ClaimRequest, Fail, JobStatus, ScheduleDoc, WORKER_PROTOCOL};
 use oga_e2e::*;
-use oga_engine::search::Case;
+use oga_engine::axis::Axis;
+use oga_engine::search::{Case, EvaluatorKind};
 use std::path::PathBuf;
 use std::process::Command;
 use std::time::Duration;
@@ -188,26 +190,35 @@ fn the_queue_page_lists_a_submitted_job_with_its_progress() {
 fn the_job_page_shows_every_plot_and_the_numbers_of_the_report() {
     let (server, _workers, id) = finished_job("job-page", ServerOptions::default());
     let html = text(&server, &format!("/jobs/{id}"));
-    let report: serde_json::Value = server.client().report(&id).unwrap();
+    let wire: serde_json::Value = server.client().report(&id).unwrap();
+    let report: Report = serde_json::from_value(wire.clone()).unwrap();
     for side in ["ref", "oga"] {
-        for m in oga_server::pages::CONTOUR_METRICS {
-            let expected = format!("{:.3}", report[side][m].as_f64().unwrap());
+        for m in oga_server::http::pages::CONTOUR_METRICS {
+            // reads JSON: the cells are named by the server's list of metric names, which must
+            // be the report's own wire keys; typed fields would not check those names.
+            let expected = format!("{:.3}", wire[side][m].as_f64().unwrap());
             assert_eq!(cell(&html, &format!("{side}.{m}")), expected, "{side}.{m}");
         }
     }
-    let improvement = report["oga"]["improvement_pct"].as_f64().unwrap();
+    let improvement = report.oga.improvement_pct;
     assert_eq!(
         cell(&html, "oga.improvement_pct"),
         format!("{improvement:.2} %")
     );
-    let dense = &report["dense"];
+    let dense = report.dense.as_ref().expect("dense metrics");
     assert_eq!(
         cell(&html, "dense.improvement_pct"),
-        format!("{:.2} %", dense["improvement_pct"].as_f64().unwrap())
+        format!("{:.2} %", dense.improvement_pct)
     );
-    for side in ["ref", "oga"] {
-        for m in ["mean_abs_um", "rms_um", "max_abs_um", "p95_abs_um"] {
-            let expected = format!("{:.3}", dense[side][m].as_f64().unwrap());
+    for (side, summary) in [("ref", &dense.reference), ("oga", &dense.oga)] {
+        let metrics = [
+            ("mean_abs_um", summary.mean_abs_um),
+            ("rms_um", summary.rms_um),
+            ("max_abs_um", summary.max_abs_um),
+            ("p95_abs_um", summary.p95_abs_um),
+        ];
+        for (m, value) in metrics {
+            let expected = format!("{value:.3}");
             assert_eq!(
                 cell(&html, &format!("dense.{side}.{m}")),
                 expected,
@@ -215,18 +226,15 @@ fn the_job_page_shows_every_plot_and_the_numbers_of_the_report() {
             );
         }
     }
-    let cases = report["robustness"]["cases"].as_array().unwrap();
+    let robustness = report.robustness.as_ref().expect("robustness");
+    let cases = &robustness.cases;
     assert_eq!(cases.len(), 12);
     for (i, c) in cases.iter().enumerate() {
         assert_eq!(
             cell(&html, &format!("robustness.cases[{i}].improvement_pct")),
-            format!("{:.2} %", c["improvement_pct"].as_f64().unwrap())
+            format!("{:.2} %", c.improvement_pct)
         );
-        assert!(
-            html.contains(c["label"].as_str().unwrap()),
-            "{}",
-            c["label"]
-        );
+        assert!(html.contains(c.label.as_str()), "{:?}", c.label);
     }
     assert_eq!(cell(&html, "oga.violations"), "0");
     assert_eq!(cell(&html, "search.evaluator"), "separable (exact)");
@@ -236,29 +244,26 @@ fn the_job_page_shows_every_plot_and_the_numbers_of_the_report() {
         "{}",
         cell(&html, "trajectory.plan.deviation")
     );
-    let stops = report["trajectory"]["plan"]["stops"].as_object().unwrap();
-    let total: u64 = stops.values().map(|v| v.as_u64().unwrap()).sum();
+    let plan = report.trajectory.plan.as_ref().expect("a plan");
+    let total: usize = plan.stops.values().sum();
     assert!(
         cell(&html, "trajectory.plan.stops").starts_with(&format!("{total} (")),
         "{}",
         cell(&html, "trajectory.plan.stops")
     );
     assert!(cell(&html, "trajectory.plan.time").contains("programmed"));
-    let pieces = report["segments"]["per_segment"].as_array().unwrap();
+    let pieces = &report.segments.per_segment;
     assert_eq!(
         cell(&html, "segments.count"),
-        format!("{} ({} pieces)", report["segments"]["count"], pieces.len())
+        format!("{} ({} pieces)", report.segments.count, pieces.len())
     );
     let preset = cell(&html, "search.preset");
-    assert!(
-        preset.starts_with(report["search"]["preset"].as_str().unwrap()),
-        "{preset}"
-    );
-    let tuned: Vec<String> = report["search"]["tuned_axes"]
-        .as_array()
-        .unwrap()
+    assert!(preset.starts_with(report.search.preset.name()), "{preset}");
+    let tuned: Vec<String> = report
+        .search
+        .tuned_axes
         .iter()
-        .map(|a| a.as_str().unwrap().to_lowercase())
+        .map(|a| a.name().to_owned())
         .collect();
     assert_eq!(tuned, ["y", "z", "a"]);
     let mut names: Vec<String> = PLOTS.iter().map(|p| p.to_string()).collect();
@@ -426,21 +431,22 @@ fn a_five_axis_cone_job_gives_the_offline_schedule_and_a_panel_per_tuned_axis() 
         "the served cone schedule differs from `oga-worker run`"
     );
     let report = server.client().report(&job.id).unwrap();
+    let report: Report = serde_json::from_value(report).unwrap();
     assert_eq!(
-        report["search"]["tuned_axes"],
-        serde_json::json!(["x", "y", "z", "a", "c"])
+        report.search.tuned_axes,
+        [Axis::X, Axis::Y, Axis::Z, Axis::A, Axis::C]
     );
-    assert_eq!(report["search"]["evaluator"], "surrogate");
-    let check = &report["search"]["approximation"];
-    assert_eq!(check["exact"], "separable");
-    assert_eq!(check["steps"], 2);
-    assert_eq!(report["oga"]["violations"], 0);
+    assert_eq!(report.search.evaluator, EvaluatorKind::Surrogate);
+    let check = report.search.approximation.as_ref().expect("measured");
+    assert_eq!(check.exact, EvaluatorKind::Separable);
+    assert_eq!(check.steps, 2);
+    assert_eq!(report.oga.violations, 0);
     let html = text(&server, &format!("/jobs/{}", job.id));
     let evaluator = cell(&html, "search.evaluator");
     assert!(
         evaluator.starts_with(&format!(
             "surrogate: {} of 2 choices differ from separable",
-            check["differing_choices"]
+            check.differing_choices
         )),
         "{evaluator}"
     );

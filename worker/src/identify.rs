@@ -2,7 +2,7 @@
 //! from a recorded servo trace, and the check that it reproduces the trace.
 
 use crate::recording::Recording;
-use crate::CliError;
+use crate::WorkerError;
 use oga_api::identification::{AxisIdentification, Identification};
 use oga_engine::axis::Gains;
 use oga_engine::axis::{Axis, PerAxis};
@@ -14,9 +14,9 @@ use std::io::Write;
 use std::path::Path;
 
 /// Parses `y=1.2/0.9,z=1.8/0.8` (KP/KF per axis) over `defaults`.
-pub fn parse_gains(text: &str, defaults: PerAxis<Gains>) -> Result<PerAxis<Gains>, CliError> {
+pub fn parse_gains(text: &str, defaults: PerAxis<Gains>) -> Result<PerAxis<Gains>, WorkerError> {
     let mut gains = defaults;
-    let bad = |message: String| CliError::File {
+    let bad = |message: String| WorkerError::File {
         path: "--gains".into(),
         message,
     };
@@ -59,7 +59,7 @@ pub fn identify_axes(
     axes: &[Axis],
     gains: &PerAxis<Gains>,
     options: IdentifyOptions,
-) -> Result<(Identification, Vec<FittedAxis>), CliError> {
+) -> Result<(Identification, Vec<FittedAxis>), WorkerError> {
     let mut document = Identification {
         base: base.name.clone(),
         trace: trace_name.to_string(),
@@ -68,10 +68,11 @@ pub fn identify_axes(
     let mut fitted = Vec::new();
     for &axis in axes {
         let record = recording.record(axis, gains[axis])?;
-        let fit = identify::identify(base, axis, &record, options).map_err(|e| CliError::File {
-            path: trace_name.to_string(),
-            message: format!("axis {axis}: {e}"),
-        })?;
+        let fit =
+            identify::identify(base, axis, &record, options).map_err(|e| WorkerError::File {
+                path: trace_name.to_string(),
+                message: format!("axis {axis}: {e}"),
+            })?;
         document.axes.insert(
             axis.name().to_string(),
             AxisIdentification::of(&fit, record.len()),
@@ -144,7 +145,7 @@ pub fn residual_line(axis: &str, r: &Residuals) -> String {
 }
 
 /// Writes the measured-vs-fitted overlay of every fitted axis into `dir`.
-pub fn write_plots(dir: &Path, ts: f64, fitted: &[FittedAxis]) -> Result<(), CliError> {
+pub fn write_plots(dir: &Path, ts: f64, fitted: &[FittedAxis]) -> Result<(), WorkerError> {
     std::fs::create_dir_all(dir)?;
     for f in fitted {
         let simulated: Vec<f64> = f.fit.replay.iter().map(|s| s.position).collect();
@@ -159,7 +160,7 @@ pub fn write_plots(dir: &Path, ts: f64, fitted: &[FittedAxis]) -> Result<(), Cli
             measured_current: f.record.currents.as_deref(),
             simulated_current: &current,
         })
-        .map_err(|message| CliError::File {
+        .map_err(|message| WorkerError::File {
             path: dir.display().to_string(),
             message,
         })?;
@@ -181,7 +182,7 @@ pub fn replay(
     recording: &Recording,
     profile: &MachineProfile,
     gains: &PerAxis<Gains>,
-) -> Result<Vec<Replayed>, CliError> {
+) -> Result<Vec<Replayed>, WorkerError> {
     recording
         .axes()
         .into_iter()
@@ -200,7 +201,7 @@ pub fn replay(
 }
 
 /// Writes a replay in the recording format (`t_s`, per axis set, sim, current, kp, kf).
-pub fn write_replay(ts: f64, replayed: &[Replayed], out: impl Write) -> Result<(), CliError> {
+pub fn write_replay(ts: f64, replayed: &[Replayed], out: impl Write) -> Result<(), WorkerError> {
     let mut w = csv::Writer::from_writer(out);
     let mut header = vec!["t_s".to_string()];
     for r in replayed {

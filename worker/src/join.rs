@@ -6,7 +6,7 @@
 
 use crate::job::{self, Prepared, Replays, Timing};
 use crate::spool::{Delivery, Message, Spool};
-use crate::CliError;
+use crate::WorkerError;
 use oga_api::client::{Client, ClientError};
 use oga_api::spec::JobSpec;
 use oga_api::wire::{
@@ -39,7 +39,7 @@ pub struct JoinOptions {
 
 /// How a lease ended on this side.
 #[derive(Debug, PartialEq)]
-pub enum Outcome {
+pub enum LeaseEnd {
     /// The result was delivered.
     Completed,
     /// Shutting down: the checkpoint was handed back with the lease.
@@ -152,8 +152,8 @@ impl From<oga_engine::error::FieldError> for TaskError {
     }
 }
 
-impl From<CliError> for TaskError {
-    fn from(e: CliError) -> Self {
+impl From<WorkerError> for TaskError {
+    fn from(e: WorkerError) -> Self {
         TaskError::Fatal(e.to_string())
     }
 }
@@ -179,9 +179,9 @@ enum Computed {
 }
 
 /// Claims and runs tasks until `stop` is set; returns the worker's accounting.
-pub fn join(options: &JoinOptions, stop: &AtomicBool) -> Result<Accounting, CliError> {
+pub fn join(options: &JoinOptions, stop: &AtomicBool) -> Result<Accounting, WorkerError> {
     let client = Client::new(&options.server, options.token.clone());
-    let spool = Spool::open(&options.spool).map_err(|e| CliError::File {
+    let spool = Spool::open(&options.spool).map_err(|e| WorkerError::File {
         path: options.spool.display().to_string(),
         message: e.to_string(),
     })?;
@@ -248,7 +248,7 @@ pub fn join(options: &JoinOptions, stop: &AtomicBool) -> Result<Accounting, CliE
             // another protocol, a name or host it refuses): the worker stops with the server's
             // reason. Other 4xx (a proxy's 404 during a deploy) are retried.
             Err(e) if matches!(e.status(), Some(401 | 403 | 422)) => {
-                return Err(CliError::File {
+                return Err(WorkerError::File {
                     path: options.server.clone(),
                     message: format!("the server refuses this worker's claims: {e}"),
                 });
@@ -277,7 +277,7 @@ fn sleep_unless(stop: &AtomicBool, d: Duration) {
 
 /// Runs one lease to its end: computes with a heartbeat thread beside, then completes,
 /// releases or fails it.
-pub fn execute(client: &Client, lease: &Lease, stop: &AtomicBool, cache: &mut Cache) -> Outcome {
+pub fn execute(client: &Client, lease: &Lease, stop: &AtomicBool, cache: &mut Cache) -> LeaseEnd {
     execute_accounted(client, lease, stop, cache, &mut Accounting::default(), None)
 }
 
@@ -300,7 +300,7 @@ fn execute_accounted(
     cache: &mut Cache,
     account: &mut Accounting,
     spool: Option<&Spool>,
-) -> Outcome {
+) -> LeaseEnd {
     let shared = Arc::new(Shared::default());
     let beat = {
         let (client, lease, shared) = (client.clone(), lease.clone(), shared.clone());
@@ -342,27 +342,27 @@ fn deliver(
     computed: Result<Computed, TaskError>,
     spool: Option<&Spool>,
     stop: &AtomicBool,
-) -> Outcome {
+) -> LeaseEnd {
     if shared.lost.load(Ordering::SeqCst) {
-        return Outcome::Lost;
+        return LeaseEnd::Lost;
     }
     if shared.cancel.load(Ordering::SeqCst) {
-        return Outcome::Cancelled;
+        return LeaseEnd::Cancelled;
     }
     let attempt = lease.attempt;
     let (message, done) = match computed {
         Ok(Computed::Result(result)) => (
             Message::Complete(Complete { attempt, result }),
-            Outcome::Completed,
+            LeaseEnd::Completed,
         ),
         Ok(Computed::Stopped(checkpoint)) => (
             Message::Release(Release {
                 attempt,
                 checkpoint,
             }),
-            Outcome::Released,
+            LeaseEnd::Released,
         ),
-        Ok(Computed::Dropped) => return Outcome::Cancelled,
+        Ok(Computed::Dropped) => return LeaseEnd::Cancelled,
         Err(e) => {
             let retryable = matches!(e, TaskError::Transport(_));
             let error = e.to_string();
@@ -372,7 +372,7 @@ fn deliver(
                     error: error.clone(),
                     retryable,
                 }),
-                Outcome::Failed(error),
+                LeaseEnd::Failed(error),
             )
         }
     };
@@ -395,7 +395,7 @@ fn deliver(
     }
     match sent {
         Ok(()) => done,
-        Err(e) if e.status() == Some(409) => Outcome::Lost,
+        Err(e) if e.status() == Some(409) => LeaseEnd::Lost,
         Err(e) if answered && matches!(delivery.message, Message::Complete(_)) => {
             // The server refused the result (it does not fit the task): the same computation
             // would give it again, so the task fails with the server's reason at once instead of
@@ -413,10 +413,10 @@ fn deliver(
             if let Err(e) = fail.send(client, patience, stop) {
                 eprintln!("oga-worker: could not report the refused result as a failure: {e}");
             }
-            Outcome::Failed(error)
+            LeaseEnd::Failed(error)
         }
-        Err(e) if answered => Outcome::Failed(format!("the server refused the delivery: {e}")),
-        Err(e) => Outcome::Failed(format!(
+        Err(e) if answered => LeaseEnd::Failed(format!("the server refused the delivery: {e}")),
+        Err(e) => LeaseEnd::Failed(format!(
             "could not reach the server ({e}); the delivery waits in the spool"
         )),
     }
@@ -620,7 +620,8 @@ fn compute(
                 seams_s: t0.elapsed().as_secs_f64(),
                 ..Timing::default()
             };
-            let outcome = job::report(&spec, prepared, results, seams, portfolio, replays, timing)?;
+            let outcome =
+                job::conclude(&spec, prepared, results, seams, portfolio, replays, timing)?;
             let artifact = VerifyArtifact {
                 report: outcome.report.clone(),
                 schedule: job::schedule_doc(&outcome.prepared.machine, &outcome.schedule),

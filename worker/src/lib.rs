@@ -31,7 +31,7 @@ pub fn on_pool<R: Send>(f: impl FnOnce() -> R + Send) -> R {
 
 /// A failure reported to the user as one line, naming the problem.
 #[derive(Debug, thiserror::Error)]
-pub enum CliError {
+pub enum WorkerError {
     #[error("{path}: {message}")]
     File { path: String, message: String },
     #[error("{0}")]

@@ -5,14 +5,14 @@ use oga_api::identification::Identification;
 use oga_api::spec::JobSpec;
 use oga_engine::program::ProgramFormat;
 use oga_worker::recording::Recording;
-use oga_worker::CliError;
+use oga_worker::WorkerError;
 use oga_worker::{identify, job, offline};
 use std::path::PathBuf;
 use std::process::ExitCode;
 
 /// Writes to stdout; a closed pipe (`oga-worker … | head`) ends the command quietly instead of
 /// panicking.
-fn emit(text: std::fmt::Arguments) -> Result<(), CliError> {
+fn emit(text: std::fmt::Arguments) -> Result<(), WorkerError> {
     use std::io::Write;
     match std::io::stdout().lock().write_fmt(text) {
         Err(e) if e.kind() == std::io::ErrorKind::BrokenPipe => std::process::exit(0),
@@ -248,7 +248,7 @@ impl ProgramArgs {
 }
 
 /// Prints a benchmark part as its JSON job spec or as a program.
-fn print_example(spec: &JobSpec, name: &str, format: &str) -> Result<(), CliError> {
+fn print_example(spec: &JobSpec, name: &str, format: &str) -> Result<(), WorkerError> {
     match ProgramFormat::from_name(format) {
         None => outln!(
             "{}",
@@ -259,7 +259,7 @@ fn print_example(spec: &JobSpec, name: &str, format: &str) -> Result<(), CliErro
     Ok(())
 }
 
-fn run(cli: Cli) -> Result<(), CliError> {
+fn run(cli: Cli) -> Result<(), WorkerError> {
     match cli.command {
         Command::Example {
             example: Example::Wave { passes, format },
@@ -276,7 +276,7 @@ fn run(cli: Cli) -> Result<(), CliError> {
                 },
         } => {
             if !(stroke.is_finite() && stroke > 0.0) {
-                return Err(CliError::File {
+                return Err(WorkerError::File {
                     path: "--stroke".into(),
                     message: format!("must be a positive number, got {stroke}"),
                 });
@@ -315,7 +315,7 @@ fn run(cli: Cli) -> Result<(), CliError> {
             let axes = axes
                 .iter()
                 .map(|a| {
-                    oga_engine::Axis::parse(a.trim()).ok_or_else(|| CliError::File {
+                    oga_engine::Axis::parse(a.trim()).ok_or_else(|| WorkerError::File {
                         path: "--axis".into(),
                         message: format!("`{a}`: unknown axis; use x, y, z, a or c"),
                     })
@@ -353,13 +353,13 @@ fn run(cli: Cli) -> Result<(), CliError> {
                 .iter()
                 .map(|path| {
                     Identification::from_json(&offline::read_text(path)?).map_err(|e| {
-                        CliError::File {
+                        WorkerError::File {
                             path: path.display().to_string(),
                             message: e.to_string(),
                         }
                     })
                 })
-                .collect::<Result<Vec<_>, CliError>>()?;
+                .collect::<Result<Vec<_>, WorkerError>>()?;
             let (mut merged, notes) = oga_api::identification::merge(&base, &fits)?;
             for note in notes {
                 eprintln!("oga-worker: {note}");
@@ -419,7 +419,7 @@ fn run(cli: Cli) -> Result<(), CliError> {
             let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
             let flag = stop.clone();
             ctrlc::set_handler(move || flag.store(true, std::sync::atomic::Ordering::SeqCst))
-                .map_err(|e| CliError::File {
+                .map_err(|e| WorkerError::File {
                     path: "signal handler".into(),
                     message: e.to_string(),
                 })?;
@@ -543,7 +543,7 @@ fn run(cli: Cli) -> Result<(), CliError> {
             if let Some(path) = profile {
                 machine_profile = offline::load_profile(&path)?;
                 spec.machine = oga_api::MachineSpec::Profile(Box::new(machine_profile.clone()));
-                machine_profile = spec.validate().map_err(|e| CliError::File {
+                machine_profile = spec.validate().map_err(|e| WorkerError::File {
                     path: path.display().to_string(),
                     message: e.to_string(),
                 })?;
@@ -551,7 +551,10 @@ fn run(cli: Cli) -> Result<(), CliError> {
             let doc = schedule
                 .as_deref()
                 .map(|path| {
-                    Ok::<_, CliError>((path.display().to_string(), offline::load_schedule(path)?))
+                    Ok::<_, WorkerError>((
+                        path.display().to_string(),
+                        offline::load_schedule(path)?,
+                    ))
                 })
                 .transpose()?;
             let (machine, run, gains, report) = offline::simulate(
@@ -583,7 +586,7 @@ fn run(cli: Cli) -> Result<(), CliError> {
 
 fn load_profile_or_builtin(
     path: Option<&std::path::Path>,
-) -> Result<oga_engine::profile::MachineProfile, CliError> {
+) -> Result<oga_engine::profile::MachineProfile, WorkerError> {
     match path {
         Some(path) => offline::load_profile(path),
         None => Ok(oga_engine::profile::MachineProfile::mikron_ucp710()),
@@ -599,8 +602,8 @@ fn hostname() -> String {
         .unwrap_or_else(|| "unknown-host".into())
 }
 
-fn create(path: &std::path::Path) -> Result<std::fs::File, CliError> {
-    std::fs::File::create(path).map_err(|e| CliError::File {
+fn create(path: &std::path::Path) -> Result<std::fs::File, WorkerError> {
+    std::fs::File::create(path).map_err(|e| WorkerError::File {
         path: path.display().to_string(),
         message: e.to_string(),
     })

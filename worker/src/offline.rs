@@ -1,6 +1,6 @@
 //! The offline subcommands: build the `wave` job, analyse stability, simulate a job.
 
-use crate::CliError;
+use crate::WorkerError;
 use oga_api::spec::{program_job_json, JobSpec, PreparedSpec, TrajectorySpec};
 use oga_api::wire::ScheduleDoc;
 use oga_engine::axis::Gains;
@@ -37,13 +37,13 @@ pub fn example_program(
     spec: &JobSpec,
     name: &str,
     format: ProgramFormat,
-) -> Result<String, CliError> {
+) -> Result<String, WorkerError> {
     let profile = spec.validate()?;
     let TrajectorySpec::Toolpath(toolpath) = &spec.trajectory else {
         unreachable!("the benchmark parts are tool paths")
     };
     program::write(format, toolpath, spec.tool.as_ref(), &profile).map_err(|message| {
-        CliError::File {
+        WorkerError::File {
             path: format!("{name}.{}", format.name()),
             message,
         }
@@ -51,8 +51,8 @@ pub fn example_program(
 }
 
 /// Reads a file to text, naming it in the error.
-pub fn read_text(path: &Path) -> Result<String, CliError> {
-    std::fs::read_to_string(path).map_err(|e| CliError::File {
+pub fn read_text(path: &Path) -> Result<String, WorkerError> {
+    std::fs::read_to_string(path).map_err(|e| WorkerError::File {
         path: path.display().to_string(),
         message: e.to_string(),
     })
@@ -63,10 +63,10 @@ pub fn read_text(path: &Path) -> Result<String, CliError> {
 pub fn load_job(
     job: Option<&Path>,
     program: Option<(&Path, Option<ProgramFormat>)>,
-) -> Result<(JobSpec, MachineProfile), CliError> {
+) -> Result<(JobSpec, MachineProfile), WorkerError> {
     let in_file = |path: &Path| {
         let path = path.display().to_string();
-        move |e: oga_engine::error::FieldError| CliError::File {
+        move |e: oga_engine::error::FieldError| WorkerError::File {
             path: path.clone(),
             message: e.to_string(),
         }
@@ -76,7 +76,7 @@ pub fn load_job(
         (job, Some((path, format))) => {
             let format = format
                 .or_else(|| ProgramFormat::from_path(&path.to_string_lossy()))
-                .ok_or_else(|| CliError::File {
+                .ok_or_else(|| WorkerError::File {
                     path: path.display().to_string(),
                     message: "cannot tell the format from the extension (.apt/.cl or                               .nc/.gcode); give --format apt|gcode"
                         .into(),
@@ -86,13 +86,13 @@ pub fn load_job(
                 Some(job) => match serde_json::from_str(&read_text(job)?) {
                     Ok(serde_json::Value::Object(o)) => Some(o),
                     Ok(_) => {
-                        return Err(CliError::File {
+                        return Err(WorkerError::File {
                             path: job.display().to_string(),
                             message: "a job spec is a JSON object".into(),
                         })
                     }
                     Err(e) => {
-                        return Err(CliError::File {
+                        return Err(WorkerError::File {
                             path: job.display().to_string(),
                             message: e.to_string(),
                         })
@@ -103,7 +103,7 @@ pub fn load_job(
             JobSpec::from_json(&json).map_err(in_file(job.unwrap_or(path)))?
         }
         (None, None) => {
-            return Err(CliError::File {
+            return Err(WorkerError::File {
                 path: "job".into(),
                 message: "give a job spec file or --program".into(),
             })
@@ -116,14 +116,14 @@ pub fn load_job(
 }
 
 /// Loads a machine profile file: TOML by its `.toml` extension, else JSON.
-pub fn load_profile(path: &Path) -> Result<MachineProfile, CliError> {
+pub fn load_profile(path: &Path) -> Result<MachineProfile, WorkerError> {
     let text = read_text(path)?;
     let parsed = if path.extension().is_some_and(|e| e == "toml") {
         MachineProfile::from_toml_str(&text)
     } else {
         MachineProfile::from_json_str(&text)
     };
-    parsed.map_err(|e| CliError::File {
+    parsed.map_err(|e| WorkerError::File {
         path: path.display().to_string(),
         message: e.to_string(),
     })
@@ -192,7 +192,7 @@ pub struct Provenance {
 pub fn build_machine(
     spec: &JobSpec,
     profile: MachineProfile,
-) -> Result<(Machine, Provenance), CliError> {
+) -> Result<(Machine, Provenance), WorkerError> {
     let PreparedSpec {
         tool,
         trajectory,
@@ -341,7 +341,7 @@ pub fn simulate(
     spec: &JobSpec,
     profile: MachineProfile,
     schedule: Option<(&str, &ScheduleDoc)>,
-) -> Result<(Machine, Run, Schedule, SimulateReport), CliError> {
+) -> Result<(Machine, Run, Schedule, SimulateReport), WorkerError> {
     let gains = simulate_gains(spec, &profile);
     let (machine, provenance) = build_machine(spec, profile)?;
     let run = machine.simulate_constant(gains);
@@ -359,7 +359,7 @@ pub fn simulate(
         let constant = vec![gains; machine.trajectory.len()];
         return Ok((machine, run, constant, report));
     };
-    let schedule = scheduled_gains(spec, &machine, doc).map_err(|message| CliError::File {
+    let schedule = scheduled_gains(spec, &machine, doc).map_err(|message| WorkerError::File {
         path: file.to_string(),
         message,
     })?;
@@ -376,7 +376,7 @@ pub fn simulate(
 
 /// A schedule file: JSON by a `.json` extension (the API's and `run --schedule x.json`'s
 /// document), else the CSV of `run --schedule x.csv` and `GET …/schedule?format=csv`.
-pub fn load_schedule(path: &Path) -> Result<ScheduleDoc, CliError> {
+pub fn load_schedule(path: &Path) -> Result<ScheduleDoc, WorkerError> {
     let text = read_text(path)?;
     let parsed = if path.extension().is_some_and(|e| e == "json") {
         let de = &mut serde_json::Deserializer::from_str(&text);
@@ -384,7 +384,7 @@ pub fn load_schedule(path: &Path) -> Result<ScheduleDoc, CliError> {
     } else {
         ScheduleDoc::from_csv(&text)
     };
-    parsed.map_err(|message| CliError::File {
+    parsed.map_err(|message| WorkerError::File {
         path: path.display().to_string(),
         message,
     })

@@ -11,7 +11,7 @@
 //! Rows are kept every `Ts`, starting with the first. `oga-worker simulate --trace` writes this
 //! format, so a simulated trace reads back.
 
-use crate::CliError;
+use crate::WorkerError;
 use oga_engine::axis::Gains;
 use oga_engine::axis::{Axis, PerAxis};
 use oga_engine::identify::AxisRecord;
@@ -56,9 +56,9 @@ struct AxisColumns {
 
 impl Recording {
     /// Reads `path` for a profile whose IPO period is `ts` seconds.
-    pub fn read(path: &Path, ts: f64) -> Result<Self, CliError> {
+    pub fn read(path: &Path, ts: f64) -> Result<Self, WorkerError> {
         let name = path.display().to_string();
-        let file = std::fs::File::open(path).map_err(|e| CliError::File {
+        let file = std::fs::File::open(path).map_err(|e| WorkerError::File {
             path: name.clone(),
             message: e.to_string(),
         })?;
@@ -66,8 +66,12 @@ impl Recording {
     }
 
     /// Reads a trace from `reader`; `path` names it in errors.
-    pub fn from_reader(path: &str, reader: impl std::io::Read, ts: f64) -> Result<Self, CliError> {
-        let bad = |message: String| CliError::File {
+    pub fn from_reader(
+        path: &str,
+        reader: impl std::io::Read,
+        ts: f64,
+    ) -> Result<Self, WorkerError> {
+        let bad = |message: String| WorkerError::File {
             path: path.to_string(),
             message,
         };
@@ -197,14 +201,16 @@ impl Recording {
 
     /// The samples of `axis` every `Ts`, in mm or rad, with the gains of its `kp`/`kf` columns
     /// or `gains` where it has none.
-    pub fn record(&self, axis: Axis, gains: Gains) -> Result<AxisRecord, CliError> {
-        let c = self.columns[axis].as_ref().ok_or_else(|| CliError::File {
-            path: self.path.clone(),
-            message: format!(
-                "no columns for axis {axis}: it needs `{0}_set_UNIT` and `{0}_pos_UNIT`",
-                axis.name()
-            ),
-        })?;
+    pub fn record(&self, axis: Axis, gains: Gains) -> Result<AxisRecord, WorkerError> {
+        let c = self.columns[axis]
+            .as_ref()
+            .ok_or_else(|| WorkerError::File {
+                path: self.path.clone(),
+                message: format!(
+                    "no columns for axis {axis}: it needs `{0}_set_UNIT` and `{0}_pos_UNIT`",
+                    axis.name()
+                ),
+            })?;
         let step = self.decimation;
         let column = |(i, scale): (usize, f64)| -> Vec<f64> {
             self.values[i]
@@ -236,7 +242,7 @@ impl Recording {
     }
 
     /// A position column in another unit than its setpoint column moves k× as far: refuse it.
-    fn check_units(&self, axis: Axis, c: &AxisColumns, r: &AxisRecord) -> Result<(), CliError> {
+    fn check_units(&self, axis: Axis, c: &AxisColumns, r: &AxisRecord) -> Result<(), WorkerError> {
         let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len().max(1) as f64;
         let (ms, mp) = (mean(&r.setpoints), mean(&r.positions));
         let (mut sp, mut ss) = (0.0, 0.0);
@@ -256,7 +262,7 @@ impl Recording {
         let k = sp / ss;
         if !(UNIT_RATIO_BOUNDS.0..=UNIT_RATIO_BOUNDS.1).contains(&k) {
             let set = self.header_name(axis, "set", c.set.1);
-            return Err(CliError::File {
+            return Err(WorkerError::File {
                 path: self.path.clone(),
                 message: format!(
                     "the measured position of axis {axis} moves {k:.4}× as far as `{set}`: is \

@@ -1,6 +1,6 @@
 //! The per-sample CSV trace of a simulated run, so anyone can check the numbers.
 
-use crate::CliError;
+use crate::WorkerError;
 use oga_engine::axis::Gains;
 use oga_engine::axis::{Axis, PerAxis};
 use oga_engine::trajectory::{Machine, Run};
@@ -15,7 +15,7 @@ pub fn write_trace(
     run: &Run,
     gains: &[PerAxis<Gains>],
     out: impl Write,
-) -> Result<(), CliError> {
+) -> Result<(), WorkerError> {
     let mut w = csv::Writer::from_writer(out);
     let mut header = vec!["t_s".to_string()];
     for a in Axis::ALL {

@@ -1,5 +1,6 @@
 //! The offline subcommands of `oga-worker`, run as a user would.
 
+use oga_api::report::{Report, TrajectorySummary};
 use serde_json::Value;
 use std::path::PathBuf;
 use std::process::Command;
@@ -42,13 +43,17 @@ fn example_then_simulate_prints_the_contour_error_summary_and_a_trace() {
         .arg(&trace)
         .output()
         .unwrap();
+    // reads JSON: `simulate --json` prints the worker's `SimulateReport`, which is no api/src
+    // type and only serialises; its `trajectory` is `oga_api::report::TrajectorySummary`.
     let report = json_of(out);
     let mean = report["ref"]["mean_abs_um"].as_f64().unwrap();
     let max = report["ref"]["max_abs_um"].as_f64().unwrap();
     let rms = report["ref"]["rms_um"].as_f64().unwrap();
     assert!(mean > 0.0 && rms >= mean && max >= rms, "{report}");
-    let samples = report["trajectory"]["samples"].as_u64().unwrap() as usize;
-    let duration = report["trajectory"]["duration_s"].as_f64().unwrap();
+    let trajectory = report["trajectory"].clone();
+    let trajectory: TrajectorySummary = serde_json::from_value(trajectory).unwrap();
+    let samples = trajectory.samples;
+    let duration = trajectory.duration_s;
     assert!((duration - (samples - 1) as f64 * 0.006).abs() < 1e-9);
     assert_eq!(
         report["gains"]["y"]["kp"].as_f64(),
@@ -78,6 +83,7 @@ fn example_then_simulate_prints_the_contour_error_summary_and_a_trace() {
 #[test]
 fn stability_json_gives_the_kp_bound_per_axis() {
     let report = json_of(worker().args(["stability", "--json"]).output().unwrap());
+    // reads JSON: `stability --json` prints the worker's `StabilityReport`, no api/src type.
     let y = report["stability"]["y"]["kp_max"].as_f64().unwrap();
     assert!((y - 3.44).abs() < 0.03, "{y}");
     let text = worker().arg("stability").output().unwrap();
@@ -100,6 +106,7 @@ fn stability_reads_a_toml_profile() {
             .output()
             .unwrap(),
     );
+    // reads JSON: `stability --json` prints the worker's `StabilityReport`, no api/src type.
     let y = report["stability"]["y"]["kp_max"].as_f64().unwrap();
     assert!(y < 3.3, "a heavier axis must have a lower bound, got {y}");
 }
@@ -225,6 +232,7 @@ fn simulate_with_the_schedule_of_run_reproduces_the_reports_oga_figures() {
             .output()
             .unwrap(),
     );
+    let report: Report = serde_json::from_value(report).unwrap();
     let simulate = |schedule: &std::path::Path| {
         worker()
             .arg("simulate")
@@ -235,14 +243,21 @@ fn simulate_with_the_schedule_of_run_reproduces_the_reports_oga_figures() {
             .output()
             .unwrap()
     };
+    // reads JSON: `simulate --json` prints the worker's `SimulateReport`, no api/src type.
     let replayed = json_of(simulate(&csv));
-    for field in ["mean_abs_um", "rms_um", "max_abs_um", "p95_abs_um"] {
+    let oga = &report.oga;
+    for (field, value) in [
+        ("mean_abs_um", oga.mean_abs_um),
+        ("rms_um", oga.rms_um),
+        ("max_abs_um", oga.max_abs_um),
+        ("p95_abs_um", oga.p95_abs_um),
+    ] {
         assert_eq!(
-            replayed["schedule"][field], report["oga"][field],
+            replayed["schedule"][field], value,
             "{field}: replayed schedule vs report"
         );
     }
-    assert_eq!(replayed["ref"]["mean_abs_um"], report["ref"]["mean_abs_um"]);
+    assert_eq!(replayed["ref"]["mean_abs_um"], report.reference.mean_abs_um);
 
     // The same schedule as the API's JSON document reads the same.
     let text = std::fs::read_to_string(&csv).unwrap();
@@ -268,7 +283,7 @@ fn simulate_with_the_schedule_of_run_reproduces_the_reports_oga_figures() {
     let json = temp_file("replay-schedule.json", &doc.to_string());
     assert_eq!(
         json_of(simulate(&json))["schedule"]["mean_abs_um"],
-        report["oga"]["mean_abs_um"]
+        report.oga.mean_abs_um
     );
 
     // A schedule of another job, or a gain outside its range, is refused and named.

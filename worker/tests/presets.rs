@@ -8,10 +8,10 @@ use oga_engine::axis::Gains;
 use oga_engine::axis::PerAxis;
 use oga_engine::profile::MachineProfile;
 use oga_engine::search::{Case, Member, Preset, Schedule};
-use oga_worker::job::{run_job, Outcome};
+use oga_worker::job::{run_job, JobOutcome};
 use oga_worker::offline::example_wave;
 
-fn run(spec: &JobSpec) -> Outcome {
+fn run(spec: &JobSpec) -> JobOutcome {
     let profile = spec.validate().unwrap();
     run_job(spec, profile, &mut |_, _| {}).unwrap()
 }

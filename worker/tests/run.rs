@@ -3,18 +3,18 @@
 use oga_api::report::GainsSource;
 use oga_api::spec::{JobSpec, PartialAxes};
 use oga_engine::search::{Case, Preset};
-use oga_worker::job::{run_job, Outcome};
+use oga_worker::job::{run_job, JobOutcome};
 use oga_worker::offline::example_wave;
 use std::sync::OnceLock;
 
-fn run(spec: &JobSpec) -> Outcome {
+fn run(spec: &JobSpec) -> JobOutcome {
     let profile = spec.validate().unwrap();
     run_job(spec, profile, &mut |_, _| {}).unwrap()
 }
 
 /// `wave --passes 1`, case `kf`, with `K*` calibrated once and then given as reference gains.
-fn calibrated() -> &'static (JobSpec, Outcome) {
-    static CALIBRATED: OnceLock<(JobSpec, Outcome)> = OnceLock::new();
+fn calibrated() -> &'static (JobSpec, JobOutcome) {
+    static CALIBRATED: OnceLock<(JobSpec, JobOutcome)> = OnceLock::new();
     CALIBRATED.get_or_init(|| {
         let mut spec = example_wave(1);
         spec.search.case = Case::Kf;

@@ -1,20 +1,25 @@
-//! One whole job in one process: prepare (plan, calibrate, REF) → segments → verify.
+//! A job's phases: prepare (plan, calibrate, REF) → segments → verify, as the server's
+//! `prepare`, `prepass`, `segment`, `reference`, `verify` and `robustness` tasks, and
+//! [`run_job`], which runs them all in one process, the segments side by side on rayon.
 //!
-//! The same three phases are the server's `prepare`, `segment` and `verify` tasks; here they run
-//! one after the other, the segments sequentially, each using every thread for its combinations.
+//! - [`report`]: engine results → the api's [`Report`](oga_api::report::Report) and schedule
+//!   document, pure.
+//! - [`outputs`]: the files `oga-worker run` writes besides the report.
 
-use crate::offline::{build_machine, gains_map, trajectory_summary, Provenance};
-use crate::CliError;
-use oga_api::report::{
-    ContourMetrics, DenseMetrics, GainsSource, OgaMetrics, Report, RestartMetrics, SearchMetrics,
-    SegmentMetrics, SegmentReport,
-};
+mod outputs;
+mod report;
+
+pub use outputs::Outputs;
+pub use report::{schedule_doc, DENSE_POINTS_PER_SAMPLE};
+
+use crate::offline::{build_machine, Provenance};
+use crate::WorkerError;
+use oga_api::report::Report;
 use oga_api::spec::JobSpec;
-use oga_api::wire::{PreparedArtifact, RobustnessShare, ScheduleDoc, ScheduleRow};
+use oga_api::wire::{PreparedArtifact, RobustnessShare};
 use oga_engine::axis::Gains;
 use oga_engine::axis::{Axis, PerAxis};
 use oga_engine::calibrate::{calibrate, calibrate_gains, Calibration};
-use oga_engine::contour::{improvement_pct, DenseReference, ErrorSummary};
 use oga_engine::error::FieldError;
 use oga_engine::plan::PlanSummary;
 use oga_engine::profile::MachineProfile;
@@ -30,13 +35,11 @@ use oga_engine::search::prepass::{
     combine_prepasses, member_prepass, prepass_searches, PrepassOutcome,
 };
 use oga_engine::search::{
-    evaluator_for, evaluator_kind, gap, plan_segments, stitch, verify, Boundary, Case, HandOver,
-    HandOverCheckpoint, Problem, Restart, Schedule, SeamRepair, SegmentResult, SegmentRun,
-    SegmentSpec, Verification,
+    evaluator_for, gap, plan_segments, stitch, verify, Case, HandOver, HandOverCheckpoint, Problem,
+    Restart, Schedule, SeamRepair, SegmentResult, SegmentRun, SegmentSpec,
 };
 use oga_engine::trajectory::{Machine, Run};
 use rayon::prelude::*;
-use std::collections::BTreeMap;
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::Instant;
@@ -63,7 +66,7 @@ pub struct Prepared {
 /// Plans the trajectory, finds `K*` (or takes the job's reference gains), the restart point when
 /// it is calibrated, and simulates REF: the `prepare` task. With `restart: prepass` the restart
 /// point is still `K*` here; the pre-pass of each search follows ([`Prepared::prepass_searches`]).
-pub fn prepare_base(spec: &JobSpec, profile: MachineProfile) -> Result<Prepared, CliError> {
+pub fn prepare_base(spec: &JobSpec, profile: MachineProfile) -> Result<Prepared, WorkerError> {
     let (machine, Provenance { program, plan }) = build_machine(spec, profile)?;
     let tuned = match &spec.search.axes {
         Some(axes) => axes.clone(),
@@ -138,7 +141,7 @@ pub fn prepare_base(spec: &JobSpec, profile: MachineProfile) -> Result<Prepared,
 /// [`prepare_base`] and then, with `restart: prepass`, the pre-pass of every search, side by
 /// side (each is a pure function of the prepared job, so the order changes no bit), joined as a
 /// server joins its `prepass` tasks.
-pub fn prepare(spec: &JobSpec, profile: MachineProfile) -> Result<Prepared, CliError> {
+pub fn prepare(spec: &JobSpec, profile: MachineProfile) -> Result<Prepared, WorkerError> {
     let prepared = prepare_base(spec, profile)?;
     let searches = prepared.prepass_searches();
     if searches.is_empty() {
@@ -194,7 +197,7 @@ impl Prepared {
         spec: &JobSpec,
         profile: MachineProfile,
         artifact: PreparedArtifact,
-    ) -> Result<Prepared, CliError> {
+    ) -> Result<Prepared, WorkerError> {
         artifact.trajectory.validate()?;
         let window = oga_engine::contour::Window {
             behind: spec.search.n_b,
@@ -252,7 +255,7 @@ pub fn hand_over(
     prepared: &Prepared,
     results: Vec<SegmentResult>,
     checkpoint: Option<HandOverCheckpoint>,
-) -> Result<(HandOver<'_>, Portfolio), CliError> {
+) -> Result<(HandOver<'_>, Portfolio), WorkerError> {
     let merge = !prepared.problem.options.reconcile;
     let (m, p) = (&prepared.machine, &prepared.problem);
     let (results, portfolio) = choose(m, p, results);
@@ -263,51 +266,8 @@ pub fn hand_over(
     Ok((h, portfolio))
 }
 
-fn contour_metrics(summary: &ErrorSummary, run: &Run, cutting: &[bool]) -> ContourMetrics {
-    ContourMetrics {
-        mean_abs_um: summary.mean_abs_um,
-        rms_um: summary.rms_um,
-        max_abs_um: summary.max_abs_um,
-        p95_abs_um: summary.p95_abs_um,
-        tracking_mean_um: ErrorSummary::of(&run.errors.e_t, cutting).mean_abs_um,
-    }
-}
-
-/// Points per IPO sample of the planned path that `ε_C` is also measured against.
-pub const DENSE_POINTS_PER_SAMPLE: usize = 10;
-
-/// REF's and OGA's `ε_C` against the planned path itself; `None` for setpoints given directly.
-fn dense_metrics(
-    spec: &JobSpec,
-    prepared: &Prepared,
-    oga: &Run,
-) -> Result<Option<DenseMetrics>, FieldError> {
-    let m = &prepared.machine;
-    let Some(path) = spec.dense_path(&m.profile, DENSE_POINTS_PER_SAMPLE)? else {
-        return Ok(None);
-    };
-    let dense = DenseReference::new(
-        m.profile.table_height_mm,
-        &m.tool,
-        path,
-        DENSE_POINTS_PER_SAMPLE,
-        m.trajectory.len(),
-    );
-    let cutting = &m.trajectory.cutting;
-    let summary =
-        |run: &Run| ErrorSummary::of(&dense.contour_errors(&run.errors.cc, m.window), cutting);
-    let (reference, oga) = (summary(&prepared.reference_run), summary(oga));
-    Ok(Some(DenseMetrics {
-        points_per_sample: dense.per_sample(),
-        chord_sag: ErrorSummary::of(&dense.chord_sag(), cutting),
-        improvement_pct: improvement_pct(reference.mean_abs_um, oga.mean_abs_um),
-        reference,
-        oga,
-    }))
-}
-
 /// Everything `run` produces.
-pub struct Outcome {
+pub struct JobOutcome {
     pub report: Report,
     pub schedule: Schedule,
     pub prepared: Arc<Prepared>,
@@ -326,7 +286,7 @@ pub enum Replays<'a> {
     VerifyShare,
 }
 
-impl Outcome {
+impl JobOutcome {
     /// The series the job's plots show, from the true stitched run.
     pub fn figures(&self) -> oga_api::figures::Figures {
         let p = &self.prepared;
@@ -348,7 +308,7 @@ pub fn run_job(
     spec: &JobSpec,
     profile: MachineProfile,
     progress: &mut (dyn FnMut(usize, usize) + Send),
-) -> Result<Outcome, CliError> {
+) -> Result<JobOutcome, WorkerError> {
     use oga_api::workflow::{steps, Completed, Step};
     let t0 = Instant::now();
     let mut prepared = prepare_base(spec, profile)?;
@@ -421,7 +381,7 @@ pub fn run_job(
     // The verification, last: it takes the prepared job.
     let (results, reference) = verify.expect("the task graph reaches the verify task");
     assert!(finished, "the task graph ends with the verification");
-    finish(
+    verify_task(
         spec,
         Arc::new(prepared),
         results,
@@ -440,19 +400,19 @@ pub struct Timing {
 }
 
 /// Hands the segments over in one go, stitches, verifies and reports: the `verify` task.
-pub fn finish(
+pub fn verify_task(
     spec: &JobSpec,
     prepared: Arc<Prepared>,
     results: Vec<SegmentResult>,
     replays: Replays<'_>,
     mut timing: Timing,
-) -> Result<Outcome, CliError> {
+) -> Result<JobOutcome, WorkerError> {
     let t1 = Instant::now();
     let (mut h, portfolio) = hand_over(&prepared, results, None)?;
     while h.step().is_some() {}
     let (results, repairs) = h.finish();
     timing.seams_s = t1.elapsed().as_secs_f64();
-    report(spec, prepared, results, repairs, portfolio, replays, timing)
+    conclude(spec, prepared, results, repairs, portfolio, replays, timing)
 }
 
 /// A robustness task: the segments handed over and stitched as the verify task does (for a plan
@@ -462,7 +422,7 @@ pub fn finish(
 pub fn robustness_share(
     prepared: &Prepared,
     results: Vec<SegmentResult>,
-) -> Result<RobustnessShare, CliError> {
+) -> Result<RobustnessShare, WorkerError> {
     let (mut h, _) = hand_over(prepared, results, None)?;
     while h.step().is_some() {}
     let (results, _) = h.finish();
@@ -475,8 +435,9 @@ pub fn robustness_share(
     })
 }
 
-/// Stitches handed-over segments, verifies the true run and builds the report.
-pub fn report(
+/// Stitches handed-over segments, verifies the true run and builds the report: the end of the
+/// `verify` task.
+pub fn conclude(
     spec: &JobSpec,
     prepared: Arc<Prepared>,
     results: Vec<SegmentResult>,
@@ -484,10 +445,7 @@ pub fn report(
     portfolio: Portfolio,
     replays: Replays<'_>,
     timing: Timing,
-) -> Result<Outcome, CliError> {
-    let t_search = timing.segments_s + timing.seams_s;
-    let t_prepare = timing.prepare_s;
-
+) -> Result<JobOutcome, WorkerError> {
     let t2 = Instant::now();
     let n = prepared.machine.trajectory.len();
     let schedule =
@@ -498,7 +456,6 @@ pub fn report(
         &schedule,
         &prepared.reference_run,
     );
-    let restart = restart_metrics(&prepared, &verification);
     let (robustness, on_models) = match replays {
         Replays::All(reference) => {
             let whole = assess(
@@ -521,7 +478,7 @@ pub fn report(
             (None, Some(share))
         }
     };
-    let dense = dense_metrics(spec, &prepared, &run)?;
+    let dense = report::dense_metrics(spec, &prepared, &run)?;
     let approximation = gap::window(
         &prepared.machine,
         &prepared.problem,
@@ -530,261 +487,29 @@ pub fn report(
     .and_then(|w| gap::measure(&prepared.machine, &prepared.problem, w));
     let t_verify = t2.elapsed().as_secs_f64();
 
-    let cutting = &prepared.machine.trajectory.cutting;
-    // Every search counts, kept or not (the kept ones with their seam searches).
-    let tally = results
-        .iter()
-        .fold(portfolio.unkept, |t, r| t.merged(r.tally));
-    let o = &prepared.problem.options;
-    let segments = segment_metrics(&prepared, &results, &seams, &portfolio, &run);
-    let report = Report {
-        job: spec.name.clone(),
-        machine: prepared.machine.profile.name.clone(),
-        trajectory: trajectory_summary(&prepared.machine, prepared.plan.as_ref()),
-        program: prepared.program.clone(),
-        reference_gains: gains_map(&prepared.reference_gains),
-        reference_gains_source: if prepared.calibration.is_some() {
-            GainsSource::Calibrated
-        } else {
-            GainsSource::Job
+    let report = report::build(
+        spec,
+        &prepared,
+        report::Searched {
+            results: &results,
+            seams: &seams,
+            portfolio: &portfolio,
         },
-        calibration: prepared.calibration.clone(),
-        reference: contour_metrics(&verification.reference, &prepared.reference_run, cutting),
-        ref_limit_exceedances: verification.reference_exceedances.clone(),
-        oga: {
-            let c = contour_metrics(&verification.oga, &run, cutting);
-            OgaMetrics {
-                mean_abs_um: c.mean_abs_um,
-                rms_um: c.rms_um,
-                max_abs_um: c.max_abs_um,
-                p95_abs_um: c.p95_abs_um,
-                tracking_mean_um: c.tracking_mean_um,
-                improvement_pct: verification.improvement_pct,
-                violations: verification.violations.len(),
-                violation_samples: verification.violations.iter().take(20).cloned().collect(),
-                limit_exceedances: verification.oga_exceedances.clone(),
-            }
-        },
-        search: SearchMetrics {
-            case: o.case,
-            preset: o.preset,
-            searches_per_segment: o.preset.members(o.case).len(),
-            tuned_axes: prepared.problem.tuned.clone(),
-            evaluator: evaluator_kind(&prepared.problem),
+        report::Verified {
+            run: &run,
+            verification: &verification,
+            robustness,
+            dense,
             approximation,
-            horizon: o.horizon,
-            receding_step: o.receding_step,
-            steps: tally.steps as usize,
-            combinations_per_step: prepared.problem.combinations(),
-            scored_mean_per_step: tally.scored as f64 / tally.searched().max(1) as f64,
-            discarded_total: tally.discarded,
-            threads: rayon::current_num_threads(),
-            elapsed_s: t_search,
         },
-        restart,
-        segments,
-        dense,
-        robustness,
-        elapsed_s: BTreeMap::from([
-            ("prepare".to_string(), t_prepare),
-            ("search".to_string(), t_search),
-            ("verify".to_string(), t_verify),
-        ]),
-    };
-    Ok(Outcome {
+        timing,
+        t_verify,
+    );
+    Ok(JobOutcome {
         report,
         schedule,
         prepared,
         run,
         on_models,
     })
-}
-
-/// The restart point of a job and the run held at it.
-fn restart_metrics(prepared: &Prepared, verification: &Verification) -> RestartMetrics {
-    let p = &prepared.problem;
-    let gains = p.gains(&p.restart);
-    let (held_mean_abs_um, held_improvement_pct) = if p.restart == PerAxis::default() {
-        (verification.reference.mean_abs_um, 0.0)
-    } else {
-        let cutting = &prepared.machine.trajectory.cutting;
-        let held = prepared
-            .machine
-            .simulate_constant(gains)
-            .contour_summary(cutting)
-            .mean_abs_um;
-        let r = verification.reference.mean_abs_um;
-        (held, improvement_pct(r, held))
-    };
-    RestartMetrics {
-        kind: p.options.restart,
-        gains: p
-            .tuned
-            .iter()
-            .map(|&a| (a.name().to_string(), gains[a]))
-            .collect(),
-        calibration: prepared.restart_calibration.clone(),
-        prepass: prepared.prepass.clone(),
-        held_mean_abs_um,
-        held_improvement_pct,
-    }
-}
-
-/// The segments of a handed-over job, what happened at their boundaries, and their errors.
-fn segment_metrics(
-    prepared: &Prepared,
-    results: &[SegmentResult],
-    seams: &[SeamRepair],
-    portfolio: &Portfolio,
-    run: &Run,
-) -> SegmentMetrics {
-    let o = &prepared.problem.options;
-    let cutting = &prepared.machine.trajectory.cutting;
-    let seam_of = |index: usize| seams.iter().find(|s| s.segment == index);
-    let per_segment: Vec<SegmentReport> = results
-        .iter()
-        .map(|r| {
-            let s = r.segment;
-            let (a, b) = (s.start + 1, s.end + 1);
-            let mean =
-                |run: &Run| ErrorSummary::of(&run.errors.eps_c[a..b], &cutting[a..b]).mean_abs_um;
-            let seam = seam_of(s.index);
-            let choice = portfolio.choices.iter().find(|c| c.start == s.start);
-            SegmentReport {
-                index: s.index,
-                start: s.start,
-                end: s.end,
-                boundary: s.boundary,
-                warmup: s.warmup,
-                steps_searched_again: seam.map_or(0, |x| x.steps),
-                residual_nm: seam.map(|x| x.residual_nm),
-                gain_gap_steps: seam.map_or(0, |x| x.gain_gap_steps),
-                merged: seam.is_none_or(|x| x.merged),
-                ref_mean_abs_um: mean(&prepared.reference_run),
-                oga_mean_abs_um: mean(run),
-                member: s.member,
-                searches: choice.map_or(Vec::new(), |c| c.searches.clone()),
-            }
-        })
-        .collect();
-    let total: usize = results
-        .iter()
-        .map(|r| r.segment.end - r.segment.start)
-        .sum();
-    let independent: usize = per_segment
-        .iter()
-        .filter(|s| s.boundary != Boundary::Inner && s.steps_searched_again == 0)
-        .map(|s| s.end - s.start)
-        .sum();
-    let count = |b: Boundary| per_segment.iter().filter(|s| s.boundary == b).count();
-    let unkept: usize = portfolio.choices.iter().map(|c| c.searches.len() - 1).sum();
-    SegmentMetrics {
-        count: results.len() + unkept,
-        steps_per_segment: o.segment_steps,
-        warmup_steps: o.warmup_steps,
-        reconcile: o.reconcile,
-        independent_boundaries: count(Boundary::Independent),
-        anchored_seams: count(Boundary::Anchored),
-        anchor_steps: o.anchor_steps,
-        inner_seams: count(Boundary::Inner),
-        independent_share: independent as f64 / total.max(1) as f64,
-        warmup_steps_searched: results.iter().map(|r| r.segment.warmup).sum(),
-        seam_steps: seams.iter().map(|s| s.steps).sum(),
-        max_independent_residual_nm: seams
-            .iter()
-            .filter(|s| s.boundary == Boundary::Independent)
-            .map(|s| s.residual_nm)
-            .reduce(f64::max),
-        max_anchored_residual_nm: seams
-            .iter()
-            .filter(|s| s.boundary == Boundary::Anchored)
-            .map(|s| s.residual_nm)
-            .reduce(f64::max),
-        per_segment,
-    }
-}
-
-/// Where `oga-worker run` writes its outputs besides the report.
-#[derive(Debug)]
-pub struct Outputs {
-    /// The schedule: JSON by a `.json` extension, else CSV.
-    pub schedule: Option<std::path::PathBuf>,
-    /// A directory for the plots, one SVG each.
-    pub plots: Option<std::path::PathBuf>,
-    /// A directory for the LinuxCNC export (`oga.halstreamer`, `oga.hal`).
-    pub linuxcnc: Option<std::path::PathBuf>,
-    /// LinuxCNC servo period, s.
-    pub servo_period_s: f64,
-    /// LinuxCNC axis → joint map.
-    pub joints: oga_api::export::JointMap,
-}
-
-impl Outcome {
-    /// Writes what `outputs` asks for.
-    pub fn write(&self, outputs: &Outputs) -> Result<(), CliError> {
-        let doc = schedule_doc(&self.prepared.machine, &self.schedule);
-        let write = |path: &std::path::Path, text: &str| {
-            std::fs::write(path, text).map_err(|e| CliError::File {
-                path: path.display().to_string(),
-                message: e.to_string(),
-            })
-        };
-        let create_dir = |dir: &std::path::Path| {
-            std::fs::create_dir_all(dir).map_err(|e| CliError::File {
-                path: dir.display().to_string(),
-                message: e.to_string(),
-            })
-        };
-        if let Some(path) = &outputs.schedule {
-            let text = if path.extension().is_some_and(|e| e == "json") {
-                serde_json::to_string_pretty(&doc).expect("schedules serialise")
-            } else {
-                doc.to_csv()
-            };
-            write(path, &text)?;
-        }
-        if let Some(dir) = &outputs.plots {
-            create_dir(dir)?;
-            let plots = oga_plots::all(&self.figures()).map_err(|message| CliError::File {
-                path: dir.display().to_string(),
-                message,
-            })?;
-            for p in plots {
-                write(&dir.join(format!("{}.svg", p.name)), &p.svg)?;
-            }
-        }
-        if let Some(dir) = &outputs.linuxcnc {
-            use oga_api::export::{hal_snippet, halstreamer};
-            create_dir(dir)?;
-            let (servo, map) = (outputs.servo_period_s, &outputs.joints);
-            write(
-                &dir.join("oga.halstreamer"),
-                &halstreamer(&doc, servo, map)?,
-            )?;
-            write(
-                &dir.join("oga.hal"),
-                &hal_snippet(&doc, servo, map, "oga.halstreamer")?,
-            )?;
-        }
-        Ok(())
-    }
-}
-
-/// The schedule as served by the API: units, sampling and one row per IPO sample.
-pub fn schedule_doc(machine: &Machine, schedule: &Schedule) -> ScheduleDoc {
-    let ts = machine.profile.ipo_period_s;
-    ScheduleDoc {
-        ipo_period_s: ts,
-        axes: Axis::ALL.to_vec(),
-        kp_unit: oga_api::wire::KP_UNIT.into(),
-        rows: schedule
-            .iter()
-            .enumerate()
-            .map(|(k, g)| ScheduleRow {
-                t_s: k as f64 * ts,
-                s_mm: machine.reference.s_mm[k],
-                gains: Axis::ALL.iter().map(|&a| [g[a].kp, g[a].kf]).collect(),
-            })
-            .collect(),
-    }
 }
