@@ -1,17 +1,20 @@
 //! # OGA worker
 //!
-//! The compute process. Its offline subcommands run the engine on a job file in one process; the
-//! `main.rs` only parses arguments and calls [`offline`].
+//! The compute process. Its offline subcommands run the engine on a job file in one process;
+//! `join` runs a server's tasks. `main.rs` only parses arguments and calls [`commands`].
 //!
 //! ## Layout
+//! - [`commands`]: one function per subcommand, returning what goes to standard output.
 //! - [`identify`]: `identify`, `simulate --replay`, `profile merge`, `example excitation`.
-//! - [`job`]: `run`: a whole job in one process (prepare → segments → verify).
+//! - [`job`]: a job's phases (prepare → segments → verify), and `run`: all of them in one
+//!   process; its report building and its output files.
 //! - [`join`]: `join`: claim tasks from a server, heartbeat with checkpoints, deliver results.
 //! - [`offline`]: `example`, `stability`, `simulate`: load a job, run the engine, build reports.
 //! - [`recording`]: the CSV format of a recorded servo trace, read and checked.
 //! - [`spool`]: deliveries kept on disk until the server answers them.
 //! - [`trace`]: the per-sample CSV trace of a simulated run.
 
+pub mod commands;
 pub mod identify;
 pub mod job;
 pub mod join;
@@ -29,7 +32,7 @@ pub fn on_pool<R: Send>(f: impl FnOnce() -> R + Send) -> R {
     rayon::scope(|_| f())
 }
 
-/// A failure reported to the user as one line, naming the problem.
+/// A failure of a worker command or task, reported to the user as one line naming the problem.
 #[derive(Debug, thiserror::Error)]
 pub enum WorkerError {
     #[error("{path}: {message}")]

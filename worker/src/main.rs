@@ -1,32 +1,13 @@
-//! `oga-worker`: the OGA compute process.
+//! `oga-worker`: the OGA compute process. This file only parses the arguments and calls
+//! [`oga_worker::commands`].
 
 use clap::{Parser, Subcommand};
-use oga_api::identification::Identification;
 use oga_api::spec::JobSpec;
 use oga_engine::program::ProgramFormat;
-use oga_worker::recording::Recording;
 use oga_worker::WorkerError;
-use oga_worker::{identify, job, offline};
+use oga_worker::{commands, job, offline};
 use std::path::PathBuf;
 use std::process::ExitCode;
-
-/// Writes to stdout; a closed pipe (`oga-worker … | head`) ends the command quietly instead of
-/// panicking.
-fn emit(text: std::fmt::Arguments) -> Result<(), WorkerError> {
-    use std::io::Write;
-    match std::io::stdout().lock().write_fmt(text) {
-        Err(e) if e.kind() == std::io::ErrorKind::BrokenPipe => std::process::exit(0),
-        result => Ok(result?),
-    }
-}
-
-macro_rules! out {
-    ($($t:tt)*) => { emit(format_args!($($t)*))? };
-}
-
-macro_rules! outln {
-    ($($t:tt)*) => { emit(format_args!("{}\n", format_args!($($t)*)))? };
-}
 
 #[derive(Parser)]
 #[command(
@@ -98,7 +79,7 @@ enum Command {
         threads: Option<usize>,
         /// Worker name, 1–64 printable characters without `/`, `\` or `..` (host and process
         /// id by default).
-        #[arg(long, value_parser = worker_name)]
+        #[arg(long, value_parser = commands::worker_name)]
         name: Option<String>,
         /// Directory where finished results wait until the server answers them
         /// (default: <temp dir>/oga-worker-spool/<name>).
@@ -247,26 +228,15 @@ impl ProgramArgs {
     }
 }
 
-/// Prints a benchmark part as its JSON job spec or as a program.
-fn print_example(spec: &JobSpec, name: &str, format: &str) -> Result<(), WorkerError> {
-    match ProgramFormat::from_name(format) {
-        None => outln!(
-            "{}",
-            serde_json::to_string_pretty(spec).expect("spec serialises")
-        ),
-        Some(format) => out!("{}", offline::example_program(spec, name, format)?),
-    }
-    Ok(())
-}
-
-fn run(cli: Cli) -> Result<(), WorkerError> {
+/// Calls the subcommand's library function; returns what goes to standard output.
+fn run(cli: Cli) -> Result<String, WorkerError> {
     match cli.command {
         Command::Example {
             example: Example::Wave { passes, format },
-        } => print_example(&offline::example_wave(passes as usize), "wave", &format)?,
+        } => commands::example(&offline::example_wave(passes as usize), "wave", &format),
         Command::Example {
             example: Example::Cone { passes, format },
-        } => print_example(&JobSpec::cone_example(passes as usize), "cone", &format)?,
+        } => commands::example(&JobSpec::cone_example(passes as usize), "cone", &format),
         Command::Example {
             example:
                 Example::Excitation {
@@ -274,30 +244,7 @@ fn run(cli: Cli) -> Result<(), WorkerError> {
                     stroke,
                     format,
                 },
-        } => {
-            if !(stroke.is_finite() && stroke > 0.0) {
-                return Err(WorkerError::File {
-                    path: "--stroke".into(),
-                    message: format!("must be a positive number, got {stroke}"),
-                });
-            }
-            let axis = oga_engine::Axis::parse(&axis).expect("clap checked the axis");
-            let gcode = identify::excitation_gcode(axis, stroke);
-            if format == "json" {
-                let spec = serde_json::json!({
-                    "name": format!("excitation {}", axis.name()),
-                    "machine": { "builtin": oga_engine::profile::MIKRON_UCP710 },
-                    "tool": { "torus_radius_mm": 0.0, "tube_radius_mm": 5.0 },
-                    "trajectory": { "program": { "format": "gcode", "text": gcode } },
-                });
-                outln!(
-                    "{}",
-                    serde_json::to_string_pretty(&spec).expect("spec serialises")
-                );
-            } else {
-                out!("{gcode}");
-            }
-        }
+        } => commands::excitation(&axis, stroke, &format),
         Command::Identify {
             trace,
             axes,
@@ -306,84 +253,24 @@ fn run(cli: Cli) -> Result<(), WorkerError> {
             fit_smoothing,
             fit_velocity_loop,
             plots,
-        } => {
-            let base = load_profile_or_builtin(profile.as_deref())?;
-            let gains = identify::parse_gains(
-                gains.as_deref().unwrap_or(""),
-                base.axes.map(|_, p| p.default_gains),
-            )?;
-            let axes = axes
-                .iter()
-                .map(|a| {
-                    oga_engine::Axis::parse(a.trim()).ok_or_else(|| WorkerError::File {
-                        path: "--axis".into(),
-                        message: format!("`{a}`: unknown axis; use x, y, z, a or c"),
-                    })
-                })
-                .collect::<Result<Vec<_>, _>>()?;
-            let recording = Recording::read(&trace, base.ipo_period_s)?;
-            let options = oga_engine::identify::IdentifyOptions {
+        } => commands::identify(commands::IdentifyArgs {
+            trace,
+            axes,
+            profile,
+            gains,
+            options: oga_engine::identify::IdentifyOptions {
                 smoothing: fit_smoothing,
                 velocity_loop: fit_velocity_loop,
-            };
-            let name = trace.display().to_string();
-            let (document, fitted) =
-                identify::identify_axes(&recording, &name, &base, &axes, &gains, options)?;
-            if let Some(dir) = plots {
-                identify::write_plots(&dir, base.ipo_period_s, &fitted)?;
-            }
-            eprint!("{}", identify::summary(&document));
-            outln!(
-                "{}",
-                serde_json::to_string_pretty(&document).expect("identification serialises")
-            );
-        }
+            },
+            plots,
+        }),
         Command::Profile {
             command: ProfileCommand::Show,
-        } => outln!(
-            "{}",
-            serde_json::to_string_pretty(&oga_engine::profile::MachineProfile::mikron_ucp710())
-                .expect("profile serialises")
-        ),
+        } => Ok(commands::profile_show()),
         Command::Profile {
             command: ProfileCommand::Merge { base, fits, name },
-        } => {
-            let base = offline::load_profile(&base)?;
-            let fits = fits
-                .iter()
-                .map(|path| {
-                    Identification::from_json(&offline::read_text(path)?).map_err(|e| {
-                        WorkerError::File {
-                            path: path.display().to_string(),
-                            message: e.to_string(),
-                        }
-                    })
-                })
-                .collect::<Result<Vec<_>, WorkerError>>()?;
-            let (mut merged, notes) = oga_api::identification::merge(&base, &fits)?;
-            for note in notes {
-                eprintln!("oga-worker: {note}");
-            }
-            if let Some(name) = name {
-                merged.name = name;
-            }
-            outln!(
-                "{}",
-                serde_json::to_string_pretty(&merged).expect("profile serialises")
-            );
-        }
-        Command::Stability { machine, json } => {
-            let profile = load_profile_or_builtin(machine.as_deref())?;
-            let report = offline::stability_report(&profile);
-            if json {
-                outln!(
-                    "{}",
-                    serde_json::to_string_pretty(&report).expect("report serialises")
-                );
-            } else {
-                out!("{report}");
-            }
-        }
+        } => commands::profile_merge(&base, &fits, name),
+        Command::Stability { machine, json } => commands::stability(machine.as_deref(), json),
         Command::Join {
             server,
             token,
@@ -391,45 +278,14 @@ fn run(cli: Cli) -> Result<(), WorkerError> {
             name,
             spool,
             nice,
-        } => {
-            // First, so every thread the worker starts inherits it (Linux keeps a niceness per
-            // thread).
-            if nice > 0 {
-                if let Err(e) = oga_worker::lower_priority(nice) {
-                    eprintln!("oga-worker: cannot lower the priority to nice {nice}: {e}");
-                }
-            }
-            if let Some(n) = threads {
-                rayon::ThreadPoolBuilder::new()
-                    .num_threads(n.max(1))
-                    .build_global()?;
-            }
-            let host = hostname();
-            let name = name.unwrap_or_else(|| default_worker_name(&host));
-            let spool =
-                spool.unwrap_or_else(|| std::env::temp_dir().join("oga-worker-spool").join(&name));
-            let options = oga_worker::join::JoinOptions {
-                name,
-                host,
-                server,
-                token: token.filter(|t| !t.is_empty()),
-                poll: std::time::Duration::from_millis(250),
-                spool,
-            };
-            let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
-            let flag = stop.clone();
-            ctrlc::set_handler(move || flag.store(true, std::sync::atomic::Ordering::SeqCst))
-                .map_err(|e| WorkerError::File {
-                    path: "signal handler".into(),
-                    message: e.to_string(),
-                })?;
-            let account = oga_worker::join::join(&options, &stop)?;
-            eprintln!(
-                "oga-worker {}: accounting {}",
-                options.name,
-                serde_json::to_string(&account).expect("accounts serialise")
-            );
-        }
+        } => commands::join(commands::JoinArgs {
+            server,
+            token,
+            threads,
+            name,
+            spool,
+            nice,
+        }),
         Command::Run {
             job,
             program,
@@ -451,12 +307,6 @@ fn run(cli: Cli) -> Result<(), WorkerError> {
                     None => oga_api::export::JointMap::identity(),
                 },
             };
-            if let Some(n) = threads {
-                rayon::ThreadPoolBuilder::new()
-                    .num_threads(n.max(1))
-                    .build_global()?;
-            }
-            let (spec, profile) = offline::load_job(job.as_deref(), program.get())?;
             let bar = indicatif::ProgressBar::new(0);
             bar.set_style(
                 indicatif::ProgressStyle::with_template(
@@ -464,22 +314,19 @@ fn run(cli: Cli) -> Result<(), WorkerError> {
                 )
                 .expect("valid template"),
             );
-            let outcome = oga_worker::on_pool(|| {
-                job::run_job(&spec, profile, &mut |done, total| {
+            let text = commands::run(
+                job.as_deref(),
+                program.get(),
+                threads,
+                &outputs,
+                json,
+                &mut |done, total| {
                     bar.set_length(total as u64);
                     bar.set_position(done as u64);
-                })
-            })?;
+                },
+            );
             bar.finish_and_clear();
-            outcome.write(&outputs)?;
-            if json {
-                outln!(
-                    "{}",
-                    serde_json::to_string_pretty(&outcome.report).expect("report serialises")
-                );
-            } else {
-                outln!("{}", outcome.report);
-            }
+            text
         }
         Command::Simulate {
             replay: Some(recorded),
@@ -488,48 +335,13 @@ fn run(cli: Cli) -> Result<(), WorkerError> {
             json,
             trace,
             ..
-        } => {
-            let profile = load_profile_or_builtin(profile.as_deref())?;
-            let gains = identify::parse_gains(
-                gains.as_deref().unwrap_or(""),
-                profile.axes.map(|_, p| p.default_gains),
-            )?;
-            let recording = Recording::read(&recorded, profile.ipo_period_s)?;
-            let replayed = identify::replay(&recording, &profile, &gains)?;
-            if let Some(path) = trace {
-                let file = create(&path)?;
-                identify::write_replay(
-                    profile.ipo_period_s,
-                    &replayed,
-                    std::io::BufWriter::new(file),
-                )?;
-            }
-            if json {
-                let residuals: std::collections::BTreeMap<_, _> = replayed
-                    .iter()
-                    .map(|r| (r.axis.name(), r.residuals))
-                    .collect();
-                let report = serde_json::json!({
-                    "machine": profile.name,
-                    "trace": recorded.display().to_string(),
-                    "samples": replayed.first().map_or(0, |r| r.record.len()),
-                    "residuals": residuals,
-                });
-                outln!(
-                    "{}",
-                    serde_json::to_string_pretty(&report).expect("report serialises")
-                );
-            } else {
-                outln!("machine {} replaying {}", profile.name, recorded.display());
-                for r in &replayed {
-                    outln!(
-                        "axis {}: {}",
-                        r.axis,
-                        identify::residual_line(r.axis.name(), &r.residuals)
-                    );
-                }
-            }
-        }
+        } => commands::replay(
+            &recorded,
+            profile.as_deref(),
+            gains.as_deref(),
+            json,
+            trace.as_deref(),
+        ),
         Command::Simulate {
             job,
             program,
@@ -538,104 +350,29 @@ fn run(cli: Cli) -> Result<(), WorkerError> {
             json,
             trace,
             ..
-        } => {
-            let (mut spec, mut machine_profile) = offline::load_job(job.as_deref(), program.get())?;
-            if let Some(path) = profile {
-                machine_profile = offline::load_profile(&path)?;
-                spec.machine = oga_api::MachineSpec::Profile(Box::new(machine_profile.clone()));
-                machine_profile = spec.validate().map_err(|e| WorkerError::File {
-                    path: path.display().to_string(),
-                    message: e.to_string(),
-                })?;
-            }
-            let doc = schedule
-                .as_deref()
-                .map(|path| {
-                    Ok::<_, WorkerError>((
-                        path.display().to_string(),
-                        offline::load_schedule(path)?,
-                    ))
-                })
-                .transpose()?;
-            let (machine, run, gains, report) = offline::simulate(
-                &spec,
-                machine_profile,
-                doc.as_ref().map(|(name, doc)| (name.as_str(), doc)),
-            )?;
-            if let Some(path) = trace {
-                let file = create(&path)?;
-                oga_worker::trace::write_trace(
-                    &machine,
-                    &run,
-                    &gains,
-                    std::io::BufWriter::new(file),
-                )?;
-            }
-            if json {
-                outln!(
-                    "{}",
-                    serde_json::to_string_pretty(&report).expect("report serialises")
-                );
-            } else {
-                outln!("{report}");
-            }
-        }
-    }
-    Ok(())
-}
-
-fn load_profile_or_builtin(
-    path: Option<&std::path::Path>,
-) -> Result<oga_engine::profile::MachineProfile, WorkerError> {
-    match path {
-        Some(path) => offline::load_profile(path),
-        None => Ok(oga_engine::profile::MachineProfile::mikron_ucp710()),
+        } => commands::simulate(
+            job.as_deref(),
+            program.get(),
+            profile.as_deref(),
+            schedule.as_deref(),
+            json,
+            trace.as_deref(),
+        ),
     }
 }
 
-fn hostname() -> String {
-    std::env::var("HOSTNAME")
-        .ok()
-        .or_else(|| std::fs::read_to_string("/proc/sys/kernel/hostname").ok())
-        .map(|h| h.trim().to_string())
-        .filter(|h| !h.is_empty())
-        .unwrap_or_else(|| "unknown-host".into())
-}
-
-fn create(path: &std::path::Path) -> Result<std::fs::File, WorkerError> {
-    std::fs::File::create(path).map_err(|e| WorkerError::File {
-        path: path.display().to_string(),
-        message: e.to_string(),
-    })
-}
-
-/// `--name`, checked as the server checks it.
-fn worker_name(name: &str) -> Result<String, String> {
-    match oga_api::wire::worker_name_problem(name) {
-        None => Ok(name.to_string()),
-        Some(problem) => Err(format!("a worker name {problem}")),
+/// Writes to stdout; a closed pipe (`oga-worker … | head`) ends the command quietly instead of
+/// panicking.
+fn emit(text: &str) -> std::io::Result<()> {
+    use std::io::Write;
+    match std::io::stdout().lock().write_all(text.as_bytes()) {
+        Err(e) if e.kind() == std::io::ErrorKind::BrokenPipe => std::process::exit(0),
+        result => result,
     }
-}
-
-/// `<host>-<pid>`, with what a worker name cannot hold replaced and the host cut to fit.
-fn default_worker_name(host: &str) -> String {
-    let pid = std::process::id().to_string();
-    let host: String = host
-        .chars()
-        .map(|c| {
-            if c.is_alphanumeric() || c == '-' || c == '_' {
-                c
-            } else {
-                '_'
-            }
-        })
-        .take(63 - pid.len())
-        .collect();
-    format!("{host}-{pid}")
 }
 
 fn main() -> ExitCode {
-    match run(Cli::parse()) {
+    match run(Cli::parse()).and_then(|text| Ok(emit(&text)?)) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
             eprintln!("oga-worker: error: {e}");
