@@ -66,7 +66,7 @@ pub(super) fn build(
         .iter()
         .fold(portfolio.unkept, |t, r| t.merged(r.tally));
     let o = &prepared.problem.options;
-    let segments = segment_metrics(&prepared, &results, &seams, &portfolio, &run);
+    let segments = segment_metrics(prepared, results, seams, portfolio, run);
     Report {
         job: spec.name.clone(),
         machine: prepared.machine.profile.name.clone(),
