@@ -82,7 +82,7 @@ pub(super) fn build(
         reference: contour_metrics(&verification.reference, &prepared.reference_run, cutting),
         ref_limit_exceedances: verification.reference_exceedances.clone(),
         oga: {
-            let c = contour_metrics(&verification.oga, &run, cutting);
+            let c = contour_metrics(&verification.oga, run, cutting);
             OgaMetrics {
                 mean_abs_um: c.mean_abs_um,
                 rms_um: c.rms_um,
