@@ -7,8 +7,8 @@
 //! Series are `f32`: plots need no more, and a 10-pass part stays a few MB.
 
 use oga_engine::axis::Axis;
-use oga_engine::search::candidates::Problem;
-use oga_engine::search::verify::Schedule;
+use oga_engine::search::Problem;
+use oga_engine::search::Schedule;
 use oga_engine::trajectory::{Machine, Run};
 use serde::{Deserialize, Serialize};
 
@@ -81,7 +81,7 @@ impl Figures {
             })
             .collect();
         let axes = problem
-            .tuned
+            .tuned()
             .iter()
             .map(|&axis| {
                 let samples = &oga.samples[axis];
@@ -98,7 +98,7 @@ impl Figures {
                     jerk: series(|d| d.jerk),
                     current_a: series(|d| d.current),
                     current_change_a: series(|d| d.current_change),
-                    limits: problem.limits[axis].quantity,
+                    limits: problem.limits()[axis].quantity,
                 }
             })
             .collect();

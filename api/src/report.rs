@@ -6,10 +6,10 @@ use oga_engine::axis::Axis;
 use oga_engine::axis::Gains;
 use oga_engine::calibrate::Calibration;
 use oga_engine::contour::ErrorSummary;
-use oga_engine::search::gap::ApproximationCheck;
-use oga_engine::search::portfolio::MemberError;
-use oga_engine::search::verify::{Exceedances, Violation};
+use oga_engine::search::ApproximationCheck;
+use oga_engine::search::MemberError;
 use oga_engine::search::{Boundary, Case, EvaluatorKind, Member, Preset, Restart};
+use oga_engine::search::{Exceedances, Violation};
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 
@@ -176,7 +176,7 @@ pub struct RestartMetrics {
     /// (`K*`, then where each pre-pass run ended), µm, and the start chosen (0: `K*`).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     #[schema(value_type = Option<Object>)]
-    pub prepass: Option<oga_engine::search::prepass::PrepassOutcome>,
+    pub prepass: Option<oga_engine::search::PrepassOutcome>,
     /// Mean |ε_C| of the whole trajectory held at the restart gains, µm, and the improvement over
     /// REF it gives alone, so the schedule's own share stays visible.
     pub held_mean_abs_um: f64,

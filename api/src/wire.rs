@@ -243,7 +243,7 @@ pub struct Lease {
     /// The search of a prepass task: a portfolio's member, or absent for the job's own search.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     #[schema(value_type = Option<String>)]
-    pub member: Option<oga_engine::search::options::Member>,
+    pub member: Option<oga_engine::search::Member>,
     /// The segment of a segment task (the engine's `SegmentSpec`).
     #[schema(value_type = Option<Object>)]
     pub segment: Option<SegmentSpec>,
@@ -343,13 +343,13 @@ pub struct PreparedArtifact {
     pub calibration: Option<oga_engine::calibrate::Calibration>,
     /// Lattice offsets from `K*` of the restart gains (docs/model.md §12).
     #[serde(default)]
-    pub restart: oga_engine::axis::PerAxis<oga_engine::search::candidates::Offsets>,
+    pub restart: oga_engine::axis::PerAxis<oga_engine::search::Offsets>,
     /// The calibration of the restart gains, when they are not `K*`.
     #[serde(default)]
     pub restart_calibration: Option<oga_engine::calibrate::Calibration>,
     /// What the pre-pass found, with `restart: prepass`.
     #[serde(default)]
-    pub prepass: Option<oga_engine::search::prepass::PrepassOutcome>,
+    pub prepass: Option<oga_engine::search::PrepassOutcome>,
     /// What the planner made of the tool path.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub plan: Option<oga_engine::plan::PlanSummary>,

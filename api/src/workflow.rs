@@ -9,7 +9,7 @@
 //! ```
 //! (ARCHITECTURE.md, "State machines", gives the states of one task.)
 
-use oga_engine::search::options::Member;
+use oga_engine::search::Member;
 
 /// A task that completed, with what the store knows of its job at that moment.
 #[derive(Clone, Debug, PartialEq)]
@@ -69,7 +69,7 @@ pub fn steps(completed: Completed, live: bool) -> Vec<Step> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use oga_engine::search::options::Member;
+    use oga_engine::search::Member;
 
     #[test]
     fn a_job_without_a_pre_pass_starts_its_search_when_prepared() {

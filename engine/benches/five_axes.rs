@@ -15,8 +15,8 @@ use oga_engine::cone::{self, ConeOptions};
 use oga_engine::contour::Window;
 use oga_engine::plan::plan;
 use oga_engine::profile::MachineProfile;
-use oga_engine::search::gap;
 use oga_engine::search::Coordinate;
+use oga_engine::search::{approximation_window, measure_approximation};
 use oga_engine::search::{
     Case, Evaluator, EvaluatorKind, Preset, Problem, SearchOptions, SegmentRun, SegmentSpec,
     Separable, Surrogate,
@@ -63,7 +63,7 @@ fn main() {
         };
         let problem = |evaluator| Problem::new(&profile, &search(evaluator), axes, gains);
         let p = problem(EvaluatorKind::Surrogate);
-        let w = gap::window(&machine, &p, steps).unwrap();
+        let w = approximation_window(&machine, &p, steps).unwrap();
         // Timed from the K* prefix at the window's start, no warm-up.
         let window = SegmentSpec { warmup: 0, ..w };
         let ms_per_step = |ev: &mut dyn Evaluator| {
@@ -77,7 +77,7 @@ fn main() {
         let coordinate_ms = ms_per_step(&mut Coordinate::new(&p));
         let gap = |kind| {
             let p = problem(kind);
-            let c = gap::measure(&machine, &p, window).unwrap();
+            let c = measure_approximation(&machine, &p, window).unwrap();
             format!(
                 "{} of {}, {:.2} %",
                 c.differing_choices, c.steps, c.missed_reduction_pct

@@ -125,7 +125,7 @@ impl ConeOptions {
 
     /// Poses per contour that keep the chordal error of the contact circle below the tolerance
     /// (a chord of length `L` on a radius `ρ` deviates by `L²/(8ρ)`; 5 % margin).
-    pub fn steps_per_contour(&self, h: f64) -> usize {
+    fn steps_per_contour(&self, h: f64) -> usize {
         let rho = self.radius(h);
         let chord = (8.0 * 0.95 * self.tolerance_mm * rho).sqrt();
         (2.0 * PI * rho / chord).ceil() as usize
@@ -133,7 +133,7 @@ impl ConeOptions {
 
     /// Closed form of the tool axis's `u_z` over a turn: `[min, max]`, so that A sweeps
     /// `[acos(max), acos(min)]`.
-    pub fn tool_axis_z_range(&self) -> [f64; 2] {
+    fn tool_axis_z_range(&self) -> [f64; 2] {
         let (sin_a, cos_a) = self.half_apex_deg.to_radians().sin_cos();
         let (sin_b, cos_b) = self.inclination_deg.to_radians().sin_cos();
         let (sin_l, cos_l) = self.lead_deg.to_radians().sin_cos();

@@ -196,7 +196,7 @@ impl ReferencePath {
     /// would freeze ten times earlier in a deceleration, where the chord falls below the
     /// 10 µm of `feed_direction`: measured 89 µm between the two contact points at the end of a
     /// `wave` pass.)
-    pub fn with_feed_stride(
+    fn with_feed_stride(
         table_height: f64,
         tool: &Tool,
         setpoints: &[Joints],

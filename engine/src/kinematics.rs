@@ -103,6 +103,6 @@ pub fn ikt(table_height: f64, pose: &Pose, prev_ac: (f64, f64)) -> Joints {
 }
 
 /// The angle `angle + 2πn` nearest `reference`.
-pub fn unwrap_near(angle: f64, reference: f64) -> f64 {
+fn unwrap_near(angle: f64, reference: f64) -> f64 {
     angle + 2.0 * PI * ((reference - angle) / (2.0 * PI)).round()
 }

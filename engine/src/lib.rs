@@ -42,7 +42,6 @@ pub mod robustness;
 pub mod search;
 pub mod stability;
 
-pub use axis::{Axis, PerAxis};
 pub use nalgebra::Vector3;
 
 /// Conversion of a position-loop gain `KP` as CNCs display it, in (m/min)/mm or

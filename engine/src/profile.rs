@@ -387,15 +387,6 @@ fn plausible(field: &str, v: f64, [lo, hi]: [f64; 2]) -> Result<(), FieldError> 
     }
 }
 
-fn positive(field: &str, v: f64) -> Result<(), FieldError> {
-    finite(field, v)?;
-    if v > 0.0 {
-        Ok(())
-    } else {
-        Err(FieldError::new(field, format!("must be positive, got {v}")))
-    }
-}
-
 fn non_negative(field: &str, v: f64) -> Result<(), FieldError> {
     finite(field, v)?;
     if v >= 0.0 {
@@ -443,14 +434,4 @@ fn range(field: &str, r: [f64; 2], strictly_positive: bool) -> Result<(), FieldE
         ));
     }
     Ok(())
-}
-
-/// Checks that a value is a finite number; shared by the job-spec validators.
-pub fn check_finite(field: &str, v: f64) -> Result<(), FieldError> {
-    finite(field, v)
-}
-
-/// Checks that a value is a finite positive number; shared by the job-spec validators.
-pub fn check_positive(field: &str, v: f64) -> Result<(), FieldError> {
-    positive(field, v)
 }

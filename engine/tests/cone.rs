@@ -8,7 +8,7 @@ use oga_engine::contour::Window;
 use oga_engine::plan::plan;
 use oga_engine::profile::MachineProfile;
 use oga_engine::program::{self, ProgramFormat};
-use oga_engine::search::gap::{self, ApproximationCheck};
+use oga_engine::search::{approximation_window, measure_approximation, ApproximationCheck};
 use oga_engine::search::{
     Case, Evaluator, EvaluatorKind, PerCombination, Preset, Problem, SearchOptions, SegmentRun,
     SegmentSpec, Separable,
@@ -172,8 +172,8 @@ fn five_axes(levels: Vec<i32>, evaluator: EvaluatorKind) -> SearchOptions {
 
 fn check(evaluator: EvaluatorKind, levels: Vec<i32>, steps: usize) -> ApproximationCheck {
     let p = problem(five_axes(levels, evaluator));
-    let window = gap::window(machine(), &p, steps).unwrap();
-    gap::measure(machine(), &p, window).expect("an approximate evaluator is measured")
+    let window = approximation_window(machine(), &p, steps).unwrap();
+    measure_approximation(machine(), &p, window).expect("an approximate evaluator is measured")
 }
 
 #[test]
@@ -230,7 +230,7 @@ fn separable_and_per_combination_agree_bit_for_bit_with_five_tuned_axes() {
     // From the K* prefix at the window's start: no warm-up, so the slow evaluator stays short.
     let window = SegmentSpec {
         warmup: 0,
-        ..gap::window(machine(), &p, 4).unwrap()
+        ..approximation_window(machine(), &p, 4).unwrap()
     };
     let run = |ev: &mut dyn Evaluator| {
         let mut run = SegmentRun::start(machine(), &p, window);
@@ -251,7 +251,7 @@ fn the_surrogate_search_does_not_depend_on_the_thread_count() {
     let p = problem(five_axes(vec![-2, -1, 0, 1, 2], EvaluatorKind::Surrogate));
     let window = SegmentSpec {
         warmup: 0,
-        ..gap::window(machine(), &p, 30).unwrap()
+        ..approximation_window(machine(), &p, 30).unwrap()
     };
     let on = |threads: usize| {
         let pool = rayon::ThreadPoolBuilder::new()

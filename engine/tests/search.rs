@@ -232,7 +232,7 @@ fn a_checkpoint_whose_offsets_leave_the_gain_ranges_is_refused_naming_them() {
         seg.step(&mut ev);
     }
     let good = seg.checkpoint().clone();
-    let axis = p.tuned[0];
+    let axis = p.tuned()[0];
     // KF 10 000·δ0 = 10 above the reference: far outside every KF range.
     let mut state = good.clone();
     state.state.offsets[axis] = [0, 10_000];
@@ -251,7 +251,7 @@ fn a_checkpoint_whose_offsets_leave_the_gain_ranges_is_refused_naming_them() {
     assert_eq!(err.field, format!("checkpoint.schedule[1].{}", axis.name()));
     let untuned = Axis::ALL
         .into_iter()
-        .find(|a| !p.tuned.contains(a))
+        .find(|a| !p.tuned().contains(a))
         .unwrap();
     let mut moved = good.clone();
     moved.state.offsets[untuned] = [1, 0];

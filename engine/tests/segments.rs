@@ -6,11 +6,11 @@ use oga_engine::axis::{Axis, PerAxis};
 use oga_engine::contour::Window;
 use oga_engine::plan::plan;
 use oga_engine::profile::MachineProfile;
-use oga_engine::search::prepass::{
+use oga_engine::search::independent_boundaries;
+use oga_engine::search::{check_constraints, stitch_offsets};
+use oga_engine::search::{
     combine_prepasses, member_prepass, prepass, prepass_restart, prepass_searches, PrepassOutcome,
 };
-use oga_engine::search::segment::independent_boundaries;
-use oga_engine::search::verify::{check_constraints, stitch_offsets};
 use oga_engine::search::{
     plan_segments, repair_seams, stitch, Boundary, Case, HandOver, HandOverCheckpoint, Member,
     Preset, Problem, Restart, SearchOptions, SegmentResult, SegmentRun, Separable, StepOutcome,
@@ -100,7 +100,7 @@ fn stretches(t: &Trajectory) -> Vec<(usize, usize)> {
 
 fn run_all(machine: &Machine, problem: &Problem) -> Vec<SegmentResult> {
     let mut ev = Separable::new(problem);
-    plan_segments(&machine.trajectory, &problem.options)
+    plan_segments(&machine.trajectory, problem.options())
         .into_iter()
         .map(|s| SegmentRun::start(machine, problem, s).run_to_end(&mut ev))
         .collect()
@@ -110,7 +110,7 @@ fn run_all(machine: &Machine, problem: &Problem) -> Vec<SegmentResult> {
 fn run_all_logged(machine: &Machine, problem: &Problem) -> (Vec<SegmentResult>, Vec<StepOutcome>) {
     let mut ev = Separable::new(problem);
     let mut log = Vec::new();
-    let results = plan_segments(&machine.trajectory, &problem.options)
+    let results = plan_segments(&machine.trajectory, problem.options())
         .into_iter()
         .map(|s| {
             let mut run = SegmentRun::start(machine, problem, s);
@@ -425,9 +425,9 @@ fn the_pre_pass_restarts_where_the_search_of_the_first_run_did_best() {
         .fold(f64::INFINITY, f64::min);
     assert_eq!(outcome.first_run_um[outcome.chosen], best, "{outcome:?}");
     if outcome.chosen == 0 {
-        assert_eq!(outcome.restart, p.restart);
+        assert_eq!(outcome.restart, p.restart());
     } else {
-        assert_ne!(outcome.restart, p.restart);
+        assert_ne!(outcome.restart, p.restart());
     }
     // Measured: with the paper's gains, the kf search does best from K* (2.044 µm against
     // 2.071 from where it ended), and the `both` search from where a first one ended.
@@ -438,7 +438,7 @@ fn the_pre_pass_restarts_where_the_search_of_the_first_run_did_best() {
     assert!(both.first_run_um[1] < both.first_run_um[0], "{both:?}");
     // One run scores only K*, which is then the restart point.
     let one = prepass_restart(m, &p, 1, &mut Separable::new(&p), &mut || {});
-    assert_eq!((one.chosen, one.restart), (0, p.restart));
+    assert_eq!((one.chosen, one.restart), (0, p.restart()));
 }
 
 #[test]
@@ -682,7 +682,7 @@ fn a_long_cutting_run_splits_at_anchored_seams_that_nothing_is_searched_again_at
     );
     let mut parts = run_all(m, &p);
     // The first piece ends at the restart point: the next one starts from the restart prefix.
-    assert_eq!(*parts[0].offsets.last().unwrap(), p.restart);
+    assert_eq!(*parts[0].offsets.last().unwrap(), p.restart());
     let seams = repair_seams(m, &p, &mut parts, true, &mut || {
         panic!("nothing is searched again at an anchored seam")
     });

@@ -29,9 +29,9 @@ use oga_engine::axis::{Axis, PerAxis};
 use oga_engine::contour::{improvement_pct, Window};
 use oga_engine::error::FieldError;
 use oga_engine::profile::MachineProfile;
-use oga_engine::search::candidates::{Offsets, Problem};
-use oga_engine::search::prepass::PrepassOutcome;
+use oga_engine::search::PrepassOutcome;
 use oga_engine::search::{plan_segments, SegmentResult, SegmentSpec};
+use oga_engine::search::{Offsets, Problem};
 use oga_engine::trajectory::{Machine, Trajectory};
 use serde::de::DeserializeOwned;
 
@@ -326,7 +326,7 @@ fn fits(
             let prepared = prepared();
             check_schedule(&verified.schedule, profile, &prepared.trajectory)
                 .map_err(|e| e.within("result"))?;
-            if verified.report.search.tuned_axes != problem(prepared).tuned {
+            if verified.report.search.tuned_axes != problem(prepared).tuned() {
                 return Err(FieldError::new(
                     "result.report.search.tuned_axes",
                     "are not the axes the job tunes",

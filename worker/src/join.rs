@@ -14,8 +14,8 @@ use oga_api::wire::{
     WORKER_PROTOCOL,
 };
 use oga_engine::robustness::{reference_on_models, ReferenceOnModels};
-use oga_engine::search::portfolio::measured;
-use oga_engine::search::prepass::member_prepass;
+use oga_engine::search::member_prepass;
+use oga_engine::search::with_member_error;
 use oga_engine::search::HandOverCheckpoint;
 use oga_engine::search::{evaluator_for, Checkpoint, SegmentResult, SegmentRun};
 use std::collections::HashMap;
@@ -547,7 +547,7 @@ fn compute(
                 |run| run.checkpoint().to_json(),
             );
             Ok(stopped.unwrap_or_else(|| {
-                let result = measured(&prepared.machine, &prepared.problem, run.finish());
+                let result = with_member_error(&prepared.machine, &prepared.problem, run.finish());
                 Computed::Result(serde_json::to_string(&result).expect("results serialise"))
             }))
         }

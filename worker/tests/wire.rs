@@ -214,7 +214,7 @@ fn every_received_object_refuses_an_unknown_field() {
         ),
         (
             "PrepassOutcome",
-            refuses_unknown::<oga_engine::search::prepass::PrepassOutcome>(
+            refuses_unknown::<oga_engine::search::PrepassOutcome>(
                 "PrepassOutcome",
                 json!({"restart": example(&oga_engine::axis::PerAxis::<[i32; 2]>::default()),
                     "first_run_um": [1.0], "chosen": 0, "member": "kf"}),
@@ -229,14 +229,14 @@ fn every_received_object_refuses_an_unknown_field() {
         ),
         (
             "MemberError",
-            refuses_unknown::<oga_engine::search::portfolio::MemberError>(
+            refuses_unknown::<oga_engine::search::MemberError>(
                 "MemberError",
                 json!({"member": "kf_coarse", "mean_abs_um": 0.1}),
             ),
         ),
         (
             "MemberPrepass",
-            refuses_unknown::<oga_engine::search::prepass::MemberPrepass>(
+            refuses_unknown::<oga_engine::search::MemberPrepass>(
                 "MemberPrepass",
                 json!({"member": "kp_coarse", "first_run_um": [0.2, 0.1], "chosen": 1}),
             ),

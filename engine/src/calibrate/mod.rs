@@ -20,7 +20,7 @@ use crate::axis::{Axis, PerAxis};
 use crate::contour::mean_abs_contour_error;
 use crate::error::FieldError;
 use crate::kinematics::{fkt, Pose, RotaryTrig};
-use crate::search::options::Case;
+use crate::search::Case;
 use crate::stability::check_ranges;
 use crate::trajectory::Machine;
 use rayon::prelude::*;
@@ -67,7 +67,7 @@ fn grid(range: [f64; 2], step: f64) -> Vec<f64> {
 }
 
 /// The KP × KF grid of an axis, KP major.
-pub fn gain_grid(kp_range: [f64; 2], kf_range: [f64; 2]) -> Vec<Gains> {
+fn gain_grid(kp_range: [f64; 2], kf_range: [f64; 2]) -> Vec<Gains> {
     let kf = grid(kf_range, KF_STEP);
     grid(kp_range, KP_STEP)
         .into_iter()

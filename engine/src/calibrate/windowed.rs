@@ -25,7 +25,7 @@ use crate::axis::{Axis, PerAxis};
 use crate::contour::contour_error_sum;
 use crate::drive::DriveState;
 use crate::kinematics::{fkt, Pose, RotaryTrig};
-use crate::search::options::Case;
+use crate::search::Case;
 use crate::trajectory::Machine;
 use rayon::prelude::*;
 use std::collections::BTreeMap;

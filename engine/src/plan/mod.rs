@@ -17,11 +17,11 @@
 //! exceed its bounds ([`MAX_SAMPLES`]); [`Toolpath::validate`] refuses most such paths up front.
 
 mod fit;
-pub mod limits;
+mod limits;
 mod spline;
 mod summary;
 mod time_law;
-pub mod toolpath;
+mod toolpath;
 
 pub use limits::{check_limits, limits, Kinematic, KinematicLimits, LimitViolation};
 pub use summary::{PathDeviation, PlanSummary, PlannedStop, SlowMove, SlowMoves};

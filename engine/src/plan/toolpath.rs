@@ -321,7 +321,7 @@ impl Toolpath {
 impl Toolpath {
     /// A lower bound of the motion's duration, s: every chord of the tool tip (from the previous
     /// block's last pose on) at its block's programmed feed. The planner is never faster.
-    pub fn min_duration_s(&self) -> f64 {
+    fn min_duration_s(&self) -> f64 {
         let mut last: Option<Vector3<f64>> = None;
         let mut duration = 0.0;
         for block in &self.blocks {

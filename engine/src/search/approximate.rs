@@ -19,8 +19,8 @@ use rayon::prelude::*;
 
 /// The combination index of candidate picks per tuned slot (the inverse of `Problem::decode`).
 fn encode(problem: &Problem, picks: &[usize; 5]) -> usize {
-    let n = problem.candidates.len();
-    picks[..problem.tuned.len()]
+    let n = problem.candidates().len();
+    picks[..problem.tuned().len()]
         .iter()
         .fold(0, |index, &c| index * n + c)
 }
@@ -56,9 +56,9 @@ impl Evaluator for Coordinate {
         let k = state.k;
         let banks = &mut self.banks;
         banks.simulate_banks(machine, problem, state);
-        let n = problem.candidates.len();
-        let m = problem.tuned.len();
-        let mut picks = [problem.candidates.hold; 5];
+        let n = problem.candidates().len();
+        let m = problem.tuned().len();
+        let mut picks = [problem.candidates().hold; 5];
         let hold_cost = banks.hold_cost(machine, problem, k);
         let mut best = Ranked {
             cost: hold_cost,
@@ -305,14 +305,14 @@ impl Evaluator for Surrogate {
         problem: &Problem,
         state: &SearchState,
     ) -> StepOutcome {
-        let (k, horizon) = (state.k, problem.options.horizon);
+        let (k, horizon) = (state.k, problem.options().horizon);
         let banks = &mut self.banks;
         banks.simulate_banks(machine, problem, state);
         let banks = &*banks;
         let (n, m, hold) = (
-            problem.candidates.len(),
-            problem.tuned.len(),
-            problem.candidates.hold,
+            problem.candidates().len(),
+            problem.tuned().len(),
+            problem.candidates().hold,
         );
         let hold_picks = [hold; 5];
         let r0 = offsets(machine, k, horizon, banks.picked(problem, &hold_picks));

@@ -102,21 +102,55 @@ pub const QUANTITY_NAMES: [&str; 5] = [
 ];
 
 /// The fixed part of a search: options, tuned axes, candidates and limits.
+///
+/// Its fields are private: a problem is made by [`Problem::new`] (which sorts and dedups the
+/// tuned axes) and changed only by [`Problem::with_restart`] and [`Problem::member`], so every
+/// problem holds its tuned axes once each in `[X, Y, Z, A, C]` order and candidates of its case.
 #[derive(Clone, Debug)]
 pub struct Problem {
-    pub options: SearchOptions,
+    options: SearchOptions,
     /// Tuned axes in `[X, Y, Z, A, C]` order.
-    pub tuned: Vec<Axis>,
-    pub candidates: Candidates,
-    pub limits: PerAxis<AxisLimits>,
+    tuned: Vec<Axis>,
+    candidates: Candidates,
+    limits: PerAxis<AxisLimits>,
     /// `K*`, the origin of the gain lattice.
-    pub reference: PerAxis<Gains>,
+    reference: PerAxis<Gains>,
     /// Lattice offsets of the restart gains (docs/model.md §12): where every segment starts and where the
     /// tuned gains return during non-cutting motion; zero (`K*`) unless set.
-    pub restart: PerAxis<Offsets>,
+    restart: PerAxis<Offsets>,
 }
 
 impl Problem {
+    /// The search options.
+    pub fn options(&self) -> &SearchOptions {
+        &self.options
+    }
+
+    /// The tuned axes, once each, in `[X, Y, Z, A, C]` order.
+    pub fn tuned(&self) -> &[Axis] {
+        &self.tuned
+    }
+
+    /// The candidate changes of one step.
+    pub fn candidates(&self) -> &Candidates {
+        &self.candidates
+    }
+
+    /// Every axis's constraint limits (Eqs. 18–20).
+    pub fn limits(&self) -> &PerAxis<AxisLimits> {
+        &self.limits
+    }
+
+    /// `K*`, the origin of the gain lattice.
+    pub fn reference(&self) -> PerAxis<Gains> {
+        self.reference
+    }
+
+    /// Lattice offsets of the restart gains (docs/model.md §12); zero (`K*`) unless set.
+    pub fn restart(&self) -> PerAxis<Offsets> {
+        self.restart
+    }
+
     /// `tuned` is sorted into axis order; `reference` is `K*`.
     pub fn new(
         profile: &MachineProfile,

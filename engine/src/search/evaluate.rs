@@ -173,14 +173,14 @@ impl Response {
         levels: Offsets,
     ) {
         let gains = problem.gains_at(axis, shifted(state.offsets[axis], levels));
-        if problem.limits[axis].admits(gains) {
+        if problem.limits()[axis].admits(gains) {
             self.simulate(
                 machine,
                 axis,
                 &state.drives[axis],
                 gains,
                 state.k,
-                problem.options.horizon,
+                problem.options().horizon,
             );
         } else {
             self.gains = gains;
@@ -314,8 +314,8 @@ pub(super) fn outcome(
     let best = best.expect("holding is always feasible");
     let mut picks = [0; 5];
     problem.decode(best.index, &mut picks);
-    for (slot, &axis) in problem.tuned.iter().enumerate() {
-        levels[axis] = problem.candidates.levels[picks[slot]];
+    for (slot, &axis) in problem.tuned().iter().enumerate() {
+        levels[axis] = problem.candidates().levels[picks[slot]];
     }
     StepOutcome {
         k,
@@ -353,13 +353,13 @@ pub struct Separable {
 
 impl Separable {
     pub fn new(problem: &Problem) -> Self {
-        let n = problem.candidates.len();
+        let n = problem.candidates().len();
         Separable {
             banks: PerAxis::from_fn(|a| {
                 let count = if problem.is_tuned(a) { n } else { 1 };
                 (0..count).map(|_| Response::new()).collect()
             }),
-            level_sums: problem.candidates.level_sum.clone(),
+            level_sums: problem.candidates().level_sum.clone(),
         }
     }
 }
@@ -373,14 +373,14 @@ impl Separable {
         problem: &Problem,
         state: &SearchState,
     ) {
-        let horizon = problem.options.horizon;
-        let hold_index = problem.candidates.hold;
+        let horizon = problem.options().horizon;
+        let hold_index = problem.candidates().hold;
         for axis in Axis::ALL {
             let tuned = problem.is_tuned(axis);
             let bank = &mut self.banks[axis];
             bank.par_iter_mut().enumerate().for_each(|(c, r)| {
                 let levels = if tuned {
-                    problem.candidates.levels[c]
+                    problem.candidates().levels[c]
                 } else {
                     [0, 0]
                 };
@@ -389,7 +389,7 @@ impl Separable {
             let hold = if tuned { hold_index } else { 0 };
             let hold_response = bank[hold].clone();
             for r in bank.iter_mut() {
-                r.check_against(&hold_response, &problem.limits[axis], horizon);
+                r.check_against(&hold_response, &problem.limits()[axis], horizon);
             }
         }
     }
@@ -412,7 +412,7 @@ impl Separable {
     /// Combinations whose every response is feasible (the exact search scores exactly these).
     pub(super) fn feasible_combinations(&self, problem: &Problem) -> u64 {
         problem
-            .tuned
+            .tuned()
             .iter()
             .map(|&a| self.banks[a].iter().filter(|r| r.feasible).count() as u64)
             .product()
@@ -420,7 +420,7 @@ impl Separable {
 
     /// `Σ|δ|` of the combination `picks`.
     pub(super) fn level_sum(&self, problem: &Problem, picks: &[usize; 5]) -> u32 {
-        picks[..problem.tuned.len()]
+        picks[..problem.tuned().len()]
             .iter()
             .map(|&c| self.level_sums[c])
             .sum()
@@ -428,11 +428,11 @@ impl Separable {
 
     /// Cost of holding every gain.
     pub(super) fn hold_cost(&self, machine: &Machine, problem: &Problem, k: usize) -> f64 {
-        let picks = [problem.candidates.hold; 5];
+        let picks = [problem.candidates().hold; 5];
         score(
             machine,
             k,
-            problem.options.horizon,
+            problem.options().horizon,
             self.picked(problem, &picks),
             f64::INFINITY,
         )
@@ -451,7 +451,7 @@ impl Separable {
     where
         I: IndexedParallelIterator<Item = (usize, [usize; 5])>,
     {
-        let horizon = problem.options.horizon;
+        let horizon = problem.options().horizon;
         indices
             .with_min_len(64)
             .fold(
@@ -526,7 +526,7 @@ impl Evaluator for PerCombination {
         problem: &Problem,
         state: &SearchState,
     ) -> StepOutcome {
-        let (k, horizon) = (state.k, problem.options.horizon);
+        let (k, horizon) = (state.k, problem.options().horizon);
         // The hold responses are the reference of the constraint rule (docs/model.md §7).
         let holds: Vec<Response> = Axis::ALL
             .iter()
@@ -543,7 +543,7 @@ impl Evaluator for PerCombination {
                 r
             })
             .collect();
-        let level_sums = &problem.candidates.level_sum;
+        let level_sums = &problem.candidates().level_sum;
         let combos = problem.combinations();
         let results: Vec<Option<Ranked>> = (0..combos)
             .into_par_iter()
@@ -567,13 +567,13 @@ impl Evaluator for PerCombination {
                             let c = picks[slot];
                             slot += 1;
                             level_sum += level_sums[c];
-                            problem.candidates.levels[c]
+                            problem.candidates().levels[c]
                         } else {
                             [0, 0]
                         };
                         let r = &mut scratch[i];
                         r.candidate(machine, problem, axis, state, levels);
-                        r.check_against(&holds[i], &problem.limits[axis], horizon);
+                        r.check_against(&holds[i], &problem.limits()[axis], horizon);
                         if !r.feasible {
                             return None;
                         }

@@ -73,12 +73,16 @@ impl Evaluator for Compared {
 
 /// The window of `steps` steps the check compares: the middle of the first cutting run, and the
 /// origin its warm-up starts from (one horizon before the run). `None` without cutting.
-pub fn window(machine: &Machine, problem: &Problem, steps: usize) -> Option<SegmentSpec> {
+pub fn approximation_window(
+    machine: &Machine,
+    problem: &Problem,
+    steps: usize,
+) -> Option<SegmentSpec> {
     let cutting = &machine.trajectory.cutting;
     let first = cutting.iter().position(|&c| c)?;
     let last = first + cutting[first..].iter().take_while(|&&c| c).count() - 1;
     let end_max = machine.trajectory.len() - 1;
-    let origin = first.saturating_sub(problem.options.horizon + 1);
+    let origin = first.saturating_sub(problem.options().horizon + 1);
     let start = ((first + last) / 2).max(origin);
     let end = (start + steps).min(end_max);
     (end > start).then_some(SegmentSpec {
@@ -94,7 +98,7 @@ pub fn window(machine: &Machine, problem: &Problem, steps: usize) -> Option<Segm
 
 /// Measures the problem's evaluator against the exact separable one on `window`. `None` when the
 /// problem's evaluator is exact (nothing to measure) or the window is empty.
-pub fn measure(
+pub fn measure_approximation(
     machine: &Machine,
     problem: &Problem,
     window: SegmentSpec,

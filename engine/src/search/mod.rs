@@ -14,30 +14,47 @@
 //! - [`segment`]: a segment of steps as a resumable stepper, and its checkpoint.
 //! - [`verify`]: stitching segment schedules, repairing seams, checking the true stitched run.
 
-pub mod approximate;
-pub mod candidates;
-pub mod evaluate;
-pub mod gap;
-pub mod options;
-pub mod portfolio;
-pub mod prepass;
-pub mod restart;
-pub mod segment;
-pub mod verify;
+mod approximate;
+mod candidates;
+mod evaluate;
+mod gap;
+mod options;
+mod portfolio;
+mod prepass;
+mod restart;
+mod segment;
+mod verify;
 
+// The search's one public surface: every item outside the crate names is here, by one path
+// (`oga_engine::search::…`); the submodules are private.
 pub use approximate::{Coordinate, Surrogate};
-pub use candidates::Problem;
+pub use candidates::{AxisLimits, Candidates, Offsets, Problem, QUANTITY_NAMES};
 pub use evaluate::{Evaluator, PerCombination, SearchState, Separable, StepOutcome, Tally};
-pub use options::{Case, EvaluatorKind, Member, Preset, Restart, SearchOptions};
-pub use segment::{plan_segments, Boundary, Checkpoint, SegmentResult, SegmentRun, SegmentSpec};
+pub use gap::{approximation_window, measure_approximation, ApproximationCheck};
+pub use options::{
+    combinations_over_limit, Case, EvaluatorKind, Member, Preset, Restart, SearchOptions,
+    UnknownCase, MAX_COMBINATIONS, MAX_HORIZON, MAX_LEVELS,
+};
+pub use portfolio::{
+    keep_best, segment_error_um, with_member_error, MemberChoice, MemberError, Portfolio,
+};
+pub use prepass::{
+    combine_prepasses, member_prepass, prepass, prepass_restart, prepass_searches, MemberPrepass,
+    PrepassOutcome, PREPASS_WINDOW_STEPS,
+};
+pub use segment::{
+    independent_boundaries, plan_segments, Boundary, Checkpoint, SegmentResult, SegmentRun,
+    SegmentSpec,
+};
 pub use verify::{
-    repair_seams, stitch, verify, HandOver, HandOverCheckpoint, Schedule, SeamRepair, Verification,
+    check_constraints, repair_seams, stitch, stitch_offsets, verify, Exceedances, HandOver,
+    HandOverCheckpoint, Schedule, SeamRepair, Verification, Violation,
 };
 
 /// The evaluator that runs for a problem: its options' kind, `auto` resolved by the problem's
 /// combinations per step.
 pub fn evaluator_kind(problem: &Problem) -> EvaluatorKind {
-    problem.options.evaluator.resolve(problem.combinations())
+    problem.options().evaluator.resolve(problem.combinations())
 }
 
 /// The evaluator a problem's options name.

@@ -18,7 +18,7 @@ pub enum Case {
 
 impl Case {
     /// Number of tuned gains per axis.
-    pub fn gains_per_axis(self) -> usize {
+    fn gains_per_axis(self) -> usize {
         match self {
             Case::Kp | Case::Kf => 1,
             Case::Both => 2,

@@ -50,7 +50,7 @@ pub struct Portfolio {
 /// those samples and the restart gains on every other.
 pub fn segment_error_um(machine: &Machine, problem: &Problem, result: &SegmentResult) -> f64 {
     let s = result.segment;
-    let restart = problem.gains(&problem.restart);
+    let restart = problem.gains(&problem.restart());
     let run = machine.simulate(|k| {
         if k > s.start && k <= s.end {
             problem.gains(&result.offsets[k - s.start - 1])
@@ -68,7 +68,11 @@ pub fn segment_error_um(machine: &Machine, problem: &Problem, result: &SegmentRe
 
 /// `result` with its [`SegmentResult::error_um`] measured when it is a portfolio member's search
 /// (a segment task's last act).
-pub fn measured(machine: &Machine, problem: &Problem, mut result: SegmentResult) -> SegmentResult {
+pub fn with_member_error(
+    machine: &Machine,
+    problem: &Problem,
+    mut result: SegmentResult,
+) -> SegmentResult {
     if result.segment.member.is_some() {
         result.error_um = Some(segment_error_um(machine, problem, &result));
     }
@@ -77,8 +81,8 @@ pub fn measured(machine: &Machine, problem: &Problem, mut result: SegmentResult)
 
 /// Keeps one search per piece: results whose specs name no member pass through; those that do
 /// are grouped by `(start, end)` and the one with the lowest [`segment_error_um`] is kept (as
-/// [`measured`] gave it, else measured here).
-pub fn choose(
+/// [`with_member_error`] gave it, else measured here).
+pub fn keep_best(
     machine: &Machine,
     problem: &Problem,
     mut results: Vec<SegmentResult>,

@@ -101,7 +101,7 @@ pub fn prepass_restart(
     on_step: &mut dyn FnMut(),
 ) -> PrepassOutcome {
     let mut outcome = PrepassOutcome {
-        restart: problem.restart,
+        restart: problem.restart(),
         first_run_um: Vec::new(),
         chosen: 0,
         member: None,
@@ -116,12 +116,12 @@ pub fn prepass_restart(
         outcome.first_run_um.push(error);
         if error < best {
             best = error;
-            outcome.restart = current.restart;
+            outcome.restart = current.restart();
             outcome.chosen = outcome.first_run_um.len() - 1;
         }
-        let start = current.restart;
+        let start = current.restart();
         current = current.with_restart(end);
-        if current.restart == start {
+        if current.restart() == start {
             break;
         }
     }
@@ -140,7 +140,7 @@ pub fn member_prepass(
 ) -> PrepassOutcome {
     let p = problem.member(member);
     let mut evaluator = evaluator_for(&p);
-    let runs = p.options.prepass_runs();
+    let runs = p.options().prepass_runs();
     let mut outcome = prepass_restart(machine, &p, runs, evaluator.as_mut(), on_step);
     outcome.member = member;
     outcome

@@ -10,29 +10,29 @@
 
 use super::candidates::{Offsets, Problem};
 use super::evaluate::{shifted, Response, SearchState, StepOutcome};
-use crate::axis::{Axis, PerAxis};
+use crate::axis::PerAxis;
 use crate::trajectory::Machine;
 
 /// Whether any sample `k+1 … k+N` of the horizon cuts.
 pub fn horizon_cuts(machine: &Machine, problem: &Problem, k: usize) -> bool {
     let cutting = &machine.trajectory.cutting;
-    let end = (k + problem.options.horizon).min(cutting.len() - 1);
+    let end = (k + problem.options().horizon).min(cutting.len() - 1);
     cutting[(k + 1).min(end + 1)..=end].iter().any(|&c| c)
 }
 
 /// The return step at `state`: per tuned axis, the admissible change nearest to the restart
 /// offsets (see the module documentation).
 pub fn return_step(machine: &Machine, problem: &Problem, state: &SearchState) -> StepOutcome {
-    let horizon = problem.options.horizon;
+    let horizon = problem.options().horizon;
     let mut levels = PerAxis::from_fn(|_| [0, 0]);
     let (mut hold, mut probe) = (Response::new(), Response::new());
-    for &axis in &problem.tuned {
+    for &axis in problem.tuned() {
         let current = state.offsets[axis];
-        let target = problem.restart[axis];
+        let target = problem.restart()[axis];
         if current == target {
             continue;
         }
-        let limits = &problem.limits[axis];
+        let limits = &problem.limits()[axis];
         hold.candidate(machine, problem, axis, state, [0, 0]);
         let admissible = |probe: &mut Response, change: Offsets| {
             probe.candidate(machine, problem, axis, state, change);
@@ -63,7 +63,7 @@ fn jump_or_ramp(
 ) -> Offsets {
     let gap = [target[0] - current[0], target[1] - current[1]];
     let largest_level = problem
-        .candidates
+        .candidates()
         .levels
         .iter()
         .map(|l| l[0].abs().max(l[1].abs()))
@@ -82,10 +82,10 @@ fn jump_or_ramp(
     };
     let mut best: Option<(u32, u32, Offsets)> = None;
     for (&c, &sum) in problem
-        .candidates
+        .candidates()
         .levels
         .iter()
-        .zip(&problem.candidates.level_sum)
+        .zip(&problem.candidates().level_sum)
     {
         let key = (distance(c), sum);
         if best.is_some_and(|(d, s, _)| (d, s) <= key) {
@@ -96,11 +96,4 @@ fn jump_or_ramp(
         }
     }
     best.map_or([0, 0], |(_, _, c)| c)
-}
-
-/// Whether every axis stands at its restart offsets in `state`.
-pub fn at_restart(problem: &Problem, state: &SearchState) -> bool {
-    Axis::ALL
-        .iter()
-        .all(|&a| state.offsets[a] == problem.restart[a])
 }

@@ -344,7 +344,7 @@ impl<'a> SegmentRun<'a> {
             for axis in Axis::ALL {
                 let o = offsets[axis];
                 let admissible = if problem.is_tuned(axis) {
-                    problem.limits[axis].admits(problem.gains_at(axis, o))
+                    problem.limits()[axis].admits(problem.gains_at(axis, o))
                 } else {
                     o == [0, 0]
                 };
@@ -401,7 +401,7 @@ impl<'a> SegmentRun<'a> {
             state.offsets[axis] = shifted(state.offsets[axis], outcome.levels[axis]);
         }
         let gains = self.problem.gains(&state.offsets);
-        let until = (state.k + self.problem.options.receding_step).min(self.cp.segment.end);
+        let until = (state.k + self.problem.options().receding_step).min(self.cp.segment.end);
         let setpoints = &self.machine.trajectory.setpoints;
         while state.k < until {
             state.k += 1;
@@ -450,8 +450,8 @@ impl<'a> SegmentRun<'a> {
 }
 
 /// The state at sample `k` of the whole prefix simulated with the restart gains held.
-pub fn restart_prefix(machine: &Machine, problem: &Problem, k: usize) -> SearchState {
-    let gains = problem.gains(&problem.restart);
+fn restart_prefix(machine: &Machine, problem: &Problem, k: usize) -> SearchState {
+    let gains = problem.gains(&problem.restart());
     let mut drives = machine.initial_states();
     for q in &machine.trajectory.setpoints[1..=k] {
         for axis in Axis::ALL {
@@ -461,6 +461,6 @@ pub fn restart_prefix(machine: &Machine, problem: &Problem, k: usize) -> SearchS
     SearchState {
         k,
         drives,
-        offsets: problem.restart,
+        offsets: problem.restart(),
     }
 }

@@ -181,7 +181,7 @@ impl<'a> HandOver<'a> {
             SearchState {
                 k: 0,
                 drives: machine.initial_states(),
-                offsets: problem.restart,
+                offsets: problem.restart(),
             },
             |s| s.start_state,
         );
@@ -478,7 +478,7 @@ fn breaks_rule(
             return false;
         }
         let drive = &machine.drives[axis];
-        let lim = &problem.limits[axis];
+        let lim = &problem.limits()[axis];
         let gains = problem.gains_at(axis, offsets[axis]);
         let (mut held, mut moved) = (state.drives[axis], state.drives[axis]);
         let i = axis.index();
@@ -578,7 +578,7 @@ pub fn check_constraints(
     let mut drives = machine.initial_states();
     for (k, q) in machine.trajectory.setpoints.iter().enumerate().skip(1) {
         for axis in Axis::ALL {
-            let lim = &problem.limits[axis];
+            let lim = &problem.limits()[axis];
             let drive = &machine.drives[axis];
             let mut held = drives[axis];
             let hold = quantities(&drive.step(&mut held, q[axis.index()], schedule[k - 1][axis]));
@@ -640,7 +640,7 @@ pub fn verify(
     let oga = run.contour_summary(cutting);
     let improvement_pct = crate::contour::improvement_pct(reference.mean_abs_um, oga.mean_abs_um);
     let (violations, oga_exceedances) = check_constraints(machine, problem, schedule);
-    let constant = vec![problem.reference; machine.trajectory.len()];
+    let constant = vec![problem.reference(); machine.trajectory.len()];
     let (_, reference_exceedances) = check_constraints(machine, problem, &constant);
     (
         run,

@@ -286,7 +286,7 @@ fn summary_table(report: &Report, wall_s: Option<f64>) -> String {
         t.push_str("</tr>");
     }
     t.push_str("</table><table id=\"outcome\">");
-    let ex = |e: &oga_engine::search::verify::Exceedances| {
+    let ex = |e: &oga_engine::search::Exceedances| {
         format!(
             "velocity {}, acceleration {}, jerk {}, current {}, current change {}",
             e.velocity, e.acceleration, e.jerk, e.current, e.current_change

@@ -6,7 +6,7 @@
 use super::rows::{Claimed, LeasedTask};
 use super::{Result, Store, StoreError};
 use oga_api::wire::{JobStatus, TaskKind};
-use oga_engine::search::options::Member;
+use oga_engine::search::Member;
 use sqlx::{Sqlite, Transaction};
 
 /// `id, job_id, kind, attempt, segment_json, member, checkpoint_hash` of a claimed task.

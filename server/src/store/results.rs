@@ -10,7 +10,7 @@ use oga_api::spec::JobSpec;
 use oga_api::wire::{JobStatus, PreparedArtifact, RobustnessShare, TaskKind, VerifyArtifact};
 use oga_api::workflow::{self, Completed, Step};
 use oga_engine::robustness::{self, ReferenceOnModels, ScheduleOnModels, TASK_MODELS};
-use oga_engine::search::prepass::{combine_prepasses, prepass_searches, PrepassOutcome};
+use oga_engine::search::{combine_prepasses, prepass_searches, PrepassOutcome};
 use oga_engine::search::{Boundary, SegmentResult, SegmentSpec};
 use sqlx::{Sqlite, Transaction};
 
@@ -355,7 +355,7 @@ impl Store {
         &self,
         tx: &mut Transaction<'static, Sqlite>,
         job: &str,
-        searches: &[Option<oga_engine::search::options::Member>],
+        searches: &[Option<oga_engine::search::Member>],
         prepared: &PreparedArtifact,
         hash: &str,
         now: i64,

@@ -3,7 +3,7 @@
 //! silent default.
 
 use oga_api::wire::{JobStatus, Phase, TaskKind, TaskState};
-use oga_engine::search::options::Member;
+use oga_engine::search::Member;
 use oga_engine::search::{Case, SegmentSpec};
 
 /// A job row.

@@ -28,16 +28,15 @@ use oga_engine::robustness::{
     assess, cases, reference_on_models, schedule_on_models, ReferenceOnModels, ScheduleOnModels,
     TASK_MODELS,
 };
-use oga_engine::search::options::Member;
-use oga_engine::search::options::{combinations_over_limit, MAX_COMBINATIONS};
-use oga_engine::search::portfolio::{choose, measured, Portfolio};
-use oga_engine::search::prepass::{
-    combine_prepasses, member_prepass, prepass_searches, PrepassOutcome,
-};
+use oga_engine::search::Member;
+use oga_engine::search::{approximation_window, measure_approximation};
+use oga_engine::search::{combinations_over_limit, MAX_COMBINATIONS};
+use oga_engine::search::{combine_prepasses, member_prepass, prepass_searches, PrepassOutcome};
 use oga_engine::search::{
-    evaluator_for, gap, plan_segments, stitch, verify, Case, HandOver, HandOverCheckpoint, Problem,
+    evaluator_for, plan_segments, stitch, verify, Case, HandOver, HandOverCheckpoint, Problem,
     Restart, Schedule, SeamRepair, SegmentResult, SegmentRun, SegmentSpec,
 };
+use oga_engine::search::{keep_best, with_member_error, Portfolio};
 use oga_engine::trajectory::{Machine, Run};
 use rayon::prelude::*;
 use std::sync::atomic::{AtomicUsize, Ordering};
@@ -161,7 +160,7 @@ impl Prepared {
     pub fn prepass_searches(&self) -> Vec<Option<Member>> {
         match self.prepass {
             Some(_) => Vec::new(),
-            None => prepass_searches(&self.problem.options),
+            None => prepass_searches(self.problem.options()),
         }
     }
 
@@ -176,10 +175,10 @@ impl Prepared {
     pub fn artifact(&self) -> PreparedArtifact {
         PreparedArtifact {
             trajectory: self.machine.trajectory.clone(),
-            tuned: self.problem.tuned.clone(),
+            tuned: self.problem.tuned().to_vec(),
             reference_gains: self.reference_gains,
             calibration: self.calibration.clone(),
-            restart: self.problem.restart,
+            restart: self.problem.restart(),
             restart_calibration: self.restart_calibration.clone(),
             prepass: self.prepass.clone(),
             plan: self.plan.clone(),
@@ -229,7 +228,7 @@ impl Prepared {
 
 /// The segments of a prepared job (the same plan offline and on the server).
 pub fn segments(prepared: &Prepared) -> Vec<SegmentSpec> {
-    plan_segments(&prepared.machine.trajectory, &prepared.problem.options)
+    plan_segments(&prepared.machine.trajectory, prepared.problem.options())
 }
 
 /// Searches one segment from the prefix with `K*`, calling `on_step` after each step.
@@ -244,7 +243,7 @@ pub fn run_segment(
     while run.step(ev.as_mut()).is_some() {
         on_step();
     }
-    measured(&prepared.machine, &prepared.problem, run.finish())
+    with_member_error(&prepared.machine, &prepared.problem, run.finish())
 }
 
 /// The hand-over of a job's segments to the true stitched run (docs/model.md §12), fresh or resumed
@@ -256,9 +255,9 @@ pub fn hand_over(
     results: Vec<SegmentResult>,
     checkpoint: Option<HandOverCheckpoint>,
 ) -> Result<(HandOver<'_>, Portfolio), WorkerError> {
-    let merge = !prepared.problem.options.reconcile;
+    let merge = !prepared.problem.options().reconcile;
     let (m, p) = (&prepared.machine, &prepared.problem);
-    let (results, portfolio) = choose(m, p, results);
+    let (results, portfolio) = keep_best(m, p, results);
     let h = match checkpoint {
         Some(cp) => HandOver::resume(m, p, results, merge, cp)?,
         None => HandOver::new(m, p, results, merge),
@@ -479,12 +478,12 @@ pub fn conclude(
         }
     };
     let dense = report::dense_metrics(spec, &prepared, &run)?;
-    let approximation = gap::window(
+    let approximation = approximation_window(
         &prepared.machine,
         &prepared.problem,
-        prepared.problem.options.approximation_steps,
+        prepared.problem.options().approximation_steps,
     )
-    .and_then(|w| gap::measure(&prepared.machine, &prepared.problem, w));
+    .and_then(|w| measure_approximation(&prepared.machine, &prepared.problem, w));
     let t_verify = t2.elapsed().as_secs_f64();
 
     let report = report::build(

@@ -12,8 +12,8 @@ use oga_engine::axis::{Axis, PerAxis};
 use oga_engine::contour::{improvement_pct, DenseReference, ErrorSummary};
 use oga_engine::error::FieldError;
 use oga_engine::robustness::Robustness;
-use oga_engine::search::gap::ApproximationCheck;
-use oga_engine::search::portfolio::Portfolio;
+use oga_engine::search::ApproximationCheck;
+use oga_engine::search::Portfolio;
 use oga_engine::search::{
     evaluator_kind, Boundary, Schedule, SeamRepair, SegmentResult, Verification,
 };
@@ -65,7 +65,7 @@ pub(super) fn build(
     let tally = results
         .iter()
         .fold(portfolio.unkept, |t, r| t.merged(r.tally));
-    let o = &prepared.problem.options;
+    let o = &prepared.problem.options();
     let segments = segment_metrics(prepared, results, seams, portfolio, run);
     Report {
         job: spec.name.clone(),
@@ -99,7 +99,7 @@ pub(super) fn build(
             case: o.case,
             preset: o.preset,
             searches_per_segment: o.preset.members(o.case).len(),
-            tuned_axes: prepared.problem.tuned.clone(),
+            tuned_axes: prepared.problem.tuned().to_vec(),
             evaluator: evaluator_kind(&prepared.problem),
             approximation,
             horizon: o.horizon,
@@ -169,8 +169,8 @@ pub(super) fn dense_metrics(
 /// The restart point of a job and the run held at it.
 fn restart_metrics(prepared: &Prepared, verification: &Verification) -> RestartMetrics {
     let p = &prepared.problem;
-    let gains = p.gains(&p.restart);
-    let (held_mean_abs_um, held_improvement_pct) = if p.restart == PerAxis::default() {
+    let gains = p.gains(&p.restart());
+    let (held_mean_abs_um, held_improvement_pct) = if p.restart() == PerAxis::default() {
         (verification.reference.mean_abs_um, 0.0)
     } else {
         let cutting = &prepared.machine.trajectory.cutting;
@@ -183,9 +183,9 @@ fn restart_metrics(prepared: &Prepared, verification: &Verification) -> RestartM
         (held, improvement_pct(r, held))
     };
     RestartMetrics {
-        kind: p.options.restart,
+        kind: p.options().restart,
         gains: p
-            .tuned
+            .tuned()
             .iter()
             .map(|&a| (a.name().to_string(), gains[a]))
             .collect(),
@@ -204,7 +204,7 @@ fn segment_metrics(
     portfolio: &Portfolio,
     run: &Run,
 ) -> SegmentMetrics {
-    let o = &prepared.problem.options;
+    let o = &prepared.problem.options();
     let cutting = &prepared.machine.trajectory.cutting;
     let seam_of = |index: usize| seams.iter().find(|s| s.segment == index);
     let per_segment: Vec<SegmentReport> = results
