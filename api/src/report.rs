@@ -292,6 +292,13 @@ pub struct Report {
     #[serde(default, skip_serializing_if = "Option::is_none")]
     #[schema(value_type = Option<Object>)]
     pub robustness: Option<oga_engine::robustness::Robustness>,
+    /// The schedule and `K*` replayed on held-out models of another structure (an independent
+    /// simulator, another current delay, Stribeck friction, a slower velocity loop, encoder
+    /// quantisation, lost motion; `engine::heldout`), which no search scores on: what to expect
+    /// on the machine.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[schema(value_type = Option<Object>)]
+    pub held_out: Option<oga_engine::heldout::HeldOut>,
     /// Wall times of `prepare`, `search` and `verify`, s (in a distributed run the verify task's
     /// own; the job row has the wall time of the whole job).
     pub elapsed_s: BTreeMap<String, f64>,
@@ -378,6 +385,18 @@ impl std::fmt::Display for Report {
                 d.points_per_sample,
                 d.chord_sag.max_abs_um,
                 d.chord_sag.mean_abs_um
+            )?;
+        }
+        if let Some(h) = &self.held_out {
+            writeln!(
+                f,
+                "held out     on {} models no search scores on: worst {:.2} % ({}), median {:.2} %, \
+                 {:.0} % of the nominal kept",
+                h.cases.len(),
+                h.worst_pct,
+                h.worst_variant,
+                h.median_pct,
+                100.0 * h.worst_share,
             )?;
         }
         if let Some(r) = &self.robustness {

@@ -9,6 +9,8 @@
 //! - [`calibrate`]: the best fixed gains `K*` on the paper's grid (docs/model.md §9).
 //! - [`search`]: the receding-horizon search, its evaluators, segments and verification.
 //! - [`robustness`]: a schedule replayed on perturbed models (inertia, friction, current lag).
+//! - [`heldout`]: a schedule replayed on held-out models of another structure, among them a
+//!   second, independent simulator of the drive.
 //! - [`profile`]: the machine profile (every per-axis parameter of docs/model.md §3) and its validation.
 //! - [`drive`]: the cascaded feed-drive simulator of one axis (docs/model.md §3).
 //! - [`identify`]: fits an axis's drive parameters to a recorded servo trace (docs/model.md §3).
@@ -35,6 +37,7 @@ pub mod wave;
 
 pub mod drive;
 pub mod error;
+pub mod heldout;
 pub mod identify;
 
 pub mod profile;

@@ -111,6 +111,17 @@ pub fn cases() -> Vec<Factors> {
     cases
 }
 
+/// The median of `values` (the mean of the middle two for an even count); `values` not empty.
+pub(crate) fn median(mut values: Vec<f64>) -> f64 {
+    values.sort_by(f64::total_cmp);
+    let mid = values.len() / 2;
+    if values.len().is_multiple_of(2) {
+        0.5 * (values[mid - 1] + values[mid])
+    } else {
+        values[mid]
+    }
+}
+
 /// SplitMix64 → [0, 1): seeded, reproducible draws (also the sensor noise of the identify tests).
 pub(crate) fn uniform(state: &mut u64) -> f64 {
     *state = state.wrapping_add(0x9E37_79B9_7F4A_7C15);
@@ -274,14 +285,7 @@ pub fn summarize(
         .iter()
         .min_by(|a, b| a.improvement_pct.total_cmp(&b.improvement_pct))
         .expect("cases are not empty");
-    let mut sorted: Vec<f64> = cases.iter().map(|c| c.improvement_pct).collect();
-    sorted.sort_by(f64::total_cmp);
-    let mid = sorted.len() / 2;
-    let median = if sorted.len().is_multiple_of(2) {
-        0.5 * (sorted[mid - 1] + sorted[mid])
-    } else {
-        sorted[mid]
-    };
+    let median = median(cases.iter().map(|c| c.improvement_pct).collect());
     // The one-at-a-time cases are the first eight: parameter i at −bound (i) and +bound (4 + i).
     let names = [
         "inertia",

@@ -160,6 +160,13 @@ impl Machine {
                 samples[axis].push(s);
             }
         }
+        self.run_of(samples)
+    }
+
+    /// The run whose drives gave `samples` (one per setpoint on every axis): the joint
+    /// positions and their errors against the reference.
+    pub fn run_of(&self, samples: PerAxis<Vec<DriveSample>>) -> Run {
+        let n = self.trajectory.len();
         let positions: Vec<Joints> = (0..n)
             .map(|k| Axis::ALL.map(|a| samples[a][k].position))
             .collect();

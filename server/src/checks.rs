@@ -28,6 +28,7 @@ use oga_engine::axis::Gains;
 use oga_engine::axis::{Axis, PerAxis};
 use oga_engine::contour::{improvement_pct, Window};
 use oga_engine::error::FieldError;
+use oga_engine::heldout::{held_out, HeldOut};
 use oga_engine::profile::MachineProfile;
 use oga_engine::search::PrepassOutcome;
 use oga_engine::search::{plan_segments, SegmentResult, SegmentSpec};
@@ -166,8 +167,8 @@ pub fn check_plan(spec: &JobSpec, delivered: &Trajectory) -> Result<(), FieldErr
     }
 }
 
-/// Simulates the schedule and `K*` once more and checks the report's REF, OGA and improvement
-/// against them.
+/// Simulates the schedule and `K*` once more, on the nominal model and on every held-out model,
+/// and checks the report's REF, OGA, improvement and held-out figures against them.
 pub fn check_figures(
     spec: &JobSpec,
     prepared: &PreparedArtifact,
@@ -191,19 +192,28 @@ pub fn check_figures(
         .simulate(|k| gains[k.min(gains.len() - 1)])
         .contour_summary(cutting)
         .mean_abs_um;
-    let figures = [
+    let improvement = improvement_pct(reference, oga);
+    let mut figures = vec![
         (
-            "report.reference.mean_abs_um",
+            "report.reference.mean_abs_um".to_string(),
             report.reference.mean_abs_um,
             reference,
         ),
-        ("report.oga.mean_abs_um", report.oga.mean_abs_um, oga),
+        ("report.oga.mean_abs_um".into(), report.oga.mean_abs_um, oga),
         (
-            "report.oga.improvement_pct",
+            "report.oga.improvement_pct".into(),
             report.oga.improvement_pct,
-            improvement_pct(reference, oga),
+            improvement,
         ),
     ];
+    let Some(reported) = &report.held_out else {
+        return Err(FieldError::new(
+            "report.held_out",
+            "is missing: a verify task replays the schedule on the held-out models",
+        ));
+    };
+    let server = held_out(&machine, prepared.reference_gains, &gains, improvement);
+    figures.extend(held_out_figures(reported, &server)?);
     for (field, reported, simulated) in figures {
         let same = (reported - simulated).abs() <= FIGURE_TOLERANCE * simulated.abs().max(1e-12);
         if !same {
@@ -216,6 +226,61 @@ pub fn check_figures(
         }
     }
     Ok(())
+}
+
+/// The held-out figures of a report beside the server's own, as (field, reported, server's);
+/// an error where the models themselves differ.
+fn held_out_figures(
+    reported: &HeldOut,
+    server: &HeldOut,
+) -> Result<Vec<(String, f64, f64)>, FieldError> {
+    let names = |h: &HeldOut| {
+        h.cases
+            .iter()
+            .map(|c| c.variant.clone())
+            .collect::<Vec<_>>()
+    };
+    if names(reported) != names(server) {
+        return Err(FieldError::new(
+            "report.held_out.cases",
+            format!("are not the server's held-out models {:?}", names(server)),
+        ));
+    }
+    if reported.worst_variant != server.worst_variant {
+        return Err(FieldError::new(
+            "report.held_out.worst_variant",
+            format!("is not the one the server finds, {}", server.worst_variant),
+        ));
+    }
+    let mut figures = vec![
+        (
+            "report.held_out.nominal_pct".to_string(),
+            reported.nominal_pct,
+            server.nominal_pct,
+        ),
+        (
+            "report.held_out.worst_pct".into(),
+            reported.worst_pct,
+            server.worst_pct,
+        ),
+        (
+            "report.held_out.median_pct".into(),
+            reported.median_pct,
+            server.median_pct,
+        ),
+        (
+            "report.held_out.worst_share".into(),
+            reported.worst_share,
+            server.worst_share,
+        ),
+    ];
+    for (i, (r, s)) in reported.cases.iter().zip(&server.cases).enumerate() {
+        let at = |f: &str| format!("report.held_out.cases[{i}].{f}");
+        figures.push((at("ref_mean_abs_um"), r.ref_mean_abs_um, s.ref_mean_abs_um));
+        figures.push((at("oga_mean_abs_um"), r.oga_mean_abs_um, s.oga_mean_abs_um));
+        figures.push((at("improvement_pct"), r.improvement_pct, s.improvement_pct));
+    }
+    Ok(figures)
 }
 
 /// Checks that every offset lies on the lattice of the job's tuned axes (zero on the others) with

@@ -123,6 +123,22 @@ fn report_figures_that_the_schedule_does_not_give_are_refused() {
     report.oga.improvement_pct = 1000.0;
     let e = check_figures(&h.spec, &h.prepared, &h.schedule, &report).unwrap_err();
     assert_eq!(e.field, "report.oga.improvement_pct");
+    let mut report = h.report.clone();
+    let held_out = report
+        .held_out
+        .as_mut()
+        .expect("a verify report has held-out figures");
+    held_out.worst_pct = held_out.nominal_pct;
+    let e = check_figures(&h.spec, &h.prepared, &h.schedule, &report).unwrap_err();
+    assert_eq!(e.field, "report.held_out.worst_pct");
+    let mut report = h.report.clone();
+    report.held_out.as_mut().unwrap().cases[1].variant = "a kinder model".into();
+    let e = check_figures(&h.spec, &h.prepared, &h.schedule, &report).unwrap_err();
+    assert_eq!(e.field, "report.held_out.cases");
+    let mut report = h.report.clone();
+    report.held_out = None;
+    let e = check_figures(&h.spec, &h.prepared, &h.schedule, &report).unwrap_err();
+    assert_eq!(e.field, "report.held_out");
     // A schedule other than the one the report measured: the figures no longer match.
     let mut other = h.schedule.clone();
     let g = h.prepared.reference_gains;

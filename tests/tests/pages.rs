@@ -236,6 +236,16 @@ fn the_job_page_shows_every_plot_and_the_numbers_of_the_report() {
         );
         assert!(html.contains(c.label.as_str()), "{:?}", c.label);
     }
+    // The held-out models come first: what to expect on the machine.
+    let held_out = report.held_out.as_ref().expect("held-out figures");
+    for (i, c) in held_out.cases.iter().enumerate() {
+        assert_eq!(
+            cell(&html, &format!("held_out.cases[{i}].improvement_pct")),
+            format!("{:.2} %", c.improvement_pct)
+        );
+    }
+    let first = |needle: &str| html.find(needle).unwrap_or_else(|| panic!("{needle}"));
+    assert!(first("id=\"held-out\"") < first("<h2>REF vs OGA</h2>"));
     assert_eq!(cell(&html, "oga.violations"), "0");
     assert_eq!(cell(&html, "search.evaluator"), "separable (exact)");
     // A JSON tool path goes through every point; its rests are its blocks'.

@@ -60,6 +60,14 @@ fn improvement_1000_pct(v: &mut Value, _: &str) {
     v["report"]["oga"]["improvement_pct"] = 1000.0.into();
 }
 
+fn held_out_flattered(v: &mut Value, _: &str) {
+    v["report"]["held_out"]["cases"][0]["oga_mean_abs_um"] = 1e-6.into();
+}
+
+fn held_out_dropped(v: &mut Value, _: &str) {
+    v["report"].as_object_mut().unwrap().remove("held_out");
+}
+
 fn tuned_x_c(v: &mut Value, _: &str) {
     v["report"]["search"]["tuned_axes"] = serde_json::json!(["x", "c"]);
 }
@@ -120,6 +128,16 @@ fn tampers(kind: TaskKind) -> &'static [Tamper] {
                 "1000 %",
                 improvement_1000_pct,
                 "result.report.oga.improvement_pct",
+            ),
+            (
+                "held-out OGA 1e-6 µm",
+                held_out_flattered,
+                "result.report.held_out.cases[0].oga_mean_abs_um",
+            ),
+            (
+                "held-out figures left out",
+                held_out_dropped,
+                "result.report.held_out",
             ),
             (
                 "tuned axes [x,c]",

@@ -241,6 +241,23 @@ fn every_received_object_refuses_an_unknown_field() {
                 json!({"member": "kp_coarse", "first_run_um": [0.2, 0.1], "chosen": 1}),
             ),
         ),
+        (
+            "HeldOut",
+            refuses_unknown::<oga_engine::heldout::HeldOut>(
+                "HeldOut",
+                json!({"nominal_pct": 80.0, "worst_pct": 40.0, "worst_variant": "v",
+                    "median_pct": 70.0, "worst_share": 0.5, "cases": [{"variant": "v",
+                    "ref_mean_abs_um": 1.0, "oga_mean_abs_um": 0.6, "improvement_pct": 40.0}]}),
+            ),
+        ),
+        (
+            "HeldOutCase",
+            refuses_unknown::<oga_engine::heldout::HeldOutCase>(
+                "HeldOutCase",
+                json!({"variant": "v", "ref_mean_abs_um": 1.0, "oga_mean_abs_um": 0.6,
+                    "improvement_pct": 40.0}),
+            ),
+        ),
     ];
     let failures: Vec<String> = cases.into_iter().filter_map(|(_, r)| r.err()).collect();
     assert!(failures.is_empty(), "{failures:#?}");

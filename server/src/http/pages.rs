@@ -467,15 +467,41 @@ fn plan_rows(plan: &oga_engine::plan::PlanSummary) -> Vec<(String, &'static str,
     ]
 }
 
+/// The held-out models first: what the user should expect on the machine. Each cell's id names
+/// its place in the report (`held_out.cases[i].…`).
+fn held_out_table(h: &oga_engine::heldout::HeldOut) -> String {
+    let mut t = format!(
+        "<h2>What to expect on the machine</h2><p id=\"held-out\">The schedule and K* on {} \
+         held-out models of another structure, which no search scores on: worst {:.2} % ({}), \
+         median {:.2} %, {:.0} % of the nominal {:.2} % kept.</p>",
+        h.cases.len(),
+        h.worst_pct,
+        escape(&h.worst_variant),
+        h.median_pct,
+        100.0 * h.worst_share,
+        h.nominal_pct,
+    );
+    t.push_str(&cases_table(
+        "held_out",
+        h.cases.iter().map(|c| {
+            (
+                c.variant.as_str(),
+                c.ref_mean_abs_um,
+                c.oga_mean_abs_um,
+                c.improvement_pct,
+            )
+        }),
+    ));
+    t
+}
+
 /// The schedule and `K*` replayed on perturbed models, one row per model; each cell's id names
 /// its place in the report (`robustness.cases[i].…`).
 fn robustness_table(r: &oga_engine::robustness::Robustness) -> String {
     let mut t = format!(
         "<h2>Robustness to model error</h2><p id=\"robustness\">The same schedule and K* on {} \
          perturbed models: worst {:.2} % ({}), median {:.2} %, {:.0} % of the nominal {:.2} % kept; \
-         most harmful: {}. These perturbations change REF as much as OGA.</p>\
-         <table id=\"robustness-cases\"><tr><th class=\"l\">model</th><th>REF mean |ε_C| µm</th>\
-         <th>OGA mean |ε_C| µm</th><th>improvement</th></tr>",
+         most harmful: {}. These perturbations change REF as much as OGA.</p>",
         r.cases.len(),
         r.worst_pct,
         escape(&r.worst_case),
@@ -484,16 +510,38 @@ fn robustness_table(r: &oga_engine::robustness::Robustness) -> String {
         r.nominal_pct,
         escape(&r.most_harmful)
     );
-    for (i, c) in r.cases.iter().enumerate() {
+    t.push_str(&cases_table(
+        "robustness",
+        r.cases.iter().map(|c| {
+            (
+                c.label.as_str(),
+                c.ref_mean_abs_um,
+                c.oga_mean_abs_um,
+                c.improvement_pct,
+            )
+        }),
+    ));
+    t
+}
+
+/// One row per model — its name, REF and OGA mean |ε_C| (µm) and the improvement (%) — in a
+/// table `{section}-cases` whose cells are `{section}.cases[i].…`.
+fn cases_table<'a>(section: &str, rows: impl Iterator<Item = (&'a str, f64, f64, f64)>) -> String {
+    let mut t = format!(
+        "<table id=\"{}-cases\"><tr><th class=\"l\">model</th><th>REF mean |ε_C| µm</th>\
+         <th>OGA mean |ε_C| µm</th><th>improvement</th></tr>",
+        section.replace('_', "-")
+    );
+    for (i, (name, reference, oga, improvement)) in rows.enumerate() {
         let _ = write!(
             t,
-            "<tr><th class=\"l\">{}</th><td id=\"robustness.cases[{i}].ref_mean_abs_um\">{}</td>\
-             <td id=\"robustness.cases[{i}].oga_mean_abs_um\">{}</td>\
-             <td id=\"robustness.cases[{i}].improvement_pct\">{:.2} %</td></tr>",
-            escape(&c.label),
-            um(Some(c.ref_mean_abs_um)),
-            um(Some(c.oga_mean_abs_um)),
-            c.improvement_pct
+            "<tr><th class=\"l\">{}</th><td id=\"{section}.cases[{i}].ref_mean_abs_um\">{}</td>\
+             <td id=\"{section}.cases[{i}].oga_mean_abs_um\">{}</td>\
+             <td id=\"{section}.cases[{i}].improvement_pct\">{:.2} %</td></tr>",
+            escape(name),
+            um(Some(reference)),
+            um(Some(oga)),
+            improvement
         );
     }
     t.push_str("</table>");
@@ -538,6 +586,9 @@ pub(crate) async fn job(
     };
     let report: Report = serde_json::from_slice(&load(result.report).await?)
         .map_err(|e| ApiError::Internal(e.to_string()))?;
+    if let Some(h) = &report.held_out {
+        body.push_str(&held_out_table(h));
+    }
     body.push_str("<h2>REF vs OGA</h2>");
     let wall_s = row
         .started_ms

@@ -21,6 +21,7 @@ use oga_engine::axis::Gains;
 use oga_engine::axis::{Axis, PerAxis};
 use oga_engine::calibrate::{calibrate, calibrate_gains, Calibration};
 use oga_engine::error::FieldError;
+use oga_engine::heldout::held_out;
 use oga_engine::plan::PlanSummary;
 use oga_engine::profile::MachineProfile;
 use oga_engine::program::Notes;
@@ -484,6 +485,12 @@ pub fn conclude(
         prepared.problem.options().approximation_steps,
     )
     .and_then(|w| measure_approximation(&prepared.machine, &prepared.problem, w));
+    let held_out = held_out(
+        &prepared.machine,
+        prepared.reference_gains,
+        &schedule,
+        verification.improvement_pct,
+    );
     let t_verify = t2.elapsed().as_secs_f64();
 
     let report = report::build(
@@ -498,6 +505,7 @@ pub fn conclude(
             run: &run,
             verification: &verification,
             robustness,
+            held_out: Some(held_out),
             dense,
             approximation,
         },

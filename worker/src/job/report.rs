@@ -11,6 +11,7 @@ use oga_api::wire::{ScheduleDoc, ScheduleRow};
 use oga_engine::axis::{Axis, PerAxis};
 use oga_engine::contour::{improvement_pct, DenseReference, ErrorSummary};
 use oga_engine::error::FieldError;
+use oga_engine::heldout::HeldOut;
 use oga_engine::robustness::Robustness;
 use oga_engine::search::ApproximationCheck;
 use oga_engine::search::Portfolio;
@@ -32,6 +33,7 @@ pub(super) struct Verified<'a> {
     pub run: &'a Run,
     pub verification: &'a Verification,
     pub robustness: Option<Robustness>,
+    pub held_out: Option<HeldOut>,
     pub dense: Option<DenseMetrics>,
     pub approximation: Option<ApproximationCheck>,
 }
@@ -54,6 +56,7 @@ pub(super) fn build(
         run,
         verification,
         robustness,
+        held_out,
         dense,
         approximation,
     } = verified;
@@ -115,6 +118,7 @@ pub(super) fn build(
         segments,
         dense,
         robustness,
+        held_out,
         elapsed_s: BTreeMap::from([
             ("prepare".to_string(), t_prepare),
             ("search".to_string(), t_search),

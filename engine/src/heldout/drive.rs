@@ -1,0 +1,319 @@
+//! A second simulator of the feed drive of docs/model.md §3, written in another form than
+//! [`crate::drive`]: the current loop, the mechanics and the current lag as one continuous
+//! state-space system `ẋ = f(x, u)` with `x = (θ, ω, i)`, integrated by classical Runge–Kutta
+//! (RK4), the transport delay as an exact delay of the zero-order-held current command (the
+//! command switches inside a velocity cycle, at `frac(d)·Tv`), the Coulomb friction evaluated
+//! exactly at every stage.
+//!
+//! The nominal simulator instead discretises the lag exactly over a cycle with the current held,
+//! blends the delayed commands linearly, and integrates the mechanics by Heun's method with the
+//! friction slope linearised. Both discretise the same continuous model; how far their results
+//! lie apart on a schedule is one held-out measure of how much the schedule leans on the detail
+//! of one discretisation. The controllers (position loop every `Tp` with its one-cycle delay,
+//! velocity PI every `Tv` with its clamp and conditional integration) are discrete by
+//! definition and run at their own sample instants here too.
+//!
+//! [`Structure`] adds the structural differences a real axis has and the nominal model leaves
+//! out: another current delay, Stribeck friction, a slower velocity loop, encoder quantisation
+//! and lost motion at reversals.
+
+use crate::axis::{Axis, Gains};
+use crate::drive::DriveSample;
+use crate::kv_from_kp;
+use crate::profile::MachineProfile;
+
+/// Friction laws of the motor side, N·m, as a function of the motor speed ω (rad/s).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Friction {
+    /// `Tc·tanh(ω/ωs)` (docs/model.md §3).
+    Coulomb,
+    /// Stribeck: `(Tc + (Ts − Tc)·exp(−(ω/ωst)²))·tanh(ω/ωs)`, with `Ts = breakaway·Tc`.
+    Stribeck {
+        /// Breakaway torque over Coulomb torque, ≥ 1.
+        breakaway: f64,
+        /// Stribeck speed `ωst`, rad/s (motor).
+        speed_rad_s: f64,
+    },
+}
+
+/// What a held-out model changes in the structure of the drive (1 / `None` / 0: as nominal).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Structure {
+    /// Current-loop transport delay, velocity cycles (`None`: the profile's).
+    pub current_delay_cycles: Option<f64>,
+    pub friction: Friction,
+    /// The velocity PI runs every `velocity_period_factor · Tv` (1: every `Tv`); must divide the
+    /// velocity cycles of a position cycle.
+    pub velocity_period_factor: usize,
+    /// Motor encoder counts per motor revolution seen by the position loop (`None`: exact).
+    pub encoder_counts_per_rev: Option<f64>,
+    /// Lost motion between motor and axis at a reversal (backlash of a semi-closed loop): on a
+    /// linear axis in mm, on a rotary axis in rad (0: none). The position loop sees the motor;
+    /// the contour error sees the axis.
+    pub lost_motion: PerKind,
+    /// How far ahead of the position loop's sample instant the fine interpolation evaluates the
+    /// IPO interval, in position cycles `Tp` (0: at the instant, docs/model.md §3; negative:
+    /// behind). A timing offset between interpolator and drive that the profile does not know.
+    pub interpolation_lead_cycles: f64,
+    /// RK4 steps per piece of a velocity cycle (≥ 1).
+    pub rk4_steps: usize,
+}
+
+/// One value for the linear axes and one for the rotary axes, in their units (mm, rad).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct PerKind {
+    pub linear: f64,
+    pub rotary: f64,
+}
+
+impl Structure {
+    /// The continuous model of docs/model.md §3 in this form, nothing added.
+    pub const SAME_MODEL: Structure = Structure {
+        current_delay_cycles: None,
+        friction: Friction::Coulomb,
+        velocity_period_factor: 1,
+        encoder_counts_per_rev: None,
+        lost_motion: PerKind {
+            linear: 0.0,
+            rotary: 0.0,
+        },
+        interpolation_lead_cycles: 0.0,
+        rk4_steps: 1,
+    };
+}
+
+/// Constants of one drive in the state-space form.
+#[derive(Clone, Copy, Debug)]
+pub struct StateSpaceDrive {
+    /// Motor rad per axis unit.
+    c: f64,
+    inertia: f64,
+    viscous: f64,
+    coulomb: f64,
+    omega_s: f64,
+    load: f64,
+    kt: f64,
+    /// Velocity PI gains, A·s/rad and A/rad.
+    kpv: f64,
+    kiv: f64,
+    i_max: f64,
+    /// Current lag time constant `τi`, s.
+    tau_i: f64,
+    delay: f64,
+    ts: f64,
+    /// Velocity PI period, s.
+    tv: f64,
+    position_cycles: usize,
+    /// Velocity PI cycles per position cycle.
+    velocity_cycles: usize,
+    structure: Structure,
+    lost_motion: f64,
+}
+
+/// The whole state of a [`StateSpaceDrive`].
+#[derive(Clone, Debug)]
+pub struct StateSpaceState {
+    theta: f64,
+    omega: f64,
+    current: f64,
+    integral: f64,
+    /// Current commands issued, oldest first; the last is the newest.
+    commands: Vec<f64>,
+    velocity_cmd: f64,
+    velocity_cmd_next: f64,
+    setpoint: f64,
+    /// Axis position behind the lost motion, axis unit.
+    axis_position: f64,
+    prev_position: f64,
+    prev_velocity: f64,
+    prev_acceleration: f64,
+    prev_current: f64,
+}
+
+impl StateSpaceDrive {
+    /// The drive of `axis` of a validated profile with `structure`.
+    pub fn new(profile: &MachineProfile, axis: Axis, structure: Structure) -> Self {
+        let p = &profile.axes[axis];
+        let kpv = p.velocity_kp_nms_per_rad / p.torque_constant_nm_per_a;
+        let factor = structure.velocity_period_factor.max(1);
+        let per_position = profile.velocity_cycles_per_position();
+        assert!(
+            per_position.is_multiple_of(factor),
+            "the velocity period factor divides the cycles of a position cycle"
+        );
+        StateSpaceDrive {
+            c: p.motor_rad_per_unit(),
+            inertia: p.inertia_kg_m2,
+            viscous: p.viscous_nms_per_rad,
+            coulomb: p.coulomb_nm,
+            omega_s: profile.coulomb_smoothing_rad_s,
+            load: p.load_torque_nm,
+            kt: p.torque_constant_nm_per_a,
+            kpv,
+            kiv: kpv / p.velocity_tn_s,
+            i_max: p.max_current_a,
+            tau_i: profile.current_lag_s,
+            // The delay is a time: in cycles of the nominal `Tv`, whatever the PI's period.
+            delay: structure
+                .current_delay_cycles
+                .unwrap_or(profile.current_delay_cycles)
+                * profile.velocity_period_s,
+            ts: profile.ipo_period_s,
+            tv: profile.velocity_period_s * factor as f64,
+            position_cycles: profile.position_cycles_per_ipo(),
+            velocity_cycles: per_position / factor,
+            structure,
+            lost_motion: if axis.is_rotary() {
+                structure.lost_motion.rotary
+            } else {
+                structure.lost_motion.linear
+            },
+        }
+    }
+
+    /// At rest at `position`, holding the load.
+    pub fn at_rest(&self, position: f64) -> StateSpaceState {
+        let current = self.load / self.kt;
+        let held = (self.delay / self.tv).ceil() as usize + 2;
+        StateSpaceState {
+            theta: position * self.c,
+            omega: 0.0,
+            current,
+            integral: current / self.kiv,
+            commands: vec![current; held],
+            velocity_cmd: 0.0,
+            velocity_cmd_next: 0.0,
+            setpoint: position,
+            axis_position: position,
+            prev_position: position,
+            prev_velocity: 0.0,
+            prev_acceleration: 0.0,
+            prev_current: current,
+        }
+    }
+
+    /// One IPO sample towards `setpoint` with `gains`; the quantities at its end (the position
+    /// is the axis's, behind any lost motion).
+    pub fn step(&self, s: &mut StateSpaceState, setpoint: f64, gains: Gains) -> DriveSample {
+        let start = s.setpoint;
+        let slope = (setpoint - start) / self.ts;
+        let kv = kv_from_kp(gains.kp);
+        let tp = self.ts / self.position_cycles as f64;
+        let lead = self.structure.interpolation_lead_cycles;
+        for m in 0..self.position_cycles {
+            let reference = start + slope * ((m as f64 + lead) * tp);
+            let measured = self.encoder(s.theta) / self.c;
+            s.velocity_cmd = s.velocity_cmd_next;
+            s.velocity_cmd_next = kv * (reference - measured) + gains.kf * slope;
+            for _ in 0..self.velocity_cycles {
+                self.velocity_cycle(s, self.c * s.velocity_cmd);
+            }
+        }
+        s.setpoint = setpoint;
+        let position = s.axis_position;
+        let velocity = (position - s.prev_position) / self.ts;
+        let acceleration = (velocity - s.prev_velocity) / self.ts;
+        let sample = DriveSample {
+            position,
+            velocity,
+            acceleration,
+            jerk: (acceleration - s.prev_acceleration) / self.ts,
+            current: s.current,
+            current_change: s.current - s.prev_current,
+        };
+        s.prev_position = position;
+        s.prev_velocity = velocity;
+        s.prev_acceleration = acceleration;
+        s.prev_current = s.current;
+        sample
+    }
+
+    /// The motor angle the position loop sees, rad.
+    fn encoder(&self, theta: f64) -> f64 {
+        match self.structure.encoder_counts_per_rev {
+            Some(counts) => {
+                let q = std::f64::consts::TAU / counts;
+                (theta / q).floor() * q
+            }
+            None => theta,
+        }
+    }
+
+    /// The velocity PI at the cycle's start, then the plant over the cycle, in pieces where the
+    /// delayed command switches.
+    fn velocity_cycle(&self, s: &mut StateSpaceState, omega_ref: f64) {
+        let error = omega_ref - s.omega;
+        let integral = s.integral + error * self.tv;
+        let unclamped = self.kpv * error + self.kiv * integral;
+        let command = unclamped.clamp(-self.i_max, self.i_max);
+        if command == unclamped {
+            s.integral = integral;
+        }
+        s.commands.rotate_left(1);
+        *s.commands.last_mut().expect("held commands") = command;
+        // Command `c_j` (issued at `t_j`, `j` cycles ago) acts on `[t_j + d, t_j + d + Tv)`:
+        // over this cycle, `c_w+1` until `frac·Tv`, then `c_w`, with `d = (w + frac)·Tv`.
+        let cycles = self.delay / self.tv;
+        let whole = cycles.floor() as usize;
+        let frac = cycles - cycles.floor();
+        let n = s.commands.len();
+        let newer = s.commands[n - 1 - whole];
+        let older = s.commands[n - 2 - whole];
+        if frac > 0.0 {
+            self.integrate(s, older, frac * self.tv);
+        }
+        self.integrate(s, newer, (1.0 - frac) * self.tv);
+        self.follow_lost_motion(s);
+    }
+
+    /// `ẋ = f(x, u)` over `dt` with the current command `u` held.
+    fn integrate(&self, s: &mut StateSpaceState, u: f64, dt: f64) {
+        let steps = self.structure.rk4_steps.max(1);
+        let h = dt / steps as f64;
+        for _ in 0..steps {
+            let x = [s.theta, s.omega, s.current];
+            let k1 = self.derivative(x, u);
+            let k2 = self.derivative(add(x, k1, 0.5 * h), u);
+            let k3 = self.derivative(add(x, k2, 0.5 * h), u);
+            let k4 = self.derivative(add(x, k3, h), u);
+            s.theta += h / 6.0 * (k1[0] + 2.0 * k2[0] + 2.0 * k3[0] + k4[0]);
+            s.omega += h / 6.0 * (k1[1] + 2.0 * k2[1] + 2.0 * k3[1] + k4[1]);
+            s.current += h / 6.0 * (k1[2] + 2.0 * k2[2] + 2.0 * k3[2] + k4[2]);
+        }
+    }
+
+    /// `(θ̇, ω̇, i̇)`: `J·ω̇ = kT·i − B·ω − F(ω) − T_load`, `τi·i̇ = u − i`.
+    fn derivative(&self, [_, omega, current]: [f64; 3], u: f64) -> [f64; 3] {
+        let torque = self.kt * current - self.viscous * omega - self.friction(omega) - self.load;
+        [omega, torque / self.inertia, (u - current) / self.tau_i]
+    }
+
+    fn friction(&self, omega: f64) -> f64 {
+        let smooth = (omega / self.omega_s).tanh();
+        match self.structure.friction {
+            Friction::Coulomb => self.coulomb * smooth,
+            Friction::Stribeck {
+                breakaway,
+                speed_rad_s,
+            } => {
+                let r = omega / speed_rad_s;
+                self.coulomb * (1.0 + (breakaway - 1.0) * (-r * r).exp()) * smooth
+            }
+        }
+    }
+
+    /// The axis follows the motor once the lost motion is taken up (a dead band of its width).
+    fn follow_lost_motion(&self, s: &mut StateSpaceState) {
+        let motor = s.theta / self.c;
+        let half = 0.5 * self.lost_motion;
+        if motor - s.axis_position > half {
+            s.axis_position = motor - half;
+        } else if s.axis_position - motor > half {
+            s.axis_position = motor + half;
+        }
+    }
+}
+
+fn add(x: [f64; 3], k: [f64; 3], h: f64) -> [f64; 3] {
+    [x[0] + h * k[0], x[1] + h * k[1], x[2] + h * k[2]]
+}

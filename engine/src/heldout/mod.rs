@@ -1,0 +1,214 @@
+//! The held-out check: what a schedule keeps on models that differ from the nominal one in
+//! *structure*, not only in parameters (docs/model.md §15).
+//!
+//! [`crate::robustness`] moves inertia, friction and the current lag; REF and OGA move together
+//! there. A real axis also differs in form: another discretisation of the same loops, another
+//! current delay, Stribeck friction, a slower velocity loop, a quantised encoder, lost motion at
+//! reversals. [`variants`] are such models. They are *held out*: no search, calibration or
+//! pre-pass scores a candidate on them (nothing outside this module and the report builder
+//! names them), so the improvement on them is what a schedule fitted to the nominal model's
+//! detail would give a machine that lacks that detail.
+//!
+//! One of them is a second, independent simulator of the nominal model ([`drive`]: a
+//! state-space form integrated by RK4 with an exact transport delay); ARCHITECTURE.md records
+//! how far the two simulators agree.
+
+pub mod drive;
+
+use crate::axis::{Axis, Gains, PerAxis};
+use crate::contour::improvement_pct;
+use crate::drive::DriveParams;
+use crate::trajectory::{Machine, Run};
+use drive::{Friction, PerKind, StateSpaceDrive, Structure};
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+
+/// How a held-out model simulates a drive.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Form {
+    /// The nominal simulator with `mech_substeps` Heun steps per velocity cycle.
+    Nominal { mech_substeps: usize },
+    /// The state-space simulator of [`drive`].
+    StateSpace(Structure),
+}
+
+/// One held-out model.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Variant {
+    pub name: &'static str,
+    pub form: Form,
+}
+
+/// The held-out models, in report order. The first is the independent simulator of the
+/// nominal model itself; each later state-space one changes one thing of it.
+pub fn variants() -> Vec<Variant> {
+    let same = Structure::SAME_MODEL;
+    vec![
+        Variant {
+            name: "independent simulator (state space, RK4, exact delay)",
+            form: Form::StateSpace(same),
+        },
+        Variant {
+            name: "mechanics with 4 sub-steps (nominal simulator)",
+            form: Form::Nominal { mech_substeps: 4 },
+        },
+        Variant {
+            name: "setpoint timing one Tv (125 µs) early",
+            form: Form::StateSpace(Structure {
+                interpolation_lead_cycles: 0.0625,
+                ..same
+            }),
+        },
+        Variant {
+            name: "setpoint timing one Tv (125 µs) late",
+            form: Form::StateSpace(Structure {
+                interpolation_lead_cycles: -0.0625,
+                ..same
+            }),
+        },
+        Variant {
+            name: "current delay 2.5 Tv",
+            form: Form::StateSpace(Structure {
+                current_delay_cycles: Some(2.5),
+                ..same
+            }),
+        },
+        Variant {
+            name: "velocity loop every 2 Tv",
+            form: Form::StateSpace(Structure {
+                velocity_period_factor: 2,
+                ..same
+            }),
+        },
+        Variant {
+            name: "Stribeck friction (breakaway 1.5·Tc below 10 rad/s)",
+            form: Form::StateSpace(Structure {
+                friction: Friction::Stribeck {
+                    breakaway: 1.5,
+                    speed_rad_s: 10.0,
+                },
+                ..same
+            }),
+        },
+        Variant {
+            name: "encoder of 2^16 counts per motor revolution",
+            form: Form::StateSpace(Structure {
+                encoder_counts_per_rev: Some(65_536.0),
+                ..same
+            }),
+        },
+        Variant {
+            name: "lost motion 2 µm (20 µrad on A, C) at reversals",
+            form: Form::StateSpace(Structure {
+                lost_motion: PerKind {
+                    linear: 0.002,
+                    rotary: 20e-6,
+                },
+                ..same
+            }),
+        },
+    ]
+}
+
+/// `gains(k)` for the interval ending at sample `k` replayed on the whole trajectory with
+/// `form`.
+pub fn replay(machine: &Machine, form: Form, gains: impl Fn(usize) -> PerAxis<Gains>) -> Run {
+    match form {
+        Form::Nominal { mech_substeps } => {
+            let mut m = machine.clone();
+            m.drives = PerAxis::from_fn(|a| {
+                DriveParams::new(&m.profile, a).with_mech_substeps(mech_substeps)
+            });
+            m.simulate(gains)
+        }
+        Form::StateSpace(structure) => {
+            let setpoints = &machine.trajectory.setpoints;
+            let samples = PerAxis::from_fn(|a: Axis| {
+                let drive = StateSpaceDrive::new(&machine.profile, a, structure);
+                let mut state = drive.at_rest(setpoints[0][a.index()]);
+                let mut out = Vec::with_capacity(setpoints.len());
+                out.push(crate::drive::DriveSample {
+                    position: setpoints[0][a.index()],
+                    current: machine.initial_states()[a].current,
+                    ..Default::default()
+                });
+                for (k, q) in setpoints.iter().enumerate().skip(1) {
+                    out.push(drive.step(&mut state, q[a.index()], gains(k)[a]));
+                }
+                out
+            });
+            machine.run_of(samples)
+        }
+    }
+}
+
+/// REF and OGA on one held-out model: mean |ε_C| over the cutting samples, µm.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct HeldOutCase {
+    pub variant: String,
+    pub ref_mean_abs_um: f64,
+    pub oga_mean_abs_um: f64,
+    pub improvement_pct: f64,
+}
+
+/// The schedule's improvement over the reference gains on every held-out model.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct HeldOut {
+    /// Improvement on the nominal model, %.
+    pub nominal_pct: f64,
+    /// Lowest improvement over the held-out models, %, and the model that gives it (the one
+    /// that hurts most).
+    pub worst_pct: f64,
+    pub worst_variant: String,
+    /// Median improvement over the held-out models, %.
+    pub median_pct: f64,
+    /// `worst_pct / nominal_pct` (0 when the nominal improvement is not positive).
+    pub worst_share: f64,
+    pub cases: Vec<HeldOutCase>,
+}
+
+/// REF (`reference`, held) and the schedule replayed on every held-out model, side by side on
+/// the cores, against `nominal_pct`, the improvement on the nominal model.
+pub fn held_out(
+    machine: &Machine,
+    reference: PerAxis<Gains>,
+    schedule: &[PerAxis<Gains>],
+    nominal_pct: f64,
+) -> HeldOut {
+    let cutting = &machine.trajectory.cutting;
+    let mean = |run: Run| run.contour_summary(cutting).mean_abs_um;
+    let cases: Vec<HeldOutCase> = variants()
+        .par_iter()
+        .map(|v| {
+            let (r, o) = rayon::join(
+                || mean(replay(machine, v.form, |_| reference)),
+                || mean(replay(machine, v.form, |k| schedule[k])),
+            );
+            HeldOutCase {
+                variant: v.name.to_string(),
+                ref_mean_abs_um: r,
+                oga_mean_abs_um: o,
+                improvement_pct: improvement_pct(r, o),
+            }
+        })
+        .collect();
+    let worst = cases
+        .iter()
+        .min_by(|a, b| a.improvement_pct.total_cmp(&b.improvement_pct))
+        .expect("held-out models exist");
+    let median_pct = crate::robustness::median(cases.iter().map(|c| c.improvement_pct).collect());
+    HeldOut {
+        nominal_pct,
+        worst_pct: worst.improvement_pct,
+        worst_variant: worst.variant.clone(),
+        median_pct,
+        worst_share: if nominal_pct > 0.0 {
+            worst.improvement_pct / nominal_pct
+        } else {
+            0.0
+        },
+        cases,
+    }
+}

@@ -1,0 +1,132 @@
+//! The held-out models: the independent simulator agrees with the nominal one, each structural
+//! change does what it says, and the summary names the model that hurts most.
+
+use oga_engine::axis::{Axis, Gains, PerAxis};
+use oga_engine::contour::Window;
+use oga_engine::heldout::drive::{PerKind, StateSpaceDrive, Structure};
+use oga_engine::heldout::{held_out, replay, variants, Form};
+use oga_engine::plan::plan;
+use oga_engine::profile::MachineProfile;
+use oga_engine::trajectory::{Machine, Trajectory};
+use oga_engine::wave::{self, WaveOptions};
+
+fn wave_machine() -> Machine {
+    let profile = MachineProfile::mikron_ucp710();
+    let options = WaveOptions::default();
+    let trajectory = Trajectory::from_plan(plan(&profile, &wave::toolpath(&options)).unwrap());
+    Machine::new(
+        profile,
+        wave::tool(&options),
+        Window {
+            behind: 50,
+            ahead: 25,
+        },
+        trajectory,
+    )
+}
+
+fn default_gains(machine: &Machine) -> PerAxis<Gains> {
+    machine.profile.axes.map(|_, p| p.default_gains)
+}
+
+#[test]
+fn the_independent_simulator_agrees_with_the_nominal_one_within_half_a_percent_on_wave() {
+    let m = wave_machine();
+    let gains = default_gains(&m);
+    let cutting = &m.trajectory.cutting;
+    let nominal = m.simulate_constant(gains);
+    let independent = replay(&m, Form::StateSpace(Structure::SAME_MODEL), |_| gains);
+    let (a, b) = (
+        nominal.contour_summary(cutting).mean_abs_um,
+        independent.contour_summary(cutting).mean_abs_um,
+    );
+    assert!((a - b).abs() < 0.005 * a, "mean |ε_C| {a} vs {b} µm");
+    for axis in Axis::ALL {
+        let worst = nominal.samples[axis]
+            .iter()
+            .zip(&independent.samples[axis])
+            .map(|(x, y)| (x.position - y.position).abs())
+            .fold(0.0, f64::max);
+        // Both track to well under a µm; they differ by a small part of it.
+        assert!(worst < 2e-4, "{axis}: positions differ by {worst}");
+    }
+}
+
+#[test]
+fn a_drive_at_rest_holds_its_position_against_gravity_in_the_state_space_form() {
+    let profile = MachineProfile::mikron_ucp710();
+    let z = StateSpaceDrive::new(&profile, Axis::Z, Structure::SAME_MODEL);
+    let mut s = z.at_rest(-12.5);
+    let gains = profile.axes[Axis::Z].default_gains;
+    for _ in 0..200 {
+        let sample = z.step(&mut s, -12.5, gains);
+        assert!((sample.position + 12.5).abs() < 1e-9, "{}", sample.position);
+    }
+}
+
+#[test]
+fn lost_motion_leaves_the_axis_behind_the_motor_by_half_its_width_after_a_reversal() {
+    let profile = MachineProfile::mikron_ucp710();
+    let gains = profile.axes[Axis::Y].default_gains;
+    let width = 0.002;
+    let with = |lost: f64| {
+        let structure = Structure {
+            lost_motion: PerKind {
+                linear: lost,
+                rotary: 0.0,
+            },
+            ..Structure::SAME_MODEL
+        };
+        let y = StateSpaceDrive::new(&profile, Axis::Y, structure);
+        let mut s = y.at_rest(0.0);
+        // 1 mm out at 600 mm/min, back, then rest.
+        let out: Vec<f64> = (0..=100).map(|k| 0.01 * k as f64).collect();
+        let path = out.iter().chain(out.iter().rev()).chain([0.0; 300].iter());
+        path.map(|&q| y.step(&mut s, q, gains).position)
+            .last()
+            .unwrap()
+    };
+    let (without, lost) = (with(0.0), with(width));
+    assert!(without.abs() < 1e-6, "settles at 0: {without}");
+    // Coming back towards 0 the axis trails the motor, which settles at 0, by half the band.
+    assert!(
+        (lost - 0.5 * width).abs() < 1e-6,
+        "rests {lost} mm from the setpoint"
+    );
+}
+
+#[test]
+fn the_held_out_summary_names_the_model_that_hurts_most_and_keeps_the_order_of_the_variants() {
+    let m = wave_machine();
+    let reference = default_gains(&m);
+    // A "schedule" of the same gains with KF raised: not a search, just another gain sequence.
+    let raised = reference.map(|_, g| Gains {
+        kp: g.kp,
+        kf: (g.kf + 0.05).min(1.0),
+    });
+    let schedule = vec![raised; m.trajectory.len()];
+    let h = held_out(&m, reference, &schedule, 10.0);
+    let names: Vec<&str> = variants().iter().map(|v| v.name).collect();
+    let got: Vec<&str> = h.cases.iter().map(|c| c.variant.as_str()).collect();
+    assert_eq!(got, names);
+    let worst = h
+        .cases
+        .iter()
+        .min_by(|a, b| a.improvement_pct.total_cmp(&b.improvement_pct))
+        .unwrap();
+    assert_eq!(h.worst_variant, worst.variant);
+    assert_eq!(h.worst_pct, worst.improvement_pct);
+    assert!(h
+        .cases
+        .iter()
+        .all(|c| c.ref_mean_abs_um > 0.0 && c.oga_mean_abs_um > 0.0));
+    let mut sorted: Vec<f64> = h.cases.iter().map(|c| c.improvement_pct).collect();
+    sorted.sort_by(f64::total_cmp);
+    assert_eq!(
+        sorted.len() % 2,
+        1,
+        "an odd count: the median is the middle case"
+    );
+    assert_eq!(h.median_pct, sorted[sorted.len() / 2]);
+    assert_eq!(h.worst_share, h.worst_pct / 10.0);
+}
