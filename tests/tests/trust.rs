@@ -152,7 +152,13 @@ fn tampers(kind: TaskKind) -> &'static [Tamper] {
 #[test]
 fn tampered_results_are_refused_naming_the_field_and_the_job_ends_with_the_offline_schedule() {
     let dir = temp_dir("trust");
-    let server = TestServer::start(&dir.join("oga.db"), ServerOptions::default());
+    // This worker never heartbeats: a lease long enough for every tampered delivery of a task,
+    // each of which the server checks (the verify's by replaying the schedule on every model).
+    let options = ServerOptions {
+        lease_secs: 60.0,
+        ..ServerOptions::default()
+    };
+    let server = TestServer::start(&dir.join("oga.db"), options);
     let spec = wave_job(Case::Kf, 500);
     let job = server
         .client()
