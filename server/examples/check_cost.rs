@@ -1,7 +1,7 @@
 //! What the server's result checks cost beside the job they check: runs a job offline as a
 //! worker would, then times the checks a `prepare` and a `verify` result get on delivery
 //! (`oga_server::checks::check_delivery`: the server's own plan, the schedule's gains and the
-//! schedule simulated once more).
+//! schedule simulated once more, on the nominal and on every held-out model).
 //!
 //! `cargo run --release -p oga-server --example check_cost -- [job.json]` (default: the wave
 //! example, 10 passes, case `kf`).

@@ -28,7 +28,7 @@ use oga_engine::axis::Gains;
 use oga_engine::axis::{Axis, PerAxis};
 use oga_engine::contour::{improvement_pct, Window};
 use oga_engine::error::FieldError;
-use oga_engine::heldout::{held_out, HeldOut};
+use oga_engine::heldout::{self, HeldOut, HeldOutCase};
 use oga_engine::profile::MachineProfile;
 use oga_engine::search::PrepassOutcome;
 use oga_engine::search::{plan_segments, SegmentResult, SegmentSpec};
@@ -212,8 +212,9 @@ pub fn check_figures(
             "is missing: a verify task replays the schedule on the held-out models",
         ));
     };
-    let server = held_out(&machine, prepared.reference_gains, &gains, improvement);
-    figures.extend(held_out_figures(reported, &server)?);
+    figures.extend(held_out_figures(reported, improvement, |variant| {
+        heldout::case(&machine, variant, prepared.reference_gains, &gains)
+    })?);
     for (field, reported, simulated) in figures {
         let same = (reported - simulated).abs() <= FIGURE_TOLERANCE * simulated.abs().max(1e-12);
         if !same {
@@ -228,33 +229,47 @@ pub fn check_figures(
     Ok(())
 }
 
-/// The held-out figures of a report beside the server's own, as (field, reported, server's);
-/// an error where the models themselves differ.
+/// The held-out figures of a report beside the server's own, as (field, reported, server's):
+/// the first model (the independent simulator) replayed again with `replay`, every summary
+/// figure recomputed from the reported cases, each case's improvement from its own means; an
+/// error where the models are not the server's. The other models' means are taken as reported,
+/// as the perturbed models' are (ARCHITECTURE.md, "Trust boundary").
 fn held_out_figures(
     reported: &HeldOut,
-    server: &HeldOut,
+    nominal_pct: f64,
+    replay: impl Fn(&heldout::Variant) -> HeldOutCase,
 ) -> Result<Vec<(String, f64, f64)>, FieldError> {
-    let names = |h: &HeldOut| {
-        h.cases
-            .iter()
-            .map(|c| c.variant.clone())
-            .collect::<Vec<_>>()
-    };
-    if names(reported) != names(server) {
+    let models = heldout::variants();
+    let names: Vec<&str> = reported.cases.iter().map(|c| c.variant.as_str()).collect();
+    let expected: Vec<&str> = models.iter().map(|v| v.name).collect();
+    if names != expected {
         return Err(FieldError::new(
             "report.held_out.cases",
-            format!("are not the server's held-out models {:?}", names(server)),
+            format!("are not the server's held-out models {expected:?}"),
         ));
     }
+    let server = heldout::summarize(reported.cases.clone(), nominal_pct);
     if reported.worst_variant != server.worst_variant {
         return Err(FieldError::new(
             "report.held_out.worst_variant",
-            format!("is not the one the server finds, {}", server.worst_variant),
+            format!("is not the worst of its cases, {}", server.worst_variant),
         ));
     }
+    let replayed = replay(&models[0]);
+    let first = &reported.cases[0];
     let mut figures = vec![
         (
-            "report.held_out.nominal_pct".to_string(),
+            "report.held_out.cases[0].ref_mean_abs_um".to_string(),
+            first.ref_mean_abs_um,
+            replayed.ref_mean_abs_um,
+        ),
+        (
+            "report.held_out.cases[0].oga_mean_abs_um".into(),
+            first.oga_mean_abs_um,
+            replayed.oga_mean_abs_um,
+        ),
+        (
+            "report.held_out.nominal_pct".into(),
             reported.nominal_pct,
             server.nominal_pct,
         ),
@@ -274,11 +289,15 @@ fn held_out_figures(
             server.worst_share,
         ),
     ];
-    for (i, (r, s)) in reported.cases.iter().zip(&server.cases).enumerate() {
+    for (i, c) in reported.cases.iter().enumerate() {
         let at = |f: &str| format!("report.held_out.cases[{i}].{f}");
-        figures.push((at("ref_mean_abs_um"), r.ref_mean_abs_um, s.ref_mean_abs_um));
-        figures.push((at("oga_mean_abs_um"), r.oga_mean_abs_um, s.oga_mean_abs_um));
-        figures.push((at("improvement_pct"), r.improvement_pct, s.improvement_pct));
+        check_mean(&at("ref_mean_abs_um"), c.ref_mean_abs_um)?;
+        check_mean(&at("oga_mean_abs_um"), c.oga_mean_abs_um)?;
+        figures.push((
+            at("improvement_pct"),
+            c.improvement_pct,
+            improvement_pct(c.ref_mean_abs_um, c.oga_mean_abs_um),
+        ));
     }
     Ok(figures)
 }

@@ -87,18 +87,18 @@ impl Structure {
 pub struct StateSpaceDrive {
     /// Motor rad per axis unit.
     c: f64,
-    inertia: f64,
+    inv_inertia: f64,
     viscous: f64,
     coulomb: f64,
-    omega_s: f64,
+    inv_omega_s: f64,
     load: f64,
     kt: f64,
     /// Velocity PI gains, A·s/rad and A/rad.
     kpv: f64,
     kiv: f64,
     i_max: f64,
-    /// Current lag time constant `τi`, s.
-    tau_i: f64,
+    /// `1/τi`, the current lag's rate, 1/s.
+    inv_tau_i: f64,
     delay: f64,
     ts: f64,
     /// Velocity PI period, s.
@@ -143,16 +143,16 @@ impl StateSpaceDrive {
         );
         StateSpaceDrive {
             c: p.motor_rad_per_unit(),
-            inertia: p.inertia_kg_m2,
+            inv_inertia: 1.0 / p.inertia_kg_m2,
             viscous: p.viscous_nms_per_rad,
             coulomb: p.coulomb_nm,
-            omega_s: profile.coulomb_smoothing_rad_s,
+            inv_omega_s: 1.0 / profile.coulomb_smoothing_rad_s,
             load: p.load_torque_nm,
             kt: p.torque_constant_nm_per_a,
             kpv,
             kiv: kpv / p.velocity_tn_s,
             i_max: p.max_current_a,
-            tau_i: profile.current_lag_s,
+            inv_tau_i: 1.0 / profile.current_lag_s,
             // The delay is a time: in cycles of the nominal `Tv`, whatever the PI's period.
             delay: structure
                 .current_delay_cycles
@@ -285,11 +285,15 @@ impl StateSpaceDrive {
     /// `(θ̇, ω̇, i̇)`: `J·ω̇ = kT·i − B·ω − F(ω) − T_load`, `τi·i̇ = u − i`.
     fn derivative(&self, [_, omega, current]: [f64; 3], u: f64) -> [f64; 3] {
         let torque = self.kt * current - self.viscous * omega - self.friction(omega) - self.load;
-        [omega, torque / self.inertia, (u - current) / self.tau_i]
+        [
+            omega,
+            torque * self.inv_inertia,
+            (u - current) * self.inv_tau_i,
+        ]
     }
 
     fn friction(&self, omega: f64) -> f64 {
-        let smooth = (omega / self.omega_s).tanh();
+        let smooth = (omega * self.inv_omega_s).tanh();
         match self.structure.friction {
             Friction::Coulomb => self.coulomb * smooth,
             Friction::Stribeck {

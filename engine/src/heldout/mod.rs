@@ -169,6 +169,27 @@ pub struct HeldOut {
     pub cases: Vec<HeldOutCase>,
 }
 
+/// REF (`reference`, held) and the schedule replayed on the held-out model `variant`.
+pub fn case(
+    machine: &Machine,
+    variant: &Variant,
+    reference: PerAxis<Gains>,
+    schedule: &[PerAxis<Gains>],
+) -> HeldOutCase {
+    let cutting = &machine.trajectory.cutting;
+    let mean = |run: Run| run.contour_summary(cutting).mean_abs_um;
+    let (r, o) = rayon::join(
+        || mean(replay(machine, variant.form, |_| reference)),
+        || mean(replay(machine, variant.form, |k| schedule[k])),
+    );
+    HeldOutCase {
+        variant: variant.name.to_string(),
+        ref_mean_abs_um: r,
+        oga_mean_abs_um: o,
+        improvement_pct: improvement_pct(r, o),
+    }
+}
+
 /// REF (`reference`, held) and the schedule replayed on every held-out model, side by side on
 /// the cores, against `nominal_pct`, the improvement on the nominal model.
 pub fn held_out(
@@ -177,23 +198,15 @@ pub fn held_out(
     schedule: &[PerAxis<Gains>],
     nominal_pct: f64,
 ) -> HeldOut {
-    let cutting = &machine.trajectory.cutting;
-    let mean = |run: Run| run.contour_summary(cutting).mean_abs_um;
     let cases: Vec<HeldOutCase> = variants()
         .par_iter()
-        .map(|v| {
-            let (r, o) = rayon::join(
-                || mean(replay(machine, v.form, |_| reference)),
-                || mean(replay(machine, v.form, |k| schedule[k])),
-            );
-            HeldOutCase {
-                variant: v.name.to_string(),
-                ref_mean_abs_um: r,
-                oga_mean_abs_um: o,
-                improvement_pct: improvement_pct(r, o),
-            }
-        })
+        .map(|v| case(machine, v, reference, schedule))
         .collect();
+    summarize(cases, nominal_pct)
+}
+
+/// The summary of `cases` (not empty) against `nominal_pct`.
+pub fn summarize(cases: Vec<HeldOutCase>, nominal_pct: f64) -> HeldOut {
     let worst = cases
         .iter()
         .min_by(|a, b| a.improvement_pct.total_cmp(&b.improvement_pct))
