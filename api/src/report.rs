@@ -299,6 +299,11 @@ pub struct Report {
     #[serde(default, skip_serializing_if = "Option::is_none")]
     #[schema(value_type = Option<Object>)]
     pub held_out: Option<oga_engine::heldout::HeldOut>,
+    /// How much the schedule's gains move, per tuned axis: reversals of direction per second
+    /// and total variation against the range (`engine::activity`).
+    #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
+    #[schema(value_type = Object)]
+    pub gain_activity: BTreeMap<String, oga_engine::activity::GainActivity>,
     /// Wall times of `prepare`, `search` and `verify`, s (in a distributed run the verify task's
     /// own; the job row has the wall time of the whole job).
     pub elapsed_s: BTreeMap<String, f64>,
@@ -397,6 +402,29 @@ impl std::fmt::Display for Report {
                 h.worst_variant,
                 h.median_pct,
                 100.0 * h.worst_share,
+            )?;
+        }
+        if !self.gain_activity.is_empty() {
+            let axes: Vec<String> = self
+                .gain_activity
+                .iter()
+                .map(|(axis, a)| {
+                    format!(
+                        "{} KP {:.1}/s TV {:.2} of {:.2}, KF {:.1}/s TV {:.2} of {:.2}",
+                        axis.to_uppercase(),
+                        a.kp.reversals_per_s,
+                        a.kp.total_variation,
+                        a.kp.range,
+                        a.kf.reversals_per_s,
+                        a.kf.total_variation,
+                        a.kf.range
+                    )
+                })
+                .collect();
+            writeln!(
+                f,
+                "gain moves   reversals per second, total variation (TV) of range: {}",
+                axes.join("; ")
             )?;
         }
         if let Some(r) = &self.robustness {

@@ -5,6 +5,7 @@
 //! test or a benchmark can drive it and the same inputs always give bit-identical results.
 //!
 //! ## Layout
+//! - [`activity`]: how much a schedule's gains move (reversals per second, total variation).
 //! - [`axis`]: the five machine axes and per-axis containers.
 //! - [`calibrate`]: the best fixed gains `K*` on the paper's grid (docs/model.md §9).
 //! - [`search`]: the receding-horizon search, its evaluators, segments and verification.
@@ -24,6 +25,7 @@
 //! - [`cone`]: the five-axis `cone` benchmark tool path after NAS 979 (docs/model.md §11).
 //! - [`trajectory`]: a planned trajectory with its reference path, and constant-gain simulation.
 
+pub mod activity;
 pub mod axis;
 pub mod calibrate;
 pub mod cone;

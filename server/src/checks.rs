@@ -24,6 +24,7 @@
 use oga_api::report::Report;
 use oga_api::spec::JobSpec;
 use oga_api::wire::{PreparedArtifact, ScheduleDoc, TaskKind, VerifyArtifact, KP_UNIT};
+use oga_engine::activity::{schedule_activity, GainActivity};
 use oga_engine::axis::Gains;
 use oga_engine::axis::{Axis, PerAxis};
 use oga_engine::contour::{improvement_pct, Window};
@@ -35,6 +36,7 @@ use oga_engine::search::{plan_segments, SegmentResult, SegmentSpec};
 use oga_engine::search::{Offsets, Problem};
 use oga_engine::trajectory::{Machine, Trajectory};
 use serde::de::DeserializeOwned;
+use std::collections::BTreeMap;
 
 /// Relative difference under which a re-simulated figure equals the reported one (the engine is
 /// deterministic, so they are bit-identical when the worker ran this server's code).
@@ -206,6 +208,18 @@ pub fn check_figures(
             improvement,
         ),
     ];
+    let ts = machine.profile.ipo_period_s;
+    let activity: BTreeMap<String, GainActivity> =
+        schedule_activity(&gains, &report.search.tuned_axes, ts)
+            .into_iter()
+            .map(|(axis, a)| (axis.name().to_string(), a))
+            .collect();
+    if report.gain_activity != activity {
+        return Err(FieldError::new(
+            "report.gain_activity",
+            "is not the activity of the schedule's gains",
+        ));
+    }
     let Some(reported) = &report.held_out else {
         return Err(FieldError::new(
             "report.held_out",

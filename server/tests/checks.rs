@@ -131,6 +131,17 @@ fn report_figures_that_the_schedule_does_not_give_are_refused() {
     held_out.worst_pct = held_out.nominal_pct;
     let e = check_figures(&h.spec, &h.prepared, &h.schedule, &report).unwrap_err();
     assert_eq!(e.field, "report.held_out.worst_pct");
+    let mut report = h.report.clone();
+    assert!(
+        !report.gain_activity.is_empty(),
+        "the tuned axes' gain activity"
+    );
+    report
+        .gain_activity
+        .values_mut()
+        .for_each(|a| a.kf.reversals_per_s = 0.0);
+    let e = check_figures(&h.spec, &h.prepared, &h.schedule, &report).unwrap_err();
+    assert_eq!(e.field, "report.gain_activity");
     // The independent simulator's case is replayed again; another case must agree with itself.
     let mut report = h.report.clone();
     report.held_out.as_mut().unwrap().cases[0].oga_mean_abs_um *= 0.5;

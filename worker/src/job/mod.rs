@@ -17,6 +17,7 @@ use crate::WorkerError;
 use oga_api::report::Report;
 use oga_api::spec::JobSpec;
 use oga_api::wire::{PreparedArtifact, RobustnessShare};
+use oga_engine::activity::schedule_activity;
 use oga_engine::axis::Gains;
 use oga_engine::axis::{Axis, PerAxis};
 use oga_engine::calibrate::{calibrate, calibrate_gains, Calibration};
@@ -506,6 +507,11 @@ pub fn conclude(
             verification: &verification,
             robustness,
             held_out: Some(held_out),
+            gain_activity: schedule_activity(
+                &schedule,
+                prepared.problem.tuned(),
+                prepared.machine.profile.ipo_period_s,
+            ),
             dense,
             approximation,
         },

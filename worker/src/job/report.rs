@@ -8,6 +8,7 @@ use oga_api::report::{
 };
 use oga_api::spec::JobSpec;
 use oga_api::wire::{ScheduleDoc, ScheduleRow};
+use oga_engine::activity::GainActivity;
 use oga_engine::axis::{Axis, PerAxis};
 use oga_engine::contour::{improvement_pct, DenseReference, ErrorSummary};
 use oga_engine::error::FieldError;
@@ -34,6 +35,7 @@ pub(super) struct Verified<'a> {
     pub verification: &'a Verification,
     pub robustness: Option<Robustness>,
     pub held_out: Option<HeldOut>,
+    pub gain_activity: Vec<(Axis, GainActivity)>,
     pub dense: Option<DenseMetrics>,
     pub approximation: Option<ApproximationCheck>,
 }
@@ -57,6 +59,7 @@ pub(super) fn build(
         verification,
         robustness,
         held_out,
+        gain_activity,
         dense,
         approximation,
     } = verified;
@@ -119,6 +122,10 @@ pub(super) fn build(
         dense,
         robustness,
         held_out,
+        gain_activity: gain_activity
+            .into_iter()
+            .map(|(axis, a)| (axis.name().to_string(), a))
+            .collect(),
         elapsed_s: BTreeMap::from([
             ("prepare".to_string(), t_prepare),
             ("search".to_string(), t_search),
