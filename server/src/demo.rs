@@ -182,6 +182,16 @@ fn print_table(r: &Report) {
         r.segments.count,
         r.segments.independent_boundaries
     );
+    if let Some(h) = &r.held_out {
+        println!(
+            "held out     worst {:.2} % ({}), median {:.2} % on {} models no search scores on: \
+             what to expect on the machine",
+            h.worst_pct,
+            h.worst_variant,
+            h.median_pct,
+            h.cases.len()
+        );
+    }
 }
 
 /// `name` on the `PATH`, if it is a bare name found there.
