@@ -130,3 +130,17 @@ fn the_held_out_summary_names_the_model_that_hurts_most_and_keeps_the_order_of_t
     assert_eq!(h.median_pct, sorted[sorted.len() / 2]);
     assert_eq!(h.worst_share, h.worst_pct / 10.0);
 }
+
+#[test]
+fn a_profile_whose_velocity_cycles_the_factor_does_not_divide_still_replays() {
+    let mut m = wave_machine();
+    // 2 ms / 133.3 µs: 15 velocity cycles per position cycle, which 2 does not divide.
+    m.profile.velocity_period_s = 0.002 / 15.0;
+    m.profile.validate().expect("a valid profile");
+    let gains = default_gains(&m);
+    for v in variants() {
+        let run = replay(&m, v.form, |_| gains);
+        let mean = run.contour_summary(&m.trajectory.cutting).mean_abs_um;
+        assert!(mean.is_finite() && mean > 0.0, "{}: {mean}", v.name);
+    }
+}

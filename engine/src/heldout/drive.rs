@@ -42,8 +42,8 @@ pub struct Structure {
     /// Current-loop transport delay, velocity cycles (`None`: the profile's).
     pub current_delay_cycles: Option<f64>,
     pub friction: Friction,
-    /// The velocity PI runs every `velocity_period_factor · Tv` (1: every `Tv`); must divide the
-    /// velocity cycles of a position cycle.
+    /// The velocity PI runs every `velocity_period_factor · Tv` (1: every `Tv`), rounded so that
+    /// whole PI cycles fill a position cycle.
     pub velocity_period_factor: usize,
     /// Motor encoder counts per motor revolution seen by the position loop (`None`: exact).
     pub encoder_counts_per_rev: Option<f64>,
@@ -135,12 +135,10 @@ impl StateSpaceDrive {
     pub fn new(profile: &MachineProfile, axis: Axis, structure: Structure) -> Self {
         let p = &profile.axes[axis];
         let kpv = p.velocity_kp_nms_per_rad / p.torque_constant_nm_per_a;
-        let factor = structure.velocity_period_factor.max(1);
+        // Whole PI cycles fill a position cycle: `factor · Tv`, rounded to fit.
         let per_position = profile.velocity_cycles_per_position();
-        assert!(
-            per_position.is_multiple_of(factor),
-            "the velocity period factor divides the cycles of a position cycle"
-        );
+        let velocity_cycles = (per_position / structure.velocity_period_factor.max(1)).max(1);
+        let tv = profile.velocity_period_s * per_position as f64 / velocity_cycles as f64;
         StateSpaceDrive {
             c: p.motor_rad_per_unit(),
             inv_inertia: 1.0 / p.inertia_kg_m2,
@@ -159,9 +157,9 @@ impl StateSpaceDrive {
                 .unwrap_or(profile.current_delay_cycles)
                 * profile.velocity_period_s,
             ts: profile.ipo_period_s,
-            tv: profile.velocity_period_s * factor as f64,
+            tv,
             position_cycles: profile.position_cycles_per_ipo(),
-            velocity_cycles: per_position / factor,
+            velocity_cycles,
             structure,
             lost_motion: if axis.is_rotary() {
                 structure.lost_motion.rotary
