@@ -192,10 +192,11 @@ pub struct Accepted {
 
 /// The worker protocol of this build: which task kinds and lease fields a worker parses. Raised
 /// whenever a lease gains a kind or a field that a worker before it could not parse (1: the
-/// `robustness` kind and `Lease::robustness_task`; the workers before it sent no protocol).
+/// `robustness` kind and `Lease::robustness_task`; the workers before it sent no protocol. 2:
+/// a verify result carries the held-out figures and the gain activity the server checks).
 /// A server leases work only to workers of its own protocol, so a worker of another version
 /// is told so at its claim instead of taking a lease it cannot run.
-pub const WORKER_PROTOCOL: u32 = 1;
+pub const WORKER_PROTOCOL: u32 = 2;
 
 /// `POST /v1/leases`: a worker asks for work.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
@@ -214,7 +215,7 @@ pub struct ClaimRequest {
     /// The worker's [`WORKER_PROTOCOL`]; it must be the server's. Absent (a worker from before
     /// protocols) reads as 0 and is refused like any other.
     #[serde(default)]
-    #[schema(required = true, minimum = 1, maximum = 1)]
+    #[schema(required = true, minimum = 2, maximum = 2)]
     pub protocol: u32,
     /// Names this claim (1–64 letters, digits or `-`). A worker that gets no answer sends the
     /// claim again with the same key, and is answered with the lease that claim already

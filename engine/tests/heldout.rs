@@ -144,3 +144,36 @@ fn a_profile_whose_velocity_cycles_the_factor_does_not_divide_still_replays() {
         assert!(mean.is_finite() && mean > 0.0, "{}: {mean}", v.name);
     }
 }
+
+#[test]
+fn a_current_lag_much_shorter_than_a_velocity_cycle_stays_stable_on_every_model() {
+    let mut m = wave_machine();
+    m.profile.velocity_period_s = 250e-6;
+    m.profile.current_lag_s = 100e-6;
+    m.profile.validate().expect("a valid profile");
+    let gains = default_gains(&m);
+    for v in variants() {
+        let run = replay(&m, v.form, |_| gains);
+        let mean = run.contour_summary(&m.trajectory.cutting).mean_abs_um;
+        assert!(mean.is_finite() && mean < 100.0, "{}: {mean} µm", v.name);
+    }
+}
+
+#[test]
+fn a_drive_at_rest_stays_at_rest_behind_a_quantising_encoder() {
+    let profile = MachineProfile::mikron_ucp710();
+    let structure = Structure {
+        encoder_counts_per_rev: Some(65_536.0),
+        ..Structure::SAME_MODEL
+    };
+    let y = StateSpaceDrive::new(&profile, Axis::Y, structure);
+    let mut s = y.at_rest(3.217_301);
+    for _ in 0..200 {
+        let sample = y.step(&mut s, 3.217_301, profile.axes[Axis::Y].default_gains);
+        assert!(
+            (sample.position - 3.217_301).abs() < 1e-12,
+            "{}",
+            sample.position
+        );
+    }
+}

@@ -10,7 +10,8 @@
 //! - [`check_plan`]: a prepared trajectory is the server's own plan of the spec, bit for bit (the
 //!   plan is a pure function of the spec).
 //! - [`check_figures`]: the report's headline figures are those of the schedule simulated once
-//!   more, by the server: REF and OGA mean |ε_C| and the improvement.
+//!   more, by the server: REF and OGA mean |ε_C| and the improvement, the first held-out model
+//!   (the independent simulator), the held-out summary from its cases, and the gain activity.
 //! - [`check_lattice`]: the gain offsets a segment or a pre-pass delivers are lattice points of
 //!   the job's tuned axes whose gains lie in the profile's ranges.
 //!

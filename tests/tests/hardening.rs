@@ -484,10 +484,12 @@ fn a_claim_of_another_worker_protocol_is_refused_and_leases_nothing() {
             Some(body.into()),
         )
     };
-    // A worker from before protocols sends none; a newer one a higher number.
+    // A worker from before protocols sends none, an older one a lower number, a newer one a
+    // higher number.
     for body in [
         r#"{"worker":"old","host":"h"}"#,
-        r#"{"worker":"new","host":"h","protocol":2}"#,
+        r#"{"worker":"older","host":"h","protocol":1}"#,
+        r#"{"worker":"new","host":"h","protocol":3}"#,
     ] {
         let answer = claim(body);
         assert_eq!(problem(&answer), (422, Some("protocol".into())), "{body}");

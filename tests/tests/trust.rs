@@ -153,7 +153,8 @@ fn tampers(kind: TaskKind) -> &'static [Tamper] {
 fn tampered_results_are_refused_naming_the_field_and_the_job_ends_with_the_offline_schedule() {
     let dir = temp_dir("trust");
     // This worker never heartbeats: a lease long enough for every tampered delivery of a task,
-    // each of which the server checks (the verify's by replaying the schedule on every model).
+    // each of which the server checks (the verify's by simulating the schedule again, on the
+    // nominal model and on the independent simulator).
     let options = ServerOptions {
         lease_secs: 60.0,
         ..ServerOptions::default()

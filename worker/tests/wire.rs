@@ -109,7 +109,7 @@ fn every_received_object_refuses_an_unknown_field() {
             "ClaimRequest",
             refuses_unknown::<ClaimRequest>(
                 "ClaimRequest",
-                json!({"worker": "w", "host": "h", "protocol": 1}),
+                json!({"worker": "w", "host": "h", "protocol": 2}),
             ),
         ),
         (

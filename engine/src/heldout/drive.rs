@@ -1,9 +1,10 @@
 //! A second simulator of the feed drive of docs/model.md §3, written in another form than
-//! [`crate::drive`]: the current loop, the mechanics and the current lag as one continuous
-//! state-space system `ẋ = f(x, u)` with `x = (θ, ω, i)`, integrated by classical Runge–Kutta
-//! (RK4), the transport delay as an exact delay of the zero-order-held current command (the
-//! command switches inside a velocity cycle, at `frac(d)·Tv`), the Coulomb friction evaluated
-//! exactly at every stage.
+//! [`crate::drive`]: the current lag, the mechanics and the motor angle as one continuous
+//! system in time — the current by its exact solution `i(t) = u + (i₀ − u)·e^(−t/τi)` inside
+//! every stage, the mechanics `(θ, ω)` by classical Runge–Kutta (RK4) on that current — with the
+//! transport delay as an exact delay of the zero-order-held current command (the command
+//! switches inside a velocity cycle, at `frac(d)·Tv`) and the Coulomb friction evaluated exactly
+//! at every stage.
 //!
 //! The nominal simulator instead discretises the lag exactly over a cycle with the current held,
 //! blends the delayed commands linearly, and integrates the mechanics by Heun's method with the
@@ -45,16 +46,18 @@ pub struct Structure {
     /// The velocity PI runs every `velocity_period_factor · Tv` (1: every `Tv`), rounded so that
     /// whole PI cycles fill a position cycle.
     pub velocity_period_factor: usize,
-    /// Motor encoder counts per motor revolution seen by the position loop (`None`: exact).
+    /// Motor encoder counts per motor revolution seen by the position loop, counted from the
+    /// angle at rest and rounded (`None`: exact); the velocity loop sees the exact speed.
     pub encoder_counts_per_rev: Option<f64>,
     /// Lost motion between motor and axis at a reversal (backlash of a semi-closed loop): on a
     /// linear axis in mm, on a rotary axis in rad (0: none). The position loop sees the motor;
     /// the contour error sees the axis.
     pub lost_motion: PerKind,
     /// How far ahead of the position loop's sample instant the fine interpolation evaluates the
-    /// IPO interval, in position cycles `Tp` (0: at the instant, docs/model.md §3; negative:
-    /// behind). A timing offset between interpolator and drive that the profile does not know.
-    pub interpolation_lead_cycles: f64,
+    /// setpoint path, in velocity cycles `Tv` (0: at the instant, docs/model.md §3; negative:
+    /// behind, on the previous IPO interval where it reaches back). A timing offset between
+    /// interpolator and drive that the profile does not know.
+    pub setpoint_lead_cycles: f64,
     /// RK4 steps per piece of a velocity cycle (≥ 1).
     pub rk4_steps: usize,
 }
@@ -77,7 +80,7 @@ impl Structure {
             linear: 0.0,
             rotary: 0.0,
         },
-        interpolation_lead_cycles: 0.0,
+        setpoint_lead_cycles: 0.0,
         rk4_steps: 1,
     };
 }
@@ -100,6 +103,8 @@ pub struct StateSpaceDrive {
     /// `1/τi`, the current lag's rate, 1/s.
     inv_tau_i: f64,
     delay: f64,
+    /// The setpoint lead, s.
+    lead: f64,
     ts: f64,
     /// Velocity PI period, s.
     tv: f64,
@@ -122,6 +127,10 @@ pub struct StateSpaceState {
     velocity_cmd: f64,
     velocity_cmd_next: f64,
     setpoint: f64,
+    /// Slope of the previous IPO interval, unit/s (for a setpoint that lags into it).
+    prev_slope: f64,
+    /// Motor angle the encoder counts from, rad.
+    encoder_origin: f64,
     /// Axis position behind the lost motion, axis unit.
     axis_position: f64,
     prev_position: f64,
@@ -156,6 +165,7 @@ impl StateSpaceDrive {
                 .current_delay_cycles
                 .unwrap_or(profile.current_delay_cycles)
                 * profile.velocity_period_s,
+            lead: structure.setpoint_lead_cycles * profile.velocity_period_s,
             ts: profile.ipo_period_s,
             tv,
             position_cycles: profile.position_cycles_per_ipo(),
@@ -182,6 +192,8 @@ impl StateSpaceDrive {
             velocity_cmd: 0.0,
             velocity_cmd_next: 0.0,
             setpoint: position,
+            prev_slope: 0.0,
+            encoder_origin: position * self.c,
             axis_position: position,
             prev_position: position,
             prev_velocity: 0.0,
@@ -197,10 +209,11 @@ impl StateSpaceDrive {
         let slope = (setpoint - start) / self.ts;
         let kv = kv_from_kp(gains.kp);
         let tp = self.ts / self.position_cycles as f64;
-        let lead = self.structure.interpolation_lead_cycles;
         for m in 0..self.position_cycles {
-            let reference = start + slope * ((m as f64 + lead) * tp);
-            let measured = self.encoder(s.theta) / self.c;
+            let t = m as f64 * tp + self.lead;
+            // Before the interval's start the path is the previous interval's.
+            let reference = start + if t < 0.0 { s.prev_slope } else { slope } * t;
+            let measured = self.encoder(s, s.theta) / self.c;
             s.velocity_cmd = s.velocity_cmd_next;
             s.velocity_cmd_next = kv * (reference - measured) + gains.kf * slope;
             for _ in 0..self.velocity_cycles {
@@ -208,6 +221,7 @@ impl StateSpaceDrive {
             }
         }
         s.setpoint = setpoint;
+        s.prev_slope = slope;
         let position = s.axis_position;
         let velocity = (position - s.prev_position) / self.ts;
         let acceleration = (velocity - s.prev_velocity) / self.ts;
@@ -226,12 +240,12 @@ impl StateSpaceDrive {
         sample
     }
 
-    /// The motor angle the position loop sees, rad.
-    fn encoder(&self, theta: f64) -> f64 {
+    /// The motor angle the position loop sees, rad: whole counts from the angle at rest.
+    fn encoder(&self, s: &StateSpaceState, theta: f64) -> f64 {
         match self.structure.encoder_counts_per_rev {
             Some(counts) => {
                 let q = std::f64::consts::TAU / counts;
-                (theta / q).floor() * q
+                s.encoder_origin + ((theta - s.encoder_origin) / q).round() * q
             }
             None => theta,
         }
@@ -264,30 +278,36 @@ impl StateSpaceDrive {
         self.follow_lost_motion(s);
     }
 
-    /// `ẋ = f(x, u)` over `dt` with the current command `u` held.
+    /// The plant over `dt` with the current command `u` held: the current exactly, the mechanics
+    /// by RK4 on it.
     fn integrate(&self, s: &mut StateSpaceState, u: f64, dt: f64) {
         let steps = self.structure.rk4_steps.max(1);
         let h = dt / steps as f64;
+        let (half, full) = (
+            (-0.5 * h * self.inv_tau_i).exp(),
+            (-h * self.inv_tau_i).exp(),
+        );
         for _ in 0..steps {
-            let x = [s.theta, s.omega, s.current];
-            let k1 = self.derivative(x, u);
-            let k2 = self.derivative(add(x, k1, 0.5 * h), u);
-            let k3 = self.derivative(add(x, k2, 0.5 * h), u);
-            let k4 = self.derivative(add(x, k3, h), u);
-            s.theta += h / 6.0 * (k1[0] + 2.0 * k2[0] + 2.0 * k3[0] + k4[0]);
-            s.omega += h / 6.0 * (k1[1] + 2.0 * k2[1] + 2.0 * k3[1] + k4[1]);
-            s.current += h / 6.0 * (k1[2] + 2.0 * k2[2] + 2.0 * k3[2] + k4[2]);
+            let i0 = s.current;
+            let i_half = u + (i0 - u) * half;
+            let i_end = u + (i0 - u) * full;
+            let w = s.omega;
+            let k1 = self.acceleration(w, i0);
+            let k2 = self.acceleration(w + 0.5 * h * k1, i_half);
+            let k3 = self.acceleration(w + 0.5 * h * k2, i_half);
+            let k4 = self.acceleration(w + h * k3, i_end);
+            // θ̇ = ω at the four stages.
+            s.theta +=
+                h / 6.0 * (w + 2.0 * (w + 0.5 * h * k1) + 2.0 * (w + 0.5 * h * k2) + (w + h * k3));
+            s.omega += h / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4);
+            s.current = i_end;
         }
     }
 
-    /// `(θ̇, ω̇, i̇)`: `J·ω̇ = kT·i − B·ω − F(ω) − T_load`, `τi·i̇ = u − i`.
-    fn derivative(&self, [_, omega, current]: [f64; 3], u: f64) -> [f64; 3] {
-        let torque = self.kt * current - self.viscous * omega - self.friction(omega) - self.load;
-        [
-            omega,
-            torque * self.inv_inertia,
-            (u - current) * self.inv_tau_i,
-        ]
+    /// `ω̇` from `J·ω̇ = kT·i − B·ω − F(ω) − T_load`.
+    fn acceleration(&self, omega: f64, current: f64) -> f64 {
+        (self.kt * current - self.viscous * omega - self.friction(omega) - self.load)
+            * self.inv_inertia
     }
 
     fn friction(&self, omega: f64) -> f64 {
@@ -314,8 +334,4 @@ impl StateSpaceDrive {
             s.axis_position = motor + half;
         }
     }
-}
-
-fn add(x: [f64; 3], k: [f64; 3], h: f64) -> [f64; 3] {
-    [x[0] + h * k[0], x[1] + h * k[1], x[2] + h * k[2]]
 }

@@ -10,7 +10,7 @@
 //! detail would give a machine that lacks that detail.
 //!
 //! One of them is a second, independent simulator of the nominal model ([`drive`]: a
-//! state-space form integrated by RK4 with an exact transport delay); ARCHITECTURE.md records
+//! continuous form: the current exact, the mechanics by RK4, an exact transport delay); ARCHITECTURE.md records
 //! how far the two simulators agree.
 
 pub mod drive;
@@ -45,7 +45,7 @@ pub fn variants() -> Vec<Variant> {
     let same = Structure::SAME_MODEL;
     vec![
         Variant {
-            name: "independent simulator (state space, RK4, exact delay)",
+            name: "independent simulator (continuous form, RK4, exact delay)",
             form: Form::StateSpace(same),
         },
         Variant {
@@ -53,16 +53,16 @@ pub fn variants() -> Vec<Variant> {
             form: Form::Nominal { mech_substeps: 4 },
         },
         Variant {
-            name: "setpoint timing one Tv (125 µs) early",
+            name: "setpoint timing one Tv early",
             form: Form::StateSpace(Structure {
-                interpolation_lead_cycles: 0.0625,
+                setpoint_lead_cycles: 1.0,
                 ..same
             }),
         },
         Variant {
-            name: "setpoint timing one Tv (125 µs) late",
+            name: "setpoint timing one Tv late",
             form: Form::StateSpace(Structure {
-                interpolation_lead_cycles: -0.0625,
+                setpoint_lead_cycles: -1.0,
                 ..same
             }),
         },
@@ -74,7 +74,7 @@ pub fn variants() -> Vec<Variant> {
             }),
         },
         Variant {
-            name: "velocity loop every 2 Tv",
+            name: "velocity loop at half the rate (about 2 Tv)",
             form: Form::StateSpace(Structure {
                 velocity_period_factor: 2,
                 ..same
@@ -98,7 +98,7 @@ pub fn variants() -> Vec<Variant> {
             }),
         },
         Variant {
-            name: "lost motion 2 µm (20 µrad on A, C) at reversals",
+            name: "uncompensated lost motion 2 µm (20 µrad on A, C) at reversals",
             form: Form::StateSpace(Structure {
                 lost_motion: PerKind {
                     linear: 0.002,
