@@ -1,28 +1,16 @@
 //! `K*` (docs/model.md §9): the windowed coarse-to-fine calibration of long parts against the whole
 //! grid over the whole trajectory.
 
+mod common;
+
 use oga_engine::axis::{Axis, PerAxis};
 use oga_engine::calibrate::{calibrate_with, Method};
-use oga_engine::contour::Window;
-use oga_engine::plan::plan;
-use oga_engine::profile::MachineProfile;
 use oga_engine::search::Case;
-use oga_engine::trajectory::{Machine, Trajectory};
-use oga_engine::wave::{self, WaveOptions};
+use oga_engine::trajectory::Machine;
+use oga_engine::wave::WaveOptions;
 
 fn wave_machine() -> Machine {
-    let profile = MachineProfile::mikron_ucp710();
-    let options = WaveOptions::default();
-    let trajectory = Trajectory::from_plan(plan(&profile, &wave::toolpath(&options)).unwrap());
-    Machine::new(
-        profile,
-        wave::tool(&options),
-        Window {
-            behind: 50,
-            ahead: 25,
-        },
-        trajectory,
-    )
+    common::wave_machine(&WaveOptions::default())
 }
 
 #[test]

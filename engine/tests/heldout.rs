@@ -1,28 +1,17 @@
 //! The held-out models: the independent simulator agrees with the nominal one, each structural
 //! change does what it says, and the summary names the model that hurts most.
 
+mod common;
+
 use oga_engine::axis::{Axis, Gains, PerAxis};
-use oga_engine::contour::Window;
 use oga_engine::heldout::drive::{PerKind, StateSpaceDrive, Structure};
 use oga_engine::heldout::{held_out, replay, variants, Form};
-use oga_engine::plan::plan;
 use oga_engine::profile::MachineProfile;
-use oga_engine::trajectory::{Machine, Trajectory};
-use oga_engine::wave::{self, WaveOptions};
+use oga_engine::trajectory::Machine;
+use oga_engine::wave::WaveOptions;
 
 fn wave_machine() -> Machine {
-    let profile = MachineProfile::mikron_ucp710();
-    let options = WaveOptions::default();
-    let trajectory = Trajectory::from_plan(plan(&profile, &wave::toolpath(&options)).unwrap());
-    Machine::new(
-        profile,
-        wave::tool(&options),
-        Window {
-            behind: 50,
-            ahead: 25,
-        },
-        trajectory,
-    )
+    common::wave_machine(&WaveOptions::default())
 }
 
 fn default_gains(machine: &Machine) -> PerAxis<Gains> {

@@ -1,17 +1,17 @@
 //! Receding-horizon search: evaluator exactness, holding, resume, determinism, calibration.
 
+mod common;
+
 use oga_engine::axis::Gains;
 use oga_engine::axis::{Axis, PerAxis};
 use oga_engine::calibrate::{calibrate, KF_STEP, KP_STEP};
-use oga_engine::contour::Window;
-use oga_engine::plan::plan;
 use oga_engine::profile::MachineProfile;
 use oga_engine::search::{
     Boundary, Case, Checkpoint, Evaluator, PerCombination, Problem, SearchOptions, SegmentResult,
     SegmentRun, SegmentSpec, Separable, StepOutcome,
 };
-use oga_engine::trajectory::{Machine, Trajectory};
-use oga_engine::wave::{self, WaveOptions};
+use oga_engine::trajectory::Machine;
+use oga_engine::wave::WaveOptions;
 use std::sync::OnceLock;
 
 const TUNED: [Axis; 3] = [Axis::Y, Axis::Z, Axis::A];
@@ -19,20 +19,7 @@ const TUNED: [Axis; 3] = [Axis::Y, Axis::Z, Axis::A];
 /// `wave --passes 1` on the built-in machine.
 fn machine() -> &'static Machine {
     static MACHINE: OnceLock<Machine> = OnceLock::new();
-    MACHINE.get_or_init(|| {
-        let profile = MachineProfile::mikron_ucp710();
-        let options = WaveOptions::default();
-        let trajectory = Trajectory::from_plan(plan(&profile, &wave::toolpath(&options)).unwrap());
-        Machine::new(
-            profile,
-            wave::tool(&options),
-            Window {
-                behind: 50,
-                ahead: 25,
-            },
-            trajectory,
-        )
-    })
+    MACHINE.get_or_init(|| common::wave_machine(&WaveOptions::default()))
 }
 
 /// The paper's fixed gains as `K*`.

@@ -1,10 +1,10 @@
 //! Independent segments (docs/model.md §12): the return of the gains in non-cutting motion, the segment
 //! plan at standstills, and the resumable hand-over at inner seams.
 
+mod common;
+
 use oga_engine::axis::Gains;
 use oga_engine::axis::{Axis, PerAxis};
-use oga_engine::contour::Window;
-use oga_engine::plan::plan;
 use oga_engine::profile::MachineProfile;
 use oga_engine::search::independent_boundaries;
 use oga_engine::search::{check_constraints, stitch_offsets};
@@ -22,21 +22,10 @@ use std::sync::OnceLock;
 const TUNED: [Axis; 3] = [Axis::Y, Axis::Z, Axis::A];
 
 fn wave_machine(passes: usize) -> Machine {
-    let profile = MachineProfile::mikron_ucp710();
-    let options = WaveOptions {
+    common::wave_machine(&WaveOptions {
         passes,
         ..WaveOptions::default()
-    };
-    let trajectory = Trajectory::from_plan(plan(&profile, &wave::toolpath(&options)).unwrap());
-    Machine::new(
-        profile,
-        wave::tool(&options),
-        Window {
-            behind: 50,
-            ahead: 25,
-        },
-        trajectory,
-    )
+    })
 }
 
 /// `wave --passes 2`.
@@ -633,7 +622,6 @@ fn a_pre_pass_joined_from_its_searches_is_the_pre_pass_of_each_in_one_process() 
 fn there_and_back() -> &'static Machine {
     static MACHINE: OnceLock<Machine> = OnceLock::new();
     MACHINE.get_or_init(|| {
-        let profile = MachineProfile::mikron_ucp710();
         let options = WaveOptions::default();
         let mut poses = wave::toolpath(&options).blocks[0].poses.clone();
         let back: Vec<[f64; 6]> = poses.iter().rev().skip(1).copied().collect();
@@ -643,16 +631,7 @@ fn there_and_back() -> &'static Machine {
             options.feed_mm_min,
             poses,
         )]);
-        let trajectory = Trajectory::from_plan(plan(&profile, &path).unwrap());
-        Machine::new(
-            profile,
-            wave::tool(&options),
-            Window {
-                behind: 50,
-                ahead: 25,
-            },
-            trajectory,
-        )
+        common::wave_machine_on(&options, &path)
     })
 }
 

@@ -139,6 +139,13 @@ pub struct StateSpaceState {
     prev_current: f64,
 }
 
+impl StateSpaceState {
+    /// Motor current, A.
+    pub fn current(&self) -> f64 {
+        self.current
+    }
+}
+
 impl StateSpaceDrive {
     /// The drive of `axis` of a validated profile with `structure`.
     pub fn new(profile: &MachineProfile, axis: Axis, structure: Structure) -> Self {

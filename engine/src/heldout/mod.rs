@@ -129,7 +129,7 @@ pub fn replay(machine: &Machine, form: Form, gains: impl Fn(usize) -> PerAxis<Ga
                 let mut out = Vec::with_capacity(setpoints.len());
                 out.push(crate::drive::DriveSample {
                     position: setpoints[0][a.index()],
-                    current: machine.initial_states()[a].current,
+                    current: state.current(),
                     ..Default::default()
                 });
                 for (k, q) in setpoints.iter().enumerate().skip(1) {
