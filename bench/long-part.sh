@@ -45,4 +45,8 @@ print(f"REF with K* {r['ref']['mean_abs_um']:.4f} µm → OGA {r['oga']['mean_ab
 print(f"segments {s['count']}: {s['independent_boundaries']} independent, {s.get('anchored_seams', 0)} anchored "
       f"(residual {s.get('max_anchored_residual_nm')} nm), {s['inner_seams']} inner; {s['seam_steps']} of {steps} samples "
       f"searched again ({100 * s['seam_steps'] / max(steps, 1):.1f} %)")
+h = r.get("held_out")
+if h:
+    print(f"held out on {len(h['cases'])} models: worst {h['worst_pct']:.2f} % ({h['worst_variant']}), "
+          f"median {h['median_pct']:.2f} %; independent simulator {h['cases'][0]['improvement_pct']:.2f} %")
 PY
