@@ -1,4 +1,7 @@
-//! Every state transition of the store, one guarded statement each.
+//! Every state transition of the store, one guarded statement each. With `OGA_TEST_POSTGRES`
+//! set (a URL to a throw-away cluster, `.ci/postgres.sh`) every test runs on a fresh PostgreSQL
+//! database instead of a SQLite file; the one migration test of SQLite's own schema history
+//! stays on SQLite.
 
 use oga_api::wire::{JobStatus, PreparedArtifact, RobustnessShare, TaskKind, VerifyArtifact};
 use oga_engine::axis::{Axis, PerAxis};
@@ -9,7 +12,7 @@ use oga_engine::search::Member;
 use oga_engine::search::PrepassOutcome;
 use oga_engine::search::{plan_segments, Case, SearchState, SegmentResult, SegmentSpec};
 use oga_engine::trajectory::Trajectory;
-use oga_server::store::{NewJob, Policy, Store, StoreError};
+use oga_server::store::{fresh_postgres_database, Location, NewJob, Policy, Store, StoreError};
 use std::path::PathBuf;
 
 fn db_path(name: &str) -> PathBuf {
@@ -19,8 +22,20 @@ fn db_path(name: &str) -> PathBuf {
     dir.join("oga.db")
 }
 
+/// The store of test `name`: a fresh SQLite file, or a fresh database on the PostgreSQL cluster
+/// that `OGA_TEST_POSTGRES` names.
+async fn location(name: &str) -> Location {
+    match std::env::var("OGA_TEST_POSTGRES") {
+        Ok(cluster) if !cluster.is_empty() => {
+            let db = format!("oga_store_{}", name.replace('-', "_"));
+            fresh_postgres_database(&cluster, &db).await.unwrap()
+        }
+        _ => Location::Sqlite(db_path(name)),
+    }
+}
+
 async fn store(name: &str, policy: Policy) -> Store {
-    Store::open(&db_path(name), policy).await.unwrap()
+    Store::connect(&location(name).await, policy).await.unwrap()
 }
 
 /// A clock the test moves by hand, so lease expiry and backoff need no sleeping.
@@ -38,8 +53,8 @@ async fn clocked_store(name: &str, policy: Policy) -> (Store, ManualClock) {
         1_700_000_000_000,
     )));
     let reading = clock.0.clone();
-    let s = Store::open_with_clock(
-        &db_path(name),
+    let s = Store::connect_with_clock(
+        &location(name).await,
         policy,
         std::sync::Arc::new(move || reading.load(std::sync::atomic::Ordering::SeqCst)),
     )
@@ -725,12 +740,12 @@ async fn higher_priority_tasks_are_claimed_first() {
 
 #[tokio::test]
 async fn jobs_survive_reopening_the_database() {
-    let path = db_path("reopen");
+    let at = location("reopen").await;
     let id = {
-        let s = Store::open(&path, Policy::default()).await.unwrap();
+        let s = Store::connect(&at, Policy::default()).await.unwrap();
         s.submit(job(None, "h")).await.unwrap().0.id
     };
-    let s = Store::open(&path, Policy::default()).await.unwrap();
+    let s = Store::connect(&at, Policy::default()).await.unwrap();
     assert_eq!(s.job(&id).await.unwrap().unwrap().status, JobStatus::Queued);
     assert_eq!(
         s.jobs(Some(JobStatus::Queued), None, 10)
@@ -948,11 +963,11 @@ async fn a_database_of_the_schema_before_prepass_tasks_keeps_its_tasks_and_lease
     for (name, sql) in [
         (
             "0001_init.sql",
-            include_str!("../../migrations/0001_init.sql"),
+            include_str!("../../migrations/sqlite/0001_init.sql"),
         ),
         (
             "0002_figures.sql",
-            include_str!("../../migrations/0002_figures.sql"),
+            include_str!("../../migrations/sqlite/0002_figures.sql"),
         ),
     ] {
         std::fs::write(earlier.join(name), sql).unwrap();

@@ -10,6 +10,7 @@ impl Store {
     /// may use the same key for two jobs; the same submitter's key sent again with another body
     /// or another priority is a conflict.
     pub async fn submit(&self, job: NewJob<'_>) -> Result<(JobRow, bool)> {
+        self.retrying(|| async {
         let mut tx = self.write().await?;
         // Stored scoped by the submitter (the column is unique): `submitter \u{1f} key`.
         let scoped_key = job
@@ -17,7 +18,7 @@ impl Store {
             .map(|k| format!("{}\u{1f}{k}", job.submitter.unwrap_or("")));
         if let Some(key) = &scoped_key {
             let existing: Option<(String, String, i64)> = sqlx::query_as(
-                "SELECT id, body_hash, priority FROM jobs WHERE idempotency_key = ?",
+                "SELECT id, body_hash, priority FROM jobs WHERE idempotency_key = $1",
             )
             .bind(key)
             .fetch_optional(&mut *tx)
@@ -37,7 +38,7 @@ impl Store {
         let id = uuid::Uuid::new_v4().to_string();
         sqlx::query(
             "INSERT INTO jobs (id, name, submitter, status, phase, priority, search_case, spec_hash, idempotency_key, \
-             body_hash, created_ms, updated_ms) VALUES (?, ?, ?, 'queued', 'prepare', ?, ?, ?, ?, ?, ?, ?)",
+             body_hash, created_ms, updated_ms) VALUES ($1, $2, $3, 'queued', 'prepare', $4, $5, $6, $7, $8, $9, $10)",
         )
         .bind(&id)
         .bind(job.name)
@@ -51,7 +52,7 @@ impl Store {
         .bind(now)
         .execute(&mut *tx)
         .await?;
-        sqlx::query("INSERT INTO tasks (job_id, kind, state, priority, max_failures) VALUES (?, 'prepare', 'queued', ?, ?)")
+        sqlx::query("INSERT INTO tasks (job_id, kind, state, priority, max_failures) VALUES ($1, 'prepare', 'queued', $2, $3)")
             .bind(&id)
             .bind(job.priority)
             .bind(self.policy.max_failures)
@@ -59,11 +60,13 @@ impl Store {
             .await?;
         tx.commit().await?;
         Ok((self.job(&id).await?.ok_or(StoreError::NotFound)?, true))
+        })
+        .await
     }
 
     pub async fn job(&self, id: &str) -> Result<Option<JobRow>> {
         Ok(
-            sqlx::query_as(&format!("SELECT {JOB_COLUMNS} FROM jobs WHERE id = ?"))
+            sqlx::query_as(&format!("SELECT {JOB_COLUMNS} FROM jobs WHERE id = $1"))
                 .bind(id)
                 .fetch_optional(&self.reader)
                 .await?,
@@ -79,8 +82,8 @@ impl Store {
     ) -> Result<Vec<JobRow>> {
         let (c_ms, c_id) = after.unwrap_or((i64::MAX, String::new()));
         Ok(sqlx::query_as(&format!(
-            "SELECT {JOB_COLUMNS} FROM jobs WHERE (?1 IS NULL OR status = ?1) \
-             AND (created_ms < ?2 OR (created_ms = ?2 AND id < ?3) OR ?3 = '') ORDER BY created_ms DESC, id DESC LIMIT ?4"
+            "SELECT {JOB_COLUMNS} FROM jobs WHERE ($1 IS NULL OR status = $1) \
+             AND (created_ms < $2 OR (created_ms = $2 AND id < $3) OR $3 = '') ORDER BY created_ms DESC, id DESC LIMIT $4"
         ))
         .bind(status.map(|s| s.as_str()))
         .bind(c_ms)
@@ -94,9 +97,9 @@ impl Store {
     /// started (the search phase's start, ms).
     pub async fn progress(&self, job_id: &str) -> Result<(i64, i64, Option<i64>)> {
         let r: (i64, i64, Option<i64>) = sqlx::query_as(
-            "SELECT COALESCE(SUM(CASE WHEN state = 'done' THEN steps_total ELSE steps_done END), 0), \
-             COALESCE(SUM(steps_total), 0), MIN(started_ms) FROM tasks \
-             WHERE job_id = ? AND kind = 'segment'",
+            "SELECT CAST(COALESCE(SUM(CASE WHEN state = 'done' THEN steps_total ELSE steps_done END), 0) AS BIGINT), \
+             CAST(COALESCE(SUM(steps_total), 0) AS BIGINT), MIN(started_ms) FROM tasks \
+             WHERE job_id = $1 AND kind = 'segment'",
         )
         .bind(job_id)
         .fetch_one(&self.reader)
@@ -107,11 +110,12 @@ impl Store {
     /// Cancels a job that is not finished; its queued and blocked tasks are cancelled at once,
     /// leased ones at their next heartbeat.
     pub async fn cancel(&self, id: &str) -> Result<bool> {
+        self.retrying(|| async {
         let mut tx = self.write().await?;
         let now = self.now_ms();
         let changed = sqlx::query(
-            "UPDATE jobs SET status = 'cancelled', updated_ms = ?, finished_ms = ? \
-             WHERE id = ? AND status IN ('queued', 'running')",
+            "UPDATE jobs SET status = 'cancelled', updated_ms = $1, finished_ms = $2 \
+             WHERE id = $3 AND status IN ('queued', 'running')",
         )
         .bind(now)
         .bind(now)
@@ -119,19 +123,21 @@ impl Store {
         .execute(&mut *tx)
         .await?
         .rows_affected();
-        sqlx::query("UPDATE tasks SET state = 'cancelled', finished_ms = ? WHERE job_id = ? AND state IN ('queued', 'blocked')")
+        sqlx::query("UPDATE tasks SET state = 'cancelled', finished_ms = $1 WHERE job_id = $2 AND state IN ('queued', 'blocked')")
             .bind(now)
             .bind(id)
             .execute(&mut *tx)
             .await?;
         tx.commit().await?;
         Ok(changed == 1)
+        })
+        .await
     }
 
     /// The spec a job was submitted with (its JSON text); `None` for an unknown job.
     pub async fn job_spec_text(&self, job_id: &str) -> Result<Option<String>> {
         let body: Option<Vec<u8>> = sqlx::query_scalar(
-            "SELECT a.body FROM jobs j JOIN artifacts a ON a.hash = j.spec_hash WHERE j.id = ?",
+            "SELECT a.body FROM jobs j JOIN artifacts a ON a.hash = j.spec_hash WHERE j.id = $1",
         )
         .bind(job_id)
         .fetch_optional(&self.reader)
@@ -145,7 +151,7 @@ impl Store {
     /// The artefact hashes of a finished job's result.
     pub async fn result_hashes(&self, job_id: &str) -> Result<Option<ResultHashes>> {
         Ok(sqlx::query_as(
-            "SELECT report_hash, schedule_hash, figures_hash FROM results WHERE job_id = ?",
+            "SELECT report_hash, schedule_hash, figures_hash FROM results WHERE job_id = $1",
         )
         .bind(job_id)
         .fetch_optional(&self.reader)

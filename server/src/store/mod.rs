@@ -1,11 +1,15 @@
-//! Storage of jobs, tasks, leases, artefacts and results in SQLite (docs/model.md §12).
+//! Storage of jobs, tasks, leases, artefacts and results in SQLite or PostgreSQL (docs/model.md
+//! §12).
 //!
-//! WAL journal, `synchronous = FULL`, `busy_timeout` on every connection through the connect
-//! options, and every write in a `BEGIN IMMEDIATE` transaction on a single-connection writer
-//! pool; reads go through a separate pool. Every state transition is one guarded `UPDATE` whose
+//! SQLite (the default, one file): WAL journal, `synchronous = FULL`, `busy_timeout` on every
+//! connection, and every write in a `BEGIN IMMEDIATE` transaction on a single-connection writer
+//! pool; reads go through a separate pool. PostgreSQL (several servers on one database): one
+//! pool, each job's transitions serialised by a lock on its row; [`backend`] says what differs.
+//! Every state transition is one guarded `UPDATE` whose
 //! `WHERE` clause names the state it leaves (and, for lease operations, the lease token and
 //! attempt), so a stale or repeated request changes nothing.
 //!
+//! - [`backend`]: where a store is ([`Location`]) and what differs between SQLite and PostgreSQL.
 //! - [`rows`]: typed rows (`sqlx::FromRow`) and what callers pass in.
 //! - `jobs`: submit, read, list, cancel.
 //! - `leases`: claim, heartbeat, complete, fail, release, reap — the lease ledger.
@@ -13,9 +17,10 @@
 //! - `stats`: what the pages and `/metrics` count.
 //!
 //! The interface takes and returns only domain values (rows, enums of `oga_api::wire`, hashes),
-//! never SQL types, so a second backend (PostgreSQL, for several servers on one database) can
-//! implement the same methods without `http` changing. Time comes from an injected [`Clock`].
+//! never SQL types, so `http` does not know which database it is on. Time comes from an injected
+//! [`Clock`].
 
+mod backend;
 mod jobs;
 mod leases;
 mod results;
@@ -24,15 +29,13 @@ mod stats;
 
 pub use rows::*;
 
-use sqlx::sqlite::{
-    SqliteConnectOptions, SqliteJournalMode, SqlitePool, SqlitePoolOptions, SqliteSynchronous,
-};
-use sqlx::{Sqlite, Transaction};
+pub use backend::{fresh_postgres_database, Backend, Location, DEFAULT_POSTGRES_POOL};
+
+use sqlx::{Any, AnyPool, Transaction};
 use std::path::Path;
-use std::str::FromStr;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
-use std::time::{Duration, SystemTime, UNIX_EPOCH};
+use std::time::{SystemTime, UNIX_EPOCH};
 
 /// Milliseconds since the Unix epoch, from the system clock.
 pub fn now_ms() -> i64 {
@@ -84,28 +87,6 @@ impl From<oga_engine::error::FieldError> for StoreError {
 }
 
 impl StoreError {
-    /// Whether the database could not write or read its files (a full disk, a file-size limit,
-    /// an I/O error): the request may succeed once the storage is back, and nothing of it was
-    /// stored (its transaction rolled back).
-    pub fn is_storage_fault(&self) -> bool {
-        /// SQLite's primary result codes `SQLITE_IOERR`, `SQLITE_FULL`, `SQLITE_CANTOPEN`.
-        const FAULTS: [i64; 3] = [10, 13, 14];
-        match self {
-            StoreError::Database(sqlx::Error::Database(e)) => e
-                .code()
-                .and_then(|c| c.parse::<i64>().ok())
-                .is_some_and(|c| FAULTS.contains(&(c & 0xff))),
-            StoreError::Database(
-                sqlx::Error::Io(_)
-                | sqlx::Error::InvalidSavePointStatement
-                | sqlx::Error::WorkerCrashed,
-            ) => true,
-            _ => false,
-        }
-    }
-}
-
-impl StoreError {
     pub(crate) fn invalid(field: impl Into<String>, message: impl Into<String>) -> Self {
         StoreError::InvalidResult {
             field: field.into(),
@@ -140,8 +121,10 @@ impl Default for Policy {
 /// The database.
 #[derive(Clone)]
 pub struct Store {
-    writer: SqlitePool,
-    reader: SqlitePool,
+    /// SQLite: the one writer connection; PostgreSQL: the pool, as `reader` is.
+    writer: AnyPool,
+    reader: AnyPool,
+    backend: Backend,
     pub policy: Policy,
     clock: Clock,
     /// Set when a write failed for want of storage ([`StoreError::is_storage_fault`]), cleared
@@ -158,37 +141,41 @@ impl std::fmt::Debug for Store {
 }
 
 impl Store {
-    /// Opens (creating if needed) the database file and applies the migrations.
+    /// Opens (creating if needed) the SQLite database file and applies the migrations.
     pub async fn open(path: &Path, policy: Policy) -> Result<Store> {
-        Self::open_with_clock(path, policy, system_clock()).await
+        Self::connect(&Location::from(path), policy).await
     }
 
     /// [`Store::open`] with the time taken from `clock`.
     pub async fn open_with_clock(path: &Path, policy: Policy, clock: Clock) -> Result<Store> {
-        let options = SqliteConnectOptions::from_str(&format!("sqlite://{}", path.display()))?
-            .create_if_missing(true)
-            .journal_mode(SqliteJournalMode::Wal)
-            .synchronous(SqliteSynchronous::Full)
-            .busy_timeout(Duration::from_secs(10))
-            .foreign_keys(true);
-        let writer = SqlitePoolOptions::new()
-            .max_connections(1)
-            .acquire_timeout(Duration::from_secs(30))
-            .connect_with(options.clone())
-            .await?;
-        sqlx::migrate!("../migrations").run(&writer).await?;
-        let reader = SqlitePoolOptions::new()
-            .max_connections(4)
-            .acquire_timeout(Duration::from_secs(30))
-            .connect_with(options.read_only(true))
-            .await?;
+        Self::connect_with_clock(&Location::from(path), policy, clock).await
+    }
+
+    /// Opens the store at `location`, SQLite or PostgreSQL, and applies its migrations.
+    pub async fn connect(location: &Location, policy: Policy) -> Result<Store> {
+        Self::connect_with_clock(location, policy, system_clock()).await
+    }
+
+    /// [`Store::connect`] with the time taken from `clock`.
+    pub async fn connect_with_clock(
+        location: &Location,
+        policy: Policy,
+        clock: Clock,
+    ) -> Result<Store> {
+        let (writer, reader) = backend::connect(location).await?;
         Ok(Store {
             writer,
             reader,
+            backend: location.backend(),
             policy,
             clock,
             write_fault: Arc::default(),
         })
+    }
+
+    /// The database this store is in.
+    pub fn backend(&self) -> Backend {
+        self.backend
     }
 
     /// Now, by the store's clock, ms since the Unix epoch.
@@ -196,16 +183,21 @@ impl Store {
         (self.clock)()
     }
 
-    /// A write transaction on the writer connection. When SQLite rolled back a failed write
+    /// A write transaction: on SQLite `BEGIN IMMEDIATE` on the writer connection, on PostgreSQL
+    /// a `READ COMMITTED` transaction from the pool ([`backend`]). When SQLite rolled back a failed write
     /// itself (a full disk does), the driver's own `ROLLBACK` fails and the connection counts a
     /// transaction that no longer exists, refusing every `BEGIN` after it: that connection is
     /// closed and a fresh one opened, so the next write works once space is back.
-    async fn write(&self) -> Result<Transaction<'static, Sqlite>> {
-        match self.writer.begin_with("BEGIN IMMEDIATE").await {
+    async fn write(&self) -> Result<Transaction<'static, Any>> {
+        let begin = match self.backend {
+            Backend::Sqlite => "BEGIN IMMEDIATE",
+            Backend::Postgres => "BEGIN",
+        };
+        match self.writer.begin_with(begin).await {
             Err(sqlx::Error::InvalidSavePointStatement) => {
                 tracing::warn!("the writer connection lost track of a failed write; reopening it");
                 let _ = self.writer.acquire().await?.close().await;
-                self.begun(self.writer.begin_with("BEGIN IMMEDIATE").await)
+                self.begun(self.writer.begin_with(begin).await)
             }
             begun => self.begun(begun),
         }
@@ -213,8 +205,8 @@ impl Store {
 
     fn begun(
         &self,
-        begun: std::result::Result<Transaction<'static, Sqlite>, sqlx::Error>,
-    ) -> Result<Transaction<'static, Sqlite>> {
+        begun: std::result::Result<Transaction<'static, Any>, sqlx::Error>,
+    ) -> Result<Transaction<'static, Any>> {
         begun.map_err(|e| {
             let e = StoreError::from(e);
             self.note_fault(&e);
@@ -242,36 +234,42 @@ impl Store {
     /// Whether the store can write: after a storage fault, a small write is tried again
     /// (and its success clears the fault); otherwise a read.
     pub async fn check_writes(&self) -> Result<()> {
-        if !self.write_fault.load(Ordering::SeqCst) {
-            return Ok(());
-        }
-        let mut tx = self.write().await?;
-        let probed = sqlx::query(
-            "INSERT INTO health (id, probed_ms) VALUES (1, ?1) \
-             ON CONFLICT (id) DO UPDATE SET probed_ms = ?1",
-        )
-        .bind(self.now_ms())
-        .execute(&mut *tx)
-        .await;
-        let committed = match probed {
-            Ok(_) => tx.commit().await,
-            Err(e) => Err(e),
-        };
-        committed.map_err(StoreError::from)?;
-        self.write_fault.store(false, Ordering::SeqCst);
-        tracing::info!("writes work again");
-        Ok(())
+        self.retrying(|| async {
+            if !self.write_fault.load(Ordering::SeqCst) {
+                return Ok(());
+            }
+            let mut tx = self.write().await?;
+            let probed = sqlx::query(
+                "INSERT INTO health (id, probed_ms) VALUES (1, $1) \
+             ON CONFLICT (id) DO UPDATE SET probed_ms = $1",
+            )
+            .bind(self.now_ms())
+            .execute(&mut *tx)
+            .await;
+            let committed = match probed {
+                Ok(_) => tx.commit().await,
+                Err(e) => Err(e),
+            };
+            committed.map_err(StoreError::from)?;
+            self.write_fault.store(false, Ordering::SeqCst);
+            tracing::info!("writes work again");
+            Ok(())
+        })
+        .await
     }
 
     /// Stores an artefact (idempotent by content) and returns its hash.
     async fn put_artifact(
-        tx: &mut Transaction<'static, Sqlite>,
+        tx: &mut Transaction<'static, Any>,
         media_type: &str,
         body: &[u8],
         now: i64,
     ) -> Result<String> {
         let hash = content_hash(body);
-        sqlx::query("INSERT OR IGNORE INTO artifacts (hash, media_type, size, body, created_ms) VALUES (?, ?, ?, ?, ?)")
+        sqlx::query(
+            "INSERT INTO artifacts (hash, media_type, size, body, created_ms) VALUES ($1, $2, $3, $4, $5) \
+             ON CONFLICT (hash) DO NOTHING",
+        )
             .bind(&hash)
             .bind(media_type)
             .bind(body.len() as i64)
@@ -283,15 +281,12 @@ impl Store {
     }
 
     /// Deletes an artefact nothing refers to any more (a superseded checkpoint).
-    async fn drop_artifact_if_unused(
-        tx: &mut Transaction<'static, Sqlite>,
-        hash: &str,
-    ) -> Result<()> {
+    async fn drop_artifact_if_unused(tx: &mut Transaction<'static, Any>, hash: &str) -> Result<()> {
         sqlx::query(
-            "DELETE FROM artifacts WHERE hash = ?1 \
-             AND NOT EXISTS (SELECT 1 FROM tasks WHERE checkpoint_hash = ?1 OR result_hash = ?1) \
-             AND NOT EXISTS (SELECT 1 FROM jobs WHERE spec_hash = ?1 OR prepared_hash = ?1) \
-             AND NOT EXISTS (SELECT 1 FROM results WHERE report_hash = ?1 OR schedule_hash = ?1 OR figures_hash = ?1)",
+            "DELETE FROM artifacts WHERE hash = $1 \
+             AND NOT EXISTS (SELECT 1 FROM tasks WHERE checkpoint_hash = $1 OR result_hash = $1) \
+             AND NOT EXISTS (SELECT 1 FROM jobs WHERE spec_hash = $1 OR prepared_hash = $1) \
+             AND NOT EXISTS (SELECT 1 FROM results WHERE report_hash = $1 OR schedule_hash = $1 OR figures_hash = $1)",
         )
         .bind(hash)
         .execute(&mut **tx)
@@ -302,7 +297,7 @@ impl Store {
     /// An artefact's media type and body.
     pub async fn artifact(&self, hash: &str) -> Result<Option<(String, Vec<u8>)>> {
         let row: Option<(String, Vec<u8>)> =
-            sqlx::query_as("SELECT media_type, body FROM artifacts WHERE hash = ?")
+            sqlx::query_as("SELECT media_type, body FROM artifacts WHERE hash = $1")
                 .bind(hash)
                 .fetch_optional(&self.reader)
                 .await?;

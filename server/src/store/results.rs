@@ -12,7 +12,7 @@ use oga_api::workflow::{self, Completed, Step};
 use oga_engine::robustness::{self, ReferenceOnModels, ScheduleOnModels, TASK_MODELS};
 use oga_engine::search::{combine_prepasses, prepass_searches, PrepassOutcome};
 use oga_engine::search::{Boundary, SegmentResult, SegmentSpec};
-use sqlx::{Sqlite, Transaction};
+use sqlx::{Any, Transaction};
 
 /// A result that fits its task.
 pub(super) enum Checked {
@@ -93,16 +93,16 @@ fn parse<T: serde::de::DeserializeOwned>(text: &str, what: &str) -> Result<T> {
 }
 
 impl Store {
-    async fn artifact_text(tx: &mut Transaction<'static, Sqlite>, hash: &str) -> Result<String> {
-        let body: Vec<u8> = sqlx::query_scalar("SELECT body FROM artifacts WHERE hash = ?")
+    async fn artifact_text(tx: &mut Transaction<'static, Any>, hash: &str) -> Result<String> {
+        let body: Vec<u8> = sqlx::query_scalar("SELECT body FROM artifacts WHERE hash = $1")
             .bind(hash)
             .fetch_one(&mut **tx)
             .await?;
         String::from_utf8(body).map_err(|e| StoreError::Corrupt(format!("artefact {hash}: {e}")))
     }
 
-    async fn job_spec(tx: &mut Transaction<'static, Sqlite>, job_id: &str) -> Result<JobSpec> {
-        let hash: String = sqlx::query_scalar("SELECT spec_hash FROM jobs WHERE id = ?")
+    async fn job_spec(tx: &mut Transaction<'static, Any>, job_id: &str) -> Result<JobSpec> {
+        let hash: String = sqlx::query_scalar("SELECT spec_hash FROM jobs WHERE id = $1")
             .bind(job_id)
             .fetch_one(&mut **tx)
             .await?;
@@ -111,11 +111,11 @@ impl Store {
     }
 
     async fn prepared(
-        tx: &mut Transaction<'static, Sqlite>,
+        tx: &mut Transaction<'static, Any>,
         job_id: &str,
     ) -> Result<PreparedArtifact> {
         let hash: Option<String> =
-            sqlx::query_scalar("SELECT prepared_hash FROM jobs WHERE id = ?")
+            sqlx::query_scalar("SELECT prepared_hash FROM jobs WHERE id = $1")
                 .bind(job_id)
                 .fetch_one(&mut **tx)
                 .await?;
@@ -128,7 +128,7 @@ impl Store {
     /// Checks `result` against what the task must produce.
     pub(super) async fn check_result(
         &self,
-        tx: &mut Transaction<'static, Sqlite>,
+        tx: &mut Transaction<'static, Any>,
         task: &LeasedTask,
         result: &str,
     ) -> Result<Checked> {
@@ -209,7 +209,7 @@ impl Store {
                     ));
                 }
                 let segments: i64 = sqlx::query_scalar(
-                    "SELECT COUNT(*) FROM tasks WHERE job_id = ? AND kind = 'segment'",
+                    "SELECT COUNT(*) FROM tasks WHERE job_id = $1 AND kind = 'segment'",
                 )
                 .bind(&task.job_id)
                 .fetch_one(&mut **tx)
@@ -284,7 +284,7 @@ impl Store {
     /// for the job is [`workflow::steps`]; this executes the steps.
     pub(super) async fn file_result(
         &self,
-        tx: &mut Transaction<'static, Sqlite>,
+        tx: &mut Transaction<'static, Any>,
         task: &LeasedTask,
         checked: Checked,
         hash: &str,
@@ -306,7 +306,7 @@ impl Store {
             }
             Checked::Prepass => {
                 let pending: i64 = sqlx::query_scalar(
-                    "SELECT COUNT(*) FROM tasks WHERE job_id = ? AND kind = 'prepass' AND state != 'done'",
+                    "SELECT COUNT(*) FROM tasks WHERE job_id = $1 AND kind = 'prepass' AND state != 'done'",
                 )
                 .bind(job)
                 .fetch_one(&mut **tx)
@@ -353,7 +353,7 @@ impl Store {
     /// is prepared (`hash`: its artefact) with the restart point still to choose.
     async fn make_prepasses(
         &self,
-        tx: &mut Transaction<'static, Sqlite>,
+        tx: &mut Transaction<'static, Any>,
         job: &str,
         searches: &[Option<oga_engine::search::Member>],
         prepared: &PreparedArtifact,
@@ -363,7 +363,7 @@ impl Store {
         for member in searches {
             sqlx::query(
                 "INSERT INTO tasks (job_id, kind, state, priority, member, max_failures) \
-                 SELECT id, 'prepass', 'queued', priority, ?, ? FROM jobs WHERE id = ?",
+                 SELECT id, 'prepass', 'queued', priority, $1, $2 FROM jobs WHERE id = $3",
             )
             .bind(member.map(|m| m.name()))
             .bind(self.policy.max_failures)
@@ -374,8 +374,8 @@ impl Store {
         // After the pre-passes, so the longest work is claimed first.
         self.add_reference_task(tx, job).await?;
         sqlx::query(
-            "UPDATE jobs SET prepared_hash = ?, ref_mean_um = ?, updated_ms = ? \
-             WHERE id = ? AND phase = 'prepare'",
+            "UPDATE jobs SET prepared_hash = $1, ref_mean_um = $2, updated_ms = $3 \
+             WHERE id = $4 AND phase = 'prepare'",
         )
         .bind(hash)
         .bind(prepared.ref_mean_abs_um)
@@ -390,12 +390,12 @@ impl Store {
     /// `oga-worker run` does, into the prepared job; returns it and its new artefact's hash.
     async fn join_prepasses(
         &self,
-        tx: &mut Transaction<'static, Sqlite>,
+        tx: &mut Transaction<'static, Any>,
         job: &str,
         now: i64,
     ) -> Result<(PreparedArtifact, String)> {
         let hashes: Vec<String> = sqlx::query_scalar(
-            "SELECT result_hash FROM tasks WHERE job_id = ? AND kind = 'prepass' ORDER BY id",
+            "SELECT result_hash FROM tasks WHERE job_id = $1 AND kind = 'prepass' ORDER BY id",
         )
         .bind(job)
         .fetch_all(&mut **tx)
@@ -419,12 +419,12 @@ impl Store {
 
     /// The state of the job's task of `kind` (one of a kind), `None` when it has none.
     async fn task_state(
-        tx: &mut Transaction<'static, Sqlite>,
+        tx: &mut Transaction<'static, Any>,
         job_id: &str,
         kind: &str,
     ) -> Result<Option<String>> {
         Ok(
-            sqlx::query_scalar("SELECT state FROM tasks WHERE job_id = ? AND kind = ? LIMIT 1")
+            sqlx::query_scalar("SELECT state FROM tasks WHERE job_id = $1 AND kind = $2 LIMIT 1")
                 .bind(job_id)
                 .bind(kind)
                 .fetch_optional(&mut **tx)
@@ -434,12 +434,12 @@ impl Store {
 
     /// The result of the job's task of `kind` (one of a kind) once it is done; `None` before.
     async fn done_artifact<T: serde::de::DeserializeOwned>(
-        tx: &mut Transaction<'static, Sqlite>,
+        tx: &mut Transaction<'static, Any>,
         job_id: &str,
         kind: &str,
     ) -> Result<Option<T>> {
         let hash: Option<String> = sqlx::query_scalar(
-            "SELECT result_hash FROM tasks WHERE job_id = ? AND kind = ? AND state = 'done' LIMIT 1",
+            "SELECT result_hash FROM tasks WHERE job_id = $1 AND kind = $2 AND state = 'done' LIMIT 1",
         )
         .bind(job_id)
         .bind(kind)
@@ -460,7 +460,7 @@ impl Store {
     /// robustness task's and the verify's own.
     async fn finish_job(
         &self,
-        tx: &mut Transaction<'static, Sqlite>,
+        tx: &mut Transaction<'static, Any>,
         task: &LeasedTask,
         mut verified: VerifyArtifact,
         share: Option<RobustnessShare>,
@@ -491,7 +491,7 @@ impl Store {
             }
             None => None,
         };
-        sqlx::query("INSERT INTO results (job_id, report_hash, schedule_hash, figures_hash, created_ms) VALUES (?, ?, ?, ?, ?)")
+        sqlx::query("INSERT INTO results (job_id, report_hash, schedule_hash, figures_hash, created_ms) VALUES ($1, $2, $3, $4, $5)")
             .bind(&task.job_id)
             .bind(&report_hash)
             .bind(&schedule_hash)
@@ -500,8 +500,8 @@ impl Store {
             .execute(&mut **tx)
             .await?;
         sqlx::query(
-            "UPDATE jobs SET status = 'done', phase = 'finished', oga_mean_um = ?1, ref_mean_um = ?2, \
-             updated_ms = ?3, finished_ms = ?3 WHERE id = ?4 AND status = 'running'",
+            "UPDATE jobs SET status = 'done', phase = 'finished', oga_mean_um = $1, ref_mean_um = $2, \
+             updated_ms = $3, finished_ms = $3 WHERE id = $4 AND status = 'running'",
         )
         .bind(verified.report.oga.mean_abs_um)
         .bind(verified.report.reference.mean_abs_um)
@@ -515,13 +515,13 @@ impl Store {
     /// Makes the job's reference task unless it has one.
     async fn add_reference_task(
         &self,
-        tx: &mut Transaction<'static, Sqlite>,
+        tx: &mut Transaction<'static, Any>,
         job_id: &str,
     ) -> Result<()> {
         sqlx::query(
             "INSERT INTO tasks (job_id, kind, state, priority, max_failures) \
-             SELECT id, 'reference', 'queued', priority, ?1 FROM jobs WHERE id = ?2 \
-             AND NOT EXISTS (SELECT 1 FROM tasks WHERE job_id = ?2 AND kind = 'reference')",
+             SELECT id, 'reference', 'queued', priority, $1 FROM jobs WHERE id = $2 \
+             AND NOT EXISTS (SELECT 1 FROM tasks WHERE job_id = $2 AND kind = 'reference')",
         )
         .bind(self.policy.max_failures)
         .bind(job_id)
@@ -535,7 +535,7 @@ impl Store {
     /// task, and moves the job to the search ([`Step::StartSearch`]).
     async fn start_search(
         &self,
-        tx: &mut Transaction<'static, Sqlite>,
+        tx: &mut Transaction<'static, Any>,
         job_id: &str,
         prepared: &PreparedArtifact,
         hash: &str,
@@ -545,7 +545,7 @@ impl Store {
         for s in &prepared.segments {
             sqlx::query(
                 "INSERT INTO tasks (job_id, kind, state, priority, segment_json, max_failures, steps_total) \
-                 SELECT id, 'segment', 'queued', priority, ?, ?, ? FROM jobs WHERE id = ?",
+                 SELECT id, 'segment', 'queued', priority, $1, $2, $3 FROM jobs WHERE id = $4",
             )
             .bind(serde_json::to_string(s).expect("segment specs serialise"))
             .bind(self.policy.max_failures)
@@ -556,7 +556,7 @@ impl Store {
         }
         self.add_reference_task(tx, job_id).await?;
         sqlx::query(
-            "INSERT INTO tasks (job_id, kind, state, priority, max_failures) SELECT id, 'verify', 'blocked', priority, ? FROM jobs WHERE id = ?",
+            "INSERT INTO tasks (job_id, kind, state, priority, max_failures) SELECT id, 'verify', 'blocked', priority, $1 FROM jobs WHERE id = $2",
         )
         .bind(self.policy.max_failures)
         .bind(job_id)
@@ -565,7 +565,7 @@ impl Store {
         let spec = Self::job_spec(tx, job_id).await?;
         if has_robustness_task(&prepared.segments, spec.search.reconcile) {
             sqlx::query(
-                "INSERT INTO tasks (job_id, kind, state, priority, max_failures) SELECT id, 'robustness', 'blocked', priority, ? FROM jobs WHERE id = ?",
+                "INSERT INTO tasks (job_id, kind, state, priority, max_failures) SELECT id, 'robustness', 'blocked', priority, $1 FROM jobs WHERE id = $2",
             )
             .bind(self.policy.max_failures)
             .bind(job_id)
@@ -573,8 +573,8 @@ impl Store {
             .await?;
         }
         sqlx::query(
-            "UPDATE jobs SET phase = 'search', prepared_hash = ?, steps_total = ?, ref_mean_um = ?, updated_ms = ? \
-             WHERE id = ? AND phase = 'prepare'",
+            "UPDATE jobs SET phase = 'search', prepared_hash = $1, steps_total = $2, ref_mean_um = $3, updated_ms = $4 \
+             WHERE id = $5 AND phase = 'prepare'",
         )
         .bind(hash)
         .bind(steps)
