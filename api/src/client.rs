@@ -41,18 +41,32 @@ impl ClientError {
     }
 }
 
-/// A client bound to one server and token.
+/// A client of one server, or of several that share one database (`base` a comma-separated
+/// list): a call that cannot reach its server moves the client on to the next, and the
+/// caller's retry goes there. Every call of the API may be sent again (claims carry their key,
+/// lease calls their token and attempt), so which server answers does not matter.
 #[derive(Clone, Debug)]
 pub struct Client {
-    base: String,
+    bases: Vec<String>,
+    /// The index in `bases` of the server calls go to.
+    current: std::sync::Arc<std::sync::atomic::AtomicUsize>,
     token: Option<String>,
     http: reqwest::blocking::Client,
 }
 
 impl Client {
     pub fn new(base: &str, token: Option<String>) -> Self {
+        let mut bases: Vec<String> = base
+            .split(',')
+            .map(|b| b.trim().trim_end_matches('/').to_string())
+            .filter(|b| !b.is_empty())
+            .collect();
+        if bases.is_empty() {
+            bases.push(String::new());
+        }
         Client {
-            base: base.trim_end_matches('/').to_string(),
+            bases,
+            current: Default::default(),
             token,
             http: reqwest::blocking::Client::builder()
                 .timeout(Duration::from_secs(60))
@@ -61,16 +75,32 @@ impl Client {
         }
     }
 
+    /// The server calls go to now.
     pub fn base(&self) -> &str {
-        &self.base
+        let k = self.current.load(std::sync::atomic::Ordering::Relaxed);
+        &self.bases[k % self.bases.len()]
     }
 
     fn request(&self, method: reqwest::Method, path: &str) -> reqwest::blocking::RequestBuilder {
-        let r = self.http.request(method, format!("{}{path}", self.base));
+        let r = self.http.request(method, format!("{}{path}", self.base()));
         match &self.token {
             Some(t) => r.bearer_auth(t),
             None => r,
         }
+    }
+
+    /// Sends `r`; when its server cannot be reached, the next call goes to the next server.
+    fn send(
+        &self,
+        r: reqwest::blocking::RequestBuilder,
+    ) -> Result<reqwest::blocking::Response, ClientError> {
+        r.send().map_err(|e| {
+            if self.bases.len() > 1 && (e.is_connect() || e.is_timeout()) {
+                self.current
+                    .fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+            }
+            ClientError::Transport(e)
+        })
     }
 
     fn decode<T: DeserializeOwned>(
@@ -98,15 +128,13 @@ impl Client {
         body: &B,
     ) -> Result<Option<T>, ClientError> {
         Self::decode(
-            self.request(reqwest::Method::POST, path)
-                .json(body)
-                .send()?,
+            self.send(self.request(reqwest::Method::POST, path).json(body))?,
         )
     }
 
     fn get<T: DeserializeOwned>(&self, path: &str) -> Result<T, ClientError> {
         Ok(
-            Self::decode(self.request(reqwest::Method::GET, path).send()?)?
+            Self::decode(self.send(self.request(reqwest::Method::GET, path))?)?
                 .expect("GET answers with a body"),
         )
     }
@@ -124,7 +152,7 @@ impl Client {
         if let Some(k) = idempotency_key {
             r = r.header("idempotency-key", k);
         }
-        Ok(Self::decode(r.send()?)?.expect("submit answers with the job"))
+        Ok(Self::decode(self.send(r)?)?.expect("submit answers with the job"))
     }
 
     /// `POST /v1/jobs` as `multipart/form-data`, the way `curl -F program=@FILE` uploads: the
@@ -147,7 +175,7 @@ impl Client {
         let r = self
             .request(reqwest::Method::POST, "/v1/jobs")
             .multipart(form);
-        Ok(Self::decode(r.send()?)?.expect("submit answers with the job"))
+        Ok(Self::decode(self.send(r)?)?.expect("submit answers with the job"))
     }
 
     /// `GET /v1/jobs`: the newest `limit` jobs, of one status if given.
@@ -164,10 +192,9 @@ impl Client {
     }
 
     pub fn cancel(&self, id: &str) -> Result<JobView, ClientError> {
-        Ok(Self::decode(
-            self.request(reqwest::Method::DELETE, &format!("/v1/jobs/{id}"))
-                .send()?,
-        )?
+        Ok(Self::decode(self.send(
+            self.request(reqwest::Method::DELETE, &format!("/v1/jobs/{id}")),
+        )?)?
         .expect("cancel answers with the job"))
     }
 
@@ -216,9 +243,8 @@ impl Client {
 
     /// `GET /v1/artifacts/{hash}` as text.
     pub fn artifact(&self, hash: &str) -> Result<String, ClientError> {
-        let response = self
-            .request(reqwest::Method::GET, &format!("/v1/artifacts/{hash}"))
-            .send()?;
+        let response =
+            self.send(self.request(reqwest::Method::GET, &format!("/v1/artifacts/{hash}")))?;
         if response.status().is_success() {
             Ok(response.text()?)
         } else {

@@ -50,7 +50,7 @@ pub async fn run(options: DemoOptions) -> Result<bool, String> {
         .await
         .map_err(|e| format!("{}: {e}", db.display()))?;
     let config = Config {
-        db: db.clone(),
+        db: crate::store::Location::Sqlite(db.clone()),
         tokens: Tokens::default(),
         policy,
         local_workers: options.workers,

@@ -8,7 +8,7 @@
 //! ## Layout
 //! - [`checks`]: what a worker's result must say, as pure functions (the trust boundary).
 //! - [`connections`]: the accept loop, with a header-read timeout and a bounded shutdown.
-//! - [`store`]: SQLite storage; every state transition is one guarded statement.
+//! - [`store`]: SQLite or PostgreSQL storage; every state transition is one guarded statement.
 //! - [`http`]: routes, authentication, problem+json errors, the pages, `/metrics` and
 //!   `/v1/openapi.json`.
 //! - [`local_workers`]: `oga-worker` child processes, restarted when they die.
@@ -26,15 +26,15 @@ pub mod store;
 use http::{AppState, Tokens};
 use std::future::Future;
 use std::net::SocketAddr;
-use std::path::PathBuf;
 use std::time::Duration;
-use store::{Policy, Store};
+use store::{Location, Policy, Store};
 use tokio::net::TcpListener;
 
 /// Everything `serve` needs besides the listener.
 #[derive(Clone, Debug)]
 pub struct Config {
-    pub db: PathBuf,
+    /// The store: a SQLite file or a PostgreSQL database.
+    pub db: Location,
     pub tokens: Tokens,
     pub policy: Policy,
     /// Local `oga-worker` processes to run.
@@ -64,13 +64,13 @@ pub async fn serve(
 ) -> Result<(), String> {
     let addr = listener.local_addr().map_err(|e| e.to_string())?;
     check_exposure(&addr, &config.tokens)?;
-    let store = Store::open(&config.db, config.policy)
+    let store = Store::connect(&config.db, config.policy)
         .await
-        .map_err(|e| format!("{}: {e}", config.db.display()))?;
+        .map_err(|e| format!("{}: {e}", config.db))?;
     let renewed = store
         .renew_every_lease()
         .await
-        .map_err(|e| format!("{}: {e}", config.db.display()))?;
+        .map_err(|e| format!("{}: {e}", config.db))?;
     if renewed > 0 {
         tracing::info!(
             renewed,
@@ -103,7 +103,7 @@ pub async fn serve(
         })
     };
     let workers = local_workers::spawn(&config, addr, stop_rx.clone());
-    tracing::info!(%addr, db = %config.db.display(), "OGA server listening");
+    tracing::info!(%addr, db = %config.db, "OGA server listening");
     let app = http::router(state);
     // Stop the local workers while the API still answers, so they can hand their leases back.
     connections::serve(listener, app, async move {

@@ -3,7 +3,7 @@
 use clap::{Parser, Subcommand};
 use oga_engine::search::Case;
 use oga_server::http::Tokens;
-use oga_server::store::Policy;
+use oga_server::store::{Location, Policy, DEFAULT_POSTGRES_POOL};
 use oga_server::{demo, Config};
 use std::net::SocketAddr;
 use std::path::PathBuf;
@@ -27,9 +27,14 @@ enum Command {
         /// Address to listen on; a non-loopback address needs both tokens.
         #[arg(long, default_value = "127.0.0.1:8080")]
         bind: SocketAddr,
-        /// SQLite database file (created if missing).
-        #[arg(long, default_value = "oga.db")]
-        db: PathBuf,
+        /// The store: a SQLite file (created if missing; a path or `sqlite:PATH`), or a
+        /// PostgreSQL database (`postgres://user:password@host:port/database`) that several
+        /// servers may share.
+        #[arg(long, env = "OGA_DB", default_value = "oga.db", hide_env_values = true)]
+        db: Location,
+        /// Connections of this server to PostgreSQL (SQLite has one writer and four readers).
+        #[arg(long, env = "OGA_DB_POOL", default_value_t = DEFAULT_POSTGRES_POOL)]
+        db_pool: u32,
         /// Local `oga-worker` processes to start and keep running.
         #[arg(long, default_value_t = 0)]
         local_workers: usize,
@@ -86,6 +91,7 @@ fn main() -> ExitCode {
             Command::Serve {
                 bind,
                 db,
+                db_pool,
                 local_workers,
                 worker_threads,
                 client_token,
@@ -111,7 +117,7 @@ fn main() -> ExitCode {
                     listener.local_addr().map_err(|e| e.to_string())?
                 );
                 let config = Config {
-                    db,
+                    db: db.with_pool(db_pool),
                     tokens,
                     policy: Policy {
                         lease_ms: (lease_secs * 1000.0) as i64,

@@ -2,12 +2,19 @@
 //! and talk to them (zero2prod's `spawn_app`, for processes).
 //!
 //! Every wait here is bounded in time; every server binds `127.0.0.1` with port 0.
+//!
+//! A test names its database by a file path. With `OGA_TEST_POSTGRES` set (a URL to a
+//! throw-away PostgreSQL cluster, `.ci/postgres.sh`) that path names a database of the cluster
+//! instead ([`store_location`]), so the same suite runs on both backends.
 
 use oga_api::client::Client;
 use oga_api::wire::{JobStatus, JobView};
 use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};
+use oga_server::store::Location;
+use std::collections::BTreeSet;
 use std::process::{Child, Command, Stdio};
+use std::sync::Mutex;
 use std::time::{Duration, Instant};
 
 /// Directory of the workspace's built binaries (the test executable lives in `deps/` below it).
@@ -27,6 +34,50 @@ pub fn binary(name: &str) -> PathBuf {
         path.display()
     );
     path
+}
+
+/// The PostgreSQL cluster the tests run on (`OGA_TEST_POSTGRES`); `None`: SQLite files.
+pub fn postgres_cluster() -> Option<String> {
+    std::env::var("OGA_TEST_POSTGRES")
+        .ok()
+        .filter(|u| !u.is_empty())
+}
+
+/// Where a test's database `db` is: the SQLite file itself, or with [`postgres_cluster`] a
+/// database of the cluster named after the file, made fresh at its first use in this process
+/// (a server started again on the same file finds what the first one stored).
+pub fn store_location(db: &Path) -> Location {
+    static MADE: Mutex<BTreeSet<String>> = Mutex::new(BTreeSet::new());
+    let Some(cluster) = postgres_cluster() else {
+        return Location::Sqlite(db.to_path_buf());
+    };
+    let name = {
+        use std::hash::{Hash, Hasher};
+        let mut h = std::collections::hash_map::DefaultHasher::new();
+        db.hash(&mut h);
+        format!("oga_e2e_{:016x}", h.finish())
+    };
+    let mut made = MADE.lock().unwrap();
+    let location = if made.contains(&name) {
+        let mut url = reqwest::Url::parse(&cluster).expect("OGA_TEST_POSTGRES is a URL");
+        url.set_path(&name);
+        url.as_str().parse().expect("a postgres URL")
+    } else {
+        tokio::runtime::Runtime::new()
+            .unwrap()
+            .block_on(oga_server::store::fresh_postgres_database(&cluster, &name))
+            .expect("a fresh database on the OGA_TEST_POSTGRES cluster")
+    };
+    made.insert(name);
+    location
+}
+
+/// `--db`'s argument for a test database (see [`store_location`]).
+pub fn db_arg(db: &Path) -> std::ffi::OsString {
+    match store_location(db) {
+        Location::Sqlite(path) => path.into_os_string(),
+        Location::Postgres { url, .. } => url.into(),
+    }
 }
 
 /// A fresh temporary directory for one test.
@@ -77,7 +128,8 @@ impl TestServer {
     pub fn start_on(db: &Path, port: &str, options: ServerOptions) -> TestServer {
         let mut cmd = Command::new(binary("oga-server"));
         cmd.args(["serve", "--bind", &format!("127.0.0.1:{port}"), "--db"])
-            .arg(db)
+            .arg(db_arg(db))
+            .env_remove("OGA_DB")
             .args(["--lease-secs", &options.lease_secs.to_string()])
             .args([
                 "--local-workers",
@@ -162,20 +214,27 @@ pub struct TestWorker {
 
 impl TestWorker {
     pub fn start(server: &TestServer, name: &str) -> TestWorker {
-        Self::spawn(server, name, None)
+        Self::spawn(&[server], name, None)
     }
 
     /// A worker whose standard error goes to `log`.
     pub fn start_logged(server: &TestServer, name: &str, log: &Path) -> TestWorker {
-        Self::spawn(server, name, Some(log))
+        Self::spawn(&[server], name, Some(log))
     }
 
-    fn spawn(server: &TestServer, name: &str, log: Option<&Path>) -> TestWorker {
+    /// A worker of several servers on one database (`--server a,b`), the first one first.
+    pub fn start_on_servers(servers: &[&TestServer], name: &str, log: &Path) -> TestWorker {
+        Self::spawn(servers, name, Some(log))
+    }
+
+    fn spawn(servers: &[&TestServer], name: &str, log: Option<&Path>) -> TestWorker {
+        let server = servers[0];
+        let urls: Vec<&str> = servers.iter().map(|s| s.url.as_str()).collect();
         let mut cmd = Command::new(binary("oga-worker"));
         cmd.args([
             "join",
             "--server",
-            &server.url,
+            &urls.join(","),
             "--name",
             name,
             "--threads",
@@ -332,8 +391,8 @@ pub fn same_bits(a: &[Vec<f64>], b: &[Vec<f64>]) -> bool {
 pub fn open_store(db: &Path) -> (tokio::runtime::Runtime, oga_server::store::Store) {
     let rt = tokio::runtime::Runtime::new().unwrap();
     let store = rt
-        .block_on(oga_server::store::Store::open(
-            db,
+        .block_on(oga_server::store::Store::connect(
+            &store_location(db),
             oga_server::store::Policy::default(),
         ))
         .unwrap();

@@ -35,6 +35,11 @@ fn health(server: &TestServer) -> u16 {
 
 #[test]
 fn a_full_disk_answers_503_keeps_what_was_stored_and_writes_again_once_space_is_back() {
+    if postgres_cluster().is_some() {
+        // The file-size limit is the server process's own; PostgreSQL writes in its own.
+        eprintln!("skipped on PostgreSQL: this test fills the SQLite file of the server");
+        return;
+    }
     let dir = temp_dir("full-disk");
     let server = TestServer::start(&dir.join("oga.db"), ServerOptions::default());
     let client = server.client();

@@ -68,7 +68,8 @@ enum Command {
     /// Join a server's queue: claim tasks, compute, heartbeat, deliver; SIGTERM checkpoints and
     /// releases the task.
     Join {
-        /// Server URL, e.g. http://10.0.0.5:8080
+        /// Server URL, e.g. http://10.0.0.5:8080; or several servers on one database,
+        /// comma-separated: when one cannot be reached the worker goes on with the next.
         #[arg(long)]
         server: String,
         /// Worker bearer token.
