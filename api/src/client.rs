@@ -127,9 +127,7 @@ impl Client {
         path: &str,
         body: &B,
     ) -> Result<Option<T>, ClientError> {
-        Self::decode(
-            self.send(self.request(reqwest::Method::POST, path).json(body))?,
-        )
+        Self::decode(self.send(self.request(reqwest::Method::POST, path).json(body))?)
     }
 
     fn get<T: DeserializeOwned>(&self, path: &str) -> Result<T, ClientError> {
@@ -192,9 +190,9 @@ impl Client {
     }
 
     pub fn cancel(&self, id: &str) -> Result<JobView, ClientError> {
-        Ok(Self::decode(self.send(
-            self.request(reqwest::Method::DELETE, &format!("/v1/jobs/{id}")),
-        )?)?
+        Ok(Self::decode(
+            self.send(self.request(reqwest::Method::DELETE, &format!("/v1/jobs/{id}")))?,
+        )?
         .expect("cancel answers with the job"))
     }
 

@@ -9,10 +9,10 @@
 
 use oga_api::client::Client;
 use oga_api::wire::{JobStatus, JobView};
-use std::io::{BufRead, BufReader};
-use std::path::{Path, PathBuf};
 use oga_server::store::Location;
 use std::collections::BTreeSet;
+use std::io::{BufRead, BufReader};
+use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::sync::Mutex;
 use std::time::{Duration, Instant};

@@ -142,7 +142,10 @@ impl fmt::Debug for Location {
 pub async fn fresh_postgres_database(cluster: &str, name: &str) -> Result<Location> {
     sqlx::any::install_default_drivers();
     if name.is_empty() || !name.bytes().all(|b| b.is_ascii_alphanumeric() || b == b'_') {
-        return Err(StoreError::invalid("name", "a database name of [A-Za-z0-9_]"));
+        return Err(StoreError::invalid(
+            "name",
+            "a database name of [A-Za-z0-9_]",
+        ));
     }
     let mut url = url::Url::parse(cluster)
         .map_err(|e| StoreError::invalid("cluster", format!("not a URL: {e}")))?;
