@@ -3,7 +3,7 @@
 //! which `.ci/postgres.sh` starts); without one they are reported as ignored, with the reason,
 //! and `--include-ignored` without a cluster fails with the same reason.
 
-use oga_api::wire::JobStatus;
+use oga_api::wire::{ClaimRequest, Complete, Heartbeat, JobStatus, WORKER_PROTOCOL};
 use oga_e2e::*;
 use oga_engine::search::Case;
 use std::time::{Duration, Instant};
@@ -128,4 +128,100 @@ fn a_server_killed_mid_run_loses_nothing_and_its_workers_go_on_with_the_other() 
     after.sort();
     after.dedup();
     assert_eq!(after, ["a-first", "b-first"], "claims after the kill");
+}
+
+#[test]
+#[ignore = "needs a PostgreSQL cluster: OGA_TEST_POSTGRES=postgres://… (.ci/postgres.sh)"]
+fn servers_started_together_share_leases_fencing_and_pages() {
+    cluster();
+    let dir = temp_dir("pg-together");
+    let db = dir.join("shared.db");
+    let options = ServerOptions {
+        lease_secs: 0.5,
+        ..Default::default()
+    };
+    // Both migrate the fresh database at once: sqlx's advisory lock makes one wait.
+    let (a, b) = std::thread::scope(|s| {
+        let a = s.spawn(|| TestServer::start(&db, options.clone()));
+        let b = s.spawn(|| TestServer::start(&db, options.clone()));
+        (a.join().unwrap(), b.join().unwrap())
+    });
+    let spec = serde_json::to_string(&wave_job(Case::Kf, 500)).unwrap();
+    let job = a.client().submit_json(&spec, None).unwrap();
+    let claim = |server: &TestServer, name: &str| {
+        server
+            .worker_client()
+            .claim(&ClaimRequest {
+                worker: name.into(),
+                host: "test".into(),
+                protocol: WORKER_PROTOCOL,
+                claim_key: None,
+            })
+            .unwrap()
+    };
+    let heartbeat = |attempt| Heartbeat {
+        attempt,
+        steps_done: 0,
+        steps_total: 0,
+        checkpoint: None,
+    };
+    // A lease granted by a is renewed through b.
+    let old = claim(&a, "worker-via-a").expect("the prepare task");
+    assert!(
+        !b.worker_client()
+            .heartbeat(&old.token, &heartbeat(old.attempt))
+            .unwrap()
+            .cancel
+    );
+    // Let it expire; whichever server reaps it, b hands it out again.
+    let deadline = Instant::now() + Duration::from_secs(15);
+    let new = loop {
+        if let Some(l) = claim(&b, "worker-via-b") {
+            break l;
+        }
+        assert!(
+            Instant::now() < deadline,
+            "the expired lease was not reclaimed"
+        );
+        std::thread::sleep(Duration::from_millis(100));
+    };
+    assert_eq!((new.task_id, new.attempt), (old.task_id, old.attempt + 1));
+    // The old lease is fenced on both servers (409), and the current one works on both.
+    for server in [&a, &b] {
+        let stale = server.worker_client();
+        assert_eq!(
+            stale
+                .heartbeat(&old.token, &heartbeat(old.attempt))
+                .unwrap_err()
+                .status(),
+            Some(409)
+        );
+        let complete = Complete {
+            attempt: old.attempt,
+            result: "{}".into(),
+        };
+        assert_eq!(
+            stale.complete(&old.token, &complete).unwrap_err().status(),
+            Some(409)
+        );
+        assert!(
+            !stale
+                .heartbeat(&new.token, &heartbeat(new.attempt))
+                .unwrap()
+                .cancel
+        );
+    }
+    // The queue page of either server lists the job and the workers both servers saw.
+    for server in [&a, &b] {
+        let page = reqwest::blocking::get(format!("{}/", server.url))
+            .unwrap()
+            .text()
+            .unwrap();
+        assert!(page.contains(&job.id), "the job on {}", server.url);
+        assert!(
+            page.contains("worker-via-a") && page.contains("worker-via-b"),
+            "both workers on {}",
+            server.url
+        );
+    }
 }
