@@ -8,7 +8,7 @@ use oga_engine::calibrate::Calibration;
 use oga_engine::contour::ErrorSummary;
 use oga_engine::search::ApproximationCheck;
 use oga_engine::search::MemberError;
-use oga_engine::search::{Boundary, Case, EvaluatorKind, Member, Preset, Restart};
+use oga_engine::search::{Boundary, Case, EvaluatorKind, Member, Objective, Preset, Restart};
 use oga_engine::search::{Exceedances, Violation};
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
@@ -142,6 +142,12 @@ pub struct SearchMetrics {
     /// `per_combination` or `coordinate`.
     #[schema(value_type = String)]
     pub evaluator: EvaluatorKind,
+    /// What every `ε_C` of this report (and of the search) is measured against: `chords` (the
+    /// 6 ms polyline) or `path` (the planned path; then the "on the path" figures are the
+    /// headline's). Reports from before the option: `chords`.
+    #[serde(default)]
+    #[schema(value_type = String)]
+    pub objective: Objective,
     /// With an approximate evaluator: its measured gap to the exact search on a window of steps.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     #[schema(value_type = Option<Object>)]
@@ -332,13 +338,14 @@ impl std::fmt::Display for Report {
         )?;
         writeln!(
             f,
-            "search       case {}, preset {}{}, {} steps, {} combinations/step, {} evaluator, {:.1} s on {} threads",
+            "search       case {}, preset {}{}, {} steps, {} combinations/step, {} evaluator, ε_C against the {}, {:.1} s on {} threads",
             self.search.case.name(),
             self.search.preset.name(),
             self.kept_searches(),
             self.search.steps,
             self.search.combinations_per_step,
             self.search.evaluator.name(),
+            self.search.objective.name(),
             self.search.elapsed_s,
             self.search.threads
         )?;
@@ -380,10 +387,14 @@ impl std::fmt::Display for Report {
         writeln!(f, "{}", row("OGA", &self.oga.contour()))?;
         writeln!(f, "improvement  {:.2} %", self.oga.improvement_pct)?;
         if let Some(d) = &self.dense {
+            let measured = match self.search.objective {
+                Objective::Chords => "the 6 ms polyline above",
+                Objective::Path => "the figures above are these; the 6 ms polyline",
+            };
             writeln!(
                 f,
                 "on the path  REF {:.3}, OGA {:.3} µm mean |ε_C|: {:.2} % against the planned path at \
-                 {} points per sample (the 6 ms polyline above sags by up to {:.3}, {:.3} µm mean)",
+                 {} points per sample ({measured} sags by up to {:.3}, {:.3} µm mean)",
                 d.reference.mean_abs_um,
                 d.oga.mean_abs_um,
                 d.improvement_pct,

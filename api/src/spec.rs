@@ -2,12 +2,13 @@
 
 use oga_engine::axis::Gains;
 use oga_engine::axis::{Axis, PerAxis};
+use oga_engine::contour::PATH_POINTS_PER_SAMPLE;
 use oga_engine::error::FieldError;
 use oga_engine::kinematics::Joints;
 use oga_engine::plan::{PathTolerance, PlanSummary, Toolpath};
 use oga_engine::profile::MachineProfile;
 use oga_engine::program::{self, AxisPosition, Program, ProgramFormat, ReadOptions};
-use oga_engine::search::SearchOptions;
+use oga_engine::search::{Objective, SearchOptions};
 use oga_engine::tool::Tool;
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
@@ -478,6 +479,31 @@ impl JobSpec {
     ) -> Result<oga_engine::trajectory::Trajectory, FieldError> {
         self.trajectory_with(self.program(profile)?, profile)
             .map(|(t, _)| t)
+    }
+
+    /// The machine a job is searched and measured on, with `trajectory` (planned from this spec):
+    /// the window of Eq. 13 from the search options, and `ε_C` measured against the planned
+    /// path when `search.objective` is `path` and the trajectory has one. Every process that
+    /// simulates the job (prepare, each segment, verify, the server's checks) builds it here.
+    pub fn machine(
+        &self,
+        profile: MachineProfile,
+        tool: Tool,
+        trajectory: oga_engine::trajectory::Trajectory,
+    ) -> Result<oga_engine::trajectory::Machine, FieldError> {
+        let window = oga_engine::contour::Window {
+            behind: self.search.n_b,
+            ahead: self.search.horizon,
+        };
+        let path = match self.search.objective {
+            Objective::Chords => None,
+            Objective::Path => self.dense_path(&profile, PATH_POINTS_PER_SAMPLE)?,
+        };
+        let machine = oga_engine::trajectory::Machine::new(profile, tool, window, trajectory);
+        Ok(match path {
+            Some(path) => machine.measured_against(path),
+            None => machine,
+        })
     }
 
     /// The planned path at `per_sample` points per IPO sample ([`oga_engine::plan::dense_path`]);

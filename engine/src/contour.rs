@@ -181,6 +181,22 @@ pub struct ReferencePath {
     pub cc: Polyline,
     /// Tool displacement `s^k = Σ‖C_L^{r,i} − C_L^{r,i−1}‖`, mm.
     pub s_mm: Vec<f64>,
+    /// The finer contact path `ε_C` is measured against instead of `cc`, when there is one
+    /// ([`ReferencePath::measured_against`]).
+    measured: Option<Box<MeasuredPath>>,
+}
+
+/// Points per IPO sample of the planned path that `ε_C` is measured against with
+/// `objective: path`, and that every report measures it against too.
+pub const PATH_POINTS_PER_SAMPLE: usize = 10;
+
+/// A contact path finer than the samples: point `k·per_sample` is sample `k`.
+#[derive(Clone, Debug)]
+struct MeasuredPath {
+    cc: Polyline,
+    /// Surface normals per point, for the sign of `ε_C`.
+    n: Vec<Vector3<f64>>,
+    per_sample: usize,
 }
 
 impl ReferencePath {
@@ -246,7 +262,52 @@ impl ReferencePath {
             n,
             cc: Polyline::new(cc),
             s_mm,
+            measured: None,
         }
+    }
+
+    /// This path with `ε_C` measured against `dense`, the planned path between the samples,
+    /// instead of the 6 ms polyline of the contact points: the same nearest-point walk (Eq. 13)
+    /// over a window of the same time, on `dense`'s points and normals.
+    pub fn measured_against(mut self, dense: &DenseReference) -> Self {
+        let path = dense.path();
+        self.measured = Some(Box::new(MeasuredPath {
+            cc: path.cc.clone(),
+            n: path.n.clone(),
+            per_sample: dense.per_sample(),
+        }));
+        self
+    }
+
+    /// Whether `ε_C` is measured against a path finer than the samples.
+    pub fn is_measured_against_path(&self) -> bool {
+        self.measured.is_some()
+    }
+
+    /// The nearest point of the measured contact path to a simulated contact point at sample
+    /// `k`, and the surface normal there.
+    #[inline]
+    fn nearest_contact(
+        &self,
+        cc: &Vector3<f64>,
+        k: usize,
+        window: Window,
+    ) -> (Nearest, Vector3<f64>) {
+        let (polyline, normals, k, window) = match &self.measured {
+            None => (&self.cc, &self.n, k, window),
+            Some(m) => (
+                &m.cc,
+                &m.n,
+                k * m.per_sample,
+                Window {
+                    behind: window.behind * m.per_sample,
+                    ahead: window.ahead * m.per_sample,
+                },
+            ),
+        };
+        let nearest = polyline.nearest(cc, k, window);
+        let vertex = nearest.segment + usize::from(nearest.t >= 0.5);
+        (nearest, normals[vertex])
     }
 
     pub fn len(&self) -> usize {
@@ -284,16 +345,15 @@ impl ReferencePath {
     /// so small axis moves add up in it to first order.
     #[inline]
     pub fn contour_offset(&self, cc: &Vector3<f64>, k: usize, window: Window) -> Vector3<f64> {
-        cc - self.cc.nearest(cc, k, window).point
+        cc - self.nearest_contact(cc, k, window).0.point
     }
 
     /// Signed contour error `ε_C` (Eq. 4) of a simulated contact point at sample `k`, mm:
     /// positive = material left (undercut), negative = gouge (overcut), by the reference normal.
     #[inline]
     pub fn contour_error(&self, cc: &Vector3<f64>, k: usize, window: Window) -> f64 {
-        let nearest = self.cc.nearest(cc, k, window);
-        let vertex = nearest.segment + usize::from(nearest.t >= 0.5);
-        let side = (cc - nearest.point).dot(&self.n[vertex]);
+        let (nearest, normal) = self.nearest_contact(cc, k, window);
+        let side = (cc - nearest.point).dot(&normal);
         let distance = nearest.distance2.sqrt();
         if side < 0.0 {
             -distance

@@ -3,7 +3,10 @@
 
 use crate::axis::Gains;
 use crate::axis::{Axis, PerAxis};
-use crate::contour::{evaluate, ErrorSummary, ReferencePath, RunErrors, Window};
+use crate::contour::{
+    evaluate, DenseReference, ErrorSummary, ReferencePath, RunErrors, Window,
+    PATH_POINTS_PER_SAMPLE,
+};
 use crate::drive::{DriveParams, DriveSample, DriveState};
 use crate::error::FieldError;
 use crate::kinematics::Joints;
@@ -129,6 +132,21 @@ impl Machine {
             trajectory,
             reference,
         }
+    }
+
+    /// This machine with `ε_C` measured against `path`, the planned path at
+    /// [`PATH_POINTS_PER_SAMPLE`] points per sample ([`crate::plan::dense_path`]), instead of the
+    /// 6 ms chords of its setpoints (`objective: path`).
+    pub fn measured_against(mut self, path: Vec<Joints>) -> Self {
+        let dense = DenseReference::new(
+            self.profile.table_height_mm,
+            &self.tool,
+            path,
+            PATH_POINTS_PER_SAMPLE,
+            self.trajectory.len(),
+        );
+        self.reference = self.reference.measured_against(&dense);
+        self
     }
 
     /// Every drive at rest at the first setpoint.

@@ -28,14 +28,14 @@ use oga_api::wire::{PreparedArtifact, ScheduleDoc, TaskKind, VerifyArtifact, KP_
 use oga_engine::activity::{schedule_activity, GainActivity};
 use oga_engine::axis::Gains;
 use oga_engine::axis::{Axis, PerAxis};
-use oga_engine::contour::{improvement_pct, Window};
+use oga_engine::contour::improvement_pct;
 use oga_engine::error::FieldError;
 use oga_engine::heldout::{self, HeldOut, HeldOutCase};
 use oga_engine::profile::MachineProfile;
 use oga_engine::search::PrepassOutcome;
 use oga_engine::search::{plan_segments, SegmentResult, SegmentSpec};
 use oga_engine::search::{Offsets, Problem};
-use oga_engine::trajectory::{Machine, Trajectory};
+use oga_engine::trajectory::Trajectory;
 use serde::de::DeserializeOwned;
 use std::collections::BTreeMap;
 
@@ -180,11 +180,7 @@ pub fn check_figures(
 ) -> Result<(), FieldError> {
     let profile = spec.validate()?;
     let tool = spec.tool(&profile)?;
-    let window = Window {
-        behind: spec.search.n_b,
-        ahead: spec.search.horizon,
-    };
-    let machine = Machine::new(profile, tool, window, prepared.trajectory.clone());
+    let machine = spec.machine(profile, tool, prepared.trajectory.clone())?;
     let cutting = &machine.trajectory.cutting;
     let reference = machine
         .simulate_constant(prepared.reference_gains)

@@ -5,7 +5,7 @@ use oga_api::spec::{program_job_json, JobSpec, PreparedSpec, TrajectorySpec};
 use oga_api::wire::ScheduleDoc;
 use oga_engine::axis::Gains;
 use oga_engine::axis::PerAxis;
-use oga_engine::contour::{ErrorSummary, Window};
+use oga_engine::contour::ErrorSummary;
 use oga_engine::kinematics::fkt_joints;
 use oga_engine::plan::PlanSummary;
 use oga_engine::profile::MachineProfile;
@@ -200,12 +200,8 @@ pub fn build_machine(
         plan,
     } = spec.prepare(&profile)?;
     trajectory.validate()?;
-    let window = Window {
-        behind: spec.search.n_b,
-        ahead: spec.search.horizon,
-    };
     Ok((
-        Machine::new(profile, tool, window, trajectory),
+        spec.machine(profile, tool, trajectory)?,
         Provenance { program, plan },
     ))
 }

@@ -244,3 +244,30 @@ fn the_report_measures_the_contour_error_against_the_planned_path_as_well() {
     });
     assert!(run(&given).report.dense.is_none());
 }
+
+#[test]
+fn objective_path_searches_and_reports_against_the_planned_path() {
+    let mut spec = with_k_star(Case::Kf);
+    spec.search.objective = oga_engine::search::Objective::Path;
+    let outcome = run(&spec);
+    let r = &outcome.report;
+    assert!(outcome
+        .prepared
+        .machine
+        .reference
+        .is_measured_against_path());
+    let d = r.dense.as_ref().expect("wave has a planned path");
+    // The headline is the figure against the path: the same arithmetic, so the same numbers.
+    for (headline, path) in [
+        (r.reference.mean_abs_um, d.reference.mean_abs_um),
+        (r.oga.mean_abs_um, d.oga.mean_abs_um),
+    ] {
+        assert!((headline - path).abs() <= 1e-9, "{headline} vs {path}");
+    }
+    // With the same K*, REF against the path is the chords' REF moved by at most the sag.
+    let (_, chords) = calibrated();
+    let chords_ref = chords.report.dense.as_ref().unwrap().reference.mean_abs_um;
+    assert!((r.reference.mean_abs_um - chords_ref).abs() <= 1e-9);
+    assert!(r.oga.mean_abs_um < r.reference.mean_abs_um, "{r}");
+    assert_eq!(r.oga.violations, 0);
+}

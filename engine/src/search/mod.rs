@@ -32,8 +32,8 @@ pub use candidates::{AxisLimits, Candidates, Offsets, Problem, QUANTITY_NAMES};
 pub use evaluate::{Evaluator, PerCombination, SearchState, Separable, StepOutcome, Tally};
 pub use gap::{approximation_window, measure_approximation, ApproximationCheck};
 pub use options::{
-    combinations_over_limit, Case, EvaluatorKind, Member, Preset, Restart, SearchOptions,
-    UnknownCase, MAX_COMBINATIONS, MAX_HORIZON, MAX_LEVELS,
+    combinations_over_limit, Case, EvaluatorKind, Member, Objective, Preset, Restart,
+    SearchOptions, UnknownCase, MAX_COMBINATIONS, MAX_HORIZON, MAX_LEVELS,
 };
 pub use portfolio::{
     keep_best, segment_error_um, with_member_error, MemberChoice, MemberError, Portfolio,

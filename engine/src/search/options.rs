@@ -113,6 +113,30 @@ impl EvaluatorKind {
     }
 }
 
+/// What `ε_C` is measured against: by the search, the calibration, the pre-pass and the
+/// headline figures alike.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Objective {
+    /// The 6 ms polyline of the reference contact points, as the paper measures. It lies inside a
+    /// curved path by its chord sag, so a schedule can bend the tool toward the chords.
+    #[default]
+    Chords,
+    /// The planned path itself, at [`crate::contour::PATH_POINTS_PER_SAMPLE`] points per IPO
+    /// sample. For a program or a tool path; setpoints given directly have no path between their
+    /// samples and are measured against their chords.
+    Path,
+}
+
+impl Objective {
+    pub fn name(self) -> &'static str {
+        match self {
+            Objective::Chords => "chords",
+            Objective::Path => "path",
+        }
+    }
+}
+
 /// Where every cutting run that follows a long enough non-cutting stretch starts its gains
 /// (docs/model.md §12): the schedule returns the tuned gains there during the stretch and holds them, so
 /// the run's segment is independent of everything before it.
@@ -318,6 +342,9 @@ pub struct SearchOptions {
     pub reconcile: bool,
     /// How combinations are evaluated.
     pub evaluator: EvaluatorKind,
+    /// What `ε_C` is measured against: `chords` (the paper's 6 ms polyline) or `path` (the
+    /// planned path).
+    pub objective: Objective,
     /// Steps on which an approximate evaluator is measured against the exact one, in the middle
     /// of the first cutting run (`crate::search::gap`); 0 … 200, 0 = not measured.
     /// Each costs one exhaustive step (five axes with `both`: about 9.8 M combinations).
@@ -347,6 +374,7 @@ impl Default for SearchOptions {
             anchor_steps: 100,
             reconcile: false,
             evaluator: EvaluatorKind::Auto,
+            objective: Objective::Chords,
             approximation_steps: 4,
         }
     }

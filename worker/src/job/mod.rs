@@ -200,12 +200,8 @@ impl Prepared {
         artifact: PreparedArtifact,
     ) -> Result<Prepared, WorkerError> {
         artifact.trajectory.validate()?;
-        let window = oga_engine::contour::Window {
-            behind: spec.search.n_b,
-            ahead: spec.search.horizon,
-        };
         let (tool, program) = spec.tool_and_notes(&profile)?;
-        let machine = Machine::new(profile, tool, window, artifact.trajectory);
+        let machine = spec.machine(profile, tool, artifact.trajectory)?;
         let reference_run = machine.simulate_constant(artifact.reference_gains);
         let problem = Problem::new(
             &machine.profile,

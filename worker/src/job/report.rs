@@ -15,10 +15,10 @@ use oga_engine::error::FieldError;
 use oga_engine::heldout::HeldOut;
 use oga_engine::robustness::Robustness;
 use oga_engine::search::ApproximationCheck;
-use oga_engine::search::Portfolio;
 use oga_engine::search::{
     evaluator_kind, Boundary, Schedule, SeamRepair, SegmentResult, Verification,
 };
+use oga_engine::search::{Objective, Portfolio};
 use oga_engine::trajectory::{Machine, Run};
 use std::collections::BTreeMap;
 
@@ -107,6 +107,12 @@ pub(super) fn build(
             searches_per_segment: o.preset.members(o.case).len(),
             tuned_axes: prepared.problem.tuned().to_vec(),
             evaluator: evaluator_kind(&prepared.problem),
+            // As measured: setpoints given directly keep the chords whatever the option says.
+            objective: if prepared.machine.reference.is_measured_against_path() {
+                Objective::Path
+            } else {
+                Objective::Chords
+            },
             approximation,
             horizon: o.horizon,
             receding_step: o.receding_step,
@@ -145,7 +151,7 @@ fn contour_metrics(summary: &ErrorSummary, run: &Run, cutting: &[bool]) -> Conto
 }
 
 /// Points per IPO sample of the planned path that `ε_C` is also measured against.
-pub const DENSE_POINTS_PER_SAMPLE: usize = 10;
+pub const DENSE_POINTS_PER_SAMPLE: usize = oga_engine::contour::PATH_POINTS_PER_SAMPLE;
 
 /// REF's and OGA's `ε_C` against the planned path itself; `None` for setpoints given directly.
 pub(super) fn dense_metrics(
