@@ -87,6 +87,31 @@ pub struct Cache {
     prepared: Option<(String, Arc<Prepared>)>,
     /// Time spent downloading artefacts, s.
     fetch_s: f64,
+    /// How long a download is sent again while the server cannot be reached: the current
+    /// lease's length ([`lease_length`]).
+    patience: Duration,
+}
+
+/// A lease's length: the server asks for four heartbeats per lease.
+fn lease_length(lease: &Lease) -> Duration {
+    Duration::from_millis(lease.heartbeat_ms.max(0) as u64 * 4)
+}
+
+/// `GET /v1/artifacts/{hash}`, sent again with backoff (100 ms doubling to 2 s) while the server
+/// cannot be reached, for up to `patience`: a server restarted within a lease then fails no
+/// task whose download it interrupted. An answer, even a refusal, is returned at once.
+fn fetch_patiently(client: &Client, hash: &str, patience: Duration) -> Result<String, ClientError> {
+    let deadline = Instant::now() + patience;
+    let mut pause = Duration::from_millis(100);
+    loop {
+        match client.artifact(hash) {
+            Err(ClientError::Transport(_)) if Instant::now() + pause < deadline => {
+                std::thread::sleep(pause);
+                pause = (pause * 2).min(Duration::from_secs(2));
+            }
+            answered => return answered,
+        }
+    }
 }
 
 impl Cache {
@@ -95,7 +120,7 @@ impl Cache {
             return Ok(a.clone());
         }
         let t = Instant::now();
-        let text = client.artifact(hash);
+        let text = fetch_patiently(client, hash, self.patience);
         self.fetch_s += t.elapsed().as_secs_f64();
         let text = text?;
         if self.artifacts.len() > 64 {
@@ -307,6 +332,7 @@ fn execute_accounted(
         std::thread::spawn(move || heartbeats(&client, &lease, &shared))
     };
     let (t, fetched) = (Instant::now(), cache.fetch_s);
+    cache.patience = lease_length(lease);
     let computed = crate::on_pool(|| {
         std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
             compute(client, lease, stop, &shared, cache)
