@@ -3,7 +3,8 @@
 # see bench/impeller.sh) planned with the default path tolerance, ball end r 3 mm, case CASE
 # (default kf) with all five axes tuned, preset PRESET (default paper), horizon HORIZON (default
 # 75: the default 25 diverges on this part, docs/design/long-parts.md), calibrated K*, on every
-# core (`oga-worker run`). FIRST=n keeps the first n program lines. Prints the wall time and its
+# core (`oga-worker run`), ε_C against OBJECTIVE (default chords; or path, the planned path).
+# FIRST=n keeps the first n program lines. Prints the wall time and its
 # phases, the calibration's evaluations, REF with K* and OGA, the segments (independent,
 # anchored, inner) and the samples searched again, and the search's cost per step.
 # Usage: bench/long-part.sh path/to/impeller-7bl-xyzac.ngc
@@ -25,6 +26,7 @@ spec["search"].update({
     "preset": os.environ.get("PRESET", "paper"),
     "axes": ["x", "y", "z", "a", "c"],
     "horizon": int(os.environ.get("HORIZON", "75")),
+    "objective": os.environ.get("OBJECTIVE", "chords"),
 })
 spec["trajectory"] = {"program": {"format": "gcode", "text": text}}
 with tempfile.TemporaryDirectory() as d:
