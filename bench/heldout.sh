@@ -3,7 +3,9 @@
 # `oga-worker run` on `wave --passes 1`, `wave --passes 10` and `cone --passes 1` with calibrated
 # K*, cases kf and both, and per job the nominal improvement beside the held-out one on every
 # model (the independent simulator first), REF and OGA in µm, and the wall time.
-# Usage: bench/heldout.sh [part ...]   parts: wave1 wave10 cone1 (default: all three)
+# Usage: [PRESETS="paper extended robust"] [CASES="kf both"] bench/heldout.sh [part ...]
+#        parts: wave1 wave10 cone1 (default: all three); PRESETS: the search presets side by
+#        side (default: the job's default); CASES (default: kf both)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 cargo build --release -q -p oga-worker
@@ -11,20 +13,24 @@ W=target/release/oga-worker
 tmp=$(mktemp -d)
 trap 'rm -rf "$tmp"' EXIT
 parts=("${@:-wave1 wave10 cone1}")
-echo "| part | case | nominal | independent simulator | held-out worst (model) | held-out median | wall s |"
-echo "|---|---|---|---|---|---|---|"
+presets=(${PRESETS:-default})
+echo "| part | case | preset | nominal | independent simulator | held-out worst (model) | held-out median | wall s |"
+echo "|---|---|---|---|---|---|---|---|"
 for part in ${parts[*]}; do
   case $part in
     wave*) $W example wave --passes "${part#wave}" > "$tmp/part.json" ;;
     cone*) $W example cone --passes "${part#cone}" > "$tmp/part.json" ;;
     *) echo "unknown part $part" >&2; exit 2 ;;
   esac
-  for c in kf both; do
-    python3 - "$tmp/part.json" "$tmp/job.json" "$c" <<'PY'
+  for c in ${CASES:-kf both}; do
+  for preset in ${presets[*]}; do
+    python3 - "$tmp/part.json" "$tmp/job.json" "$c" "$preset" <<'PY'
 import json, sys
-src, dst, case = sys.argv[1:]
+src, dst, case, preset = sys.argv[1:]
 s = json.load(open(src))
 s["search"]["case"] = case
+if preset != "default":
+    s["search"]["preset"] = preset
 json.dump(s, open(dst, "w"))
 PY
     start=$(date +%s.%N)
@@ -36,13 +42,14 @@ r = json.load(open(sys.argv[1]))
 part, case, t0, t1 = sys.argv[2], sys.argv[3], float(sys.argv[4]), float(sys.argv[5])
 h = r["held_out"]
 first = h["cases"][0]
-print(f"| {part} | {case} | {r['ref']['mean_abs_um']:.3f} → {r['oga']['mean_abs_um']:.3f} µm, "
+print(f"| {part} | {case} | {r['search']['preset']} | {r['ref']['mean_abs_um']:.3f} → {r['oga']['mean_abs_um']:.3f} µm, "
       f"{h['nominal_pct']:.2f} % | {first['ref_mean_abs_um']:.3f} → {first['oga_mean_abs_um']:.3f} µm, "
       f"{first['improvement_pct']:.2f} % | {h['worst_pct']:.2f} % ({h['worst_variant']}) | "
       f"{h['median_pct']:.2f} % | {t1 - t0:.1f} |")
 for c in h["cases"]:
-    print(f"|  |  | {c['variant']} | {c['ref_mean_abs_um']:.3f} → {c['oga_mean_abs_um']:.3f} µm | "
+    print(f"|  |  |  | {c['variant']} | {c['ref_mean_abs_um']:.3f} → {c['oga_mean_abs_um']:.3f} µm | "
           f"{c['improvement_pct']:.2f} % |  |  |", file=sys.stderr)
 PY
+  done
   done
 done

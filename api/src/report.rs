@@ -129,7 +129,8 @@ pub struct DenseMetrics {
 pub struct SearchMetrics {
     #[schema(value_type = String)]
     pub case: Case,
-    /// `paper` or `extended` (the best of several searches per segment).
+    /// `paper`, `extended` (the best of several searches per segment) or `robust` (`extended`
+    /// with every candidate scored on the mean over the nominal and the training models).
     #[schema(value_type = String)]
     pub preset: Preset,
     /// Searches run per segment: with `extended`, 5 for `both` (`both`, `kf`, `kp`,

@@ -193,10 +193,11 @@ pub struct Accepted {
 /// The worker protocol of this build: which task kinds and lease fields a worker parses. Raised
 /// whenever a lease gains a kind or a field that a worker before it could not parse (1: the
 /// `robustness` kind and `Lease::robustness_task`; the workers before it sent no protocol. 2:
-/// a verify result carries the held-out figures and the gain activity the server checks).
+/// a verify result carries the held-out figures and the gain activity the server checks. 3: a
+/// job's search options may name `preset: robust`).
 /// A server leases work only to workers of its own protocol, so a worker of another version
 /// is told so at its claim instead of taking a lease it cannot run.
-pub const WORKER_PROTOCOL: u32 = 2;
+pub const WORKER_PROTOCOL: u32 = 3;
 
 /// `POST /v1/leases`: a worker asks for work.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]

@@ -171,3 +171,28 @@ fn the_current_clamp_limits_the_motor_current() {
         "peak current {peak} A"
     );
 }
+
+#[test]
+fn a_setpoint_lead_puts_a_ramp_ahead_by_its_time_and_none_changes_nothing() {
+    let profile = linear_profile();
+    let nominal = DriveParams::new(&profile, Axis::Y);
+    let gains = Gains { kp: 2.0, kf: 0.5 };
+    let v = 40.0;
+    let base = ramp_errors(&nominal, gains, v, 2.0);
+    let unshifted = ramp_errors(&nominal.with_setpoint_lead(0.0), gains, v, 2.0);
+    assert!(
+        base.iter()
+            .zip(&unshifted)
+            .all(|(a, b)| a.to_bits() == b.to_bits()),
+        "a lead of 0 must give the nominal drive bit for bit"
+    );
+    for lead_cycles in [1.0, -0.5] {
+        let errors = ramp_errors(&nominal.with_setpoint_lead(lead_cycles), gains, v, 2.0);
+        let ahead = base.last().unwrap() - errors.last().unwrap();
+        let expected = v * lead_cycles * profile.velocity_period_s;
+        assert!(
+            (ahead - expected).abs() < 0.01 * expected.abs(),
+            "lead {lead_cycles} Tv: the axis is {ahead} mm ahead on the ramp, expected {expected} mm"
+        );
+    }
+}

@@ -7,8 +7,8 @@ use oga_engine::axis::{Axis, PerAxis};
 use oga_engine::calibrate::{calibrate, KF_STEP, KP_STEP};
 use oga_engine::profile::MachineProfile;
 use oga_engine::search::{
-    Boundary, Case, Checkpoint, Evaluator, PerCombination, Problem, SearchOptions, SegmentResult,
-    SegmentRun, SegmentSpec, Separable, StepOutcome,
+    training_drives, Boundary, Case, Checkpoint, Evaluator, PerCombination, Preset, Problem,
+    SearchOptions, SearchState, SegmentResult, SegmentRun, SegmentSpec, Separable, StepOutcome,
 };
 use oga_engine::trajectory::Machine;
 use oga_engine::wave::WaveOptions;
@@ -338,4 +338,52 @@ fn calibration_refuses_a_kp_range_beyond_the_stability_bound() {
     m.profile.axes.y.kp_range = [0.9, 3.6];
     let err = calibrate(&m, &TUNED, paper_gains(), 2).unwrap_err();
     assert_eq!(err.field, "axes.y.kp_range");
+}
+
+#[test]
+fn a_robust_step_scores_the_mean_of_the_horizon_cost_over_its_training_models() {
+    let m = machine();
+    let options = |preset| SearchOptions {
+        case: Case::Kf,
+        preset,
+        ..SearchOptions::default()
+    };
+    let robust = problem(options(Preset::Robust));
+    let extended = problem(options(Preset::Extended));
+    assert_eq!(robust.training().len(), 2);
+    assert!(extended.training().is_empty());
+    let k = 300;
+    let setpoints = &m.trajectory.setpoints;
+    let state = SearchState {
+        k,
+        drives: PerAxis::from_fn(|a| m.drives[a].at_rest(setpoints[k][a.index()])),
+        offsets: PerAxis::from_fn(|_| [0, 0]),
+    };
+    let on = |drives: PerAxis<_>| {
+        let mut machine = m.clone();
+        machine.drives = drives;
+        Separable::new(&extended).evaluate(&machine, &extended, &state)
+    };
+    let nominal = on(m.drives);
+    let trained: Vec<StepOutcome> = training_drives(&m.profile).into_iter().map(on).collect();
+    assert!(
+        trained.iter().all(|o| o.hold_cost != nominal.hold_cost),
+        "the training models must differ from the nominal one here"
+    );
+    let step = Separable::new(&robust).evaluate(m, &robust, &state);
+    let mean = (nominal.hold_cost + trained[0].hold_cost + trained[1].hold_cost) / 3.0;
+    assert_eq!(step.hold_cost.to_bits(), mean.to_bits());
+    assert!(step.cost <= step.hold_cost);
+}
+
+#[test]
+fn the_robust_preset_refuses_the_evaluator_that_scores_one_model() {
+    let err = SearchOptions {
+        preset: Preset::Robust,
+        evaluator: oga_engine::search::EvaluatorKind::PerCombination,
+        ..SearchOptions::default()
+    }
+    .validate()
+    .unwrap_err();
+    assert_eq!(err.field, "evaluator");
 }

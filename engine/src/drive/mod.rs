@@ -43,6 +43,9 @@ pub struct DriveParams {
     position_cycles: usize,
     velocity_cycles: usize,
     mech_substeps: usize,
+    /// How far the position loop samples the setpoint ahead of the nominal instant, in position
+    /// cycles (0 by default; see [`DriveParams::with_setpoint_lead`]).
+    lead_position_cycles: f64,
 }
 
 impl DriveParams {
@@ -72,7 +75,17 @@ impl DriveParams {
             position_cycles: profile.position_cycles_per_ipo(),
             velocity_cycles: profile.velocity_cycles_per_position(),
             mech_substeps: 1,
+            lead_position_cycles: 0.0,
         }
+    }
+
+    /// Samples the interpolated setpoint `cycles` velocity-loop cycles `Tv` early (late when
+    /// negative), extrapolating the present IPO interval's line beyond its ends; 0 by default.
+    /// A timing the nominal model does not know, for the search's training models
+    /// (`crate::search::training`), not for the held-out check, which has its own form.
+    pub fn with_setpoint_lead(mut self, cycles: f64) -> Self {
+        self.lead_position_cycles = cycles / self.velocity_cycles as f64;
+        self
     }
 
     /// Integrates the mechanics with `n` sub-steps per velocity cycle (1 by default); used to show
@@ -118,7 +131,7 @@ impl DriveParams {
         let n = self.position_cycles as f64;
         for m in 0..self.position_cycles {
             // Fine interpolation: the setpoint at the instant the position loop samples.
-            let reference = start + delta * (m as f64 / n);
+            let reference = start + delta * ((m as f64 + self.lead_position_cycles) / n);
             let position = s.theta * self.inv_c;
             // One-cycle delay: the command computed now is applied from the next cycle on.
             s.velocity_cmd = s.velocity_cmd_next;

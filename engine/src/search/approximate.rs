@@ -10,8 +10,7 @@
 
 use super::candidates::Problem;
 use super::evaluate::{
-    offsets, outcome, rank, score, Evaluator, Ranked, SearchState, Separable, StepOutcome,
-    OFFSET_DIMS,
+    offsets, outcome, rank, Evaluator, Ranked, SearchState, Separable, StepOutcome, OFFSET_DIMS,
 };
 use super::options::MAX_HORIZON;
 use crate::trajectory::Machine;
@@ -375,13 +374,7 @@ impl Evaluator for Surrogate {
             let mut picks = [0; 5];
             problem.decode(index, &mut picks);
             let r = Ranked {
-                cost: score(
-                    machine,
-                    k,
-                    horizon,
-                    banks.picked(problem, &picks),
-                    f64::INFINITY,
-                ),
+                cost: banks.cost(machine, problem, k, &picks, f64::INFINITY),
                 level_sum: banks.level_sum(problem, &picks),
                 index,
             };

@@ -3,6 +3,7 @@
 use super::options::{Case, Member, SearchOptions};
 use crate::axis::Gains;
 use crate::axis::{Axis, PerAxis};
+use crate::drive::DriveParams;
 use crate::profile::MachineProfile;
 
 /// Gain offsets of one axis from `K*`, in steps of `δ0`: the gains are `K* + offset·δ0`, computed
@@ -118,9 +119,18 @@ pub struct Problem {
     /// Lattice offsets of the restart gains (docs/model.md §12): where every segment starts and where the
     /// tuned gains return during non-cutting motion; zero (`K*`) unless set.
     restart: PerAxis<Offsets>,
+    /// The drives of the models every candidate is scored on beside the machine's own
+    /// (`preset: robust`, [`super::training`]); empty otherwise.
+    training: Vec<PerAxis<DriveParams>>,
 }
 
 impl Problem {
+    /// The drives of the training models scored beside the machine's own (empty unless
+    /// `preset: robust`).
+    pub fn training(&self) -> &[PerAxis<DriveParams>] {
+        &self.training
+    }
+
     /// The search options.
     pub fn options(&self) -> &SearchOptions {
         &self.options
@@ -168,6 +178,11 @@ impl Problem {
             tuned,
             reference,
             restart: PerAxis::from_fn(|_| [0, 0]),
+            training: if options.preset.is_robust() {
+                super::training::training_drives(profile)
+            } else {
+                Vec::new()
+            },
         }
     }
 

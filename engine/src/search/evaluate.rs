@@ -11,7 +11,7 @@ use super::candidates::{AxisLimits, Offsets, Problem};
 use super::options::MAX_HORIZON;
 use crate::axis::Gains;
 use crate::axis::{Axis, PerAxis};
-use crate::drive::DriveState;
+use crate::drive::{DriveParams, DriveState};
 use crate::kinematics::{fkt, RotaryTrig};
 use crate::trajectory::Machine;
 use nalgebra::Vector3;
@@ -122,17 +122,19 @@ impl Response {
         }
     }
 
-    /// Simulates `axis` from `state` with `gains` held over the horizon after sample `k`.
+    /// Simulates `axis` on `drive` from `state` with `gains` held over the horizon after
+    /// sample `k`.
+    #[allow(clippy::too_many_arguments)]
     fn simulate(
         &mut self,
         machine: &Machine,
+        drive: &DriveParams,
         axis: Axis,
         state: &DriveState,
         gains: Gains,
         k: usize,
         horizon: usize,
     ) {
-        let drive = &machine.drives[axis];
         let setpoints = &machine.trajectory.setpoints;
         let last = setpoints.len() - 1;
         let i = axis.index();
@@ -161,12 +163,13 @@ impl Response {
         }
     }
 
-    /// Simulates the candidate `levels` of `axis` from `state` when its gains lie in the
-    /// admissible ranges (Eq. 20); otherwise only records the gains, and
+    /// Simulates the candidate `levels` of `axis` on `drive` from `state` when its gains lie
+    /// in the admissible ranges (Eq. 20); otherwise only records the gains, and
     /// [`Response::check_against`] will discard it.
     pub(super) fn candidate(
         &mut self,
         machine: &Machine,
+        drive: &DriveParams,
         problem: &Problem,
         axis: Axis,
         state: &SearchState,
@@ -176,6 +179,7 @@ impl Response {
         if problem.limits()[axis].admits(gains) {
             self.simulate(
                 machine,
+                drive,
                 axis,
                 &state.drives[axis],
                 gains,
@@ -346,19 +350,23 @@ pub fn shifted(current: Offsets, levels: Offsets) -> Offsets {
 
 /// The fast, exact evaluator (docs/model.md §8).
 pub struct Separable {
-    /// Per axis: one response per own candidate (tuned) or the hold response only (untuned).
-    banks: PerAxis<Vec<Response>>,
+    /// Per model (the machine's own first, then the problem's training models), per axis: one
+    /// response per own candidate (tuned) or the hold response only (untuned).
+    banks: Vec<PerAxis<Vec<Response>>>,
     level_sums: Vec<u32>,
 }
 
 impl Separable {
     pub fn new(problem: &Problem) -> Self {
         let n = problem.candidates().len();
-        Separable {
-            banks: PerAxis::from_fn(|a| {
+        let bank = || {
+            PerAxis::from_fn(|a| {
                 let count = if problem.is_tuned(a) { n } else { 1 };
                 (0..count).map(|_| Response::new()).collect()
-            }),
+            })
+        };
+        Separable {
+            banks: (0..=problem.training().len()).map(|_| bank()).collect(),
             level_sums: problem.candidates().level_sum.clone(),
         }
     }
@@ -366,7 +374,8 @@ impl Separable {
 
 impl Separable {
     /// Simulates every tuned axis's own candidates (and every untuned axis's hold) over the
-    /// horizon, and marks the feasible ones (docs/model.md §7).
+    /// horizon on every model, each from the nominal state, and marks the candidates feasible
+    /// on the machine's own model (docs/model.md §7).
     pub(super) fn simulate_banks(
         &mut self,
         machine: &Machine,
@@ -375,38 +384,80 @@ impl Separable {
     ) {
         let horizon = problem.options().horizon;
         let hold_index = problem.candidates().hold;
-        for axis in Axis::ALL {
-            let tuned = problem.is_tuned(axis);
-            let bank = &mut self.banks[axis];
-            bank.par_iter_mut().enumerate().for_each(|(c, r)| {
-                let levels = if tuned {
-                    problem.candidates().levels[c]
-                } else {
-                    [0, 0]
-                };
-                r.candidate(machine, problem, axis, state, levels);
-            });
-            let hold = if tuned { hold_index } else { 0 };
-            let hold_response = bank[hold].clone();
-            for r in bank.iter_mut() {
-                r.check_against(&hold_response, &problem.limits()[axis], horizon);
+        for (model, banks) in self.banks.iter_mut().enumerate() {
+            let drives = match model {
+                0 => &machine.drives,
+                m => &problem.training()[m - 1],
+            };
+            for axis in Axis::ALL {
+                let tuned = problem.is_tuned(axis);
+                let bank = &mut banks[axis];
+                bank.par_iter_mut().enumerate().for_each(|(c, r)| {
+                    let levels = if tuned {
+                        problem.candidates().levels[c]
+                    } else {
+                        [0, 0]
+                    };
+                    r.candidate(machine, &drives[axis], problem, axis, state, levels);
+                });
+                if model == 0 {
+                    let hold = if tuned { hold_index } else { 0 };
+                    let hold_response = bank[hold].clone();
+                    for r in bank.iter_mut() {
+                        r.check_against(&hold_response, &problem.limits()[axis], horizon);
+                    }
+                }
             }
         }
     }
 
-    /// The response of every axis for candidate `picks[slot]` of each tuned axis (in slot order),
-    /// the hold response for every untuned one.
+    /// The response of every axis on the machine's own model for candidate `picks[slot]` of
+    /// each tuned axis (in slot order), the hold response for every untuned one.
     pub(super) fn picked(&self, problem: &Problem, picks: &[usize; 5]) -> [&Response; 5] {
+        self.picked_on(0, problem, picks)
+    }
+
+    /// [`Separable::picked`] on model `model` (0: the machine's own).
+    fn picked_on(&self, model: usize, problem: &Problem, picks: &[usize; 5]) -> [&Response; 5] {
+        let banks = &self.banks[model];
         let mut slot = 0;
         Axis::ALL.map(|axis| {
             if problem.is_tuned(axis) {
-                let r = &self.banks[axis][picks[slot]];
+                let r = &banks[axis][picks[slot]];
                 slot += 1;
                 r
             } else {
-                &self.banks[axis][0]
+                &banks[axis][0]
             }
         })
+    }
+
+    /// The cost of combination `picks`: [`score`] on the machine's own model or, with training
+    /// models, its mean over all models (`preset: robust`). The sum stops once the mean
+    /// exceeds `bound`, as [`score`]'s does.
+    pub(super) fn cost(
+        &self,
+        machine: &Machine,
+        problem: &Problem,
+        k: usize,
+        picks: &[usize; 5],
+        bound: f64,
+    ) -> f64 {
+        let horizon = problem.options().horizon;
+        let models = self.banks.len();
+        if models == 1 {
+            return score(machine, k, horizon, self.picked(problem, picks), bound);
+        }
+        let total_bound = bound * models as f64;
+        let mut total = 0.0;
+        for model in 0..models {
+            let picked = self.picked_on(model, problem, picks);
+            total += score(machine, k, horizon, picked, total_bound - total);
+            if total > total_bound {
+                break;
+            }
+        }
+        total / models as f64
     }
 
     /// Combinations whose every response is feasible (the exact search scores exactly these).
@@ -414,7 +465,7 @@ impl Separable {
         problem
             .tuned()
             .iter()
-            .map(|&a| self.banks[a].iter().filter(|r| r.feasible).count() as u64)
+            .map(|&a| self.banks[0][a].iter().filter(|r| r.feasible).count() as u64)
             .product()
     }
 
@@ -429,13 +480,7 @@ impl Separable {
     /// Cost of holding every gain.
     pub(super) fn hold_cost(&self, machine: &Machine, problem: &Problem, k: usize) -> f64 {
         let picks = [problem.candidates().hold; 5];
-        score(
-            machine,
-            k,
-            problem.options().horizon,
-            self.picked(problem, &picks),
-            f64::INFINITY,
-        )
+        self.cost(machine, problem, k, &picks, f64::INFINITY)
     }
 
     /// The best of the combinations `indices` yields (each a combination index and its picks),
@@ -451,7 +496,6 @@ impl Separable {
     where
         I: IndexedParallelIterator<Item = (usize, [usize; 5])>,
     {
-        let horizon = problem.options().horizon;
         indices
             .with_min_len(64)
             .fold(
@@ -463,7 +507,7 @@ impl Separable {
                     }
                     let bound = best.map_or(f64::INFINITY, |b| b.cost);
                     let r = Ranked {
-                        cost: score(machine, k, horizon, chosen, bound),
+                        cost: self.cost(machine, problem, k, &picks, bound),
                         level_sum: self.level_sum(problem, &picks),
                         index,
                     };
@@ -534,6 +578,7 @@ impl Evaluator for PerCombination {
                 let mut r = Response::new();
                 r.simulate(
                     machine,
+                    &machine.drives[a],
                     a,
                     &state.drives[a],
                     problem.gains_at(a, state.offsets[a]),
@@ -572,7 +617,7 @@ impl Evaluator for PerCombination {
                             [0, 0]
                         };
                         let r = &mut scratch[i];
-                        r.candidate(machine, problem, axis, state, levels);
+                        r.candidate(machine, &machine.drives[axis], problem, axis, state, levels);
                         r.check_against(&holds[i], &problem.limits()[axis], horizon);
                         if !r.feasible {
                             return None;

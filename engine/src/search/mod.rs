@@ -8,6 +8,7 @@
 //!   to score exhaustively.
 //! - [`gap`]: an approximate evaluator's measured gap to the exact one, on a window.
 //! - [`evaluator_for`] (here): the evaluator a problem's options name.
+//! - [`training`]: the models a `robust` search scores every candidate on.
 //! - [`portfolio`]: several searches of one segment (`preset: extended`), the best kept.
 //! - [`restart`]: the return of the gains to the restart point in non-cutting motion.
 //! - [`prepass`]: the restart point chosen by searching the first cutting run (`restart: prepass`).
@@ -23,6 +24,7 @@ mod portfolio;
 mod prepass;
 mod restart;
 mod segment;
+mod training;
 mod verify;
 
 // The search's one public surface: every item outside the crate names is here, by one path
@@ -46,6 +48,7 @@ pub use segment::{
     independent_boundaries, plan_segments, Boundary, Checkpoint, SegmentResult, SegmentRun,
     SegmentSpec,
 };
+pub use training::{training_drives, TrainingModel, TRAINING_MODELS};
 pub use verify::{
     check_constraints, repair_seams, stitch, stitch_offsets, verify, Exceedances, HandOver,
     HandOverCheckpoint, Schedule, SeamRepair, Verification, Violation,

@@ -189,6 +189,12 @@ pub enum Preset {
     /// large moves, `coarse_levels`, with `δ0` near the optimum).
     #[default]
     Extended,
+    /// The portfolio of `extended`, with every candidate scored on the mean of the horizon cost
+    /// over the nominal model and the training models of [`super::training`] (setpoint timing
+    /// half a `Tv` early and late): a gain move that pays only on the nominal model's exact
+    /// timing is not taken. Each step simulates and scores three models, so a search costs
+    /// about three times `extended`'s; the constraints are checked on the nominal model.
+    Robust,
 }
 
 impl Preset {
@@ -196,7 +202,13 @@ impl Preset {
         match self {
             Preset::Paper => "paper",
             Preset::Extended => "extended",
+            Preset::Robust => "robust",
         }
+    }
+
+    /// Whether candidates are scored on the training models too.
+    pub fn is_robust(self) -> bool {
+        self == Preset::Robust
     }
 
     /// The searches each segment runs, in order of preference on a tie (`None`: the job's own
@@ -205,9 +217,9 @@ impl Preset {
     pub fn members(self, case: Case) -> Vec<Option<Member>> {
         let members: &[Member] = match (self, case) {
             (Preset::Paper, _) => return vec![None],
-            (Preset::Extended, Case::Both) => &Member::ALL,
-            (Preset::Extended, Case::Kf) => &[Member::Kf, Member::KfCoarse],
-            (Preset::Extended, Case::Kp) => &[Member::Kp, Member::KpCoarse],
+            (Preset::Extended | Preset::Robust, Case::Both) => &Member::ALL,
+            (Preset::Extended | Preset::Robust, Case::Kf) => &[Member::Kf, Member::KfCoarse],
+            (Preset::Extended | Preset::Robust, Case::Kp) => &[Member::Kp, Member::KpCoarse],
         };
         members.iter().copied().map(Some).collect()
     }
@@ -286,8 +298,8 @@ pub const MAX_COMBINATIONS: usize = 2_000_000;
 pub struct SearchOptions {
     /// Gains tuned: `kp`, `kf` or `both`.
     pub case: Case,
-    /// `paper` (Eq. 21 alone) or `extended` (the best of several searches per segment); see
-    /// [`Preset`].
+    /// `paper` (Eq. 21 alone), `extended` (the best of several searches per segment) or
+    /// `robust` (`extended` scored on training models too); see [`Preset`].
     pub preset: Preset,
     /// Tuned axes; by default the axes that move while cutting.
     pub axes: Option<Vec<Axis>>,
@@ -493,6 +505,13 @@ impl SearchOptions {
                     "must lie in 10 … 1000 and be at most a quarter of anchor_every, got {}",
                     self.anchor_steps
                 ),
+            ));
+        }
+        if self.preset.is_robust() && self.evaluator == EvaluatorKind::PerCombination {
+            return Err(FieldError::new(
+                "evaluator",
+                "per_combination scores the nominal model only; preset robust needs auto, \
+                 separable, coordinate or surrogate",
             ));
         }
         if let Some(axes) = &self.axes {

@@ -33,9 +33,9 @@ pub fn return_step(machine: &Machine, problem: &Problem, state: &SearchState) ->
             continue;
         }
         let limits = &problem.limits()[axis];
-        hold.candidate(machine, problem, axis, state, [0, 0]);
+        hold.candidate(machine, &machine.drives[axis], problem, axis, state, [0, 0]);
         let admissible = |probe: &mut Response, change: Offsets| {
-            probe.candidate(machine, problem, axis, state, change);
+            probe.candidate(machine, &machine.drives[axis], problem, axis, state, change);
             probe.check_against(&hold, limits, horizon);
             probe.feasible
         };
