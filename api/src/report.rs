@@ -121,6 +121,20 @@ pub struct DenseMetrics {
     pub oga: ErrorSummary,
     /// `100·(REF − OGA)/REF` of mean |ε_C| against the path.
     pub improvement_pct: f64,
+    /// With `objective: path`, the paper's measure as a secondary line: REF and OGA against the
+    /// 6 ms polyline. Absent with `objective: chords`, whose headline is that figure.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub chords: Option<ChordFigures>,
+}
+
+/// REF's and OGA's mean |ε_C| against the 6 ms reference contact polyline, µm, and the
+/// improvement there, %.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct ChordFigures {
+    pub ref_mean_abs_um: f64,
+    pub oga_mean_abs_um: f64,
+    pub improvement_pct: f64,
 }
 
 /// How the search ran.
@@ -403,6 +417,14 @@ impl std::fmt::Display for Report {
                 d.chord_sag.max_abs_um,
                 d.chord_sag.mean_abs_um
             )?;
+            if let Some(c) = &d.chords {
+                writeln!(
+                    f,
+                    "on chords    REF {:.3}, OGA {:.3} µm mean |ε_C|: {:.2} % against the 6 ms polyline \
+                     (the paper's measure)",
+                    c.ref_mean_abs_um, c.oga_mean_abs_um, c.improvement_pct
+                )?;
+            }
         }
         if let Some(h) = &self.held_out {
             writeln!(

@@ -270,4 +270,11 @@ fn objective_path_searches_and_reports_against_the_planned_path() {
     assert!((r.reference.mean_abs_um - chords_ref).abs() <= 1e-9);
     assert!(r.oga.mean_abs_um < r.reference.mean_abs_um, "{r}");
     assert_eq!(r.oga.violations, 0);
+    // The polyline's figure follows as a secondary line: with the same K*, REF against the
+    // chords is the chords job's headline REF; the chords job has no such line.
+    let secondary = d.chords.expect("objective path reports the chords' figure");
+    assert!((secondary.ref_mean_abs_um - chords.report.reference.mean_abs_um).abs() <= 1e-9);
+    assert!(secondary.ref_mean_abs_um != r.reference.mean_abs_um);
+    assert!(chords.report.dense.as_ref().unwrap().chords.is_none());
+    assert!(r.to_string().contains("against the 6 ms polyline"), "{r}");
 }

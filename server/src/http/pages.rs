@@ -303,10 +303,24 @@ fn summary_table(report: &Report, wall_s: Option<f64>) -> String {
             "dense.improvement_pct",
             format!("{:.2} %", d.improvement_pct),
         ));
+        if let Some(c) = &d.chords {
+            rows.push((
+                "improvement against the 6 ms reference polyline (the paper's measure)".to_string(),
+                "dense.chords.improvement_pct",
+                format!("{:.2} %", c.improvement_pct),
+            ));
+        }
     }
     let fixed = [
         (
-            "improvement against the 6 ms reference polyline (what the search minimises)",
+            match report.search.objective {
+                oga_engine::search::Objective::Chords => {
+                    "improvement against the 6 ms reference polyline (what the search minimises)"
+                }
+                oga_engine::search::Objective::Path => {
+                    "improvement, the headline (against the planned path, what the search minimises)"
+                }
+            },
             "oga.improvement_pct",
             format!("{:.2} %", report.oga.improvement_pct),
         ),

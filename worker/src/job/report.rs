@@ -3,14 +3,14 @@
 use super::{Prepared, Timing};
 use crate::offline::{gains_map, trajectory_summary};
 use oga_api::report::{
-    ContourMetrics, DenseMetrics, GainsSource, OgaMetrics, Report, RestartMetrics, SearchMetrics,
-    SegmentMetrics, SegmentReport,
+    ChordFigures, ContourMetrics, DenseMetrics, GainsSource, OgaMetrics, Report, RestartMetrics,
+    SearchMetrics, SegmentMetrics, SegmentReport,
 };
 use oga_api::spec::JobSpec;
 use oga_api::wire::{ScheduleDoc, ScheduleRow};
 use oga_engine::activity::GainActivity;
 use oga_engine::axis::{Axis, PerAxis};
-use oga_engine::contour::{improvement_pct, DenseReference, ErrorSummary};
+use oga_engine::contour::{improvement_pct, DenseReference, ErrorSummary, ReferencePath};
 use oga_engine::error::FieldError;
 use oga_engine::heldout::HeldOut;
 use oga_engine::robustness::Robustness;
@@ -173,13 +173,31 @@ pub(super) fn dense_metrics(
     let cutting = &m.trajectory.cutting;
     let summary =
         |run: &Run| ErrorSummary::of(&dense.contour_errors(&run.errors.cc, m.window), cutting);
-    let (reference, oga) = (summary(&prepared.reference_run), summary(oga));
+    let (reference, oga_path) = (summary(&prepared.reference_run), summary(oga));
+    // With the path as the objective, the headline is the path's; the polyline's figure follows.
+    let chords = m.reference.is_measured_against_path().then(|| {
+        let polyline =
+            ReferencePath::new(m.profile.table_height_mm, &m.tool, &m.trajectory.setpoints);
+        let mean = |run: &Run| {
+            let errors: Vec<f64> = (run.errors.cc.iter().enumerate())
+                .map(|(k, cc)| polyline.contour_error(cc, k, m.window))
+                .collect();
+            ErrorSummary::of(&errors, cutting).mean_abs_um
+        };
+        let (r, o) = (mean(&prepared.reference_run), mean(oga));
+        ChordFigures {
+            ref_mean_abs_um: r,
+            oga_mean_abs_um: o,
+            improvement_pct: improvement_pct(r, o),
+        }
+    });
     Ok(Some(DenseMetrics {
         points_per_sample: dense.per_sample(),
         chord_sag: ErrorSummary::of(&dense.chord_sag(), cutting),
-        improvement_pct: improvement_pct(reference.mean_abs_um, oga.mean_abs_um),
+        improvement_pct: improvement_pct(reference.mean_abs_um, oga_path.mean_abs_um),
         reference,
-        oga,
+        oga: oga_path,
+        chords,
     }))
 }
 
