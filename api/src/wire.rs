@@ -141,8 +141,9 @@ pub struct JobView {
     pub case: oga_engine::search::Case,
     pub priority: i64,
     pub progress: Progress,
-    /// Estimated seconds until the search phase ends, at its rate since its first segment
-    /// started (the verify after it is not included), when it can be estimated.
+    /// Estimated seconds until the search phase ends (the verify after it is not included),
+    /// when it can be estimated: the larger of the steps left at the job's rate since its first
+    /// segment started and the longest unfinished segment at one task's rate.
     pub eta_s: Option<f64>,
     pub ref_mean_abs_um: Option<f64>,
     pub oga_mean_abs_um: Option<f64>,

@@ -7,6 +7,7 @@
 //!
 //! ## Layout
 //! - [`checks`]: what a worker's result must say, as pure functions (the trust boundary).
+//! - [`progress`]: a job's search progress and its ETA.
 //! - [`connections`]: the accept loop, with a header-read timeout and a bounded shutdown.
 //! - [`store`]: SQLite or PostgreSQL storage; every state transition is one guarded statement.
 //! - [`http`]: routes, authentication, problem+json errors, the pages, `/metrics` and
@@ -21,6 +22,7 @@ pub mod connections;
 pub mod demo;
 pub mod http;
 pub mod local_workers;
+pub mod progress;
 pub mod store;
 
 use http::{AppState, Tokens};

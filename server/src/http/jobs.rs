@@ -2,6 +2,7 @@
 
 use super::extract::{body_bytes, body_permit, parse_json, Path, Query};
 use super::{ApiError, AppState, BrowserAuth, ClientAuth};
+use crate::progress::SearchProgress;
 use crate::store::{content_hash, JobRow, NewJob, Store};
 use axum::body::Body;
 use axum::extract::{Request, State};
@@ -13,16 +14,13 @@ use serde::Deserialize;
 
 /// The JSON of a job row.
 pub async fn view(store: &Store, row: &JobRow) -> Result<JobView, ApiError> {
-    let (done, total, search_started) = store.progress(&row.id).await?;
-    let total = total.max(row.steps_total);
+    let progress = store.progress(&row.id).await?;
+    let (done, total) = (progress.done, progress.total.max(row.steps_total));
     let status = row.status;
-    // The search phase's rate since its first segment started: the prepare phase (planning,
-    // calibration, pre-pass), which on a long part takes minutes, does not slow it down.
-    let eta_s = match (search_started, status) {
-        (Some(started), JobStatus::Running) if done > 0 && total > done => {
-            let elapsed = (store.now_ms() - started).max(0) as f64 / 1000.0;
-            Some(elapsed * (total - done) as f64 / done as f64)
-        }
+    // The search phase's own rates: the prepare phase (planning, calibration, pre-pass), which
+    // on a long part takes minutes, does not slow them down.
+    let eta_s = match status {
+        JobStatus::Running => SearchProgress { total, ..progress }.eta_s(store.now_ms()),
         _ => None,
     };
     let base = format!("/v1/jobs/{}", row.id);

@@ -2,6 +2,7 @@
 
 use super::rows::{JobRow, NewJob, ResultHashes, JOB_COLUMNS};
 use super::{Result, Store, StoreError};
+use crate::progress::SearchProgress;
 use oga_api::wire::JobStatus;
 
 impl Store {
@@ -93,18 +94,29 @@ impl Store {
         .await?)
     }
 
-    /// Search steps done and in all over a job's segment tasks, and when the first of them
-    /// started (the search phase's start, ms).
-    pub async fn progress(&self, job_id: &str) -> Result<(i64, i64, Option<i64>)> {
-        let r: (i64, i64, Option<i64>) = sqlx::query_as(
-            "SELECT CAST(COALESCE(SUM(CASE WHEN state = 'done' THEN steps_total ELSE steps_done END), 0) AS BIGINT), \
-             CAST(COALESCE(SUM(steps_total), 0) AS BIGINT), MIN(started_ms) FROM tasks \
-             WHERE job_id = $1 AND kind = 'segment'",
-        )
-        .bind(job_id)
-        .fetch_one(&self.reader)
-        .await?;
-        Ok(r)
+    /// What a job's segment tasks have done so far (the search phase's progress).
+    pub async fn progress(&self, job_id: &str) -> Result<SearchProgress> {
+        let now = self.now_ms();
+        let (done, total, started_ms, busy_ms, longest_left): (i64, i64, Option<i64>, i64, i64) =
+            sqlx::query_as(
+                "SELECT CAST(COALESCE(SUM(CASE WHEN state = 'done' THEN steps_total ELSE steps_done END), 0) AS BIGINT), \
+                 CAST(COALESCE(SUM(steps_total), 0) AS BIGINT), MIN(started_ms), \
+                 CAST(COALESCE(SUM(CASE WHEN state = 'done' THEN finished_ms - started_ms \
+                                        WHEN state = 'leased' THEN $2 - started_ms ELSE 0 END), 0) AS BIGINT), \
+                 CAST(COALESCE(MAX(CASE WHEN state = 'done' THEN 0 ELSE steps_total - steps_done END), 0) AS BIGINT) \
+                 FROM tasks WHERE job_id = $1 AND kind = 'segment'",
+            )
+            .bind(job_id)
+            .bind(now)
+            .fetch_one(&self.reader)
+            .await?;
+        Ok(SearchProgress {
+            done,
+            total,
+            started_ms,
+            busy_ms,
+            longest_left,
+        })
     }
 
     /// Cancels a job that is not finished; its queued and blocked tasks are cancelled at once,

@@ -1,0 +1,39 @@
+//! A job's search progress and its ETA, as pure values (the store reads them, the API shows them).
+
+/// What the segment tasks of one job have done so far.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct SearchProgress {
+    /// Steps searched (a finished task counts all its steps).
+    pub done: i64,
+    /// Steps of every segment task.
+    pub total: i64,
+    /// When the first segment task was first leased, ms since the epoch.
+    pub started_ms: Option<i64>,
+    /// Time segment tasks have spent leased, summed over tasks, ms (a task leased again after
+    /// an expiry counts from its first lease).
+    pub busy_ms: i64,
+    /// Steps left in the unfinished segment task with the most left.
+    pub longest_left: i64,
+}
+
+impl SearchProgress {
+    /// Estimated seconds until the search phase ends at `now_ms`, when it can be estimated
+    /// (some steps done, some left). The larger of two bounds:
+    /// - the job's rate since its first segment started, over the steps left (all workers
+    ///   together);
+    /// - the longest unfinished task at one task's rate (`busy_ms / done`): a task runs on
+    ///   one worker, so near the end, when fewer tasks are left than workers, the job cannot
+    ///   go faster than its longest one (bench/eta.py measured the first bound alone 42 %
+    ///   short at 89 % of the steps).
+    pub fn eta_s(&self, now_ms: i64) -> Option<f64> {
+        let started = self.started_ms?;
+        if self.done <= 0 || self.total <= self.done {
+            return None;
+        }
+        let elapsed_s = (now_ms - started).max(0) as f64 / 1000.0;
+        let done = self.done as f64;
+        let all_workers = elapsed_s * (self.total - self.done) as f64 / done;
+        let one_task = self.busy_ms.max(0) as f64 / 1000.0 * self.longest_left.max(0) as f64 / done;
+        Some(all_workers.max(one_task))
+    }
+}

@@ -1,0 +1,39 @@
+//! The search ETA's two bounds.
+
+use oga_server::progress::SearchProgress;
+
+fn progress(done: i64, busy_ms: i64, longest_left: i64) -> SearchProgress {
+    SearchProgress {
+        done,
+        total: 1000,
+        started_ms: Some(0),
+        busy_ms,
+        longest_left,
+    }
+}
+
+#[test]
+fn while_many_tasks_are_left_the_eta_is_the_steps_left_at_the_jobs_rate() {
+    // Two workers, 10 s in, half the steps done: 10 s more; the longest task alone needs 4 s.
+    let eta = progress(500, 20_000, 100).eta_s(10_000).unwrap();
+    assert!((eta - 10.0).abs() < 1e-9, "{eta}");
+}
+
+#[test]
+fn near_the_end_the_eta_is_the_longest_task_at_one_tasks_rate() {
+    // Two workers, 18 s in, 900 steps done, 100 left in one task: the job's rate says 2 s, but
+    // one worker runs 25 steps/s (900 steps in 36 worker-seconds), so 4 s.
+    let eta = progress(900, 36_000, 100).eta_s(18_000).unwrap();
+    assert!((eta - 4.0).abs() < 1e-9, "{eta}");
+}
+
+#[test]
+fn no_eta_before_a_step_is_done_after_the_last_or_before_the_search_started() {
+    assert_eq!(progress(0, 0, 1000).eta_s(5_000), None);
+    assert_eq!(progress(1000, 40_000, 0).eta_s(20_000), None);
+    let not_started = SearchProgress {
+        started_ms: None,
+        ..progress(10, 1_000, 990)
+    };
+    assert_eq!(not_started.eta_s(5_000), None);
+}
