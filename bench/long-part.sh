@@ -4,8 +4,8 @@
 # (default kf) with all five axes tuned, preset PRESET (default paper), horizon HORIZON (default
 # 75: the default 25 diverges on this part, docs/design/long-parts.md), calibrated K*, on every
 # core (`oga-worker run`), ε_C against OBJECTIVE (default chords; or path, the planned path).
-# FIRST=n keeps the first n program lines; ANCHOR_EVERY and ANCHOR_STEPS set the anchored seams
-# (search options anchor_every, anchor_steps; default: the job's). Prints the wall time and its
+# FIRST=n keeps the first n program lines; ANCHOR_EVERY, ANCHOR_STEPS and SEGMENT_STEPS set the seams
+# (search options anchor_every, anchor_steps, segment_steps; default: the job's). Prints the wall time and its
 # phases, the calibration's evaluations, REF with K* and OGA, the segments (independent,
 # anchored, inner) and the samples searched again, and the search's cost per step.
 # Usage: bench/long-part.sh path/to/impeller-7bl-xyzac.ngc
@@ -29,7 +29,7 @@ spec["search"].update({
     "horizon": int(os.environ.get("HORIZON", "75")),
     "objective": os.environ.get("OBJECTIVE", "chords"),
 })
-for option in ("anchor_every", "anchor_steps"):
+for option in ("anchor_every", "anchor_steps", "segment_steps"):
     if os.environ.get(option.upper()):
         spec["search"][option] = int(os.environ[option.upper()])
 spec["trajectory"] = {"program": {"format": "gcode", "text": text}}
