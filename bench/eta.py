@@ -2,7 +2,8 @@
 
 Runs one job through the real server on loopback with local workers of one thread each, polls
 the job every second, and when the search phase has ended compares every ETA the server gave
-(`eta_s`, the search phase's rate since its first segment started) with the time the search
+(`eta_s`: the larger of the steps left at the job's rate since its first segment started and
+the longest unfinished segment at one task's rate, `server::progress`) with the time the search
 really still took from that poll on. Prints, at progress of 10, 25, 50, 75 and 90 % of the
 steps, the ETA, the real remaining time and the ETA's error, and the median and the largest
 |error| over every poll with at least 30 s left.

@@ -144,7 +144,8 @@ pub struct SearchMetrics {
     #[schema(value_type = String)]
     pub case: Case,
     /// `paper`, `extended` (the best of several searches per segment) or `robust` (`extended`
-    /// with every candidate scored on the mean over the nominal and the training models).
+    /// with every candidate scored on the mean over the nominal and the training models,
+    /// docs/model.md §16).
     #[schema(value_type = String)]
     pub preset: Preset,
     /// Searches run per segment: with `extended`, 5 for `both` (`both`, `kf`, `kp`,

@@ -217,7 +217,7 @@ pub struct ClaimRequest {
     /// The worker's [`WORKER_PROTOCOL`]; it must be the server's. Absent (a worker from before
     /// protocols) reads as 0 and is refused like any other.
     #[serde(default)]
-    #[schema(required = true, minimum = 2, maximum = 2)]
+    #[schema(required = true, minimum = 3, maximum = 3)]
     pub protocol: u32,
     /// Names this claim (1–64 letters, digits or `-`). A worker that gets no answer sends the
     /// claim again with the same key, and is answered with the lease that claim already

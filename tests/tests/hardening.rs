@@ -486,12 +486,14 @@ fn a_claim_of_another_worker_protocol_is_refused_and_leases_nothing() {
     };
     // A worker from before protocols sends none, an older one a lower number, a newer one a
     // higher number.
+    let older = oga_api::wire::WORKER_PROTOCOL - 1;
+    let newer = oga_api::wire::WORKER_PROTOCOL + 1;
     for body in [
-        r#"{"worker":"old","host":"h"}"#,
-        r#"{"worker":"older","host":"h","protocol":1}"#,
-        r#"{"worker":"new","host":"h","protocol":3}"#,
+        r#"{"worker":"old","host":"h"}"#.to_string(),
+        format!(r#"{{"worker":"older","host":"h","protocol":{older}}}"#),
+        format!(r#"{{"worker":"new","host":"h","protocol":{newer}}}"#),
     ] {
-        let answer = claim(body);
+        let answer = claim(&body);
         assert_eq!(problem(&answer), (422, Some("protocol".into())), "{body}");
         assert!(answer
             .2

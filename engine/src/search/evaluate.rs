@@ -434,7 +434,7 @@ impl Separable {
 
     /// The cost of combination `picks`: [`score`] on the machine's own model or, with training
     /// models, its mean over all models (`preset: robust`). The sum stops once the mean
-    /// exceeds `bound`, as [`score`]'s does.
+    /// exceeds `bound`, as [`score`]'s does; the cost is then infinite, never the arg-min.
     pub(super) fn cost(
         &self,
         machine: &Machine,
@@ -454,7 +454,8 @@ impl Separable {
             let picked = self.picked_on(model, problem, picks);
             total += score(machine, k, horizon, picked, total_bound - total);
             if total > total_bound {
-                break;
+                // Beaten: a partial mean could round to `bound` itself and tie the best.
+                return f64::INFINITY;
             }
         }
         total / models as f64

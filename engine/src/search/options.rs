@@ -192,7 +192,9 @@ pub enum Preset {
     /// The portfolio of `extended`, with every candidate scored on the mean of the horizon cost
     /// over the nominal model and the training models of [`super::training`] (setpoint timing
     /// half a `Tv` early and late): a gain move that pays only on the nominal model's exact
-    /// timing is not taken. Each step simulates and scores three models; a job took 1.7–2.7×
+    /// timing is not taken (the surrogate evaluator, five axes with `both`, picks its few
+    /// candidates on the nominal model and ranks them on the mean). Each step simulates and
+    /// scores three models; a job took 1.7–2.7×
     /// `extended`'s wall time (bench/RESULTS.md); the constraints are checked on the nominal model.
     Robust,
 }

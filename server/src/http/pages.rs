@@ -391,8 +391,13 @@ fn summary_table(report: &Report, wall_s: Option<f64>) -> String {
         rows.splice(0..0, plan_rows(plan));
     }
     if let Some(d) = &report.dense {
+        // Beside the improvements it qualifies: after the headline row, whatever came before.
+        let at = rows
+            .iter()
+            .position(|r| r.1 == "oga.improvement_pct")
+            .map_or(rows.len(), |i| i + 1);
         rows.insert(
-            2,
+            at,
             (
                 "chord sag of the 6 ms reference polyline (how far it lies inside the path)"
                     .to_string(),
