@@ -6,6 +6,7 @@ Usage: python3 bench/claims.py [jobs] [postgres-cluster-url]
   jobs: queued prepare tasks per run (default 2000); without a cluster URL, .ci/postgres.sh
   starts a throw-away one (and this script stops it)."""
 import json, os, subprocess, sys, tempfile, threading, time, urllib.error, urllib.request
+import loopback
 
 jobs = int(sys.argv[1]) if len(sys.argv) > 1 else 2000
 root = os.path.join(os.path.dirname(os.path.abspath(__file__)), "..")
@@ -29,18 +30,7 @@ def fresh_database(url, name):
 
 
 def start_server(db):
-    srv = subprocess.Popen([server_bin, "serve", "--bind", "127.0.0.1:0", "--db", db,
-                            "--lease-secs", "600"],
-                           stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True,
-                           env={k: v for k, v in os.environ.items() if k != "OGA_DB"})
-    url = srv.stdout.readline().split()[-1]
-    for _ in range(100):
-        try:
-            urllib.request.urlopen(url + "/healthz")
-            break
-        except Exception:
-            time.sleep(0.1)
-    return srv, url
+    return loopback.start_server(server_bin, "--db", db, "--lease-secs", "600")
 
 
 def run(label, urls):

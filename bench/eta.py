@@ -12,6 +12,7 @@ Usage: python3 bench/eta.py PART [workers]
         (LinuxCNC's impeller, say: ball end r 3 mm, kf, five tuned axes, horizon 75, as
         bench/long-part.sh; FIRST=n keeps its first n lines); workers: default 2."""
 import json, os, subprocess, sys, tempfile, time, urllib.request
+import loopback
 
 part = sys.argv[1]
 workers = int(sys.argv[2]) if len(sys.argv) > 2 else 2
@@ -33,18 +34,9 @@ else:
     spec["trajectory"] = {"program": {"format": "gcode", "text": text}}
 
 with tempfile.TemporaryDirectory() as d:
-    srv = subprocess.Popen([S, "serve", "--bind", "127.0.0.1:0", "--db", os.path.join(d, "eta.db"),
-                            "--local-workers", str(workers), "--worker-threads", "1"],
-                           stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True,
-                           env={k: v for k, v in os.environ.items() if k != "OGA_DB"})
-    url = srv.stdout.readline().split()[-1]
+    srv, url = loopback.start_server(S, "--db", os.path.join(d, "eta.db"), "--local-workers",
+                                     str(workers), "--worker-threads", "1")
     try:
-        for _ in range(100):
-            try:
-                urllib.request.urlopen(url + "/healthz")
-                break
-            except Exception:
-                time.sleep(0.1)
         t0 = time.time()
         req = urllib.request.Request(url + "/v1/jobs", data=json.dumps(spec).encode(),
                                      headers={"content-type": "application/json"})
