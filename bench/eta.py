@@ -21,17 +21,7 @@ W = os.path.join(root, "target/release/oga-worker")
 S = os.path.join(root, "target/release/oga-server")
 subprocess.run(["cargo", "build", "--release", "-q", "--bins"], cwd=root, check=True)
 
-if part.startswith("wave"):
-    spec = json.loads(subprocess.check_output([W, "example", "wave", "--passes", part[4:]]))
-    spec["search"]["case"] = "kf"
-else:
-    text = open(part).read()
-    if os.environ.get("FIRST"):
-        text = "\n".join(text.splitlines()[: int(os.environ["FIRST"])]) + "\n"
-    spec = json.loads(subprocess.check_output([W, "example", "wave", "--passes", "1"]))
-    spec["tool"] = {"torus_radius_mm": 0.0, "tube_radius_mm": 3.0}
-    spec["search"].update({"case": "kf", "preset": "paper", "axes": ["x", "y", "z", "a", "c"], "horizon": 75})
-    spec["trajectory"] = {"program": {"format": "gcode", "text": text}}
+spec = loopback.job_spec(W, part)
 
 with tempfile.TemporaryDirectory() as d:
     srv, url = loopback.start_server(S, "--db", os.path.join(d, "eta.db"), "--local-workers",

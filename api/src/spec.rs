@@ -521,6 +521,35 @@ impl JobSpec {
         oga_engine::plan::dense_path(profile, &toolpath, per_sample).map(Some)
     }
 
+    /// The gains every axis starts from: the reference gains given, the profile's default
+    /// gains for the others. The calibration of `K*` starts here, and leaves the axes it does
+    /// not calibrate here.
+    pub fn start_gains(&self, profile: &MachineProfile) -> PerAxis<Gains> {
+        let defaults = profile.axes.map(|_, p| p.default_gains);
+        self.reference_gains.map_or(defaults, |g| g.or(&defaults))
+    }
+
+    /// The descents of the calibration of `K*` of a job that tunes `tuned`, each a `calibrate`
+    /// task (docs/model.md §9): `1 + search.calibration_starts` when a tuned axis has no
+    /// reference gains, else 0 (`K*` is given).
+    pub fn calibration_descents(&self, tuned: &[Axis]) -> usize {
+        let given = |a: &Axis| self.reference_gains.and_then(|g| g.get(*a)).is_some();
+        if tuned.iter().all(given) {
+            0
+        } else {
+            1 + self.search.calibration_starts
+        }
+    }
+
+    /// [`JobSpec::calibration_descents`] before the job is planned, on the axes `search.axes`
+    /// names, else on every axis: the axes a job tunes by default are those that move while
+    /// cutting, which only planning tells, and the server does not plan at submission. A job
+    /// whose moving axes all have reference gains then runs its descents on no axis (each
+    /// ends where it starts, in one evaluation); name `search.axes` to skip them.
+    pub fn calibration_descents_at_submission(&self) -> usize {
+        self.calibration_descents(self.search.axes.as_deref().unwrap_or(&Axis::ALL))
+    }
+
     /// The tool, and what the reader noted of the program (`None` for other trajectories),
     /// reading a program once.
     pub fn tool_and_notes(

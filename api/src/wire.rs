@@ -166,6 +166,11 @@ pub struct JobList {
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, utoipa::ToSchema)]
 #[serde(rename_all = "lowercase")]
 pub enum TaskKind {
+    /// One descent of the calibration of `K*` (`Lease::calibration_start`): the job's first
+    /// tasks when it calibrates, side by side; the last one done makes the prepare task.
+    Calibrate,
+    /// Plans the trajectory, joins the calibration's descents into `K*`
+    /// (`Lease::calibration_results`) and simulates REF.
     Prepare,
     /// The pre-pass of one search (docs/model.md §12), with `restart: prepass`.
     Prepass,
@@ -182,7 +187,7 @@ pub enum TaskKind {
     Robustness,
 }
 
-words!(TaskKind { Prepare => "prepare", Prepass => "prepass", Reference => "reference", Segment => "segment", Verify => "verify", Robustness => "robustness" });
+words!(TaskKind { Calibrate => "calibrate", Prepare => "prepare", Prepass => "prepass", Reference => "reference", Segment => "segment", Verify => "verify", Robustness => "robustness" });
 
 /// The answer to a delivery (complete, fail, release).
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
@@ -195,10 +200,11 @@ pub struct Accepted {
 /// whenever a lease gains a kind or a field that a worker before it could not parse (1: the
 /// `robustness` kind and `Lease::robustness_task`; the workers before it sent no protocol. 2:
 /// a verify result carries the held-out figures and the gain activity the server checks. 3: a
-/// job's search options may name `preset: robust`).
+/// job's search options may name `preset: robust`. 4: the `calibrate` kind,
+/// `Lease::calibration_start` and `Lease::calibration_results`).
 /// A server leases work only to workers of its own protocol, so a worker of another version
 /// is told so at its claim instead of taking a lease it cannot run.
-pub const WORKER_PROTOCOL: u32 = 3;
+pub const WORKER_PROTOCOL: u32 = 4;
 
 /// `POST /v1/leases`: a worker asks for work.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
@@ -217,7 +223,7 @@ pub struct ClaimRequest {
     /// The worker's [`WORKER_PROTOCOL`]; it must be the server's. Absent (a worker from before
     /// protocols) reads as 0 and is refused like any other.
     #[serde(default)]
-    #[schema(required = true, minimum = 3, maximum = 3)]
+    #[schema(required = true, minimum = 4, maximum = 4)]
     pub protocol: u32,
     /// Names this claim (1–64 letters, digits or `-`). A worker that gets no answer sends the
     /// claim again with the same key, and is answered with the lease that claim already
@@ -247,6 +253,14 @@ pub struct Lease {
     #[serde(default, skip_serializing_if = "Option::is_none")]
     #[schema(value_type = Option<String>)]
     pub member: Option<oga_engine::search::Member>,
+    /// The descent of a calibrate task: 0 from the starting gains, `i` from the calibration
+    /// check's `i`-th seeded start.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub calibration_start: Option<usize>,
+    /// Artefact hashes of the calibrate tasks' descents (the prepare task of a job that
+    /// calibrates), in start order.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub calibration_results: Vec<String>,
     /// The segment of a segment task (the engine's `SegmentSpec`).
     #[schema(value_type = Option<Object>)]
     pub segment: Option<SegmentSpec>,

@@ -4,7 +4,10 @@
 mod common;
 
 use oga_engine::axis::{Axis, PerAxis};
-use oga_engine::calibrate::{calibrate_with, Method};
+use oga_engine::calibrate::{
+    best_descent, calibrate_with, calibration_descent, check_descent, join_descents, Descent,
+    Method,
+};
 use oga_engine::search::Case;
 use oga_engine::trajectory::Machine;
 use oga_engine::wave::WaveOptions;
@@ -62,4 +65,69 @@ fn a_calibration_of_one_gain_keeps_the_other_as_given() {
     let kp = calibrate_with(&m, &[Axis::Y], start, Case::Kp, 0, Method::Windowed).unwrap();
     assert_eq!(kp.gains.y.kf, start.y.kf);
     assert!(kf.check.is_none());
+}
+
+#[test]
+fn descents_computed_apart_and_in_any_order_join_into_the_calibration_of_one_process() {
+    let m = wave_machine();
+    let tuned = [Axis::Y, Axis::Z, Axis::A];
+    let start: PerAxis<_> = m.profile.axes.map(|_, p| p.default_gains);
+    let whole = calibrate_with(&m, &tuned, start, Case::Both, 2, Method::Windowed).unwrap();
+    // As three calibrate tasks would run them: the last first, each on its own.
+    let mut descents: Vec<_> = [2, 0, 1]
+        .into_iter()
+        .map(|i| calibration_descent(&m, &tuned, start, Case::Both, i).unwrap())
+        .collect();
+    descents.sort_by_key(|d| d.start);
+    let joined = join_descents(&m, &descents).unwrap();
+    assert_eq!(joined, whole);
+    assert_eq!(
+        joined.evaluations,
+        descents.iter().map(|d| d.evaluations).sum::<usize>()
+    );
+    // K* is the first of the lowest on the windows, and the check's figures are the others'.
+    let best = best_descent(&descents).unwrap();
+    assert_eq!(joined.gains, best.gains);
+    assert!(descents
+        .iter()
+        .all(|d| d.windows_mean_abs_um >= best.windows_mean_abs_um));
+    let check = joined.check.unwrap();
+    assert_eq!(check.descent_mean_abs_um, descents[0].windows_mean_abs_um);
+    // The seeded starts are other points of the grid than the starting gains.
+    assert!(descents[1..]
+        .iter()
+        .all(|d| d.evaluations > 0 && d.windows == descents[0].windows));
+    for d in &descents {
+        check_descent(&m.profile, d).unwrap();
+    }
+}
+
+#[test]
+fn descents_that_are_not_one_calibration_are_refused_naming_the_place() {
+    let m = wave_machine();
+    let tuned = [Axis::Y];
+    let start: PerAxis<_> = m.profile.axes.map(|_, p| p.default_gains);
+    let d0 = calibration_descent(&m, &tuned, start, Case::Both, 0).unwrap();
+    let d1 = calibration_descent(&m, &tuned, start, Case::Both, 1).unwrap();
+    let field = |descents: &[Descent]| join_descents(&m, descents).unwrap_err().field;
+    assert_eq!(field(&[]), "calibration");
+    assert_eq!(field(&[d1.clone(), d0.clone()]), "calibration[0].start");
+    let other_axes = Descent {
+        axes: vec![Axis::Z],
+        ..d1.clone()
+    };
+    assert_eq!(field(&[d0.clone(), other_axes]), "calibration[1].axes");
+    // A descent from outside: gains off the profile's range or off the grid are refused.
+    let mut far = d0.clone();
+    far.gains[Axis::Y].kp = 1e6;
+    assert_eq!(
+        check_descent(&m.profile, &far).unwrap_err().field,
+        "result.gains.y.kp"
+    );
+    let mut between = d0;
+    between.gains[Axis::Y].kf += 0.005;
+    assert_eq!(
+        check_descent(&m.profile, &between).unwrap_err().field,
+        "result.gains.y.kf"
+    );
 }

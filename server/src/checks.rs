@@ -28,6 +28,7 @@ use oga_api::wire::{PreparedArtifact, ScheduleDoc, TaskKind, VerifyArtifact, KP_
 use oga_engine::activity::{schedule_activity, GainActivity};
 use oga_engine::axis::Gains;
 use oga_engine::axis::{Axis, PerAxis};
+use oga_engine::calibrate::{best_descent, check_descent, Descent};
 use oga_engine::contour::improvement_pct;
 use oga_engine::error::FieldError;
 use oga_engine::heldout::{self, HeldOut, HeldOutCase};
@@ -365,7 +366,7 @@ pub fn check_delivery(context: &TaskContext, result: &str) -> Result<(), Refusal
     let spec = JobSpec::from_json(&context.spec).map_err(|e| corrupt("the job's spec", &e))?;
     let profile = spec.validate().map_err(|e| corrupt("the job's spec", &e))?;
     let prepared = match (&context.prepared, context.kind) {
-        (_, TaskKind::Prepare) => None,
+        (_, TaskKind::Calibrate | TaskKind::Prepare) => None,
         (None, _) => return Err(Refusal::Server("the job is not prepared".into())),
         (Some(text), _) => Some(
             serde_json::from_str::<PreparedArtifact>(text)
@@ -376,7 +377,7 @@ pub fn check_delivery(context: &TaskContext, result: &str) -> Result<(), Refusal
 }
 
 /// [`check_delivery`] on what the server has read: `prepared` is `Some` for every task but
-/// `prepare`.
+/// `calibrate` and `prepare`.
 fn fits(
     kind: TaskKind,
     spec: &JobSpec,
@@ -388,6 +389,13 @@ fn fits(
         |p: &PreparedArtifact| Problem::new(profile, &spec.search, &p.tuned, p.reference_gains);
     let prepared = || prepared.expect("read by check_delivery");
     match kind {
+        TaskKind::Calibrate => {
+            let Some(descent) = parsed::<Descent>(result) else {
+                return Ok(());
+            };
+            check_descent(profile, &descent)?;
+            check_descent_of_spec(spec, profile, &descent)
+        }
         TaskKind::Prepare => {
             let Some(delivered) = parsed::<PreparedArtifact>(result) else {
                 return Ok(());
@@ -459,6 +467,136 @@ pub fn check_prepared(spec: &JobSpec, prepared: &PreparedArtifact) -> Result<(),
                 "{} segments differ from the job's plan of {} segments for this trajectory",
                 prepared.segments.len(),
                 plan.len()
+            ),
+        ));
+    }
+    Ok(())
+}
+
+/// The axes a job whose tuned axes are `tuned` calibrates: those without reference gains,
+/// sorted.
+fn calibrated_axes(spec: &JobSpec, tuned: &[Axis]) -> Vec<Axis> {
+    let mut axes: Vec<Axis> = tuned
+        .iter()
+        .copied()
+        .filter(|&a| spec.reference_gains.and_then(|g| g.get(a)).is_none())
+        .collect();
+    axes.sort();
+    axes.dedup();
+    axes
+}
+
+/// A descent of this job: it calibrates only axes without reference gains (all of those the job
+/// names in `search.axes`), and leaves every other axis at the job's starting gains.
+pub fn check_descent_of_spec(
+    spec: &JobSpec,
+    profile: &MachineProfile,
+    descent: &Descent,
+) -> Result<(), FieldError> {
+    let may = calibrated_axes(spec, spec.search.axes.as_deref().unwrap_or(&Axis::ALL));
+    let fits = match &spec.search.axes {
+        Some(_) => descent.axes == may,
+        None => descent.axes.iter().all(|a| may.contains(a)),
+    };
+    if !fits {
+        return Err(FieldError::new(
+            "result.axes",
+            format!("are not axes this job calibrates ({may:?})"),
+        ));
+    }
+    let start = spec.start_gains(profile);
+    for (axis, g) in descent.gains.iter() {
+        if !descent.axes.contains(&axis) && *g != start[axis] {
+            return Err(FieldError::new(
+                format!("result.gains.{}", axis.name()),
+                "must be the job's starting gains: the descent does not calibrate this axis",
+            ));
+        }
+    }
+    Ok(())
+}
+
+/// A descent delivered for calibrate task `start` of a job whose descents done so far are
+/// `others`: its own start, and the axes and windows of the others (every descent of one
+/// calibration scores the same windows of the same trajectory).
+pub fn check_descent_of_job(
+    descent: &Descent,
+    start: usize,
+    others: &[Descent],
+) -> Result<(), FieldError> {
+    if descent.start != start {
+        return Err(FieldError::new(
+            "result.start",
+            format!("is {}, the task is descent {start}", descent.start),
+        ));
+    }
+    if let Some(other) = others.first() {
+        if descent.axes != other.axes {
+            return Err(FieldError::new(
+                "result.axes",
+                "differ from the axes the job's other descents calibrate",
+            ));
+        }
+        if descent.windows != other.windows {
+            return Err(FieldError::new(
+                "result.windows",
+                "differ from the windows the job's other descents score",
+            ));
+        }
+    }
+    Ok(())
+}
+
+/// A prepared job of a job that calibrated in calibrate tasks (`descents`, in start order):
+/// they calibrated the tuned axes without reference gains; `K*` is the descent
+/// [`best_descent`] chooses, as the reference gains and as the calibration; and the calibration
+/// counts every descent's evaluations.
+pub fn check_joined_calibration(
+    spec: &JobSpec,
+    prepared: &PreparedArtifact,
+    descents: &[Descent],
+) -> Result<(), FieldError> {
+    let Some(best) = best_descent(descents) else {
+        return Ok(());
+    };
+    if best.axes != calibrated_axes(spec, &prepared.tuned) {
+        return Err(FieldError::new(
+            "result.tuned",
+            "are not the axes the job's descents calibrated, with those given reference gains",
+        ));
+    }
+    if best.axes.is_empty() {
+        return match prepared.calibration {
+            None => Ok(()),
+            Some(_) => Err(FieldError::new(
+                "result.calibration",
+                "the job's descents calibrate no axis",
+            )),
+        };
+    }
+    let Some(calibration) = &prepared.calibration else {
+        return Err(FieldError::new(
+            "result.calibration",
+            "is missing: the job calibrated K* in its calibrate tasks",
+        ));
+    };
+    if calibration.gains != best.gains || prepared.reference_gains != best.gains {
+        return Err(FieldError::new(
+            "result.calibration.gains",
+            format!(
+                "are not the gains of descent {}, the best of the job's {} descents",
+                best.start,
+                descents.len()
+            ),
+        ));
+    }
+    let evaluations: usize = descents.iter().map(|d| d.evaluations).sum();
+    if calibration.evaluations != evaluations {
+        return Err(FieldError::new(
+            "result.calibration.evaluations",
+            format!(
+                "is {}, the job's descents made {evaluations}",
+                calibration.evaluations
             ),
         ));
     }

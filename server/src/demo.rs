@@ -107,8 +107,11 @@ pub async fn run(options: DemoOptions) -> Result<bool, String> {
 /// Submits and polls until the job is final; returns its id, status and report.
 async fn follow(store: &Store, spec: &JobSpec) -> Result<(String, JobStatus, Report), String> {
     let body = serde_json::to_string(spec).expect("specs serialise");
-    let (spec, canonical) =
-        crate::http::validated_spec(body.as_bytes()).map_err(|e| e.to_string())?;
+    let crate::http::ValidSpec {
+        spec,
+        canonical,
+        calibration_descents,
+    } = crate::http::validated_spec(body.as_bytes()).map_err(|e| e.to_string())?;
     let (job, _) = store
         .submit(NewJob {
             name: spec.name.as_deref(),
@@ -118,6 +121,7 @@ async fn follow(store: &Store, spec: &JobSpec) -> Result<(String, JobStatus, Rep
             spec_json: &canonical,
             idempotency_key: None,
             body_hash: &content_hash(canonical.as_bytes()),
+            calibration_descents,
         })
         .await
         .map_err(|e| e.to_string())?;

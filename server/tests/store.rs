@@ -4,7 +4,8 @@
 //! stays on SQLite.
 
 use oga_api::wire::{JobStatus, PreparedArtifact, RobustnessShare, TaskKind, VerifyArtifact};
-use oga_engine::axis::{Axis, PerAxis};
+use oga_engine::axis::{Axis, Gains, PerAxis};
+use oga_engine::calibrate::{Calibration, Descent, WindowsSummary};
 use oga_engine::drive::DriveParams;
 use oga_engine::profile::MachineProfile;
 use oga_engine::robustness::{ScheduleOnModels, TASK_MODELS};
@@ -74,8 +75,52 @@ fn spec_json() -> &'static str {
         spec.search.restart = oga_engine::search::Restart::Carry;
         spec.search.segment_steps = 10;
         spec.search.warmup_steps = 0;
+        // `K*` given: the job starts with its prepare task (calibrating jobs: below).
+        spec.reference_gains = Some(default_gains());
         serde_json::to_string(&spec).unwrap()
     })
+}
+
+fn default_gains() -> oga_api::spec::PartialAxes<Gains> {
+    oga_api::spec::PartialAxes::from_all(
+        &MachineProfile::mikron_ucp710()
+            .axes
+            .map(|_, p| p.default_gains),
+    )
+}
+
+/// [`spec_json`] without reference gains: `K*` is calibrated in 3 descents (2 checking starts).
+fn calibrating_spec_json() -> &'static str {
+    static SPEC: std::sync::OnceLock<String> = std::sync::OnceLock::new();
+    SPEC.get_or_init(|| {
+        let mut spec = oga_api::spec::JobSpec::from_json(spec_json()).unwrap();
+        spec.reference_gains = None;
+        spec.search.calibration_starts = 2;
+        serde_json::to_string(&spec).unwrap()
+    })
+}
+
+/// Descent `start` of a calibration of Y ending at Y's KF `kf`, `mean` µm on the windows.
+fn descent(start: usize, kf: f64, mean: f64) -> Descent {
+    let mut gains = MachineProfile::mikron_ucp710()
+        .axes
+        .map(|_, p| p.default_gains);
+    gains[Axis::Y].kf = kf;
+    Descent {
+        start,
+        axes: vec![Axis::Y],
+        gains,
+        windows_mean_abs_um: mean,
+        sweeps: 2,
+        evaluations: 100 + start,
+        simulations: 10,
+        windows: WindowsSummary {
+            count: 1,
+            samples: 11,
+            trajectory_samples: 11,
+            start_mean_abs_um: 3.0,
+        },
+    }
 }
 
 /// [`spec_json`] with `restart: prepass` and the `extended` portfolio of case kf: two searches,
@@ -123,6 +168,7 @@ fn job<'a>(key: Option<&'a str>, body: &'a str) -> NewJob<'a> {
         spec_json: spec_json(),
         idempotency_key: key,
         body_hash: body,
+        calibration_descents: 0,
     }
 }
 
@@ -276,6 +322,122 @@ async fn submit_creates_a_queued_job_with_a_prepare_task_and_honours_idempotency
         1,
         "no job was added"
     );
+}
+
+#[tokio::test]
+async fn a_job_that_calibrates_runs_its_descents_first_and_the_last_makes_the_prepare_task() {
+    let s = store("calibrate", Policy::default()).await;
+    let (j, _) = s
+        .submit(NewJob {
+            spec_json: calibrating_spec_json(),
+            calibration_descents: 3,
+            ..job(None, "h")
+        })
+        .await
+        .unwrap();
+    assert_eq!(
+        state_of(&s, &j.id).await,
+        vec![("calibrate".into(), "queued".into(), 3)],
+        "no prepare task before the descents"
+    );
+    let mut leases = Vec::new();
+    for w in ["w1", "w2", "w3"] {
+        let c = s.claim(w, "h").await.unwrap().unwrap();
+        assert_eq!(c.kind, TaskKind::Calibrate);
+        leases.push(c);
+    }
+    assert_eq!(
+        leases
+            .iter()
+            .map(|c| c.calibration_start)
+            .collect::<Vec<_>>(),
+        [Some(0), Some(1), Some(2)]
+    );
+    assert!(
+        s.claim("w4", "h").await.unwrap().is_none(),
+        "all three leased"
+    );
+    let json = |d: &Descent| serde_json::to_string(d).unwrap();
+    let refused = |answer: Result<(), StoreError>, field: &str| match answer {
+        Err(StoreError::InvalidResult { field: f, .. }) => assert_eq!(f, field),
+        other => panic!("{field}: {other:?}"),
+    };
+    let (l0, l1, l2) = (&leases[0], &leases[1], &leases[2]);
+    // A descent delivered for another start is refused.
+    refused(
+        s.complete(&l0.token, l0.attempt, &json(&descent(1, 0.5, 1.0)))
+            .await,
+        "result.start",
+    );
+    s.complete(&l0.token, l0.attempt, &json(&descent(0, 0.8, 1.0)))
+        .await
+        .unwrap();
+    // One that calibrates other axes than the job's first descent is refused.
+    let other_axes = Descent {
+        axes: vec![],
+        ..descent(2, 0.5, 1.0)
+    };
+    refused(
+        s.complete(&l2.token, l2.attempt, &json(&other_axes)).await,
+        "result.axes",
+    );
+    // Descent 0 is done; 1 is the best (strictly lower), 2 ties it and is not taken.
+    s.complete(&l1.token, l1.attempt, &json(&descent(1, 0.6, 0.5)))
+        .await
+        .unwrap();
+    let mut counts = state_of(&s, &j.id).await;
+    counts.sort();
+    assert_eq!(
+        counts,
+        vec![
+            ("calibrate".into(), "done".into(), 2),
+            ("calibrate".into(), "leased".into(), 1)
+        ]
+    );
+    s.complete(&l2.token, l2.attempt, &json(&descent(2, 0.7, 0.5)))
+        .await
+        .unwrap();
+    let p = s.claim("w1", "h").await.unwrap().unwrap();
+    assert_eq!(p.kind, TaskKind::Prepare);
+    assert_eq!(
+        p.calibration_results.len(),
+        3,
+        "every descent, in start order"
+    );
+    let (_, body) = s
+        .artifact(&p.calibration_results[1])
+        .await
+        .unwrap()
+        .unwrap();
+    let d1: Descent = serde_json::from_slice(&body).unwrap();
+    assert_eq!(d1.start, 1);
+    // The prepared job must carry the best descent's gains as K*, and every evaluation.
+    let prepared_with = |kf: f64, evaluations: usize| {
+        let mut a: PreparedArtifact = serde_json::from_str(&prepared(2)).unwrap();
+        a.reference_gains[Axis::Y].kf = kf;
+        a.calibration = Some(Calibration {
+            gains: a.reference_gains,
+            method: "windowed".into(),
+            sweeps: 2,
+            simulations: 30,
+            evaluations,
+            mean_abs_um: 0.5,
+            check: None,
+        });
+        serde_json::to_string(&a).unwrap()
+    };
+    for (body, field) in [
+        (prepared(2), "result.calibration"),
+        (prepared_with(0.8, 303), "result.calibration.gains"),
+        (prepared_with(0.6, 7), "result.calibration.evaluations"),
+    ] {
+        refused(s.complete(&p.token, p.attempt, &body).await, field);
+    }
+    s.complete(&p.token, p.attempt, &prepared_with(0.6, 303))
+        .await
+        .unwrap();
+    let row = s.job(&j.id).await.unwrap().unwrap();
+    assert_eq!((row.phase.as_str(), row.steps_total), ("search", 20));
 }
 
 #[tokio::test]

@@ -315,6 +315,10 @@ pub fn wave_job(case: oga_engine::search::Case, segment_steps: usize) -> oga_api
     let mut spec = oga_api::spec::JobSpec::wave_example(1);
     spec.search.case = case;
     spec.search.segment_steps = segment_steps;
+    // The axes `wave` moves, named: with their gains given the job calibrates nothing and
+    // starts with its prepare task.
+    use oga_engine::axis::Axis;
+    spec.search.axes = Some(vec![Axis::Y, Axis::Z, Axis::A]);
     let g = |kp, kf| Some(oga_engine::axis::Gains { kp, kf });
     spec.reference_gains = Some(oga_api::spec::PartialAxes {
         x: None,

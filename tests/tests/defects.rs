@@ -315,6 +315,8 @@ fn a_worker_whose_result_is_refused_fails_the_task_with_the_servers_reason_at_on
         segment_results: Vec::new(),
         reference_result: None,
         robustness_task: false,
+        calibration_start: None,
+        calibration_results: Vec::new(),
     };
     let client = oga_api::client::Client::new(&url, None);
     let stop = std::sync::atomic::AtomicBool::new(false);

@@ -72,9 +72,51 @@ fn tuned_x_c(v: &mut Value, _: &str) {
     v["report"]["search"]["tuned_axes"] = serde_json::json!(["x", "c"]);
 }
 
+fn descent_kp_1e6(v: &mut Value, _: &str) {
+    v["gains"]["y"]["kp"] = 1e6.into();
+}
+
+fn descent_of_another_start(v: &mut Value, _: &str) {
+    v["start"] = 7.into();
+}
+
+fn descent_mean_negative(v: &mut Value, _: &str) {
+    v["windows_mean_abs_um"] = (-1.0).into();
+}
+
+/// `K*` moved one KF step on Y, in the reference gains and the calibration alike.
+fn k_star_not_the_best_descent(v: &mut Value, _: &str) {
+    for path in ["/reference_gains/y/kf", "/calibration/gains/y/kf"] {
+        let kf = v.pointer_mut(path).unwrap();
+        *kf = (kf.as_f64().unwrap() + 0.01).into();
+    }
+}
+
 fn tampers(kind: TaskKind) -> &'static [Tamper] {
     match kind {
+        TaskKind::Calibrate => &[
+            (
+                "a descent ending at KP_Y = 1e6",
+                descent_kp_1e6,
+                "result.gains.y.kp",
+            ),
+            (
+                "a descent from another start",
+                descent_of_another_start,
+                "result.start",
+            ),
+            (
+                "a descent's mean −1 µm",
+                descent_mean_negative,
+                "result.windows_mean_abs_um",
+            ),
+        ],
         TaskKind::Prepare => &[
+            (
+                "K* that is not the best descent's",
+                k_star_not_the_best_descent,
+                "result.calibration.gains",
+            ),
             (
                 "a trajectory shifted 10 mm in Y",
                 shift_y_10_mm,
@@ -160,7 +202,10 @@ fn tampered_results_are_refused_naming_the_field_and_the_job_ends_with_the_offli
         ..ServerOptions::default()
     };
     let server = TestServer::start(&dir.join("oga.db"), options);
-    let spec = wave_job(Case::Kf, 500);
+    // `K*` calibrated, in two calibrate tasks (one checking start).
+    let mut spec = wave_job(Case::Kf, 500);
+    spec.reference_gains = None;
+    spec.search.calibration_starts = 1;
     let job = server
         .client()
         .submit_json(&serde_json::to_string(&spec).unwrap(), None)
@@ -225,7 +270,12 @@ fn tampered_results_are_refused_naming_the_field_and_the_job_ends_with_the_offli
     }
     let done = server.client().job(&job.id).unwrap();
     assert!(is_done(&done), "{done:?}");
-    for kind in [TaskKind::Prepare, TaskKind::Segment, TaskKind::Verify] {
+    for kind in [
+        TaskKind::Calibrate,
+        TaskKind::Prepare,
+        TaskKind::Segment,
+        TaskKind::Verify,
+    ] {
         for (what, ..) in tampers(kind) {
             assert!(refused.contains(what), "never tried: {what}");
         }

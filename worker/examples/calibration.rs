@@ -4,7 +4,7 @@
 //! axes and its mean |ε_C| on the whole trajectory; with both, the gap between them.
 
 use oga_engine::calibrate::{calibrate_with, Method};
-use oga_worker::offline::{build_machine, load_job, start_gains};
+use oga_worker::offline::{build_machine, load_job};
 use std::time::Instant;
 
 fn main() {
@@ -18,7 +18,7 @@ fn main() {
         .axes
         .clone()
         .unwrap_or_else(|| machine.trajectory.moving_axes());
-    let start = start_gains(&spec, &machine.profile);
+    let start = spec.start_gains(&machine.profile);
     let mut methods = vec![Method::Windowed];
     if whole {
         methods.push(Method::WholeGrid);

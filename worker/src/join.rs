@@ -13,6 +13,7 @@ use oga_api::wire::{
     ClaimRequest, Complete, Fail, Heartbeat, Lease, Release, TaskKind, VerifyArtifact,
     WORKER_PROTOCOL,
 };
+use oga_engine::calibrate::Descent;
 use oga_engine::robustness::{reference_on_models, ReferenceOnModels};
 use oga_engine::search::member_prepass;
 use oga_engine::search::with_member_error;
@@ -504,10 +505,39 @@ fn compute(
     cache: &mut Cache,
 ) -> Result<Computed, TaskError> {
     match lease.kind {
+        TaskKind::Calibrate => {
+            // Not checkpointed: a descent on the windows takes seconds to a minute, so an
+            // interrupted one is run again from its start.
+            let spec = cache.spec(client, &lease.spec_hash)?;
+            let profile = spec.validate()?;
+            let start = lease.calibration_start.ok_or(TaskError::Fatal(
+                "a calibrate lease without its start".into(),
+            ))?;
+            let descent = job::setup(&spec, profile)?.calibration_descent(start)?;
+            if interrupted(shared) {
+                return Ok(Computed::Dropped);
+            }
+            Ok(Computed::Result(
+                serde_json::to_string(&descent).expect("descents serialise"),
+            ))
+        }
         TaskKind::Prepare => {
             let spec = cache.spec(client, &lease.spec_hash)?;
             let profile = spec.validate()?;
-            let prepared = job::prepare_base(&spec, profile)?;
+            // A job that calibrated in calibrate tasks: their descents, in start order.
+            let descents = match lease.calibration_results.as_slice() {
+                [] => None,
+                hashes => Some(
+                    hashes
+                        .iter()
+                        .map(|h| {
+                            serde_json::from_str::<Descent>(&cache.artifact(client, h)?)
+                                .map_err(|e| TaskError::Fatal(format!("descent {h}: {e}")))
+                        })
+                        .collect::<Result<Vec<_>, TaskError>>()?,
+                ),
+            };
+            let prepared = job::prepare_base(&spec, profile, descents)?;
             Ok(Computed::Result(
                 serde_json::to_string(&prepared.artifact()).expect("artefacts serialise"),
             ))

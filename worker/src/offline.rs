@@ -387,7 +387,7 @@ pub fn load_schedule(path: &Path) -> Result<ScheduleDoc, WorkerError> {
 }
 
 /// The per-sample gains of `doc` for `machine`'s trajectory: the axes it lists from its rows,
-/// every other axis at the job's starting gains ([`start_gains`]). Each row is checked against
+/// every other axis at the job's starting gains ([`JobSpec::start_gains`]). Each row is checked against
 /// the profile's ranges (Eq. 20); the error names the row and the axis.
 pub fn scheduled_gains(
     spec: &JobSpec,
@@ -408,7 +408,7 @@ pub fn scheduled_gains(
             doc.ipo_period_s
         ));
     }
-    let start = start_gains(spec, &machine.profile);
+    let start = spec.start_gains(&machine.profile);
     doc.rows
         .iter()
         .enumerate()
@@ -432,13 +432,6 @@ pub fn scheduled_gains(
             Ok(g)
         })
         .collect()
-}
-
-/// The gains a job starts from on every axis: its `reference_gains` where it names them, the
-/// profile's default gains elsewhere (an untuned axis keeps them throughout the job).
-pub fn start_gains(spec: &JobSpec, profile: &MachineProfile) -> PerAxis<Gains> {
-    let defaults = profile.axes.map(|_, p| p.default_gains);
-    spec.reference_gains.map_or(defaults, |g| g.or(&defaults))
 }
 
 impl std::fmt::Display for SimulateReport {

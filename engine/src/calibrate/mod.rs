@@ -20,6 +20,7 @@ use crate::axis::{Axis, PerAxis};
 use crate::contour::mean_abs_contour_error;
 use crate::error::FieldError;
 use crate::kinematics::{fkt, Pose, RotaryTrig};
+use crate::profile::MachineProfile;
 use crate::search::Case;
 use crate::stability::check_ranges;
 use crate::trajectory::Machine;
@@ -27,6 +28,8 @@ use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 mod windowed;
+
+pub use windowed::{best as best_descent, Descent, WindowsSummary};
 
 /// Grid step of KP, (m/min)/mm (Table 3).
 pub const KP_STEP: f64 = 0.1;
@@ -133,6 +136,111 @@ pub fn calibrate_gains(
     calibrate_with(machine, tuned, start, case, starts, Method::Windowed)
 }
 
+/// Descent `index` of the windowed calibration of `tuned` (0: from `start`; 1 ..= starts: the
+/// check's seeded starts), one `calibrate` task: [`join_descents`] makes `K*` of them.
+pub fn calibration_descent(
+    machine: &Machine,
+    tuned: &[Axis],
+    start: PerAxis<Gains>,
+    case: Case,
+    index: usize,
+) -> Result<Descent, FieldError> {
+    check_ranges(&machine.profile, tuned)?;
+    let mut tuned = tuned.to_vec();
+    tuned.sort();
+    tuned.dedup();
+    Ok(windowed::descent(machine, &tuned, start, case, index))
+}
+
+/// `K*` from every descent of one windowed calibration, in start order (0, 1, …), checked on the
+/// whole trajectory. Refuses descents that are not one calibration's: a missing or repeated
+/// start, or another set of axes or windows than the first's.
+pub fn join_descents(machine: &Machine, descents: &[Descent]) -> Result<Calibration, FieldError> {
+    let Some(first) = descents.first() else {
+        return Err(FieldError::new("calibration", "has no descent"));
+    };
+    for (k, d) in descents.iter().enumerate() {
+        let field = |name: &str| format!("calibration[{k}].{name}");
+        if d.start != k {
+            return Err(FieldError::new(
+                field("start"),
+                format!(
+                    "is {}, the descent in place {k} starts from start {k}",
+                    d.start
+                ),
+            ));
+        }
+        if d.axes != first.axes {
+            return Err(FieldError::new(
+                field("axes"),
+                "differ from the first descent's",
+            ));
+        }
+        if d.windows != first.windows || d.windows.trajectory_samples != machine.trajectory.len() {
+            return Err(FieldError::new(
+                field("windows"),
+                "are not the windows of this trajectory the first descent scored",
+            ));
+        }
+    }
+    Ok(windowed::join(machine, descents))
+}
+
+/// What a descent delivered from outside must be, whatever it claims to have found: every
+/// axis's gains finite, inside the profile's ranges and on the grid (KP step [`KP_STEP`], KF
+/// step [`KF_STEP`]), the calibrated axes sorted without repeats, and finite, non-negative means
+/// over windows that fit the trajectory. Errors name the field under `result`.
+pub fn check_descent(profile: &MachineProfile, d: &Descent) -> Result<(), FieldError> {
+    if d.axes.windows(2).any(|w| w[0] >= w[1]) {
+        return Err(FieldError::new(
+            "result.axes",
+            "must be sorted, each axis once",
+        ));
+    }
+    for (axis, g) in d.gains.iter() {
+        let p = &profile.axes[axis];
+        for (name, value, range, step) in [
+            ("kp", g.kp, p.kp_range, KP_STEP),
+            ("kf", g.kf, p.kf_range, KF_STEP),
+        ] {
+            let field = format!("result.gains.{}.{name}", axis.name());
+            if !value.is_finite() || value < range[0] - 1e-9 || value > range[1] + 1e-9 {
+                return Err(FieldError::new(
+                    field,
+                    format!("must lie in the profile's range {range:?}, got {value}"),
+                ));
+            }
+            let on_grid = (value / step - (value / step).round()).abs() < 1e-6;
+            if d.axes.contains(&axis) && !on_grid {
+                return Err(FieldError::new(
+                    field,
+                    format!("must lie on the calibration grid (step {step}), got {value}"),
+                ));
+            }
+        }
+    }
+    for (name, value) in [
+        ("windows_mean_abs_um", d.windows_mean_abs_um),
+        ("windows.start_mean_abs_um", d.windows.start_mean_abs_um),
+    ] {
+        if !value.is_finite() || value < 0.0 {
+            return Err(FieldError::new(
+                format!("result.{name}"),
+                format!("must be a finite mean, got {value}"),
+            ));
+        }
+    }
+    if d.windows.samples > d.windows.trajectory_samples
+        || d.windows.count * windowed::WINDOW_SAMPLES < d.windows.samples
+    {
+        return Err(FieldError::new(
+            "result.windows",
+            "hold more samples than the trajectory or their windows",
+        ));
+    }
+    Ok(())
+}
+
 /// How `K*` is searched.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Method {
@@ -157,10 +265,11 @@ pub fn calibrate_with(
 ) -> Result<Calibration, FieldError> {
     check_ranges(&machine.profile, tuned)?;
     if method == Method::Windowed {
-        let mut tuned = tuned.to_vec();
-        tuned.sort();
-        tuned.dedup();
-        return Ok(windowed::calibrate(machine, &tuned, start, case, starts));
+        let descents: Vec<Descent> = (0..=starts)
+            .into_par_iter()
+            .map(|index| calibration_descent(machine, tuned, start, case, index))
+            .collect::<Result<_, _>>()?;
+        return join_descents(machine, &descents);
     }
     let grids: PerAxis<Vec<Gains>> = PerAxis::from_fn(|a| {
         let p = &machine.profile.axes[a];
@@ -252,7 +361,7 @@ fn method_of(case: Case) -> String {
 
 /// A grid point of every axis and its mean |ε_C|, µm.
 #[derive(Clone, Copy)]
-struct Descent {
+struct GridBest {
     pick: PerAxis<usize>,
     mean: f64,
     sweeps: usize,
@@ -268,7 +377,7 @@ fn descend(
     tuned: &[Axis],
     from: PerAxis<usize>,
     lengths: &PerAxis<usize>,
-) -> Descent {
+) -> GridBest {
     let mut current = from;
     let mut evaluations = 0;
     let mut sweeps = 0;
@@ -304,7 +413,7 @@ fn descend(
         mean = evaluate(&current, &mut Vec::new());
         evaluations += 1;
     }
-    Descent {
+    GridBest {
         pick: current,
         mean,
         sweeps,
@@ -337,14 +446,14 @@ pub struct CalibrationCheck {
 struct Checked {
     report: CalibrationCheck,
     /// A better point than the descent's, if the check found one.
-    best: Option<Descent>,
+    best: Option<GridBest>,
 }
 
 fn check(
     evaluate: &Evaluate,
     tuned: &[Axis],
     lengths: &PerAxis<usize>,
-    descent: &Descent,
+    descent: &GridBest,
     starts: usize,
 ) -> Checked {
     let report = |method: &str, evaluations, best: f64| CalibrationCheck {
@@ -377,7 +486,7 @@ fn check(
             let pick = pick_of(index);
             Checked {
                 report: report("exhaustive", n, mean),
-                best: (mean < descent.mean).then_some(Descent {
+                best: (mean < descent.mean).then_some(GridBest {
                     pick,
                     mean,
                     ..*descent
@@ -387,7 +496,7 @@ fn check(
         _ => {
             let mut seed = 0x0CA1_1B4A_7E00_0001_u64;
             let mut evaluations = 0;
-            let mut best: Option<Descent> = None;
+            let mut best: Option<GridBest> = None;
             for _ in 0..starts {
                 let mut from = descent.pick;
                 for &axis in tuned {
@@ -397,7 +506,7 @@ fn check(
                 let found = descend(evaluate, tuned, from, lengths);
                 evaluations += found.evaluations;
                 if found.mean < best.map_or(descent.mean, |b| b.mean) {
-                    best = Some(Descent {
+                    best = Some(GridBest {
                         sweeps: descent.sweeps,
                         evaluations: descent.evaluations,
                         ..found

@@ -28,6 +28,7 @@ use crate::kinematics::{fkt, Pose, RotaryTrig};
 use crate::search::Case;
 use crate::trajectory::Machine;
 use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 use std::sync::Mutex;
 
@@ -244,8 +245,8 @@ impl Responses<'_> {
     }
 }
 
-/// The coordinate descent over the tuned axes, each axis searched coarse to fine.
-struct Descent {
+/// Where the coordinate descent over the tuned axes stopped, each axis searched coarse to fine.
+struct Found {
     pick: PerAxis<(usize, usize)>,
     mean: f64,
     sweeps: usize,
@@ -257,7 +258,7 @@ fn descend(
     grids: &PerAxis<AxisGrid>,
     tuned: &[Axis],
     from: PerAxis<(usize, usize)>,
-) -> Descent {
+) -> Found {
     let mut current = from;
     let mut evaluations = 0;
     let score = |picks: &[PerAxis<(usize, usize)>], evaluations: &mut usize| -> Vec<f64> {
@@ -351,7 +352,7 @@ fn descend(
             break;
         }
     }
-    Descent {
+    Found {
         pick: current,
         mean,
         sweeps,
@@ -359,15 +360,15 @@ fn descend(
     }
 }
 
-/// `K*` of the `tuned` axes by the windowed coarse-to-fine method (module docs).
-pub(super) fn calibrate(
+/// The grid of every axis for `case`: the tuned axes' admissible grids, one point (`start`) for
+/// the others.
+fn grids(
     machine: &Machine,
     tuned: &[Axis],
     start: PerAxis<Gains>,
     case: Case,
-    starts: usize,
-) -> Calibration {
-    let grids: PerAxis<AxisGrid> = PerAxis::from_fn(|a| {
+) -> PerAxis<AxisGrid> {
+    PerAxis::from_fn(|a| {
         let p = &machine.profile.axes[a];
         let s = start[a];
         let (kp, kf) = match case {
@@ -380,7 +381,75 @@ pub(super) fn calibrate(
             Case::Kf => (vec![s.kp], super::grid(p.kf_range, KF_STEP)),
         };
         AxisGrid { kp, kf }
-    });
+    })
+}
+
+/// The grid point check start `index` (1 ..= starts) descends from: seeded random values of
+/// every tuned axis, drawn in start order from one seed, so each start is found without the
+/// others.
+fn check_start(grids: &PerAxis<AxisGrid>, tuned: &[Axis], index: usize) -> PerAxis<Point> {
+    let mut seed = 0x0CA1_1B4A_7E00_0001_u64;
+    let mut from = PerAxis::from_fn(|_| (0, 0));
+    for _ in 0..index {
+        for &axis in tuned {
+            let g = &grids[axis];
+            let mut draw = |n: usize| {
+                let u = crate::robustness::uniform(&mut seed);
+                ((u * n as f64) as usize).min(n - 1)
+            };
+            from[axis] = (draw(g.kp.len()), draw(g.kf.len()));
+        }
+    }
+    from
+}
+
+/// The windows of a job's calibration: the same for each of its descents.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct WindowsSummary {
+    /// Windows chosen.
+    pub count: usize,
+    /// Samples counted in them (warm-ups not counted).
+    pub samples: usize,
+    /// Samples of the whole trajectory.
+    pub trajectory_samples: usize,
+    /// Mean |ε_C| of the whole run at the starting gains, µm.
+    pub start_mean_abs_um: f64,
+}
+
+/// One coordinate descent of the windowed method (module docs): from the starting gains
+/// (`start` 0) or from the seeded grid point of check start `start` (1 ..= `starts`). Each is a
+/// pure function of the job, so the descents of one calibration run side by side, on one
+/// worker's cores or as the `calibrate` tasks of several workers, and [`join`] takes them.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Descent {
+    /// 0: from the starting gains; i ≥ 1: from the i-th seeded start of the check.
+    pub start: usize,
+    /// The calibrated axes, sorted; every descent of a job has the same.
+    pub axes: Vec<Axis>,
+    /// Where it stopped, every axis (the others as started).
+    pub gains: PerAxis<Gains>,
+    /// Mean |ε_C| over the windows' cutting samples at `gains`, µm.
+    pub windows_mean_abs_um: f64,
+    /// Coordinate-descent sweeps.
+    pub sweeps: usize,
+    /// Contour evaluations on the windows.
+    pub evaluations: usize,
+    /// Axis responses simulated over the windows.
+    pub simulations: usize,
+    pub windows: WindowsSummary,
+}
+
+/// The descent of `tuned` (sorted, without repeats) from start `index` (module docs).
+pub(super) fn descent(
+    machine: &Machine,
+    tuned: &[Axis],
+    start: PerAxis<Gains>,
+    case: Case,
+    index: usize,
+) -> Descent {
+    let grids = grids(machine, tuned, start, case);
     let (spans, states, start_mean_um) = windows(machine, &start);
     let responses = Responses {
         machine,
@@ -389,71 +458,93 @@ pub(super) fn calibrate(
         cache: Mutex::new(BTreeMap::new()),
         simulations: Mutex::new(0),
     };
-    let from = PerAxis::from_fn(|a| grids[a].nearest(start[a]));
-    let mut descent = descend(&responses, &grids, tuned, from);
-    let descent_mean = descent.mean;
-    let mut check_evaluations = 0;
-    // The multi-start check, with the same method, from seeded random grid points.
-    let mut seed = 0x0CA1_1B4A_7E00_0001_u64;
-    let mut best_of_check = f64::INFINITY;
-    for _ in 0..starts {
-        let mut from = descent.pick;
-        for &axis in tuned {
-            let g = &grids[axis];
-            let mut index = |n: usize| {
-                let u = crate::robustness::uniform(&mut seed);
-                ((u * n as f64) as usize).min(n - 1)
-            };
-            from[axis] = (index(g.kp.len()), index(g.kf.len()));
-        }
-        let found = descend(&responses, &grids, tuned, from);
-        check_evaluations += found.evaluations;
-        best_of_check = best_of_check.min(found.mean);
-        if found.mean < descent.mean {
-            descent = Descent {
-                sweeps: descent.sweeps,
-                evaluations: descent.evaluations,
-                ..found
-            };
-        }
-    }
-    let gains = PerAxis::from_fn(|a| grids[a].gains(descent.pick[a]));
-    // K* on the whole trajectory: the figure the report and the search start from.
-    let whole = machine.simulate_constant(gains);
-    let whole_mean_um = whole
-        .contour_summary(&machine.trajectory.cutting)
-        .mean_abs_um;
-    let samples: usize = spans.iter().map(|s| s.end - s.start).sum();
+    let from = match index {
+        0 => PerAxis::from_fn(|a| grids[a].nearest(start[a])),
+        i => check_start(&grids, tuned, i),
+    };
+    let found = descend(&responses, &grids, tuned, from);
     let simulations = *responses
         .simulations
         .lock()
         .expect("no panic holds the lock");
+    Descent {
+        start: index,
+        axes: tuned.to_vec(),
+        gains: PerAxis::from_fn(|a| grids[a].gains(found.pick[a])),
+        windows_mean_abs_um: found.mean,
+        sweeps: found.sweeps,
+        evaluations: found.evaluations,
+        simulations,
+        windows: WindowsSummary {
+            count: spans.len(),
+            samples: spans.iter().map(|s| s.end - s.start).sum(),
+            trajectory_samples: machine.trajectory.len(),
+            start_mean_abs_um: start_mean_um,
+        },
+    }
+}
+
+/// The descent `K*` is taken from: the one from the starting gains unless a check start ends
+/// strictly lower on the windows (the first such, in start order). `None` for no descents.
+pub fn best(descents: &[Descent]) -> Option<&Descent> {
+    let (first, checks) = descents.split_first()?;
+    Some(checks.iter().fold(first, |best, d| {
+        if d.windows_mean_abs_um < best.windows_mean_abs_um {
+            d
+        } else {
+            best
+        }
+    }))
+}
+
+/// `K*` from the descents of one calibration, in start order (0, 1, …), checked on the whole
+/// trajectory: the figure the report and the search start from.
+pub(super) fn join(machine: &Machine, descents: &[Descent]) -> Calibration {
+    let main = &descents[0];
+    let chosen = best(descents).expect("a calibration has its first descent");
+    let checks = &descents[1..];
+    let check_evaluations: usize = checks.iter().map(|d| d.evaluations).sum();
+    let best_of_check = checks
+        .iter()
+        .map(|d| d.windows_mean_abs_um)
+        .fold(f64::INFINITY, f64::min);
+    let whole = machine.simulate_constant(chosen.gains);
+    let whole_mean_um = whole
+        .contour_summary(&machine.trajectory.cutting)
+        .mean_abs_um;
+    let w = main.windows;
     Calibration {
-        gains,
+        gains: chosen.gains,
         method: format!(
-            "{} windows of {WINDOW_SAMPLES} samples ({samples} of {}, the largest share of the \
+            "{} windows of {WINDOW_SAMPLES} samples ({} of {}, the largest share of the \
              contour error at the starting gains, {:.0} % held at most), each from the starting \
              gains' state {WARMUP_SAMPLES} samples before; each axis's grid (KP step {KP_STEP}, KF \
              step {KF_STEP}) scanned on about {COARSE_POINTS} values, then a pattern search on the \
-             full grid; coordinate descent over the tuned axes until no axis moves; on the whole \
-             trajectory: {:.4} µm at the starting gains, {:.4} µm at K* ({:.4} µm on the windows)",
-            spans.len(),
-            machine.trajectory.len(),
+             full grid; coordinate descent over the tuned axes until no axis moves, {} descents side \
+             by side (from the starting gains and each seeded start); on the whole trajectory: {:.4} µm at the starting gains, {:.4} µm \
+             at K* ({:.4} µm on the windows)",
+            w.count,
+            w.samples,
+            w.trajectory_samples,
             100.0 * ERROR_SHARE,
-            start_mean_um,
+            descents.len(),
+            w.start_mean_abs_um,
             whole_mean_um,
-            descent.mean
+            chosen.windows_mean_abs_um
         ),
-        sweeps: descent.sweeps,
-        simulations,
-        evaluations: descent.evaluations + check_evaluations,
+        sweeps: main.sweeps,
+        simulations: descents.iter().map(|d| d.simulations).sum(),
+        evaluations: main.evaluations + check_evaluations,
         mean_abs_um: whole_mean_um,
-        check: (starts > 0).then(|| CalibrationCheck {
-            method: format!("multi-start ({starts} seeded starts, on the windows)"),
+        check: (!checks.is_empty()).then(|| CalibrationCheck {
+            method: format!(
+                "multi-start ({} seeded starts, on the windows)",
+                checks.len()
+            ),
             evaluations: check_evaluations,
-            descent_mean_abs_um: descent_mean,
-            best_mean_abs_um: best_of_check.min(descent_mean),
-            gap_um: (descent_mean - best_of_check).max(0.0),
+            descent_mean_abs_um: main.windows_mean_abs_um,
+            best_mean_abs_um: best_of_check.min(main.windows_mean_abs_um),
+            gap_um: (main.windows_mean_abs_um - best_of_check).max(0.0),
         }),
     }
 }

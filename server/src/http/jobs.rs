@@ -65,12 +65,27 @@ fn is_multipart(headers: &HeaderMap) -> bool {
         .is_some_and(|v| v.trim_start().starts_with("multipart/form-data"))
 }
 
-/// Parses and validates a spec body; every failure names the field.
-pub fn validated_spec(body: &[u8]) -> Result<(JobSpec, String), ApiError> {
+/// A spec body parsed and validated.
+pub struct ValidSpec {
+    pub spec: JobSpec,
+    /// Its canonical JSON, as stored.
+    pub canonical: String,
+    /// Its calibrate tasks ([`JobSpec::calibration_descents_at_submission`]).
+    pub calibration_descents: usize,
+}
+
+/// Parses and validates a spec body and counts its calibrate tasks; every failure names the
+/// field.
+pub fn validated_spec(body: &[u8]) -> Result<ValidSpec, ApiError> {
     let spec: JobSpec = parse_json(body)?;
     spec.validate()?;
+    let calibration_descents = spec.calibration_descents_at_submission();
     let canonical = serde_json::to_string(&spec).expect("specs serialise");
-    Ok((spec, canonical))
+    Ok(ValidSpec {
+        spec,
+        canonical,
+        calibration_descents,
+    })
 }
 
 /// Submit a job: a JSON spec, or `multipart/form-data` with a `program` file (APT/CL or G-code)
@@ -129,7 +144,11 @@ pub(crate) async fn submit(
         body_bytes(req, &state).await?.to_vec()
     };
     // Validation plans programs and checks a custom profile's stability: off the async threads.
-    let (spec, canonical) = tokio::task::spawn_blocking(move || validated_spec(&body))
+    let ValidSpec {
+        spec,
+        canonical,
+        calibration_descents,
+    } = tokio::task::spawn_blocking(move || validated_spec(&body))
         .await
         .map_err(|e| ApiError::Internal(e.to_string()))??;
     let (row, created) = state
@@ -142,6 +161,7 @@ pub(crate) async fn submit(
             spec_json: &canonical,
             idempotency_key: key.as_deref(),
             body_hash: &content_hash(canonical.as_bytes()),
+            calibration_descents,
         })
         .await?;
     let view = view(&state.store, &row).await?;

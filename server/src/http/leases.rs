@@ -113,6 +113,8 @@ pub(crate) async fn claim(
             segment_results: c.segment_results,
             reference_result: c.reference_result,
             robustness_task: c.robustness_task,
+            calibration_start: c.calibration_start,
+            calibration_results: c.calibration_results,
         })
         .into_response()),
     }
@@ -133,7 +135,8 @@ async fn check_checkpoint(
             oga_engine::search::HandOverCheckpoint::from_json(checkpoint)?;
         }
         Some(
-            kind @ (TaskKind::Prepare
+            kind @ (TaskKind::Calibrate
+            | TaskKind::Prepare
             | TaskKind::Prepass
             | TaskKind::Reference
             | TaskKind::Robustness),

@@ -25,7 +25,7 @@ pub use error::ApiError;
 pub(crate) use extract::{Path, Query};
 pub use extract::{MAX_BODY_BYTES, MAX_URI_BYTES};
 pub(crate) use jobs::{job_row_or_404, parse_cursor};
-pub use jobs::{validated_spec, view};
+pub use jobs::{validated_spec, view, ValidSpec};
 
 use crate::store::Store;
 use axum::extract::{DefaultBodyLimit, State};

@@ -4,9 +4,11 @@ use super::rows::{JobRow, NewJob, ResultHashes, JOB_COLUMNS};
 use super::{Result, Store, StoreError};
 use crate::progress::SearchProgress;
 use oga_api::wire::JobStatus;
+use oga_api::workflow::{self, Step};
 
 impl Store {
-    /// Creates a job and its `prepare` task, or returns the job an idempotency key already made.
+    /// Creates a job and its first tasks ([`workflow::submitted`]: its calibrate tasks, or its
+    /// `prepare` task when `K*` is given), or returns the job an idempotency key already made.
     /// Returns the job and whether it was created now. A key is its submitter's: two submitters
     /// may use the same key for two jobs; the same submitter's key sent again with another body
     /// or another priority is a conflict.
@@ -53,12 +55,13 @@ impl Store {
         .bind(now)
         .execute(&mut *tx)
         .await?;
-        sqlx::query("INSERT INTO tasks (job_id, kind, state, priority, max_failures) VALUES ($1, 'prepare', 'queued', $2, $3)")
-            .bind(&id)
-            .bind(job.priority)
-            .bind(self.policy.max_failures)
-            .execute(&mut *tx)
-            .await?;
+        for step in workflow::submitted(job.calibration_descents) {
+            match step {
+                Step::MakeCalibrations(n) => self.make_calibrations(&mut tx, &id, n).await?,
+                Step::MakePrepare => self.make_prepare(&mut tx, &id).await?,
+                other => unreachable!("a submission makes its first tasks, not {other:?}"),
+            }
+        }
         tx.commit().await?;
         Ok((self.job(&id).await?.ok_or(StoreError::NotFound)?, true))
         })

@@ -9,7 +9,8 @@ use oga_api::wire::{JobStatus, TaskKind};
 use oga_engine::search::Member;
 use sqlx::{Any, Transaction};
 
-/// `id, job_id, kind, attempt, segment_json, member, checkpoint_hash` of a claimed task.
+/// `id, job_id, kind, attempt, segment_json, member, checkpoint_hash, calibration_start` of a
+/// claimed task.
 type ClaimedRow = (
     i64,
     String,
@@ -18,6 +19,7 @@ type ClaimedRow = (
     Option<String>,
     Option<String>,
     Option<String>,
+    Option<i64>,
 );
 
 impl Store {
@@ -79,7 +81,16 @@ impl Store {
         .bind(row.as_ref().map(|r| r.0))
         .execute(&mut *tx)
         .await?;
-        let Some((task_id, job_id, kind, attempt, segment_json, member, checkpoint_hash)) = row
+        let Some((
+            task_id,
+            job_id,
+            kind,
+            attempt,
+            segment_json,
+            member,
+            checkpoint_hash,
+            calibration_start,
+        )) = row
         else {
             tx.commit().await?;
             return Ok(None);
@@ -102,10 +113,29 @@ impl Store {
             .bind(&job_id)
             .fetch_all(&mut *tx)
             .await?,
-            TaskKind::Prepare | TaskKind::Prepass | TaskKind::Reference | TaskKind::Segment => {
-                Vec::new()
-            }
+            TaskKind::Calibrate
+            | TaskKind::Prepare
+            | TaskKind::Prepass
+            | TaskKind::Reference
+            | TaskKind::Segment => Vec::new(),
         };
+        let calibration_results = match kind {
+            TaskKind::Prepare => sqlx::query_scalar(
+                "SELECT result_hash FROM tasks WHERE job_id = $1 AND kind = 'calibrate' \
+                 ORDER BY calibration_start",
+            )
+            .bind(&job_id)
+            .fetch_all(&mut *tx)
+            .await?,
+            _ => Vec::new(),
+        };
+        let calibration_start = calibration_start
+            .map(|i| {
+                usize::try_from(i).map_err(|_| {
+                    StoreError::Corrupt(format!("calibration start {i} of task {task_id}"))
+                })
+            })
+            .transpose()?;
         let (reference_result, robustness_task) = match kind {
             TaskKind::Verify => (
                 sqlx::query_scalar(
@@ -153,6 +183,8 @@ impl Store {
             segment_results,
             reference_result,
             robustness_task,
+            calibration_start,
+            calibration_results,
         }))
         })
         .await
@@ -175,7 +207,7 @@ impl Store {
              WHERE state = 'queued' AND id = (SELECT t.id FROM tasks t JOIN jobs j ON j.id = t.job_id \
                           WHERE t.state = 'queued' AND t.not_before_ms <= $4 AND j.status IN ('queued', 'running') \
                           ORDER BY t.priority DESC, t.id LIMIT 1{lock}) \
-             RETURNING id, job_id, kind, attempt, segment_json, member, checkpoint_hash",
+             RETURNING id, job_id, kind, attempt, segment_json, member, checkpoint_hash, calibration_start",
         ))
         .bind(token)
         .bind(expires)
@@ -209,7 +241,7 @@ impl Store {
         let row: ClaimedRow = sqlx::query_as(
             "UPDATE tasks SET lease_expires_ms = CASE WHEN lease_expires_ms > $1 THEN lease_expires_ms ELSE $1 END \
              WHERE lease_token = $2 AND state = 'leased' \
-             RETURNING id, job_id, kind, attempt, segment_json, member, checkpoint_hash",
+             RETURNING id, job_id, kind, attempt, segment_json, member, checkpoint_hash, calibration_start",
         )
         .bind(expires)
         .bind(&token)
@@ -225,8 +257,8 @@ impl Store {
         attempt: i64,
     ) -> Result<LeasedTask> {
         sqlx::query_as(
-            "SELECT t.id, t.job_id, t.kind, j.status AS job_status, t.segment_json, t.member, t.checkpoint_hash \
-             FROM tasks t JOIN jobs j ON j.id = t.job_id \
+            "SELECT t.id, t.job_id, t.kind, j.status AS job_status, t.segment_json, t.member, t.checkpoint_hash, \
+             t.calibration_start FROM tasks t JOIN jobs j ON j.id = t.job_id \
              WHERE t.lease_token = $1 AND t.attempt = $2 AND t.state = 'leased'",
         )
         .bind(token)

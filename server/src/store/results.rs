@@ -9,6 +9,7 @@ use crate::checks;
 use oga_api::spec::JobSpec;
 use oga_api::wire::{JobStatus, PreparedArtifact, RobustnessShare, TaskKind, VerifyArtifact};
 use oga_api::workflow::{self, Completed, Step};
+use oga_engine::calibrate::Descent;
 use oga_engine::robustness::{self, ReferenceOnModels, ScheduleOnModels, TASK_MODELS};
 use oga_engine::search::{combine_prepasses, prepass_searches, PrepassOutcome};
 use oga_engine::search::{Boundary, SegmentResult, SegmentSpec};
@@ -16,6 +17,7 @@ use sqlx::{Any, Transaction};
 
 /// A result that fits its task.
 pub(super) enum Checked {
+    Calibrate,
     Prepared(Box<PreparedArtifact>),
     Prepass,
     Reference,
@@ -133,10 +135,24 @@ impl Store {
         result: &str,
     ) -> Result<Checked> {
         match task.kind {
+            TaskKind::Calibrate => {
+                let descent: Descent = parse(result, "calibration descent")?;
+                let start = task
+                    .calibration_start
+                    .and_then(|i| usize::try_from(i).ok())
+                    .ok_or_else(|| {
+                        StoreError::Corrupt(format!("task {} has no calibration start", task.id))
+                    })?;
+                let others = Self::descents(tx, &task.job_id).await?;
+                checks::check_descent_of_job(&descent, start, &others)?;
+                Ok(Checked::Calibrate)
+            }
             TaskKind::Prepare => {
                 let prepared: PreparedArtifact = parse(result, "prepared job")?;
                 let spec = Self::job_spec(tx, &task.job_id).await?;
                 checks::check_prepared(&spec, &prepared)?;
+                let descents = Self::descents(tx, &task.job_id).await?;
+                checks::check_joined_calibration(&spec, &prepared, &descents)?;
                 Ok(Checked::Prepared(Box::new(prepared)))
             }
             TaskKind::Prepass => {
@@ -296,6 +312,17 @@ impl Store {
         let mut prepared: Option<(PreparedArtifact, String)> = None;
         let mut finish: Option<(VerifyArtifact, Option<RobustnessShare>)> = None;
         let completed = match checked {
+            Checked::Calibrate => {
+                let pending: i64 = sqlx::query_scalar(
+                    "SELECT COUNT(*) FROM tasks WHERE job_id = $1 AND kind = 'calibrate' AND state != 'done'",
+                )
+                .bind(job)
+                .fetch_one(&mut **tx)
+                .await?;
+                Completed::Calibrate {
+                    pending: pending as usize,
+                }
+            }
             Checked::Prepared(p) => {
                 let prepasses = match p.prepass {
                     Some(_) => Vec::new(),
@@ -329,6 +356,10 @@ impl Store {
         };
         for step in workflow::steps(completed, live) {
             match step {
+                Step::MakeCalibrations(_) => {
+                    unreachable!("calibrate tasks are made at submission")
+                }
+                Step::MakePrepare => self.make_prepare(tx, job).await?,
                 Step::MakePrepasses(searches) => {
                     let (p, hash) = prepared.as_ref().expect("a prepare result");
                     self.make_prepasses(tx, job, &searches, p, hash, now)
@@ -347,6 +378,63 @@ impl Store {
             }
         }
         Ok(())
+    }
+
+    /// The job's calibrate tasks, descents `0 .. n` ([`Step::MakeCalibrations`]), queued.
+    pub(super) async fn make_calibrations(
+        &self,
+        tx: &mut Transaction<'static, Any>,
+        job: &str,
+        n: usize,
+    ) -> Result<()> {
+        for start in 0..n {
+            sqlx::query(
+                "INSERT INTO tasks (job_id, kind, state, priority, calibration_start, max_failures) \
+                 SELECT id, 'calibrate', 'queued', priority, $1, $2 FROM jobs WHERE id = $3",
+            )
+            .bind(start as i64)
+            .bind(self.policy.max_failures)
+            .bind(job)
+            .execute(&mut **tx)
+            .await?;
+        }
+        Ok(())
+    }
+
+    /// The job's prepare task, queued ([`Step::MakePrepare`]).
+    pub(super) async fn make_prepare(
+        &self,
+        tx: &mut Transaction<'static, Any>,
+        job: &str,
+    ) -> Result<()> {
+        sqlx::query(
+            "INSERT INTO tasks (job_id, kind, state, priority, max_failures) \
+             SELECT id, 'prepare', 'queued', priority, $1 FROM jobs WHERE id = $2",
+        )
+        .bind(self.policy.max_failures)
+        .bind(job)
+        .execute(&mut **tx)
+        .await?;
+        Ok(())
+    }
+
+    /// The descents of the job's calibrate tasks that are done, in start order.
+    async fn descents(tx: &mut Transaction<'static, Any>, job: &str) -> Result<Vec<Descent>> {
+        let hashes: Vec<String> = sqlx::query_scalar(
+            "SELECT result_hash FROM tasks WHERE job_id = $1 AND kind = 'calibrate' \
+             AND state = 'done' ORDER BY calibration_start",
+        )
+        .bind(job)
+        .fetch_all(&mut **tx)
+        .await?;
+        let mut descents = Vec::with_capacity(hashes.len());
+        for h in &hashes {
+            descents.push(
+                serde_json::from_str::<Descent>(&Self::artifact_text(tx, h).await?)
+                    .map_err(|e| StoreError::Corrupt(format!("descent {h}: {e}")))?,
+            );
+        }
+        Ok(descents)
     }
 
     /// One pre-pass task per search (member order) and the reference task beside them; the job

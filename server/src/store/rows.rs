@@ -76,6 +76,10 @@ pub struct Claimed {
     pub reference_result: Option<String>,
     /// A verify task whose job has a robustness task.
     pub robustness_task: bool,
+    /// The descent of a calibrate task.
+    pub calibration_start: Option<usize>,
+    /// The descents a prepare task joins, in start order (artefact hashes).
+    pub calibration_results: Vec<String>,
 }
 
 /// What the server knows of a lease's task.
@@ -91,6 +95,8 @@ pub(crate) struct LeasedTask {
     /// The search of a prepass task, as [`Member::name`] spells it (`None`: the job's own).
     pub member: Option<String>,
     pub checkpoint_hash: Option<String>,
+    /// The descent of a calibrate task.
+    pub calibration_start: Option<i64>,
 }
 
 /// A new job to store.
@@ -104,6 +110,9 @@ pub struct NewJob<'a> {
     pub idempotency_key: Option<&'a str>,
     /// Hash of the request body, for idempotency.
     pub body_hash: &'a str,
+    /// Its calibrate tasks ([`oga_api::spec::JobSpec::calibration_descents_at_submission`]); 0
+    /// when `K*` is given.
+    pub calibration_descents: usize,
 }
 
 /// The artefacts of a finished job.

@@ -1,5 +1,6 @@
-//! A job's phases: prepare (plan, calibrate, REF) → segments → verify, as the server's
-//! `prepare`, `prepass`, `segment`, `reference`, `verify` and `robustness` tasks, and
+//! A job's phases: calibrate (the descents of `K*`) → prepare (plan, `K*`, REF) → segments →
+//! verify, as the server's `calibrate`, `prepare`, `prepass`, `segment`, `reference`, `verify`
+//! and `robustness` tasks, and
 //! [`run_job`], which runs them all in one process, the segments side by side on rayon.
 //!
 //! - [`report`]: engine results → the api's [`Report`](oga_api::report::Report) and schedule
@@ -20,7 +21,9 @@ use oga_api::wire::{PreparedArtifact, RobustnessShare};
 use oga_engine::activity::schedule_activity;
 use oga_engine::axis::Gains;
 use oga_engine::axis::{Axis, PerAxis};
-use oga_engine::calibrate::{calibrate, calibrate_gains, Calibration};
+use oga_engine::calibrate::{
+    calibrate, calibrate_gains, calibration_descent, join_descents, Calibration, Descent,
+};
 use oga_engine::error::FieldError;
 use oga_engine::heldout::held_out;
 use oga_engine::plan::PlanSummary;
@@ -64,11 +67,23 @@ pub struct Prepared {
     pub plan: Option<PlanSummary>,
 }
 
-/// Plans the trajectory, finds `K*` (or takes the job's reference gains), the restart point when
-/// it is calibrated, and simulates REF: the `prepare` task. With `restart: prepass` the restart
-/// point is still `K*` here; the pre-pass of each search follows ([`Prepared::prepass_searches`]).
-pub fn prepare_base(spec: &JobSpec, profile: MachineProfile) -> Result<Prepared, WorkerError> {
-    let (machine, Provenance { program, plan }) = build_machine(spec, profile)?;
+/// A job's planned machine and the axes it tunes and calibrates: what its calibrate tasks and
+/// its prepare task both start from.
+pub struct Setup {
+    machine: Machine,
+    provenance: Provenance,
+    tuned: Vec<Axis>,
+    /// The tuned axes without reference gains, sorted: `K*` is calibrated on them.
+    to_calibrate: Vec<Axis>,
+    /// The starting gains of every axis (the reference gains given, else the profile's).
+    start: PerAxis<Gains>,
+}
+
+/// Plans the trajectory and finds the axes to tune and to calibrate; refuses a job with
+/// nothing to tune, too many combinations for an exact evaluator, or a KP range beyond the
+/// stability bound.
+pub fn setup(spec: &JobSpec, profile: MachineProfile) -> Result<Setup, WorkerError> {
+    let (machine, provenance) = build_machine(spec, profile)?;
     let tuned = match &spec.search.axes {
         Some(axes) => axes.clone(),
         None => machine.trajectory.moving_axes(),
@@ -84,23 +99,84 @@ pub fn prepare_base(spec: &JobSpec, profile: MachineProfile) -> Result<Prepared,
     if combos > MAX_COMBINATIONS && spec.search.evaluator.resolve(combos).is_exact() {
         return Err(FieldError::new("search.levels", combinations_over_limit(combos)).into());
     }
-    let start = crate::offline::start_gains(spec, &machine.profile);
-    let to_calibrate: Vec<Axis> = tuned
+    let start = spec.start_gains(&machine.profile);
+    let mut to_calibrate: Vec<Axis> = tuned
         .iter()
         .copied()
         .filter(|&a| spec.reference_gains.and_then(|g| g.get(a)).is_none())
         .collect();
+    to_calibrate.sort();
+    to_calibrate.dedup();
     oga_engine::stability::check_ranges(&machine.profile, &tuned)
         .map_err(|e| e.within("machine"))?;
-    let calibration = if to_calibrate.is_empty() {
-        None
-    } else {
-        Some(calibrate(
+    Ok(Setup {
+        machine,
+        provenance,
+        tuned,
+        to_calibrate,
+        start,
+    })
+}
+
+impl Setup {
+    /// Descent `index` of the calibration of `K*` (0: from the starting gains; i: the check's
+    /// i-th seeded start): a `calibrate` task. With no axis to calibrate it descends on none and
+    /// ends where it starts.
+    pub fn calibration_descent(&self, index: usize) -> Result<Descent, WorkerError> {
+        Ok(calibration_descent(
+            &self.machine,
+            &self.to_calibrate,
+            self.start,
+            Case::Both,
+            index,
+        )?)
+    }
+}
+
+/// [`setup`], then `K*` (joined from the calibrate tasks' `descents`, in start order, or given
+/// by the job's reference gains), the restart point when it is calibrated, and REF: the
+/// `prepare` task. Without `descents` a job that calibrates runs them here, side by side (a job
+/// queued by a server from before calibrate tasks). With `restart: prepass` the restart point
+/// is still `K*` here; the pre-pass of each search follows ([`Prepared::prepass_searches`]).
+pub fn prepare_base(
+    spec: &JobSpec,
+    profile: MachineProfile,
+    descents: Option<Vec<Descent>>,
+) -> Result<Prepared, WorkerError> {
+    prepare_from(spec, setup(spec, profile)?, descents)
+}
+
+/// [`prepare_base`] on a job already set up.
+fn prepare_from(
+    spec: &JobSpec,
+    setup: Setup,
+    descents: Option<Vec<Descent>>,
+) -> Result<Prepared, WorkerError> {
+    let Setup {
+        machine,
+        provenance: Provenance { program, plan },
+        tuned,
+        to_calibrate,
+        start,
+    } = setup;
+    let calibration = match descents {
+        _ if to_calibrate.is_empty() => None,
+        Some(descents) => {
+            if descents.first().is_some_and(|d| d.axes != to_calibrate) {
+                return Err(FieldError::new(
+                    "calibration_results",
+                    "the descents calibrate other axes than the job's",
+                )
+                .into());
+            }
+            Some(join_descents(&machine, &descents)?)
+        }
+        None => Some(calibrate(
             &machine,
             &to_calibrate,
             start,
             spec.search.calibration_starts,
-        )?)
+        )?),
     };
     let reference_gains = calibration.as_ref().map_or(start, |c| c.gains);
     let reference_run = machine.simulate_constant(reference_gains);
@@ -137,23 +213,6 @@ pub fn prepare_base(spec: &JobSpec, profile: MachineProfile) -> Result<Prepared,
         program,
         plan,
     })
-}
-
-/// [`prepare_base`] and then, with `restart: prepass`, the pre-pass of every search, side by
-/// side (each is a pure function of the prepared job, so the order changes no bit), joined as a
-/// server joins its `prepass` tasks.
-pub fn prepare(spec: &JobSpec, profile: MachineProfile) -> Result<Prepared, WorkerError> {
-    let prepared = prepare_base(spec, profile)?;
-    let searches = prepared.prepass_searches();
-    if searches.is_empty() {
-        return Ok(prepared);
-    }
-    let outcomes: Vec<PrepassOutcome> = searches
-        .par_iter()
-        .map(|&m| member_prepass(&prepared.machine, &prepared.problem, m, &mut || {}))
-        .collect();
-    let outcome = combine_prepasses(outcomes).expect("a job has at least one search");
-    Ok(prepared.with_prepass(outcome))
 }
 
 impl Prepared {
@@ -306,25 +365,51 @@ pub fn run_job(
     profile: MachineProfile,
     progress: &mut (dyn FnMut(usize, usize) + Send),
 ) -> Result<JobOutcome, WorkerError> {
-    use oga_api::workflow::{steps, Completed, Step};
+    use oga_api::workflow::{steps, submitted, Completed, Step};
     let t0 = Instant::now();
-    let mut prepared = prepare_base(spec, profile)?;
+    // Planned once here; a server's calibrate and prepare tasks each plan it again.
+    let mut setup = Some(setup(spec, profile)?);
+    let mut descents = None;
+    let mut prepared: Option<Prepared> = None;
     let mut timing = Timing::default();
     let mut prepasses = Vec::new();
     let mut searched: Option<(Vec<SegmentResult>, ReferenceOnModels)> = None;
     let mut verify = None;
     let mut finished = false;
-    let mut pending: std::collections::VecDeque<Step> = steps(
-        Completed::Prepare {
-            prepasses: prepared.prepass_searches(),
-        },
-        true,
-    )
-    .into();
+    let descents_to_make = spec.calibration_descents(&setup.as_ref().expect("set up").tuned);
+    let mut pending: std::collections::VecDeque<Step> = submitted(descents_to_make).into();
     let progress = Mutex::new(progress);
+    // The prepared job, once the prepare step has made it.
+    fn made(prepared: &mut Option<Prepared>) -> &Prepared {
+        prepared
+            .as_ref()
+            .expect("the task graph prepares the job first")
+    }
     while let Some(step) = pending.pop_front() {
         match step {
+            Step::MakeCalibrations(n) => {
+                let s = setup.as_ref().expect("set up before the prepare step");
+                descents = Some(
+                    (0..n)
+                        .into_par_iter()
+                        .map(|i| s.calibration_descent(i))
+                        .collect::<Result<Vec<_>, _>>()?,
+                );
+                pending.extend(steps(Completed::Calibrate { pending: 0 }, true));
+            }
+            Step::MakePrepare => {
+                let s = setup.take().expect("one prepare step");
+                let p = prepare_from(spec, s, descents.take())?;
+                pending.extend(steps(
+                    Completed::Prepare {
+                        prepasses: p.prepass_searches(),
+                    },
+                    true,
+                ));
+                prepared = Some(p);
+            }
             Step::MakePrepasses(searches) => {
+                let prepared = made(&mut prepared);
                 prepasses = searches
                     .par_iter()
                     .map(|&m| member_prepass(&prepared.machine, &prepared.problem, m, &mut || {}))
@@ -334,12 +419,13 @@ pub fn run_job(
             Step::JoinPrepasses => {
                 let joined = combine_prepasses(std::mem::take(&mut prepasses))
                     .expect("a job has at least one search");
-                prepared = prepared.with_prepass(joined);
+                prepared = prepared.take().map(|p| p.with_prepass(joined));
             }
             Step::StartSearch => {
+                let prepared = made(&mut prepared);
                 timing.prepare_s = t0.elapsed().as_secs_f64();
                 let t1 = Instant::now();
-                let specs = segments(&prepared);
+                let specs = segments(prepared);
                 let total: usize = specs.iter().map(|s| s.steps()).sum();
                 let done = AtomicUsize::new(0);
                 // Segments (and a portfolio's searches of one piece) are independent of each
@@ -351,7 +437,7 @@ pub fn run_job(
                         specs
                             .par_iter()
                             .map(|&s| {
-                                run_segment(&prepared, s, &mut || {
+                                run_segment(prepared, s, &mut || {
                                     let d = done.fetch_add(1, Ordering::Relaxed) + 1;
                                     (progress.lock().expect("no panics while holding"))(d, total);
                                 })
@@ -376,6 +462,7 @@ pub fn run_job(
         }
     }
     // The verification, last: it takes the prepared job.
+    let prepared = prepared.expect("the task graph prepares the job");
     let (results, reference) = verify.expect("the task graph reaches the verify task");
     assert!(finished, "the task graph ends with the verification");
     verify_task(

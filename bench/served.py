@@ -1,0 +1,62 @@
+"""One job through the real server on loopback: 1 worker of one thread against 2 (the long-parts
+issue's "2 one-thread workers ≥ 1.8× one"), side by side in one run.
+
+For each worker count, starts a server with that many local workers of one thread, submits the
+job, polls it every second until it ends, and prints the wall time and the time in each phase
+(prepare: the calibrate tasks and the prepare task and pre-passes; search; verify), REF, OGA and
+the improvement. Then the ratio of the wall times and of the phases, and whether the two
+schedules are bit-identical (they must be: every task is a pure function of the job).
+Usage: python3 bench/served.py PART
+  PART: waveN (`wave --passes N`, calibrated K*, case kf), or the path of a G-code program
+        (bench/loopback.py, job_spec; FIRST=n keeps its first n lines)."""
+import json, os, subprocess, sys, tempfile, time, urllib.request
+import loopback
+
+part = sys.argv[1]
+root = os.path.join(os.path.dirname(os.path.abspath(__file__)), "..")
+W = os.path.join(root, "target/release/oga-worker")
+S = os.path.join(root, "target/release/oga-server")
+subprocess.run(["cargo", "build", "--release", "-q", "--bins"], cwd=root, check=True)
+spec = loopback.job_spec(W, part)
+
+
+def served(workers, d):
+    srv, url = loopback.start_server(S, "--db", os.path.join(d, f"w{workers}.db"), "--local-workers",
+                                     str(workers), "--worker-threads", "1", "--lease-secs", "60")
+    try:
+        t0 = time.time()
+        req = urllib.request.Request(url + "/v1/jobs", data=json.dumps(spec).encode(),
+                                     headers={"content-type": "application/json"})
+        job = json.load(urllib.request.urlopen(req))
+        entered = {}
+        for _ in range(4 * 3600):  # at most four hours of polls, one a second
+            v = json.load(urllib.request.urlopen(url + "/v1/jobs/" + job["id"]))
+            entered.setdefault(v["phase"], time.time() - t0)
+            if v["status"] in ("done", "failed", "cancelled"):
+                break
+            time.sleep(1.0)
+        wall = time.time() - t0
+        assert v["status"] == "done", v
+        report = json.load(urllib.request.urlopen(url + "/v1/jobs/" + job["id"] + "/report"))
+        schedule = urllib.request.urlopen(urllib.request.Request(
+            url + "/v1/jobs/" + job["id"] + "/schedule", headers={"accept": "text/csv"})).read()
+    finally:
+        srv.terminate()
+        srv.wait()
+    marks = [entered.get(p, wall) for p in ("search", "verify")]
+    phases = {"prepare": marks[0], "search": marks[1] - marks[0], "verify": wall - marks[1]}
+    return wall, phases, report, schedule
+
+
+with tempfile.TemporaryDirectory() as d:
+    runs = {n: served(n, d) for n in (1, 2)}
+(w1, p1, r1, s1), (w2, p2, r2, s2) = runs[1], runs[2]
+print(f"{part}: {r1['trajectory']['samples']} samples, case {spec['search']['case']}, "
+      f"{r1['segments']['count']} segments; phases known to ±1 s (the poll period)")
+for n, (wall, phases, r, _) in runs.items():
+    print(f"{n} worker(s) of one thread: wall {wall:.0f} s = prepare {phases['prepare']:.0f} + search "
+          f"{phases['search']:.0f} + verify {phases['verify']:.0f} s; REF {r['reference']['mean_abs_um']:.4f} µm, "
+          f"OGA {r['oga']['mean_abs_um']:.4f} µm, {r['oga']['improvement_pct']:.2f} %")
+print(f"2 workers against 1: wall {w1 / w2:.2f}×; prepare {p1['prepare'] / max(p2['prepare'], 1e-9):.2f}×, "
+      f"search {p1['search'] / max(p2['search'], 1e-9):.2f}×, verify {p1['verify'] / max(p2['verify'], 1e-9):.2f}×")
+print("schedules bit-identical:", s1 == s2)
