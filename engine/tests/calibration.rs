@@ -81,6 +81,14 @@ fn descents_computed_apart_and_in_any_order_join_into_the_calibration_of_one_pro
     descents.sort_by_key(|d| d.start);
     let joined = join_descents(&m, &descents).unwrap();
     assert_eq!(joined, whole);
+    // K* and the work of the one-process calibration before it was split into descents
+    // (docs/design/long-parts.md: Y 3.3/0.85, Z 2.2/0.90, A 2.2/0.90, 12 092 evaluations).
+    let g = |kp, kf| oga_engine::axis::Gains { kp, kf };
+    assert_eq!(
+        [joined.gains.y, joined.gains.z, joined.gains.a],
+        [g(3.3, 0.85), g(2.2, 0.9), g(2.2, 0.9)]
+    );
+    assert_eq!(joined.evaluations, 12_092);
     assert_eq!(
         joined.evaluations,
         descents.iter().map(|d| d.evaluations).sum::<usize>()
