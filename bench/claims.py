@@ -35,7 +35,9 @@ def start_server(db):
 
 def run(label, urls):
     spec = {"machine": {"builtin": "mikron-ucp710"}, "tool": {"torus_radius_mm": 0.0, "tube_radius_mm": 5.0},
-            "trajectory": {"setpoints": {"samples": [[0, 0, 0, 0, 0], [0, 0.1, 0, 0, 0]]}}}
+            "trajectory": {"setpoints": {"samples": [[0, 0, 0, 0, 0], [0, 0.1, 0, 0, 0]]}},
+            # The one moving axis named with its gains: no calibrate tasks, one prepare task a job.
+            "search": {"axes": ["y"]}, "reference_gains": {"y": {"kp": 1.0, "kf": 0.5}}}
     body = json.dumps(spec).encode()
     for i in range(jobs):
         urllib.request.urlopen(urllib.request.Request(

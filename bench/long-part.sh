@@ -7,13 +7,14 @@
 # FIRST=n keeps the first n program lines; ANCHOR_EVERY, ANCHOR_STEPS and SEGMENT_STEPS set the seams
 # (search options anchor_every, anchor_steps, segment_steps; default: the job's). Prints the wall time and its
 # phases, the calibration's evaluations, REF with K* and OGA, the segments (independent,
-# anchored, inner) and the samples searched again, and the search's cost per step.
+# anchored, inner) and the samples searched again, the search's cost per step, and the windows of
+# 1 000 samples where OGA loses most against REF (sums of |ε_C| over their cutting samples).
 # Usage: bench/long-part.sh path/to/impeller-7bl-xyzac.ngc
 set -euo pipefail
 cd "$(dirname "$0")/.."
 program=${1:?give the path of impeller-7bl-xyzac.ngc}
 cargo build --release -p oga-worker >/dev/null
-python3 - "$program" <<'PY'
+python3 - "$program" <<''
 import json, os, subprocess, sys, tempfile, time
 path = sys.argv[1]
 W = "target/release/oga-worker"
@@ -37,7 +38,9 @@ with tempfile.TemporaryDirectory() as d:
     job = os.path.join(d, "job.json")
     json.dump(spec, open(job, "w"))
     t0 = time.time()
-    r = json.loads(subprocess.check_output([W, "run", job, "--json"]))
+    figures = os.path.join(d, "figures.json")
+    r = json.loads(subprocess.check_output([W, "run", job, "--json", "--figures", figures]))
+    f = json.load(open(figures))
     wall = time.time() - t0
 s, e, c = r["segments"], r["elapsed_s"], r["calibration"] or {}
 steps = r["search"]["steps"]
@@ -55,4 +58,21 @@ h = r.get("held_out")
 if h:
     print(f"held out on {len(h['cases'])} models: worst {h['worst_pct']:.2f} % ({h['worst_variant']}), "
           f"median {h['median_pct']:.2f} %; independent simulator {h['cases'][0]['improvement_pct']:.2f} %")
+
+# Where the schedule gains and loses: windows of 1 000 samples, OGA's |ε_C| sum against REF's.
+n, win = len(f["eps_c_oga_um"]), 1000
+rows = []
+for a in range(0, n, win):
+    ks = [k for k in range(a, min(a + win, n)) if f["cutting"][k]]
+    if ks:
+        ref = sum(abs(f["eps_c_ref_um"][k]) for k in ks)
+        oga = sum(abs(f["eps_c_oga_um"][k]) for k in ks)
+        rows.append((oga - ref, a, ref / len(ks), oga / len(ks), len(ks)))
+worse = sum(1 for r_ in rows if r_[0] > 0)
+loss = sum(r_[0] for r_ in rows if r_[0] > 0)
+gain = -sum(r_[0] for r_ in rows if r_[0] < 0)
+print(f"windows of {win} samples: OGA worse than REF in {worse} of {len(rows)}; their excess {loss / 1000:.2f} mm·samples "
+      f"against {gain / 1000:.2f} gained in the others")
+for d_, a, ref, oga, c in sorted(rows, reverse=True)[:5]:
+    print(f"  samples {a}…{a + win}: REF {ref:.3f} µm → OGA {oga:.3f} µm ({c} cutting)")
 PY

@@ -55,7 +55,7 @@ print(f"{part}: {r1['trajectory']['samples']} samples, case {spec['search']['cas
       f"{r1['segments']['count']} segments; phases known to ±1 s (the poll period)")
 for n, (wall, phases, r, _) in runs.items():
     print(f"{n} worker(s) of one thread: wall {wall:.0f} s = prepare {phases['prepare']:.0f} + search "
-          f"{phases['search']:.0f} + verify {phases['verify']:.0f} s; REF {r['reference']['mean_abs_um']:.4f} µm, "
+          f"{phases['search']:.0f} + verify {phases['verify']:.0f} s; REF {r['ref']['mean_abs_um']:.4f} µm, "
           f"OGA {r['oga']['mean_abs_um']:.4f} µm, {r['oga']['improvement_pct']:.2f} %")
 print(f"2 workers against 1: wall {w1 / w2:.2f}×; prepare {p1['prepare'] / max(p2['prepare'], 1e-9):.2f}×, "
       f"search {p1['search'] / max(p2['search'], 1e-9):.2f}×, verify {p1['verify'] / max(p2['verify'], 1e-9):.2f}×")

@@ -1,9 +1,10 @@
 //! Calibration of `K*` by both methods on one job, side by side (the long-part issue's
 //! benchmark): `cargo run --release -p oga-worker --example calibration -- job.json [whole]`.
 //! Prints, per method, the wall time, the simulations and contour evaluations, `K*` of the tuned
-//! axes and its mean |ε_C| on the whole trajectory; with both, the gap between them.
+//! axes and its mean |ε_C| on the whole trajectory; with both, the gap between them. Then each
+//! descent of the windowed method alone on one thread, as a calibrate task runs it.
 
-use oga_engine::calibrate::{calibrate_with, Method};
+use oga_engine::calibrate::{calibrate_with, calibration_descent, Method};
 use oga_worker::offline::{build_machine, load_job};
 use std::time::Instant;
 
@@ -55,6 +56,40 @@ fn main() {
         );
         means.push(c.mean_abs_um);
     }
+    // Each descent alone on one thread, as a calibrate task on a worker of one thread runs it:
+    // their sum is the calibration's cost on one such worker, their largest its wall time with
+    // one worker per descent.
+    let one = rayon::ThreadPoolBuilder::new()
+        .num_threads(1)
+        .build()
+        .expect("a thread");
+    let mut seconds = Vec::new();
+    for i in 0..=spec.search.calibration_starts {
+        let t = Instant::now();
+        let d = one
+            .install(|| {
+                calibration_descent(
+                    &machine,
+                    &tuned,
+                    start,
+                    oga_engine::search::Case::Both,
+                    i,
+                )
+            })
+            .expect("admissible ranges");
+        seconds.push(t.elapsed().as_secs_f64());
+        println!(
+            "descent {i} on one thread: {:.1} s, {} evaluations, {:.4} µm on the windows",
+            seconds[i], d.evaluations, d.windows_mean_abs_um
+        );
+    }
+    let sum: f64 = seconds.iter().sum();
+    let longest = seconds.iter().copied().fold(0.0, f64::max);
+    println!(
+        "calibrate tasks on workers of one thread: {sum:.1} s on one, {longest:.1} s with one per \
+         descent ({:.2}×)",
+        sum / longest
+    );
     if let [windowed, whole] = means[..] {
         println!(
             "gap: windowed − whole grid = {:+.4} µm ({:+.2} %)",

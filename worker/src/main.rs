@@ -55,6 +55,10 @@ enum Command {
         /// Write the job's plots (SVG) into this directory.
         #[arg(long)]
         plots: Option<PathBuf>,
+        /// Write the series behind the plots (JSON, one value per sample: REF's and OGA's
+        /// ε_C, the feeds, each axis's gains, velocity, current…) to this file.
+        #[arg(long)]
+        figures: Option<PathBuf>,
         /// Write the LinuxCNC export (oga.halstreamer, oga.hal) into this directory.
         #[arg(long)]
         linuxcnc: Option<PathBuf>,
@@ -294,6 +298,7 @@ fn run(cli: Cli) -> Result<String, WorkerError> {
             json,
             schedule,
             plots,
+            figures,
             linuxcnc,
             servo_period,
             joints,
@@ -301,6 +306,7 @@ fn run(cli: Cli) -> Result<String, WorkerError> {
             let outputs = job::Outputs {
                 schedule,
                 plots,
+                figures,
                 linuxcnc,
                 servo_period_s: servo_period,
                 joints: match joints {

@@ -223,16 +223,36 @@ fn simulate_with_the_schedule_of_run_reproduces_the_reports_oga_figures() {
     });
     let job = temp_file("replay-job.json", &spec.to_string());
     let csv = job.with_file_name("replay-schedule.csv");
+    let figures = job.with_file_name("replay-figures.json");
     let report = json_of(
         worker()
             .arg("run")
             .arg(&job)
             .args(["--threads", "2", "--json", "--schedule"])
             .arg(&csv)
+            .arg("--figures")
+            .arg(&figures)
             .output()
             .unwrap(),
     );
     let report: Report = serde_json::from_value(report).unwrap();
+    // The series behind the plots: one value a sample, whose cutting mean is the report's.
+    let figures: oga_api::figures::Figures =
+        serde_json::from_str(&std::fs::read_to_string(&figures).unwrap()).unwrap();
+    assert_eq!(figures.eps_c_oga_um.len(), report.trajectory.samples);
+    let cutting: Vec<f64> = figures
+        .eps_c_oga_um
+        .iter()
+        .zip(&figures.cutting)
+        .filter(|(_, &c)| c)
+        .map(|(e, _)| f64::from(e.abs()))
+        .collect();
+    let mean = cutting.iter().sum::<f64>() / cutting.len() as f64;
+    assert!(
+        (mean - report.oga.mean_abs_um).abs() < 1e-4 * report.oga.mean_abs_um,
+        "figures' OGA mean {mean} µm, the report's {} µm",
+        report.oga.mean_abs_um
+    );
     let simulate = |schedule: &std::path::Path| {
         worker()
             .arg("simulate")

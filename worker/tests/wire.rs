@@ -221,6 +221,29 @@ fn every_received_object_refuses_an_unknown_field() {
             ),
         ),
         (
+            "Descent",
+            refuses_unknown::<oga_engine::calibrate::Descent>(
+                "Descent",
+                example(&oga_engine::calibrate::Descent {
+                    start: 1,
+                    axes: vec![oga_engine::axis::Axis::Y],
+                    gains: oga_engine::profile::MachineProfile::mikron_ucp710()
+                        .axes
+                        .map(|_, p| p.default_gains),
+                    windows_mean_abs_um: 0.5,
+                    sweeps: 2,
+                    evaluations: 100,
+                    simulations: 10,
+                    windows: oga_engine::calibrate::WindowsSummary {
+                        count: 1,
+                        samples: 1000,
+                        trajectory_samples: 2000,
+                        start_mean_abs_um: 1.0,
+                    },
+                }),
+            ),
+        ),
+        (
             "ReferenceOnModels",
             refuses_unknown::<oga_engine::robustness::ReferenceOnModels>(
                 "ReferenceOnModels",

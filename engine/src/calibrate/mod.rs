@@ -48,7 +48,8 @@ pub struct Calibration {
     pub method: String,
     /// Coordinate-descent sweeps over the tuned axes.
     pub sweeps: usize,
-    /// Whole-trajectory simulations (one per axis per grid value).
+    /// Axis responses simulated (windowed: over the windows, summed over the descents, each of
+    /// which simulates its own; whole grid: over the whole trajectory, one per grid value).
     pub simulations: usize,
     /// Whole-trajectory contour evaluations.
     pub evaluations: usize,

@@ -1,5 +1,5 @@
-//! The files `oga-worker run` writes besides the report: the schedule, the plots and the
-//! LinuxCNC export.
+//! The files `oga-worker run` writes besides the report: the schedule, the plots, the series
+//! behind them and the LinuxCNC export.
 
 use super::{schedule_doc, JobOutcome};
 use crate::WorkerError;
@@ -11,6 +11,8 @@ pub struct Outputs {
     pub schedule: Option<std::path::PathBuf>,
     /// A directory for the plots, one SVG each.
     pub plots: Option<std::path::PathBuf>,
+    /// The series behind the plots, JSON ([`oga_api::figures::Figures`]).
+    pub figures: Option<std::path::PathBuf>,
     /// A directory for the LinuxCNC export (`oga.halstreamer`, `oga.hal`).
     pub linuxcnc: Option<std::path::PathBuf>,
     /// LinuxCNC servo period, s.
@@ -52,6 +54,12 @@ impl JobOutcome {
             for p in plots {
                 write(&dir.join(format!("{}.svg", p.name)), &p.svg)?;
             }
+        }
+        if let Some(path) = &outputs.figures {
+            write(
+                path,
+                &serde_json::to_string(&self.figures()).expect("figures serialise"),
+            )?;
         }
         if let Some(dir) = &outputs.linuxcnc {
             use oga_api::export::{hal_snippet, halstreamer};
