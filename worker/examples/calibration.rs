@@ -68,13 +68,7 @@ fn main() {
         let t = Instant::now();
         let d = one
             .install(|| {
-                calibration_descent(
-                    &machine,
-                    &tuned,
-                    start,
-                    oga_engine::search::Case::Both,
-                    i,
-                )
+                calibration_descent(&machine, &tuned, start, oga_engine::search::Case::Both, i)
             })
             .expect("admissible ranges");
         seconds.push(t.elapsed().as_secs_f64());
