@@ -14,7 +14,7 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 program=${1:?give the path of impeller-7bl-xyzac.ngc}
 cargo build --release -p oga-worker >/dev/null
-python3 - "$program" <<''
+python3 - "$program" <<'PY'
 import json, os, subprocess, sys, tempfile, time
 path = sys.argv[1]
 W = "target/release/oga-worker"

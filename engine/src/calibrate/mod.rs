@@ -48,8 +48,8 @@ pub struct Calibration {
     pub method: String,
     /// Coordinate-descent sweeps over the tuned axes.
     pub sweeps: usize,
-    /// Axis responses simulated (windowed: over the windows, summed over the descents, each of
-    /// which simulates its own; whole grid: over the whole trajectory, one per grid value).
+    /// Axis responses simulated (windowed: over the windows, summed over the descents as each
+    /// would alone; whole grid: over the whole trajectory, one per grid value).
     pub simulations: usize,
     /// Whole-trajectory contour evaluations.
     pub evaluations: usize,
@@ -146,11 +146,28 @@ pub fn calibration_descent(
     case: Case,
     index: usize,
 ) -> Result<Descent, FieldError> {
+    Ok(
+        calibration_descents(machine, tuned, start, case, index..=index)?
+            .pop()
+            .expect("one descent"),
+    )
+}
+
+/// The descents `indices` of the windowed calibration of `tuned`, in one process: the same
+/// descents as [`calibration_descent`] gives one by one, cheaper, as they share the windows and
+/// the responses simulated on them.
+pub fn calibration_descents(
+    machine: &Machine,
+    tuned: &[Axis],
+    start: PerAxis<Gains>,
+    case: Case,
+    indices: impl IntoIterator<Item = usize>,
+) -> Result<Vec<Descent>, FieldError> {
     check_ranges(&machine.profile, tuned)?;
     let mut tuned = tuned.to_vec();
     tuned.sort();
     tuned.dedup();
-    Ok(windowed::descent(machine, &tuned, start, case, index))
+    Ok(windowed::descents(machine, &tuned, start, case, indices))
 }
 
 /// `K*` from every descent of one windowed calibration, in start order (0, 1, …), checked on the
@@ -266,10 +283,7 @@ pub fn calibrate_with(
 ) -> Result<Calibration, FieldError> {
     check_ranges(&machine.profile, tuned)?;
     if method == Method::Windowed {
-        let descents: Vec<Descent> = (0..=starts)
-            .into_par_iter()
-            .map(|index| calibration_descent(machine, tuned, start, case, index))
-            .collect::<Result<_, _>>()?;
+        let descents = calibration_descents(machine, tuned, start, case, 0..=starts)?;
         return join_descents(machine, &descents);
     }
     let grids: PerAxis<Vec<Gains>> = PerAxis::from_fn(|a| {

@@ -154,7 +154,6 @@ struct Responses<'a> {
     spans: &'a [Span],
     states: &'a [PerAxis<DriveState>],
     cache: Mutex<Cache>,
-    simulations: Mutex<usize>,
 }
 
 impl Responses<'_> {
@@ -195,7 +194,6 @@ impl Responses<'_> {
                 )
             })
             .collect();
-        *self.simulations.lock().expect("no panic holds the lock") += made.len();
         self.cache
             .lock()
             .expect("no panic holds the lock")
@@ -251,6 +249,9 @@ struct Found {
     mean: f64,
     sweeps: usize,
     evaluations: usize,
+    /// Axis responses it scored on, each counted once (simulated by it, or by an earlier
+    /// descent sharing its responses).
+    responses: usize,
 }
 
 fn descend(
@@ -261,12 +262,16 @@ fn descend(
 ) -> Found {
     let mut current = from;
     let mut evaluations = 0;
+    let used = Mutex::new(std::collections::BTreeSet::new());
     let score = |picks: &[PerAxis<(usize, usize)>], evaluations: &mut usize| -> Vec<f64> {
         let points: Vec<(Axis, (usize, usize))> = picks
             .iter()
             .flat_map(|p| Axis::ALL.map(|a| (a, p[a])))
             .collect();
         responses.ensure(grids, &points);
+        used.lock()
+            .expect("no panic holds the lock")
+            .extend(points.iter().copied());
         *evaluations += picks.len();
         picks
             .par_iter()
@@ -352,11 +357,13 @@ fn descend(
             break;
         }
     }
+    let responses = used.into_inner().expect("no panic held the lock").len();
     Found {
         pick: current,
         mean,
         sweeps,
         evaluations,
+        responses,
     }
 }
 
@@ -436,19 +443,23 @@ pub struct Descent {
     pub sweeps: usize,
     /// Contour evaluations on the windows.
     pub evaluations: usize,
-    /// Axis responses simulated over the windows.
+    /// Axis responses over the windows it scored on, each counted once: what it simulates
+    /// when it runs alone (descents run together share their responses, so their cost is less).
     pub simulations: usize,
     pub windows: WindowsSummary,
 }
 
-/// The descent of `tuned` (sorted, without repeats) from start `index` (module docs).
-pub(super) fn descent(
+/// The descents of `tuned` (sorted, without repeats) from the starts `indices` (module docs),
+/// one after the other on one set of windows and responses: what a calibrate task computes for
+/// its one start, and `oga-worker run` for all of them. Each descent is the same whichever
+/// others share its responses.
+pub(super) fn descents(
     machine: &Machine,
     tuned: &[Axis],
     start: PerAxis<Gains>,
     case: Case,
-    index: usize,
-) -> Descent {
+    indices: impl IntoIterator<Item = usize>,
+) -> Vec<Descent> {
     let grids = grids(machine, tuned, start, case);
     let (spans, states, start_mean_um) = windows(machine, &start);
     let responses = Responses {
@@ -456,32 +467,33 @@ pub(super) fn descent(
         spans: &spans,
         states: &states,
         cache: Mutex::new(BTreeMap::new()),
-        simulations: Mutex::new(0),
     };
-    let from = match index {
-        0 => PerAxis::from_fn(|a| grids[a].nearest(start[a])),
-        i => check_start(&grids, tuned, i),
+    let windows = WindowsSummary {
+        count: spans.len(),
+        samples: spans.iter().map(|s| s.end - s.start).sum(),
+        trajectory_samples: machine.trajectory.len(),
+        start_mean_abs_um: start_mean_um,
     };
-    let found = descend(&responses, &grids, tuned, from);
-    let simulations = *responses
-        .simulations
-        .lock()
-        .expect("no panic holds the lock");
-    Descent {
-        start: index,
-        axes: tuned.to_vec(),
-        gains: PerAxis::from_fn(|a| grids[a].gains(found.pick[a])),
-        windows_mean_abs_um: found.mean,
-        sweeps: found.sweeps,
-        evaluations: found.evaluations,
-        simulations,
-        windows: WindowsSummary {
-            count: spans.len(),
-            samples: spans.iter().map(|s| s.end - s.start).sum(),
-            trajectory_samples: machine.trajectory.len(),
-            start_mean_abs_um: start_mean_um,
-        },
-    }
+    indices
+        .into_iter()
+        .map(|index| {
+            let from = match index {
+                0 => PerAxis::from_fn(|a| grids[a].nearest(start[a])),
+                i => check_start(&grids, tuned, i),
+            };
+            let found = descend(&responses, &grids, tuned, from);
+            Descent {
+                start: index,
+                axes: tuned.to_vec(),
+                gains: PerAxis::from_fn(|a| grids[a].gains(found.pick[a])),
+                windows_mean_abs_um: found.mean,
+                sweeps: found.sweeps,
+                evaluations: found.evaluations,
+                simulations: found.responses,
+                windows,
+            }
+        })
+        .collect()
 }
 
 /// The descent `K*` is taken from: the one from the starting gains unless a check start ends

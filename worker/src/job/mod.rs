@@ -22,7 +22,8 @@ use oga_engine::activity::schedule_activity;
 use oga_engine::axis::Gains;
 use oga_engine::axis::{Axis, PerAxis};
 use oga_engine::calibrate::{
-    calibrate, calibrate_gains, calibration_descent, join_descents, Calibration, Descent,
+    calibrate, calibrate_gains, calibration_descent, calibration_descents, join_descents,
+    Calibration, Descent,
 };
 use oga_engine::error::FieldError;
 use oga_engine::heldout::held_out;
@@ -129,6 +130,18 @@ impl Setup {
             self.start,
             Case::Both,
             index,
+        )?)
+    }
+
+    /// Descents `0 .. n` in one process: the calibrate tasks' descents, bit for bit, sharing
+    /// the responses they simulate.
+    pub fn calibration_descents(&self, n: usize) -> Result<Vec<Descent>, WorkerError> {
+        Ok(calibration_descents(
+            &self.machine,
+            &self.to_calibrate,
+            self.start,
+            Case::Both,
+            0..n,
         )?)
     }
 }
@@ -389,12 +402,7 @@ pub fn run_job(
         match step {
             Step::MakeCalibrations(n) => {
                 let s = setup.as_ref().expect("set up before the prepare step");
-                descents = Some(
-                    (0..n)
-                        .into_par_iter()
-                        .map(|i| s.calibration_descent(i))
-                        .collect::<Result<Vec<_>, _>>()?,
-                );
+                descents = Some(s.calibration_descents(n)?);
                 pending.extend(steps(Completed::Calibrate { pending: 0 }, true));
             }
             Step::MakePrepare => {
