@@ -51,7 +51,7 @@ pub struct Calibration {
     /// Axis responses simulated (windowed: over the windows, summed over the descents as each
     /// would alone; whole grid: over the whole trajectory, one per grid value).
     pub simulations: usize,
-    /// Whole-trajectory contour evaluations.
+    /// Contour evaluations (windowed: on the windows; whole grid: on the whole trajectory).
     pub evaluations: usize,
     /// Mean |ε_C| with `K*`, µm.
     pub mean_abs_um: f64,

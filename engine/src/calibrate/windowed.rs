@@ -426,8 +426,9 @@ pub struct WindowsSummary {
 
 /// One coordinate descent of the windowed method (module docs): from the starting gains
 /// (`start` 0) or from the seeded grid point of check start `start` (1 ..= `starts`). Each is a
-/// pure function of the job, so the descents of one calibration run side by side, on one
-/// worker's cores or as the `calibrate` tasks of several workers, and [`join`] takes them.
+/// pure function of the job, so the descents of one calibration run apart, as the `calibrate`
+/// tasks of several workers, or in turn in one process sharing their responses ([`descents`]);
+/// [`join`] takes them.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Descent {
@@ -532,8 +533,8 @@ pub(super) fn join(machine: &Machine, descents: &[Descent]) -> Calibration {
              contour error at the starting gains, {:.0} % held at most), each from the starting \
              gains' state {WARMUP_SAMPLES} samples before; each axis's grid (KP step {KP_STEP}, KF \
              step {KF_STEP}) scanned on about {COARSE_POINTS} values, then a pattern search on the \
-             full grid; coordinate descent over the tuned axes until no axis moves, {} descents side \
-             by side (from the starting gains and each seeded start); on the whole trajectory: {:.4} µm at the starting gains, {:.4} µm \
+             full grid; coordinate descent over the tuned axes until no axis moves, {} descents \
+             (from the starting gains and each seeded start); on the whole trajectory: {:.4} µm at the starting gains, {:.4} µm \
              at K* ({:.4} µm on the windows)",
             w.count,
             w.samples,

@@ -148,8 +148,8 @@ impl Setup {
 
 /// [`setup`], then `K*` (joined from the calibrate tasks' `descents`, in start order, or given
 /// by the job's reference gains), the restart point when it is calibrated, and REF: the
-/// `prepare` task. Without `descents` a job that calibrates runs them here, side by side (a job
-/// queued by a server from before calibrate tasks). With `restart: prepass` the restart point
+/// `prepare` task. Without `descents` a job that calibrates runs them here, one after the other
+/// sharing their responses (a job queued by a server from before calibrate tasks). With `restart: prepass` the restart point
 /// is still `K*` here; the pre-pass of each search follows ([`Prepared::prepass_searches`]).
 pub fn prepare_base(
     spec: &JobSpec,
@@ -371,8 +371,9 @@ impl JobOutcome {
 
 /// Runs a whole job in one process, walking the task graph a server walks
 /// ([`oga_api::workflow::steps`]): the tasks a step makes run here, side by side where the
-/// server would lease them to several workers (each result is a pure function of its task, so
-/// the order changes no bit). `progress(done, total)` is called after each search step.
+/// server would lease them to several workers (the calibration's descents in turn, sharing
+/// their responses; each result is a pure function of its task, so the order changes no bit).
+/// `progress(done, total)` is called after each search step.
 pub fn run_job(
     spec: &JobSpec,
     profile: MachineProfile,
