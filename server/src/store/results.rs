@@ -312,17 +312,9 @@ impl Store {
         let mut prepared: Option<(PreparedArtifact, String)> = None;
         let mut finish: Option<(VerifyArtifact, Option<RobustnessShare>)> = None;
         let completed = match checked {
-            Checked::Calibrate => {
-                let pending: i64 = sqlx::query_scalar(
-                    "SELECT COUNT(*) FROM tasks WHERE job_id = $1 AND kind = 'calibrate' AND state != 'done'",
-                )
-                .bind(job)
-                .fetch_one(&mut **tx)
-                .await?;
-                Completed::Calibrate {
-                    pending: pending as usize,
-                }
-            }
+            Checked::Calibrate => Completed::Calibrate {
+                pending: Self::pending(tx, job, "calibrate").await?,
+            },
             Checked::Prepared(p) => {
                 let prepasses = match p.prepass {
                     Some(_) => Vec::new(),
@@ -331,17 +323,9 @@ impl Store {
                 prepared = Some((*p, hash.to_string()));
                 Completed::Prepare { prepasses }
             }
-            Checked::Prepass => {
-                let pending: i64 = sqlx::query_scalar(
-                    "SELECT COUNT(*) FROM tasks WHERE job_id = $1 AND kind = 'prepass' AND state != 'done'",
-                )
-                .bind(job)
-                .fetch_one(&mut **tx)
-                .await?;
-                Completed::Prepass {
-                    pending: pending as usize,
-                }
-            }
+            Checked::Prepass => Completed::Prepass {
+                pending: Self::pending(tx, job, "prepass").await?,
+            },
             Checked::Reference | Checked::Segment => Completed::SearchPart,
             Checked::Robustness(share, verified) => {
                 let done = verified.is_some();
@@ -427,14 +411,35 @@ impl Store {
         .bind(job)
         .fetch_all(&mut **tx)
         .await?;
-        let mut descents = Vec::with_capacity(hashes.len());
-        for h in &hashes {
-            descents.push(
-                serde_json::from_str::<Descent>(&Self::artifact_text(tx, h).await?)
-                    .map_err(|e| StoreError::Corrupt(format!("descent {h}: {e}")))?,
+        Self::results_of(tx, &hashes, "descent").await
+    }
+
+    /// The job's tasks of `kind` not done yet.
+    async fn pending(tx: &mut Transaction<'static, Any>, job: &str, kind: &str) -> Result<usize> {
+        let pending: i64 = sqlx::query_scalar(
+            "SELECT COUNT(*) FROM tasks WHERE job_id = $1 AND kind = $2 AND state != 'done'",
+        )
+        .bind(job)
+        .bind(kind)
+        .fetch_one(&mut **tx)
+        .await?;
+        Ok(pending as usize)
+    }
+
+    /// The results stored as `hashes`, each read as a `T` (`what` names it when one cannot be).
+    async fn results_of<T: serde::de::DeserializeOwned>(
+        tx: &mut Transaction<'static, Any>,
+        hashes: &[String],
+        what: &str,
+    ) -> Result<Vec<T>> {
+        let mut results = Vec::with_capacity(hashes.len());
+        for h in hashes {
+            results.push(
+                serde_json::from_str::<T>(&Self::artifact_text(tx, h).await?)
+                    .map_err(|e| StoreError::Corrupt(format!("{what} {h}: {e}")))?,
             );
         }
-        Ok(descents)
+        Ok(results)
     }
 
     /// One pre-pass task per search (member order) and the reference task beside them; the job
@@ -488,13 +493,7 @@ impl Store {
         .bind(job)
         .fetch_all(&mut **tx)
         .await?;
-        let mut outcomes = Vec::with_capacity(hashes.len());
-        for h in &hashes {
-            outcomes.push(
-                serde_json::from_str::<PrepassOutcome>(&Self::artifact_text(tx, h).await?)
-                    .map_err(|e| StoreError::Corrupt(format!("pre-pass {h}: {e}")))?,
-            );
-        }
+        let outcomes: Vec<PrepassOutcome> = Self::results_of(tx, &hashes, "pre-pass").await?;
         let outcome = combine_prepasses(outcomes)
             .ok_or_else(|| StoreError::Corrupt(format!("job {job} has no pre-pass")))?;
         let mut prepared = Self::prepared(tx, job).await?;
