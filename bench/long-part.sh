@@ -53,7 +53,8 @@ print(f"REF with K* {r['ref']['mean_abs_um']:.4f} µm → OGA {r['oga']['mean_ab
       f"({r['dense']['improvement_pct']:.2f} % against the planned path), {r['oga']['violations']} violations")
 print(f"segments {s['count']}: {s['independent_boundaries']} independent, {s.get('anchored_seams', 0)} anchored "
       f"(residual {s.get('max_anchored_residual_nm')} nm), {s['inner_seams']} inner; {s['seam_steps']} of {steps} samples "
-      f"searched again ({100 * s['seam_steps'] / max(steps, 1):.1f} %)")
+      f"searched again ({100 * s['seam_steps'] / max(steps, 1):.1f} %); {s.get('fallbacks', 0)} of "
+      f"{s.get('safeguarded', 0)} whole pieces keep K* held (the search lost on them)")
 h = r.get("held_out")
 if h:
     print(f"held out on {len(h['cases'])} models: worst {h['worst_pct']:.2f} % ({h['worst_variant']}), "

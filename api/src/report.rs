@@ -7,9 +7,9 @@ use oga_engine::axis::Gains;
 use oga_engine::calibrate::Calibration;
 use oga_engine::contour::ErrorSummary;
 use oga_engine::search::ApproximationCheck;
-use oga_engine::search::MemberError;
 use oga_engine::search::{Boundary, Case, EvaluatorKind, Member, Objective, Preset, Restart};
 use oga_engine::search::{Exceedances, Violation};
+use oga_engine::search::{MemberError, Safeguard};
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 
@@ -234,6 +234,13 @@ pub struct SegmentMetrics {
     pub warmup_steps_searched: usize,
     /// Samples searched again from the true state at the boundaries (verify's sequential work).
     pub seam_steps: usize,
+    /// Whole pieces with a cutting sample, each checked against `K*` held on it
+    /// (docs/model.md §12); measured.
+    #[serde(default)]
+    pub safeguarded: usize,
+    /// Of those, the pieces where the search lost to `K*` held, which keep `K*` held; measured.
+    #[serde(default)]
+    pub fallbacks: usize,
     /// Largest residual at an independent boundary: position difference between the restart
     /// prefix and the true stitched state, nm (nrad for rotary axes); measured.
     pub max_independent_residual_nm: Option<f64>,
@@ -274,6 +281,11 @@ pub struct SegmentReport {
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     #[schema(value_type = Vec<Object>)]
     pub searches: Vec<MemberError>,
+    /// A whole piece: its search and `K*` held measured on its cutting samples, and which it
+    /// keeps (docs/model.md §12).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[schema(value_type = Option<Object>)]
+    pub safeguard: Option<Safeguard>,
 }
 
 /// The report of a job.
@@ -479,13 +491,16 @@ impl std::fmt::Display for Report {
         write!(
             f,
             "constraints  {} violations (checked on the true run); {} segments ({} independent \
-             boundaries, {} anchored seams, {} inner seams), {} samples searched again",
+             boundaries, {} anchored seams, {} inner seams), {} samples searched again; {} of {} \
+             whole pieces keep K* held (the search lost on them)",
             self.oga.violations,
             s.count,
             s.independent_boundaries,
             s.anchored_seams,
             s.inner_seams,
-            s.seam_steps
+            s.seam_steps,
+            s.fallbacks,
+            s.safeguarded
         )
     }
 }

@@ -533,12 +533,24 @@ impl JobSpec {
     /// task (docs/model.md §9): `1 + search.calibration_starts` when a tuned axis has no
     /// reference gains, else 0 (`K*` is given).
     pub fn calibration_descents(&self, tuned: &[Axis]) -> usize {
-        let given = |a: &Axis| self.reference_gains.and_then(|g| g.get(*a)).is_some();
-        if tuned.iter().all(given) {
+        if self.calibrated_axes(tuned).is_empty() {
             0
         } else {
             1 + self.search.calibration_starts
         }
+    }
+
+    /// The axes the calibration of `K*` of a job that tunes `tuned` calibrates: the tuned axes
+    /// without reference gains, sorted, each once.
+    pub fn calibrated_axes(&self, tuned: &[Axis]) -> Vec<Axis> {
+        let mut axes: Vec<Axis> = tuned
+            .iter()
+            .copied()
+            .filter(|&a| self.reference_gains.and_then(|g| g.get(a)).is_none())
+            .collect();
+        axes.sort();
+        axes.dedup();
+        axes
     }
 
     /// [`JobSpec::calibration_descents`] before the job is planned, on the axes `search.axes`

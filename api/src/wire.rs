@@ -201,10 +201,11 @@ pub struct Accepted {
 /// `robustness` kind and `Lease::robustness_task`; the workers before it sent no protocol. 2:
 /// a verify result carries the held-out figures and the gain activity the server checks. 3: a
 /// job's search options may name `preset: robust`. 4: the `calibrate` kind,
-/// `Lease::calibration_start` and `Lease::calibration_results`).
+/// `Lease::calibration_start` and `Lease::calibration_results`. 5: a segment result carries
+/// its safeguard).
 /// A server leases work only to workers of its own protocol, so a worker of another version
 /// is told so at its claim instead of taking a lease it cannot run.
-pub const WORKER_PROTOCOL: u32 = 4;
+pub const WORKER_PROTOCOL: u32 = 5;
 
 /// `POST /v1/leases`: a worker asks for work.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
@@ -223,7 +224,7 @@ pub struct ClaimRequest {
     /// The worker's [`WORKER_PROTOCOL`]; it must be the server's. Absent (a worker from before
     /// protocols) reads as 0 and is refused like any other.
     #[serde(default)]
-    #[schema(required = true, minimum = 4, maximum = 4)]
+    #[schema(required = true, minimum = 5, maximum = 5)]
     pub protocol: u32,
     /// Names this claim (1–64 letters, digits or `-`). A worker that gets no answer sends the
     /// claim again with the same key, and is answered with the lease that claim already

@@ -11,6 +11,7 @@ use oga_engine::search::{check_constraints, stitch_offsets};
 use oga_engine::search::{
     combine_prepasses, member_prepass, prepass, prepass_restart, prepass_searches, PrepassOutcome,
 };
+use oga_engine::search::{holding_reference, is_whole_piece, safeguarded};
 use oga_engine::search::{
     plan_segments, repair_seams, stitch, Boundary, Case, HandOver, HandOverCheckpoint, Member,
     Preset, Problem, Restart, SearchOptions, SegmentResult, SegmentRun, Separable, StepOutcome,
@@ -710,4 +711,90 @@ fn anchor_options_outside_their_ranges_are_refused_by_name() {
         ..SearchOptions::default()
     };
     assert!(off.validate().is_ok());
+}
+
+/// `wave --passes 2` with the pre-pass's restart point (off `K*`), one search per segment: the
+/// machine, the problem and its two whole pieces as searched.
+fn two_searched_pieces() -> (&'static Machine, Problem, Vec<SegmentResult>) {
+    let m = two_passes();
+    let p0 = problem(m, &options(Case::Kf, Restart::Prepass));
+    let (restart, _) = prepass(m, &p0, &mut Separable::new(&p0), &mut || {}).unwrap();
+    let p = p0.with_restart(restart);
+    let parts = run_all(m, &p);
+    (m, p, parts)
+}
+
+#[test]
+fn a_whole_piece_the_search_lost_keeps_k_star_held_and_still_ends_at_the_restart_point() {
+    let (m, p, mut parts) = two_searched_pieces();
+    assert!(is_whole_piece(m, &p, &parts[0].segment));
+    // A search that went wrong: every KF of a tuned axis 8 steps of δ0 below the restart point.
+    let mut lost = parts[0].clone();
+    for o in &mut lost.offsets {
+        for &a in &TUNED {
+            o[a][1] = p.restart()[a][1] - 8;
+        }
+    }
+    let kept = safeguarded(m, &p, lost.clone());
+    let guard = kept.safeguard.expect("a whole piece is safeguarded");
+    assert!(guard.fell_back, "{guard:?}");
+    assert!(guard.holding_reference_um < guard.searched_um);
+    let held = holding_reference(m, &p, lost.segment);
+    assert_eq!(kept.offsets, held.offsets, "the piece keeps K* held");
+    assert_eq!(kept.tally, lost.tally, "the work counted is the search's");
+    assert_eq!(kept.start_state, lost.start_state);
+    // K* while cutting, the restart point at the end: the next boundary stays independent.
+    let cutting = &m.trajectory.cutting;
+    let s = kept.segment;
+    assert!((s.start + 1..=s.end).filter(|&k| cutting[k]).all(|k| TUNED
+        .iter()
+        .all(|&a| kept.offsets[k - s.start - 1][a] == [0, 0])));
+    assert_eq!(*kept.offsets.last().unwrap(), p.restart());
+    parts[0] = kept;
+    let seams = repair_seams(m, &p, &mut parts, true, &mut || {
+        panic!("nothing is searched again after a piece that fell back")
+    });
+    assert_eq!((seams[0].steps, seams[0].gain_gap_steps), (0, 0));
+    assert!(seams[0].residual_nm < 1e-3, "{} nm", seams[0].residual_nm);
+    let schedule = stitch(&p, m.trajectory.len(), &parts).unwrap();
+    let (violations, _) = check_constraints(m, &p, &schedule);
+    assert!(
+        violations.is_empty(),
+        "K* held keeps the rule: {violations:?}"
+    );
+}
+
+#[test]
+fn a_whole_piece_the_search_improves_keeps_its_search_bit_for_bit() {
+    let (m, p, parts) = two_searched_pieces();
+    for part in parts {
+        let kept = safeguarded(m, &p, part.clone());
+        let guard = kept.safeguard.expect("both pieces are whole");
+        assert!(!guard.fell_back, "{guard:?}");
+        assert!(guard.searched_um < guard.holding_reference_um, "{guard:?}");
+        assert_eq!(bits(&kept.offsets), bits(&part.offsets));
+    }
+}
+
+#[test]
+fn segments_at_inner_seams_are_not_whole_pieces_and_are_not_safeguarded() {
+    let m = three_passes();
+    let o = SearchOptions {
+        segment_steps: 400,
+        warmup_steps: 100,
+        ..options(Case::Kf, Restart::Reference)
+    };
+    let p = problem(m, &o);
+    let plan = plan_segments(&m.trajectory, &o);
+    let (inner, before_inner) = (1..plan.len())
+        .find(|&i| plan[i].boundary == Boundary::Inner)
+        .map(|i| (plan[i], plan[i - 1]))
+        .expect("a run longer than 400 steps has an inner seam");
+    assert!(!is_whole_piece(m, &p, &inner));
+    assert!(
+        !is_whole_piece(m, &p, &before_inner),
+        "a segment that ends at an inner seam does not end at the restart point"
+    );
+    let result = SegmentRun::start(m, &p, inner).run_to_end(&mut Separable::new(&p));
+    assert_eq!(safeguarded(m, &p, result.clone()), result);
 }

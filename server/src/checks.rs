@@ -34,7 +34,7 @@ use oga_engine::error::FieldError;
 use oga_engine::heldout::{self, HeldOut, HeldOutCase};
 use oga_engine::profile::MachineProfile;
 use oga_engine::search::PrepassOutcome;
-use oga_engine::search::{plan_segments, SegmentResult, SegmentSpec};
+use oga_engine::search::{plan_segments, Boundary, Safeguard, SegmentResult, SegmentSpec};
 use oga_engine::search::{Offsets, Problem};
 use oga_engine::trajectory::Trajectory;
 use serde::de::DeserializeOwned;
@@ -473,19 +473,6 @@ pub fn check_prepared(spec: &JobSpec, prepared: &PreparedArtifact) -> Result<(),
     Ok(())
 }
 
-/// The axes a job whose tuned axes are `tuned` calibrates: those without reference gains,
-/// sorted.
-fn calibrated_axes(spec: &JobSpec, tuned: &[Axis]) -> Vec<Axis> {
-    let mut axes: Vec<Axis> = tuned
-        .iter()
-        .copied()
-        .filter(|&a| spec.reference_gains.and_then(|g| g.get(a)).is_none())
-        .collect();
-    axes.sort();
-    axes.dedup();
-    axes
-}
-
 /// A descent of this job: it calibrates only axes without reference gains (all of those the job
 /// names in `search.axes`), and leaves every other axis at the job's starting gains.
 pub fn check_descent_of_spec(
@@ -493,7 +480,7 @@ pub fn check_descent_of_spec(
     profile: &MachineProfile,
     descent: &Descent,
 ) -> Result<(), FieldError> {
-    let may = calibrated_axes(spec, spec.search.axes.as_deref().unwrap_or(&Axis::ALL));
+    let may = spec.calibrated_axes(spec.search.axes.as_deref().unwrap_or(&Axis::ALL));
     let fits = match &spec.search.axes {
         Some(_) => descent.axes == may,
         None => descent.axes.iter().all(|a| may.contains(a)),
@@ -559,7 +546,7 @@ pub fn check_joined_calibration(
     let Some(best) = best_descent(descents) else {
         return Ok(());
     };
-    if best.axes != calibrated_axes(spec, &prepared.tuned) {
+    if best.axes != spec.calibrated_axes(&prepared.tuned) {
         return Err(FieldError::new(
             "result.tuned",
             "are not the axes the job's descents calibrated, with those given reference gains",
@@ -679,6 +666,25 @@ pub fn check_segment(own: &SegmentSpec, done: &SegmentResult) -> Result<(), Fiel
     }
     if let Some(e) = done.error_um {
         check_mean("result.error_um", e)?;
+    }
+    if let Some(g) = done.safeguard {
+        if own.boundary == Boundary::Inner {
+            return Err(FieldError::new(
+                "result.safeguard",
+                "a segment after an inner seam is not a whole piece and is not safeguarded",
+            ));
+        }
+        check_mean("result.safeguard.searched_um", g.searched_um)?;
+        check_mean(
+            "result.safeguard.holding_reference_um",
+            g.holding_reference_um,
+        )?;
+        if g.fell_back != Safeguard::decides_fallback(g.searched_um, g.holding_reference_um) {
+            return Err(FieldError::new(
+                "result.safeguard.fell_back",
+                "does not follow from its two measures (K* held is kept where it is lower)",
+            ));
+        }
     }
     if done.start_state.k != own.start {
         return Err(FieldError::new(

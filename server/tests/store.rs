@@ -226,6 +226,7 @@ fn segment_done(segment: SegmentSpec) -> String {
             offsets: PerAxis::default(),
         },
         error_um: segment.member.map(|_| 1.0),
+        safeguard: None,
     })
     .unwrap()
 }

@@ -26,6 +26,16 @@ fn offsets_far_off(v: &mut Value, axis: &str) {
     v["offsets"][0][axis] = serde_json::json!([0, 1_000_000]);
 }
 
+/// A safeguard that keeps `K*` held where its own measures say the search was lower: refused
+/// as `result.safeguard.fell_back` on a whole piece, as `result.safeguard` after an inner seam.
+fn fell_back_where_the_search_won(v: &mut Value, _: &str) {
+    v["safeguard"] = serde_json::json!({
+        "searched_um": 0.1,
+        "holding_reference_um": 0.4,
+        "fell_back": true,
+    });
+}
+
 fn kp_1e6(v: &mut Value, _: &str) {
     v["schedule"]["rows"][3]["gains"][1][0] = 1e6.into();
 }
@@ -133,11 +143,18 @@ fn tampers(kind: TaskKind) -> &'static [Tamper] {
             restart_far_off,
             "result.restart.",
         )],
-        TaskKind::Segment => &[(
-            "offsets of 1e6 steps",
-            offsets_far_off,
-            "result.offsets[0].",
-        )],
+        TaskKind::Segment => &[
+            (
+                "offsets of 1e6 steps",
+                offsets_far_off,
+                "result.offsets[0].",
+            ),
+            (
+                "K* held kept where the search was lower",
+                fell_back_where_the_search_won,
+                "result.safeguard",
+            ),
+        ],
         TaskKind::Verify => &[
             ("KP_Y = 1e6", kp_1e6, "result.schedule.rows[3].gains.y.kp"),
             (

@@ -16,7 +16,7 @@ use oga_api::wire::{
 use oga_engine::calibrate::Descent;
 use oga_engine::robustness::{reference_on_models, ReferenceOnModels};
 use oga_engine::search::member_prepass;
-use oga_engine::search::with_member_error;
+use oga_engine::search::segment_task_result;
 use oga_engine::search::HandOverCheckpoint;
 use oga_engine::search::{evaluator_for, Checkpoint, SegmentResult, SegmentRun};
 use std::collections::HashMap;
@@ -603,7 +603,8 @@ fn compute(
                 |run| run.checkpoint().to_json(),
             );
             Ok(stopped.unwrap_or_else(|| {
-                let result = with_member_error(&prepared.machine, &prepared.problem, run.finish());
+                let result =
+                    segment_task_result(&prepared.machine, &prepared.problem, run.finish());
                 Computed::Result(serde_json::to_string(&result).expect("results serialise"))
             }))
         }

@@ -61,6 +61,11 @@ fn every_received_object_refuses_an_unknown_field() {
         tally: Default::default(),
         start_state: state,
         error_um: Some(0.5),
+        safeguard: Some(oga_engine::search::Safeguard {
+            searched_um: 0.5,
+            holding_reference_um: 0.6,
+            fell_back: false,
+        }),
     };
     let checkpoint = Checkpoint {
         segment,

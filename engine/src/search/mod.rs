@@ -12,6 +12,7 @@
 //! - [`portfolio`]: several searches of one segment (`preset: extended`), the best kept.
 //! - [`restart`]: the return of the gains to the restart point in non-cutting motion.
 //! - [`prepass`]: the restart point chosen by searching the first cutting run (`restart: prepass`).
+//! - [`safeguard`]: a whole piece the search lost, given back to `K*`.
 //! - [`segment`]: a segment of steps as a resumable stepper, and its checkpoint.
 //! - [`verify`]: stitching segment schedules, repairing seams, checking the true stitched run.
 
@@ -23,6 +24,7 @@ mod options;
 mod portfolio;
 mod prepass;
 mod restart;
+mod safeguard;
 mod segment;
 mod training;
 mod verify;
@@ -43,6 +45,9 @@ pub use portfolio::{
 pub use prepass::{
     combine_prepasses, member_prepass, prepass, prepass_restart, prepass_searches, MemberPrepass,
     PrepassOutcome, PREPASS_WINDOW_STEPS,
+};
+pub use safeguard::{
+    holding_reference, is_whole_piece, safeguarded, segment_task_result, Safeguard,
 };
 pub use segment::{
     independent_boundaries, plan_segments, Boundary, Checkpoint, SegmentResult, SegmentRun,

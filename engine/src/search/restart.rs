@@ -23,12 +23,22 @@ pub fn horizon_cuts(machine: &Machine, problem: &Problem, k: usize) -> bool {
 /// The return step at `state`: per tuned axis, the admissible change nearest to the restart
 /// offsets (see the module documentation).
 pub fn return_step(machine: &Machine, problem: &Problem, state: &SearchState) -> StepOutcome {
+    step_towards(machine, problem, state, problem.restart())
+}
+
+/// Per tuned axis, the admissible change nearest to `target` (lattice offsets from `K*`), as
+/// the return step moves towards the restart point (see the module documentation).
+pub fn step_towards(
+    machine: &Machine,
+    problem: &Problem,
+    state: &SearchState,
+    target: PerAxis<Offsets>,
+) -> StepOutcome {
     let horizon = problem.options().horizon;
     let mut levels = PerAxis::from_fn(|_| [0, 0]);
     let (mut hold, mut probe) = (Response::new(), Response::new());
     for &axis in problem.tuned() {
-        let current = state.offsets[axis];
-        let target = problem.restart()[axis];
+        let (current, target) = (state.offsets[axis], target[axis]);
         if current == target {
             continue;
         }

@@ -10,6 +10,7 @@ use super::candidates::{Offsets, Problem};
 use super::evaluate::{shifted, Evaluator, SearchState, StepOutcome, Tally};
 use super::options::{Member, Restart, SearchOptions};
 use super::restart::{horizon_cuts, return_step};
+use super::safeguard::Safeguard;
 use crate::axis::{Axis, PerAxis};
 use crate::error::FieldError;
 use crate::trajectory::{Machine, Trajectory};
@@ -263,6 +264,10 @@ pub struct SegmentResult {
     /// the other segments, so the verify task does not repeat one simulation per search.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub error_um: Option<f64>,
+    /// A whole piece with a cutting sample: what its safeguard measured and kept
+    /// ([`super::safeguard`]); `None` elsewhere.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub safeguard: Option<Safeguard>,
 }
 
 /// A segment being searched.
@@ -445,6 +450,7 @@ impl<'a> SegmentRun<'a> {
                 .start_state
                 .expect("the start is reached before the end"),
             error_um: None,
+            safeguard: None,
         }
     }
 }

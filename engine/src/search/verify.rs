@@ -399,6 +399,7 @@ impl<'a> HandOver<'a> {
         let tally = segment.tally.merged(cp.tally);
         let result = SegmentResult {
             error_um: None,
+            safeguard: segment.safeguard,
             segment: spec,
             offsets,
             tally,

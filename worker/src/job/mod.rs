@@ -42,7 +42,7 @@ use oga_engine::search::{
     evaluator_for, plan_segments, stitch, verify, Case, HandOver, HandOverCheckpoint, Problem,
     Restart, Schedule, SeamRepair, SegmentResult, SegmentRun, SegmentSpec,
 };
-use oga_engine::search::{keep_best, with_member_error, Portfolio};
+use oga_engine::search::{keep_best, segment_task_result, Portfolio};
 use oga_engine::trajectory::{Machine, Run};
 use rayon::prelude::*;
 use std::sync::atomic::{AtomicUsize, Ordering};
@@ -101,13 +101,7 @@ pub fn setup(spec: &JobSpec, profile: MachineProfile) -> Result<Setup, WorkerErr
         return Err(FieldError::new("search.levels", combinations_over_limit(combos)).into());
     }
     let start = spec.start_gains(&machine.profile);
-    let mut to_calibrate: Vec<Axis> = tuned
-        .iter()
-        .copied()
-        .filter(|&a| spec.reference_gains.and_then(|g| g.get(a)).is_none())
-        .collect();
-    to_calibrate.sort();
-    to_calibrate.dedup();
+    let to_calibrate = spec.calibrated_axes(&tuned);
     oga_engine::stability::check_ranges(&machine.profile, &tuned)
         .map_err(|e| e.within("machine"))?;
     Ok(Setup {
@@ -313,7 +307,7 @@ pub fn run_segment(
     while run.step(ev.as_mut()).is_some() {
         on_step();
     }
-    with_member_error(&prepared.machine, &prepared.problem, run.finish())
+    segment_task_result(&prepared.machine, &prepared.problem, run.finish())
 }
 
 /// The hand-over of a job's segments to the true stitched run (docs/model.md §12), fresh or resumed

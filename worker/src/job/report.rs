@@ -265,6 +265,7 @@ fn segment_metrics(
                 oga_mean_abs_um: mean(run),
                 member: s.member,
                 searches: choice.map_or(Vec::new(), |c| c.searches.clone()),
+                safeguard: r.safeguard,
             }
         })
         .collect();
@@ -291,6 +292,11 @@ fn segment_metrics(
         independent_share: independent as f64 / total.max(1) as f64,
         warmup_steps_searched: results.iter().map(|r| r.segment.warmup).sum(),
         seam_steps: seams.iter().map(|s| s.steps).sum(),
+        safeguarded: results.iter().filter(|r| r.safeguard.is_some()).count(),
+        fallbacks: results
+            .iter()
+            .filter(|r| r.safeguard.is_some_and(|g| g.fell_back))
+            .count(),
         max_independent_residual_nm: seams
             .iter()
             .filter(|s| s.boundary == Boundary::Independent)

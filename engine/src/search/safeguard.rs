@@ -1,0 +1,126 @@
+//! The safeguard of a searched piece (docs/model.md §12): never worse than `K*` on a whole piece.
+//!
+//! The receding-horizon search is greedy. On a long five-axis run it can let the axes lag apart
+//! while the contact point stays on the path (contour error does not see lag along it), until a
+//! change of feed turns the lag into contour error of micrometres (docs/design/long-parts.md):
+//! the piece then ends worse than the fixed gains it was meant to improve on. A *whole piece*
+//! starts from the restart prefix (the first segment, or one after an independent or anchored
+//! boundary) and ends with the gains back at the restart point (before an independent or
+//! anchored boundary, or at the trajectory's end), so any schedule of it that does the same is
+//! interchangeable with the search's, as a portfolio member's is
+//! ([`super::portfolio`]). The segment task therefore also runs the piece *holding `K*`*: the
+//! gains move to `K*` as fast as the rule of docs/model.md §7 admits (the return step's rule,
+//! towards `K*` instead of the restart point), stay there while cutting, and return to the
+//! restart point where the search returns. It keeps the schedule with the lower mean |ε_C| on
+//! the piece's cutting samples, measured as the portfolio measures ([`segment_error_um`]); on a
+//! tie the search. A segment after an inner seam is not whole (its start is the warm-up's,
+//! repaired by the hand-over), so it is not safeguarded.
+
+use super::candidates::Problem;
+use super::evaluate::{Evaluator, SearchState, StepOutcome};
+use super::portfolio::{segment_error_um, with_member_error};
+use super::restart::step_towards;
+use super::segment::{independent_boundaries, Boundary, SegmentResult, SegmentRun, SegmentSpec};
+use crate::axis::PerAxis;
+use crate::trajectory::Machine;
+use serde::{Deserialize, Serialize};
+
+/// What the safeguard of a whole piece measured and kept.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Safeguard {
+    /// Mean |ε_C| of the search over the piece's cutting samples, µm.
+    pub searched_um: f64,
+    /// The same with `K*` held, µm.
+    pub holding_reference_um: f64,
+    /// Whether the piece keeps `K*` held: the search lost on it.
+    pub fell_back: bool,
+}
+
+impl Safeguard {
+    /// The decision its two measures make: `K*` held where it is strictly lower.
+    pub fn decides_fallback(searched_um: f64, holding_reference_um: f64) -> bool {
+        holding_reference_um < searched_um
+    }
+}
+
+/// Whether `segment` is a whole piece of the plan of `machine`'s trajectory (module docs).
+pub fn is_whole_piece(machine: &Machine, problem: &Problem, segment: &SegmentSpec) -> bool {
+    let options = problem.options();
+    if segment.boundary == Boundary::Inner || !problem.returns() {
+        return false;
+    }
+    let last_step = machine.trajectory.len().saturating_sub(1);
+    segment.anchor > 0
+        || segment.end == last_step
+        || independent_boundaries(&machine.trajectory, options).contains(&segment.end)
+}
+
+/// The evaluator of the piece holding `K*`: every searched step moves the gains towards `K*`.
+struct TowardsReference;
+
+impl Evaluator for TowardsReference {
+    fn evaluate(
+        &mut self,
+        machine: &Machine,
+        problem: &Problem,
+        state: &SearchState,
+    ) -> StepOutcome {
+        step_towards(machine, problem, state, PerAxis::from_fn(|_| [0, 0]))
+    }
+}
+
+/// The piece `segment` with `K*` held wherever the search would search (module docs), from the
+/// same start as the search, with `problem`'s rule and candidate sizes.
+pub fn holding_reference(
+    machine: &Machine,
+    problem: &Problem,
+    segment: SegmentSpec,
+) -> SegmentResult {
+    SegmentRun::start(machine, problem, segment).run_to_end(&mut TowardsReference)
+}
+
+/// `result` safeguarded when it is a whole piece with a cutting sample: replaced by the piece
+/// holding `K*` where that is lower, with [`SegmentResult::safeguard`] saying what was measured.
+/// The work counted stays the search's.
+pub fn safeguarded(machine: &Machine, problem: &Problem, result: SegmentResult) -> SegmentResult {
+    let s = result.segment;
+    let cuts = machine.trajectory.cutting[s.start + 1..=s.end]
+        .iter()
+        .any(|&c| c);
+    if !cuts || !is_whole_piece(machine, problem, &s) {
+        return result;
+    }
+    let member = problem.member(s.member);
+    let held = holding_reference(machine, &member, s);
+    let searched_um = segment_error_um(machine, problem, &result);
+    let holding_reference_um = segment_error_um(machine, problem, &held);
+    let fell_back = Safeguard::decides_fallback(searched_um, holding_reference_um);
+    let safeguard = Some(Safeguard {
+        searched_um,
+        holding_reference_um,
+        fell_back,
+    });
+    if fell_back {
+        SegmentResult {
+            tally: result.tally,
+            safeguard,
+            ..held
+        }
+    } else {
+        SegmentResult {
+            safeguard,
+            ..result
+        }
+    }
+}
+
+/// What a segment task returns for its finished search: safeguarded, then with its
+/// portfolio member's error measured.
+pub fn segment_task_result(
+    machine: &Machine,
+    problem: &Problem,
+    result: SegmentResult,
+) -> SegmentResult {
+    with_member_error(machine, problem, safeguarded(machine, problem, result))
+}
