@@ -11,7 +11,9 @@ use oga_engine::search::{check_constraints, stitch_offsets};
 use oga_engine::search::{
     combine_prepasses, member_prepass, prepass, prepass_restart, prepass_searches, PrepassOutcome,
 };
-use oga_engine::search::{holding_reference, is_whole_piece, safeguarded};
+use oga_engine::search::{
+    holding_reference, is_whole_piece, piece_error_um, safeguarded, segment_error_um,
+};
 use oga_engine::search::{
     plan_segments, repair_seams, stitch, Boundary, Case, HandOver, HandOverCheckpoint, Member,
     Preset, Problem, Restart, SearchOptions, SegmentResult, SegmentRun, Separable, StepOutcome,
@@ -739,7 +741,7 @@ fn a_whole_piece_the_search_lost_keeps_k_star_held_and_still_ends_at_the_restart
     let guard = kept.safeguard.expect("a whole piece is safeguarded");
     assert!(guard.fell_back, "{guard:?}");
     assert!(guard.holding_reference_um < guard.searched_um);
-    let held = holding_reference(m, &p, lost.segment);
+    let held = holding_reference(m, &p, &lost);
     assert_eq!(kept.offsets, held.offsets, "the piece keeps K* held");
     assert_eq!(kept.tally, lost.tally, "the work counted is the search's");
     assert_eq!(kept.start_state, lost.start_state);
@@ -797,4 +799,20 @@ fn segments_at_inner_seams_are_not_whole_pieces_and_are_not_safeguarded() {
     );
     let result = SegmentRun::start(m, &p, inner).run_to_end(&mut Separable::new(&p));
     assert_eq!(safeguarded(m, &p, result.clone()), result);
+}
+
+#[test]
+fn a_whole_piece_measured_alone_gives_the_error_of_the_whole_run_around_it() {
+    let (m, p, parts) = two_searched_pieces();
+    for part in &parts {
+        let held = holding_reference(m, &p, part);
+        for r in [part, &held] {
+            let (alone, whole) = (piece_error_um(m, &p, r), segment_error_um(m, &p, r));
+            assert!(
+                (alone - whole).abs() <= 1e-12 * whole,
+                "segment {}: {alone} µm alone, {whole} µm in the whole run",
+                r.segment.index
+            );
+        }
+    }
 }

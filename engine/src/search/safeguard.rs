@@ -12,16 +12,18 @@
 //! gains move to `K*` as fast as the rule of docs/model.md §7 admits (the return step's rule,
 //! towards `K*` instead of the restart point), stay there while cutting, and return to the
 //! restart point where the search returns. It keeps the schedule with the lower mean |ε_C| on
-//! the piece's cutting samples, measured as the portfolio measures ([`segment_error_um`]); on a
-//! tie the search. A segment after an inner seam is not whole (its start is the warm-up's,
+//! the piece's cutting samples ([`piece_error_um`]: the portfolio's measure, on the piece
+//! alone); on a tie the search. A segment after an inner seam is not whole (its start is the warm-up's,
 //! repaired by the hand-over), so it is not safeguarded.
 
 use super::candidates::Problem;
 use super::evaluate::{Evaluator, SearchState, StepOutcome};
-use super::portfolio::{segment_error_um, with_member_error};
+use super::portfolio::with_member_error;
 use super::restart::step_towards;
 use super::segment::{independent_boundaries, Boundary, SegmentResult, SegmentRun, SegmentSpec};
-use crate::axis::PerAxis;
+use crate::axis::{Axis, PerAxis};
+use crate::contour::contour_error_sum;
+use crate::kinematics::fkt_joints;
 use crate::trajectory::Machine;
 use serde::{Deserialize, Serialize};
 
@@ -70,14 +72,62 @@ impl Evaluator for TowardsReference {
     }
 }
 
-/// The piece `segment` with `K*` held wherever the search would search (module docs), from the
-/// same start as the search, with `problem`'s rule and candidate sizes.
+/// The piece of `start` (its segment with the search's start state) with `K*` held wherever
+/// the search would search (module docs), with `problem`'s rule and candidate sizes.
 pub fn holding_reference(
     machine: &Machine,
     problem: &Problem,
-    segment: SegmentSpec,
+    start: &SegmentResult,
 ) -> SegmentResult {
-    SegmentRun::start(machine, problem, segment).run_to_end(&mut TowardsReference)
+    SegmentRun::from_state(machine, problem, start.segment, start.start_state)
+        .run_to_end(&mut TowardsReference)
+}
+
+/// Mean |ε_C| (µm) over the cutting samples `start+1 …= end` of a whole piece with its gains:
+/// the measure of [`super::segment_error_um`] (the whole trajectory, the restart gains around
+/// the piece), computed on the piece alone. Before a whole piece the drives follow the restart
+/// prefix, so the piece is simulated from its start state, and one sample after it with the
+/// restart gains gives its last contact point its neighbour; the cost is the piece's, not the
+/// trajectory's.
+pub fn piece_error_um(machine: &Machine, problem: &Problem, result: &SegmentResult) -> f64 {
+    let s = result.segment;
+    let last = (s.end + 1).min(machine.trajectory.len() - 1);
+    let restart = problem.gains(&problem.restart());
+    let table_height = machine.profile.table_height_mm;
+    let mut drives = result.start_state.drives;
+    let mut poses = Vec::with_capacity(last - s.start + 1);
+    poses.push(fkt_joints(
+        table_height,
+        &Axis::ALL.map(|a| drives[a].prev_position),
+    ));
+    for k in s.start + 1..=last {
+        let gains = if k <= s.end {
+            problem.gains(&result.offsets[k - s.start - 1])
+        } else {
+            restart
+        };
+        let q = machine.trajectory.setpoints[k];
+        let joints = Axis::ALL.map(|a| {
+            machine.drives[a]
+                .step(&mut drives[a], q[a.index()], gains[a])
+                .position
+        });
+        poses.push(fkt_joints(table_height, &joints));
+    }
+    let (sum, count) = contour_error_sum(
+        &machine.reference,
+        &machine.tool,
+        machine.window,
+        &poses,
+        s.start,
+        s.start + 1..s.end + 1,
+        &machine.trajectory.cutting,
+    );
+    if count == 0 {
+        0.0
+    } else {
+        1000.0 * sum / count as f64
+    }
 }
 
 /// `result` safeguarded when it is a whole piece with a cutting sample: replaced by the piece
@@ -92,9 +142,9 @@ pub fn safeguarded(machine: &Machine, problem: &Problem, result: SegmentResult) 
         return result;
     }
     let member = problem.member(s.member);
-    let held = holding_reference(machine, &member, s);
-    let searched_um = segment_error_um(machine, problem, &result);
-    let holding_reference_um = segment_error_um(machine, problem, &held);
+    let held = holding_reference(machine, &member, &result);
+    let searched_um = piece_error_um(machine, problem, &result);
+    let holding_reference_um = piece_error_um(machine, problem, &held);
     let fell_back = Safeguard::decides_fallback(searched_um, holding_reference_um);
     let safeguard = Some(Safeguard {
         searched_um,

@@ -360,9 +360,17 @@ fn summary_table(report: &Report, wall_s: Option<f64>) -> String {
             format!("{} ({} pieces)", seg.count, seg.per_segment.len()),
         ),
         (
-            "independent boundaries / inner seams",
+            "independent boundaries / anchored seams / inner seams",
             "segments.boundaries",
-            format!("{} / {}", seg.independent_boundaries, seg.inner_seams),
+            format!(
+                "{} / {} / {}",
+                seg.independent_boundaries, seg.anchored_seams, seg.inner_seams
+            ),
+        ),
+        (
+            "whole pieces that keep K* held (the search lost on them; measured)",
+            "segments.fallbacks",
+            format!("{} of {}", seg.fallbacks, seg.safeguarded),
         ),
         (
             "samples searched again at the boundaries",
