@@ -543,21 +543,34 @@ pub fn contour_error_sum(
     let mut sum = 0.0;
     let mut count = 0usize;
     for k in counted.filter(|&k| cutting[k]) {
-        let i = k - first;
-        let n = poses.len();
-        let p = &poses[i];
-        let cc = reference.simulated_contact(
-            tool,
-            k,
-            &poses[i.saturating_sub(1)].cl,
-            &p.cl,
-            &poses[(i + 1).min(n - 1)].cl,
-            &p.u,
-        );
-        sum += reference.contour_error(&cc, k, window).abs();
+        sum += contour_error_at(reference, tool, window, poses, first, k - first).abs();
         count += 1;
     }
     (sum, count)
+}
+
+/// Signed `ε_C` (mm) of pose `i` of a stretch of a run whose pose `i` is sample `first + i`:
+/// the same arithmetic as [`evaluate`] on each sample whose neighbours the stretch holds.
+#[inline]
+pub fn contour_error_at(
+    reference: &ReferencePath,
+    tool: &Tool,
+    window: Window,
+    poses: &[Pose],
+    first: usize,
+    i: usize,
+) -> f64 {
+    let k = first + i;
+    let p = &poses[i];
+    let cc = reference.simulated_contact(
+        tool,
+        k,
+        &poses[i.saturating_sub(1)].cl,
+        &p.cl,
+        &poses[(i + 1).min(poses.len() - 1)].cl,
+        &p.u,
+    );
+    reference.contour_error(&cc, k, window)
 }
 
 /// `100·(REF − OGA)/REF` of two mean errors, %: the improvement every figure quotes; 0 when REF

@@ -729,7 +729,7 @@ fn two_searched_pieces() -> (&'static Machine, Problem, Vec<SegmentResult>) {
 #[test]
 fn a_whole_piece_the_search_lost_keeps_k_star_held_and_still_ends_at_the_restart_point() {
     let (m, p, mut parts) = two_searched_pieces();
-    assert!(is_whole_piece(m, &p, &parts[0].segment));
+    assert!(is_whole_piece(&m.trajectory, &p, &parts[0].segment));
     // A search that went wrong: every KF of a tuned axis 8 steps of δ0 below the restart point.
     let mut lost = parts[0].clone();
     for o in &mut lost.offsets {
@@ -792,9 +792,9 @@ fn segments_at_inner_seams_are_not_whole_pieces_and_are_not_safeguarded() {
         .find(|&i| plan[i].boundary == Boundary::Inner)
         .map(|i| (plan[i], plan[i - 1]))
         .expect("a run longer than 400 steps has an inner seam");
-    assert!(!is_whole_piece(m, &p, &inner));
+    assert!(!is_whole_piece(&m.trajectory, &p, &inner));
     assert!(
-        !is_whole_piece(m, &p, &before_inner),
+        !is_whole_piece(&m.trajectory, &p, &before_inner),
         "a segment that ends at an inner seam does not end at the restart point"
     );
     let result = SegmentRun::start(m, &p, inner).run_to_end(&mut Separable::new(&p));
@@ -808,11 +808,38 @@ fn a_whole_piece_measured_alone_gives_the_error_of_the_whole_run_around_it() {
         let held = holding_reference(m, &p, part);
         for r in [part, &held] {
             let (alone, whole) = (piece_error_um(m, &p, r), segment_error_um(m, &p, r));
-            assert!(
-                (alone - whole).abs() <= 1e-12 * whole,
+            assert_eq!(
+                alone.to_bits(),
+                whole.to_bits(),
                 "segment {}: {alone} µm alone, {whole} µm in the whole run",
                 r.segment.index
             );
         }
     }
+}
+
+#[test]
+fn a_piece_that_keeps_k_star_held_is_handed_over_holding_k_star_when_searched_again() {
+    let (m, p, mut parts) = two_searched_pieces();
+    // The second piece lost (KP 0.8 and KF 0.6 below the restart point on every tuned axis;
+    // K* held, the paper's gains, is itself far from the best here): it keeps K* held.
+    let mut lost = parts[1].clone();
+    for o in &mut lost.offsets {
+        for &a in &TUNED {
+            o[a] = [p.restart()[a][0] - 80, p.restart()[a][1] - 60];
+        }
+    }
+    parts[1] = safeguarded(m, &p, lost);
+    assert!(parts[1].holds_reference(), "{:?}", parts[1].safeguard);
+    let held = parts[1].offsets.clone();
+    // Without merging (`reconcile`), the hand-over searches the piece again from the true state,
+    // which differs from its own start by the residual: holding K*, as its task did.
+    let mut searched = 0;
+    repair_seams(m, &p, &mut parts, false, &mut || searched += 1);
+    assert!(searched > 0, "the piece was searched again");
+    assert_eq!(
+        parts[1].offsets, held,
+        "the same K* held from the true state"
+    );
+    assert!(parts[1].holds_reference());
 }

@@ -34,7 +34,7 @@ use oga_engine::error::FieldError;
 use oga_engine::heldout::{self, HeldOut, HeldOutCase};
 use oga_engine::profile::MachineProfile;
 use oga_engine::search::PrepassOutcome;
-use oga_engine::search::{plan_segments, Boundary, Safeguard, SegmentResult, SegmentSpec};
+use oga_engine::search::{is_safeguarded, plan_segments, Safeguard, SegmentResult, SegmentSpec};
 use oga_engine::search::{Offsets, Problem};
 use oga_engine::trajectory::Trajectory;
 use serde::de::DeserializeOwned;
@@ -417,10 +417,23 @@ fn fits(
             let Some(done) = parsed::<SegmentResult>(result) else {
                 return Ok(());
             };
-            let p = problem(prepared());
+            let prepared = prepared();
+            let p = problem(prepared);
             check_lattice(&p, profile, &done.offsets, |i| {
                 format!("result.offsets[{i}]")
-            })
+            })?;
+            let safeguarded = is_safeguarded(&prepared.trajectory, &p, &done.segment);
+            if done.safeguard.is_some() != safeguarded {
+                return Err(FieldError::new(
+                    "result.safeguard",
+                    if safeguarded {
+                        "is missing: a whole piece with a cutting sample carries its safeguard"
+                    } else {
+                        "is only for a whole piece with a cutting sample (not one at an inner seam)"
+                    },
+                ));
+            }
+            Ok(())
         }
         TaskKind::Verify => {
             let Some(verified) = parsed::<VerifyArtifact>(result) else {
@@ -668,12 +681,6 @@ pub fn check_segment(own: &SegmentSpec, done: &SegmentResult) -> Result<(), Fiel
         check_mean("result.error_um", e)?;
     }
     if let Some(g) = done.safeguard {
-        if own.boundary == Boundary::Inner {
-            return Err(FieldError::new(
-                "result.safeguard",
-                "a segment after an inner seam is not a whole piece and is not safeguarded",
-            ));
-        }
         check_mean("result.safeguard.searched_um", g.searched_um)?;
         check_mean(
             "result.safeguard.holding_reference_um",

@@ -1,5 +1,6 @@
-//! What the server checks of a segment result's safeguard (docs/model.md §12) before it is
-//! stored: finite measures, a decision that follows from them, and only on a whole piece.
+//! What the store checks of a segment result's safeguard (docs/model.md §12): finite measures
+//! and a decision that follows from them. (That it is present exactly on a whole piece with a
+//! cutting sample is checked against the job's trajectory: `tests/tests/trust.rs`.)
 
 use oga_engine::axis::PerAxis;
 use oga_engine::drive::DriveParams;
@@ -111,12 +112,4 @@ fn a_safeguard_with_a_measure_not_finite_or_negative_is_refused_naming_the_measu
     ] {
         assert_eq!(refused_field(own, bad).as_deref(), Some(field), "{bad:?}");
     }
-}
-
-#[test]
-fn a_safeguard_after_an_inner_seam_is_refused() {
-    assert_eq!(
-        refused_field(segment(Boundary::Inner), LOST).as_deref(),
-        Some("result.safeguard")
-    );
 }

@@ -36,6 +36,18 @@ fn fell_back_where_the_search_won(v: &mut Value, _: &str) {
     });
 }
 
+/// A safeguard dropped where the segment is a whole piece, added where it is not: refused as
+/// `result.safeguard` either way.
+fn safeguard_toggled(v: &mut Value, _: &str) {
+    let o = v.as_object_mut().unwrap();
+    if o.remove("safeguard").is_none() {
+        o.insert(
+            "safeguard".into(),
+            serde_json::json!({"searched_um": 0.4, "holding_reference_um": 0.1, "fell_back": true}),
+        );
+    }
+}
+
 fn kp_1e6(v: &mut Value, _: &str) {
     v["schedule"]["rows"][3]["gains"][1][0] = 1e6.into();
 }
@@ -152,6 +164,11 @@ fn tampers(kind: TaskKind) -> &'static [Tamper] {
             (
                 "K* held kept where the search was lower",
                 fell_back_where_the_search_won,
+                "result.safeguard",
+            ),
+            (
+                "a safeguard dropped from a whole piece or added to another",
+                safeguard_toggled,
                 "result.safeguard",
             ),
         ],

@@ -47,7 +47,8 @@ pub use prepass::{
     PrepassOutcome, PREPASS_WINDOW_STEPS,
 };
 pub use safeguard::{
-    holding_reference, is_whole_piece, piece_error_um, safeguarded, segment_task_result, Safeguard,
+    holding_reference, is_safeguarded, is_whole_piece, piece_error_um, safeguarded,
+    segment_task_result, Safeguard,
 };
 pub use segment::{
     independent_boundaries, plan_segments, Boundary, Checkpoint, SegmentResult, SegmentRun,

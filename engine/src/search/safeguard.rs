@@ -3,18 +3,20 @@
 //! The receding-horizon search is greedy. On a long five-axis run it can let the axes lag apart
 //! while the contact point stays on the path (contour error does not see lag along it), until a
 //! change of feed turns the lag into contour error of micrometres (docs/design/long-parts.md):
-//! the piece then ends worse than the fixed gains it was meant to improve on. A *whole piece*
-//! starts from the restart prefix (the first segment, or one after an independent or anchored
-//! boundary) and ends with the gains back at the restart point (before an independent or
-//! anchored boundary, or at the trajectory's end), so any schedule of it that does the same is
-//! interchangeable with the search's, as a portfolio member's is
-//! ([`super::portfolio`]). The segment task therefore also runs the piece *holding `K*`*: the
-//! gains move to `K*` as fast as the rule of docs/model.md §7 admits (the return step's rule,
-//! towards `K*` instead of the restart point), stay there while cutting, and return to the
-//! restart point where the search returns. It keeps the schedule with the lower mean |ε_C| on
-//! the piece's cutting samples ([`piece_error_um`]: the portfolio's measure, on the piece
-//! alone); on a tie the search. A segment after an inner seam is not whole (its start is the warm-up's,
-//! repaired by the hand-over), so it is not safeguarded.
+//! the piece then ends worse than the fixed gains it was meant to improve on.
+//!
+//! A *whole piece* starts from the restart prefix (the first segment, or one after an
+//! independent or anchored boundary) and either ends the trajectory or ends with the gains back
+//! at the restart point before an independent or anchored boundary. Any schedule of it that does
+//! the same is interchangeable with the search's, as a portfolio member's is
+//! ([`super::portfolio`]). The segment task therefore also runs the piece *holding `K*`*: wherever
+//! the search would search, the gains move to `K*` as fast as the rule of docs/model.md §7 admits
+//! (the return step's rule, towards `K*` instead of the restart point); wherever the search
+//! returns (non-cutting motion, the anchor steps before an anchored seam) they return to the
+//! restart point. It keeps the schedule with the lower mean |ε_C| on the piece's cutting samples
+//! ([`piece_error_um`], the portfolio's measure computed on the piece alone), the search on a
+//! tie. A segment after an inner seam is not whole (its start is the warm-up's, repaired by the
+//! hand-over), so it is not safeguarded.
 
 use super::candidates::Problem;
 use super::evaluate::{Evaluator, SearchState, StepOutcome};
@@ -22,9 +24,9 @@ use super::portfolio::with_member_error;
 use super::restart::step_towards;
 use super::segment::{independent_boundaries, Boundary, SegmentResult, SegmentRun, SegmentSpec};
 use crate::axis::{Axis, PerAxis};
-use crate::contour::contour_error_sum;
+use crate::contour::{contour_error_at, ErrorSummary};
 use crate::kinematics::fkt_joints;
-use crate::trajectory::Machine;
+use crate::trajectory::{Machine, Trajectory};
 use serde::{Deserialize, Serialize};
 
 /// What the safeguard of a whole piece measured and kept.
@@ -46,20 +48,30 @@ impl Safeguard {
     }
 }
 
-/// Whether `segment` is a whole piece of the plan of `machine`'s trajectory (module docs).
-pub fn is_whole_piece(machine: &Machine, problem: &Problem, segment: &SegmentSpec) -> bool {
-    let options = problem.options();
+/// Whether `segment` is a whole piece of the plan of `trajectory` (module docs).
+pub fn is_whole_piece(trajectory: &Trajectory, problem: &Problem, segment: &SegmentSpec) -> bool {
     if segment.boundary == Boundary::Inner || !problem.returns() {
         return false;
     }
-    let last_step = machine.trajectory.len().saturating_sub(1);
     segment.anchor > 0
-        || segment.end == last_step
-        || independent_boundaries(&machine.trajectory, options).contains(&segment.end)
+        || segment.end + 1 == trajectory.len()
+        || independent_boundaries(trajectory, problem.options()).contains(&segment.end)
 }
 
-/// The evaluator of the piece holding `K*`: every searched step moves the gains towards `K*`.
-struct TowardsReference;
+/// Whether a segment task's result for `segment` carries a [`Safeguard`]: a whole piece with a
+/// cutting sample (false for a segment that does not fit the trajectory).
+pub fn is_safeguarded(trajectory: &Trajectory, problem: &Problem, segment: &SegmentSpec) -> bool {
+    let cuts = trajectory
+        .cutting
+        .get(segment.start + 1..=segment.end)
+        .is_some_and(|c| c.iter().any(|&c| c));
+    cuts && is_whole_piece(trajectory, problem, segment)
+}
+
+/// The evaluator of the piece holding `K*`: every searched step moves the gains towards `K*`
+/// (also the hand-over's, where it searches a piece that keeps `K*` held again from the true
+/// state).
+pub(super) struct TowardsReference;
 
 impl Evaluator for TowardsReference {
     fn evaluate(
@@ -84,8 +96,8 @@ pub fn holding_reference(
 }
 
 /// Mean |ε_C| (µm) over the cutting samples `start+1 …= end` of a whole piece with its gains:
-/// the measure of [`super::segment_error_um`] (the whole trajectory, the restart gains around
-/// the piece), computed on the piece alone. Before a whole piece the drives follow the restart
+/// bit for bit [`super::segment_error_um`] (the whole trajectory, the restart gains around the
+/// piece), computed on the piece alone. Before a whole piece the drives follow the restart
 /// prefix, so the piece is simulated from its start state, and one sample after it with the
 /// restart gains gives its last contact point its neighbour; the cost is the piece's, not the
 /// trajectory's.
@@ -114,20 +126,20 @@ pub fn piece_error_um(machine: &Machine, problem: &Problem, result: &SegmentResu
         });
         poses.push(fkt_joints(table_height, &joints));
     }
-    let (sum, count) = contour_error_sum(
-        &machine.reference,
-        &machine.tool,
-        machine.window,
-        &poses,
-        s.start,
-        s.start + 1..s.end + 1,
-        &machine.trajectory.cutting,
-    );
-    if count == 0 {
-        0.0
-    } else {
-        1000.0 * sum / count as f64
-    }
+    let eps_c: Vec<f64> = (s.start + 1..=s.end)
+        .map(|k| {
+            let i = k - s.start;
+            contour_error_at(
+                &machine.reference,
+                &machine.tool,
+                machine.window,
+                &poses,
+                s.start,
+                i,
+            )
+        })
+        .collect();
+    ErrorSummary::of(&eps_c, &machine.trajectory.cutting[s.start + 1..=s.end]).mean_abs_um
 }
 
 /// `result` safeguarded when it is a whole piece with a cutting sample: replaced by the piece
@@ -135,10 +147,7 @@ pub fn piece_error_um(machine: &Machine, problem: &Problem, result: &SegmentResu
 /// The work counted stays the search's.
 pub fn safeguarded(machine: &Machine, problem: &Problem, result: SegmentResult) -> SegmentResult {
     let s = result.segment;
-    let cuts = machine.trajectory.cutting[s.start + 1..=s.end]
-        .iter()
-        .any(|&c| c);
-    if !cuts || !is_whole_piece(machine, problem, &s) {
+    if !is_safeguarded(&machine.trajectory, problem, &s) {
         return result;
     }
     let member = problem.member(s.member);

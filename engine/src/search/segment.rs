@@ -270,6 +270,13 @@ pub struct SegmentResult {
     pub safeguard: Option<Safeguard>,
 }
 
+impl SegmentResult {
+    /// Whether the piece keeps `K*` held: its safeguard found the search lost on it.
+    pub fn holds_reference(&self) -> bool {
+        self.safeguard.is_some_and(|g| g.fell_back)
+    }
+}
+
 /// A segment being searched.
 pub struct SegmentRun<'a> {
     machine: &'a Machine,

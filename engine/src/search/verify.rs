@@ -12,6 +12,7 @@
 use super::candidates::{AxisLimits, Offsets, Problem, QUANTITY_NAMES};
 use super::evaluate::{Evaluator, SearchState};
 use super::evaluator_for;
+use super::safeguard::TowardsReference;
 use super::segment::{Boundary, Checkpoint, SegmentResult, SegmentRun, SegmentSpec};
 use crate::axis::Gains;
 use crate::axis::{Axis, PerAxis};
@@ -208,9 +209,15 @@ impl<'a> HandOver<'a> {
         }
     }
 
-    /// Starts (or resumes) a seam search with the evaluator of its problem.
-    fn begin_search(&mut self, run: SegmentRun<'a>) {
-        self.evaluator = Some(evaluator_for(run.problem()));
+    /// Starts (or resumes) a seam search in segment `next` with the evaluator of its problem,
+    /// or, where the segment keeps `K*` held (its safeguard fell back), holding `K*` on from
+    /// the true state as its segment task did from its own.
+    fn begin_search(&mut self, run: SegmentRun<'a>, next: usize) {
+        self.evaluator = Some(if self.segments[next].holds_reference() {
+            Box::new(TowardsReference)
+        } else {
+            evaluator_for(run.problem())
+        });
         self.search = Some(run);
     }
 
@@ -263,7 +270,7 @@ impl<'a> HandOver<'a> {
             }
             let member_problem = h.problem_of(&search.segment);
             let run = SegmentRun::resume(machine, member_problem, search)?;
-            h.begin_search(run);
+            h.begin_search(run, cp.next);
         }
         h.next = cp.next;
         h.truth = cp.truth;
@@ -343,7 +350,7 @@ impl<'a> HandOver<'a> {
                     SegmentSpec { warmup: 0, ..spec },
                     self.truth,
                 );
-                self.begin_search(run);
+                self.begin_search(run, self.next);
                 self.after_violation = false;
                 return Some(false);
             }
@@ -453,7 +460,7 @@ impl<'a> HandOver<'a> {
             },
             state,
         );
-        self.begin_search(run);
+        self.begin_search(run, self.next);
         self.after_violation = true;
     }
 

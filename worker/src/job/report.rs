@@ -293,10 +293,7 @@ fn segment_metrics(
         warmup_steps_searched: results.iter().map(|r| r.segment.warmup).sum(),
         seam_steps: seams.iter().map(|s| s.steps).sum(),
         safeguarded: results.iter().filter(|r| r.safeguard.is_some()).count(),
-        fallbacks: results
-            .iter()
-            .filter(|r| r.safeguard.is_some_and(|g| g.fell_back))
-            .count(),
+        fallbacks: results.iter().filter(|r| r.holds_reference()).count(),
         max_independent_residual_nm: seams
             .iter()
             .filter(|s| s.boundary == Boundary::Independent)
