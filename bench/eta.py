@@ -11,7 +11,7 @@ Usage: python3 bench/eta.py PART [workers]
   PART: waveN (`wave --passes N`, calibrated K*, case kf), or the path of a G-code program
         (LinuxCNC's impeller, say: ball end r 3 mm, kf, five tuned axes, horizon 75, as
         bench/long-part.sh; FIRST=n keeps its first n lines); workers: default 2."""
-import json, os, subprocess, sys, tempfile, time, urllib.request
+import os, subprocess, sys, tempfile
 import loopback
 
 part = sys.argv[1]
@@ -27,39 +27,11 @@ with tempfile.TemporaryDirectory() as d:
     srv, url = loopback.start_server(S, "--db", os.path.join(d, "eta.db"), "--local-workers",
                                      str(workers), "--worker-threads", "1")
     try:
-        t0 = time.time()
-        req = urllib.request.Request(url + "/v1/jobs", data=json.dumps(spec).encode(),
-                                     headers={"content-type": "application/json"})
-        job = json.load(urllib.request.urlopen(req))
-        polls, search_end = [], None
-        for _ in range(4 * 3600):  # at most four hours of polls, one a second
-            v = json.load(urllib.request.urlopen(url + "/v1/jobs/" + job["id"]))
-            now = time.time() - t0
-            if v["phase"] == "search":
-                polls.append((now, v["progress"]["steps_done"], v["progress"]["steps_total"], v["eta_s"]))
-            elif polls and search_end is None:
-                search_end = now
-            if v["status"] in ("done", "failed", "cancelled"):
-                break
-            time.sleep(1.0)
+        v, polls = loopback.run_job(url, spec)
         assert v["status"] == "done", v
-        if search_end is None:
-            search_end = time.time() - t0
     finally:
         srv.terminate()
         srv.wait()
 
-estimated = [(t, done / total, eta, search_end - t) for t, done, total, eta in polls if eta is not None and total]
-assert estimated, "the search ended before the server could estimate it"
-print(f"{part}, {workers} workers of one thread: search phase {polls[0][0]:.0f} … {search_end:.0f} s "
-      f"after submission ({search_end - polls[0][0]:.0f} s), {len(estimated)} polls with an ETA; "
-      f"search end known to ±1 s (the poll period)")
-print("| progress | ETA s | real remaining s | ETA error |")
-print("|---|---|---|---|")
-for q in (0.10, 0.25, 0.50, 0.75, 0.90):
-    t, share, eta, real = min(estimated, key=lambda e: abs(e[1] - q))
-    print(f"| {100 * share:.0f} % | {eta:.0f} | {real:.0f} | {100 * (eta - real) / real:+.0f} % |")
-errors = sorted(abs(eta - real) / real for _, _, eta, real in estimated if real >= 30)
-if errors:
-    print(f"over {len(errors)} polls with at least 30 s left: median |error| {100 * errors[len(errors) // 2]:.0f} %, "
-          f"largest {100 * errors[-1]:.0f} %")
+print(f"{part}, {workers} workers of one thread:")
+print("\n".join(loopback.eta_table(polls)))

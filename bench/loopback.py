@@ -34,3 +34,57 @@ def job_spec(worker_bin, part):
     spec["search"].update({"case": "kf", "preset": "paper", "axes": ["x", "y", "z", "a", "c"], "horizon": 75})
     spec["trajectory"] = {"program": {"format": "gcode", "text": text}}
     return spec
+
+
+def run_job(url, spec):
+    """Submits `spec` to the server at `url` and polls it every second until it ends (at most four
+    hours of polls). Returns the final job view and the polls: (seconds since submission, phase,
+    steps done, steps total, eta_s) each."""
+    t0 = time.time()
+    req = urllib.request.Request(url + "/v1/jobs", data=json.dumps(spec).encode(),
+                                 headers={"content-type": "application/json"})
+    job = json.load(urllib.request.urlopen(req))
+    polls = []
+    for _ in range(4 * 3600):
+        v = json.load(urllib.request.urlopen(url + "/v1/jobs/" + job["id"]))
+        p = v.get("progress") or {}
+        polls.append((time.time() - t0, v["phase"], p.get("steps_done"), p.get("steps_total"), v.get("eta_s")))
+        if v["status"] in ("done", "failed", "cancelled"):
+            break
+        time.sleep(1.0)
+    return v, polls
+
+
+def phase_entries(polls):
+    """Seconds since submission at which each phase was first seen (known to ±1 s, the poll period)."""
+    entered = {}
+    for t, phase, *_ in polls:
+        entered.setdefault(phase, t)
+    return entered
+
+
+def eta_table(polls):
+    """The search ETA against the real remaining time: at 10, 25, 50, 75 and 90 % of the steps,
+    then the median and largest |error| over the polls with at least 30 s left. Lines of text."""
+    search = [(t, done, total, eta) for t, phase, done, total, eta in polls if phase == "search"]
+    if not search:
+        return ["no poll saw the search phase"]
+    after = [t for t, phase, *_ in polls if t > search[-1][0]]
+    search_end = after[0] if after else search[-1][0]
+    estimated = [(t, done / total, eta, search_end - t) for t, done, total, eta in search
+                 if eta is not None and total]
+    if not estimated:
+        return ["the search ended before the server could estimate it"]
+    lines = [f"search phase {search[0][0]:.0f} … {search_end:.0f} s after submission "
+             f"({search_end - search[0][0]:.0f} s), {len(estimated)} polls with an ETA; "
+             f"search end known to ±1 s (the poll period)",
+             "| progress | ETA s | real remaining s | ETA error |", "|---|---|---|---|"]
+    for q in (0.10, 0.25, 0.50, 0.75, 0.90):
+        t, share, eta, real = min(estimated, key=lambda e: abs(e[1] - q))
+        error = f"{100 * (eta - real) / real:+.0f} %" if real > 0 else "–"
+        lines.append(f"| {100 * share:.0f} % | {eta:.0f} | {real:.0f} | {error} |")
+    errors = sorted(abs(eta - real) / real for _, _, eta, real in estimated if real >= 30)
+    if errors:
+        lines.append(f"over {len(errors)} polls with at least 30 s left: median |error| "
+                     f"{100 * errors[len(errors) // 2]:.0f} %, largest {100 * errors[-1]:.0f} %")
+    return lines

@@ -9,7 +9,7 @@ schedules are bit-identical (they must be: every task is a pure function of the 
 Usage: python3 bench/served.py PART
   PART: waveN (`wave --passes N`, calibrated K*, case kf), or the path of a G-code program
         (bench/loopback.py, job_spec; FIRST=n keeps its first n lines)."""
-import json, os, subprocess, sys, tempfile, time, urllib.request
+import json, os, subprocess, sys, tempfile, urllib.request
 import loopback
 
 part = sys.argv[1]
@@ -24,39 +24,35 @@ def served(workers, d):
     srv, url = loopback.start_server(S, "--db", os.path.join(d, f"w{workers}.db"), "--local-workers",
                                      str(workers), "--worker-threads", "1", "--lease-secs", "60")
     try:
-        t0 = time.time()
-        req = urllib.request.Request(url + "/v1/jobs", data=json.dumps(spec).encode(),
-                                     headers={"content-type": "application/json"})
-        job = json.load(urllib.request.urlopen(req))
-        entered = {}
-        for _ in range(4 * 3600):  # at most four hours of polls, one a second
-            v = json.load(urllib.request.urlopen(url + "/v1/jobs/" + job["id"]))
-            entered.setdefault(v["phase"], time.time() - t0)
-            if v["status"] in ("done", "failed", "cancelled"):
-                break
-            time.sleep(1.0)
-        wall = time.time() - t0
+        v, polls = loopback.run_job(url, spec)
         assert v["status"] == "done", v
-        report = json.load(urllib.request.urlopen(url + "/v1/jobs/" + job["id"] + "/report"))
+        job = v["id"]
+        report = json.load(urllib.request.urlopen(url + "/v1/jobs/" + job + "/report"))
         schedule = urllib.request.urlopen(urllib.request.Request(
-            url + "/v1/jobs/" + job["id"] + "/schedule", headers={"accept": "text/csv"})).read()
+            url + "/v1/jobs/" + job + "/schedule", headers={"accept": "text/csv"})).read()
     finally:
         srv.terminate()
         srv.wait()
-    marks = [entered.get(p, wall) for p in ("search", "verify")]
+    wall = polls[-1][0]
+    entered = loopback.phase_entries(polls)
+    verify = entered.get("verify", wall)
+    marks = [min(entered.get("search", verify), verify), verify]  # a short search may go unseen
     phases = {"prepare": marks[0], "search": marks[1] - marks[0], "verify": wall - marks[1]}
-    return wall, phases, report, schedule
+    return wall, phases, report, schedule, polls
 
 
 with tempfile.TemporaryDirectory() as d:
     runs = {n: served(n, d) for n in (1, 2)}
-(w1, p1, r1, s1), (w2, p2, r2, s2) = runs[1], runs[2]
+(w1, p1, r1, s1, _), (w2, p2, r2, s2, _) = runs[1], runs[2]
 print(f"{part}: {r1['trajectory']['samples']} samples, case {spec['search']['case']}, "
       f"{r1['segments']['count']} segments; phases known to ±1 s (the poll period)")
-for n, (wall, phases, r, _) in runs.items():
+for n, (wall, phases, r, _, _) in runs.items():
     print(f"{n} worker(s) of one thread: wall {wall:.0f} s = prepare {phases['prepare']:.0f} + search "
           f"{phases['search']:.0f} + verify {phases['verify']:.0f} s; REF {r['ref']['mean_abs_um']:.4f} µm, "
           f"OGA {r['oga']['mean_abs_um']:.4f} µm, {r['oga']['improvement_pct']:.2f} %")
 print(f"2 workers against 1: wall {w1 / w2:.2f}×; prepare {p1['prepare'] / max(p2['prepare'], 1e-9):.2f}×, "
       f"search {p1['search'] / max(p2['search'], 1e-9):.2f}×, verify {p1['verify'] / max(p2['verify'], 1e-9):.2f}×")
 print("schedules bit-identical:", s1 == s2)
+for n, (*_, polls) in runs.items():
+    print(f"the search ETA with {n} worker(s) of one thread:")
+    print("\n".join(loopback.eta_table(polls)))
