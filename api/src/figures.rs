@@ -4,13 +4,27 @@
 //!
 //! The worker's verify task computes them from the true stitched run; the server stores them
 //! beside the report and draws the job page from them; `oga-worker run --plots` draws the same.
-//! Series are `f32`: plots need no more, and a 10-pass part stays a few MB.
+//! Series are `f32`: plots need no more, and a 10-pass part stays a few MB. A server does not
+//! store them: it draws a job's [`Plot`]s from them once, when it checks the verification, and
+//! keeps the drawings, whose size does not grow with the part.
 
 use oga_engine::axis::Axis;
 use oga_engine::search::Problem;
 use oga_engine::search::Schedule;
 use oga_engine::trajectory::{Machine, Run};
 use serde::{Deserialize, Serialize};
+
+/// One drawn plot of a job (`oga_plots`), as the server stores it for the job page.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Plot {
+    /// File stem, e.g. `contour-error`, `gains-y`.
+    pub name: String,
+    /// Title, shown in the SVG and beside it.
+    pub title: String,
+    /// The SVG document.
+    pub svg: String,
+}
 
 /// Everything a job page plots.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]

@@ -202,10 +202,11 @@ pub struct Accepted {
 /// a verify result carries the held-out figures and the gain activity the server checks. 3: a
 /// job's search options may name `preset: robust`. 4: the `calibrate` kind,
 /// `Lease::calibration_start` and `Lease::calibration_results`. 5: a segment result carries
-/// its safeguard).
+/// its safeguard. 6: a verify result carries no figures; the server draws the job's plots
+/// from its own simulation of the schedule).
 /// A server leases work only to workers of its own protocol, so a worker of another version
 /// is told so at its claim instead of taking a lease it cannot run.
-pub const WORKER_PROTOCOL: u32 = 5;
+pub const WORKER_PROTOCOL: u32 = 6;
 
 /// `POST /v1/leases`: a worker asks for work.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
@@ -224,7 +225,7 @@ pub struct ClaimRequest {
     /// The worker's [`WORKER_PROTOCOL`]; it must be the server's. Absent (a worker from before
     /// protocols) reads as 0 and is refused like any other.
     #[serde(default)]
-    #[schema(required = true, minimum = 5, maximum = 5)]
+    #[schema(required = true, minimum = 6, maximum = 6)]
     pub protocol: u32,
     /// Names this claim (1–64 letters, digits or `-`). A worker that gets no answer sends the
     /// claim again with the same key, and is answered with the lease that claim already
@@ -382,9 +383,10 @@ pub struct PreparedArtifact {
 pub struct VerifyArtifact {
     pub report: crate::report::Report,
     pub schedule: ScheduleDoc,
-    /// The series the job page plots.
+    /// The job page's plots, drawn by the server from its own simulation of the schedule when
+    /// it checks the verification (`oga_server::checks`); a worker sends none.
     #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub figures: Option<Box<crate::figures::Figures>>,
+    pub plots: Option<Vec<crate::figures::Plot>>,
     /// With a robustness task (`Lease::robustness_task`): the schedule on the perturbed models
     /// that task leaves to the verify; the report's robustness is then absent until the server
     /// joins the two.

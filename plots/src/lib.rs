@@ -7,7 +7,8 @@
 //! change against their limits (Fig. 10). Every plot has a title, axis labels and units.
 //!
 //! Long series are reduced to a min/max envelope of at most [`MAX_POINTS`] points per line, so
-//! peaks survive and a 10-pass part's page stays small.
+//! peaks survive and a page's size does not grow with the part (about 3 MB for five axes); a
+//! long part's worst windows are drawn again at full resolution.
 
 mod chart;
 
@@ -17,16 +18,7 @@ use oga_api::figures::{AxisFigures, Figures};
 /// Largest number of points drawn per line.
 pub const MAX_POINTS: usize = 2400;
 
-/// One drawn plot.
-#[derive(Clone, Debug, PartialEq)]
-pub struct Plot {
-    /// File stem, e.g. `contour-error`, `gains-y`.
-    pub name: String,
-    /// Title, shown in the SVG and beside it.
-    pub title: String,
-    /// The SVG document.
-    pub svg: String,
-}
+pub use oga_api::figures::Plot;
 
 const REF_COLOUR: (u8, u8, u8) = (214, 39, 40);
 const OGA_COLOUR: (u8, u8, u8) = (31, 119, 180);
@@ -35,9 +27,7 @@ const LIMIT_COLOUR: (u8, u8, u8) = (90, 90, 90);
 /// Every plot of a job, in page order.
 pub fn all(f: &Figures) -> Result<Vec<Plot>, String> {
     let mut plots = vec![contour_error(f)?];
-    if let Some(worst) = worst_window(f)? {
-        plots.push(worst);
-    }
+    plots.extend(worst_windows(f)?);
     plots.extend([histogram(f)?, feed(f)?, schedule(f)?]);
     for a in &f.axes {
         plots.push(gains(f, a)?);
@@ -82,39 +72,77 @@ fn contour_error(f: &Figures) -> Result<Plot, String> {
     chart::render("contour-error", title, vec![panel])
 }
 
-/// Samples of the full-resolution window of a long part's worst contour error.
+/// Samples of each full-resolution window of a long part.
 pub const WORST_WINDOW: usize = 1000;
 
-/// A part longer than [`MAX_POINTS`] samples is drawn as an envelope; this plot shows, at full
-/// resolution, the [`WORST_WINDOW`] samples around OGA's largest |ε_C|, REF beside it. `None` for
-/// a part short enough to be drawn whole.
-fn worst_window(f: &Figures) -> Result<Option<Plot>, String> {
+/// A part longer than [`MAX_POINTS`] samples is drawn as an envelope; these plots show two of
+/// its windows of [`WORST_WINDOW`] samples at full resolution, REF beside OGA: around OGA's
+/// largest |ε_C|, and, where it is another window, the one of the grid `k·WORST_WINDOW` where
+/// OGA's summed |ε_C| exceeds REF's most (none where OGA loses nowhere). Empty for a part short
+/// enough to be drawn whole.
+fn worst_windows(f: &Figures) -> Result<Vec<Plot>, String> {
     let n = f.s_mm.len();
     if n <= MAX_POINTS {
-        return Ok(None);
+        return Ok(vec![]);
     }
-    let Some(worst) = (0..n)
+    let mut plots = vec![];
+    let largest = (0..n)
         .filter(|&k| f.cutting[k])
-        .max_by(|&a, &b| f.eps_c_oga_um[a].abs().total_cmp(&f.eps_c_oga_um[b].abs()))
-    else {
-        return Ok(None);
+        .max_by(|&a, &b| f.eps_c_oga_um[a].abs().total_cmp(&f.eps_c_oga_um[b].abs()));
+    let mut shown = None;
+    if let Some(worst) = largest {
+        let from = worst.saturating_sub(WORST_WINDOW / 2).min(n - WORST_WINDOW);
+        let to = from + WORST_WINDOW;
+        let title = format!(
+            "Contour error at full resolution around OGA's largest |ε_C| ({})",
+            span(f, from, to)
+        );
+        plots.push(window(f, from, to, "contour-error-worst", &title)?);
+        shown = Some(from..to);
+    }
+    let excess = |from: usize| -> f64 {
+        (from..(from + WORST_WINDOW).min(n))
+            .filter(|&k| f.cutting[k])
+            .map(|k| f64::from(f.eps_c_oga_um[k].abs()) - f64::from(f.eps_c_ref_um[k].abs()))
+            .sum()
     };
-    let from = worst
-        .saturating_sub(WORST_WINDOW / 2)
-        .min(n - WORST_WINDOW.min(n));
-    let to = (from + WORST_WINDOW).min(n);
+    let lost = (0..n)
+        .step_by(WORST_WINDOW)
+        .map(|from| (from, excess(from)))
+        .filter(|&(_, e)| e > 0.0)
+        .max_by(|a, b| a.1.total_cmp(&b.1));
+    if let Some((from, _)) = lost {
+        let to = (from + WORST_WINDOW).min(n);
+        let overlaps = shown.is_some_and(|s| s.start < to && from < s.end);
+        if !overlaps {
+            let title = format!(
+                "Contour error at full resolution where OGA loses most against REF ({})",
+                span(f, from, to)
+            );
+            plots.push(window(f, from, to, "contour-error-loss", &title)?);
+        }
+    }
+    Ok(plots)
+}
+
+/// `samples a … b, t = … s`, for a title.
+fn span(f: &Figures, from: usize, to: usize) -> String {
+    format!(
+        "samples {from} … {}, t = {:.1} … {:.1} s",
+        to - 1,
+        from as f64 * f.ipo_period_s,
+        (to - 1) as f64 * f.ipo_period_s
+    )
+}
+
+/// REF and OGA's ε_C on samples `from..to`, every sample drawn.
+fn window(f: &Figures, from: usize, to: usize, name: &str, title: &str) -> Result<Plot, String> {
     let part = |v: &[f32]| -> Vec<f64> {
         (from..to)
             .map(|k| if f.cutting[k] { v[k] as f64 } else { f64::NAN })
             .collect()
     };
     let s: Vec<f64> = f.s_mm[from..to].iter().map(|&x| x as f64).collect();
-    let title = format!(
-        "Contour error at full resolution around OGA's largest |ε_C| (samples {from} … {}, t = {:.1} … {:.1} s)",
-        to - 1,
-        from as f64 * f.ipo_period_s,
-        (to - 1) as f64 * f.ipo_period_s
-    );
     let panel = Panel {
         x_label: "arc length s (mm)",
         y_label: "ε_C (µm)",
@@ -124,7 +152,7 @@ fn worst_window(f: &Figures) -> Result<Option<Plot>, String> {
         ],
         bars: vec![],
     };
-    chart::render("contour-error-worst", &title, vec![panel]).map(Some)
+    chart::render(name, title, vec![panel])
 }
 
 fn histogram(f: &Figures) -> Result<Plot, String> {

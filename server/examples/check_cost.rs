@@ -31,7 +31,7 @@ fn main() {
     let verified = serde_json::to_string(&VerifyArtifact {
         schedule: oga_worker::job::schedule_doc(&out.prepared.machine, &out.schedule),
         report: out.report,
-        figures: None,
+        plots: None,
         on_models: None,
     })
     .expect("verifications serialise");
@@ -42,7 +42,7 @@ fn main() {
             prepared: prepared_text,
         };
         let t = Instant::now();
-        check_delivery(&context, result).expect("an honest result passes");
+        check_delivery(&context, result.to_string()).expect("an honest result passes");
         t.elapsed().as_secs_f64()
     };
     let prepare_s = timed(TaskKind::Prepare, None, &prepared);

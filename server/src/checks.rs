@@ -12,6 +12,8 @@
 //! - [`check_figures`]: the report's headline figures are those of the schedule simulated once
 //!   more, by the server: REF and OGA mean |ε_C| and the improvement, the first held-out model
 //!   (the independent simulator), the held-out summary from its cases, and the gain activity.
+//!   Its two nominal runs give the series the server draws the job page's plots from, so a
+//!   page never shows what a worker drew.
 //! - [`check_lattice`]: the gain offsets a segment or a pre-pass delivers are lattice points of
 //!   the job's tuned axes whose gains lie in the profile's ranges.
 //!
@@ -22,6 +24,7 @@
 //! simulate and plan, which must not hold the write lock); the store then checks what it alone
 //! knows (segment plans, task counts, the other tasks' results).
 
+use oga_api::figures::Figures;
 use oga_api::report::Report;
 use oga_api::spec::JobSpec;
 use oga_api::wire::{PreparedArtifact, ScheduleDoc, TaskKind, VerifyArtifact, KP_UNIT};
@@ -172,26 +175,29 @@ pub fn check_plan(spec: &JobSpec, delivered: &Trajectory) -> Result<(), FieldErr
 }
 
 /// Simulates the schedule and `K*` once more, on the nominal model and on every held-out model,
-/// and checks the report's REF, OGA, improvement and held-out figures against them.
+/// and checks the report's REF, OGA, improvement and held-out figures against them. Returns the
+/// series of those two nominal runs that the job page plots: the server draws them itself.
 pub fn check_figures(
     spec: &JobSpec,
     prepared: &PreparedArtifact,
     schedule: &ScheduleDoc,
     report: &Report,
-) -> Result<(), FieldError> {
+) -> Result<Figures, FieldError> {
     let profile = spec.validate()?;
     let tool = spec.tool(&profile)?;
+    let problem = Problem::new(
+        &profile,
+        &spec.search,
+        &prepared.tuned,
+        prepared.reference_gains,
+    );
     let machine = spec.machine(profile, tool, prepared.trajectory.clone())?;
     let cutting = &machine.trajectory.cutting;
-    let reference = machine
-        .simulate_constant(prepared.reference_gains)
-        .contour_summary(cutting)
-        .mean_abs_um;
+    let reference_run = machine.simulate_constant(prepared.reference_gains);
+    let reference = reference_run.contour_summary(cutting).mean_abs_um;
     let gains = schedule_gains(schedule);
-    let oga = machine
-        .simulate(|k| gains[k.min(gains.len() - 1)])
-        .contour_summary(cutting)
-        .mean_abs_um;
+    let oga_run = machine.simulate(|k| gains[k.min(gains.len() - 1)]);
+    let oga = oga_run.contour_summary(cutting).mean_abs_um;
     let improvement = improvement_pct(reference, oga);
     let mut figures = vec![
         (
@@ -238,7 +244,13 @@ pub fn check_figures(
             ));
         }
     }
-    Ok(())
+    Ok(Figures::of(
+        &machine,
+        &problem,
+        &gains,
+        &reference_run,
+        &oga_run,
+    ))
 }
 
 /// The held-out figures of a report beside the server's own, as (field, reported, server's):
@@ -359,9 +371,11 @@ pub enum Refusal {
     Server(String),
 }
 
-/// Runs the checks of [`TaskContext::kind`]'s result that need the engine (see the module docs).
-/// A result that does not parse passes here: the store names its field.
-pub fn check_delivery(context: &TaskContext, result: &str) -> Result<(), Refusal> {
+/// Runs the checks of [`TaskContext::kind`]'s result that need the engine (see the module docs)
+/// and returns what the store keeps: the result as delivered, but for a verification, which
+/// gets the job page's plots drawn from the server's own runs ([`VerifyArtifact::plots`]). A
+/// result that does not parse passes here unchanged: the store names its field.
+pub fn check_delivery(context: &TaskContext, result: String) -> Result<String, Refusal> {
     let corrupt = |what: &str, e: &dyn std::fmt::Display| Refusal::Server(format!("{what}: {e}"));
     let spec = JobSpec::from_json(&context.spec).map_err(|e| corrupt("the job's spec", &e))?;
     let profile = spec.validate().map_err(|e| corrupt("the job's spec", &e))?;
@@ -373,49 +387,60 @@ pub fn check_delivery(context: &TaskContext, result: &str) -> Result<(), Refusal
                 .map_err(|e| corrupt("the prepared artefact", &e))?,
         ),
     };
-    fits(context.kind, &spec, &profile, prepared.as_ref(), result).map_err(Refusal::Invalid)
+    let figures = fits(context.kind, &spec, &profile, prepared.as_ref(), &result)
+        .map_err(Refusal::Invalid)?;
+    let (Some(figures), Some(mut verified)) = (figures, parsed::<VerifyArtifact>(&result)) else {
+        return Ok(result);
+    };
+    let plots = oga_plots::all(&figures).map_err(|e| Refusal::Server(format!("the plots: {e}")))?;
+    verified.plots = Some(plots);
+    Ok(serde_json::to_string(&verified).expect("verifications serialise"))
 }
 
 /// [`check_delivery`] on what the server has read: `prepared` is `Some` for every task but
-/// `calibrate` and `prepare`.
+/// `calibrate` and `prepare`. A verification's are the series of the server's own runs of REF
+/// and the schedule, `None` for every other task.
 fn fits(
     kind: TaskKind,
     spec: &JobSpec,
     profile: &MachineProfile,
     prepared: Option<&PreparedArtifact>,
     result: &str,
-) -> Result<(), FieldError> {
+) -> Result<Option<Figures>, FieldError> {
     let problem =
         |p: &PreparedArtifact| Problem::new(profile, &spec.search, &p.tuned, p.reference_gains);
     let prepared = || prepared.expect("read by check_delivery");
     match kind {
         TaskKind::Calibrate => {
             let Some(descent) = parsed::<Descent>(result) else {
-                return Ok(());
+                return Ok(None);
             };
             check_descent(profile, &descent)?;
-            check_descent_of_spec(spec, profile, &descent)
+            check_descent_of_spec(spec, profile, &descent)?;
+            Ok(None)
         }
         TaskKind::Prepare => {
             let Some(delivered) = parsed::<PreparedArtifact>(result) else {
-                return Ok(());
+                return Ok(None);
             };
             check_plan(spec, &delivered.trajectory)?;
             let p = problem(&delivered);
             check_lattice(&p, profile, [&delivered.restart], |_| {
                 "result.restart".into()
-            })
+            })?;
+            Ok(None)
         }
         TaskKind::Prepass => {
             let Some(outcome) = parsed::<PrepassOutcome>(result) else {
-                return Ok(());
+                return Ok(None);
             };
             let p = problem(prepared());
-            check_lattice(&p, profile, [&outcome.restart], |_| "result.restart".into())
+            check_lattice(&p, profile, [&outcome.restart], |_| "result.restart".into())?;
+            Ok(None)
         }
         TaskKind::Segment => {
             let Some(done) = parsed::<SegmentResult>(result) else {
-                return Ok(());
+                return Ok(None);
             };
             let prepared = prepared();
             let p = problem(prepared);
@@ -433,12 +458,18 @@ fn fits(
                     },
                 ));
             }
-            Ok(())
+            Ok(None)
         }
         TaskKind::Verify => {
             let Some(verified) = parsed::<VerifyArtifact>(result) else {
-                return Ok(());
+                return Ok(None);
             };
+            if verified.plots.is_some() {
+                return Err(FieldError::new(
+                    "result.plots",
+                    "are the server's to draw from its own simulation of the schedule; a worker sends none",
+                ));
+            }
             let prepared = prepared();
             check_schedule(&verified.schedule, profile, &prepared.trajectory)
                 .map_err(|e| e.within("result"))?;
@@ -449,11 +480,12 @@ fn fits(
                 ));
             }
             check_figures(spec, prepared, &verified.schedule, &verified.report)
+                .map(Some)
                 .map_err(|e| e.within("result"))
         }
         // Means on the perturbed models: checked for shape by the store; replaying them is the
         // robustness task itself (ARCHITECTURE.md, "Trust boundary").
-        TaskKind::Reference | TaskKind::Robustness => Ok(()),
+        TaskKind::Reference | TaskKind::Robustness => Ok(None),
     }
 }
 

@@ -253,7 +253,7 @@ fn verified(n: usize) -> String {
     serde_json::to_string(&VerifyArtifact {
         report,
         schedule,
-        figures: None,
+        plots: None,
         on_models: None,
     })
     .unwrap()

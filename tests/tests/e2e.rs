@@ -604,10 +604,28 @@ fn bad_requests_get_their_own_problem_and_the_server_stays_up() {
         }
     }
     // An oversized body is refused from its Content-Length, before it is read.
-    let problem = oversized_post(&server.url, "client-secret");
+    let problem = oversized_post(&server.url, "/v1/jobs", "client-secret", 40 << 20);
     assert!(problem.starts_with("HTTP/1.1 413"), "{problem}");
     assert!(
         problem.contains("application/problem+json") && problem.contains("\"status\":413"),
+        "{problem}"
+    );
+    // A worker's delivery may be larger (a long part's trajectory or schedule), up to its own
+    // bound: 40 MiB is read (and answered as a stale lease), 129 MiB refused unread.
+    let complete = format!("/v1/leases/{}/complete", "0".repeat(64));
+    let big = format!(r#"{{"attempt": 1, "result": "{}"}}"#, "x".repeat(40 << 20));
+    let r = http
+        .post(format!("{}{complete}", server.url))
+        .bearer_auth("worker-secret")
+        .header("content-type", "application/json")
+        .body(big)
+        .send()
+        .unwrap();
+    assert_eq!(r.status().as_u16(), 409, "a 40 MiB delivery is read");
+    let problem = oversized_post(&server.url, &complete, "worker-secret", 129 << 20);
+    assert!(problem.starts_with("HTTP/1.1 413"), "{problem}");
+    assert!(
+        problem.contains(&format!("exceeds {} bytes", 128 << 20)),
         "{problem}"
     );
     // Client token on a worker endpoint, and a lease that does not exist.
@@ -731,15 +749,15 @@ fn listing_filters_by_status_and_pages() {
 
 /// Posts headers announcing a 40 MiB job body over a raw socket and returns the server's answer,
 /// which comes before any of the body is sent.
-fn oversized_post(url: &str, token: &str) -> String {
+/// A POST to `path` that announces `length` bytes and sends none of them: the answer's head.
+fn oversized_post(url: &str, path: &str, token: &str, length: usize) -> String {
     use std::io::{Read, Write};
     let addr = url.trim_start_matches("http://");
     let mut stream = std::net::TcpStream::connect(addr).unwrap();
     stream
         .set_read_timeout(Some(Duration::from_secs(10)))
         .unwrap();
-    let length = 40 * 1024 * 1024;
-    write!(stream, "POST /v1/jobs HTTP/1.1\r\nHost: {addr}\r\nAuthorization: Bearer {token}\r\nContent-Type: application/json\r\nContent-Length: {length}\r\n\r\n").unwrap();
+    write!(stream, "POST {path} HTTP/1.1\r\nHost: {addr}\r\nAuthorization: Bearer {token}\r\nContent-Type: application/json\r\nContent-Length: {length}\r\n\r\n").unwrap();
     let mut answer = vec![0; 4096];
     let n = stream.read(&mut answer).unwrap_or(0);
     String::from_utf8_lossy(&answer[..n]).to_string()

@@ -90,6 +90,14 @@ fn held_out_dropped(v: &mut Value, _: &str) {
     v["report"].as_object_mut().unwrap().remove("held_out");
 }
 
+fn plots_of_its_own(v: &mut Value, _: &str) {
+    v["plots"] = serde_json::json!([{
+        "name": "contour-error",
+        "title": "OGA wins everywhere",
+        "svg": "<svg xmlns=\"http://www.w3.org/2000/svg\"></svg>"
+    }]);
+}
+
 fn tuned_x_c(v: &mut Value, _: &str) {
     v["report"]["search"]["tuned_axes"] = serde_json::json!(["x", "c"]);
 }
@@ -219,6 +227,11 @@ fn tampers(kind: TaskKind) -> &'static [Tamper] {
                 "tuned axes [x,c]",
                 tuned_x_c,
                 "result.report.search.tuned_axes",
+            ),
+            (
+                "plots drawn by the worker",
+                plots_of_its_own,
+                "result.plots",
             ),
         ],
         TaskKind::Reference | TaskKind::Robustness => &[],

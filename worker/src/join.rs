@@ -682,7 +682,7 @@ fn compute(
             let artifact = VerifyArtifact {
                 report: outcome.report.clone(),
                 schedule: job::schedule_doc(&outcome.prepared.machine, &outcome.schedule),
-                figures: Some(Box::new(outcome.figures())),
+                plots: None,
                 on_models: outcome.on_models.clone(),
             };
             Ok(Computed::Result(

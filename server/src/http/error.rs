@@ -1,7 +1,7 @@
 //! The API's one error type: each variant documents its status, and every one becomes an
 //! `application/problem+json` answer (RFC 9457) with a `detail` and, for a bad field, `field`.
 
-use super::extract::{MAX_BODY_BYTES, MAX_URI_BYTES};
+use super::extract::MAX_URI_BYTES;
 use crate::store::StoreError;
 use axum::http::{header, HeaderValue, StatusCode};
 use axum::response::{IntoResponse, Response};
@@ -32,9 +32,9 @@ pub enum ApiError {
     /// 409: the job's result is not ready.
     #[error("{0}")]
     NotReady(String),
-    /// 413.
-    #[error("the body exceeds {MAX_BODY_BYTES} bytes")]
-    TooLarge,
+    /// 413: the body exceeds the route's `limit`, bytes.
+    #[error("the body exceeds {limit} bytes")]
+    TooLarge { limit: usize },
     /// 405: the route exists, the method does not.
     #[error("this method is not allowed here")]
     MethodNotAllowed,
@@ -69,7 +69,7 @@ impl ApiError {
             ApiError::Forbidden => StatusCode::FORBIDDEN,
             ApiError::NotFound(_) => StatusCode::NOT_FOUND,
             ApiError::StaleLease | ApiError::NotReady(_) => StatusCode::CONFLICT,
-            ApiError::TooLarge => StatusCode::PAYLOAD_TOO_LARGE,
+            ApiError::TooLarge { .. } => StatusCode::PAYLOAD_TOO_LARGE,
             ApiError::MethodNotAllowed => StatusCode::METHOD_NOT_ALLOWED,
             ApiError::UriTooLong => StatusCode::URI_TOO_LONG,
             ApiError::Unavailable(_) => StatusCode::SERVICE_UNAVAILABLE,
@@ -86,7 +86,7 @@ impl ApiError {
             ApiError::NotFound(_) => "not-found",
             ApiError::StaleLease => "stale-lease",
             ApiError::NotReady(_) => "not-ready",
-            ApiError::TooLarge => "body-too-large",
+            ApiError::TooLarge { .. } => "body-too-large",
             ApiError::MethodNotAllowed => "method-not-allowed",
             ApiError::UriTooLong => "uri-too-long",
             ApiError::IdempotencyConflict => "idempotency-conflict",

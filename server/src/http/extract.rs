@@ -13,8 +13,12 @@ use axum::middleware::Next;
 use axum::response::Response;
 use serde::de::DeserializeOwned;
 
-/// Largest request body accepted, bytes.
+/// Largest request body accepted, bytes; but [`MAX_DELIVERY_BYTES`] for a task's result.
 pub const MAX_BODY_BYTES: usize = 32 * 1024 * 1024;
+/// Largest task result a worker may deliver (`POST /v1/leases/{token}/complete`), bytes. A
+/// delivery grows with the part: a prepared trajectory is about 120 bytes per sample and a
+/// verified schedule about 100, so a 30-minute part (300 000 samples) delivers some 36 MB.
+pub const MAX_DELIVERY_BYTES: usize = 128 * 1024 * 1024;
 /// Largest request URI accepted, bytes.
 pub const MAX_URI_BYTES: usize = 8 * 1024;
 /// A body up to this size is read without waiting for a permit, bytes.
@@ -22,14 +26,15 @@ pub const SMALL_BODY_BYTES: u64 = 1024 * 1024;
 /// Larger bodies read at once.
 pub const BODY_PERMITS: usize = 4;
 
-/// A JSON body whose every rejection is a problem naming the field.
-pub struct Json<T>(pub T);
+/// A JSON body of at most `LIMIT` bytes whose every rejection is a problem naming the field.
+/// A route with a larger `LIMIT` than [`MAX_BODY_BYTES`] also needs its own `DefaultBodyLimit`.
+pub struct Json<T, const LIMIT: usize = MAX_BODY_BYTES>(pub T);
 
-impl<T: DeserializeOwned> FromRequest<AppState> for Json<T> {
+impl<T: DeserializeOwned, const LIMIT: usize> FromRequest<AppState> for Json<T, LIMIT> {
     type Rejection = ApiError;
 
     async fn from_request(req: Request, state: &AppState) -> Result<Self, Self::Rejection> {
-        let bytes = body_bytes(req, state).await?;
+        let bytes = body_bytes(req, state, LIMIT).await?;
         parse_json(&bytes).map(Json)
     }
 }
@@ -93,10 +98,10 @@ fn announced_length(headers: &HeaderMap) -> Option<u64> {
         .and_then(|v| v.parse::<u64>().ok())
 }
 
-/// Refuses an announced oversized body before any of it is read.
-pub fn refuse_announced_oversize(headers: &HeaderMap) -> Result<(), ApiError> {
-    if announced_length(headers).is_some_and(|n| n > MAX_BODY_BYTES as u64) {
-        return Err(ApiError::TooLarge);
+/// Refuses a body announced longer than `limit` bytes before any of it is read.
+pub fn refuse_announced_oversize(headers: &HeaderMap, limit: usize) -> Result<(), ApiError> {
+    if announced_length(headers).is_some_and(|n| n > limit as u64) {
+        return Err(ApiError::TooLarge { limit });
     }
     Ok(())
 }
@@ -105,8 +110,9 @@ pub fn refuse_announced_oversize(headers: &HeaderMap) -> Result<(), ApiError> {
 pub async fn body_permit(
     state: &AppState,
     headers: &HeaderMap,
+    limit: usize,
 ) -> Result<Option<tokio::sync::OwnedSemaphorePermit>, ApiError> {
-    refuse_announced_oversize(headers)?;
+    refuse_announced_oversize(headers, limit)?;
     if announced_length(headers).is_some_and(|n| n <= SMALL_BODY_BYTES) {
         return Ok(None);
     }
@@ -119,12 +125,13 @@ pub async fn body_permit(
     Ok(Some(permit))
 }
 
-/// Reads a whole body within [`MAX_BODY_BYTES`], holding a permit while it is large.
-pub async fn body_bytes(req: Request, state: &AppState) -> Result<Bytes, ApiError> {
-    let _permit = body_permit(state, req.headers()).await?;
+/// Reads a whole body within `limit` bytes (the route's `DefaultBodyLimit` enforces it while
+/// reading), holding a permit while it is large.
+pub async fn body_bytes(req: Request, state: &AppState, limit: usize) -> Result<Bytes, ApiError> {
+    let _permit = body_permit(state, req.headers(), limit).await?;
     Bytes::from_request(req, &()).await.map_err(|e| {
         if e.status() == StatusCode::PAYLOAD_TOO_LARGE {
-            ApiError::TooLarge
+            ApiError::TooLarge { limit }
         } else {
             ApiError::Malformed(e.body_text())
         }

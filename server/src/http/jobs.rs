@@ -1,6 +1,6 @@
 //! The client side of the API: submit, list, show and cancel jobs; their schedules and reports.
 
-use super::extract::{body_bytes, body_permit, parse_json, Path, Query};
+use super::extract::{body_bytes, body_permit, parse_json, Path, Query, MAX_BODY_BYTES};
 use super::{ApiError, AppState, BrowserAuth, ClientAuth};
 use crate::progress::SearchProgress;
 use crate::store::{content_hash, JobRow, NewJob, Store};
@@ -138,10 +138,10 @@ pub(crate) async fn submit(
         });
     }
     let body = if is_multipart(&headers) {
-        let _permit = body_permit(&state, &headers).await?;
+        let _permit = body_permit(&state, &headers, MAX_BODY_BYTES).await?;
         super::upload::spec_from_form(req).await?
     } else {
-        body_bytes(req, &state).await?.to_vec()
+        body_bytes(req, &state, MAX_BODY_BYTES).await?.to_vec()
     };
     // Validation plans programs and checks a custom profile's stability: off the async threads.
     let ValidSpec {

@@ -2,7 +2,7 @@
 //! release it, fetch artefacts. Every request after the claim names its lease (token and
 //! attempt); the store refuses (409) anything from a lease that is no longer current.
 
-use super::extract::{Json, Path};
+use super::extract::{Json, Path, MAX_DELIVERY_BYTES};
 use super::{ApiError, AppState, WorkerAuth};
 use axum::extract::State;
 use axum::http::{header, StatusCode};
@@ -203,7 +203,7 @@ pub(crate) async fn complete(
     State(state): State<AppState>,
     _: WorkerAuth,
     Path(token): Path<String>,
-    Json(c): Json<Complete>,
+    Json(c): Json<Complete, MAX_DELIVERY_BYTES>,
 ) -> Result<axum::Json<Accepted>, ApiError> {
     check_token(&token)?;
     let context = state
@@ -213,16 +213,15 @@ pub(crate) async fn complete(
         .ok_or(ApiError::StaleLease)?;
     // Planning and simulating take seconds on a long part: on a blocking thread, before the
     // store's write transaction.
-    let result = tokio::task::spawn_blocking(move || {
-        crate::checks::check_delivery(&context, &c.result).map(|()| c.result)
-    })
-    .await
-    .map_err(|e| ApiError::Internal(format!("result check: {e}")))?
-    .map_err(|refusal| match refusal {
-        crate::checks::Refusal::Invalid(e) => ApiError::from(e),
-        // Answered 500, which the worker retries: the task is not failed for the server's fault.
-        crate::checks::Refusal::Server(e) => ApiError::Internal(e),
-    })?;
+    let result =
+        tokio::task::spawn_blocking(move || crate::checks::check_delivery(&context, c.result))
+            .await
+            .map_err(|e| ApiError::Internal(format!("result check: {e}")))?
+            .map_err(|refusal| match refusal {
+                crate::checks::Refusal::Invalid(e) => ApiError::from(e),
+                // Answered 500, which the worker retries: the task is not failed for the server's fault.
+                crate::checks::Refusal::Server(e) => ApiError::Internal(e),
+            })?;
     state.store.complete(&token, c.attempt, &result).await?;
     Ok(axum::Json(Accepted { accepted: true }))
 }

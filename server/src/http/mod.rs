@@ -23,7 +23,7 @@ pub use auth::Tokens;
 pub(crate) use auth::{BrowserAuth, ClientAuth, MetricsAuth, WorkerAuth};
 pub use error::ApiError;
 pub(crate) use extract::{Path, Query};
-pub use extract::{MAX_BODY_BYTES, MAX_URI_BYTES};
+pub use extract::{MAX_BODY_BYTES, MAX_DELIVERY_BYTES, MAX_URI_BYTES};
 pub(crate) use jobs::{job_row_or_404, parse_cursor};
 pub use jobs::{validated_spec, view, ValidSpec};
 
@@ -65,7 +65,10 @@ pub fn router(state: AppState) -> Router {
         .route("/v1/jobs/{id}/report", get(jobs::report))
         .route("/v1/leases", post(leases::claim))
         .route("/v1/leases/{token}/heartbeat", post(leases::heartbeat))
-        .route("/v1/leases/{token}/complete", post(leases::complete))
+        .route(
+            "/v1/leases/{token}/complete",
+            post(leases::complete).layer(DefaultBodyLimit::max(MAX_DELIVERY_BYTES)),
+        )
         .route("/v1/leases/{token}/fail", post(leases::fail))
         .route("/v1/leases/{token}/release", post(leases::release))
         .route("/v1/artifacts/{hash}", get(leases::artifact))

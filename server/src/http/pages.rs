@@ -8,7 +8,7 @@
 use super::{job_row_or_404, parse_cursor, view, ApiError, AppState, BrowserAuth, Path, Query};
 use axum::extract::State;
 use axum::response::Html;
-use oga_api::figures::Figures;
+use oga_api::figures::{Figures, Plot};
 use oga_api::report::Report;
 use oga_api::wire::{JobStatus, JobView};
 use serde::Deserialize;
@@ -648,7 +648,12 @@ pub(crate) async fn job(
         None => body.push_str("<p>This job finished before plots existed.</p>"),
         Some(hash) => {
             let bytes = load(hash).await?;
+            // The plots the server drew when it checked the verification; a job verified before
+            // protocol 6 stored the series instead, drawn here.
             let plots = tokio::task::spawn_blocking(move || {
+                if let Ok(plots) = serde_json::from_slice::<Vec<Plot>>(&bytes) {
+                    return Ok(plots);
+                }
                 let figures: Figures = serde_json::from_slice(&bytes).map_err(|e| e.to_string())?;
                 oga_plots::all(&figures)
             })

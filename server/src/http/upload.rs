@@ -114,7 +114,9 @@ fn invalid(field: &str, message: &str) -> ApiError {
 
 fn multipart_error(e: axum::extract::multipart::MultipartError) -> ApiError {
     if e.status() == StatusCode::PAYLOAD_TOO_LARGE {
-        ApiError::TooLarge
+        ApiError::TooLarge {
+            limit: super::MAX_BODY_BYTES,
+        }
     } else {
         ApiError::Malformed(format!("multipart body: {}", e.body_text()))
     }

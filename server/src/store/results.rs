@@ -541,7 +541,7 @@ impl Store {
             .map_err(|e| StoreError::Corrupt(format!("result {hash} of the {kind} task: {e}")))
     }
 
-    /// Stores a verification as the job's report, schedule and figures and ends the job. With a
+    /// Stores a verification as the job's report, schedule and plots and ends the job. With a
     /// robustness task (its `share`, checked against the verification), the report's robustness is
     /// first joined from REF and the schedule on the perturbed models: the reference task's, the
     /// robustness task's and the verify's own.
@@ -571,9 +571,9 @@ impl Store {
         let schedule = serde_json::to_string(&verified.schedule).expect("schedules serialise");
         let schedule_hash =
             Self::put_artifact(tx, "application/json", schedule.as_bytes(), now).await?;
-        let figures_hash = match &verified.figures {
-            Some(f) => {
-                let body = serde_json::to_string(f).expect("figures serialise");
+        let figures_hash = match &verified.plots {
+            Some(plots) => {
+                let body = serde_json::to_string(plots).expect("plots serialise");
                 Some(Self::put_artifact(tx, "application/json", body.as_bytes(), now).await?)
             }
             None => None,

@@ -122,7 +122,8 @@ pub struct ResultHashes {
     pub report: String,
     #[sqlx(rename = "schedule_hash")]
     pub schedule: String,
-    /// `None` for jobs finished before figures existed.
+    /// The job page's plots as the server drew them (for a job verified before protocol 6,
+    /// the series it drew them from); `None` for jobs finished before figures existed.
     #[sqlx(rename = "figures_hash")]
     pub figures: Option<String>,
 }
