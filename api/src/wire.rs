@@ -116,6 +116,16 @@ pub struct Progress {
     pub steps_total: u64,
 }
 
+/// Tasks of the job's current phase ([`TaskKind::phase`]; every task once it is finished):
+/// how many are done and how many there are so far. A phase's count can grow while it runs:
+/// the prepare task is made when the last calibrate task is done, the pre-passes by it.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize, utoipa::ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct PhaseTasks {
+    pub done: u64,
+    pub total: u64,
+}
+
 /// Links of a job.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 #[serde(deny_unknown_fields)]
@@ -141,6 +151,10 @@ pub struct JobView {
     pub case: oga_engine::search::Case,
     pub priority: i64,
     pub progress: Progress,
+    /// Tasks of the current phase, done and in all: the progress of the prepare and verify
+    /// phases, whose steps `progress` does not count.
+    #[serde(default)]
+    pub phase_tasks: PhaseTasks,
     /// Estimated seconds until the search phase ends (the verify after it is not included),
     /// when it can be estimated: the larger of the steps left at the job's rate since its first
     /// segment started and the longest unfinished segment at one task's rate.
@@ -188,6 +202,18 @@ pub enum TaskKind {
 }
 
 words!(TaskKind { Calibrate => "calibrate", Prepare => "prepare", Prepass => "prepass", Reference => "reference", Segment => "segment", Verify => "verify", Robustness => "robustness" });
+
+impl TaskKind {
+    /// The job phase this kind of task is the work of: the phase ends when its tasks are done
+    /// (the reference task, queued with the pre-passes, is waited for by the verify).
+    pub fn phase(self) -> Phase {
+        match self {
+            TaskKind::Calibrate | TaskKind::Prepare | TaskKind::Prepass => Phase::Prepare,
+            TaskKind::Reference | TaskKind::Segment => Phase::Search,
+            TaskKind::Verify | TaskKind::Robustness => Phase::Verify,
+        }
+    }
+}
 
 /// The answer to a delivery (complete, fail, release).
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]

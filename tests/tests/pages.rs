@@ -24,6 +24,9 @@ fn finished_job(name: &str, options: ServerOptions) -> (TestServer, Vec<TestWork
     let job = server.client().submit_json(&spec, None).unwrap();
     let done = wait_final(&server.client(), &job.id, 2 * MINUTE);
     assert_eq!(done.status, JobStatus::Done, "{done:?}");
+    // Prepare, three segments, the reference and the verify at least: every one done.
+    let tasks = done.phase_tasks;
+    assert!(tasks.done == tasks.total && tasks.total >= 6, "{tasks:?}");
     (server, workers, job.id)
 }
 
@@ -92,6 +95,10 @@ fn the_queue_page_lists_a_submitted_job_with_its_progress() {
     assert!(row.contains("queued"), "{row}");
     assert!(row.contains("<progress value=\"0\""), "{row}");
     assert!(row.contains("0 / 0 steps"), "{row}");
+    // Its gains given, the job calibrates nothing: its one task so far is the prepare task.
+    assert!(row.contains("prepare: 0 of 1 tasks done"), "{row}");
+    let view = server.client().job(&job.id).unwrap();
+    assert_eq!((view.phase_tasks.done, view.phase_tasks.total), (0, 1));
     assert!(
         row.contains(&format!("/jobs/{}?token=client-secret", job.id)),
         "links carry the token: {row}"

@@ -15,6 +15,7 @@ use serde::Deserialize;
 /// The JSON of a job row.
 pub async fn view(store: &Store, row: &JobRow) -> Result<JobView, ApiError> {
     let progress = store.progress(&row.id).await?;
+    let phase_tasks = store.phase_tasks(&row.id, row.phase).await?;
     let (done, total) = (progress.done, progress.total.max(row.steps_total));
     let status = row.status;
     // The search phase's own rates: the prepare phase (planning, calibration, pre-pass), which
@@ -36,6 +37,7 @@ pub async fn view(store: &Store, row: &JobRow) -> Result<JobView, ApiError> {
             steps_done: done as u64,
             steps_total: total as u64,
         },
+        phase_tasks,
         eta_s,
         ref_mean_abs_um: row.ref_mean_um,
         oga_mean_abs_um: row.oga_mean_um,

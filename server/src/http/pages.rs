@@ -10,7 +10,7 @@ use axum::extract::State;
 use axum::response::Html;
 use oga_api::figures::{Figures, Plot};
 use oga_api::report::Report;
-use oga_api::wire::{JobStatus, JobView};
+use oga_api::wire::{JobStatus, JobView, Phase};
 use serde::Deserialize;
 use std::fmt::Write;
 
@@ -140,8 +140,13 @@ fn progress_cell(v: &JobView) -> String {
     let eta = v
         .eta_s
         .map_or_else(String::new, |e| format!(", ETA {:.0} s", e.ceil()));
+    let tasks = &v.phase_tasks;
+    let phase = match v.phase {
+        Phase::Finished => String::new(),
+        phase => format!("{phase}: {} of {} tasks done · ", tasks.done, tasks.total),
+    };
     format!(
-        "<progress value=\"{}\" max=\"{}\"></progress> {} / {} steps{eta}",
+        "{phase}<progress value=\"{}\" max=\"{}\"></progress> {} / {} steps{eta}",
         p.steps_done,
         p.steps_total.max(1),
         p.steps_done,

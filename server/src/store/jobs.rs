@@ -3,7 +3,7 @@
 use super::rows::{JobRow, NewJob, ResultHashes, JOB_COLUMNS};
 use super::{Result, Store, StoreError};
 use crate::progress::SearchProgress;
-use oga_api::wire::JobStatus;
+use oga_api::wire::{JobStatus, Phase, PhaseTasks, TaskKind};
 use oga_api::workflow::{self, Step};
 
 impl Store {
@@ -120,6 +120,28 @@ impl Store {
             busy_ms,
             longest_left,
         })
+    }
+
+    /// Tasks of a job in `phase` ([`TaskKind::phase`]; every task for a finished job): how many
+    /// are done and how many there are.
+    pub async fn phase_tasks(&self, job_id: &str, phase: Phase) -> Result<PhaseTasks> {
+        let kinds: Vec<(String, i64, i64)> = sqlx::query_as(
+            "SELECT kind, CAST(SUM(CASE WHEN state = 'done' THEN 1 ELSE 0 END) AS BIGINT), \
+             CAST(COUNT(*) AS BIGINT) FROM tasks WHERE job_id = $1 GROUP BY kind",
+        )
+        .bind(job_id)
+        .fetch_all(&self.reader)
+        .await?;
+        let in_phase = |kind: &str| {
+            phase == Phase::Finished || TaskKind::parse(kind).is_some_and(|k| k.phase() == phase)
+        };
+        Ok(kinds.iter().filter(|(kind, ..)| in_phase(kind)).fold(
+            PhaseTasks::default(),
+            |sum, &(_, done, total)| PhaseTasks {
+                done: sum.done + done.max(0) as u64,
+                total: sum.total + total.max(0) as u64,
+            },
+        ))
     }
 
     /// Cancels a job that is not finished; its queued and blocked tasks are cancelled at once,
