@@ -229,10 +229,12 @@ pub struct Accepted {
 /// job's search options may name `preset: robust`. 4: the `calibrate` kind,
 /// `Lease::calibration_start` and `Lease::calibration_results`. 5: a segment result carries
 /// its safeguard. 6: a verify result carries no figures; the server draws the job's plots
-/// from its own simulation of the schedule).
+/// from its own simulation of the schedule. 7: a pre-pass result carries each start's error
+/// held on the whole part where the plan has anchored seams, and a job with inner seams has a
+/// robustness task).
 /// A server leases work only to workers of its own protocol, so a worker of another version
 /// is told so at its claim instead of taking a lease it cannot run.
-pub const WORKER_PROTOCOL: u32 = 6;
+pub const WORKER_PROTOCOL: u32 = 7;
 
 /// `POST /v1/leases`: a worker asks for work.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
@@ -251,7 +253,7 @@ pub struct ClaimRequest {
     /// The worker's [`WORKER_PROTOCOL`]; it must be the server's. Absent (a worker from before
     /// protocols) reads as 0 and is refused like any other.
     #[serde(default)]
-    #[schema(required = true, minimum = 6, maximum = 6)]
+    #[schema(required = true, minimum = 7, maximum = 7)]
     pub protocol: u32,
     /// Names this claim (1–64 letters, digits or `-`). A worker that gets no answer sends the
     /// claim again with the same key, and is answered with the lease that claim already

@@ -9,7 +9,8 @@ use oga_engine::profile::MachineProfile;
 use oga_engine::search::independent_boundaries;
 use oga_engine::search::{check_constraints, stitch_offsets};
 use oga_engine::search::{
-    combine_prepasses, member_prepass, prepass, prepass_restart, prepass_searches, PrepassOutcome,
+    chosen_start, combine_prepasses, member_prepass, prepass, prepass_restart, prepass_searches,
+    rests_inside_cutting, PrepassOutcome,
 };
 use oga_engine::search::{
     holding_reference, is_whole_piece, piece_error_um, safeguarded, segment_error_um,
@@ -416,6 +417,10 @@ fn the_pre_pass_restarts_where_the_search_of_the_first_run_did_best() {
         .copied()
         .fold(f64::INFINITY, f64::min);
     assert_eq!(outcome.first_run_um[outcome.chosen], best, "{outcome:?}");
+    assert!(
+        outcome.held_um.is_empty(),
+        "a plan that rests only between passes scores no start held: {outcome:?}"
+    );
     if outcome.chosen == 0 {
         assert_eq!(outcome.restart, p.restart());
     } else {
@@ -536,6 +541,7 @@ fn outcome_of(
     PrepassOutcome {
         restart,
         first_run_um: first_run_um.to_vec(),
+        held_um: Vec::new(),
         chosen,
         member,
         members: Vec::new(),
@@ -842,4 +848,52 @@ fn a_piece_that_keeps_k_star_held_is_handed_over_holding_k_star_when_searched_ag
         "the same K* held from the true state"
     );
     assert!(parts[1].holds_reference());
+}
+
+#[test]
+fn a_start_held_worse_than_k_star_is_no_restart_point_where_the_plan_rests_inside_cutting() {
+    // Without held errors the lowest first-run error wins, the first on a tie.
+    assert_eq!(chosen_start(&[2.0, 1.0, 1.0], &[]), 1);
+    // Held worse than K* (entry 0), the best searched start is not eligible; K* always is.
+    assert_eq!(chosen_start(&[2.0, 1.0, 1.5], &[0.2, 0.6, 0.2]), 2);
+    assert_eq!(chosen_start(&[2.0, 1.0], &[0.2, 0.6]), 0);
+    assert_eq!(
+        chosen_start(&[2.0, 1.0], &[0.2, 0.2]),
+        1,
+        "as good as K* held"
+    );
+}
+
+#[test]
+fn the_pre_pass_of_a_plan_with_anchored_seams_scores_each_start_held_on_the_whole_part() {
+    let m = there_and_back();
+    let o = SearchOptions {
+        segment_steps: 100_000,
+        anchor_every: 1000,
+        anchor_steps: 60,
+        ..options(Case::Kf, Restart::Prepass)
+    };
+    let p = problem(m, &o);
+    assert!(rests_inside_cutting(&plan_segments(&m.trajectory, &o)));
+    let outcome = prepass_restart(m, &p, 3, &mut Separable::new(&p), &mut || {});
+    assert_eq!(
+        outcome.held_um.len(),
+        outcome.first_run_um.len(),
+        "{outcome:?}"
+    );
+    let held = |offsets| {
+        m.simulate_constant(p.gains(&offsets))
+            .contour_summary(&m.trajectory.cutting)
+            .mean_abs_um
+    };
+    assert_eq!(outcome.held_um[0], held(p.restart()), "entry 0 is REF");
+    assert_eq!(outcome.held_um[outcome.chosen], held(outcome.restart));
+    assert_eq!(
+        outcome.chosen,
+        chosen_start(&outcome.first_run_um, &outcome.held_um)
+    );
+    assert!(
+        outcome.held_um[outcome.chosen] <= outcome.held_um[0],
+        "the restart point held is no worse than K* held: {outcome:?}"
+    );
 }

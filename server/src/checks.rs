@@ -36,7 +36,7 @@ use oga_engine::contour::improvement_pct;
 use oga_engine::error::FieldError;
 use oga_engine::heldout::{self, HeldOut, HeldOutCase};
 use oga_engine::profile::MachineProfile;
-use oga_engine::search::PrepassOutcome;
+use oga_engine::search::{chosen_start, rests_inside_cutting, PrepassOutcome};
 use oga_engine::search::{is_safeguarded, plan_segments, Safeguard, SegmentResult, SegmentSpec};
 use oga_engine::search::{Offsets, Problem};
 use oga_engine::trajectory::Trajectory;
@@ -635,13 +635,14 @@ pub fn check_joined_calibration(
     Ok(())
 }
 
-/// A pre-pass of the task's search (`member`, `None` for the job's own): finite errors, the
-/// first of the lowest-scoring starts chosen and, when that is the first start (`K*`), the
-/// job's own restart point `base`; no other search's pre-pass inside.
+/// A pre-pass of the task's search (`member`, `None` for the job's own) for the prepared job
+/// `base`: finite errors, the errors held exactly where the plan rests at the restart point
+/// inside cutting, the start [`chosen_start`] chooses and, when that is the first start (`K*`),
+/// the job's own restart point; no other search's pre-pass inside.
 pub fn check_prepass(
     outcome: &PrepassOutcome,
     member: Option<&str>,
-    base: &PerAxis<Offsets>,
+    base: &PreparedArtifact,
 ) -> Result<(), FieldError> {
     let named = outcome.member.map(|m| m.name());
     if named != member {
@@ -657,19 +658,38 @@ pub fn check_prepass(
     for (k, &e) in outcome.first_run_um.iter().enumerate() {
         check_mean(&format!("result.first_run_um[{k}]"), e)?;
     }
+    for (k, &e) in outcome.held_um.iter().enumerate() {
+        check_mean(&format!("result.held_um[{k}]"), e)?;
+    }
     let errors = &outcome.first_run_um;
-    let first_minimum = (0..errors.len()).fold(0, |b, i| if errors[i] < errors[b] { i } else { b });
-    if outcome.chosen >= errors.len().max(1) || outcome.chosen != first_minimum {
+    let held = if rests_inside_cutting(&base.segments) {
+        errors.len()
+    } else {
+        0
+    };
+    if outcome.held_um.len() != held {
+        return Err(FieldError::new(
+            "result.held_um",
+            format!(
+                "has {} errors, the plan needs {held}: one per start where it has anchored seams, \
+                 none elsewhere",
+                outcome.held_um.len()
+            ),
+        ));
+    }
+    if outcome.chosen >= errors.len().max(1)
+        || outcome.chosen != chosen_start(errors, &outcome.held_um)
+    {
         return Err(FieldError::new(
             "result.chosen",
             format!(
-                "is {}, not the start with the lowest of the {} errors scored",
+                "is {}, not the eligible start with the lowest of the {} errors scored",
                 outcome.chosen,
                 errors.len()
             ),
         ));
     }
-    if outcome.chosen == 0 && outcome.restart != *base {
+    if outcome.chosen == 0 && outcome.restart != base.restart {
         return Err(FieldError::new(
             "result.restart",
             "differs from the prepared job's, but the chosen start is the first",

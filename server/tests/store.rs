@@ -152,11 +152,31 @@ fn prepass_done(
     serde_json::to_string(&PrepassOutcome {
         restart,
         first_run_um,
+        held_um: Vec::new(),
         chosen,
         member,
         members: Vec::new(),
     })
     .unwrap()
+}
+
+/// [`prepass_done`] with each start's error held on the whole part.
+fn prepass_held(member: Option<Member>, first_run_um: Vec<f64>, held_um: Vec<f64>) -> String {
+    let mut outcome: PrepassOutcome =
+        serde_json::from_str(&prepass_done(member, first_run_um, 0, 0)).unwrap();
+    outcome.held_um = held_um;
+    serde_json::to_string(&outcome).unwrap()
+}
+
+/// [`spec_json`] with `reconcile`: the hand-over searches every differing segment again, so
+/// the verify replays every perturbed model itself (no robustness task).
+fn reconciling_spec_json() -> &'static str {
+    static SPEC: std::sync::OnceLock<String> = std::sync::OnceLock::new();
+    SPEC.get_or_init(|| {
+        let mut spec = oga_api::spec::JobSpec::from_json(spec_json()).unwrap();
+        spec.search.reconcile = true;
+        serde_json::to_string(&spec).unwrap()
+    })
 }
 
 fn job<'a>(key: Option<&'a str>, body: &'a str) -> NewJob<'a> {
@@ -444,7 +464,13 @@ async fn a_job_that_calibrates_runs_its_descents_first_and_the_last_makes_the_pr
 #[tokio::test]
 async fn a_job_runs_through_prepare_segments_and_verify_to_done() {
     let s = store("flow", Policy::default()).await;
-    let (j, _) = s.submit(job(None, "h")).await.unwrap();
+    let (j, _) = s
+        .submit(NewJob {
+            spec_json: reconciling_spec_json(),
+            ..job(None, "h")
+        })
+        .await
+        .unwrap();
     let c = s.claim("w1", "h").await.unwrap().unwrap();
     assert_eq!((c.kind, c.attempt), (TaskKind::Prepare, 1));
     assert_eq!(
@@ -455,7 +481,13 @@ async fn a_job_runs_through_prepare_segments_and_verify_to_done() {
         s.claim("w2", "h").await.unwrap().is_none(),
         "nothing else to do yet"
     );
-    s.complete(&c.token, c.attempt, &prepared(2)).await.unwrap();
+    s.complete(
+        &c.token,
+        c.attempt,
+        &prepared_for(reconciling_spec_json(), 2, 2),
+    )
+    .await
+    .unwrap();
     let row = s.job(&j.id).await.unwrap().unwrap();
     assert_eq!((row.phase.as_str(), row.steps_total), ("search", 20));
     let mut counts = state_of(&s, &j.id).await;
@@ -597,6 +629,16 @@ async fn each_searchs_pre_pass_is_a_task_and_the_search_starts_from_the_best_of_
         (
             "result.restart",
             prepass_done(b.member, vec![0.5, 1.0], 0, 3),
+        ),
+        // This plan has no anchored seam: it rests only in non-cutting motion, so no start is
+        // scored held.
+        (
+            "result.held_um",
+            prepass_held(b.member, vec![0.5, 1.0], vec![0.2, 0.3]),
+        ),
+        (
+            "result.held_um[1]",
+            prepass_held(b.member, vec![0.5, 1.0], vec![0.2, -1.0]),
         ),
     ] {
         match s.complete(&b.token, b.attempt, &body).await {

@@ -285,6 +285,17 @@ fn a_verify_killed_during_an_inner_seam_search_resumes_from_its_checkpoint() {
     let report = client.report(&job.id).unwrap();
     let report: Report = serde_json::from_value(report).unwrap();
     assert!(report.segments.seam_steps > 0);
+    // A plan with inner seams replays its schedule beside the verify too: the robustness task
+    // hands the segments over itself, and the server joined its share (it refuses a share of
+    // another schedule than the verify's).
+    let robustness = rt
+        .block_on(store.tasks(&job.id))
+        .unwrap()
+        .into_iter()
+        .find(|t| t.kind == TaskKind::Robustness)
+        .expect("a job with inner seams has a robustness task");
+    assert_eq!(robustness.state, TaskState::Done);
+    assert!(report.robustness.is_some(), "the joined robustness");
     assert!(
         same_bits(
             &served_schedule(&server, &job.id),

@@ -609,9 +609,8 @@ fn compute(
             }))
         }
         TaskKind::Robustness => {
-            // Not checkpointed: with every boundary independent the hand-over is mostly a replay
-            // of the true run, so an interrupted one is run again from its start (about as long
-            // as the verify).
+            // Not checkpointed: the hand-over is a replay of the true run and the seam searches
+            // (about 70 s of the whole impeller), so an interrupted one runs again from its start.
             let prepared = cache.prepared(client, lease)?;
             let results = segment_results(client, lease, cache)?;
             let share = job::robustness_share(&prepared, results)?;

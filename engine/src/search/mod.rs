@@ -43,8 +43,8 @@ pub use portfolio::{
     keep_best, segment_error_um, with_member_error, MemberChoice, MemberError, Portfolio,
 };
 pub use prepass::{
-    combine_prepasses, member_prepass, prepass, prepass_restart, prepass_searches, MemberPrepass,
-    PrepassOutcome, PREPASS_WINDOW_STEPS,
+    chosen_start, combine_prepasses, member_prepass, prepass, prepass_restart, prepass_searches,
+    rests_inside_cutting, MemberPrepass, PrepassOutcome, PREPASS_WINDOW_STEPS,
 };
 pub use safeguard::{
     holding_reference, is_safeguarded, is_whole_piece, piece_error_um, safeguarded,

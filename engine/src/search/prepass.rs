@@ -6,7 +6,7 @@ use super::candidates::{Offsets, Problem};
 use super::evaluate::Evaluator;
 use super::evaluator_for;
 use super::options::{Member, Restart, SearchOptions};
-use super::segment::{Boundary, SegmentRun, SegmentSpec};
+use super::segment::{plan_segments, Boundary, SegmentRun, SegmentSpec};
 use crate::axis::PerAxis;
 use crate::contour::ErrorSummary;
 use crate::trajectory::Machine;
@@ -63,8 +63,11 @@ pub struct PrepassOutcome {
     /// Mean |ε_C| of the first cutting run as searched from each start, µm: entry 0 from `K*`,
     /// entry `i` from where run `i` ended.
     pub first_run_um: Vec<f64>,
-    /// The start chosen as the restart point: the entry of `first_run_um` with the lowest error
-    /// (0: `K*`).
+    /// Where the plan has anchored seams: mean |ε_C| of the whole part with each start's gains
+    /// held, µm (entry 0: `K*`, REF itself); empty elsewhere. See [`chosen_start`].
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub held_um: Vec<f64>,
+    /// The start chosen as the restart point ([`chosen_start`]; 0: `K*`).
     pub chosen: usize,
     /// With a portfolio (`preset: extended`): the search whose pre-pass gave the restart point;
     /// `first_run_um` and `chosen` are then that search's.
@@ -82,17 +85,51 @@ pub struct MemberPrepass {
     pub member: Member,
     /// As [`PrepassOutcome::first_run_um`], for this search.
     pub first_run_um: Vec<f64>,
+    /// As [`PrepassOutcome::held_um`], for this search.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub held_um: Vec<f64>,
     /// As [`PrepassOutcome::chosen`], for this search.
     pub chosen: usize,
 }
 
+/// Whether the schedule of a plan rests at the restart point inside cutting: at an anchored
+/// seam the gains stand there over the last `anchor_steps` of the piece before it, and a
+/// whole piece's safeguard ([`super::safeguard`]) holds `K*` only between the ramps from and
+/// to it. Elsewhere the schedule rests there only in non-cutting motion, where it costs nothing.
+pub fn rests_inside_cutting(plan: &[SegmentSpec]) -> bool {
+    plan.iter().any(|s| s.boundary == Boundary::Anchored)
+}
+
+/// The start a pre-pass restarts at: the first with the lowest error of the first run as
+/// searched (`first_run_um`), among the starts eligible as a restart point. Where the plan rests
+/// at the restart point inside cutting ([`rests_inside_cutting`], `held_um` given) a start is
+/// eligible only if its gains held on the whole part are no worse than `K*` held (entry 0):
+/// resting at worse gains costs in every anchor window, and a piece whose search lost would fall
+/// back to worse than REF (measured on the first 10 minutes of the LinuxCNC impeller: a restart
+/// point 218 % worse than `K*` held cost the part 12 points, docs/design/long-parts.md). `K*`
+/// is always eligible. One rule for the pre-pass and the server's check of it.
+pub fn chosen_start(first_run_um: &[f64], held_um: &[f64]) -> usize {
+    let eligible = |i: usize| held_um.is_empty() || held_um[i] <= held_um[0];
+    (0..first_run_um.len())
+        .filter(|&i| eligible(i))
+        .fold(0, |b, i| {
+            if first_run_um[i] < first_run_um[b] {
+                i
+            } else {
+                b
+            }
+        })
+}
+
 /// The pre-pass: `runs` searches of the first cutting run, run `i + 1` starting where run `i`
 /// ended, stopping early once a run ends where it started. Each start is scored by how well
-/// the search does from it on the first run, and the best start is the restart point: every
-/// later run then starts there. The end of the last run is not scored and so not chosen; with
-/// one run the restart point is `K*`. Scoring by the searched run, not by the gains held, matters:
-/// held fixed, end gains of `kp` and `kf` searches are often worse than `K*` although searches
-/// from them do better (measured on `wave`: docs/design/segments.md).
+/// the search does from it on the first run, and the best eligible start ([`chosen_start`]) is
+/// the restart point: every later run then starts there. The end of the last run is not scored
+/// and so not chosen; with one run the restart point is `K*`. Scoring by the searched run, not
+/// by the gains held, matters: held fixed, end gains of `kp` and `kf` searches are often worse
+/// than `K*` although searches from them do better (measured on `wave`:
+/// docs/design/segments.md); held gains only bar a start where the schedule rests at them
+/// inside cutting.
 pub fn prepass_restart(
     machine: &Machine,
     problem: &Problem,
@@ -100,32 +137,40 @@ pub fn prepass_restart(
     evaluator: &mut dyn Evaluator,
     on_step: &mut dyn FnMut(),
 ) -> PrepassOutcome {
-    let mut outcome = PrepassOutcome {
-        restart: problem.restart(),
-        first_run_um: Vec::new(),
-        chosen: 0,
-        member: None,
-        members: Vec::new(),
+    let plan = plan_segments(&machine.trajectory, problem.options());
+    let score_held = rests_inside_cutting(&plan);
+    let held = |start: &PerAxis<Offsets>| {
+        machine
+            .simulate_constant(problem.gains(start))
+            .contour_summary(&machine.trajectory.cutting)
+            .mean_abs_um
     };
+    let (mut starts, mut first_run_um, mut held_um) = (Vec::new(), Vec::new(), Vec::new());
     let mut current = problem.clone();
-    let mut best = f64::INFINITY;
     for _ in 0..runs {
         let Some((end, error)) = prepass(machine, &current, evaluator, on_step) else {
             break;
         };
-        outcome.first_run_um.push(error);
-        if error < best {
-            best = error;
-            outcome.restart = current.restart();
-            outcome.chosen = outcome.first_run_um.len() - 1;
-        }
         let start = current.restart();
+        starts.push(start);
+        first_run_um.push(error);
+        if score_held {
+            held_um.push(held(&start));
+        }
         current = current.with_restart(end);
         if current.restart() == start {
             break;
         }
     }
-    outcome
+    let chosen = chosen_start(&first_run_um, &held_um);
+    PrepassOutcome {
+        restart: starts.get(chosen).copied().unwrap_or(problem.restart()),
+        first_run_um,
+        held_um,
+        chosen,
+        member: None,
+        members: Vec::new(),
+    }
 }
 
 /// The pre-pass of one search of a portfolio (`member`), or of the job's own search (`None`):
@@ -169,6 +214,7 @@ pub fn combine_prepasses(outcomes: Vec<PrepassOutcome>) -> Option<PrepassOutcome
             Some(MemberPrepass {
                 member: o.member?,
                 first_run_um: o.first_run_um.clone(),
+                held_um: o.held_um.clone(),
                 chosen: o.chosen,
             })
         })

@@ -12,7 +12,7 @@ use oga_api::workflow::{self, Completed, Step};
 use oga_engine::calibrate::Descent;
 use oga_engine::robustness::{self, ReferenceOnModels, ScheduleOnModels, TASK_MODELS};
 use oga_engine::search::{combine_prepasses, prepass_searches, PrepassOutcome};
-use oga_engine::search::{Boundary, SegmentResult, SegmentSpec};
+use oga_engine::search::{SegmentResult, SegmentSpec};
 use sqlx::{Any, Transaction};
 
 /// A result that fits its task.
@@ -68,12 +68,13 @@ fn check_on_models(
     )
 }
 
-/// Whether a job of this plan gets a robustness task: when every boundary is independent and
-/// the hand-over may keep segments as they are (no `reconcile`), so stitching the schedule is
-/// mostly a replay of the true run (a seam search there merges at its first step unless a kept
-/// gain change breaks §7), and the robustness task can do it beside the verify task.
-pub(super) fn has_robustness_task(segments: &[SegmentSpec], reconcile: bool) -> bool {
-    !reconcile && segments.iter().all(|s| s.boundary != Boundary::Inner)
+/// Whether a job of this plan gets a robustness task: when the hand-over may keep segments as
+/// they are (no `reconcile`), so the robustness task stitches the same schedule at the price of
+/// the seam searches alone (none where every boundary is independent; on the whole impeller,
+/// 14 inner seams, about 70 s, run beside the verify's own), and replays it beside the verify
+/// task. With `reconcile` every differing segment would be searched again in full by both.
+pub(super) fn has_robustness_task(reconcile: bool) -> bool {
+    !reconcile
 }
 
 /// `text` as one JSON document of `T` and nothing after it (a result with trailing characters
@@ -158,7 +159,7 @@ impl Store {
             TaskKind::Prepass => {
                 let outcome: PrepassOutcome = parse(result, "pre-pass outcome")?;
                 let base = Self::prepared(tx, &task.job_id).await?;
-                checks::check_prepass(&outcome, task.member.as_deref(), &base.restart)?;
+                checks::check_prepass(&outcome, task.member.as_deref(), &base)?;
                 Ok(Checked::Prepass)
             }
             TaskKind::Reference => {
@@ -650,7 +651,7 @@ impl Store {
         .execute(&mut **tx)
         .await?;
         let spec = Self::job_spec(tx, job_id).await?;
-        if has_robustness_task(&prepared.segments, spec.search.reconcile) {
+        if has_robustness_task(spec.search.reconcile) {
             sqlx::query(
                 "INSERT INTO tasks (job_id, kind, state, priority, max_failures) SELECT id, 'robustness', 'blocked', priority, $1 FROM jobs WHERE id = $2",
             )

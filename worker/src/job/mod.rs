@@ -502,10 +502,10 @@ pub fn verify_task(
     conclude(spec, prepared, results, repairs, portfolio, replays, timing)
 }
 
-/// A robustness task: the segments handed over and stitched as the verify task does (for a plan
-/// whose boundaries are all independent, mostly a replay of the true run: a seam search starts
-/// only where a kept gain change breaks §7 from the true state), and the schedule on the first
-/// [`TASK_MODELS`] perturbed models, named by the schedule it replayed.
+/// A robustness task: the segments handed over and stitched as the verify task does (the same
+/// pure function, so the same schedule: a replay of the true run, plus the seam searches at inner
+/// seams and where a kept gain change breaks §7 from the true state), and the schedule on the
+/// first [`TASK_MODELS`] perturbed models, named by the schedule it replayed.
 pub fn robustness_share(
     prepared: &Prepared,
     results: Vec<SegmentResult>,
