@@ -53,6 +53,16 @@ for n, (wall, phases, r, _, _) in runs.items():
 print(f"2 workers against 1: wall {w1 / w2:.2f}×; prepare {p1['prepare'] / max(p2['prepare'], 1e-9):.2f}×, "
       f"search {p1['search'] / max(p2['search'], 1e-9):.2f}×, verify {p1['verify'] / max(p2['verify'], 1e-9):.2f}×")
 print("schedules bit-identical:", s1 == s2)
+r = r2
+print(f"against the planned path {r['dense']['improvement_pct']:.2f} %; {r['oga']['violations']} violations")
+h = r.get("held_out")
+if h:
+    print(f"held out on {len(h['cases'])} models: worst {h['worst_pct']:.2f} % ({h['worst_variant']}), "
+          f"median {h['median_pct']:.2f} %; independent simulator {h['cases'][0]['improvement_pct']:.2f} %")
+p = r["restart"].get("prepass")
+if p:
+    print(f"pre-pass: first run as searched from each start {p['first_run_um']} µm, held on the whole part "
+          f"{p.get('held_um', [])} µm, chosen start {p['chosen']}")
 for n, (*_, polls) in runs.items():
     print(f"the search ETA with {n} worker(s) of one thread:")
     print("\n".join(loopback.eta_table(polls)))

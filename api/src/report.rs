@@ -195,7 +195,8 @@ pub struct RestartMetrics {
     #[schema(value_type = Option<Object>)]
     pub calibration: Option<Calibration>,
     /// With `restart: prepass`: the first cutting run's mean |ε_C| as searched from each start
-    /// (`K*`, then where each pre-pass run ended), µm, and the start chosen (0: `K*`).
+    /// (`K*`, then where each pre-pass run ended), µm, where the plan has anchored seams the
+    /// whole part's with each start held, µm, and the start chosen (0: `K*`).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     #[schema(value_type = Option<Object>)]
     pub prepass: Option<oga_engine::search::PrepassOutcome>,
