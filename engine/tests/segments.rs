@@ -644,15 +644,21 @@ fn there_and_back() -> &'static Machine {
     })
 }
 
-#[test]
-fn a_long_cutting_run_splits_at_anchored_seams_that_nothing_is_searched_again_at() {
-    let m = there_and_back();
-    let o = SearchOptions {
+/// Case `kf` on [`there_and_back`]'s one long cutting run, cut at anchored seams every 1 000
+/// steps with 60 anchor steps and no inner seam.
+fn anchored_every_1000_steps(restart: Restart) -> SearchOptions {
+    SearchOptions {
         segment_steps: 100_000,
         anchor_every: 1000,
         anchor_steps: 60,
-        ..options(Case::Kf, Restart::Reference)
-    };
+        ..options(Case::Kf, restart)
+    }
+}
+
+#[test]
+fn a_long_cutting_run_splits_at_anchored_seams_that_nothing_is_searched_again_at() {
+    let m = there_and_back();
+    let o = anchored_every_1000_steps(Restart::Reference);
     let p = problem(m, &o);
     let plan = plan_segments(&m.trajectory, &o);
     let kinds: Vec<(Boundary, usize, usize)> = plan
@@ -867,12 +873,7 @@ fn a_start_held_worse_than_k_star_is_no_restart_point_where_the_plan_rests_insid
 #[test]
 fn the_pre_pass_of_a_plan_with_anchored_seams_scores_each_start_held_on_the_whole_part() {
     let m = there_and_back();
-    let o = SearchOptions {
-        segment_steps: 100_000,
-        anchor_every: 1000,
-        anchor_steps: 60,
-        ..options(Case::Kf, Restart::Prepass)
-    };
+    let o = anchored_every_1000_steps(Restart::Prepass);
     let p = problem(m, &o);
     assert!(rests_inside_cutting(&plan_segments(&m.trajectory, &o)));
     let outcome = prepass_restart(m, &p, 3, &mut Separable::new(&p), &mut || {});

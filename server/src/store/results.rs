@@ -68,7 +68,7 @@ fn check_on_models(
     )
 }
 
-/// Whether a job of this plan gets a robustness task: when the hand-over may keep segments as
+/// Whether a job gets a robustness task: when the hand-over may keep segments as
 /// they are (no `reconcile`), so the robustness task stitches the same schedule at the price of
 /// the seam searches alone (none where every boundary is independent; on the whole impeller,
 /// 14 inner seams, about 70 s, run beside the verify's own), and replays it beside the verify
