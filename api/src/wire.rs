@@ -188,16 +188,15 @@ pub enum TaskKind {
     Prepare,
     /// The pre-pass of one search (docs/model.md §12), with `restart: prepass`.
     Prepass,
-    /// REF replayed on the perturbed models of the robustness check; it needs only the
-    /// prepared job, so it runs beside the pre-passes and segments.
+    /// REF replayed on the perturbed models of the robustness check and on the held-out
+    /// models; it needs only the prepared job, so it runs beside the pre-passes and segments.
     Reference,
     Segment,
     Verify,
     /// The job's schedule replayed on the first perturbed models of the robustness check
-    /// (`oga_engine::robustness::TASK_MODELS`), beside the verify task, which replays the rest.
-    /// Only a job whose boundaries are all independent has one: its hand-over is then mostly a
-    /// replay of the true run (a seam search at such a boundary merges at its first step unless
-    /// a kept gain change breaks §7), so both tasks stitch the same schedule cheaply.
+    /// (`oga_engine::robustness::TASK_MODELS`), beside the verify task, which replays the rest
+    /// and the held-out models. Every job without `reconcile` has one; it stitches the same
+    /// schedule as the verify task (a replay of the true run and the seam searches).
     Robustness,
 }
 
@@ -231,10 +230,11 @@ pub struct Accepted {
 /// its safeguard. 6: a verify result carries no figures; the server draws the job's plots
 /// from its own simulation of the schedule. 7: a pre-pass result carries each start's error
 /// held on the whole part where the plan has anchored seams, and a job with inner seams has a
-/// robustness task).
+/// robustness task. 8: the reference task's result carries REF on the held-out models, which
+/// the verify task takes from it).
 /// A server leases work only to workers of its own protocol, so a worker of another version
 /// is told so at its claim instead of taking a lease it cannot run.
-pub const WORKER_PROTOCOL: u32 = 7;
+pub const WORKER_PROTOCOL: u32 = 8;
 
 /// `POST /v1/leases`: a worker asks for work.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
@@ -253,7 +253,7 @@ pub struct ClaimRequest {
     /// The worker's [`WORKER_PROTOCOL`]; it must be the server's. Absent (a worker from before
     /// protocols) reads as 0 and is refused like any other.
     #[serde(default)]
-    #[schema(required = true, minimum = 7, maximum = 7)]
+    #[schema(required = true, minimum = 8, maximum = 8)]
     pub protocol: u32,
     /// Names this claim (1–64 letters, digits or `-`). A worker that gets no answer sends the
     /// claim again with the same key, and is answered with the lease that claim already

@@ -160,13 +160,19 @@ pub struct Robustness {
     pub cases: Vec<Case>,
 }
 
-/// REF on every case of [`cases`], in their order: the mean |ε_C| over the cutting samples with
-/// the reference gains held, µm. It depends only on the prepared job, not on the search, so a
-/// server computes it as a task of its own beside the pre-passes and segments.
+/// REF on every model the schedule is checked on, each in its family's order: the mean |ε_C|
+/// over the cutting samples with the reference gains held, µm. It depends only on the prepared
+/// job, not on the search, so a server computes it as a task of its own beside the pre-passes
+/// and segments.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct ReferenceOnModels {
+    /// On every case of [`cases`].
     pub mean_abs_um: Vec<f64>,
+    /// On every held-out model of [`crate::heldout::variants`] (empty in a result stored before
+    /// the reference task replayed them: the verify task then does).
+    #[serde(default)]
+    pub held_out_um: Vec<f64>,
 }
 
 /// `machine` with the drive parameters of a perturbed model.
@@ -177,7 +183,7 @@ fn perturbed(machine: &Machine, factors: &Factors) -> Machine {
     m
 }
 
-/// Replays `reference` (constant) on every case of [`cases`].
+/// Replays `reference` (constant) on every case of [`cases`] and every held-out model.
 pub fn reference_on_models(machine: &Machine, reference: PerAxis<Gains>) -> ReferenceOnModels {
     let cutting = &machine.trajectory.cutting;
     ReferenceOnModels {
@@ -190,6 +196,7 @@ pub fn reference_on_models(machine: &Machine, reference: PerAxis<Gains>) -> Refe
                     .mean_abs_um
             })
             .collect(),
+        held_out_um: crate::heldout::reference_means(machine, reference),
     }
 }
 
@@ -204,10 +211,11 @@ pub struct ScheduleOnModels {
 }
 
 /// The cases of [`cases`] a server's `robustness` task replays the schedule on; its verify task
-/// replays the others. On `wave --passes 10` (kf) the verify's own work (stitch, the true run,
-/// §7 checks, report) is about as long as 3 replays, so with 9 here both end together
-/// (docs/design/robustness.md).
-pub const TASK_MODELS: usize = 9;
+/// replays the others, and the schedule on every held-out model. Now all of them: on the whole
+/// impeller a held-out replay takes about four nominal ones (its friction at every RK4 stage),
+/// so the verify's nine (≈100 s) outweigh the twelve here (≈30 s) and the split point is at the
+/// end (docs/design/tasks-and-leases.md).
+pub const TASK_MODELS: usize = 8 + RANDOM_CASES as usize;
 
 /// Replays `schedule` (per sample) on the cases `models` of [`cases`].
 pub fn schedule_on_models(
@@ -347,9 +355,10 @@ mod tests {
         let n = cases().len();
         let reference = ReferenceOnModels {
             mean_abs_um: (0..n).map(|i| 1.0 + 0.1 * i as f64).collect(),
+            held_out_um: Vec::new(),
         };
         let whole = summarize(&reference, &[means(0, n)], 90.0).expect("every case");
-        let split = [means(TASK_MODELS, n), means(0, TASK_MODELS)];
+        let split = [means(5, n), means(0, 5)];
         assert_eq!(summarize(&reference, &split, 90.0), Some(whole.clone()));
         assert_eq!(whole.cases.len(), n);
         assert_eq!(whole.cases[3].oga_mean_abs_um, 0.13);
@@ -367,6 +376,7 @@ mod tests {
         );
         let short = ReferenceOnModels {
             mean_abs_um: vec![1.0; n - 1],
+            held_out_um: Vec::new(),
         };
         assert_eq!(summarize(&short, &[means(0, n)], 90.0), None);
     }

@@ -5,7 +5,7 @@ mod common;
 
 use oga_engine::axis::{Axis, Gains, PerAxis};
 use oga_engine::heldout::drive::{PerKind, StateSpaceDrive, Structure};
-use oga_engine::heldout::{held_out, replay, variants, Form};
+use oga_engine::heldout::{case, held_out, reference_means, replay, variants, Form};
 use oga_engine::profile::MachineProfile;
 use oga_engine::trajectory::Machine;
 use oga_engine::wave::WaveOptions;
@@ -94,7 +94,18 @@ fn the_held_out_summary_names_the_model_that_hurts_most_and_keeps_the_order_of_t
         kf: (g.kf + 0.05).min(1.0),
     });
     let schedule = vec![raised; m.trajectory.len()];
-    let h = held_out(&m, reference, &schedule, 10.0);
+    let h =
+        held_out(&m, &reference_means(&m, reference), &schedule, 10.0).expect("a mean per model");
+    assert_eq!(
+        held_out(&m, &[1.0], &schedule, 10.0),
+        None,
+        "one REF mean for nine models"
+    );
+    assert_eq!(
+        h.cases[0],
+        case(&m, &variants()[0], reference, &schedule),
+        "REF given or replayed alike"
+    );
     let names: Vec<&str> = variants().iter().map(|v| v.name).collect();
     let got: Vec<&str> = h.cases.iter().map(|c| c.variant.as_str()).collect();
     assert_eq!(got, names);

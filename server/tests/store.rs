@@ -135,9 +135,26 @@ fn prepass_spec_json() -> &'static str {
     })
 }
 
-/// REF on the perturbed models, as a reference task delivers it.
+/// REF on the perturbed models `mean_abs_um` and on the held-out models as [`verified`]'s
+/// report has them, as a reference task delivers it.
 fn reference_done(mean_abs_um: Vec<f64>) -> String {
-    serde_json::to_string(&oga_engine::robustness::ReferenceOnModels { mean_abs_um }).unwrap()
+    reference_done_with(mean_abs_um, sample_held_out_ref())
+}
+
+fn reference_done_with(mean_abs_um: Vec<f64>, held_out_um: Vec<f64>) -> String {
+    serde_json::to_string(&oga_engine::robustness::ReferenceOnModels {
+        mean_abs_um,
+        held_out_um,
+    })
+    .unwrap()
+}
+
+/// REF on each held-out model in [`sample_report`].
+fn sample_held_out_ref() -> Vec<f64> {
+    let h = sample_report()
+        .held_out
+        .expect("a verify reports the held-out models");
+    h.cases.iter().map(|c| c.ref_mean_abs_um).collect()
 }
 
 /// The pre-pass of `member` that ends with Y's KF `y_kf` steps above `K*`.
@@ -534,6 +551,17 @@ async fn a_job_runs_through_prepare_segments_and_verify_to_done() {
             other => panic!("{field}: {other:?}"),
         }
     }
+    match s
+        .complete(
+            &r.token,
+            r.attempt,
+            &reference_done_with(vec![1.0; models], vec![1.0; 3]),
+        )
+        .await
+    {
+        Err(StoreError::InvalidResult { field, .. }) => assert_eq!(field, "result.held_out_um"),
+        other => panic!("{other:?}"),
+    }
     s.complete(&r.token, r.attempt, &reference_done(vec![1.0; models]))
         .await
         .unwrap();
@@ -546,6 +574,18 @@ async fn a_job_runs_through_prepare_segments_and_verify_to_done() {
         reference_done(vec![1.0; models]).into_bytes(),
         "the verify lease names the reference result"
     );
+    // REF on the held-out models is the reference task's: a report with another is refused.
+    let mut other: VerifyArtifact = serde_json::from_str(&verified(2)).unwrap();
+    other.report.held_out.as_mut().unwrap().cases[0].ref_mean_abs_um *= 1.5;
+    match s
+        .complete(&v.token, v.attempt, &serde_json::to_string(&other).unwrap())
+        .await
+    {
+        Err(StoreError::InvalidResult { field, .. }) => {
+            assert_eq!(field, "result.report.held_out.cases[0].ref_mean_abs_um")
+        }
+        other => panic!("{other:?}"),
+    }
     s.complete(&v.token, v.attempt, &verified(2)).await.unwrap();
     let row = s.job(&j.id).await.unwrap().unwrap();
     assert_eq!(
@@ -1322,6 +1362,7 @@ async fn the_robustness_task_replays_beside_the_verify_and_the_later_of_the_two_
     let models = oga_engine::robustness::cases().len();
     let reference = oga_engine::robustness::ReferenceOnModels {
         mean_abs_um: vec![1.0; models],
+        held_out_um: sample_held_out_ref(),
     };
     let (first, own) = (on_models(0, TASK_MODELS), on_models(TASK_MODELS, models));
     for verify_first in [true, false] {

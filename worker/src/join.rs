@@ -14,6 +14,7 @@ use oga_api::wire::{
     WORKER_PROTOCOL,
 };
 use oga_engine::calibrate::Descent;
+use oga_engine::heldout;
 use oga_engine::robustness::{reference_on_models, ReferenceOnModels};
 use oga_engine::search::member_prepass;
 use oga_engine::search::segment_task_result;
@@ -630,21 +631,21 @@ fn compute(
                 None => None,
             };
             // A job that was past its prepare task when the server gained reference tasks has
-            // none: the verify task computes it (the same pure function, so the same bits).
-            let reference: Option<ReferenceOnModels> = match &lease.reference_result {
-                _ if lease.robustness_task => None,
-                Some(h) => Some(
-                    serde_json::from_str(&cache.artifact(client, h)?)
-                        .map_err(|e| TaskError::Fatal(e.to_string()))?,
-                ),
-                None => Some(reference_on_models(
-                    &prepared.machine,
-                    prepared.reference_gains,
-                )),
+            // none, and one stored before they replayed the held-out models has no REF there:
+            // the verify task computes what is missing (the same pure functions, the same bits).
+            let mut reference: ReferenceOnModels = match &lease.reference_result {
+                Some(h) => serde_json::from_str(&cache.artifact(client, h)?)
+                    .map_err(|e| TaskError::Fatal(e.to_string()))?,
+                None => reference_on_models(&prepared.machine, prepared.reference_gains),
             };
-            let replays = match &reference {
-                Some(r) => Replays::All(r),
-                None => Replays::VerifyShare,
+            if reference.held_out_um.is_empty() {
+                reference.held_out_um =
+                    heldout::reference_means(&prepared.machine, prepared.reference_gains);
+            }
+            let replays = if lease.robustness_task {
+                Replays::VerifyShare(&reference)
+            } else {
+                Replays::All(&reference)
             };
             let t0 = Instant::now();
             let resuming = checkpoint.is_some();

@@ -100,8 +100,6 @@ pub struct StateSpaceDrive {
     kpv: f64,
     kiv: f64,
     i_max: f64,
-    /// `1/τi`, the current lag's rate, 1/s.
-    inv_tau_i: f64,
     delay: f64,
     /// The setpoint lead, s.
     lead: f64,
@@ -113,6 +111,18 @@ pub struct StateSpaceDrive {
     velocity_cycles: usize,
     structure: Structure,
     lost_motion: f64,
+    /// The two pieces of a velocity cycle where the delayed command switches, in order.
+    pieces: [Piece; 2],
+}
+
+/// A piece of a velocity cycle with one current command held: its RK4 step `h`, s, and the
+/// current lag's decay over half a step and a whole one, `e^(−h/2τi)` and `e^(−h/τi)`. A drive
+/// has two (their lengths are fixed by the delay), so the exponentials are taken once.
+#[derive(Clone, Copy, Debug)]
+struct Piece {
+    h: f64,
+    half: f64,
+    full: f64,
 }
 
 /// The whole state of a [`StateSpaceDrive`].
@@ -155,6 +165,22 @@ impl StateSpaceDrive {
         let per_position = profile.velocity_cycles_per_position();
         let velocity_cycles = (per_position / structure.velocity_period_factor.max(1)).max(1);
         let tv = profile.velocity_period_s * per_position as f64 / velocity_cycles as f64;
+        let inv_tau_i = 1.0 / profile.current_lag_s;
+        // The delay is a time: in cycles of the nominal `Tv`, whatever the PI's period.
+        let delay = structure
+            .current_delay_cycles
+            .unwrap_or(profile.current_delay_cycles)
+            * profile.velocity_period_s;
+        let cycles = delay / tv;
+        let frac = cycles - cycles.floor();
+        let piece = |dt: f64| {
+            let h = dt / structure.rk4_steps.max(1) as f64;
+            Piece {
+                h,
+                half: (-0.5 * h * inv_tau_i).exp(),
+                full: (-h * inv_tau_i).exp(),
+            }
+        };
         StateSpaceDrive {
             c: p.motor_rad_per_unit(),
             inv_inertia: 1.0 / p.inertia_kg_m2,
@@ -166,12 +192,7 @@ impl StateSpaceDrive {
             kpv,
             kiv: kpv / p.velocity_tn_s,
             i_max: p.max_current_a,
-            inv_tau_i: 1.0 / profile.current_lag_s,
-            // The delay is a time: in cycles of the nominal `Tv`, whatever the PI's period.
-            delay: structure
-                .current_delay_cycles
-                .unwrap_or(profile.current_delay_cycles)
-                * profile.velocity_period_s,
+            delay,
             lead: structure.setpoint_lead_cycles * profile.velocity_period_s,
             ts: profile.ipo_period_s,
             tv,
@@ -183,6 +204,7 @@ impl StateSpaceDrive {
             } else {
                 structure.lost_motion.linear
             },
+            pieces: [piece(frac * tv), piece((1.0 - frac) * tv)],
         }
     }
 
@@ -279,22 +301,17 @@ impl StateSpaceDrive {
         let newer = s.commands[n - 1 - whole];
         let older = s.commands[n - 2 - whole];
         if frac > 0.0 {
-            self.integrate(s, older, frac * self.tv);
+            self.integrate(s, older, self.pieces[0]);
         }
-        self.integrate(s, newer, (1.0 - frac) * self.tv);
+        self.integrate(s, newer, self.pieces[1]);
         self.follow_lost_motion(s);
     }
 
-    /// The plant over `dt` with the current command `u` held: the current exactly, the mechanics
-    /// by RK4 on it.
-    fn integrate(&self, s: &mut StateSpaceState, u: f64, dt: f64) {
-        let steps = self.structure.rk4_steps.max(1);
-        let h = dt / steps as f64;
-        let (half, full) = (
-            (-0.5 * h * self.inv_tau_i).exp(),
-            (-h * self.inv_tau_i).exp(),
-        );
-        for _ in 0..steps {
+    /// The plant over `piece` with the current command `u` held: the current exactly, the
+    /// mechanics by RK4 on it.
+    fn integrate(&self, s: &mut StateSpaceState, u: f64, piece: Piece) {
+        let Piece { h, half, full } = piece;
+        for _ in 0..self.structure.rk4_steps.max(1) {
             let i0 = s.current;
             let i_half = u + (i0 - u) * half;
             let i_end = u + (i0 - u) * full;
@@ -318,7 +335,7 @@ impl StateSpaceDrive {
     }
 
     fn friction(&self, omega: f64) -> f64 {
-        let smooth = (omega * self.inv_omega_s).tanh();
+        let smooth = tanh(omega * self.inv_omega_s);
         match self.structure.friction {
             Friction::Coulomb => self.coulomb * smooth,
             Friction::Stribeck {
@@ -341,4 +358,12 @@ impl StateSpaceDrive {
             s.axis_position = motor + half;
         }
     }
+}
+
+/// `tanh x` as `1 − 2/(e^(2x) + 1)`: one `exp` where the library's `tanh` takes an `expm1`, which
+/// is most of a replay's time (the friction is evaluated at every RK4 stage). Within 2e-16 of it
+/// absolutely, which is all the friction `Tc·tanh(ω/ωs)` needs (near 0 the relative error grows,
+/// the torque's absolute one does not); ±1 without overflow far out.
+fn tanh(x: f64) -> f64 {
+    1.0 - 2.0 / ((2.0 * x).exp() + 1.0)
 }

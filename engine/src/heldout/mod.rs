@@ -176,33 +176,58 @@ pub fn case(
     reference: PerAxis<Gains>,
     schedule: &[PerAxis<Gains>],
 ) -> HeldOutCase {
-    let cutting = &machine.trajectory.cutting;
-    let mean = |run: Run| run.contour_summary(cutting).mean_abs_um;
     let (r, o) = rayon::join(
-        || mean(replay(machine, variant.form, |_| reference)),
-        || mean(replay(machine, variant.form, |k| schedule[k])),
+        || mean_on(machine, variant, |_| reference),
+        || mean_on(machine, variant, |k| schedule[k]),
     );
-    HeldOutCase {
-        variant: variant.name.to_string(),
-        ref_mean_abs_um: r,
-        oga_mean_abs_um: o,
-        improvement_pct: improvement_pct(r, o),
-    }
+    case_of(variant, r, o)
 }
 
-/// REF (`reference`, held) and the schedule replayed on every held-out model, side by side on
-/// the cores, against `nominal_pct`, the improvement on the nominal model.
+/// REF (`reference`, held) on every held-out model, in the order of [`variants`]: the mean
+/// |ε_C| over the cutting samples, µm. It depends only on the prepared job, not on the search,
+/// so a server computes it in the job's reference task, beside the segments.
+pub fn reference_means(machine: &Machine, reference: PerAxis<Gains>) -> Vec<f64> {
+    variants()
+        .par_iter()
+        .map(|v| mean_on(machine, v, |_| reference))
+        .collect()
+}
+
+/// The schedule replayed on every held-out model, side by side on the cores, against REF on
+/// the same models (`reference`, from [`reference_means`]) and `nominal_pct`, the improvement on
+/// the nominal model. `None` when `reference` does not have one mean per model.
 pub fn held_out(
     machine: &Machine,
-    reference: PerAxis<Gains>,
+    reference: &[f64],
     schedule: &[PerAxis<Gains>],
     nominal_pct: f64,
-) -> HeldOut {
-    let cases: Vec<HeldOutCase> = variants()
+) -> Option<HeldOut> {
+    let models = variants();
+    if reference.len() != models.len() {
+        return None;
+    }
+    let cases: Vec<HeldOutCase> = models
         .par_iter()
-        .map(|v| case(machine, v, reference, schedule))
+        .zip(reference)
+        .map(|(v, &r)| case_of(v, r, mean_on(machine, v, |k| schedule[k])))
         .collect();
-    summarize(cases, nominal_pct)
+    Some(summarize(cases, nominal_pct))
+}
+
+/// The mean |ε_C| over the cutting samples of `gains` replayed on `variant`, µm.
+fn mean_on(machine: &Machine, variant: &Variant, gains: impl Fn(usize) -> PerAxis<Gains>) -> f64 {
+    replay(machine, variant.form, gains)
+        .contour_summary(&machine.trajectory.cutting)
+        .mean_abs_um
+}
+
+fn case_of(variant: &Variant, ref_mean_abs_um: f64, oga_mean_abs_um: f64) -> HeldOutCase {
+    HeldOutCase {
+        variant: variant.name.to_string(),
+        ref_mean_abs_um,
+        oga_mean_abs_um,
+        improvement_pct: improvement_pct(ref_mean_abs_um, oga_mean_abs_um),
+    }
 }
 
 /// The summary of `cases` (not empty) against `nominal_pct`.

@@ -10,6 +10,7 @@ use oga_api::spec::JobSpec;
 use oga_api::wire::{JobStatus, PreparedArtifact, RobustnessShare, TaskKind, VerifyArtifact};
 use oga_api::workflow::{self, Completed, Step};
 use oga_engine::calibrate::Descent;
+use oga_engine::heldout;
 use oga_engine::robustness::{self, ReferenceOnModels, ScheduleOnModels, TASK_MODELS};
 use oga_engine::search::{combine_prepasses, prepass_searches, PrepassOutcome};
 use oga_engine::search::{SegmentResult, SegmentSpec};
@@ -43,6 +44,32 @@ fn check_means(means: &[f64], expected: usize, field: &str, what: &str) -> Resul
         ));
     }
     Ok(())
+}
+
+/// Refuses a report whose REF on the held-out models is not the job's reference task's
+/// (`reference`; empty in a result stored before that task replayed them).
+fn check_held_out_reference(held_out: &heldout::HeldOut, reference: &[f64]) -> Result<()> {
+    if reference.is_empty() {
+        return Ok(());
+    }
+    let wrong = (held_out.cases.iter().map(|c| c.ref_mean_abs_um))
+        .zip(reference)
+        .position(|(reported, &r)| reported != r);
+    match wrong {
+        _ if held_out.cases.len() != reference.len() => Err(StoreError::invalid(
+            "result.report.held_out.cases",
+            format!(
+                "has {} entries for the {} held-out models",
+                held_out.cases.len(),
+                reference.len()
+            ),
+        )),
+        Some(i) => Err(StoreError::invalid(
+            format!("result.report.held_out.cases[{i}].ref_mean_abs_um"),
+            "is not REF on that model as the job's reference task replayed it",
+        )),
+        None => Ok(()),
+    }
 }
 
 /// Refuses a replay of the schedule that is not on the perturbed models `models`.
@@ -170,6 +197,12 @@ impl Store {
                     "result.mean_abs_um",
                     "perturbed models",
                 )?;
+                check_means(
+                    &done.held_out_um,
+                    heldout::variants().len(),
+                    "result.held_out_um",
+                    "held-out models",
+                )?;
                 Ok(Checked::Reference)
             }
             TaskKind::Robustness => {
@@ -239,6 +272,11 @@ impl Store {
                             verified.report.segments.count
                         ),
                     ));
+                }
+                let reference: Option<ReferenceOnModels> =
+                    Self::done_artifact(tx, &task.job_id, "reference").await?;
+                if let (Some(reference), Some(held_out)) = (&reference, &verified.report.held_out) {
+                    check_held_out_reference(held_out, &reference.held_out_um)?;
                 }
                 let robustness_task = Self::task_state(tx, &task.job_id, "robustness")
                     .await?

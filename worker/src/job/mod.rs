@@ -339,14 +339,23 @@ pub struct JobOutcome {
     pub on_models: Option<ScheduleOnModels>,
 }
 
-/// Where the schedule's replays on the perturbed models of the robustness check run.
+/// Which models the verify task replays the schedule on, against REF on them (the reference
+/// task's replays): every held-out model, and of the robustness check's perturbed models
 #[derive(Clone, Copy, Debug)]
 pub enum Replays<'a> {
-    /// All in the report's process, against REF on the same models: the robustness is whole.
+    /// all: the robustness is whole;
     All(&'a ReferenceOnModels),
-    /// A verify task of a job with a robustness task: only the models that task leaves
-    /// (`TASK_MODELS..`); the report's robustness is left to the server, which joins both.
-    VerifyShare,
+    /// in a job with a robustness task, only those that task leaves (`TASK_MODELS..`); the
+    /// report's robustness is left to the server, which joins both.
+    VerifyShare(&'a ReferenceOnModels),
+}
+
+impl<'a> Replays<'a> {
+    fn reference(self) -> &'a ReferenceOnModels {
+        match self {
+            Replays::All(r) | Replays::VerifyShare(r) => r,
+        }
+    }
 }
 
 impl JobOutcome {
@@ -559,7 +568,7 @@ pub fn conclude(
             })?;
             (Some(whole), None)
         }
-        Replays::VerifyShare => {
+        Replays::VerifyShare(_) => {
             let models = TASK_MODELS..cases().len();
             let share = schedule_on_models(&prepared.machine, &schedule, models);
             (None, Some(share))
@@ -574,10 +583,11 @@ pub fn conclude(
     .and_then(|w| measure_approximation(&prepared.machine, &prepared.problem, w));
     let held_out = held_out(
         &prepared.machine,
-        prepared.reference_gains,
+        &replays.reference().held_out_um,
         &schedule,
         verification.improvement_pct,
-    );
+    )
+    .ok_or_else(|| FieldError::new("reference.held_out_um", "needs one mean per held-out model"))?;
     let t_verify = t2.elapsed().as_secs_f64();
 
     let report = report::build(
