@@ -339,14 +339,14 @@ pub struct JobOutcome {
     pub on_models: Option<ScheduleOnModels>,
 }
 
-/// Which models the verify task replays the schedule on, against REF on them (the reference
-/// task's replays): every held-out model, and of the robustness check's perturbed models
+/// The models the verify task replays the schedule on, against REF there (the reference task's
+/// replays): every held-out model, and the robustness check's perturbed models as follows.
 #[derive(Clone, Copy, Debug)]
 pub enum Replays<'a> {
-    /// all: the robustness is whole;
+    /// Every perturbed model: the report's robustness is whole.
     All(&'a ReferenceOnModels),
-    /// in a job with a robustness task, only those that task leaves (`TASK_MODELS..`); the
-    /// report's robustness is left to the server, which joins both.
+    /// A job with a robustness task: the perturbed models that task leaves (`TASK_MODELS..`,
+    /// now none); the report's robustness is left to the server, which joins both.
     VerifyShare(&'a ReferenceOnModels),
 }
 
