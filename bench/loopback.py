@@ -21,7 +21,8 @@ def start_server(server_bin, *args):
 def job_spec(worker_bin, part):
     """The job spec of a benchmark PART: `waveN` (`wave --passes N`, calibrated K*, case kf), or
     the path of a G-code program (LinuxCNC's impeller, say: ball end r 3 mm, case kf, five tuned
-    axes, horizon 75, as bench/long-part.sh; FIRST=n keeps its first n lines)."""
+    axes, horizon 75, as bench/long-part.sh; FIRST=n keeps its first n lines, CASE=kp|kf|both
+    sets the case, kf unless given)."""
     if part.startswith("wave"):
         spec = json.loads(subprocess.check_output([worker_bin, "example", "wave", "--passes", part[4:]]))
         spec["search"]["case"] = "kf"
@@ -31,7 +32,7 @@ def job_spec(worker_bin, part):
         text = "\n".join(text.splitlines()[: int(os.environ["FIRST"])]) + "\n"
     spec = json.loads(subprocess.check_output([worker_bin, "example", "wave", "--passes", "1"]))
     spec["tool"] = {"torus_radius_mm": 0.0, "tube_radius_mm": 3.0}
-    spec["search"].update({"case": "kf", "preset": "paper", "axes": ["x", "y", "z", "a", "c"], "horizon": 75})
+    spec["search"].update({"case": os.environ.get("CASE", "kf"), "preset": "paper", "axes": ["x", "y", "z", "a", "c"], "horizon": 75})
     spec["trajectory"] = {"program": {"format": "gcode", "text": text}}
     return spec
 

@@ -6,10 +6,14 @@ job, polls it every second until it ends, and prints the wall time and the time 
 (prepare: the calibrate tasks and the prepare task and pre-passes; search; verify), REF, OGA and
 the improvement. Then the ratio of the wall times and of the phases, and whether the two
 schedules are bit-identical (they must be: every task is a pure function of the job).
+Each run also prints the time its tasks spent leased, summed by kind (what one worker would have
+to do alone, if a worker ran as fast beside another as alone: with two of them on two cores each
+runs slower, so the sum overstates a one-worker run's wall).
 Usage: python3 bench/served.py PART
   PART: waveN (`wave --passes N`, calibrated K*, case kf), or the path of a G-code program
-        (bench/loopback.py, job_spec; FIRST=n keeps its first n lines)."""
-import json, os, subprocess, sys, tempfile, urllib.request
+        (bench/loopback.py, job_spec; FIRST=n keeps its first n lines, CASE=both the case).
+  WORKERS="1 2" (the default) the worker counts to run, in order; with one count no ratio."""
+import json, os, sqlite3, subprocess, sys, tempfile, urllib.request
 import loopback
 
 part = sys.argv[1]
@@ -33,27 +37,36 @@ def served(workers, d):
     finally:
         srv.terminate()
         srv.wait()
+    busy = {}
+    with sqlite3.connect(os.path.join(d, f"w{workers}.db")) as db:
+        for kind, ms in db.execute("SELECT kind, SUM(finished_ms - started_ms) FROM tasks "
+                                   "WHERE job_id = ? AND state = 'done' GROUP BY kind", (job,)):
+            busy[kind] = ms / 1000.0
     wall = polls[-1][0]
     entered = loopback.phase_entries(polls)
     verify = entered.get("verify", wall)
     marks = [min(entered.get("search", verify), verify), verify]  # a short search may go unseen
     phases = {"prepare": marks[0], "search": marks[1] - marks[0], "verify": wall - marks[1]}
-    return wall, phases, report, schedule, polls
+    return wall, phases, report, schedule, polls, busy
 
 
+counts = [int(n) for n in os.environ.get("WORKERS", "1 2").split()]
 with tempfile.TemporaryDirectory() as d:
-    runs = {n: served(n, d) for n in (1, 2)}
-(w1, p1, r1, s1, _), (w2, p2, r2, s2, _) = runs[1], runs[2]
-print(f"{part}: {r1['trajectory']['samples']} samples, case {spec['search']['case']}, "
-      f"{r1['segments']['count']} segments; phases known to ±1 s (the poll period)")
-for n, (wall, phases, r, _, _) in runs.items():
+    runs = {n: served(n, d) for n in counts}
+r = runs[counts[-1]][2]
+print(f"{part}: {r['trajectory']['samples']} samples, case {spec['search']['case']}, "
+      f"{r['segments']['count']} segments; phases known to ±1 s (the poll period)")
+for n, (wall, phases, r, _, _, busy) in runs.items():
     print(f"{n} worker(s) of one thread: wall {wall:.0f} s = prepare {phases['prepare']:.0f} + search "
           f"{phases['search']:.0f} + verify {phases['verify']:.0f} s; REF {r['ref']['mean_abs_um']:.4f} µm, "
           f"OGA {r['oga']['mean_abs_um']:.4f} µm, {r['oga']['improvement_pct']:.2f} %")
-print(f"2 workers against 1: wall {w1 / w2:.2f}×; prepare {p1['prepare'] / max(p2['prepare'], 1e-9):.2f}×, "
-      f"search {p1['search'] / max(p2['search'], 1e-9):.2f}×, verify {p1['verify'] / max(p2['verify'], 1e-9):.2f}×")
-print("schedules bit-identical:", s1 == s2)
-r = r2
+    print(f"  tasks leased, summed: {sum(busy.values()):.0f} s (" +
+          ", ".join(f"{k} {v:.0f}" for k, v in sorted(busy.items())) + ")")
+if 1 in runs and 2 in runs:
+    (w1, p1, _, s1, *_), (w2, p2, _, s2, *_) = runs[1], runs[2]
+    print(f"2 workers against 1: wall {w1 / w2:.2f}×; prepare {p1['prepare'] / max(p2['prepare'], 1e-9):.2f}×, "
+          f"search {p1['search'] / max(p2['search'], 1e-9):.2f}×, verify {p1['verify'] / max(p2['verify'], 1e-9):.2f}×")
+    print("schedules bit-identical:", s1 == s2)
 print(f"against the planned path {r['dense']['improvement_pct']:.2f} %; {r['oga']['violations']} violations")
 h = r.get("held_out")
 if h:
@@ -63,6 +76,6 @@ p = r["restart"].get("prepass")
 if p:
     print(f"pre-pass: first run as searched from each start {p['first_run_um']} µm, held on the whole part "
           f"{p.get('held_um', [])} µm, chosen start {p['chosen']}")
-for n, (*_, polls) in runs.items():
+for n, (*_, polls, _) in runs.items():
     print(f"the search ETA with {n} worker(s) of one thread:")
     print("\n".join(loopback.eta_table(polls)))

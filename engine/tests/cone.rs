@@ -199,6 +199,30 @@ fn auto_runs_the_exact_search_where_it_fits_and_the_surrogate_beyond() {
 }
 
 #[test]
+fn the_approximation_check_warms_up_like_a_segment_not_over_half_the_run() {
+    let p = problem(five_axes(vec![-1, 0, 1], EvaluatorKind::Surrogate));
+    let cutting = &machine().trajectory.cutting;
+    let first = cutting.iter().position(|&c| c).unwrap();
+    let last = first + cutting[first..].iter().take_while(|&&c| c).count() - 1;
+    let warmup = p.options().warmup_steps;
+    assert!(
+        (first + last) / 2 > first + warmup,
+        "the cone's first run is long enough to tell"
+    );
+    let window = approximation_window(machine(), &p, 4).unwrap();
+    assert_eq!(
+        window.start,
+        (first + last) / 2,
+        "the middle of the first cutting run"
+    );
+    assert_eq!(window.end, window.start + 4);
+    assert_eq!(
+        window.warmup, warmup,
+        "the segments' warm-up, not the run up to its middle"
+    );
+}
+
+#[test]
 fn the_surrogate_finds_the_exact_choices_on_a_five_axis_cone_window() {
     // 3 levels per gain keep the exact search at 9⁵ = 59 049 combinations per step.
     let c = check(EvaluatorKind::Surrogate, vec![-1, 0, 1], 12);

@@ -100,7 +100,6 @@ pub struct StateSpaceDrive {
     kpv: f64,
     kiv: f64,
     i_max: f64,
-    delay: f64,
     /// The setpoint lead, s.
     lead: f64,
     ts: f64,
@@ -111,13 +110,25 @@ pub struct StateSpaceDrive {
     velocity_cycles: usize,
     structure: Structure,
     lost_motion: f64,
-    /// The two pieces of a velocity cycle where the delayed command switches, in order.
-    pieces: [Piece; 2],
+    /// The current command's transport delay inside a velocity cycle.
+    delay: Delay,
+}
+
+/// The current command's transport delay `d = (whole + frac)·Tv`, as a velocity cycle sees it:
+/// command `c_j` (issued `j` cycles ago) acts on `[t_j + d, t_j + d + Tv)`, so over each cycle
+/// `c_whole+1` acts until `frac·Tv` and `c_whole` after it.
+#[derive(Clone, Copy, Debug)]
+struct Delay {
+    whole: usize,
+    /// The piece `[0, frac·Tv)` under the older command; none when the delay is whole cycles.
+    older: Option<Piece>,
+    /// The piece `[frac·Tv, Tv)` under the newer command.
+    newer: Piece,
 }
 
 /// A piece of a velocity cycle with one current command held: its RK4 step `h`, s, and the
 /// current lag's decay over half a step and a whole one, `e^(−h/2τi)` and `e^(−h/τi)`. A drive
-/// has two (their lengths are fixed by the delay), so the exponentials are taken once.
+/// has one or two ([`Delay`] fixes their lengths), so the exponentials are taken once.
 #[derive(Clone, Copy, Debug)]
 struct Piece {
     h: f64,
@@ -192,7 +203,6 @@ impl StateSpaceDrive {
             kpv,
             kiv: kpv / p.velocity_tn_s,
             i_max: p.max_current_a,
-            delay,
             lead: structure.setpoint_lead_cycles * profile.velocity_period_s,
             ts: profile.ipo_period_s,
             tv,
@@ -204,14 +214,19 @@ impl StateSpaceDrive {
             } else {
                 structure.lost_motion.linear
             },
-            pieces: [piece(frac * tv), piece((1.0 - frac) * tv)],
+            delay: Delay {
+                whole: cycles.floor() as usize,
+                older: (frac > 0.0).then(|| piece(frac * tv)),
+                newer: piece((1.0 - frac) * tv),
+            },
         }
     }
 
     /// At rest at `position`, holding the load.
     pub fn at_rest(&self, position: f64) -> StateSpaceState {
         let current = self.load / self.kt;
-        let held = (self.delay / self.tv).ceil() as usize + 2;
+        // `⌈d/Tv⌉ + 2` commands: as far back as the delay reaches, and the newest.
+        let held = self.delay.whole + usize::from(self.delay.older.is_some()) + 2;
         StateSpaceState {
             theta: position * self.c,
             omega: 0.0,
@@ -292,18 +307,17 @@ impl StateSpaceDrive {
         }
         s.commands.rotate_left(1);
         *s.commands.last_mut().expect("held commands") = command;
-        // Command `c_j` (issued at `t_j`, `j` cycles ago) acts on `[t_j + d, t_j + d + Tv)`:
-        // over this cycle, `c_w+1` until `frac·Tv`, then `c_w`, with `d = (w + frac)·Tv`.
-        let cycles = self.delay / self.tv;
-        let whole = cycles.floor() as usize;
-        let frac = cycles - cycles.floor();
+        let Delay {
+            whole,
+            older,
+            newer,
+        } = self.delay;
         let n = s.commands.len();
-        let newer = s.commands[n - 1 - whole];
-        let older = s.commands[n - 2 - whole];
-        if frac > 0.0 {
-            self.integrate(s, older, self.pieces[0]);
+        let (c_older, c_newer) = (s.commands[n - 2 - whole], s.commands[n - 1 - whole]);
+        if let Some(piece) = older {
+            self.integrate(s, c_older, piece);
         }
-        self.integrate(s, newer, self.pieces[1]);
+        self.integrate(s, c_newer, newer);
         self.follow_lost_motion(s);
     }
 

@@ -72,7 +72,11 @@ impl Evaluator for Compared {
 }
 
 /// The window of `steps` steps the check compares: the middle of the first cutting run, and the
-/// origin its warm-up starts from (one horizon before the run). `None` without cutting.
+/// origin its warm-up starts from: `warmup_steps` before it, as a segment at an inner seam starts
+/// (from the restart point's run there), but never before one horizon ahead of the run. So the
+/// warm-up costs at most `warmup_steps` approximate steps however long the run: from the run's
+/// start it was half the run, 50 488 surrogate steps on the impeller's first 10 minutes, longer
+/// than the search's own share of a worker. `None` without cutting.
 pub fn approximation_window(
     machine: &Machine,
     problem: &Problem,
@@ -82,15 +86,21 @@ pub fn approximation_window(
     let first = cutting.iter().position(|&c| c)?;
     let last = first + cutting[first..].iter().take_while(|&&c| c).count() - 1;
     let end_max = machine.trajectory.len() - 1;
-    let origin = first.saturating_sub(problem.options().horizon + 1);
-    let start = ((first + last) / 2).max(origin);
+    let options = problem.options();
+    let run_origin = first.saturating_sub(options.horizon + 1);
+    let start = ((first + last) / 2).max(run_origin);
+    let origin = start.saturating_sub(options.warmup_steps).max(run_origin);
     let end = (start + steps).min(end_max);
     (end > start).then_some(SegmentSpec {
         index: 0,
         start,
         end,
         warmup: start - origin,
-        boundary: Boundary::Independent,
+        boundary: if origin > run_origin {
+            Boundary::Inner
+        } else {
+            Boundary::Independent
+        },
         member: None,
         anchor: 0,
     })
