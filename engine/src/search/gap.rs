@@ -74,9 +74,8 @@ impl Evaluator for Compared {
 /// The window of `steps` steps the check compares: the middle of the first cutting run, and the
 /// origin its warm-up starts from: `warmup_steps` before it, as a segment at an inner seam starts
 /// (from the restart point's run there), but never before one horizon ahead of the run. So the
-/// warm-up costs at most `warmup_steps` approximate steps however long the run: from the run's
-/// start it was half the run, 50 488 surrogate steps on the impeller's first 10 minutes, longer
-/// than the search's own share of a worker. `None` without cutting.
+/// warm-up costs at most `warmup_steps` approximate steps however long the run
+/// (docs/design/evaluators.md). `None` without cutting.
 pub fn approximation_window(
     machine: &Machine,
     problem: &Problem,
