@@ -14,6 +14,7 @@ use crate::plan::PlannedTrajectory;
 use crate::profile::MachineProfile;
 use crate::tool::Tool;
 use serde::{Deserialize, Serialize};
+use std::ops::Range;
 
 /// Samples at rest appended after the planned motion so the drives settle inside the run.
 pub const SETTLE_SAMPLES: usize = 25;
@@ -70,6 +71,23 @@ impl Trajectory {
 
     pub fn is_empty(&self) -> bool {
         self.setpoints.is_empty()
+    }
+
+    /// The cutting runs, in sample order: each a maximal range of consecutive cutting samples.
+    pub fn cutting_runs(&self) -> impl Iterator<Item = Range<usize>> + '_ {
+        let cutting = &self.cutting;
+        let mut k = 0;
+        std::iter::from_fn(move || {
+            let start = k + cutting.get(k..)?.iter().position(|&c| c)?;
+            let len = cutting[start..].iter().take_while(|&&c| c).count();
+            k = start + len;
+            Some(start..k)
+        })
+    }
+
+    /// The first cutting run; `None` when nothing cuts.
+    pub fn first_cutting_run(&self) -> Option<Range<usize>> {
+        self.cutting_runs().next()
     }
 
     /// Setpoints of one axis.

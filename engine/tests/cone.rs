@@ -43,29 +43,12 @@ fn machine() -> &'static Machine {
     })
 }
 
-/// The cutting samples of each contour, as index ranges.
-fn contour_runs(cutting: &[bool]) -> Vec<std::ops::Range<usize>> {
-    let mut runs = vec![];
-    let mut k = 0;
-    while k < cutting.len() {
-        if cutting[k] {
-            let start = k;
-            while k < cutting.len() && cutting[k] {
-                k += 1;
-            }
-            runs.push(start..k);
-        }
-        k += 1;
-    }
-    runs
-}
-
 #[test]
 fn the_contact_points_lie_on_the_cone_at_their_contour_height() {
     let m = machine();
     let options = contours(2);
     let (rot, base) = options.placement();
-    let runs = contour_runs(&m.trajectory.cutting);
+    let runs: Vec<_> = m.trajectory.cutting_runs().collect();
     assert_eq!(runs.len(), 2, "one cutting run per contour");
     let mut worst: f64 = 0.0;
     for (i, run) in runs.iter().enumerate() {
@@ -101,7 +84,7 @@ fn a_sweeps_its_closed_form_range_and_c_turns_once_per_contour_without_unwinding
     );
     let sp = &m.trajectory.setpoints;
     let mut c_at_start = vec![];
-    for run in contour_runs(&m.trajectory.cutting) {
+    for run in m.trajectory.cutting_runs() {
         let a: Vec<f64> = run.clone().map(|k| sp[k][Axis::A.index()]).collect();
         let lo = a.iter().copied().fold(f64::INFINITY, f64::min);
         let hi = a.iter().copied().fold(f64::NEG_INFINITY, f64::max);
@@ -125,7 +108,7 @@ fn a_sweeps_its_closed_form_range_and_c_turns_once_per_contour_without_unwinding
 fn all_five_axes_move_while_cutting() {
     let m = machine();
     assert_eq!(m.trajectory.moving_axes(), Axis::ALL.to_vec());
-    let run = contour_runs(&m.trajectory.cutting)[0].clone();
+    let run = m.trajectory.first_cutting_run().unwrap();
     for axis in Axis::ALL {
         let v: Vec<f64> = run
             .clone()
@@ -201,9 +184,8 @@ fn auto_runs_the_exact_search_where_it_fits_and_the_surrogate_beyond() {
 #[test]
 fn the_approximation_check_warms_up_like_a_segment_not_over_half_the_run() {
     let p = problem(five_axes(vec![-1, 0, 1], EvaluatorKind::Surrogate));
-    let cutting = &machine().trajectory.cutting;
-    let first = cutting.iter().position(|&c| c).unwrap();
-    let last = first + cutting[first..].iter().take_while(|&&c| c).count() - 1;
+    let run = machine().trajectory.first_cutting_run().unwrap();
+    let (first, last) = (run.start, run.end - 1);
     let warmup = p.options().warmup_steps;
     assert!(
         (first + last) / 2 > first + warmup,

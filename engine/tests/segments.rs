@@ -121,6 +121,21 @@ fn bits<T: serde::Serialize + ?Sized>(v: &T) -> String {
 }
 
 #[test]
+fn cutting_runs_are_the_maximal_stretches_of_cutting_samples() {
+    let trajectory = |cutting: Vec<bool>| Trajectory {
+        setpoints: vec![[0.0; 5]; cutting.len()],
+        programmed_feed_mm_s: vec![0.0; cutting.len()],
+        cutting,
+    };
+    let t = trajectory(vec![true, false, true, true, false, false, true]);
+    assert_eq!(t.cutting_runs().collect::<Vec<_>>(), vec![0..1, 2..4, 6..7]);
+    assert_eq!(t.first_cutting_run(), Some(0..1));
+    let t = trajectory(vec![false, false, true, true]);
+    assert_eq!(t.cutting_runs().collect::<Vec<_>>(), vec![2..4]);
+    assert_eq!(trajectory(vec![false; 4]).first_cutting_run(), None);
+}
+
+#[test]
 fn independent_boundaries_lie_one_horizon_before_each_pass_after_a_settled_link() {
     let m = three_passes();
     let o = plan_options();

@@ -81,9 +81,8 @@ pub fn approximation_window(
     problem: &Problem,
     steps: usize,
 ) -> Option<SegmentSpec> {
-    let cutting = &machine.trajectory.cutting;
-    let first = cutting.iter().position(|&c| c)?;
-    let last = first + cutting[first..].iter().take_while(|&&c| c).count() - 1;
+    let run = machine.trajectory.first_cutting_run()?;
+    let (first, last) = (run.start, run.end - 1);
     let end_max = machine.trajectory.len() - 1;
     let options = problem.options();
     let run_origin = first.saturating_sub(options.horizon + 1);

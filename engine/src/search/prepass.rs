@@ -28,9 +28,8 @@ pub fn prepass(
     on_step: &mut dyn FnMut(),
 ) -> Option<(PerAxis<Offsets>, f64)> {
     let cutting = &machine.trajectory.cutting;
-    let first = cutting.iter().position(|&c| c)?;
-    let run = cutting[first..].iter().take_while(|&&c| c).count();
-    let last = first + run.min(PREPASS_WINDOW_STEPS) - 1;
+    let run = machine.trajectory.first_cutting_run()?;
+    let last = run.start + run.len().min(PREPASS_WINDOW_STEPS) - 1;
     let segment = SegmentSpec {
         index: 0,
         start: 0,

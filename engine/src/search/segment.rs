@@ -91,25 +91,14 @@ impl SegmentSpec {
 /// (so the next segment may still pre-adjust its gains in the stretch's last `N` samples), and at
 /// least `settle_steps` after the stretch's first sample (for the return and the convergence).
 pub fn independent_boundaries(trajectory: &Trajectory, options: &SearchOptions) -> Vec<usize> {
-    let cutting = &trajectory.cutting;
-    let mut out = Vec::new();
-    let mut stretch_start = None;
-    for k in 1..cutting.len() {
-        match (cutting[k - 1], cutting[k]) {
-            (true, false) => stretch_start = Some(k),
-            (false, true) => {
-                if let Some(a) = stretch_start.take() {
-                    if let Some(t) = k.checked_sub(options.horizon + 1) {
-                        if t >= a + options.settle_steps && t > 0 {
-                            out.push(t);
-                        }
-                    }
-                }
-            }
-            _ => {}
-        }
-    }
-    out
+    let runs: Vec<_> = trajectory.cutting_runs().collect();
+    runs.windows(2)
+        .filter_map(|pair| {
+            let (stretch_start, next_cut) = (pair[0].end, pair[1].start);
+            let t = next_cut.checked_sub(options.horizon + 1)?;
+            (t >= stretch_start + options.settle_steps && t > 0).then_some(t)
+        })
+        .collect()
 }
 
 /// Splits the steps `0 … samples−2` (one per IPO sample after the first) into segments
