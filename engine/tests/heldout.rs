@@ -5,7 +5,9 @@ mod common;
 
 use oga_engine::axis::{Axis, Gains, PerAxis};
 use oga_engine::heldout::drive::{PerKind, StateSpaceDrive, Structure};
-use oga_engine::heldout::{case, held_out, reference_means, replay, variants, Form};
+use oga_engine::heldout::{
+    case, floor_um, floors_um, held_out, reference_means, replay, variants, Form,
+};
 use oga_engine::profile::MachineProfile;
 use oga_engine::trajectory::Machine;
 use oga_engine::wave::WaveOptions;
@@ -82,6 +84,48 @@ fn lost_motion_leaves_the_axis_behind_the_motor_by_half_its_width_after_a_revers
         (lost - 0.5 * width).abs() < 1e-6,
         "rests {lost} mm from the setpoint"
     );
+}
+
+#[test]
+fn lost_motion_sets_a_floor_that_grows_with_its_width_and_the_other_models_have_the_setpoints_own()
+{
+    let m = wave_machine();
+    let floors = floors_um(&m);
+    let models = variants();
+    assert_eq!(floors.len(), models.len());
+    let none = Structure::SAME_MODEL.lost_motion;
+    for (v, &floor) in models.iter().zip(&floors) {
+        assert_eq!(
+            floor,
+            floor_um(&m, v.lost_motion()),
+            "{}: one walk shared",
+            v.name
+        );
+        if v.lost_motion() == none {
+            assert!(
+                floor < 1e-3,
+                "{}: the setpoints lie on the path, {floor} µm",
+                v.name
+            );
+        } else {
+            assert!(
+                floor > 0.1,
+                "{}: a 2 µm lost motion leaves {floor} µm",
+                v.name
+            );
+        }
+    }
+    let linear = |width: f64| {
+        floor_um(
+            &m,
+            PerKind {
+                linear: width,
+                rotary: 0.0,
+            },
+        )
+    };
+    let (zero, one, two) = (linear(0.0), linear(0.001), linear(0.002));
+    assert!(zero < one && one < two, "{zero} {one} {two} µm");
 }
 
 #[test]

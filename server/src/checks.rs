@@ -230,9 +230,13 @@ pub fn check_figures(
             "is missing: a verify task replays the schedule on the held-out models",
         ));
     };
-    figures.extend(held_out_figures(reported, improvement, |variant| {
-        heldout::case(&machine, variant, prepared.reference_gains, &gains)
-    })?);
+    let floors = heldout::floors_um(&machine);
+    figures.extend(held_out_figures(
+        reported,
+        improvement,
+        &floors,
+        |variant| heldout::case(&machine, variant, prepared.reference_gains, &gains),
+    )?);
     for (field, reported, simulated) in figures {
         let same = (reported - simulated).abs() <= FIGURE_TOLERANCE * simulated.abs().max(1e-12);
         if !same {
@@ -255,12 +259,15 @@ pub fn check_figures(
 
 /// The held-out figures of a report beside the server's own, as (field, reported, server's):
 /// the first model (the independent simulator) replayed again with `replay`, every summary
-/// figure recomputed from the reported cases, each case's improvement from its own means; an
-/// error where the models are not the server's. The other models' means are taken as reported,
-/// as the perturbed models' are (ARCHITECTURE.md, "Trust boundary").
+/// figure recomputed from the reported cases, each case's improvement from its own means and its
+/// floor against the server's (`floors`, [`heldout::floors_um`]: a contact walk per lost motion,
+/// no replay); an error where the models are not the server's or a floor is missing. The other
+/// models' means are taken as reported, as the perturbed models' are (ARCHITECTURE.md, "Trust
+/// boundary").
 fn held_out_figures(
     reported: &HeldOut,
     nominal_pct: f64,
+    floors: &[f64],
     replay: impl Fn(&heldout::Variant) -> HeldOutCase,
 ) -> Result<Vec<(String, f64, f64)>, FieldError> {
     let models = heldout::variants();
@@ -322,6 +329,13 @@ fn held_out_figures(
             c.improvement_pct,
             improvement_pct(c.ref_mean_abs_um, c.oga_mean_abs_um),
         ));
+        let floor = c.floor_um.ok_or_else(|| {
+            FieldError::new(
+                at("floor_um"),
+                "is missing: the verify task walks the setpoints behind each model's lost motion",
+            )
+        })?;
+        figures.push((at("floor_um"), floor, floors[i]));
     }
     Ok(figures)
 }

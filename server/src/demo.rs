@@ -187,9 +187,15 @@ fn print_table(r: &Report) {
         r.segments.independent_boundaries
     );
     if let Some(h) = &r.held_out {
+        let ceiling = h
+            .worst_case()
+            .and_then(|c| Some((c.floor_um?, c.ceiling_pct()?)))
+            .map_or_else(String::new, |(floor, ceiling)| {
+                format!("; its floor {floor:.3} µm, which no gain removes, allows at most {ceiling:.2} %")
+            });
         println!(
-            "held out     worst {:.2} % ({}), median {:.2} % on {} models no search scores on: \
-             what to expect on the machine",
+            "held out     worst {:.2} % ({}{ceiling}), median {:.2} % on {} models no search \
+             scores on: what to expect on the machine",
             h.worst_pct,
             h.worst_variant,
             h.median_pct,

@@ -250,7 +250,19 @@ fn the_job_page_shows_every_plot_and_the_numbers_of_the_report() {
             cell(&html, &format!("held_out.cases[{i}].improvement_pct")),
             format!("{:.2} %", c.improvement_pct)
         );
+        let floor = c.floor_um.expect("a floor per model");
+        assert_eq!(
+            cell(&html, &format!("held_out.cases[{i}].floor_um")),
+            format!("{floor:.3}")
+        );
     }
+    // On this job the worst held-out model is the lost motion, whose floor limits it.
+    let ceiling = held_out
+        .worst_case()
+        .and_then(|c| c.ceiling_pct())
+        .expect("a ceiling on the worst model");
+    let said = format!("at most {ceiling:.2} % is possible there");
+    assert!(element(&html, "held-out", "</p>").contains(&said), "{said}");
     let first = |needle: &str| html.find(needle).unwrap_or_else(|| panic!("{needle}"));
     assert!(first("id=\"held-out\"") < first("<h2>REF vs OGA</h2>"));
     assert_eq!(cell(&html, "oga.violations"), "0");

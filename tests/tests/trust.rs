@@ -86,6 +86,13 @@ fn held_out_flattered(v: &mut Value, _: &str) {
     v["report"]["held_out"]["cases"][0]["oga_mean_abs_um"] = 1e-6.into();
 }
 
+/// The floor raised on the lost-motion model, which would excuse any held-out loss there.
+fn held_out_floor_raised(v: &mut Value, _: &str) {
+    let cases = v["report"]["held_out"]["cases"].as_array_mut().unwrap();
+    let last = cases.last_mut().unwrap();
+    last["floor_um"] = last["oga_mean_abs_um"].clone();
+}
+
 fn held_out_dropped(v: &mut Value, _: &str) {
     v["report"].as_object_mut().unwrap().remove("held_out");
 }
@@ -217,6 +224,11 @@ fn tampers(kind: TaskKind) -> &'static [Tamper] {
                 "held-out OGA 1e-6 µm",
                 held_out_flattered,
                 "result.report.held_out.cases[0].oga_mean_abs_um",
+            ),
+            (
+                "held-out floor raised to OGA's mean",
+                held_out_floor_raised,
+                "result.report.held_out.cases[8].floor_um",
             ),
             (
                 "held-out figures left out",

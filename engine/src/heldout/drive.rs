@@ -69,6 +69,31 @@ pub struct PerKind {
     pub rotary: f64,
 }
 
+impl PerKind {
+    /// The value of `axis`'s kind.
+    pub fn of(self, axis: Axis) -> f64 {
+        if axis.is_rotary() {
+            self.rotary
+        } else {
+            self.linear
+        }
+    }
+}
+
+/// Where the axis stands, in its unit (mm, rad), that stood at `axis` before the motor moved to
+/// `motor` (in the axis's unit too), with a lost motion of width `lost_motion` between them: it
+/// stays while the motor moves inside the dead band and is dragged half the width behind beyond.
+pub fn take_up(axis: f64, motor: f64, lost_motion: f64) -> f64 {
+    let half = 0.5 * lost_motion;
+    if motor - axis > half {
+        motor - half
+    } else if axis - motor > half {
+        motor + half
+    } else {
+        axis
+    }
+}
+
 impl Structure {
     /// The continuous model of docs/model.md §3 in this form, nothing added.
     pub const SAME_MODEL: Structure = Structure {
@@ -209,11 +234,7 @@ impl StateSpaceDrive {
             position_cycles: profile.position_cycles_per_ipo(),
             velocity_cycles,
             structure,
-            lost_motion: if axis.is_rotary() {
-                structure.lost_motion.rotary
-            } else {
-                structure.lost_motion.linear
-            },
+            lost_motion: structure.lost_motion.of(axis),
             delay: Delay {
                 whole: cycles.floor() as usize,
                 older: (frac > 0.0).then(|| piece(frac * tv)),
@@ -364,13 +385,7 @@ impl StateSpaceDrive {
 
     /// The axis follows the motor once the lost motion is taken up (a dead band of its width).
     fn follow_lost_motion(&self, s: &mut StateSpaceState) {
-        let motor = s.theta / self.c;
-        let half = 0.5 * self.lost_motion;
-        if motor - s.axis_position > half {
-            s.axis_position = motor - half;
-        } else if s.axis_position - motor > half {
-            s.axis_position = motor + half;
-        }
+        s.axis_position = take_up(s.axis_position, s.theta / self.c, self.lost_motion);
     }
 }
 

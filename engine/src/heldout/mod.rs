@@ -39,6 +39,16 @@ pub struct Variant {
     pub form: Form,
 }
 
+impl Variant {
+    /// The lost motion between motor and axis on this model (none on the nominal simulator).
+    pub fn lost_motion(&self) -> PerKind {
+        match self.form {
+            Form::Nominal { .. } => Structure::SAME_MODEL.lost_motion,
+            Form::StateSpace(structure) => structure.lost_motion,
+        }
+    }
+}
+
 /// The held-out models, in report order. The first is the independent simulator of the
 /// nominal model itself; each later state-space one changes one thing of it.
 pub fn variants() -> Vec<Variant> {
@@ -150,7 +160,31 @@ pub struct HeldOutCase {
     pub ref_mean_abs_um: f64,
     pub oga_mean_abs_um: f64,
     pub improvement_pct: f64,
+    /// The model's floor ([`floor_um`]), µm; `None` in a report stored before floors were
+    /// computed.
+    #[serde(default)]
+    pub floor_um: Option<f64>,
 }
+
+impl HeldOutCase {
+    /// The most any schedule can show on this model, %: its floor's improvement over REF, when
+    /// the floor is known and takes at least 1 % of REF off what is possible (below that it is
+    /// not worth a line).
+    pub fn ceiling_pct(&self) -> Option<f64> {
+        let ceiling = improvement_pct(self.ref_mean_abs_um, self.floor_um?);
+        (ceiling < CEILING_WORTH_A_LINE_PCT).then_some(ceiling)
+    }
+}
+
+impl HeldOut {
+    /// The case of the model that hurts most.
+    pub fn worst_case(&self) -> Option<&HeldOutCase> {
+        self.cases.iter().find(|c| c.variant == self.worst_variant)
+    }
+}
+
+/// [`HeldOutCase::ceiling_pct`] names a ceiling below this, %.
+pub const CEILING_WORTH_A_LINE_PCT: f64 = 99.0;
 
 /// The schedule's improvement over the reference gains on every held-out model.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -180,7 +214,52 @@ pub fn case(
         || mean_on(machine, variant, |_| reference),
         || mean_on(machine, variant, |k| schedule[k]),
     );
-    case_of(variant, r, o)
+    case_of(variant, r, o, floor_um(machine, variant.lost_motion()))
+}
+
+/// The mean |ε_C| over the cutting samples when every motor follows its setpoint exactly
+/// behind `lost_motion`, µm: the error of what lies between motor and tool, which no
+/// position-loop gain removes, since the loop sees the motor. Without lost motion the axes are
+/// the setpoints, and the floor is the setpoints' own contour error (measured, not assumed 0:
+/// their distance from the reference path). No schedule shows more than
+/// `improvement_pct(REF, floor)` on a model with this floor.
+pub fn floor_um(machine: &Machine, lost_motion: PerKind) -> f64 {
+    let setpoints = &machine.trajectory.setpoints;
+    let samples = PerAxis::from_fn(|a: Axis| {
+        let mut axis = setpoints[0][a.index()];
+        setpoints
+            .iter()
+            .map(|q| {
+                axis = drive::take_up(axis, q[a.index()], lost_motion.of(a));
+                crate::drive::DriveSample {
+                    position: axis,
+                    ..Default::default()
+                }
+            })
+            .collect()
+    });
+    machine
+        .run_of(samples)
+        .contour_summary(&machine.trajectory.cutting)
+        .mean_abs_um
+}
+
+/// [`floor_um`] of every held-out model, in the order of [`variants`]; models with the same lost
+/// motion share one contact walk.
+pub fn floors_um(machine: &Machine) -> Vec<f64> {
+    let mut walked: Vec<(PerKind, f64)> = Vec::new();
+    variants()
+        .iter()
+        .map(|v| {
+            let lost_motion = v.lost_motion();
+            if let Some(&(_, floor)) = walked.iter().find(|(w, _)| *w == lost_motion) {
+                return floor;
+            }
+            let floor = floor_um(machine, lost_motion);
+            walked.push((lost_motion, floor));
+            floor
+        })
+        .collect()
 }
 
 /// REF (`reference`, held) on every held-out model, in the order of [`variants`]: the mean
@@ -206,10 +285,18 @@ pub fn held_out(
     if reference.len() != models.len() {
         return None;
     }
-    let cases: Vec<HeldOutCase> = models
-        .par_iter()
-        .zip(reference)
-        .map(|(v, &r)| case_of(v, r, mean_on(machine, v, |k| schedule[k])))
+    let (oga, floors) = rayon::join(
+        || {
+            let oga: Vec<f64> = models
+                .par_iter()
+                .map(|v| mean_on(machine, v, |k| schedule[k]))
+                .collect();
+            oga
+        },
+        || floors_um(machine),
+    );
+    let cases: Vec<HeldOutCase> = (models.iter().zip(reference).zip(oga).zip(floors))
+        .map(|(((v, &r), o), floor)| case_of(v, r, o, floor))
         .collect();
     Some(summarize(cases, nominal_pct))
 }
@@ -221,12 +308,18 @@ fn mean_on(machine: &Machine, variant: &Variant, gains: impl Fn(usize) -> PerAxi
         .mean_abs_um
 }
 
-fn case_of(variant: &Variant, ref_mean_abs_um: f64, oga_mean_abs_um: f64) -> HeldOutCase {
+fn case_of(
+    variant: &Variant,
+    ref_mean_abs_um: f64,
+    oga_mean_abs_um: f64,
+    floor: f64,
+) -> HeldOutCase {
     HeldOutCase {
         variant: variant.name.to_string(),
         ref_mean_abs_um,
         oga_mean_abs_um,
         improvement_pct: improvement_pct(ref_mean_abs_um, oga_mean_abs_um),
+        floor_um: Some(floor),
     }
 }
 

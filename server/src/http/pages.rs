@@ -505,7 +505,7 @@ fn held_out_table(h: &oga_engine::heldout::HeldOut) -> String {
     let mut t = format!(
         "<h2>What to expect on the machine</h2><p id=\"held-out\">The schedule and K* on {} \
          held-out models of another structure, which no search scores on: worst {:.2} % ({}), \
-         median {:.2} %, {:.0} % of the nominal {:.2} % kept.</p>",
+         median {:.2} %, {:.0} % of the nominal {:.2} % kept.",
         h.cases.len(),
         h.worst_pct,
         escape(&h.worst_variant),
@@ -513,14 +513,30 @@ fn held_out_table(h: &oga_engine::heldout::HeldOut) -> String {
         100.0 * h.worst_share,
         h.nominal_pct,
     );
+    if let Some((worst, ceiling)) = h.worst_case().and_then(|c| Some((c, c.ceiling_pct()?))) {
+        let _ = write!(
+            t,
+            " Its floor, {} µm with every motor exactly on its setpoint, is what lies between \
+             motor and tool, which no gain removes: at most {ceiling:.2} % is possible there, \
+             and the schedule shows {:.0} % of it.",
+            um(worst.floor_um),
+            100.0 * worst.improvement_pct / ceiling,
+        );
+    }
+    t.push_str(
+        " The floor column is measured, never assumed: the contour error of the axes when every \
+         motor follows its setpoint exactly (on a model without lost motion, the setpoints' own).</p>",
+    );
     t.push_str(&cases_table(
         "held_out",
+        true,
         h.cases.iter().map(|c| {
             (
                 c.variant.as_str(),
                 c.ref_mean_abs_um,
                 c.oga_mean_abs_um,
                 c.improvement_pct,
+                c.floor_um,
             )
         }),
     ));
@@ -544,37 +560,53 @@ fn robustness_table(r: &oga_engine::robustness::Robustness) -> String {
     );
     t.push_str(&cases_table(
         "robustness",
+        false,
         r.cases.iter().map(|c| {
             (
                 c.label.as_str(),
                 c.ref_mean_abs_um,
                 c.oga_mean_abs_um,
                 c.improvement_pct,
+                None,
             )
         }),
     ));
     t
 }
 
-/// One row per model — its name, REF and OGA mean |ε_C| (µm) and the improvement (%) — in a
-/// table `{section}-cases` whose cells are `{section}.cases[i].…`.
-fn cases_table<'a>(section: &str, rows: impl Iterator<Item = (&'a str, f64, f64, f64)>) -> String {
+/// One row per model — its name, REF and OGA mean |ε_C| (µm), the improvement (%) and, with
+/// `with_floor`, the floor (µm; `None` in a report stored before floors) — in a table
+/// `{section}-cases` whose cells are `{section}.cases[i].…`.
+fn cases_table<'a>(
+    section: &str,
+    with_floor: bool,
+    rows: impl Iterator<Item = (&'a str, f64, f64, f64, Option<f64>)>,
+) -> String {
     let mut t = format!(
         "<table id=\"{}-cases\"><tr><th class=\"l\">model</th><th>REF mean |ε_C| µm</th>\
-         <th>OGA mean |ε_C| µm</th><th>improvement</th></tr>",
-        section.replace('_', "-")
+         <th>OGA mean |ε_C| µm</th><th>improvement</th>{}</tr>",
+        section.replace('_', "-"),
+        if with_floor { "<th>floor µm</th>" } else { "" }
     );
-    for (i, (name, reference, oga, improvement)) in rows.enumerate() {
+    for (i, (name, reference, oga, improvement, floor)) in rows.enumerate() {
         let _ = write!(
             t,
             "<tr><th class=\"l\">{}</th><td id=\"{section}.cases[{i}].ref_mean_abs_um\">{}</td>\
              <td id=\"{section}.cases[{i}].oga_mean_abs_um\">{}</td>\
-             <td id=\"{section}.cases[{i}].improvement_pct\">{:.2} %</td></tr>",
+             <td id=\"{section}.cases[{i}].improvement_pct\">{:.2} %</td>",
             escape(name),
             um(Some(reference)),
             um(Some(oga)),
             improvement
         );
+        if with_floor {
+            let _ = write!(
+                t,
+                "<td id=\"{section}.cases[{i}].floor_um\">{}</td>",
+                um(floor)
+            );
+        }
+        t.push_str("</tr>");
     }
     t.push_str("</table>");
     t
