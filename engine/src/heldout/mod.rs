@@ -220,8 +220,8 @@ pub fn case(
 /// The mean |ε_C| over the cutting samples when every motor follows its setpoint exactly
 /// behind `lost_motion`, µm: the error of what lies between motor and tool, which no
 /// position-loop gain removes, since the loop sees the motor. Without lost motion the axes are
-/// the setpoints, and the floor is the setpoints' own contour error (measured, not assumed 0:
-/// their distance from the reference path). No schedule shows more than
+/// the setpoints, and the floor is the setpoints' own contour error (computed, not assumed 0;
+/// 0.0 exactly where the reference path passes through every setpoint's contact point). No schedule shows more than
 /// `improvement_pct(REF, floor)` on a model with this floor.
 pub fn floor_um(machine: &Machine, lost_motion: PerKind) -> f64 {
     let setpoints = &machine.trajectory.setpoints;
