@@ -14,8 +14,8 @@ tmp=$(mktemp -d)
 trap 'rm -rf "$tmp"' EXIT
 parts=("${@:-wave1 wave10 cone1}")
 presets=(${PRESETS:-default})
-echo "| part | case | preset | nominal | independent simulator | held-out worst (model) | held-out median | lost motion: floor, at most possible, OGA's share of it | wall s |"
-echo "|---|---|---|---|---|---|---|---|---|"
+echo "| part | case | preset | nominal | independent simulator | held-out worst (model) | held-out median | lost motion: floor, at most possible, OGA's share of it | worst share of what a model allows (model) | wall s |"
+echo "|---|---|---|---|---|---|---|---|---|---|"
 for part in ${parts[*]}; do
   case $part in
     wave*) $W example wave --passes "${part#wave}" > "$tmp/part.json" ;;
@@ -44,12 +44,13 @@ h = r["held_out"]
 first = h["cases"][0]
 # The model whose floor (every motor on its setpoint, engine::heldout::floor_um) is highest.
 lm = max(h["cases"], key=lambda c: c["floor_um"])
+p = h["worst_share_of_possible"]
 ceiling = 100.0 * (1.0 - lm["floor_um"] / lm["ref_mean_abs_um"])
 print(f"| {part} | {case} | {r['search']['preset']} | {r['ref']['mean_abs_um']:.3f} → {r['oga']['mean_abs_um']:.3f} µm, "
       f"{h['nominal_pct']:.2f} % | {first['ref_mean_abs_um']:.3f} → {first['oga_mean_abs_um']:.3f} µm, "
       f"{first['improvement_pct']:.2f} % | {h['worst_pct']:.2f} % ({h['worst_variant']}) | "
       f"{h['median_pct']:.2f} % | {lm['floor_um']:.3f} µm, {ceiling:.2f} %, "
-      f"{100.0 * lm['improvement_pct'] / ceiling:.0f} % | {t1 - t0:.1f} |")
+      f"{100.0 * lm['improvement_pct'] / ceiling:.0f} % | {100.0 * p['share']:.1f} % ({p['variant']}) | {t1 - t0:.1f} |")
 for c in h["cases"]:
     print(f"|  |  |  | {c['variant']} | {c['ref_mean_abs_um']:.3f} → {c['oga_mean_abs_um']:.3f} µm | "
           f"{c['improvement_pct']:.2f} % | floor {c['floor_um']:.4f} µm |  |  |", file=sys.stderr)

@@ -6,7 +6,8 @@ mod common;
 use oga_engine::axis::{Axis, Gains, PerAxis};
 use oga_engine::heldout::drive::{PerKind, StateSpaceDrive, Structure};
 use oga_engine::heldout::{
-    case, floor_um, floors_um, held_out, reference_means, replay, variants, Form,
+    case, floor_um, floors_um, held_out, reference_means, replay, summarize, variants, Form,
+    HeldOutCase, PossibleShare,
 };
 use oga_engine::profile::MachineProfile;
 use oga_engine::trajectory::Machine;
@@ -126,6 +127,47 @@ fn lost_motion_sets_a_floor_that_grows_with_its_width_and_the_other_models_have_
     };
     let (zero, one, two) = (linear(0.0), linear(0.001), linear(0.002));
     assert!(zero < one && one < two, "{zero} {one} {two} µm");
+}
+
+#[test]
+fn the_share_of_what_a_model_allows_caps_the_nominal_by_the_floor_s_ceiling() {
+    let model = |variant: &str, reference: f64, oga: f64, floor: Option<f64>| HeldOutCase {
+        variant: variant.into(),
+        ref_mean_abs_um: reference,
+        oga_mean_abs_um: oga,
+        improvement_pct: 100.0 * (reference - oga) / reference,
+        floor_um: floor,
+    };
+    let timing = model("timing", 1.0, 0.2, Some(0.0)); // 80 % of a nominal 90 %
+    let lost_motion = model("lost motion", 1.0, 0.55, Some(0.5)); // 45 % of a ceiling of 50 %
+    let nothing_to_gain = model("floor above REF", 1.0, 1.2, Some(1.1));
+    let h = summarize(
+        vec![timing.clone(), lost_motion.clone(), nothing_to_gain.clone()],
+        90.0,
+    );
+    assert_eq!(
+        h.worst_variant, "floor above REF",
+        "the plain worst is unchanged"
+    );
+    let PossibleShare { share, variant } = h.worst_share_of_possible.expect("floors known");
+    assert_eq!(
+        variant, "timing",
+        "80/90 is below 45/50; a model allowing nothing is left out"
+    );
+    assert!(
+        (share - timing.improvement_pct / 90.0).abs() < 1e-12,
+        "{share}"
+    );
+    let h = summarize(vec![timing.clone(), lost_motion.clone()], 85.0); // 80/85 above 45/50
+    let p = h.worst_share_of_possible.unwrap();
+    assert_eq!(p.variant, "lost motion");
+    assert!((p.share - lost_motion.improvement_pct / 50.0).abs() < 1e-12);
+    assert_eq!(
+        summarize(vec![timing.clone(), model("old", 1.0, 0.5, None)], 90.0).worst_share_of_possible,
+        None,
+        "a report stored before floors"
+    );
+    assert_eq!(summarize(vec![timing], 0.0).worst_share_of_possible, None);
 }
 
 #[test]

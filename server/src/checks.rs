@@ -259,9 +259,10 @@ pub fn check_figures(
 
 /// The held-out figures of a report beside the server's own, as (field, reported, server's):
 /// the first model (the independent simulator) replayed again with `replay`, every summary
-/// figure recomputed from the reported cases, each case's improvement from its own means and its
-/// floor against the server's (`floors`, [`heldout::floors_um`]: a contact walk per lost motion,
-/// no replay); an error where the models are not the server's or a floor is missing. The other
+/// figure recomputed from the reported cases (the share of what each model allows among them),
+/// each case's improvement from its own means and its floor against the server's (`floors`,
+/// [`heldout::floors_um`]: a contact walk per lost motion, no replay); an error where the models
+/// are not the server's or a floor is missing. The other
 /// models' means are taken as reported, as the perturbed models' are (ARCHITECTURE.md, "Trust
 /// boundary").
 fn held_out_figures(
@@ -286,6 +287,19 @@ fn held_out_figures(
             format!("is not the worst of its cases, {}", server.worst_variant),
         ));
     }
+    let possible = match (
+        &reported.worst_share_of_possible,
+        &server.worst_share_of_possible,
+    ) {
+        (Some(r), Some(s)) if r.variant == s.variant => Some((r.share, s.share)),
+        (None, None) => None,
+        (_, s) => {
+            return Err(FieldError::new(
+                "report.held_out.worst_share_of_possible",
+                format!("is not what its cases give, {s:?}"),
+            ))
+        }
+    };
     let replayed = replay(&models[0]);
     let first = &reported.cases[0];
     let mut figures = vec![
@@ -320,6 +334,13 @@ fn held_out_figures(
             server.worst_share,
         ),
     ];
+    if let Some((reported, server)) = possible {
+        figures.push((
+            "report.held_out.worst_share_of_possible.share".into(),
+            reported,
+            server,
+        ));
+    }
     for (i, c) in reported.cases.iter().enumerate() {
         let at = |f: &str| format!("report.held_out.cases[{i}].{f}");
         check_mean(&at("ref_mean_abs_um"), c.ref_mean_abs_um)?;

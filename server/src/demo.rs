@@ -201,6 +201,15 @@ fn print_table(r: &Report) {
             h.median_pct,
             h.cases.len()
         );
+        if let Some(p) = &h.worst_share_of_possible {
+            println!(
+                "             {:.0} % of the nominal kept on the worst model, {:.0} % of what each \
+                 allows ({})",
+                100.0 * h.worst_share,
+                100.0 * p.share,
+                p.variant
+            );
+        }
     }
 }
 

@@ -263,6 +263,15 @@ fn the_job_page_shows_every_plot_and_the_numbers_of_the_report() {
         .expect("a ceiling on the worst model");
     let said = format!("at most {ceiling:.2} % is possible there");
     assert!(element(&html, "held-out", "</p>").contains(&said), "{said}");
+    let possible = held_out
+        .worst_share_of_possible
+        .as_ref()
+        .expect("floors known");
+    let e = element(&html, "held_out.worst_share_of_possible.share", "</span>");
+    assert_eq!(
+        &e[e.find('>').unwrap() + 1..],
+        format!("{:.0} %", 100.0 * possible.share)
+    );
     let first = |needle: &str| html.find(needle).unwrap_or_else(|| panic!("{needle}"));
     assert!(first("id=\"held-out\"") < first("<h2>REF vs OGA</h2>"));
     assert_eq!(cell(&html, "oga.violations"), "0");

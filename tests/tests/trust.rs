@@ -93,6 +93,10 @@ fn held_out_floor_raised(v: &mut Value, _: &str) {
     last["floor_um"] = last["oga_mean_abs_um"].clone();
 }
 
+fn held_out_share_of_possible_raised(v: &mut Value, _: &str) {
+    v["report"]["held_out"]["worst_share_of_possible"]["share"] = 1.0.into();
+}
+
 fn held_out_dropped(v: &mut Value, _: &str) {
     v["report"].as_object_mut().unwrap().remove("held_out");
 }
@@ -229,6 +233,11 @@ fn tampers(kind: TaskKind) -> &'static [Tamper] {
                 "held-out floor raised to OGA's mean",
                 held_out_floor_raised,
                 "result.report.held_out.cases[8].floor_um",
+            ),
+            (
+                "held-out share of the possible raised to 100 %",
+                held_out_share_of_possible_raised,
+                "result.report.held_out.worst_share_of_possible.share",
             ),
             (
                 "held-out figures left out",

@@ -200,7 +200,24 @@ pub struct HeldOut {
     pub median_pct: f64,
     /// `worst_pct / nominal_pct` (0 when the nominal improvement is not positive).
     pub worst_share: f64,
+    /// The lowest share of what a model allows that the schedule shows there ([`PossibleShare`]);
+    /// `None` in a report stored before floors, or without a positive nominal improvement.
+    #[serde(default)]
+    pub worst_share_of_possible: Option<PossibleShare>,
     pub cases: Vec<HeldOutCase>,
+}
+
+/// What the schedule shows on a model against what the model allows: the nominal improvement,
+/// capped by the model's ceiling `improvement_pct(REF, floor)` where that is lower. So the
+/// error that no gain removes (a lost motion's floor) does not count against the schedule, and
+/// everything else does as in `worst_share`. Models that allow nothing (floor ≥ REF) are left
+/// out.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PossibleShare {
+    /// `improvement_pct / min(nominal_pct, ceiling)` on `variant`.
+    pub share: f64,
+    pub variant: String,
 }
 
 /// REF (`reference`, held) and the schedule replayed on the held-out model `variant`.
@@ -340,6 +357,29 @@ pub fn summarize(cases: Vec<HeldOutCase>, nominal_pct: f64) -> HeldOut {
         } else {
             0.0
         },
+        worst_share_of_possible: worst_share_of_possible(&cases, nominal_pct),
         cases,
     }
+}
+
+/// The [`PossibleShare`] of the model where it is lowest (the first on a tie).
+fn worst_share_of_possible(cases: &[HeldOutCase], nominal_pct: f64) -> Option<PossibleShare> {
+    if nominal_pct <= 0.0 {
+        return None;
+    }
+    let mut worst: Option<PossibleShare> = None;
+    for c in cases {
+        let allowed = nominal_pct.min(improvement_pct(c.ref_mean_abs_um, c.floor_um?));
+        if allowed <= 0.0 {
+            continue;
+        }
+        let share = c.improvement_pct / allowed;
+        if worst.as_ref().is_none_or(|w| share < w.share) {
+            worst = Some(PossibleShare {
+                share,
+                variant: c.variant.clone(),
+            });
+        }
+    }
+    worst
 }

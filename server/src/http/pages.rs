@@ -523,6 +523,16 @@ fn held_out_table(h: &oga_engine::heldout::HeldOut) -> String {
             100.0 * worst.improvement_pct / ceiling,
         );
     }
+    if let Some(p) = &h.worst_share_of_possible {
+        let _ = write!(
+            t,
+            " Of what each model allows (the nominal improvement, or the model's ceiling where \
+             lower), the schedule keeps <span id=\"held_out.worst_share_of_possible.share\">{:.0} %\
+             </span> on the worst, {}.",
+            100.0 * p.share,
+            escape(&p.variant),
+        );
+    }
     t.push_str(
         " The floor column is measured, never assumed: the contour error of the axes when every \
          motor follows its setpoint exactly (on a model without lost motion, the setpoints' own).</p>",
