@@ -330,7 +330,8 @@ pub struct Report {
     /// The schedule and `K*` replayed on held-out models of another structure (an independent
     /// simulator, another current delay, Stribeck friction, a slower velocity loop, encoder
     /// quantisation, lost motion; `engine::heldout`), which no search scores on: what to expect
-    /// on the machine.
+    /// on the machine; with each model's floor (every motor exactly on its setpoint) and the
+    /// share of what each model allows.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     #[schema(value_type = Option<Object>)]
     pub held_out: Option<oga_engine::heldout::HeldOut>,
@@ -441,7 +442,7 @@ impl std::fmt::Display for Report {
             }
         }
         if let Some(h) = &self.held_out {
-            writeln!(
+            write!(
                 f,
                 "held out     on {} models no search scores on: worst {:.2} % ({}), median {:.2} %, \
                  {:.0} % of the nominal kept",
@@ -451,6 +452,25 @@ impl std::fmt::Display for Report {
                 h.median_pct,
                 100.0 * h.worst_share,
             )?;
+            if let Some(p) = &h.worst_share_of_possible {
+                write!(
+                    f,
+                    "; {:.0} % of what each model allows (lowest: {})",
+                    100.0 * p.share,
+                    p.variant
+                )?;
+            }
+            writeln!(f)?;
+            if let Some((floor, ceiling)) = h
+                .worst_case()
+                .and_then(|c| Some((c.floor_um?, c.ceiling_pct()?)))
+            {
+                writeln!(
+                    f,
+                    "             the worst model's floor, {floor:.3} µm with every motor on its \
+                     setpoint, allows at most {ceiling:.2} %"
+                )?;
+            }
         }
         if !self.gain_activity.is_empty() {
             let axes: Vec<String> = self
