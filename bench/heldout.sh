@@ -43,6 +43,8 @@ part, case, t0, t1 = sys.argv[2], sys.argv[3], float(sys.argv[4]), float(sys.arg
 h = r["held_out"]
 first = h["cases"][0]
 # The model whose floor (every motor on its setpoint, engine::heldout::floor_um) is highest.
+if any(c.get("floor_um") is None for c in h["cases"]) or h.get("worst_share_of_possible") is None:
+    sys.exit("the report has no held-out floors or share of what a model allows: an oga-worker before 3907569?")
 lm = max(h["cases"], key=lambda c: c["floor_um"])
 p = h["worst_share_of_possible"]
 ceiling = 100.0 * (1.0 - lm["floor_um"] / lm["ref_mean_abs_um"])
@@ -50,10 +52,11 @@ print(f"| {part} | {case} | {r['search']['preset']} | {r['ref']['mean_abs_um']:.
       f"{h['nominal_pct']:.2f} % | {first['ref_mean_abs_um']:.3f} → {first['oga_mean_abs_um']:.3f} µm, "
       f"{first['improvement_pct']:.2f} % | {h['worst_pct']:.2f} % ({h['worst_variant']}) | "
       f"{h['median_pct']:.2f} % | {lm['floor_um']:.3f} µm, {ceiling:.2f} %, "
-      f"{100.0 * lm['improvement_pct'] / ceiling:.0f} % | {100.0 * p['share']:.1f} % ({p['variant']}) | {t1 - t0:.1f} |")
+      f"{100.0 * lm['improvement_pct'] / ceiling if ceiling > 0 else float('nan'):.0f} % | "
+      f"{100.0 * p['share']:.1f} % ({p['variant']}) | {t1 - t0:.1f} |")
 for c in h["cases"]:
     print(f"|  |  |  | {c['variant']} | {c['ref_mean_abs_um']:.3f} → {c['oga_mean_abs_um']:.3f} µm | "
-          f"{c['improvement_pct']:.2f} % | floor {c['floor_um']:.4f} µm |  |  |", file=sys.stderr)
+          f"{c['improvement_pct']:.2f} % | floor {c['floor_um']:.4f} µm |  |  |  |", file=sys.stderr)
 PY
   done
   done

@@ -468,7 +468,7 @@ impl std::fmt::Display for Report {
                 writeln!(
                     f,
                     "             the worst model's floor, {floor:.3} µm with every motor on its \
-                     setpoint, allows at most {ceiling:.2} %"
+                     setpoint: perfect tracking would show {ceiling:.2} % there"
                 )?;
             }
         }

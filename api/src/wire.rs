@@ -231,10 +231,11 @@ pub struct Accepted {
 /// from its own simulation of the schedule. 7: a pre-pass result carries each start's error
 /// held on the whole part where the plan has anchored seams, and a job with inner seams has a
 /// robustness task. 8: the reference task's result carries REF on the held-out models, which
-/// the verify task takes from it).
+/// the verify task takes from it. 9: a verify result carries each held-out model's floor and
+/// the share of what each model allows, which the server checks).
 /// A server leases work only to workers of its own protocol, so a worker of another version
 /// is told so at its claim instead of taking a lease it cannot run.
-pub const WORKER_PROTOCOL: u32 = 8;
+pub const WORKER_PROTOCOL: u32 = 9;
 
 /// `POST /v1/leases`: a worker asks for work.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
@@ -253,7 +254,7 @@ pub struct ClaimRequest {
     /// The worker's [`WORKER_PROTOCOL`]; it must be the server's. Absent (a worker from before
     /// protocols) reads as 0 and is refused like any other.
     #[serde(default)]
-    #[schema(required = true, minimum = 8, maximum = 8)]
+    #[schema(required = true, minimum = 9, maximum = 9)]
     pub protocol: u32,
     /// Names this claim (1–64 letters, digits or `-`). A worker that gets no answer sends the
     /// claim again with the same key, and is answered with the lease that claim already

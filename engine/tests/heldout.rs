@@ -141,6 +141,17 @@ fn the_share_of_what_a_model_allows_caps_the_nominal_by_the_floor_s_ceiling() {
     let timing = model("timing", 1.0, 0.2, Some(0.0)); // 80 % of a nominal 90 %
     let lost_motion = model("lost motion", 1.0, 0.55, Some(0.5)); // 45 % of a ceiling of 50 %
     let nothing_to_gain = model("floor above REF", 1.0, 1.2, Some(1.1));
+    assert_eq!(lost_motion.ceiling_pct(), Some(50.0));
+    assert_eq!(
+        timing.ceiling_pct(),
+        None,
+        "a floor of 0 is not worth a line"
+    );
+    assert_eq!(
+        nothing_to_gain.ceiling_pct(),
+        None,
+        "nothing to gain above REF"
+    );
     let h = summarize(
         vec![timing.clone(), lost_motion.clone(), nothing_to_gain.clone()],
         90.0,

@@ -238,8 +238,7 @@ pub fn check_figures(
         |variant| heldout::case(&machine, variant, prepared.reference_gains, &gains),
     )?);
     for (field, reported, simulated) in figures {
-        let same = (reported - simulated).abs() <= FIGURE_TOLERANCE * simulated.abs().max(1e-12);
-        if !same {
+        if !same_figure(reported, simulated) {
             return Err(FieldError::new(
                 field,
                 format!(
@@ -255,6 +254,11 @@ pub fn check_figures(
         &reference_run,
         &oga_run,
     ))
+}
+
+/// Whether a reported figure is the server's own within [`FIGURE_TOLERANCE`] (relative).
+fn same_figure(reported: f64, server: f64) -> bool {
+    (reported - server).abs() <= FIGURE_TOLERANCE * server.abs().max(1e-12)
 }
 
 /// The held-out figures of a report beside the server's own, as (field, reported, server's):
@@ -279,6 +283,23 @@ fn held_out_figures(
             "report.held_out.cases",
             format!("are not the server's held-out models {expected:?}"),
         ));
+    }
+    // The floors first: the summary below is computed from them.
+    for (i, (c, &server)) in reported.cases.iter().zip(floors).enumerate() {
+        let field = format!("report.held_out.cases[{i}].floor_um");
+        match c.floor_um {
+            None => return Err(FieldError::new(
+                field,
+                "is missing: the verify task walks the setpoints behind each model's lost motion",
+            )),
+            Some(floor) if !same_figure(floor, server) => {
+                return Err(FieldError::new(
+                    field,
+                    format!("is {floor}, the server's walk of the setpoints gives {server}"),
+                ))
+            }
+            Some(_) => {}
+        }
     }
     let server = heldout::summarize(reported.cases.clone(), nominal_pct);
     if reported.worst_variant != server.worst_variant {
@@ -350,13 +371,6 @@ fn held_out_figures(
             c.improvement_pct,
             improvement_pct(c.ref_mean_abs_um, c.oga_mean_abs_um),
         ));
-        let floor = c.floor_um.ok_or_else(|| {
-            FieldError::new(
-                at("floor_um"),
-                "is missing: the verify task walks the setpoints behind each model's lost motion",
-            )
-        })?;
-        figures.push((at("floor_um"), floor, floors[i]));
     }
     Ok(figures)
 }

@@ -191,7 +191,7 @@ fn print_table(r: &Report) {
             .worst_case()
             .and_then(|c| Some((c.floor_um?, c.ceiling_pct()?)))
             .map_or_else(String::new, |(floor, ceiling)| {
-                format!("; its floor {floor:.3} µm, which no gain removes, allows at most {ceiling:.2} %")
+                format!("; its floor {floor:.3} µm, which no gain removes: perfect tracking would show {ceiling:.2} %")
             });
         println!(
             "held out     worst {:.2} % ({}{ceiling}), median {:.2} % on {} models no search \

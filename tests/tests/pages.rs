@@ -261,7 +261,7 @@ fn the_job_page_shows_every_plot_and_the_numbers_of_the_report() {
         .worst_case()
         .and_then(|c| c.ceiling_pct())
         .expect("a ceiling on the worst model");
-    let said = format!("at most {ceiling:.2} % is possible there");
+    let said = format!("perfect tracking would show {ceiling:.2} % there");
     assert!(element(&html, "held-out", "</p>").contains(&said), "{said}");
     let possible = held_out
         .worst_share_of_possible

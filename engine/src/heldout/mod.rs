@@ -167,12 +167,12 @@ pub struct HeldOutCase {
 }
 
 impl HeldOutCase {
-    /// The most any schedule can show on this model, %: its floor's improvement over REF, when
-    /// the floor is known and takes at least 1 % of REF off what is possible (below that it is
-    /// not worth a line).
+    /// What perfect tracking would show on this model, %: its floor's improvement over REF,
+    /// when the floor is known, takes at least 1 % of REF off (below that it is not worth a
+    /// line) and leaves something to gain (a floor at or above REF leaves nothing).
     pub fn ceiling_pct(&self) -> Option<f64> {
         let ceiling = improvement_pct(self.ref_mean_abs_um, self.floor_um?);
-        (ceiling < CEILING_WORTH_A_LINE_PCT).then_some(ceiling)
+        (ceiling > 0.0 && ceiling < CEILING_WORTH_A_LINE_PCT).then_some(ceiling)
     }
 }
 
@@ -201,7 +201,8 @@ pub struct HeldOut {
     /// `worst_pct / nominal_pct` (0 when the nominal improvement is not positive).
     pub worst_share: f64,
     /// The lowest share of what a model allows that the schedule shows there ([`PossibleShare`]);
-    /// `None` in a report stored before floors, or without a positive nominal improvement.
+    /// `None` in a report stored before floors, without a positive nominal improvement, or
+    /// when no model allows anything.
     #[serde(default)]
     pub worst_share_of_possible: Option<PossibleShare>,
     pub cases: Vec<HeldOutCase>,
@@ -238,8 +239,9 @@ pub fn case(
 /// behind `lost_motion`, µm: the error of what lies between motor and tool, which no
 /// position-loop gain removes, since the loop sees the motor. Without lost motion the axes are
 /// the setpoints, and the floor is the setpoints' own contour error (computed, not assumed 0;
-/// 0.0 exactly where the reference path passes through every setpoint's contact point). No schedule shows more than
-/// `improvement_pct(REF, floor)` on a model with this floor.
+/// 0.0 exactly where the reference passes through every setpoint's contact point).
+/// `improvement_pct(REF, floor)` is what perfect tracking would show on a model with this
+/// floor; it is not a strict bound (a lag can cancel part of a dead band's offset).
 pub fn floor_um(machine: &Machine, lost_motion: PerKind) -> f64 {
     let setpoints = &machine.trajectory.setpoints;
     let samples = PerAxis::from_fn(|a: Axis| {

@@ -517,8 +517,8 @@ fn held_out_table(h: &oga_engine::heldout::HeldOut) -> String {
         let _ = write!(
             t,
             " Its floor, {} µm with every motor exactly on its setpoint, is what lies between \
-             motor and tool, which no gain removes: at most {ceiling:.2} % is possible there, \
-             and the schedule shows {:.0} % of it.",
+             motor and tool, which no gain removes: perfect tracking would show {ceiling:.2} % \
+             there, and the schedule shows {:.0} % of that.",
             um(worst.floor_um),
             100.0 * worst.improvement_pct / ceiling,
         );
