@@ -59,6 +59,9 @@ h = r.get("held_out")
 if h:
     print(f"held out on {len(h['cases'])} models: worst {h['worst_pct']:.2f} % ({h['worst_variant']}), "
           f"median {h['median_pct']:.2f} %; independent simulator {h['cases'][0]['improvement_pct']:.2f} %")
+    sys.path.insert(0, "bench")
+    import loopback
+    print("\n".join(loopback.held_out_lines(h)))
 
 # Where the schedule gains and loses: windows of 1 000 samples, OGA's |ε_C| sum against REF's.
 n, win = len(f["eps_c_oga_um"]), 1000

@@ -89,3 +89,19 @@ def eta_table(polls):
         lines.append(f"over {len(errors)} polls with at least 30 s left: median |error| "
                      f"{100 * errors[len(errors) // 2]:.0f} %, largest {100 * errors[-1]:.0f} %")
     return lines
+
+
+def held_out_lines(h):
+    """The lines a benchmark prints under a report's held-out summary `h`: each model whose floor
+    (every motor on its setpoint, engine::heldout::floor_um) takes 1 % of REF off, with what
+    perfect tracking would show there, and the share of what each model allows."""
+    lines = []
+    for c in h["cases"]:
+        if c.get("floor_um") is not None and c["floor_um"] > 0.01 * c["ref_mean_abs_um"]:
+            ceiling = 100.0 * (1.0 - c["floor_um"] / c["ref_mean_abs_um"])
+            lines.append(f"  {c['variant']}: floor {c['floor_um']:.4f} µm (every motor on its setpoint), "
+                         f"perfect tracking {ceiling:.2f} %, OGA {c['improvement_pct']:.2f} %")
+    p = h.get("worst_share_of_possible")
+    if p:
+        lines.append(f"  share of what each model allows: {100 * p['share']:.1f} % (lowest: {p['variant']})")
+    return lines

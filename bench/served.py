@@ -72,11 +72,7 @@ h = r.get("held_out")
 if h:
     print(f"held out on {len(h['cases'])} models: worst {h['worst_pct']:.2f} % ({h['worst_variant']}), "
           f"median {h['median_pct']:.2f} %; independent simulator {h['cases'][0]['improvement_pct']:.2f} %")
-    for c in h["cases"]:
-        if c.get("floor_um") is not None and c["floor_um"] > 0.01 * c["ref_mean_abs_um"]:
-            ceiling = 100.0 * (1.0 - c["floor_um"] / c["ref_mean_abs_um"])
-            print(f"  {c['variant']}: floor {c['floor_um']:.4f} µm (every motor on its setpoint), "
-                  f"at most {ceiling:.2f} % possible, OGA {c['improvement_pct']:.2f} %")
+    print("\n".join(loopback.held_out_lines(h)))
 p = r["restart"].get("prepass")
 if p:
     print(f"pre-pass: first run as searched from each start {p['first_run_um']} µm, held on the whole part "
