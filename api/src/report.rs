@@ -461,10 +461,7 @@ impl std::fmt::Display for Report {
                 )?;
             }
             writeln!(f)?;
-            if let Some((floor, ceiling)) = h
-                .worst_case()
-                .and_then(|c| Some((c.floor_um?, c.ceiling_pct()?)))
-            {
+            if let Some((floor, ceiling)) = h.worst_ceiling() {
                 writeln!(
                     f,
                     "             the worst model's floor, {floor:.3} µm with every motor on its \

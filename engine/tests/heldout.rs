@@ -200,7 +200,7 @@ fn the_held_out_summary_names_the_model_that_hurts_most_and_keeps_the_order_of_t
     );
     assert_eq!(
         h.cases[0],
-        case(&m, &variants()[0], reference, &schedule),
+        case(&m, &variants()[0], reference, &schedule, floors_um(&m)[0]),
         "REF given or replayed alike"
     );
     let names: Vec<&str> = variants().iter().map(|v| v.name).collect();

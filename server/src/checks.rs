@@ -235,7 +235,7 @@ pub fn check_figures(
         reported,
         improvement,
         &floors,
-        |variant| heldout::case(&machine, variant, prepared.reference_gains, &gains),
+        |variant, floor| heldout::case(&machine, variant, prepared.reference_gains, &gains, floor),
     )?);
     for (field, reported, simulated) in figures {
         if !same_figure(reported, simulated) {
@@ -273,7 +273,7 @@ fn held_out_figures(
     reported: &HeldOut,
     nominal_pct: f64,
     floors: &[f64],
-    replay: impl Fn(&heldout::Variant) -> HeldOutCase,
+    replay: impl Fn(&heldout::Variant, f64) -> HeldOutCase,
 ) -> Result<Vec<(String, f64, f64)>, FieldError> {
     let models = heldout::variants();
     let names: Vec<&str> = reported.cases.iter().map(|c| c.variant.as_str()).collect();
@@ -321,7 +321,7 @@ fn held_out_figures(
             ))
         }
     };
-    let replayed = replay(&models[0]);
+    let replayed = replay(&models[0], floors[0]);
     let first = &reported.cases[0];
     let mut figures = vec![
         (

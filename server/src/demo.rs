@@ -187,10 +187,7 @@ fn print_table(r: &Report) {
         r.segments.independent_boundaries
     );
     if let Some(h) = &r.held_out {
-        let ceiling = h
-            .worst_case()
-            .and_then(|c| Some((c.floor_um?, c.ceiling_pct()?)))
-            .map_or_else(String::new, |(floor, ceiling)| {
+        let ceiling = h.worst_ceiling().map_or_else(String::new, |(floor, ceiling)| {
                 format!("; its floor {floor:.3} µm, which no gain removes: perfect tracking would show {ceiling:.2} %")
             });
         println!(

@@ -181,6 +181,12 @@ impl HeldOut {
     pub fn worst_case(&self) -> Option<&HeldOutCase> {
         self.cases.iter().find(|c| c.variant == self.worst_variant)
     }
+
+    /// The worst model's floor (µm) and ceiling (%), when [`HeldOutCase::ceiling_pct`] names one.
+    pub fn worst_ceiling(&self) -> Option<(f64, f64)> {
+        let worst = self.worst_case()?;
+        Some((worst.floor_um?, worst.ceiling_pct()?))
+    }
 }
 
 /// [`HeldOutCase::ceiling_pct`] names a ceiling below this, %.
@@ -221,18 +227,20 @@ pub struct PossibleShare {
     pub variant: String,
 }
 
-/// REF (`reference`, held) and the schedule replayed on the held-out model `variant`.
+/// REF (`reference`, held) and the schedule replayed on the held-out model `variant`, whose
+/// floor is `floor_um` (its entry of [`floors_um`], walked once for every model).
 pub fn case(
     machine: &Machine,
     variant: &Variant,
     reference: PerAxis<Gains>,
     schedule: &[PerAxis<Gains>],
+    floor_um: f64,
 ) -> HeldOutCase {
     let (r, o) = rayon::join(
         || mean_on(machine, variant, |_| reference),
         || mean_on(machine, variant, |k| schedule[k]),
     );
-    case_of(variant, r, o, floor_um(machine, variant.lost_motion()))
+    case_of(variant, r, o, floor_um)
 }
 
 /// The mean |ε_C| over the cutting samples when every motor follows its setpoint exactly
@@ -304,13 +312,12 @@ pub fn held_out(
     if reference.len() != models.len() {
         return None;
     }
-    let (oga, floors) = rayon::join(
+    let (oga, floors): (Vec<f64>, _) = rayon::join(
         || {
-            let oga: Vec<f64> = models
+            models
                 .par_iter()
                 .map(|v| mean_on(machine, v, |k| schedule[k]))
-                .collect();
-            oga
+                .collect()
         },
         || floors_um(machine),
     );

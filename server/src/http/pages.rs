@@ -513,14 +513,14 @@ fn held_out_table(h: &oga_engine::heldout::HeldOut) -> String {
         100.0 * h.worst_share,
         h.nominal_pct,
     );
-    if let Some((worst, ceiling)) = h.worst_case().and_then(|c| Some((c, c.ceiling_pct()?))) {
+    if let Some((floor, ceiling)) = h.worst_ceiling() {
         let _ = write!(
             t,
             " Its floor, {} µm with every motor exactly on its setpoint, is what lies between \
              motor and tool, which no gain removes: perfect tracking would show {ceiling:.2} % \
              there, and the schedule shows {:.0} % of that.",
-            um(worst.floor_um),
-            100.0 * worst.improvement_pct / ceiling,
+            um(Some(floor)),
+            100.0 * h.worst_pct / ceiling,
         );
     }
     if let Some(p) = &h.worst_share_of_possible {
