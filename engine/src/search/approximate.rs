@@ -16,14 +16,6 @@ use super::options::MAX_HORIZON;
 use crate::trajectory::Machine;
 use rayon::prelude::*;
 
-/// The combination index of candidate picks per tuned slot (the inverse of `Problem::decode`).
-fn encode(problem: &Problem, picks: &[usize; 5]) -> usize {
-    let n = problem.candidates().len();
-    picks[..problem.tuned().len()]
-        .iter()
-        .fold(0, |index, &c| index * n + c)
-}
-
 /// Sweeps of [`Coordinate`] at most; it stops earlier once a sweep moves no pair.
 pub const MAX_SWEEPS: usize = 6;
 
@@ -58,12 +50,8 @@ impl Evaluator for Coordinate {
         let n = problem.candidates().len();
         let m = problem.tuned().len();
         let mut picks = [problem.candidates().hold; 5];
-        let hold_cost = banks.hold_cost(machine, problem, k);
-        let mut best = Ranked {
-            cost: hold_cost,
-            level_sum: 0,
-            index: encode(problem, &picks),
-        };
+        let hold = banks.hold(machine, problem, k);
+        let mut best = hold;
         // Each block is a pair of slots, or the one slot when a single axis is tuned.
         let blocks: Vec<(usize, usize)> = if m == 1 {
             vec![(0, 0)]
@@ -82,15 +70,16 @@ impl Evaluator for Coordinate {
                     machine,
                     problem,
                     k,
+                    best,
                     (0..size).into_par_iter().map(|c| {
                         let mut p = base;
                         p[i] = c / n % n;
                         p[j] = c % n;
-                        (encode(problem, &p), p)
+                        (problem.encode(&p), p)
                     }),
                 );
                 scored += feasible;
-                if let Some(found) = found.filter(|f| rank(f, &best).is_lt()) {
+                if rank(&found, &best).is_lt() {
                     best = found;
                     problem.decode(best.index, &mut picks);
                     moved = true;
@@ -101,7 +90,7 @@ impl Evaluator for Coordinate {
             }
         }
         let discarded = problem.combinations() as u64 - banks.feasible_combinations(problem);
-        outcome(problem, k, Some(best), hold_cost, scored, discarded)
+        outcome(problem, k, Some(best), hold.cost, scored, discarded)
     }
 }
 
@@ -363,18 +352,14 @@ impl Evaluator for Surrogate {
         let feasible = banks.feasible_combinations(problem);
         self.feasible += feasible;
         // The exact ranking among the model's best and holding.
-        let hold_cost = banks.hold_cost(machine, problem, k);
-        let hold_index = encode(problem, &hold_picks);
-        let mut chosen = Ranked {
-            cost: hold_cost,
-            level_sum: 0,
-            index: hold_index,
-        };
-        for &(_, index) in best.items.iter().filter(|&&(_, i)| i != hold_index) {
+        let hold = banks.hold(machine, problem, k);
+        let mut chosen = hold;
+        for &(_, index) in best.items.iter().filter(|&&(_, i)| i != hold.index) {
             let mut picks = [0; 5];
             problem.decode(index, &mut picks);
+            // Cut at the cost to beat, as `Separable::best_of` does: the choice is the same.
             let r = Ranked {
-                cost: banks.cost(machine, problem, k, &picks, f64::INFINITY),
+                cost: banks.cost(machine, problem, k, &picks, chosen.cost),
                 level_sum: banks.level_sum(problem, &picks),
                 index,
             };
@@ -384,6 +369,6 @@ impl Evaluator for Surrogate {
         }
         let scored = (m * n + 1 + best.items.len()) as u64;
         let discarded = problem.combinations() as u64 - feasible;
-        outcome(problem, k, Some(chosen), hold_cost, scored, discarded)
+        outcome(problem, k, Some(chosen), hold.cost, scored, discarded)
     }
 }

@@ -268,6 +268,16 @@ impl Problem {
             index /= n;
         }
     }
+
+    /// The combination index of candidate indices per tuned axis: the inverse of
+    /// [`Problem::decode`].
+    #[inline]
+    pub fn encode(&self, picks: &[usize; 5]) -> usize {
+        let n = self.candidates.len();
+        picks[..self.tuned.len()]
+            .iter()
+            .fold(0, |index, &c| index * n + c)
+    }
 }
 
 /// A stepper borrows the caller's problem ([`super::SegmentRun`]).

@@ -478,61 +478,60 @@ impl Separable {
             .sum()
     }
 
-    /// Cost of holding every gain.
-    pub(super) fn hold_cost(&self, machine: &Machine, problem: &Problem, k: usize) -> f64 {
+    /// Holding every gain, scored and ranked: the combination every step can fall back on.
+    pub(super) fn hold(&self, machine: &Machine, problem: &Problem, k: usize) -> Ranked {
         let picks = [problem.candidates().hold; 5];
-        self.cost(machine, problem, k, &picks, f64::INFINITY)
+        Ranked {
+            cost: self.cost(machine, problem, k, &picks, f64::INFINITY),
+            level_sum: self.level_sum(problem, &picks),
+            index: problem.encode(&picks),
+        }
     }
 
-    /// The best of the combinations `indices` yields (each a combination index and its picks),
-    /// and how many were feasible and scored. Each rayon chunk keeps its best so far as the
-    /// bound of its next scores.
+    /// The best of `seed` and the combinations `indices` yields (each a combination index and
+    /// its picks), and how many of those were feasible and scored. Each rayon chunk starts from
+    /// `seed` (a combination already scored, e.g. holding) and keeps its best so far as the bound
+    /// of its next scores: a score cut at the bound exceeds a cost already found, so the choice
+    /// and its cost are those of scoring every combination whole, only sooner.
     pub(super) fn best_of<I>(
         &self,
         machine: &Machine,
         problem: &Problem,
         k: usize,
+        seed: Ranked,
         indices: I,
-    ) -> (Option<Ranked>, u64)
+    ) -> (Ranked, u64)
     where
         I: IndexedParallelIterator<Item = (usize, [usize; 5])>,
     {
         indices
             .with_min_len(64)
             .fold(
-                || (None::<Ranked>, 0u64),
+                || (seed, 0u64),
                 |(best, n), (index, picks)| {
                     let chosen = self.picked(problem, &picks);
                     if !chosen.iter().all(|r| r.feasible) {
                         return (best, n);
                     }
-                    let bound = best.map_or(f64::INFINITY, |b| b.cost);
+                    let bound = best.cost;
                     let r = Ranked {
                         cost: self.cost(machine, problem, k, &picks, bound),
                         level_sum: self.level_sum(problem, &picks),
                         index,
                     };
-                    (Some(better(best, r)), n + 1)
+                    (better(best, r), n + 1)
                 },
             )
-            .reduce(
-                || (None, 0),
-                |(a, na), (b, nb)| {
-                    let best = match (a, b) {
-                        (Some(a), Some(b)) => Some(better(Some(a), b)),
-                        (a, b) => a.or(b),
-                    };
-                    (best, na + nb)
-                },
-            )
+            .reduce(|| (seed, 0), |(a, na), (b, nb)| (better(a, b), na + nb))
     }
 }
 
 /// The better of a best so far and a new ranking (the earlier one on a tie).
-fn better(best: Option<Ranked>, r: Ranked) -> Ranked {
-    match best {
-        Some(b) if !rank(&r, &b).is_lt() => b,
-        _ => r,
+fn better(best: Ranked, r: Ranked) -> Ranked {
+    if rank(&r, &best).is_lt() {
+        r
+    } else {
+        best
     }
 }
 
@@ -546,18 +545,26 @@ impl Evaluator for Separable {
         let k = state.k;
         self.simulate_banks(machine, problem, state);
         let combos = problem.combinations();
+        let hold = self.hold(machine, problem, k);
         let (best, scored) = self.best_of(
             machine,
             problem,
             k,
+            hold,
             (0..combos).into_par_iter().map(|index| {
                 let mut picks = [0; 5];
                 problem.decode(index, &mut picks);
                 (index, picks)
             }),
         );
-        let hold_cost = self.hold_cost(machine, problem, k);
-        outcome(problem, k, best, hold_cost, scored, combos as u64 - scored)
+        outcome(
+            problem,
+            k,
+            Some(best),
+            hold.cost,
+            scored,
+            combos as u64 - scored,
+        )
     }
 }
 
