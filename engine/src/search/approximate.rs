@@ -110,7 +110,7 @@ pub const RESCORED: usize = 8;
 /// curve in space has two perpendicular components. That needs `m·n + 1` horizon walks instead
 /// of `n^m` scores. The model is minimised exactly over the feasible candidates by a depth-first
 /// branch and bound (the bound adds, for every axis still open, its best `U + P` against the axes
-/// fixed so far, and the smallest entry of each open pair's table); its [`RESCORED`] best
+/// fixed so far plus the least its pairs with the later open axes can add, [`Model::tail`]); its [`RESCORED`] best
 /// combinations and holding are scored exactly, and the exact ranking picks among them. Never
 /// worse than holding.
 pub struct Surrogate {
@@ -143,11 +143,73 @@ struct Model {
     unary: Vec<f64>,
     /// `P_st(c, c')` at `(pair(s, t)·n + c)·n + c'`.
     pairs: Vec<f64>,
-    /// The smallest feasible entry of each pair's table.
-    pair_min: Vec<f64>,
+    /// `T_s(c) = Σ_{t>s} min_{c'} P_st(c, c')` at `s·n + c`, the minimum over `t`'s feasible
+    /// candidates: the least the pairs of slot `s` with every later slot can add once `s`
+    /// takes `c`, whatever those take.
+    tail: Vec<f64>,
+    /// `U_s(c) + T_s(c)` at `s·n + c`.
+    unary_tail: Vec<f64>,
 }
 
 impl Model {
+    /// The [`RESCORED`]-th smallest model cost among holding and the combinations that change
+    /// one slot (`hold`: the holding candidate), +∞ when there are fewer. Those are leaves
+    /// whose cost is their unary term alone (every other term is a product with a zero
+    /// change), so the [`RESCORED`] best leaves of all cost no more: every subtree may prune
+    /// against it from its first node on, and the best list comes out the same. The relative
+    /// margin covers a sum that rounds otherwise.
+    fn ceiling(&self, hold: usize) -> f64 {
+        let mut costs: Vec<f64> = std::iter::once(0.0)
+            .chain(
+                (0..self.m * self.n)
+                    .filter(|sc| sc % self.n != hold)
+                    .map(|sc| self.unary[sc]),
+            )
+            .filter(|u| u.is_finite())
+            .collect();
+        if costs.len() < RESCORED {
+            return f64::INFINITY;
+        }
+        costs.sort_by(f64::total_cmp);
+        let c = costs[RESCORED - 1];
+        c + 1e-9 * c.abs()
+    }
+
+    /// The [`RESCORED`] least model costs of all feasible combinations (`hold`: the holding
+    /// candidate, for [`Model::ceiling`]), and the leaves evaluated: the first slot's
+    /// candidates in parallel, each with its own best list, each a [`branch`] below it.
+    fn least(&self, hold: usize) -> (Best, u64) {
+        let (m, n) = (self.m, self.n);
+        let ceiling = self.ceiling(hold);
+        (0..n)
+            .into_par_iter()
+            .map(|c| {
+                let (mut best, mut leaves) = (Best::under(ceiling), 0u64);
+                let u = self.unary[c];
+                if u.is_finite() {
+                    if m == 1 {
+                        leaves += 1;
+                        best.push(u, c);
+                    } else {
+                        // One block of open pair terms per depth (`branch`); depth 1's from here.
+                        let mut stack = vec![0.0; m * m * n];
+                        let open = &mut stack[m * n..2 * m * n];
+                        for t in 1..m {
+                            let p = self.pair(0, t);
+                            open[t * n..(t + 1) * n]
+                                .copy_from_slice(&self.pairs[(p * n + c) * n..(p * n + c + 1) * n]);
+                        }
+                        branch(self, 1, c, u, &mut stack, &mut best, &mut leaves);
+                    }
+                }
+                (best, leaves)
+            })
+            .reduce(
+                || (Best::default(), 0),
+                |(a, la), (b, lb)| (a.merged(b), la + lb),
+            )
+    }
+
     fn pair(&self, s: usize, t: usize) -> usize {
         // Pairs (s, t), s < t, in row order.
         s * (2 * self.m - s - 1) / 2 + (t - s - 1)
@@ -171,39 +233,63 @@ impl Model {
             n,
             unary,
             pairs: vec![0.0; m * (m.saturating_sub(1)) / 2 * n * n],
-            pair_min: vec![0.0; m * (m.saturating_sub(1)) / 2],
+            tail: vec![0.0; m * n],
+            unary_tail: Vec::new(),
         };
         for s in 0..m {
             for t in s + 1..m {
                 let p = model.pair(s, t);
-                let mut min = f64::INFINITY;
                 for c in 0..n {
+                    let mut row_min = f64::INFINITY;
                     for c2 in 0..n {
                         // An infeasible candidate's unary term is +∞ already.
                         if let (Some(a), Some(b)) = (&d[s * n + c], &d[t * n + c2]) {
                             let v = 2.0 * dot(&a[..h], &b[..h]);
-                            min = min.min(v);
+                            row_min = row_min.min(v);
                             model.pairs[(p * n + c) * n + c2] = v;
                         }
                     }
+                    if row_min.is_finite() {
+                        model.tail[s * n + c] += row_min;
+                    }
                 }
-                model.pair_min[p] = if min.is_finite() { min } else { 0.0 };
             }
         }
+        model.unary_tail = model
+            .unary
+            .iter()
+            .zip(&model.tail)
+            .map(|(u, t)| u + t)
+            .collect();
         model
     }
 }
 
-/// The smallest model costs found so far, ascending (cost, then index), at most [`RESCORED`].
-#[derive(Default)]
+/// The smallest model costs found so far, ascending (cost, then index), at most [`RESCORED`],
+/// none above `ceiling`.
 struct Best {
     items: Vec<(f64, usize)>,
+    /// A cost at least the [`RESCORED`]-th smallest of all leaves ([`Model::ceiling`]), or +∞.
+    ceiling: f64,
+}
+
+impl Default for Best {
+    fn default() -> Self {
+        Best::under(f64::INFINITY)
+    }
 }
 
 impl Best {
+    fn under(ceiling: f64) -> Best {
+        Best {
+            items: Vec::with_capacity(RESCORED + 1),
+            ceiling,
+        }
+    }
+
     fn threshold(&self) -> f64 {
         if self.items.len() < RESCORED {
-            f64::INFINITY
+            self.ceiling
         } else {
             self.items[RESCORED - 1].0
         }
@@ -236,19 +322,45 @@ fn beyond(bound: f64, threshold: f64) -> bool {
     bound - threshold > 1e-9 * (bound.abs() + threshold.abs())
 }
 
+/// The least of `base[i] + add[i]`, +∞ for none: four running minima, so the loop compiles to
+/// vector instructions. With no NaN among the terms (+∞ marks an infeasible candidate) the value
+/// is the minimum in any order.
+#[inline(always)]
+fn least_sum(base: &[f64], add: &[f64]) -> f64 {
+    let mut lanes = [f64::INFINITY; 4];
+    let (b4, a4) = (base.chunks_exact(4), add.chunks_exact(4));
+    let (b_rest, a_rest) = (b4.remainder(), a4.remainder());
+    for (b, a) in b4.zip(a4) {
+        for j in 0..4 {
+            let x = b[j] + a[j];
+            lanes[j] = if x < lanes[j] { x } else { lanes[j] };
+        }
+    }
+    let mut min = lanes[0].min(lanes[1]).min(lanes[2].min(lanes[3]));
+    for (b, a) in b_rest.iter().zip(a_rest) {
+        let x = b + a;
+        min = if x < min { x } else { min };
+    }
+    min
+}
+
 /// Depth-first branch and bound over slots `depth … m`: `acc` is the model cost of the slots
-/// fixed so far, `open[t·n + c]` the pair terms of the open slot `t`'s candidate `c` against them.
+/// fixed so far; `stack[depth·m·n ..][t·n + c]` holds the pair terms of the open slot `t`'s
+/// candidate `c` against them, and the deeper blocks of `stack` are the children's.
 fn branch(
     model: &Model,
     depth: usize,
     index: usize,
     acc: f64,
-    open: &[f64],
+    stack: &mut [f64],
     best: &mut Best,
     leaves: &mut u64,
 ) {
     let (m, n) = (model.m, model.n);
+    let block = m * n;
     if depth + 1 == m {
+        // Only with two slots: the root's child is the last slot.
+        let open = &stack[depth * block..][..block];
         for c in 0..n {
             let u = model.unary[depth * n + c];
             if u.is_finite() {
@@ -258,31 +370,64 @@ fn branch(
         }
         return;
     }
-    let mut next = open.to_vec();
+    if depth + 2 == m {
+        // The last open slot `t`: its least leaf is the bound, then the leaves that pass it,
+        // `acc + u + open` and then `+ u_t + v_t`, summed in that order as at depth `t`.
+        let t = depth + 1;
+        let p = model.pair(depth, t);
+        let (open, deeper) = stack[depth * block..].split_at_mut(block);
+        let next = &mut deeper[t * n..(t + 1) * n];
+        let (open_t, unary_t) = (&open[t * n..(t + 1) * n], &model.unary[t * n..(t + 1) * n]);
+        for c in 0..n {
+            let u = model.unary[depth * n + c];
+            if !u.is_finite() {
+                continue;
+            }
+            let here = acc + u + open[depth * n + c];
+            let row = &model.pairs[(p * n + c) * n..][..n];
+            for ((v, o), r) in next.iter_mut().zip(open_t).zip(row) {
+                *v = o + r;
+            }
+            if beyond(here + least_sum(unary_t, next), best.threshold()) {
+                continue;
+            }
+            for (c2, (&u2, &v)) in unary_t.iter().zip(next.iter()).enumerate() {
+                if u2.is_finite() {
+                    *leaves += 1;
+                    best.push(here + u2 + v, (index * n + c) * n + c2);
+                }
+            }
+        }
+        return;
+    }
     for c in 0..n {
         let u = model.unary[depth * n + c];
         if !u.is_finite() {
             continue;
         }
+        let (open, deeper) = stack[depth * block..].split_at_mut(block);
+        let next = &mut deeper[..block];
         let here = acc + u + open[depth * n + c];
+        // Each open slot's least unary, pairs with the fixed slots, and tail: every pair term
+        // of the subtree is counted once, at its lower slot, by its row's minimum or exactly.
         let mut bound = here;
         for t in depth + 1..m {
             let p = model.pair(depth, t);
-            let mut min = f64::INFINITY;
-            for c2 in 0..n {
-                let v = open[t * n + c2] + model.pairs[(p * n + c) * n + c2];
-                next[t * n + c2] = v;
-                min = min.min(model.unary[t * n + c2] + v);
+            let row = &model.pairs[(p * n + c) * n..][..n];
+            let slot = t * n..(t + 1) * n;
+            for ((v, o), r) in next[slot.clone()]
+                .iter_mut()
+                .zip(&open[slot.clone()])
+                .zip(row)
+            {
+                *v = o + r;
             }
-            bound += min;
-            for t2 in t + 1..m {
-                bound += model.pair_min[model.pair(t, t2)];
-            }
+            bound += least_sum(&model.unary_tail[slot.clone()], &next[slot]);
         }
         if beyond(bound, best.threshold()) {
             continue;
         }
-        branch(model, depth + 1, index * n + c, here, &next, best, leaves);
+        branch(model, depth + 1, index * n + c, here, stack, best, leaves);
     }
 }
 
@@ -321,33 +466,7 @@ impl Evaluator for Surrogate {
             })
             .collect();
         let model = Model::new(m, n, &r0[..OFFSET_DIMS * horizon], &d);
-        // The first slot's candidates in parallel, each with its own best list.
-        let (best, leaves) = (0..n)
-            .into_par_iter()
-            .map(|c| {
-                let (mut best, mut leaves) = (Best::default(), 0u64);
-                let u = model.unary[c];
-                if u.is_finite() {
-                    let mut open = vec![0.0; m * n];
-                    if m == 1 {
-                        leaves += 1;
-                        best.push(u, c);
-                    } else {
-                        for t in 1..m {
-                            let p = model.pair(0, t);
-                            open[t * n..(t + 1) * n].copy_from_slice(
-                                &model.pairs[(p * n + c) * n..(p * n + c + 1) * n],
-                            );
-                        }
-                        branch(&model, 1, c, u, &open, &mut best, &mut leaves);
-                    }
-                }
-                (best, leaves)
-            })
-            .reduce(
-                || (Best::default(), 0),
-                |(a, la), (b, lb)| (a.merged(b), la + lb),
-            );
+        let (best, leaves) = model.least(hold);
         self.leaves += leaves;
         let feasible = banks.feasible_combinations(problem);
         self.feasible += feasible;
@@ -370,5 +489,74 @@ impl Evaluator for Surrogate {
         let scored = (m * n + 1 + best.items.len()) as u64;
         let discarded = problem.combinations() as u64 - feasible;
         outcome(problem, k, Some(chosen), hold.cost, scored, discarded)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use proptest::prelude::*;
+
+    /// Every feasible leaf's model cost, summed in the order [`branch`] sums it (slot by slot,
+    /// each slot's pair terms with the slots before it in their order), ascending with the index.
+    fn all_leaves(model: &Model) -> Vec<(f64, usize)> {
+        let (m, n) = (model.m, model.n);
+        let mut out = Vec::new();
+        for index in 0..n.pow(m as u32) {
+            let picks: Vec<usize> = (0..m).rev().map(|s| index / n.pow(s as u32) % n).collect();
+            if picks
+                .iter()
+                .enumerate()
+                .any(|(s, &c)| !model.unary[s * n + c].is_finite())
+            {
+                continue;
+            }
+            let mut acc = model.unary[picks[0]];
+            for d in 1..m {
+                let term = |s: usize| model.pairs[(model.pair(s, d) * n + picks[s]) * n + picks[d]];
+                let open = (1..d).fold(term(0), |o, s| o + term(s));
+                acc = acc + model.unary[d * n + picks[d]] + open;
+            }
+            out.push((acc, index));
+        }
+        out.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+        out
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(64))]
+
+        /// The pruned search returns exactly the model's least leaves, whatever the bound and
+        /// the ceiling cut: the surrogate's choice cannot depend on how well they prune.
+        #[test]
+        fn the_branch_and_bound_keeps_exactly_the_least_leaves(
+            m in 1usize..=4,
+            n in 2usize..=5,
+            hold_at in 0usize..5,
+            values in proptest::collection::vec(-1.0f64..1.0, 4 * 5 * 6 + 6),
+            infeasible in proptest::collection::vec(0usize..40, 0..4),
+        ) {
+            let hold = hold_at % n;
+            let h = 2;
+            let r0: Vec<f64> = values[..h].to_vec();
+            let d: Vec<Option<Offsets>> = (0..m * n)
+                .map(|sc| {
+                    if sc % n != hold && infeasible.contains(&sc) {
+                        return None;
+                    }
+                    let mut o = [0.0; OFFSET_DIMS * MAX_HORIZON];
+                    if sc % n != hold {
+                        o[..h].copy_from_slice(&values[h + sc * h..h + (sc + 1) * h]);
+                    }
+                    Some(o)
+                })
+                .collect();
+            let model = Model::new(m, n, &r0, &d);
+            let (best, leaves) = model.least(hold);
+            let all = all_leaves(&model);
+            let want: Vec<(f64, usize)> = all.iter().copied().take(RESCORED).collect();
+            prop_assert_eq!(best.items, want);
+            prop_assert!(leaves as usize <= all.len());
+        }
     }
 }
