@@ -250,6 +250,51 @@ pub struct DriveState {
     pub prev_current: f64,
 }
 
+impl DriveState {
+    /// Whether both states are the same bits, field by field: the states from which the same
+    /// steps give the same bits (`==` takes `-0.0` for `0.0`).
+    pub fn same_bits(&self, other: &DriveState) -> bool {
+        // Destructured, so a new field cannot be left out.
+        let scalars = |s: &DriveState| {
+            let DriveState {
+                theta,
+                omega,
+                integral,
+                current,
+                current_cmd_history: _,
+                velocity_cmd,
+                velocity_cmd_next,
+                setpoint,
+                prev_position,
+                prev_velocity,
+                prev_acceleration,
+                prev_current,
+            } = *s;
+            [
+                theta,
+                omega,
+                integral,
+                current,
+                velocity_cmd,
+                velocity_cmd_next,
+                setpoint,
+                prev_position,
+                prev_velocity,
+                prev_acceleration,
+                prev_current,
+            ]
+        };
+        scalars(self)
+            .iter()
+            .chain(&self.current_cmd_history)
+            .map(|x| x.to_bits())
+            .eq(scalars(other)
+                .iter()
+                .chain(&other.current_cmd_history)
+                .map(|x| x.to_bits()))
+    }
+}
+
 /// Simulated quantities of one axis at one IPO sample. Velocity, acceleration and jerk are
 /// backward differences of the simulated position at `Ts` (docs/model.md §7).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]

@@ -11,7 +11,7 @@ use super::candidates::{AxisLimits, Offsets, Problem};
 use super::options::MAX_HORIZON;
 use crate::axis::Gains;
 use crate::axis::{Axis, PerAxis};
-use crate::drive::{DriveParams, DriveState};
+use crate::drive::{DriveParams, DriveSample, DriveState};
 use crate::kinematics::{fkt, RotaryTrig};
 use crate::trajectory::Machine;
 use nalgebra::Vector3;
@@ -106,8 +106,19 @@ pub(super) struct Response {
     /// Sine and cosine of the position (rotary axes only).
     sin: [f64; SLOTS],
     cos: [f64; SLOTS],
-    /// `[|v|, |a|, |j|, |i|, |Δi|]` at `k+1 … k+N`.
-    quantity: [[f64; 5]; MAX_HORIZON],
+    /// `[|v|, |a|, |j|, |i|, |Δi|]` at `k+1 … k+N+1` (the last only for [`Response::advance`]).
+    quantity: [[f64; 5]; MAX_HORIZON + 1],
+    /// The sample `k` and the drive state this response was simulated from, and the state after
+    /// its last sample `k+N+1`; `None` when it was not simulated (gains outside their range).
+    from: Option<Simulated>,
+}
+
+/// Where a [`Response`] was simulated from, and where it left the drive.
+#[derive(Clone, Copy, Debug)]
+struct Simulated {
+    k: usize,
+    start: DriveState,
+    end: DriveState,
 }
 
 impl Response {
@@ -118,8 +129,20 @@ impl Response {
             position: [0.0; SLOTS],
             sin: [0.0; SLOTS],
             cos: [0.0; SLOTS],
-            quantity: [[0.0; 5]; MAX_HORIZON],
+            quantity: [[0.0; 5]; MAX_HORIZON + 1],
+            from: None,
         }
+    }
+
+    /// `[|v|, |a|, |j|, |i|, |Δi|]` of a sample.
+    fn quantities(sample: &DriveSample) -> [f64; 5] {
+        [
+            sample.velocity.abs(),
+            sample.acceleration.abs(),
+            sample.jerk.abs(),
+            sample.current.abs(),
+            sample.current_change.abs(),
+        ]
     }
 
     /// Simulates `axis` on `drive` from `state` with `gains` held over the horizon after
@@ -144,16 +167,13 @@ impl Response {
         for j in 1..=horizon + 1 {
             let sample = drive.step(&mut s, setpoints[(k + j).min(last)][i], gains);
             self.position[j] = sample.position;
-            if j <= horizon {
-                self.quantity[j - 1] = [
-                    sample.velocity.abs(),
-                    sample.acceleration.abs(),
-                    sample.jerk.abs(),
-                    sample.current.abs(),
-                    sample.current_change.abs(),
-                ];
-            }
+            self.quantity[j - 1] = Self::quantities(&sample);
         }
+        self.from = Some(Simulated {
+            k,
+            start: *state,
+            end: s,
+        });
         if axis.is_rotary() {
             for j in 0..=horizon + 1 {
                 let (sin, cos) = self.position[j].sin_cos();
@@ -161,6 +181,61 @@ impl Response {
                 self.cos[j] = cos;
             }
         }
+    }
+
+    /// This response, simulated from sample `k − 1`, made the response from `state` at `k` with
+    /// the same gains: shifted by one sample, and one more sample simulated at its end. That is
+    /// what [`Response::simulate`] from `state` gives, bit for bit, when `state` is where its
+    /// first sample left the drive, which this checks (one drive step); otherwise it changes
+    /// nothing and returns `false`. The receding horizon makes this the common case: the gains
+    /// chosen at one step are the next step's holding candidate.
+    #[allow(clippy::too_many_arguments)]
+    fn advance(
+        &mut self,
+        machine: &Machine,
+        drive: &DriveParams,
+        axis: Axis,
+        state: &DriveState,
+        k: usize,
+        horizon: usize,
+    ) -> bool {
+        let Some(from) = self.from else {
+            return false;
+        };
+        let setpoints = &machine.trajectory.setpoints;
+        let last = setpoints.len() - 1;
+        let i = axis.index();
+        if from.k + 1 != k {
+            return false;
+        }
+        let mut first = from.start;
+        drive.step(&mut first, setpoints[k.min(last)][i], self.gains);
+        if !first.same_bits(state) {
+            return false;
+        }
+        self.position.copy_within(1..=horizon + 1, 0);
+        self.quantity.copy_within(1..=horizon, 0);
+        let mut s = from.end;
+        let sample = drive.step(
+            &mut s,
+            setpoints[(k + horizon + 1).min(last)][i],
+            self.gains,
+        );
+        self.position[horizon + 1] = sample.position;
+        self.quantity[horizon] = Self::quantities(&sample);
+        if axis.is_rotary() {
+            self.sin.copy_within(1..=horizon + 1, 0);
+            self.cos.copy_within(1..=horizon + 1, 0);
+            let (sin, cos) = self.position[horizon + 1].sin_cos();
+            self.sin[horizon + 1] = sin;
+            self.cos[horizon + 1] = cos;
+        }
+        self.from = Some(Simulated {
+            k,
+            start: *state,
+            end: s,
+        });
+        true
     }
 
     /// Simulates the candidate `levels` of `axis` on `drive` from `state` when its gains lie
@@ -188,6 +263,7 @@ impl Response {
             );
         } else {
             self.gains = gains;
+            self.from = None;
         }
     }
 
@@ -392,7 +468,29 @@ impl Separable {
             for axis in Axis::ALL {
                 let tuned = problem.is_tuned(axis);
                 let bank = &mut banks[axis];
+                let hold = if tuned { hold_index } else { 0 };
+                // Holding now is keeping what the last step chose: its response, advanced.
+                let hold_gains = problem.gains_at(axis, state.offsets[axis]);
+                let advanced = bank
+                    .iter()
+                    .find(|r| r.from.is_some() && r.gains == hold_gains)
+                    .cloned()
+                    .filter(|_| problem.limits()[axis].admits(hold_gains))
+                    .and_then(|mut r| {
+                        r.advance(
+                            machine,
+                            &drives[axis],
+                            axis,
+                            &state.drives[axis],
+                            state.k,
+                            horizon,
+                        )
+                        .then_some(r)
+                    });
                 bank.par_iter_mut().enumerate().for_each(|(c, r)| {
+                    if c == hold && advanced.is_some() {
+                        return;
+                    }
                     let levels = if tuned {
                         problem.candidates().levels[c]
                     } else {
@@ -400,8 +498,10 @@ impl Separable {
                     };
                     r.candidate(machine, &drives[axis], problem, axis, state, levels);
                 });
+                if let Some(r) = advanced {
+                    bank[hold] = r;
+                }
                 if model == 0 {
-                    let hold = if tuned { hold_index } else { 0 };
                     let hold_response = bank[hold].clone();
                     for r in bank.iter_mut() {
                         r.check_against(&hold_response, &problem.limits()[axis], horizon);
@@ -657,5 +757,74 @@ impl Evaluator for PerCombination {
             f64::INFINITY,
         );
         outcome(problem, k, best, hold_cost, scored, discarded)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::contour::Window;
+    use crate::plan::plan;
+    use crate::profile::MachineProfile;
+    use crate::trajectory::Trajectory;
+    use crate::wave::{self, WaveOptions};
+
+    fn wave_machine() -> Machine {
+        let options = WaveOptions::default();
+        let profile = MachineProfile::mikron_ucp710();
+        let trajectory = Trajectory::from_plan(plan(&profile, &wave::toolpath(&options)).unwrap());
+        Machine::new(
+            profile,
+            wave::tool(&options),
+            Window {
+                behind: 50,
+                ahead: 25,
+            },
+            trajectory,
+        )
+    }
+
+    fn same_bits(a: &Response, b: &Response, horizon: usize) -> bool {
+        let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+        bits(&a.position[..=horizon + 1]) == bits(&b.position[..=horizon + 1])
+            && bits(&a.sin[..=horizon + 1]) == bits(&b.sin[..=horizon + 1])
+            && bits(&a.cos[..=horizon + 1]) == bits(&b.cos[..=horizon + 1])
+            && (0..=horizon).all(|j| bits(&a.quantity[j]) == bits(&b.quantity[j]))
+    }
+
+    /// The receding horizon's shortcut: the response chosen at `k`, advanced, is the hold
+    /// response simulated afresh at `k + 1`, bit for bit; from any other state it refuses.
+    #[test]
+    fn an_advanced_response_is_the_one_simulated_a_sample_later() {
+        let machine = wave_machine();
+        let horizon = 25;
+        let gains = Gains { kp: 3.1, kf: 0.83 };
+        for axis in [Axis::Y, Axis::A] {
+            let drive = &machine.drives[axis];
+            let setpoints = &machine.trajectory.setpoints;
+            let mut state = drive.at_rest(setpoints[0][axis.index()]);
+            for q in &setpoints[1..=400] {
+                drive.step(&mut state, q[axis.index()], gains);
+            }
+            let k = 400;
+            let mut chosen = Response::new();
+            chosen.simulate(&machine, drive, axis, &state, gains, k, horizon);
+            let mut next = state;
+            drive.step(&mut next, setpoints[k + 1][axis.index()], gains);
+            let mut fresh = Response::new();
+            fresh.simulate(&machine, drive, axis, &next, gains, k + 1, horizon);
+
+            let mut advanced = chosen.clone();
+            assert!(advanced.advance(&machine, drive, axis, &next, k + 1, horizon));
+            assert!(same_bits(&advanced, &fresh, horizon), "{axis:?}");
+
+            let mut elsewhere = chosen.clone();
+            assert!(!elsewhere.advance(&machine, drive, axis, &state, k + 1, horizon));
+            assert!(!elsewhere.advance(&machine, drive, axis, &next, k + 2, horizon));
+            assert!(
+                same_bits(&elsewhere, &chosen, horizon),
+                "a refused advance changes nothing"
+            );
+        }
     }
 }
