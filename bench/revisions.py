@@ -2,12 +2,13 @@
 reports agree: for a change meant to make the search faster without changing what it computes.
 BASE (a git revision, e.g. HEAD~2) is built once into target/bench-base (a git worktree under
 it); the working tree's worker is built as usual. Each job runs offline (`oga-worker run`, every
-core) ROUNDS times (default 2) at each revision, alternating base and head, and the fastest run
-of each counts. PARTS lists the jobs (default "wave10 cone1:both impeller:kf impeller:both"):
+core) ROUNDS times (default 2) at each revision, alternating which goes first, and the fastest
+run of each counts. PARTS lists the jobs (default "wave10 cone1:both impeller:kf impeller:both"):
 `waveN` (`wave --passes N`, calibrated K*, kf), `cone1:CASE` (`cone --passes 1`, five tuned
 axes), `impeller:CASE` (IMPELLER, the path of LinuxCNC's impeller, cut after its first FIRST
 lines, default 130, as bench/long-part.sh). Prints per job the search's ms per step at each
-revision, their ratio, and whether the two reports are the same once timings are left out.
+revision, their ratio, and whether every run's report is the same once timings are left out.
+The worktree is removed at the end; the base's build stays in target/bench-base/target.
 Usage: BASE=HEAD~2 IMPELLER=path/to/impeller-7bl-xyzac.ngc python3 bench/revisions.py"""
 import json, os, subprocess, sys, tempfile, time
 import loopback
@@ -20,8 +21,7 @@ parts = os.environ.get("PARTS", "wave10 cone1:both impeller:kf impeller:both").s
 base_dir = os.path.join(root, "target", "bench-base")
 tree = os.path.join(base_dir, "tree")
 subprocess.run(["git", "worktree", "remove", "--force", tree], cwd=root, capture_output=True)
-subprocess.run(["git", "worktree", "add", "--detach", "--force", tree, base], cwd=root, check=True,
-               capture_output=True)
+subprocess.run(["git", "worktree", "add", "--detach", "--force", tree, base], cwd=root, check=True)
 build = lambda cwd, target: subprocess.run(
     ["cargo", "build", "--release", "-q", "-p", "oga-worker", "--target-dir", target], cwd=cwd, check=True)
 build(tree, os.path.join(base_dir, "target"))
@@ -64,14 +64,17 @@ for part in parts:
     with tempfile.TemporaryDirectory() as d:
         job = os.path.join(d, "job.json")
         json.dump(spec, open(job, "w"))
-        best, reports = {}, {}
-        for _ in range(rounds):
-            for rev in ("base", "head"):
+        best, reports, steps = {}, [], {}
+        for i in range(rounds):
+            for rev in (("base", "head") if i % 2 == 0 else ("head", "base")):
                 r = json.loads(subprocess.check_output([workers[rev], "run", job, "--json"]))
                 s = r["elapsed_s"]["search"]
                 best[rev] = min(best.get(rev, s), s)
-                reports[rev] = untimed(r)
-    steps = reports["head"]["search"]["steps"]
-    ms = {rev: 1000 * best[rev] / max(steps, 1) for rev in best}
-    same = "identical" if reports["base"] == reports["head"] else "DIFFER"
+                steps[rev] = r["search"]["steps"]
+                reports.append(untimed(r))
+    ms = {rev: 1000 * best[rev] / max(steps[rev], 1) for rev in best}
+    same = "identical" if all(r == reports[0] for r in reports) else "DIFFER"
+    steps = steps["head"]
     print(f"| {part} | {steps} | {ms['base']:.2f} | {ms['head']:.2f} | {ms['base'] / ms['head']:.2f}x | {same} |", flush=True)
+
+subprocess.run(["git", "worktree", "remove", "--force", tree], cwd=root, check=True)

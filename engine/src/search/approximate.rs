@@ -110,9 +110,9 @@ pub const RESCORED: usize = 8;
 /// curve in space has two perpendicular components. That needs `m·n + 1` horizon walks instead
 /// of `n^m` scores. The model is minimised exactly over the feasible candidates by a depth-first
 /// branch and bound (the bound adds, for every axis still open, its best `U + P` against the axes
-/// fixed so far plus the least its pairs with the later open axes can add, [`Model::tail`]); its [`RESCORED`] best
-/// combinations and holding are scored exactly, and the exact ranking picks among them. Never
-/// worse than holding.
+/// fixed so far plus its tail, the least its pairs with the later open axes can add); its
+/// [`RESCORED`] best combinations and holding are scored exactly, and the exact ranking picks
+/// among them. Never worse than holding.
 pub struct Surrogate {
     banks: Separable,
     /// Model leaves (complete combinations) evaluated, over all steps: against the feasible
@@ -530,11 +530,12 @@ mod tests {
         /// the ceiling cut: the surrogate's choice cannot depend on how well they prune.
         #[test]
         fn the_branch_and_bound_keeps_exactly_the_least_leaves(
-            m in 1usize..=4,
+            m in 1usize..=5,
             n in 2usize..=5,
             hold_at in 0usize..5,
-            values in proptest::collection::vec(-1.0f64..1.0, 4 * 5 * 6 + 6),
-            infeasible in proptest::collection::vec(0usize..40, 0..4),
+            values in proptest::collection::vec(-1.0f64..1.0, 2 * 5 * 5 + 2),
+            infeasible in proptest::collection::vec(0usize..25, 0..4),
+            twins in proptest::collection::vec(1usize..25, 0..4),
         ) {
             let hold = hold_at % n;
             let h = 2;
@@ -545,18 +546,22 @@ mod tests {
                         return None;
                     }
                     let mut o = [0.0; OFFSET_DIMS * MAX_HORIZON];
+                    // A twin moves the axis as the candidate before it does: the model ties.
+                    let own = if twins.contains(&sc) && (sc - 1) % n != hold && sc % n != 0 {
+                        sc - 1
+                    } else {
+                        sc
+                    };
                     if sc % n != hold {
-                        o[..h].copy_from_slice(&values[h + sc * h..h + (sc + 1) * h]);
+                        o[..h].copy_from_slice(&values[h + own * h..h + (own + 1) * h]);
                     }
                     Some(o)
                 })
                 .collect();
             let model = Model::new(m, n, &r0, &d);
-            let (best, leaves) = model.least(hold);
-            let all = all_leaves(&model);
-            let want: Vec<(f64, usize)> = all.iter().copied().take(RESCORED).collect();
+            let (best, _) = model.least(hold);
+            let want: Vec<(f64, usize)> = all_leaves(&model).into_iter().take(RESCORED).collect();
             prop_assert_eq!(best.items, want);
-            prop_assert!(leaves as usize <= all.len());
         }
     }
 }

@@ -533,8 +533,10 @@ impl Separable {
     }
 
     /// The cost of combination `picks`: [`score`] on the machine's own model or, with training
-    /// models, its mean over all models (`preset: robust`). The sum stops once the mean
-    /// exceeds `bound`, as [`score`]'s does; the cost is then infinite, never the arg-min.
+    /// models, its mean over all models (`preset: robust`). The sum stops once the mean is
+    /// above `bound`, as [`score`]'s does: the cost is then infinite, never the arg-min nor a
+    /// tie of it (the whole mean is at least the partial one). A mean equal to `bound` is summed
+    /// whole, so a tie is broken by the ranking, not by where the sum was cut.
     pub(super) fn cost(
         &self,
         machine: &Machine,
@@ -548,17 +550,22 @@ impl Separable {
         if models == 1 {
             return score(machine, k, horizon, self.picked(problem, picks), bound);
         }
-        let total_bound = bound * models as f64;
+        let n = models as f64;
         let mut total = 0.0;
         for model in 0..models {
             let picked = self.picked_on(model, problem, picks);
-            total += score(machine, k, horizon, picked, total_bound - total);
-            if total > total_bound {
-                // Beaten: a partial mean could round to `bound` itself and tie the best.
+            let budget = bound * n - total;
+            let mut part = score(machine, k, horizon, picked, budget);
+            if part > budget && (total + part) / n <= bound {
+                // Cut where the product `bound · n` rounded below the sum: the whole sum decides.
+                part = score(machine, k, horizon, picked, f64::INFINITY);
+            }
+            total += part;
+            if total / n > bound {
                 return f64::INFINITY;
             }
         }
-        total / models as f64
+        total / n
     }
 
     /// Combinations whose every response is feasible (the exact search scores exactly these).
