@@ -189,7 +189,6 @@ impl Response {
     /// first sample left the drive, which this checks (one drive step); otherwise it changes
     /// nothing and returns `false`. The receding horizon makes this the common case: the gains
     /// chosen at one step are the next step's holding candidate.
-    #[allow(clippy::too_many_arguments)]
     fn advance(
         &mut self,
         machine: &Machine,
@@ -199,15 +198,12 @@ impl Response {
         k: usize,
         horizon: usize,
     ) -> bool {
-        let Some(from) = self.from else {
+        let Some(from) = self.from.filter(|from| from.k + 1 == k) else {
             return false;
         };
         let setpoints = &machine.trajectory.setpoints;
         let last = setpoints.len() - 1;
         let i = axis.index();
-        if from.k + 1 != k {
-            return false;
-        }
         let mut first = from.start;
         drive.step(&mut first, setpoints[k.min(last)][i], self.gains);
         if !first.same_bits(state) {
