@@ -1,4 +1,4 @@
-"""The search phase's ETA against the real remaining time (the long-parts issue, item 3).
+"""Each phase's ETA against the real remaining time (the long-parts issue, item 3).
 
 Runs one job through the real server on loopback with local workers of one thread each, polls
 the job every second, and when the search phase has ended compares every ETA the server gave
@@ -6,7 +6,9 @@ the job every second, and when the search phase has ended compares every ETA the
 the longest unfinished segment at one task's rate, `server::progress`) with the time the search
 really still took from that poll on. Prints, at progress of 10, 25, 50, 75 and 90 % of the
 steps, the ETA, the real remaining time and the ETA's error, and the median and the largest
-|error| over every poll with at least 30 s left.
+|error| over every poll with at least 30 s left. Then the same for the prepare and the verify
+phases, whose ETA is the longest remaining time their tasks' workers report (worker::eta), at 10,
+25, 50, 75 and 90 % of the phase's time (a prepare phase has one only in its pre-pass stage).
 Usage: python3 bench/eta.py PART [workers]
   PART: waveN (`wave --passes N`, calibrated K*, case kf), or the path of a G-code program
         (LinuxCNC's impeller, say: ball end r 3 mm, kf, five tuned axes, horizon 75, as
@@ -35,3 +37,5 @@ with tempfile.TemporaryDirectory() as d:
 
 print(f"{part}, {workers} workers of one thread:")
 print("\n".join(loopback.eta_table(polls)))
+for phase in ("prepare", "verify"):
+    print("\n".join(loopback.phase_eta_table(polls, phase)))

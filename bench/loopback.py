@@ -91,6 +91,33 @@ def eta_table(polls):
     return lines
 
 
+def phase_eta_table(polls, phase):
+    """The ETA of the prepare or verify phase (the longest remaining time its tasks' workers
+    reported, server::progress::phase_eta_s) against the real remaining time: at 10, 25, 50, 75
+    and 90 % of the phase's time, then how many polls had an ETA and the median and largest
+    |error| over those with at least 5 s left. Lines of text."""
+    inside = [(t, eta) for t, seen, _, _, eta in polls if seen == phase]
+    if not inside:
+        return [f"no poll saw the {phase} phase"]
+    after = [t for t, *_ in polls if t > inside[-1][0]]
+    start, end = inside[0][0], (after[0] if after else inside[-1][0])
+    estimated = [(t, eta, end - t) for t, eta in inside if eta is not None]
+    lines = [f"{phase} phase {start:.0f} … {end:.0f} s after submission ({end - start:.0f} s), "
+             f"{len(estimated)} of {len(inside)} polls with an ETA; its end known to ±1 s"]
+    if not estimated:
+        return lines
+    lines += ["| time into the phase | ETA s | real remaining s | ETA error |", "|---|---|---|---|"]
+    for q in (0.10, 0.25, 0.50, 0.75, 0.90):
+        t, eta, real = min(estimated, key=lambda e: abs(e[0] - (start + q * (end - start))))
+        error = f"{eta - real:+.0f} s ({100 * (eta - real) / real:+.0f} %)" if real > 0 else f"{eta - real:+.0f} s"
+        lines.append(f"| {100 * (t - start) / max(end - start, 1e-9):.0f} % | {eta:.0f} | {real:.0f} | {error} |")
+    errors = sorted(abs(eta - real) / real for _, eta, real in estimated if real >= 5)
+    if errors:
+        lines.append(f"over {len(errors)} polls with at least 5 s left: median |error| "
+                     f"{100 * errors[len(errors) // 2]:.0f} %, largest {100 * errors[-1]:.0f} %")
+    return lines
+
+
 def held_out_lines(h):
     """The lines a benchmark prints under a report's held-out summary `h`: each model whose floor
     (every motor on its setpoint, engine::heldout::floor_um) takes 1 % of REF off, with what

@@ -8,7 +8,8 @@ the improvement. Then the ratio of the wall times and of the phases, and whether
 schedules are bit-identical (they must be: every task is a pure function of the job).
 Each run also prints the time its tasks spent leased, summed by kind (what one worker would have
 to do alone, if a worker ran as fast beside another as alone: with two of them on two cores each
-runs slower, so the sum overstates a one-worker run's wall).
+runs slower, so the sum overstates a one-worker run's wall), and each phase's ETA against the real
+remaining time (bench/loopback.py: eta_table, phase_eta_table).
 Usage: python3 bench/served.py PART
   PART: waveN (`wave --passes N`, calibrated K*, case kf), or the path of a G-code program
         (bench/loopback.py, job_spec; FIRST=n keeps its first n lines, CASE=both the case).
@@ -78,5 +79,7 @@ if p:
     print(f"pre-pass: first run as searched from each start {p['first_run_um']} µm, held on the whole part "
           f"{p.get('held_um', [])} µm, chosen start {p['chosen']}")
 for n, (*_, polls, _) in runs.items():
-    print(f"the search ETA with {n} worker(s) of one thread:")
+    print(f"the ETA with {n} worker(s) of one thread:")
     print("\n".join(loopback.eta_table(polls)))
+    for phase in ("prepare", "verify"):
+        print("\n".join(loopback.phase_eta_table(polls, phase)))

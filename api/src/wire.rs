@@ -155,9 +155,14 @@ pub struct JobView {
     /// phases, whose steps `progress` does not count.
     #[serde(default)]
     pub phase_tasks: PhaseTasks,
-    /// Estimated seconds until the search phase ends (the verify after it is not included),
-    /// when it can be estimated: the larger of the steps left at the job's rate since its first
-    /// segment started and the longest unfinished segment at one task's rate.
+    /// Estimated seconds until the current phase ends, when it can be estimated honestly
+    /// (docs/design/eta.md). In the search phase: the larger of the steps left at the job's rate
+    /// since its first segment started and the longest unfinished segment at one task's rate. In
+    /// the prepare and verify phases: the longest remaining time the phase's unfinished tasks
+    /// reported on their heartbeats, only while every one of them is leased and has reported one
+    /// (a calibration descent and the prepare task report none: the descent's length is known
+    /// only when it stops, and the prepare task makes the pre-passes; a pre-pass reports an upper
+    /// bound, its runs may stop early). The later phases are not included.
     pub eta_s: Option<f64>,
     pub ref_mean_abs_um: Option<f64>,
     pub oga_mean_abs_um: Option<f64>,
@@ -232,10 +237,11 @@ pub struct Accepted {
 /// held on the whole part where the plan has anchored seams, and a job with inner seams has a
 /// robustness task. 8: the reference task's result carries REF on the held-out models, which
 /// the verify task takes from it. 9: a verify result carries each held-out model's floor and
-/// the share of what each model allows, which the server checks).
+/// the share of what each model allows, which the server checks. 10: a heartbeat may carry the
+/// task's remaining seconds, `Heartbeat::remaining_s`).
 /// A server leases work only to workers of its own protocol, so a worker of another version
 /// is told so at its claim instead of taking a lease it cannot run.
-pub const WORKER_PROTOCOL: u32 = 9;
+pub const WORKER_PROTOCOL: u32 = 10;
 
 /// `POST /v1/leases`: a worker asks for work.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
@@ -254,7 +260,7 @@ pub struct ClaimRequest {
     /// The worker's [`WORKER_PROTOCOL`]; it must be the server's. Absent (a worker from before
     /// protocols) reads as 0 and is refused like any other.
     #[serde(default)]
-    #[schema(required = true, minimum = 9, maximum = 9)]
+    #[schema(required = true, minimum = 10, maximum = 10)]
     pub protocol: u32,
     /// Names this claim (1–64 letters, digits or `-`). A worker that gets no answer sends the
     /// claim again with the same key, and is answered with the lease that claim already
@@ -322,7 +328,15 @@ pub struct Heartbeat {
     /// The engine's checkpoint JSON, if the worker took one.
     #[serde(default)]
     pub checkpoint: Option<String>,
+    /// The worker's estimate of the seconds its task still needs, from the rates it measured
+    /// (docs/design/eta.md); absent while it has none. At most [`MAX_REMAINING_S`].
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[schema(minimum = 0.0, maximum = 10_000_000.0)]
+    pub remaining_s: Option<f64>,
 }
+
+/// The largest remaining time a heartbeat may report, s (about 116 days).
+pub const MAX_REMAINING_S: f64 = 1e7;
 
 /// Answer to a heartbeat.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]

@@ -127,10 +127,8 @@ async fn follow(store: &Store, spec: &JobSpec) -> Result<(String, JobStatus, Rep
         .map_err(|e| e.to_string())?;
     let bar = indicatif::ProgressBar::new(1);
     bar.set_style(
-        indicatif::ProgressStyle::with_template(
-            "{spinner} {msg:<10} {bar:40} {pos}/{len} steps  eta {eta}",
-        )
-        .expect("valid template"),
+        indicatif::ProgressStyle::with_template("{spinner} {msg:<18} {bar:40} {pos}/{len} steps")
+            .expect("valid template"),
     );
     loop {
         let row = store
@@ -143,7 +141,12 @@ async fn follow(store: &Store, spec: &JobSpec) -> Result<(String, JobStatus, Rep
             .map_err(|e| e.to_string())?;
         bar.set_length(view.progress.steps_total.max(1));
         bar.set_position(view.progress.steps_done);
-        bar.set_message(view.phase.as_str());
+        // The server's ETA of the phase (docs/design/eta.md), not the bar's own guess from steps:
+        // the steps are the search's, and the prepare and verify phases make none.
+        let eta = view
+            .eta_s
+            .map_or_else(|| "–".into(), |s| format!("{:.0} s", s.ceil()));
+        bar.set_message(format!("{} eta {eta}", view.phase.as_str()));
         if view.status.is_final() {
             bar.finish_and_clear();
             if view.status != JobStatus::Done {

@@ -37,3 +37,29 @@ impl SearchProgress {
         Some(all_workers.max(one_task))
     }
 }
+
+/// One unfinished task of a phase (not done, failed or cancelled), as the phase's ETA sees it.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct UnfinishedTask {
+    /// Leased now (not queued, blocked or waiting out a backoff).
+    pub leased: bool,
+    /// The remaining seconds its worker last reported and when, ms since the epoch; `None`
+    /// before its first report in the current lease.
+    pub reported: Option<(f64, i64)>,
+}
+
+/// Estimated seconds until the phase whose unfinished tasks are `tasks` ends at `now_ms`: the
+/// longest of their reported remaining times, each less the time since its report (and not
+/// below 0). Only when it can be honest: `None` unless there is a task and every one is leased
+/// and has reported. A queued task would wait for a worker for a time nobody knows, and a task
+/// without a report gives no bound.
+pub fn phase_eta_s(tasks: &[UnfinishedTask], now_ms: i64) -> Option<f64> {
+    if tasks.is_empty() {
+        return None;
+    }
+    tasks.iter().try_fold(0.0_f64, |longest, t| {
+        let (remaining_s, at_ms) = t.reported.filter(|_| t.leased)?;
+        let since_s = (now_ms - at_ms).max(0) as f64 / 1000.0;
+        Some(longest.max((remaining_s - since_s).max(0.0)))
+    })
+}

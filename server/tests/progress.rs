@@ -37,3 +37,36 @@ fn no_eta_before_a_step_is_done_after_the_last_or_before_the_search_started() {
     };
     assert_eq!(not_started.eta_s(5_000), None);
 }
+
+use oga_server::progress::{phase_eta_s, UnfinishedTask};
+
+fn reported(remaining_s: f64, at_ms: i64) -> UnfinishedTask {
+    UnfinishedTask {
+        leased: true,
+        reported: Some((remaining_s, at_ms)),
+    }
+}
+
+#[test]
+fn a_phases_eta_is_its_longest_task_less_the_time_since_each_report() {
+    // Reported 30 s at t = 1 s and 20 s at t = 4 s; at t = 6 s: 25 s and 18 s left.
+    let eta = phase_eta_s(&[reported(30.0, 1_000), reported(20.0, 4_000)], 6_000).unwrap();
+    assert!((eta - 25.0).abs() < 1e-9, "{eta}");
+    // A task past its estimate counts as ending now, not as negative time.
+    assert_eq!(phase_eta_s(&[reported(2.0, 0)], 10_000), Some(0.0));
+}
+
+#[test]
+fn a_phase_has_no_eta_while_a_task_waits_for_a_worker_or_has_not_reported() {
+    let queued = UnfinishedTask {
+        leased: false,
+        reported: None,
+    };
+    let silent = UnfinishedTask {
+        leased: true,
+        reported: None,
+    };
+    assert_eq!(phase_eta_s(&[reported(5.0, 0), queued], 0), None);
+    assert_eq!(phase_eta_s(&[reported(5.0, 0), silent], 0), None);
+    assert_eq!(phase_eta_s(&[], 0), None, "no task: nothing to estimate");
+}

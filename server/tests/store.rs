@@ -762,7 +762,8 @@ async fn a_lease_that_is_not_current_changes_nothing() {
     let new = s.claim("w2", "h").await.unwrap().unwrap();
     assert_eq!(new.attempt, 2);
     assert!(matches!(
-        s.heartbeat(&old.token, old.attempt, (0, 0), None).await,
+        s.heartbeat(&old.token, old.attempt, (0, 0), None, None)
+            .await,
         Err(StoreError::StaleLease)
     ));
     assert!(matches!(
@@ -779,7 +780,7 @@ async fn a_lease_that_is_not_current_changes_nothing() {
     ));
     // The current lease with a wrong attempt is stale too.
     assert!(matches!(
-        s.heartbeat(&new.token, 1, (0, 0), None).await,
+        s.heartbeat(&new.token, 1, (0, 0), None, None).await,
         Err(StoreError::StaleLease)
     ));
     assert_eq!(
@@ -804,7 +805,7 @@ async fn heartbeats_extend_the_lease_and_keep_the_checkpoint_for_the_next_attemp
     clock.advance(150);
     let first = r#"{"k":1}"#;
     let (expires, cancel) = s
-        .heartbeat(&c.token, c.attempt, (3, 10), Some(first))
+        .heartbeat(&c.token, c.attempt, (3, 10), None, Some(first))
         .await
         .unwrap();
     assert!(!cancel);
@@ -816,7 +817,7 @@ async fn heartbeats_extend_the_lease_and_keep_the_checkpoint_for_the_next_attemp
         "still current after the first lease length"
     );
     let checkpoint = r#"{"k":2}"#;
-    s.heartbeat(&c.token, c.attempt, (5, 10), Some(checkpoint))
+    s.heartbeat(&c.token, c.attempt, (5, 10), None, Some(checkpoint))
         .await
         .unwrap();
     assert!(
@@ -853,7 +854,7 @@ async fn a_heartbeat_that_does_not_know_its_progress_yet_keeps_the_progress_stor
     let (job_row, _) = s.submit(job(None, "p")).await.unwrap();
     let job_id = job_row.id;
     let c = s.claim("w1", "p").await.unwrap().unwrap();
-    s.heartbeat(&c.token, c.attempt, (5, 10), Some(r#"{"k":5}"#))
+    s.heartbeat(&c.token, c.attempt, (5, 10), None, Some(r#"{"k":5}"#))
         .await
         .unwrap();
     clock.advance(250);
@@ -861,7 +862,7 @@ async fn a_heartbeat_that_does_not_know_its_progress_yet_keeps_the_progress_stor
     clock.advance(10);
     let again = s.claim("w2", "p").await.unwrap().unwrap();
     // The next attempt is still loading its checkpoint: it reports 0 of 0.
-    s.heartbeat(&again.token, again.attempt, (0, 0), None)
+    s.heartbeat(&again.token, again.attempt, (0, 0), None, None)
         .await
         .unwrap();
     let progress = |tasks: Vec<oga_server::store::TaskRow>| {
@@ -870,10 +871,59 @@ async fn a_heartbeat_that_does_not_know_its_progress_yet_keeps_the_progress_stor
     };
     let tasks = s.tasks(&job_id).await.unwrap();
     assert_eq!(progress(tasks), (5, 10), "the stored progress stands");
-    s.heartbeat(&again.token, again.attempt, (6, 10), None)
+    s.heartbeat(&again.token, again.attempt, (6, 10), None, None)
         .await
         .unwrap();
     assert_eq!(progress(s.tasks(&job_id).await.unwrap()), (6, 10));
+}
+
+#[tokio::test]
+async fn a_remaining_time_belongs_to_its_lease_and_a_new_attempt_starts_without_one() {
+    let (s, clock) = clocked_store(
+        "remaining",
+        Policy {
+            lease_ms: 200,
+            backoff_ms: 1,
+            ..Policy::default()
+        },
+    )
+    .await;
+    let (job_row, _) = s.submit(job(None, "r")).await.unwrap();
+    let phase = oga_api::wire::Phase::Prepare;
+    let c = s.claim("w1", "r").await.unwrap().unwrap();
+    s.heartbeat(&c.token, c.attempt, (0, 0), Some(42.0), None)
+        .await
+        .unwrap();
+    let now = clock.0.load(std::sync::atomic::Ordering::SeqCst);
+    let reported = |tasks: Vec<oga_server::progress::UnfinishedTask>| {
+        tasks
+            .iter()
+            .map(|t| (t.leased, t.reported))
+            .collect::<Vec<_>>()
+    };
+    assert_eq!(
+        reported(s.unfinished_tasks(&job_row.id, phase).await.unwrap()),
+        vec![(true, Some((42.0, now)))]
+    );
+    clock.advance(250);
+    assert_eq!(s.reap().await.unwrap(), 1);
+    assert!(
+        !reported(s.unfinished_tasks(&job_row.id, phase).await.unwrap())[0].0,
+        "expired: queued again"
+    );
+    clock.advance(10);
+    let again = s.claim("w2", "r").await.unwrap().unwrap();
+    assert_eq!(again.task_id, c.task_id);
+    assert_eq!(
+        reported(s.unfinished_tasks(&job_row.id, phase).await.unwrap()),
+        vec![(true, None)],
+        "the expired attempt's estimate is not the new one's"
+    );
+    assert!(s
+        .unfinished_tasks(&job_row.id, oga_api::wire::Phase::Verify)
+        .await
+        .unwrap()
+        .is_empty());
 }
 
 #[tokio::test]
@@ -958,7 +1008,7 @@ async fn cancel_stops_queued_tasks_at_once_and_leased_ones_at_their_heartbeat() 
         "queued tasks were cancelled"
     );
     let (_, cancel) = s
-        .heartbeat(&a.token, a.attempt, (1, 10), None)
+        .heartbeat(&a.token, a.attempt, (1, 10), None, None)
         .await
         .unwrap();
     assert!(cancel);
@@ -1032,7 +1082,7 @@ async fn a_failed_jobs_other_leases_are_told_to_stop_at_their_heartbeat() {
         JobStatus::Failed
     );
     let (_, stop) = s
-        .heartbeat(&b.token, b.attempt, (1, 10), None)
+        .heartbeat(&b.token, b.attempt, (1, 10), None, None)
         .await
         .unwrap();
     assert!(stop, "a segment of a failed job must stop computing");

@@ -404,6 +404,7 @@ fn a_stale_lease_cannot_heartbeat_or_complete() {
         steps_done: 0,
         steps_total: 0,
         checkpoint: None,
+        remaining_s: None,
     };
     assert_eq!(
         workers.heartbeat(&old.token, &hb).unwrap_err().status(),
@@ -426,6 +427,7 @@ fn a_stale_lease_cannot_heartbeat_or_complete() {
         steps_done: 0,
         steps_total: 0,
         checkpoint: None,
+        remaining_s: None,
     };
     assert!(!workers.heartbeat(&new.token, &hb).unwrap().cancel);
     assert_eq!(server.client().job(&job.id).unwrap().phase, Phase::Prepare);

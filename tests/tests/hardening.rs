@@ -528,3 +528,66 @@ fn a_claim_of_another_worker_protocol_is_refused_and_leases_nothing() {
     let lease: oga_api::wire::Lease = serde_json::from_str(&lease).unwrap();
     assert_eq!((lease.kind, lease.attempt), (TaskKind::Prepare, 1));
 }
+
+#[test]
+fn a_heartbeats_remaining_time_is_the_phases_eta_and_an_impossible_one_is_refused_by_name() {
+    let dir = temp_dir("remaining");
+    let server = TestServer::start(&dir.join("oga.db"), ServerOptions::default());
+    let client = server.client();
+    let job = client
+        .submit_json(
+            &serde_json::to_string(&wave_job(Case::Kf, 40)).unwrap(),
+            None,
+        )
+        .unwrap();
+    let claim = format!(
+        r#"{{"worker":"w","host":"h","protocol":{}}}"#,
+        oga_api::wire::WORKER_PROTOCOL
+    );
+    let (status, _, lease) = send(
+        reqwest::Method::POST,
+        &format!("{}/v1/leases", server.url),
+        None,
+        Some(claim),
+    );
+    assert_eq!(status, 200, "{lease}");
+    let lease: oga_api::wire::Lease = serde_json::from_str(&lease).unwrap();
+    assert_eq!(lease.kind, TaskKind::Prepare);
+    let beat = |remaining: &str| {
+        send(
+            reqwest::Method::POST,
+            &format!("{}/v1/leases/{}/heartbeat", server.url, lease.token),
+            None,
+            Some(format!(
+                r#"{{"attempt":{},"steps_done":0,"steps_total":0{remaining}}}"#,
+                lease.attempt
+            )),
+        )
+    };
+    // Leased but without a report: the phase's end is unknown.
+    assert_eq!(client.job(&job.id).unwrap().eta_s, None);
+    for bad in [r#","remaining_s":-1"#, r#","remaining_s":2e7"#] {
+        assert_eq!(
+            problem(&beat(bad)),
+            (422, Some("remaining_s".into())),
+            "{bad}"
+        );
+    }
+    assert_eq!(
+        client.job(&job.id).unwrap().eta_s,
+        None,
+        "a refused one is not kept"
+    );
+    let (status, _, body) = beat(r#","remaining_s":42.0"#);
+    assert_eq!(status, 200, "{body}");
+    let eta = client
+        .job(&job.id)
+        .unwrap()
+        .eta_s
+        .expect("every task reported");
+    assert!(eta <= 42.0 && eta > 30.0, "{eta}");
+    // A heartbeat without an estimate withdraws it.
+    assert_eq!(beat("").0, 200);
+    let v = client.job(&job.id).unwrap();
+    assert_eq!((v.eta_s, v.status), (None, JobStatus::Running));
+}

@@ -164,6 +164,7 @@ fn servers_started_together_share_leases_fencing_and_pages() {
         steps_done: 0,
         steps_total: 0,
         checkpoint: None,
+        remaining_s: None,
     };
     // A lease granted by a is renewed through b.
     let old = claim(&a, "worker-via-a").expect("the prepare task");

@@ -4,22 +4,23 @@
 //! One task at a time per process, using all its threads for the combinations. The loop is a
 //! thin wrapper around [`execute`], which runs one lease to its end.
 
-use crate::job::{self, Prepared, Replays, Timing};
+use crate::eta::{Event, Stage, TaskClock};
+use crate::job::{self, Concluded, Prepared, Replays, Timing};
 use crate::spool::{Delivery, Message, Spool};
 use crate::WorkerError;
 use oga_api::client::{Client, ClientError};
 use oga_api::spec::JobSpec;
 use oga_api::wire::{
     ClaimRequest, Complete, Fail, Heartbeat, Lease, Release, TaskKind, VerifyArtifact,
-    WORKER_PROTOCOL,
+    MAX_REMAINING_S, WORKER_PROTOCOL,
 };
 use oga_engine::calibrate::Descent;
 use oga_engine::heldout;
 use oga_engine::robustness::{reference_on_models, ReferenceOnModels};
-use oga_engine::search::member_prepass;
 use oga_engine::search::segment_task_result;
 use oga_engine::search::HandOverCheckpoint;
 use oga_engine::search::{evaluator_for, Checkpoint, SegmentResult, SegmentRun};
+use oga_engine::search::{member_prepass, prepass_steps};
 use std::collections::HashMap;
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
@@ -192,10 +193,38 @@ struct Shared {
     heartbeat_us: AtomicU64,
     steps_done: AtomicU64,
     steps_total: AtomicU64,
+    /// The task's stages and how far it got, for the remaining time its heartbeats report;
+    /// `None` for a task that reports none (a calibration descent, the prepare task, a segment,
+    /// whose ETA the server computes from the steps of all segments).
+    clock: Mutex<Option<TaskClock>>,
     checkpoint: Mutex<Option<String>>,
     cancel: AtomicBool,
     lost: AtomicBool,
     finished: AtomicBool,
+}
+
+impl Shared {
+    /// Starts the clock of a task of `stages` on a worker where one pass takes `pass_s`.
+    fn start_clock(&self, pass_s: f64, stages: Vec<Stage>) {
+        *self.clock.lock().expect("no panics while holding") =
+            Some(TaskClock::new(pass_s, stages, Instant::now()));
+    }
+
+    /// Tells the task's clock (if it has one) `event`.
+    fn tell(&self, event: Event) {
+        if let Some(clock) = self.clock.lock().expect("no panics while holding").as_mut() {
+            clock.on(event, Instant::now());
+        }
+    }
+
+    /// The task's remaining seconds now, when its clock has an estimate.
+    fn remaining_s(&self) -> Option<f64> {
+        let clock = self.clock.lock().expect("no panics while holding");
+        let remaining = clock.as_ref()?.remaining_s(Instant::now())?;
+        remaining
+            .is_finite()
+            .then_some(remaining.min(MAX_REMAINING_S))
+    }
 }
 
 /// What the compute part returned.
@@ -463,6 +492,7 @@ fn heartbeats(client: &Client, lease: &Lease, shared: &Shared) {
             attempt: lease.attempt,
             steps_done: shared.steps_done.load(Ordering::SeqCst),
             steps_total: shared.steps_total.load(Ordering::SeqCst),
+            remaining_s: shared.remaining_s(),
             checkpoint: shared
                 .checkpoint
                 .lock()
@@ -548,11 +578,18 @@ fn compute(
             // interrupted one is run again from its start. Its heartbeats carry no progress (the
             // number of runs is known only at the end); the job's progress counts segments.
             let prepared = cache.prepared(client, lease)?;
+            // An upper bound: a run that ends where it started stops the pre-pass early.
+            let total = prepass_steps(&prepared.machine, &prepared.problem, lease.member);
+            shared.start_clock(prepared.pass_s, vec![Stage::stepped(None)]);
+            let mut done = 0;
             let outcome = member_prepass(
                 &prepared.machine,
                 &prepared.problem,
                 lease.member,
-                &mut || {},
+                &mut || {
+                    done += 1;
+                    shared.tell(Event::Steps(done.min(total), total));
+                },
             );
             if interrupted(shared) {
                 return Ok(Computed::Dropped);
@@ -563,6 +600,7 @@ fn compute(
         }
         TaskKind::Reference => {
             let prepared = cache.prepared(client, lease)?;
+            shared.start_clock(prepared.pass_s, job::reference_stages());
             let reference = reference_on_models(&prepared.machine, prepared.reference_gains);
             Ok(Computed::Result(
                 serde_json::to_string(&reference).expect("results serialise"),
@@ -614,7 +652,8 @@ fn compute(
             // (about 70 s of the whole impeller), so an interrupted one runs again from its start.
             let prepared = cache.prepared(client, lease)?;
             let results = segment_results(client, lease, cache)?;
-            let share = job::robustness_share(&prepared, results)?;
+            shared.start_clock(prepared.pass_s, job::robustness_stages());
+            let share = job::robustness_share(&prepared, results, &mut |e| shared.tell(e))?;
             if interrupted(shared) {
                 return Ok(Computed::Dropped);
             }
@@ -647,6 +686,9 @@ fn compute(
             } else {
                 Replays::All(&reference)
             };
+            shared.start_clock(prepared.pass_s, job::verify_stages(replays));
+            let approximation = job::approximation(&prepared);
+            shared.tell(Event::StageDone);
             let t0 = Instant::now();
             let resuming = checkpoint.is_some();
             let (results, seams, portfolio) = {
@@ -669,6 +711,7 @@ fn compute(
                 ) {
                     return Ok(stopped);
                 }
+                shared.tell(Event::StageDone);
                 let (results, seams) = h.finish();
                 (results, seams, portfolio)
             };
@@ -677,8 +720,15 @@ fn compute(
                 seams_s: t0.elapsed().as_secs_f64(),
                 ..Timing::default()
             };
-            let outcome =
-                job::conclude(&spec, prepared, results, seams, portfolio, replays, timing)?;
+            let parts = Concluded {
+                results,
+                seams,
+                portfolio,
+                approximation,
+            };
+            let outcome = job::conclude(&spec, prepared, parts, replays, timing, &mut |e| {
+                shared.tell(e)
+            })?;
             let artifact = VerifyArtifact {
                 report: outcome.report.clone(),
                 schedule: job::schedule_doc(&outcome.prepared.machine, &outcome.schedule),
@@ -726,6 +776,7 @@ fn drive<T>(
         let (done, total) = progress(work);
         shared.steps_done.store(done as u64, Ordering::SeqCst);
         shared.steps_total.store(total as u64, Ordering::SeqCst);
+        shared.tell(Event::Steps(done, total));
         if stop.load(Ordering::SeqCst) {
             return Some(Computed::Stopped(Some(checkpoint(work))));
         }

@@ -15,6 +15,7 @@
 //! - [`trace`]: the per-sample CSV trace of a simulated run.
 
 pub mod commands;
+pub mod eta;
 pub mod identify;
 pub mod job;
 pub mod join;

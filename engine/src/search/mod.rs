@@ -44,7 +44,7 @@ pub use portfolio::{
 };
 pub use prepass::{
     chosen_start, combine_prepasses, member_prepass, prepass, prepass_restart, prepass_searches,
-    rests_inside_cutting, MemberPrepass, PrepassOutcome, PREPASS_WINDOW_STEPS,
+    prepass_steps, rests_inside_cutting, MemberPrepass, PrepassOutcome, PREPASS_WINDOW_STEPS,
 };
 pub use safeguard::{
     holding_reference, is_safeguarded, is_whole_piece, piece_error_um, safeguarded,

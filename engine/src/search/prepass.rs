@@ -28,17 +28,7 @@ pub fn prepass(
     on_step: &mut dyn FnMut(),
 ) -> Option<(PerAxis<Offsets>, f64)> {
     let cutting = &machine.trajectory.cutting;
-    let run = machine.trajectory.first_cutting_run()?;
-    let last = run.start + run.len().min(PREPASS_WINDOW_STEPS) - 1;
-    let segment = SegmentSpec {
-        index: 0,
-        start: 0,
-        end: last.max(1),
-        warmup: 0,
-        boundary: Boundary::Start,
-        member: None,
-        anchor: 0,
-    };
+    let segment = prepass_segment(machine)?;
     let mut run = SegmentRun::start(machine, problem, segment);
     while run.step(evaluator).is_some() {
         on_step();
@@ -51,6 +41,29 @@ pub fn prepass(
     let n = offsets.len().min(cutting.len());
     let error = ErrorSummary::of(&searched.errors.eps_c[..n], &cutting[..n]).mean_abs_um;
     Some((end, error))
+}
+
+/// What one pre-pass run searches: from the start to the end of the first cutting run, or
+/// [`PREPASS_WINDOW_STEPS`] into it. `None` when nothing cuts.
+fn prepass_segment(machine: &Machine) -> Option<SegmentSpec> {
+    let run = machine.trajectory.first_cutting_run()?;
+    let last = run.start + run.len().min(PREPASS_WINDOW_STEPS) - 1;
+    Some(SegmentSpec {
+        index: 0,
+        start: 0,
+        end: last.max(1),
+        warmup: 0,
+        boundary: Boundary::Start,
+        member: None,
+        anchor: 0,
+    })
+}
+
+/// The most steps [`member_prepass`] of `member` searches: its runs of [`prepass_segment`]'s
+/// steps each (it stops early when a run ends where it started).
+pub fn prepass_steps(machine: &Machine, problem: &Problem, member: Option<Member>) -> usize {
+    let runs = problem.member(member).options().prepass_runs();
+    prepass_segment(machine).map_or(0, |s| runs * s.steps())
 }
 
 /// What the pre-pass of `Restart::Prepass` found.

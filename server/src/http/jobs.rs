@@ -2,14 +2,16 @@
 
 use super::extract::{body_bytes, body_permit, parse_json, Path, Query, MAX_BODY_BYTES};
 use super::{ApiError, AppState, BrowserAuth, ClientAuth};
-use crate::progress::SearchProgress;
+use crate::progress::{phase_eta_s, SearchProgress};
 use crate::store::{content_hash, JobRow, NewJob, Store};
 use axum::body::Body;
 use axum::extract::{Request, State};
 use axum::http::{header, HeaderMap, HeaderValue, StatusCode};
 use axum::response::{IntoResponse, Response};
 use oga_api::spec::JobSpec;
-use oga_api::wire::{JobLinks, JobList, JobStatus, JobView, Progress, ScheduleDoc, ScheduleFormat};
+use oga_api::wire::{
+    JobLinks, JobList, JobStatus, JobView, Phase, Progress, ScheduleDoc, ScheduleFormat,
+};
 use serde::Deserialize;
 
 /// The JSON of a job row.
@@ -19,9 +21,14 @@ pub async fn view(store: &Store, row: &JobRow) -> Result<JobView, ApiError> {
     let (done, total) = (progress.done, progress.total.max(row.steps_total));
     let status = row.status;
     // The search phase's own rates: the prepare phase (planning, calibration, pre-pass), which
-    // on a long part takes minutes, does not slow them down.
-    let eta_s = match status {
-        JobStatus::Running => SearchProgress { total, ..progress }.eta_s(store.now_ms()),
+    // on a long part takes minutes, does not slow them down. The prepare and verify phases'
+    // tasks are few and unlike each other: their workers' own estimates.
+    let now = store.now_ms();
+    let eta_s = match (status, row.phase) {
+        (JobStatus::Running, Phase::Search) => SearchProgress { total, ..progress }.eta_s(now),
+        (JobStatus::Running, phase @ (Phase::Prepare | Phase::Verify)) => {
+            phase_eta_s(&store.unfinished_tasks(&row.id, phase).await?, now)
+        }
         _ => None,
     };
     let base = format!("/v1/jobs/{}", row.id);

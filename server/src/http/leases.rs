@@ -9,7 +9,7 @@ use axum::http::{header, StatusCode};
 use axum::response::{IntoResponse, Response};
 use oga_api::wire::{
     Accepted, ClaimRequest, Complete, Fail, Heartbeat, HeartbeatReply, Lease, Problem, Release,
-    TaskKind, WORKER_PROTOCOL,
+    TaskKind, MAX_REMAINING_S, WORKER_PROTOCOL,
 };
 
 type Problems = Problem;
@@ -173,6 +173,14 @@ pub(crate) async fn heartbeat(
             message: "exceeds steps_total".into(),
         });
     }
+    if let Some(r) = hb.remaining_s {
+        if !(0.0..=MAX_REMAINING_S).contains(&r) {
+            return Err(ApiError::Invalid {
+                field: "remaining_s".into(),
+                message: format!("must be a number of seconds in 0 … {MAX_REMAINING_S:e}, got {r}"),
+            });
+        }
+    }
     if let Some(c) = &hb.checkpoint {
         check_checkpoint(&state, &token, hb.attempt, c).await?;
     }
@@ -182,6 +190,7 @@ pub(crate) async fn heartbeat(
             &token,
             hb.attempt,
             (hb.steps_done as i64, hb.steps_total as i64),
+            hb.remaining_s,
             hb.checkpoint.as_deref(),
         )
         .await?;

@@ -2,7 +2,7 @@
 
 use super::rows::{JobRow, NewJob, ResultHashes, JOB_COLUMNS};
 use super::{Result, Store, StoreError};
-use crate::progress::SearchProgress;
+use crate::progress::{SearchProgress, UnfinishedTask};
 use oga_api::wire::{JobStatus, Phase, PhaseTasks, TaskKind};
 use oga_api::workflow::{self, Step};
 
@@ -120,6 +120,31 @@ impl Store {
             busy_ms,
             longest_left,
         })
+    }
+
+    /// The unfinished tasks (not done, failed or cancelled) of a job in `phase`
+    /// ([`TaskKind::phase`]), with their reported remaining times: the phase's ETA
+    /// ([`crate::progress::phase_eta_s`]).
+    pub async fn unfinished_tasks(
+        &self,
+        job_id: &str,
+        phase: Phase,
+    ) -> Result<Vec<UnfinishedTask>> {
+        let rows: Vec<(String, String, Option<f64>, Option<i64>)> = sqlx::query_as(
+            "SELECT kind, state, remaining_s, remaining_ms FROM tasks \
+             WHERE job_id = $1 AND state NOT IN ('done', 'failed', 'cancelled')",
+        )
+        .bind(job_id)
+        .fetch_all(&self.reader)
+        .await?;
+        Ok(rows
+            .into_iter()
+            .filter(|(kind, ..)| TaskKind::parse(kind).is_some_and(|k| k.phase() == phase))
+            .map(|(_, state, remaining_s, remaining_ms)| UnfinishedTask {
+                leased: state == "leased",
+                reported: remaining_s.zip(remaining_ms),
+            })
+            .collect())
     }
 
     /// Tasks of a job in `phase` ([`TaskKind::phase`]; every task for a finished job): how many

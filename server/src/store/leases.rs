@@ -203,7 +203,7 @@ impl Store {
         let lock = Backend::of(tx).claim_lock();
         Ok(sqlx::query_as(&format!(
             "UPDATE tasks SET state = 'leased', attempt = attempt + 1, lease_token = $1, lease_expires_ms = $2, \
-             worker_id = $3, started_ms = COALESCE(started_ms, $4) \
+             worker_id = $3, started_ms = COALESCE(started_ms, $4), remaining_s = NULL, remaining_ms = NULL \
              WHERE state = 'queued' AND id = (SELECT t.id FROM tasks t JOIN jobs j ON j.id = t.job_id \
                           WHERE t.state = 'queued' AND t.not_before_ms <= $4 AND j.status IN ('queued', 'running') \
                           ORDER BY t.priority DESC, t.id LIMIT 1{lock}) \
@@ -357,14 +357,16 @@ impl Store {
     }
 
     /// Extends a current lease, records progress (unless `steps.1` is 0: the worker does not know
-    /// it yet) and the checkpoint (deleting the one it supersedes). Returns the new expiry and
-    /// whether the worker must stop: the job was cancelled or has failed (then the task is
-    /// cancelled and the lease ended).
+    /// it yet), the worker's remaining seconds (`None`: it has no estimate now) and the
+    /// checkpoint (deleting the one it supersedes). Returns the new expiry and whether the worker
+    /// must stop: the job was cancelled or has failed (then the task is cancelled and the lease
+    /// ended).
     pub async fn heartbeat(
         &self,
         token: &str,
         attempt: i64,
         steps: (i64, i64),
+        remaining_s: Option<f64>,
         checkpoint: Option<&str>,
     ) -> Result<(i64, bool)> {
         self.retrying(|| async {
@@ -394,7 +396,8 @@ impl Store {
             "UPDATE tasks SET lease_expires_ms = $1, \
              steps_done = CASE WHEN $2 > 0 THEN $3 ELSE steps_done END, \
              steps_total = CASE WHEN $4 > 0 THEN $5 ELSE steps_total END, \
-             checkpoint_hash = COALESCE($6, checkpoint_hash) WHERE id = $7 AND lease_token = $8 AND attempt = $9 AND state = 'leased'",
+             checkpoint_hash = COALESCE($6, checkpoint_hash), remaining_s = $10, remaining_ms = $11 \
+             WHERE id = $7 AND lease_token = $8 AND attempt = $9 AND state = 'leased'",
         )
         .bind(expires)
         // `steps_total = 0`: the worker does not know its progress yet (it is still loading a
@@ -407,6 +410,8 @@ impl Store {
         .bind(task.id)
         .bind(token)
         .bind(attempt)
+        .bind(remaining_s)
+        .bind(remaining_s.map(|_| now))
         .execute(&mut *tx)
         .await?;
         if let (Some(old), Some(new)) = (&task.checkpoint_hash, &checkpoint_hash) {

@@ -13,6 +13,9 @@ mod report;
 pub use outputs::Outputs;
 pub use report::{schedule_doc, DENSE_POINTS_PER_SAMPLE};
 
+use crate::eta::{
+    Event, Stage, DENSE_PASSES, HAND_OVER_PRIOR_PASSES, HELD_OUT_PASSES, VERIFY_PASSES,
+};
 use crate::offline::{build_machine, Provenance};
 use crate::WorkerError;
 use oga_api::report::Report;
@@ -26,7 +29,7 @@ use oga_engine::calibrate::{
     Calibration, Descent,
 };
 use oga_engine::error::FieldError;
-use oga_engine::heldout::held_out;
+use oga_engine::heldout::{held_out, variants};
 use oga_engine::plan::PlanSummary;
 use oga_engine::profile::MachineProfile;
 use oga_engine::program::Notes;
@@ -35,7 +38,7 @@ use oga_engine::robustness::{
     TASK_MODELS,
 };
 use oga_engine::search::Member;
-use oga_engine::search::{approximation_window, measure_approximation};
+use oga_engine::search::{approximation_window, measure_approximation, ApproximationCheck};
 use oga_engine::search::{combinations_over_limit, MAX_COMBINATIONS};
 use oga_engine::search::{combine_prepasses, member_prepass, prepass_searches, PrepassOutcome};
 use oga_engine::search::{
@@ -62,6 +65,9 @@ pub struct Prepared {
     /// What the pre-pass found, with `restart: prepass`.
     pub prepass: Option<PrepassOutcome>,
     pub reference_run: Run,
+    /// Seconds REF's simulation over the whole trajectory took on this worker when the job was
+    /// prepared or loaded: one *pass*, the unit of a task's remaining time ([`crate::eta`]).
+    pub pass_s: f64,
     /// What the program's reader applied and ignored, when the trajectory is a program.
     pub program: Option<Notes>,
     /// What the planner made of the tool path.
@@ -186,7 +192,7 @@ fn prepare_from(
         )?),
     };
     let reference_gains = calibration.as_ref().map_or(start, |c| c.gains);
-    let reference_run = machine.simulate_constant(reference_gains);
+    let (reference_run, pass_s) = timed(|| machine.simulate_constant(reference_gains));
     let problem = Problem::new(&machine.profile, &spec.search, &tuned, reference_gains);
     // The restart point (docs/model.md §12): `K*`, or the best fixed values of the gains the case tunes.
     let calibrated_k_star = calibration.is_some() && to_calibrate.len() == tuned.len();
@@ -217,9 +223,17 @@ fn prepare_from(
         restart_calibration,
         prepass: None,
         reference_run,
+        pass_s,
         program,
         plan,
     })
+}
+
+/// `f()` and the seconds it took.
+fn timed<T>(f: impl FnOnce() -> T) -> (T, f64) {
+    let t = Instant::now();
+    let value = f();
+    (value, t.elapsed().as_secs_f64())
 }
 
 impl Prepared {
@@ -268,7 +282,7 @@ impl Prepared {
         artifact.trajectory.validate()?;
         let (tool, program) = spec.tool_and_notes(&profile)?;
         let machine = spec.machine(profile, tool, artifact.trajectory)?;
-        let reference_run = machine.simulate_constant(artifact.reference_gains);
+        let (reference_run, pass_s) = timed(|| machine.simulate_constant(artifact.reference_gains));
         let problem = Problem::new(
             &machine.profile,
             &spec.search,
@@ -284,6 +298,7 @@ impl Prepared {
             restart_calibration: artifact.restart_calibration,
             prepass: artifact.prepass,
             reference_run,
+            pass_s,
             program,
             plan: artifact.plan,
         })
@@ -503,12 +518,40 @@ pub fn verify_task(
     replays: Replays<'_>,
     mut timing: Timing,
 ) -> Result<JobOutcome, WorkerError> {
+    let approximation = approximation(&prepared);
     let t1 = Instant::now();
     let (mut h, portfolio) = hand_over(&prepared, results, None)?;
     while h.step().is_some() {}
     let (results, repairs) = h.finish();
     timing.seams_s = t1.elapsed().as_secs_f64();
-    conclude(spec, prepared, results, repairs, portfolio, replays, timing)
+    let parts = Concluded {
+        results,
+        seams: repairs,
+        portfolio,
+        approximation,
+    };
+    conclude(spec, prepared, parts, replays, timing, &mut |_| {})
+}
+
+/// The approximate evaluator measured against the exact one on a short window
+/// ([`measure_approximation`]); `None` where the job's evaluator is exact. It needs only the
+/// prepared job, so a verify task measures it first: its cost is neither a number of passes nor
+/// of steps, and first it leaves the task without an estimate only at its start.
+pub fn approximation(prepared: &Prepared) -> Option<ApproximationCheck> {
+    approximation_window(
+        &prepared.machine,
+        &prepared.problem,
+        prepared.problem.options().approximation_steps,
+    )
+    .and_then(|w| measure_approximation(&prepared.machine, &prepared.problem, w))
+}
+
+/// The hand-over's outcome and the approximation check: what [`conclude`] reports on.
+pub struct Concluded {
+    pub results: Vec<SegmentResult>,
+    pub seams: Vec<SeamRepair>,
+    pub portfolio: Portfolio,
+    pub approximation: Option<ApproximationCheck>,
 }
 
 /// A robustness task: the segments handed over and stitched as the verify task does (the same
@@ -518,9 +561,14 @@ pub fn verify_task(
 pub fn robustness_share(
     prepared: &Prepared,
     results: Vec<SegmentResult>,
+    on: &mut dyn FnMut(Event),
 ) -> Result<RobustnessShare, WorkerError> {
     let (mut h, _) = hand_over(prepared, results, None)?;
-    while h.step().is_some() {}
+    while h.step().is_some() {
+        let (done, total) = h.progress();
+        on(Event::Steps(done, total));
+    }
+    on(Event::StageDone);
     let (results, _) = h.finish();
     let n = prepared.machine.trajectory.len();
     let schedule =
@@ -531,17 +579,62 @@ pub fn robustness_share(
     })
 }
 
+/// The stages of a robustness task: the hand-over, then the schedule on the first
+/// [`TASK_MODELS`] perturbed models (a pass each).
+pub fn robustness_stages() -> Vec<Stage> {
+    vec![
+        Stage::stepped(Some(HAND_OVER_PRIOR_PASSES)),
+        Stage::passes(TASK_MODELS as f64),
+    ]
+}
+
+/// The stages of a reference task: REF on every perturbed model (a pass each) and on every
+/// held-out model, those side by side on the worker's threads.
+pub fn reference_stages() -> Vec<Stage> {
+    vec![Stage::passes(cases().len() as f64 + held_out_passes())]
+}
+
+/// Passes of the replays on every held-out model, side by side on the worker's threads.
+fn held_out_passes() -> f64 {
+    let models = variants().len();
+    HELD_OUT_PASSES * models as f64 / rayon::current_num_threads().clamp(1, models.max(1)) as f64
+}
+
+/// The stages of a verify task, in the order it runs them: the approximation check (no
+/// estimate), the hand-over, then [`conclude`]'s, which reports [`Event::StageDone`] after each.
+pub fn verify_stages(replays: Replays<'_>) -> Vec<Stage> {
+    let mut stages = vec![
+        Stage::unknown(),
+        Stage::stepped(Some(HAND_OVER_PRIOR_PASSES)),
+        Stage::passes(VERIFY_PASSES),
+    ];
+    let perturbed = match replays {
+        Replays::All(_) => cases().len(),
+        Replays::VerifyShare(_) => cases().len().saturating_sub(TASK_MODELS),
+    };
+    stages.push(Stage::passes(perturbed as f64));
+    stages.push(Stage::passes(DENSE_PASSES));
+    stages.push(Stage::passes(held_out_passes()));
+    stages
+}
+
 /// Stitches handed-over segments, verifies the true run and builds the report: the end of the
-/// `verify` task.
+/// `verify` task. `on` hears [`Event::StageDone`] after each stage of [`verify_stages`] it runs
+/// but the last.
 pub fn conclude(
     spec: &JobSpec,
     prepared: Arc<Prepared>,
-    results: Vec<SegmentResult>,
-    seams: Vec<SeamRepair>,
-    portfolio: Portfolio,
+    parts: Concluded,
     replays: Replays<'_>,
     timing: Timing,
+    on: &mut dyn FnMut(Event),
 ) -> Result<JobOutcome, WorkerError> {
+    let Concluded {
+        results,
+        seams,
+        portfolio,
+        approximation,
+    } = parts;
     let t2 = Instant::now();
     let n = prepared.machine.trajectory.len();
     let schedule =
@@ -552,6 +645,7 @@ pub fn conclude(
         &schedule,
         &prepared.reference_run,
     );
+    on(Event::StageDone);
     let (robustness, on_models) = match replays {
         Replays::All(reference) => {
             let whole = assess(
@@ -566,21 +660,18 @@ pub fn conclude(
                     "needs one mean per perturbed model of the robustness check",
                 )
             })?;
+            on(Event::StageDone);
             (Some(whole), None)
         }
         Replays::VerifyShare(_) => {
             let models = TASK_MODELS..cases().len();
             let share = schedule_on_models(&prepared.machine, &schedule, models);
+            on(Event::StageDone);
             (None, Some(share))
         }
     };
     let dense = report::dense_metrics(spec, &prepared, &run)?;
-    let approximation = approximation_window(
-        &prepared.machine,
-        &prepared.problem,
-        prepared.problem.options().approximation_steps,
-    )
-    .and_then(|w| measure_approximation(&prepared.machine, &prepared.problem, w));
+    on(Event::StageDone);
     let held_out = held_out(
         &prepared.machine,
         &replays.reference().held_out_um,
