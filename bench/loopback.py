@@ -108,7 +108,11 @@ def phase_eta_table(polls, phase):
         return lines
     lines += ["| time into the phase | ETA s | real remaining s | ETA error |", "|---|---|---|---|"]
     for q in (0.10, 0.25, 0.50, 0.75, 0.90):
-        t, eta, real = min(estimated, key=lambda e: abs(e[0] - (start + q * (end - start))))
+        target = start + q * (end - start)
+        t, eta, real = min(estimated, key=lambda e: abs(e[0] - target))
+        if abs(t - target) > max(1.5, 0.05 * (end - start)):
+            lines.append(f"| {100 * q:.0f} % | no ETA then | {end - target:.0f} | – |")
+            continue
         error = f"{eta - real:+.0f} s ({100 * (eta - real) / real:+.0f} %)" if real > 0 else f"{eta - real:+.0f} s"
         lines.append(f"| {100 * (t - start) / max(end - start, 1e-9):.0f} % | {eta:.0f} | {real:.0f} | {error} |")
     errors = sorted(abs(eta - real) / real for _, eta, real in estimated if real >= 5)

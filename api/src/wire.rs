@@ -161,8 +161,9 @@ pub struct JobView {
     /// the prepare and verify phases: the longest remaining time the phase's unfinished tasks
     /// reported on their heartbeats, only while every one of them is leased and has reported one
     /// (a calibration descent and the prepare task report none: the descent's length is known
-    /// only when it stops, and the prepare task makes the pre-passes; a pre-pass reports an upper
-    /// bound, its runs may stop early). The later phases are not included.
+    /// only when it stops, and the pre-passes are queued only when the prepare task is done; a
+    /// pre-pass reports an upper bound, its runs may stop early). The later phases are not
+    /// included.
     pub eta_s: Option<f64>,
     pub ref_mean_abs_um: Option<f64>,
     pub oga_mean_abs_um: Option<f64>,

@@ -10,7 +10,7 @@ use oga_engine::search::independent_boundaries;
 use oga_engine::search::{check_constraints, stitch_offsets};
 use oga_engine::search::{
     chosen_start, combine_prepasses, member_prepass, prepass, prepass_restart, prepass_searches,
-    rests_inside_cutting, PrepassOutcome,
+    prepass_steps, rests_inside_cutting, PrepassOutcome,
 };
 use oga_engine::search::{
     holding_reference, is_whole_piece, piece_error_um, safeguarded, segment_error_um,
@@ -451,6 +451,30 @@ fn the_pre_pass_restarts_where_the_search_of_the_first_run_did_best() {
     // One run scores only K*, which is then the restart point.
     let one = prepass_restart(m, &p, 1, &mut Separable::new(&p), &mut || {});
     assert_eq!((one.chosen, one.restart), (0, p.restart()));
+}
+
+#[test]
+fn a_pre_pass_makes_at_most_the_steps_it_announces_and_all_of_them_in_one_run() {
+    // The bound a pre-pass task's remaining time is counted from (worker::eta).
+    let m = two_passes();
+    for receding_step in [1, 3] {
+        let mut o = options(Case::Kf, Restart::Prepass);
+        o.receding_step = receding_step;
+        for runs in [1, 3] {
+            o.prepass_runs = Some(runs);
+            let p = problem(m, &o);
+            let mut steps = 0;
+            let outcome = member_prepass(m, &p, None, &mut || steps += 1);
+            let bound = prepass_steps(m, &p, None);
+            assert!(steps <= bound, "{steps} > {bound}");
+            // Each run it made searched the whole window.
+            assert_eq!(
+                steps * runs,
+                bound * outcome.first_run_um.len(),
+                "receding step {receding_step}, {runs} runs"
+            );
+        }
+    }
 }
 
 #[test]

@@ -14,26 +14,36 @@ pub struct SearchProgress {
     pub busy_ms: i64,
     /// Steps left in the unfinished segment task with the most left.
     pub longest_left: i64,
+    /// Segment tasks leased now.
+    pub leased: i64,
 }
 
 impl SearchProgress {
     /// Estimated seconds until the search phase ends at `now_ms`, when it can be estimated
-    /// (some steps done, some left). The larger of two bounds:
-    /// - the job's rate since its first segment started, over the steps left (all workers
-    ///   together);
-    /// - the longest unfinished task at one task's rate (`busy_ms / done`): a task runs on
-    ///   one worker, so near the end, when fewer tasks are left than workers, the job cannot
-    ///   go faster than its longest one (bench/eta.py measured the first bound alone 42 %
-    ///   short at 89 % of the steps).
+    /// (some steps done, some left). The larger of two bounds, both from one task's rate
+    /// (`busy_ms / done`, the seconds a task takes a step):
+    /// - the steps left, shared by the segment tasks leased now (the workers on the search now).
+    ///   When none is leased, the job's rate since its first segment started instead. The job's
+    ///   average rate alone counts a worker that was busy elsewhere at the start (with the
+    ///   reference task, say) as if it still were: bench/served.py measured it 307 % long in the
+    ///   first polls of the whole impeller on two workers;
+    /// - the longest unfinished task at one task's rate: a task runs on one worker, so near the
+    ///   end, when fewer tasks are left than workers, the job cannot go faster than its longest
+    ///   one (bench/eta.py measured the first bound alone 42 % short at 89 % of the steps).
     pub fn eta_s(&self, now_ms: i64) -> Option<f64> {
         let started = self.started_ms?;
         if self.done <= 0 || self.total <= self.done {
             return None;
         }
-        let elapsed_s = (now_ms - started).max(0) as f64 / 1000.0;
         let done = self.done as f64;
-        let all_workers = elapsed_s * (self.total - self.done) as f64 / done;
-        let one_task = self.busy_ms.max(0) as f64 / 1000.0 * self.longest_left.max(0) as f64 / done;
+        let left = (self.total - self.done) as f64;
+        let step_s = self.busy_ms.max(0) as f64 / 1000.0 / done;
+        let all_workers = if self.leased > 0 {
+            step_s * left / self.leased as f64
+        } else {
+            (now_ms - started).max(0) as f64 / 1000.0 * left / done
+        };
+        let one_task = step_s * self.longest_left.max(0) as f64;
         Some(all_workers.max(one_task))
     }
 }

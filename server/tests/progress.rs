@@ -1,4 +1,4 @@
-//! The search ETA's two bounds.
+//! The search ETA's two bounds, and the prepare and verify phases' ETA.
 
 use oga_server::progress::SearchProgress;
 
@@ -9,6 +9,7 @@ fn progress(done: i64, busy_ms: i64, longest_left: i64) -> SearchProgress {
         started_ms: Some(0),
         busy_ms,
         longest_left,
+        leased: 2,
     }
 }
 
@@ -25,6 +26,23 @@ fn near_the_end_the_eta_is_the_longest_task_at_one_tasks_rate() {
     // one worker runs 25 steps/s (900 steps in 36 worker-seconds), so 4 s.
     let eta = progress(900, 36_000, 100).eta_s(18_000).unwrap();
     assert!((eta - 4.0).abs() < 1e-9, "{eta}");
+}
+
+#[test]
+fn a_worker_busy_elsewhere_at_the_start_does_not_slow_the_estimate_once_it_searches() {
+    // 100 s in: one worker searched alone for 50 s (the other ran the reference task), then both.
+    // 750 steps in 150 task-seconds: 0.2 s a step; 250 left on two workers is 25 s. The job's
+    // average rate since the start (7.5 steps/s) would say 33 s.
+    let p = SearchProgress {
+        started_ms: Some(0),
+        ..progress(750, 150_000, 100)
+    };
+    let eta = p.eta_s(100_000).unwrap();
+    assert!((eta - 25.0).abs() < 1e-9, "{eta}");
+    // With no segment leased now (the workers are on other jobs), the job's rate since its start.
+    let idle = SearchProgress { leased: 0, ..p };
+    let eta = idle.eta_s(100_000).unwrap();
+    assert!((eta - 100.0 / 3.0).abs() < 1e-9, "{eta}");
 }
 
 #[test]

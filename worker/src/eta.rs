@@ -20,12 +20,14 @@ pub const VERIFY_PASSES: f64 = 5.0;
 /// Passes of the dense metrics (the run against the planned path): 0.65 on `wave --passes 10`,
 /// 0.2 on the impeller's first 130 lines.
 pub const DENSE_PASSES: f64 = 0.5;
-/// Passes of one held-out model's replay on one thread (the state-space simulator's friction at
-/// every RK4 stage), its floor included: 5.2 on `wave --passes 10`, 4.6 on the impeller's first
-/// 130 lines (nine models on two threads: 23.5 and 20.8 passes).
-pub const HELD_OUT_PASSES: f64 = 5.0;
-/// Passes of a hand-over before its first step: a hand-over without seam searches replays the
-/// true run and checks each kept gain change (1.7 and 1.5 measured as above).
+/// Passes of one round of held-out replays, one model per thread (the state-space simulator's
+/// friction at every RK4 stage), the floors beside them included: nine models on two threads
+/// are five rounds, measured 23.5 passes on `wave --passes 10` and 20.8 on the impeller's first
+/// 130 lines (4.7 and 4.2 a round).
+pub const HELD_OUT_PASSES: f64 = 4.5;
+/// Passes of a whole hand-over, its estimate until it has a rate of its own: a hand-over without
+/// seam searches replays the true run and checks each kept gain change (1.7 and 1.5 measured as
+/// above).
 pub const HAND_OVER_PRIOR_PASSES: f64 = 1.6;
 
 /// What a task's computation tells its clock.
@@ -123,11 +125,14 @@ impl TaskClock {
 
     /// The current stage ended at `now`; the next one starts.
     pub fn next_stage(&mut self, now: Instant) {
-        if let Some(stage) = self.stages.get(self.current) {
-            if !stage.stepped {
-                self.finished_passes += stage.passes.unwrap_or(0.0);
-                self.finished += now.saturating_duration_since(self.stage_started);
-            }
+        // Only a stage whose cost a pass predicts says how fast this worker's passes run.
+        if let Some(&Stage {
+            passes: Some(passes),
+            stepped: false,
+        }) = self.stages.get(self.current)
+        {
+            self.finished_passes += passes;
+            self.finished += now.saturating_duration_since(self.stage_started);
         }
         self.current += 1;
         self.stage_started = now;
@@ -224,6 +229,22 @@ mod tests {
         clock.next_stage(at(t0, 4.0));
         assert_eq!(clock.remaining_s(at(t0, 4.0)), Some(20.0));
         assert_eq!(clock.remaining_s(at(t0, 9.0)), Some(15.0));
+    }
+
+    #[test]
+    fn a_stage_of_unknown_cost_does_not_scale_the_stages_after_it() {
+        let t0 = Instant::now();
+        let stages = vec![Stage::unknown(), Stage::passes(1.0), Stage::passes(3.0)];
+        let mut clock = TaskClock::new(1.0, stages, t0);
+        assert_eq!(
+            clock.remaining_s(t0),
+            None,
+            "nothing is known of the first stage"
+        );
+        // The first stage took 30 s, the second its predicted 1 s: the rest is as predicted.
+        clock.next_stage(at(t0, 30.0));
+        clock.next_stage(at(t0, 31.0));
+        assert_eq!(clock.remaining_s(at(t0, 31.0)), Some(3.0));
     }
 
     #[test]

@@ -194,8 +194,8 @@ struct Shared {
     steps_done: AtomicU64,
     steps_total: AtomicU64,
     /// The task's stages and how far it got, for the remaining time its heartbeats report;
-    /// `None` for a task that reports none (a calibration descent, the prepare task, a segment,
-    /// whose ETA the server computes from the steps of all segments).
+    /// `None` for a task that reports none: a calibration descent and the prepare task, and the
+    /// search phase's segments (the server's ETA counts their steps) and reference task.
     clock: Mutex<Option<TaskClock>>,
     checkpoint: Mutex<Option<String>>,
     cancel: AtomicBool,
@@ -600,7 +600,6 @@ fn compute(
         }
         TaskKind::Reference => {
             let prepared = cache.prepared(client, lease)?;
-            shared.start_clock(prepared.pass_s, job::reference_stages());
             let reference = reference_on_models(&prepared.machine, prepared.reference_gains);
             Ok(Computed::Result(
                 serde_json::to_string(&reference).expect("results serialise"),
@@ -687,7 +686,9 @@ fn compute(
                 Replays::All(&reference)
             };
             shared.start_clock(prepared.pass_s, job::verify_stages(replays));
+            let t = Instant::now();
             let approximation = job::approximation(&prepared);
+            let approximation_s = t.elapsed().as_secs_f64();
             shared.tell(Event::StageDone);
             let t0 = Instant::now();
             let resuming = checkpoint.is_some();
@@ -725,6 +726,7 @@ fn compute(
                 seams,
                 portfolio,
                 approximation,
+                approximation_s,
             };
             let outcome = job::conclude(&spec, prepared, parts, replays, timing, &mut |e| {
                 shared.tell(e)

@@ -278,3 +278,45 @@ fn objective_path_searches_and_reports_against_the_planned_path() {
     assert!(chords.report.dense.as_ref().unwrap().chords.is_none());
     assert!(r.to_string().contains("against the 6 ms polyline"), "{r}");
 }
+
+#[test]
+fn the_verify_task_hears_the_end_of_every_stage_it_plans_but_the_last() {
+    use oga_engine::robustness::reference_on_models;
+    use oga_worker::eta::Event;
+    use oga_worker::job::{
+        conclude, hand_over, prepare_base, run_segment, segments, verify_stages, Concluded,
+        Replays, Timing,
+    };
+    let spec = one_search(Case::Kf);
+    let profile = spec.validate().unwrap();
+    let prepared = std::sync::Arc::new(prepare_base(&spec, profile, None).unwrap());
+    let results: Vec<_> = segments(&prepared)
+        .into_iter()
+        .map(|s| run_segment(&prepared, s, &mut || {}))
+        .collect();
+    let reference = reference_on_models(&prepared.machine, prepared.reference_gains);
+    for replays in [Replays::All(&reference), Replays::VerifyShare(&reference)] {
+        let (mut h, portfolio) = hand_over(&prepared, results.clone(), None).unwrap();
+        while h.step().is_some() {}
+        let (results, seams) = h.finish();
+        let parts = Concluded {
+            results,
+            seams,
+            portfolio,
+            approximation: None,
+            approximation_s: 0.0,
+        };
+        let mut ends = 0;
+        conclude(
+            &spec,
+            prepared.clone(),
+            parts,
+            replays,
+            Timing::default(),
+            &mut |e| ends += usize::from(e == Event::StageDone),
+        )
+        .unwrap();
+        // The task itself ends the approximation check and the hand-over.
+        assert_eq!(ends, verify_stages(replays).len() - 3, "{replays:?}");
+    }
+}

@@ -59,11 +59,15 @@ fn prepass_segment(machine: &Machine) -> Option<SegmentSpec> {
     })
 }
 
-/// The most steps [`member_prepass`] of `member` searches: its runs of [`prepass_segment`]'s
-/// steps each (it stops early when a run ends where it started).
+/// The most search steps [`member_prepass`] of `member` makes (the calls of its `on_step`): its
+/// runs of [`prepass_segment`], each a step per receding step of samples (it stops early when a
+/// run ends where it started).
 pub fn prepass_steps(machine: &Machine, problem: &Problem, member: Option<Member>) -> usize {
-    let runs = problem.member(member).options().prepass_runs();
-    prepass_segment(machine).map_or(0, |s| runs * s.steps())
+    let p = problem.member(member);
+    let options = p.options();
+    prepass_segment(machine).map_or(0, |s| {
+        options.prepass_runs() * s.steps().div_ceil(options.receding_step.max(1))
+    })
 }
 
 /// What the pre-pass of `Restart::Prepass` found.

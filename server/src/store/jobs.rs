@@ -100,13 +100,21 @@ impl Store {
     /// What a job's segment tasks have done so far (the search phase's progress).
     pub async fn progress(&self, job_id: &str) -> Result<SearchProgress> {
         let now = self.now_ms();
-        let (done, total, started_ms, busy_ms, longest_left): (i64, i64, Option<i64>, i64, i64) =
+        let (done, total, started_ms, busy_ms, longest_left, leased): (
+            i64,
+            i64,
+            Option<i64>,
+            i64,
+            i64,
+            i64,
+        ) =
             sqlx::query_as(
                 "SELECT CAST(COALESCE(SUM(CASE WHEN state = 'done' THEN steps_total ELSE steps_done END), 0) AS BIGINT), \
                  CAST(COALESCE(SUM(steps_total), 0) AS BIGINT), MIN(started_ms), \
                  CAST(COALESCE(SUM(CASE WHEN state = 'done' THEN finished_ms - started_ms \
                                         WHEN state = 'leased' THEN $2 - started_ms ELSE 0 END), 0) AS BIGINT), \
-                 CAST(COALESCE(MAX(CASE WHEN state = 'done' THEN 0 ELSE steps_total - steps_done END), 0) AS BIGINT) \
+                 CAST(COALESCE(MAX(CASE WHEN state = 'done' THEN 0 ELSE steps_total - steps_done END), 0) AS BIGINT), \
+                 CAST(COALESCE(SUM(CASE WHEN state = 'leased' THEN 1 ELSE 0 END), 0) AS BIGINT) \
                  FROM tasks WHERE job_id = $1 AND kind = 'segment'",
             )
             .bind(job_id)
@@ -119,6 +127,7 @@ impl Store {
             started_ms,
             busy_ms,
             longest_left,
+            leased,
         })
     }
 

@@ -518,7 +518,7 @@ pub fn verify_task(
     replays: Replays<'_>,
     mut timing: Timing,
 ) -> Result<JobOutcome, WorkerError> {
-    let approximation = approximation(&prepared);
+    let (approximation, approximation_s) = timed(|| approximation(&prepared));
     let t1 = Instant::now();
     let (mut h, portfolio) = hand_over(&prepared, results, None)?;
     while h.step().is_some() {}
@@ -529,6 +529,7 @@ pub fn verify_task(
         seams: repairs,
         portfolio,
         approximation,
+        approximation_s,
     };
     conclude(spec, prepared, parts, replays, timing, &mut |_| {})
 }
@@ -536,7 +537,8 @@ pub fn verify_task(
 /// The approximate evaluator measured against the exact one on a short window
 /// ([`measure_approximation`]); `None` where the job's evaluator is exact. It needs only the
 /// prepared job, so a verify task measures it first: its cost is neither a number of passes nor
-/// of steps, and first it leaves the task without an estimate only at its start.
+/// of steps, and first it leaves the task without an estimate only at its start. (A task stopped
+/// or cancelled during it hears so after it, and a new attempt measures it again.)
 pub fn approximation(prepared: &Prepared) -> Option<ApproximationCheck> {
     approximation_window(
         &prepared.machine,
@@ -552,6 +554,8 @@ pub struct Concluded {
     pub seams: Vec<SeamRepair>,
     pub portfolio: Portfolio,
     pub approximation: Option<ApproximationCheck>,
+    /// Seconds the approximation check took; the report counts them in the verification's time.
+    pub approximation_s: f64,
 }
 
 /// A robustness task: the segments handed over and stitched as the verify task does (the same
@@ -588,20 +592,18 @@ pub fn robustness_stages() -> Vec<Stage> {
     ]
 }
 
-/// The stages of a reference task: REF on every perturbed model (a pass each) and on every
-/// held-out model, those side by side on the worker's threads.
-pub fn reference_stages() -> Vec<Stage> {
-    vec![Stage::passes(cases().len() as f64 + held_out_passes())]
-}
-
-/// Passes of the replays on every held-out model, side by side on the worker's threads.
+/// Passes of the replays on every held-out model, side by side on the worker's threads: one
+/// round per model on each thread.
 fn held_out_passes() -> f64 {
-    let models = variants().len();
-    HELD_OUT_PASSES * models as f64 / rayon::current_num_threads().clamp(1, models.max(1)) as f64
+    let rounds = variants()
+        .len()
+        .div_ceil(rayon::current_num_threads().max(1));
+    HELD_OUT_PASSES * rounds as f64
 }
 
 /// The stages of a verify task, in the order it runs them: the approximation check (no
-/// estimate), the hand-over, then [`conclude`]'s, which reports [`Event::StageDone`] after each.
+/// estimate) and the hand-over, whose ends the task reports, then [`conclude`]'s, which reports
+/// [`Event::StageDone`] after each but the last.
 pub fn verify_stages(replays: Replays<'_>) -> Vec<Stage> {
     let mut stages = vec![
         Stage::unknown(),
@@ -634,6 +636,7 @@ pub fn conclude(
         seams,
         portfolio,
         approximation,
+        approximation_s,
     } = parts;
     let t2 = Instant::now();
     let n = prepared.machine.trajectory.len();
@@ -679,7 +682,7 @@ pub fn conclude(
         verification.improvement_pct,
     )
     .ok_or_else(|| FieldError::new("reference.held_out_um", "needs one mean per held-out model"))?;
-    let t_verify = t2.elapsed().as_secs_f64();
+    let t_verify = t2.elapsed().as_secs_f64() + approximation_s;
 
     let report = report::build(
         spec,
