@@ -2,11 +2,12 @@
 import json, os, subprocess, time, urllib.request
 
 
-def start_server(server_bin, *args):
+def start_server(server_bin, *args, stderr=subprocess.DEVNULL):
     """`oga-server serve` on 127.0.0.1, port 0, with `args` (OGA_DB left out of its environment):
-    the process and its URL, once /healthz answers (at most 10 s)."""
+    the process and its URL, once /healthz answers (at most 10 s). `stderr`: where its standard
+    error (and its local workers') goes."""
     srv = subprocess.Popen([server_bin, "serve", "--bind", "127.0.0.1:0", *args],
-                           stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True,
+                           stdout=subprocess.PIPE, stderr=stderr, text=True,
                            env={k: v for k, v in os.environ.items() if k != "OGA_DB"})
     url = srv.stdout.readline().split()[-1]
     for _ in range(100):

@@ -26,8 +26,10 @@ spec = loopback.job_spec(W, part)
 
 
 def served(workers, d):
+    log = open(os.path.join(d, f"w{workers}.log"), "w")
     srv, url = loopback.start_server(S, "--db", os.path.join(d, f"w{workers}.db"), "--local-workers",
-                                     str(workers), "--worker-threads", "1", "--lease-secs", "60")
+                                     str(workers), "--worker-threads", "1", "--lease-secs", "60",
+                                     stderr=log)
     try:
         v, polls = loopback.run_job(url, spec)
         assert v["status"] == "done", v
@@ -38,6 +40,11 @@ def served(workers, d):
     finally:
         srv.terminate()
         srv.wait()
+        log.close()
+    # The workers' line for each task: what the verify phase's tasks spent after computing.
+    ends = [l.split("oga-worker: ")[1].strip() for l in open(os.path.join(d, f"w{workers}.log"))
+            if "oga-worker: task" in l and ("(verify)" in l or "(robustness)" in l)]
+    print(f"{workers} worker(s): " + "; ".join(ends))
     busy = {}
     with sqlite3.connect(os.path.join(d, f"w{workers}.db")) as db:
         for kind, ms in db.execute("SELECT kind, SUM(finished_ms - started_ms) FROM tasks "

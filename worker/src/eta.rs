@@ -25,6 +25,13 @@ pub const DENSE_PASSES: f64 = 0.5;
 /// are five rounds, measured 23.5 passes on `wave --passes 10` and 20.8 on the impeller's first
 /// 130 lines (4.7 and 4.2 a round).
 pub const HELD_OUT_PASSES: f64 = 4.5;
+/// Passes of a verify task's end after its last replay: the report and the artefact built and
+/// serialised (the schedule of every sample), sent, and checked by the server (which simulates
+/// the schedule again and checks it, and draws the plots) before the phase ends. Two runs of the
+/// whole impeller through the server on workers of one thread ended their verify phase about
+/// 10 s after the estimate without this stage, at a pass of 1.6 s: 6 passes. bench/served.py
+/// prints each run's delivery.
+pub const DELIVERY_PASSES: f64 = 6.0;
 /// Passes of a whole hand-over, its estimate until it has a rate of its own: a hand-over without
 /// seam searches replays the true run and checks each kept gain change (1.7 and 1.5 measured as
 /// above).

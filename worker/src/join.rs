@@ -378,15 +378,22 @@ fn execute_accounted(
         })
     });
     let fetch = cache.fetch_s - fetched;
+    let compute_s = t.elapsed().as_secs_f64() - fetch;
     account.fetch_s += fetch;
-    account.compute_s += t.elapsed().as_secs_f64() - fetch;
+    account.compute_s += compute_s;
     account.tasks += 1;
     shared.finished.store(true, Ordering::SeqCst);
     let _ = beat.join();
     account.heartbeat_s += shared.heartbeat_us.load(Ordering::SeqCst) as f64 * 1e-6;
     let t = Instant::now();
     let outcome = deliver(client, lease, &shared, computed, spool, stop);
-    account.deliver_s += t.elapsed().as_secs_f64();
+    let deliver_s = t.elapsed().as_secs_f64();
+    account.deliver_s += deliver_s;
+    eprintln!(
+        "oga-worker: task {} ({}) fetched in {fetch:.1} s, computed in {compute_s:.1} s, delivered in {deliver_s:.1} s",
+        lease.task_id,
+        lease.kind.as_str()
+    );
     outcome
 }
 
@@ -479,12 +486,20 @@ fn deliver(
     }
 }
 
+/// How soon a task's first estimate of its remaining time goes out once it has one, instead of a
+/// whole heartbeat period later: a phase shows no ETA until every task in it has reported.
+const FIRST_ESTIMATE_AFTER: Duration = Duration::from_secs(1);
+
 fn heartbeats(client: &Client, lease: &Lease, shared: &Shared) {
     let period = Duration::from_millis(lease.heartbeat_ms.max(50) as u64);
     let mut last = Instant::now();
+    let mut estimated = false;
     while !shared.finished.load(Ordering::SeqCst) {
         std::thread::sleep(Duration::from_millis(20));
-        if last.elapsed() < period {
+        let since = last.elapsed();
+        let first_estimate =
+            !estimated && since >= FIRST_ESTIMATE_AFTER && shared.remaining_s().is_some();
+        if since < period && !first_estimate {
             continue;
         }
         last = Instant::now();
@@ -499,6 +514,7 @@ fn heartbeats(client: &Client, lease: &Lease, shared: &Shared) {
                 .expect("no panics while holding")
                 .take(),
         };
+        estimated |= body.remaining_s.is_some();
         let t = Instant::now();
         let reply = client.heartbeat(&lease.token, &body);
         shared

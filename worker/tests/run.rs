@@ -316,7 +316,7 @@ fn the_verify_task_hears_the_end_of_every_stage_it_plans_but_the_last() {
             &mut |e| ends += usize::from(e == Event::StageDone),
         )
         .unwrap();
-        // The task itself ends the approximation check and the hand-over.
+        // The task itself ends the approximation check and the hand-over; the delivery is last.
         assert_eq!(ends, verify_stages(replays).len() - 3, "{replays:?}");
     }
 }

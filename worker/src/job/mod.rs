@@ -14,7 +14,8 @@ pub use outputs::Outputs;
 pub use report::{schedule_doc, DENSE_POINTS_PER_SAMPLE};
 
 use crate::eta::{
-    Event, Stage, DENSE_PASSES, HAND_OVER_PRIOR_PASSES, HELD_OUT_PASSES, VERIFY_PASSES,
+    Event, Stage, DELIVERY_PASSES, DENSE_PASSES, HAND_OVER_PRIOR_PASSES, HELD_OUT_PASSES,
+    VERIFY_PASSES,
 };
 use crate::offline::{build_machine, Provenance};
 use crate::WorkerError;
@@ -603,7 +604,7 @@ fn held_out_passes() -> f64 {
 
 /// The stages of a verify task, in the order it runs them: the approximation check (no
 /// estimate) and the hand-over, whose ends the task reports, then [`conclude`]'s, which reports
-/// [`Event::StageDone`] after each but the last.
+/// [`Event::StageDone`] after each, and last the delivery of the result.
 pub fn verify_stages(replays: Replays<'_>) -> Vec<Stage> {
     let mut stages = vec![
         Stage::unknown(),
@@ -617,12 +618,12 @@ pub fn verify_stages(replays: Replays<'_>) -> Vec<Stage> {
     stages.push(Stage::passes(perturbed as f64));
     stages.push(Stage::passes(DENSE_PASSES));
     stages.push(Stage::passes(held_out_passes()));
+    stages.push(Stage::passes(DELIVERY_PASSES));
     stages
 }
 
 /// Stitches handed-over segments, verifies the true run and builds the report: the end of the
-/// `verify` task. `on` hears [`Event::StageDone`] after each stage of [`verify_stages`] it runs
-/// but the last.
+/// `verify` task. `on` hears [`Event::StageDone`] after each stage of [`verify_stages`] it runs.
 pub fn conclude(
     spec: &JobSpec,
     prepared: Arc<Prepared>,
@@ -682,6 +683,7 @@ pub fn conclude(
         verification.improvement_pct,
     )
     .ok_or_else(|| FieldError::new("reference.held_out_um", "needs one mean per held-out model"))?;
+    on(Event::StageDone);
     let t_verify = t2.elapsed().as_secs_f64() + approximation_s;
 
     let report = report::build(
