@@ -41,9 +41,10 @@ def served(workers, d):
         srv.terminate()
         srv.wait()
         log.close()
-    # The workers' line for each task: what the verify phase's tasks spent after computing.
+    # The workers' line for the pre-pass and the verify phase's tasks: what each spent after
+    # computing (its delivery, the server's check included), which their ETA must foresee.
     ends = [l.split("oga-worker: ")[1].strip() for l in open(os.path.join(d, f"w{workers}.log"))
-            if "oga-worker: task" in l and ("(verify)" in l or "(robustness)" in l)]
+            if "oga-worker: task" in l and any(k in l for k in ("(prepass)", "(verify)", "(robustness)"))]
     print(f"{workers} worker(s): " + "; ".join(ends))
     busy = {}
     with sqlite3.connect(os.path.join(d, f"w{workers}.db")) as db:
