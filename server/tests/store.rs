@@ -891,6 +891,10 @@ async fn a_remaining_time_belongs_to_its_lease_and_a_new_attempt_starts_without_
     let (job_row, _) = s.submit(job(None, "r")).await.unwrap();
     let phase = oga_api::wire::Phase::Prepare;
     let c = s.claim("w1", "r").await.unwrap().unwrap();
+    // Without an estimate first, then with one, as a worker's heartbeats go.
+    s.heartbeat(&c.token, c.attempt, (0, 0), None, None)
+        .await
+        .unwrap();
     s.heartbeat(&c.token, c.attempt, (0, 0), Some(42.0), None)
         .await
         .unwrap();

@@ -396,7 +396,9 @@ impl Store {
             "UPDATE tasks SET lease_expires_ms = $1, \
              steps_done = CASE WHEN $2 > 0 THEN $3 ELSE steps_done END, \
              steps_total = CASE WHEN $4 > 0 THEN $5 ELSE steps_total END, \
-             checkpoint_hash = COALESCE($6, checkpoint_hash), remaining_s = $10, remaining_ms = $11 \
+             checkpoint_hash = COALESCE($6, checkpoint_hash), \
+             remaining_s = CASE WHEN $10 >= 0 THEN $10 ELSE NULL END, \
+             remaining_ms = CASE WHEN $10 >= 0 THEN $11 ELSE NULL END \
              WHERE id = $7 AND lease_token = $8 AND attempt = $9 AND state = 'leased'",
         )
         .bind(expires)
@@ -410,8 +412,11 @@ impl Store {
         .bind(task.id)
         .bind(token)
         .bind(attempt)
-        .bind(remaining_s)
-        .bind(remaining_s.map(|_| now))
+        // Always a number (−1: no estimate), never a NULL: PostgreSQL keeps the type a prepared
+        // statement's parameter was first bound with, and a NULL `f64` then refused the
+        // numbers after it ("incorrect binary data format in bind parameter 10").
+        .bind(remaining_s.unwrap_or(-1.0))
+        .bind(now)
         .execute(&mut *tx)
         .await?;
         if let (Some(old), Some(new)) = (&task.checkpoint_hash, &checkpoint_hash) {
