@@ -239,10 +239,13 @@ pub struct Accepted {
 /// robustness task. 8: the reference task's result carries REF on the held-out models, which
 /// the verify task takes from it. 9: a verify result carries each held-out model's floor and
 /// the share of what each model allows, which the server checks. 10: a heartbeat may carry the
-/// task's remaining seconds, `Heartbeat::remaining_s`).
+/// task's remaining seconds, `Heartbeat::remaining_s`. 11: a robustness task also replays the
+/// schedule on the last held-out models, `oga_engine::heldout::TASK_HELD_OUT_FROM` on, and the
+/// verify task beside it on the first ones, `VerifyArtifact::held_out_part`; the server joins
+/// the two).
 /// A server leases work only to workers of its own protocol, so a worker of another version
 /// is told so at its claim instead of taking a lease it cannot run.
-pub const WORKER_PROTOCOL: u32 = 10;
+pub const WORKER_PROTOCOL: u32 = 11;
 
 /// `POST /v1/leases`: a worker asks for work.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
@@ -261,7 +264,7 @@ pub struct ClaimRequest {
     /// The worker's [`WORKER_PROTOCOL`]; it must be the server's. Absent (a worker from before
     /// protocols) reads as 0 and is refused like any other.
     #[serde(default)]
-    #[schema(required = true, minimum = 10, maximum = 10)]
+    #[schema(required = true, minimum = 11, maximum = 11)]
     pub protocol: u32,
     /// Names this claim (1–64 letters, digits or `-`). A worker that gets no answer sends the
     /// claim again with the same key, and is answered with the lease that claim already
@@ -436,6 +439,11 @@ pub struct VerifyArtifact {
     /// joins the two.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub on_models: Option<oga_engine::robustness::ScheduleOnModels>,
+    /// With a robustness task: the verify's held-out replays (the first models, and every
+    /// model's floor); the report's held-out figures are then absent until the server joins them
+    /// with that task's replays on the rest.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub held_out_part: Option<oga_engine::heldout::HeldOutPart>,
 }
 
 /// Hex sha256 of a body: the name of an artefact in the server's store.
@@ -447,8 +455,8 @@ pub fn content_hash(body: &[u8]) -> String {
         .collect()
 }
 
-/// Output of a `robustness` task: the schedule on its share of the perturbed models, and which
-/// schedule that was.
+/// Output of a `robustness` task: the schedule on its share of the perturbed and of the held-out
+/// models, and which schedule that was.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct RobustnessShare {
@@ -456,6 +464,8 @@ pub struct RobustnessShare {
     /// with a verification of the same schedule.
     pub schedule: String,
     pub on_models: oga_engine::robustness::ScheduleOnModels,
+    /// The schedule on the held-out models from `oga_engine::heldout::TASK_HELD_OUT_FROM` on.
+    pub held_out: oga_engine::robustness::ScheduleOnModels,
 }
 
 /// Why `name` cannot name a worker, `None` when it can: 1–64 printable characters, no path

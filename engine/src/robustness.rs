@@ -200,9 +200,11 @@ pub fn reference_on_models(machine: &Machine, reference: PerAxis<Gains>) -> Refe
     }
 }
 
-/// The schedule replayed on cases `from..from + mean_abs_um.len()` of [`cases`]: the mean |ε_C|
-/// over the cutting samples of each, µm. A server replays the first [`TASK_MODELS`] cases in a
-/// `robustness` task beside the verify task, which replays the rest.
+/// The schedule replayed on models `from..from + mean_abs_um.len()` of a list: the perturbed
+/// [`cases`] (a server replays the first [`TASK_MODELS`] in a `robustness` task beside the
+/// verify task, which replays the rest) or the held-out `crate::heldout::variants` (the
+/// robustness task replays those from `crate::heldout::TASK_HELD_OUT_FROM` on): the mean |ε_C|
+/// over the cutting samples of each, µm.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct ScheduleOnModels {

@@ -6,8 +6,9 @@ mod common;
 use oga_engine::axis::{Axis, Gains, PerAxis};
 use oga_engine::heldout::drive::{PerKind, StateSpaceDrive, Structure};
 use oga_engine::heldout::{
-    case, floor_um, floors_um, held_out, reference_means, replay, summarize, variants, Form,
-    HeldOutCase, PossibleShare,
+    case, floor_um, floors_um, held_out, held_out_part, join, reference_means, replay,
+    schedule_on_held_out, summarize, variants, Form, HeldOutCase, PossibleShare,
+    TASK_HELD_OUT_FROM,
 };
 use oga_engine::profile::MachineProfile;
 use oga_engine::trajectory::Machine;
@@ -226,6 +227,41 @@ fn the_held_out_summary_names_the_model_that_hurts_most_and_keeps_the_order_of_t
     );
     assert_eq!(h.median_pct, sorted[sorted.len() / 2]);
     assert_eq!(h.worst_share, h.worst_pct / 10.0);
+}
+
+#[test]
+fn held_out_replays_split_between_two_tasks_join_to_the_one_process_summary_bit_for_bit() {
+    let m = wave_machine();
+    let reference = default_gains(&m);
+    let raised = reference.map(|_, g| Gains {
+        kp: g.kp,
+        kf: (g.kf + 0.05).min(1.0),
+    });
+    let schedule = vec![raised; m.trajectory.len()];
+    let ref_um = reference_means(&m, reference);
+    let whole = held_out(&m, &ref_um, &schedule, 10.0).expect("a mean per model");
+    let n = variants().len();
+    assert!(
+        0 < TASK_HELD_OUT_FROM && TASK_HELD_OUT_FROM < n,
+        "both tasks replay some"
+    );
+    let part = held_out_part(&m, &ref_um, &schedule, TASK_HELD_OUT_FROM).expect("a part");
+    assert_eq!(part.cases[..], whole.cases[..TASK_HELD_OUT_FROM]);
+    let rest = schedule_on_held_out(&m, &schedule, TASK_HELD_OUT_FROM..n);
+    assert_eq!(
+        join(part.clone(), &rest, &ref_um, 10.0).as_ref(),
+        Some(&whole)
+    );
+    // Parts that leave a model out, or cover one twice, join to nothing.
+    let short = schedule_on_held_out(&m, &schedule, TASK_HELD_OUT_FROM + 1..n);
+    assert_eq!(join(part.clone(), &short, &ref_um, 10.0), None);
+    let overlapping = schedule_on_held_out(&m, &schedule, TASK_HELD_OUT_FROM - 1..n);
+    assert_eq!(join(part.clone(), &overlapping, &ref_um, 10.0), None);
+    assert_eq!(
+        join(part, &rest, &ref_um[1..], 10.0),
+        None,
+        "a REF mean short"
+    );
 }
 
 #[test]

@@ -33,6 +33,7 @@ fn main() {
         report: out.report,
         plots: None,
         on_models: None,
+        held_out_part: None,
     })
     .expect("verifications serialise");
     let timed = |kind: TaskKind, prepared_text: Option<String>, result: &str| {

@@ -34,7 +34,7 @@ use oga_engine::axis::{Axis, PerAxis};
 use oga_engine::calibrate::{best_descent, check_descent, Descent};
 use oga_engine::contour::improvement_pct;
 use oga_engine::error::FieldError;
-use oga_engine::heldout::{self, HeldOut, HeldOutCase};
+use oga_engine::heldout::{self, HeldOut, HeldOutCase, HeldOutPart};
 use oga_engine::profile::MachineProfile;
 use oga_engine::search::{chosen_start, rests_inside_cutting, PrepassOutcome};
 use oga_engine::search::{is_safeguarded, plan_segments, Safeguard, SegmentResult, SegmentSpec};
@@ -174,14 +174,17 @@ pub fn check_plan(spec: &JobSpec, delivered: &Trajectory) -> Result<(), FieldErr
     }
 }
 
-/// Simulates the schedule and `K*` once more, on the nominal model and on every held-out model,
-/// and checks the report's REF, OGA, improvement and held-out figures against them. Returns the
-/// series of those two nominal runs that the job page plots: the server draws them itself.
+/// Simulates the schedule and `K*` once more, on the nominal model and on the first held-out
+/// model, and checks the report's REF, OGA, improvement and held-out figures against them: the
+/// report's own, or with a robustness task the verify's `part` of them, which the server
+/// joins with that task's replays later. Returns the series of those two nominal runs that the
+/// job page plots: the server draws them itself.
 pub fn check_figures(
     spec: &JobSpec,
     prepared: &PreparedArtifact,
     schedule: &ScheduleDoc,
     report: &Report,
+    part: Option<&HeldOutPart>,
 ) -> Result<Figures, FieldError> {
     let profile = spec.validate()?;
     let tool = spec.tool(&profile)?;
@@ -224,19 +227,43 @@ pub fn check_figures(
             "is not the activity of the schedule's gains",
         ));
     }
-    let Some(reported) = &report.held_out else {
-        return Err(FieldError::new(
-            "report.held_out",
-            "is missing: a verify task replays the schedule on the held-out models",
-        ));
-    };
     let floors = heldout::floors_um(&machine);
-    figures.extend(held_out_figures(
-        reported,
-        improvement,
-        &floors,
-        |variant, floor| heldout::case(&machine, variant, prepared.reference_gains, &gains, floor),
-    )?);
+    let replay = |variant: &heldout::Variant, floor| {
+        heldout::case(&machine, variant, prepared.reference_gains, &gains, floor)
+    };
+    match (&report.held_out, part) {
+        (Some(reported), None) => {
+            figures.extend(held_out_figures(reported, improvement, &floors, replay)?)
+        }
+        (None, Some(part)) => {
+            for (i, (&reported, &server)) in part.floors_um.iter().zip(&floors).enumerate() {
+                if !same_figure(reported, server) {
+                    return Err(FieldError::new(
+                        format!("held_out_part.floors_um[{i}]"),
+                        format!("is {reported}, the server's walk of the setpoints gives {server}"),
+                    ));
+                }
+            }
+            figures.extend(held_out_case_figures(
+                &part.cases,
+                "held_out_part.cases",
+                &floors,
+                replay,
+            )?)
+        }
+        (Some(_), Some(_)) => {
+            return Err(FieldError::new(
+                "report.held_out",
+                "is the server's to join from the verify's part and the robustness task's replays",
+            ))
+        }
+        (None, None) => {
+            return Err(FieldError::new(
+                "report.held_out",
+                "is missing: a verify task replays the schedule on the held-out models",
+            ))
+        }
+    }
     for (field, reported, simulated) in figures {
         if !same_figure(reported, simulated) {
             return Err(FieldError::new(
@@ -262,13 +289,9 @@ fn same_figure(reported: f64, server: f64) -> bool {
 }
 
 /// The held-out figures of a report beside the server's own, as (field, reported, server's):
-/// the first model (the independent simulator) replayed again with `replay`, every summary
-/// figure recomputed from the reported cases (the share of what each model allows among them),
-/// each case's improvement from its own means and its floor against the server's (`floors`,
-/// [`heldout::floors_um`]: a contact walk per lost motion, no replay); an error where the models
-/// are not the server's or a floor is missing. The other
-/// models' means are taken as reported, as the perturbed models' are (ARCHITECTURE.md, "Trust
-/// boundary").
+/// its cases' ([`held_out_case_figures`]) and every summary figure recomputed from the reported
+/// cases (the share of what each model allows among them); an error where the models are not
+/// the server's.
 fn held_out_figures(
     reported: &HeldOut,
     nominal_pct: f64,
@@ -276,31 +299,18 @@ fn held_out_figures(
     replay: impl Fn(&heldout::Variant, f64) -> HeldOutCase,
 ) -> Result<Vec<(String, f64, f64)>, FieldError> {
     let models = heldout::variants();
-    let names: Vec<&str> = reported.cases.iter().map(|c| c.variant.as_str()).collect();
-    let expected: Vec<&str> = models.iter().map(|v| v.name).collect();
-    if names != expected {
+    if reported.cases.len() != models.len() {
         return Err(FieldError::new(
             "report.held_out.cases",
-            format!("are not the server's held-out models {expected:?}"),
+            format!(
+                "has {} cases for the server's {} held-out models",
+                reported.cases.len(),
+                models.len()
+            ),
         ));
     }
-    // The floors first: the summary below is computed from them.
-    for (i, (c, &server)) in reported.cases.iter().zip(floors).enumerate() {
-        let field = format!("report.held_out.cases[{i}].floor_um");
-        match c.floor_um {
-            None => return Err(FieldError::new(
-                field,
-                "is missing: the verify task walks the setpoints behind each model's lost motion",
-            )),
-            Some(floor) if !same_figure(floor, server) => {
-                return Err(FieldError::new(
-                    field,
-                    format!("is {floor}, the server's walk of the setpoints gives {server}"),
-                ))
-            }
-            Some(_) => {}
-        }
-    }
+    let mut figures =
+        held_out_case_figures(&reported.cases, "report.held_out.cases", floors, replay)?;
     let server = heldout::summarize(reported.cases.clone(), nominal_pct);
     if reported.worst_variant != server.worst_variant {
         return Err(FieldError::new(
@@ -321,19 +331,7 @@ fn held_out_figures(
             ))
         }
     };
-    let replayed = replay(&models[0], floors[0]);
-    let first = &reported.cases[0];
-    let mut figures = vec![
-        (
-            "report.held_out.cases[0].ref_mean_abs_um".to_string(),
-            first.ref_mean_abs_um,
-            replayed.ref_mean_abs_um,
-        ),
-        (
-            "report.held_out.cases[0].oga_mean_abs_um".into(),
-            first.oga_mean_abs_um,
-            replayed.oga_mean_abs_um,
-        ),
+    figures.extend([
         (
             "report.held_out.nominal_pct".into(),
             reported.nominal_pct,
@@ -354,7 +352,7 @@ fn held_out_figures(
             reported.worst_share,
             server.worst_share,
         ),
-    ];
+    ]);
     if let Some((reported, server)) = possible {
         figures.push((
             "report.held_out.worst_share_of_possible.share".into(),
@@ -362,8 +360,67 @@ fn held_out_figures(
             server,
         ));
     }
-    for (i, c) in reported.cases.iter().enumerate() {
-        let at = |f: &str| format!("report.held_out.cases[{i}].{f}");
+    Ok(figures)
+}
+
+/// The figures of held-out `cases` (the first `cases.len()` models, under `field`) beside the
+/// server's own: the first model (the independent simulator) replayed again with `replay`, each
+/// case's improvement from its own means and its floor against the server's (`floors`,
+/// [`heldout::floors_um`]: a contact walk per lost motion, no replay); an error where the models
+/// are not the server's or a floor is missing. The other models' means are taken as reported, as
+/// the perturbed models' are (ARCHITECTURE.md, "Trust boundary").
+fn held_out_case_figures(
+    cases: &[HeldOutCase],
+    field: &str,
+    floors: &[f64],
+    replay: impl Fn(&heldout::Variant, f64) -> HeldOutCase,
+) -> Result<Vec<(String, f64, f64)>, FieldError> {
+    let models = heldout::variants();
+    let names: Vec<&str> = cases.iter().map(|c| c.variant.as_str()).collect();
+    let expected: Vec<&str> = models
+        .iter()
+        .take(cases.len().max(1))
+        .map(|v| v.name)
+        .collect();
+    if names != expected {
+        return Err(FieldError::new(
+            field,
+            format!("are not the server's held-out models {expected:?}"),
+        ));
+    }
+    // The floors first: each case's ceiling is computed from its own.
+    for (i, (c, &server)) in cases.iter().zip(floors).enumerate() {
+        let at = format!("{field}[{i}].floor_um");
+        match c.floor_um {
+            None => return Err(FieldError::new(
+                at,
+                "is missing: the verify task walks the setpoints behind each model's lost motion",
+            )),
+            Some(floor) if !same_figure(floor, server) => {
+                return Err(FieldError::new(
+                    at,
+                    format!("is {floor}, the server's walk of the setpoints gives {server}"),
+                ))
+            }
+            Some(_) => {}
+        }
+    }
+    let replayed = replay(&models[0], floors[0]);
+    let first = &cases[0];
+    let mut figures = vec![
+        (
+            format!("{field}[0].ref_mean_abs_um"),
+            first.ref_mean_abs_um,
+            replayed.ref_mean_abs_um,
+        ),
+        (
+            format!("{field}[0].oga_mean_abs_um"),
+            first.oga_mean_abs_um,
+            replayed.oga_mean_abs_um,
+        ),
+    ];
+    for (i, c) in cases.iter().enumerate() {
+        let at = |f: &str| format!("{field}[{i}].{f}");
         check_mean(&at("ref_mean_abs_um"), c.ref_mean_abs_um)?;
         check_mean(&at("oga_mean_abs_um"), c.oga_mean_abs_um)?;
         figures.push((
@@ -528,9 +585,15 @@ fn fits(
                     "are not the axes the job tunes",
                 ));
             }
-            check_figures(spec, prepared, &verified.schedule, &verified.report)
-                .map(Some)
-                .map_err(|e| e.within("result"))
+            check_figures(
+                spec,
+                prepared,
+                &verified.schedule,
+                &verified.report,
+                verified.held_out_part.as_ref(),
+            )
+            .map(Some)
+            .map_err(|e| e.within("result"))
         }
         // Means on the perturbed models: checked for shape by the store; replaying them is the
         // robustness task itself (ARCHITECTURE.md, "Trust boundary").

@@ -7,6 +7,7 @@ use oga_api::wire::{JobStatus, PreparedArtifact, RobustnessShare, TaskKind, Veri
 use oga_engine::axis::{Axis, Gains, PerAxis};
 use oga_engine::calibrate::{Calibration, Descent, WindowsSummary};
 use oga_engine::drive::DriveParams;
+use oga_engine::heldout::{HeldOutPart, TASK_HELD_OUT_FROM};
 use oga_engine::profile::MachineProfile;
 use oga_engine::robustness::{ScheduleOnModels, TASK_MODELS};
 use oga_engine::search::Member;
@@ -292,16 +293,39 @@ fn verified(n: usize) -> String {
         schedule,
         plots: None,
         on_models: None,
+        held_out_part: None,
     })
     .unwrap()
 }
 
-/// [`verified`] of a job with a robustness task: the verify's share of the replays, no robustness.
+/// [`verified`] of a job with a robustness task: the verify's share of the replays, no robustness
+/// and no held-out summary.
 fn verified_share(n: usize, share: &ScheduleOnModels) -> String {
     let mut v: VerifyArtifact = serde_json::from_str(&verified(n)).unwrap();
     v.report.robustness = None;
+    v.report.held_out = None;
     v.on_models = Some(share.clone());
+    v.held_out_part = Some(held_out_split().0);
     serde_json::to_string(&v).unwrap()
+}
+
+/// The sample report's held-out replays split as a server splits them: the verify's part (the
+/// first models, every floor) and the robustness task's replays on the rest.
+fn held_out_split() -> (HeldOutPart, ScheduleOnModels) {
+    let h = sample_report()
+        .held_out
+        .expect("a verify reports the held-out models");
+    let part = HeldOutPart {
+        cases: h.cases[..TASK_HELD_OUT_FROM].to_vec(),
+        floors_um: h.cases.iter().map(|c| c.floor_um.unwrap()).collect(),
+    };
+    let rest = ScheduleOnModels {
+        from: TASK_HELD_OUT_FROM,
+        mean_abs_um: (h.cases[TASK_HELD_OUT_FROM..].iter())
+            .map(|c| c.oga_mean_abs_um)
+            .collect(),
+    };
+    (part, rest)
 }
 
 /// The schedule on the perturbed models `from..to`, as replays deliver it.
@@ -1444,15 +1468,66 @@ async fn the_robustness_task_replays_beside_the_verify_and_the_later_of_the_two_
             .unwrap()
             .schedule
             .content_hash();
-        let share = |schedule: &str, on_models: &ScheduleOnModels| {
-            serde_json::to_string(&RobustnessShare {
-                schedule: schedule.to_string(),
-                on_models: on_models.clone(),
-            })
-            .unwrap()
-        };
+        let rest = held_out_split().1;
+        let share_with =
+            |schedule: &str, on_models: &ScheduleOnModels, held_out: &ScheduleOnModels| {
+                serde_json::to_string(&RobustnessShare {
+                    schedule: schedule.to_string(),
+                    on_models: on_models.clone(),
+                    held_out: held_out.clone(),
+                })
+                .unwrap()
+            };
+        let share =
+            |schedule: &str, on_models: &ScheduleOnModels| share_with(schedule, on_models, &rest);
         let json = |m: &ScheduleOnModels| share(&schedule, m);
         refused("result.on_models.from")(s.complete(&r.token, r.attempt, &json(&own)).await);
+        // The held-out replays too: from the first model the verify leaves, one mean each.
+        let mut early = rest.clone();
+        early.from -= 1;
+        refused("result.held_out.from")(
+            s.complete(&r.token, r.attempt, &share_with(&schedule, &first, &early))
+                .await,
+        );
+        let mut short = rest.clone();
+        short.mean_abs_um.pop();
+        refused("result.held_out.mean_abs_um")(
+            s.complete(&r.token, r.attempt, &share_with(&schedule, &first, &short))
+                .await,
+        );
+        // A verify beside a robustness task leaves the held-out summary to the server.
+        let mut summarised: VerifyArtifact =
+            serde_json::from_str(&verified_share(1, &own)).unwrap();
+        summarised.report.held_out = sample_report().held_out;
+        refused("result.report.held_out")(
+            s.complete(
+                &v.token,
+                v.attempt,
+                &serde_json::to_string(&summarised).unwrap(),
+            )
+            .await,
+        );
+        summarised.report.held_out = None;
+        summarised.held_out_part = None;
+        refused("result.held_out_part")(
+            s.complete(
+                &v.token,
+                v.attempt,
+                &serde_json::to_string(&summarised).unwrap(),
+            )
+            .await,
+        );
+        let mut part_short: VerifyArtifact =
+            serde_json::from_str(&verified_share(1, &own)).unwrap();
+        part_short.held_out_part.as_mut().unwrap().cases.pop();
+        refused("result.held_out_part.cases")(
+            s.complete(
+                &v.token,
+                v.attempt,
+                &serde_json::to_string(&part_short).unwrap(),
+            )
+            .await,
+        );
         refused("result.on_models.mean_abs_um")(
             s.complete(&r.token, r.attempt, &json(&on_models(0, TASK_MODELS - 1)))
                 .await,
@@ -1511,5 +1586,11 @@ async fn the_robustness_task_replays_beside_the_verify_and_the_later_of_the_two_
             "the report's robustness is joined from REF and both shares of the replays"
         );
         assert_eq!(report.robustness.unwrap().cases.len(), models);
+        assert_eq!(
+            report.held_out,
+            sample_report().held_out,
+            "the report's held-out figures are joined from the verify's part and the robustness \
+             task's replays, as one process computes them"
+        );
     }
 }

@@ -82,23 +82,35 @@ fn improvement_1000_pct(v: &mut Value, _: &str) {
     v["report"]["oga"]["improvement_pct"] = 1000.0.into();
 }
 
+// The job has a robustness task, so the verify delivers its part of the held-out replays
+// (`held_out_part`) and the server joins the summary.
 fn held_out_flattered(v: &mut Value, _: &str) {
-    v["report"]["held_out"]["cases"][0]["oga_mean_abs_um"] = 1e-6.into();
+    v["held_out_part"]["cases"][0]["oga_mean_abs_um"] = 1e-6.into();
 }
 
-/// The floor raised on the lost-motion model, which would excuse any held-out loss there.
+/// The floor raised on the lost-motion model (the last, replayed by the robustness task), which
+/// would excuse any held-out loss there.
 fn held_out_floor_raised(v: &mut Value, _: &str) {
-    let cases = v["report"]["held_out"]["cases"].as_array_mut().unwrap();
-    let last = cases.last_mut().unwrap();
-    last["floor_um"] = last["oga_mean_abs_um"].clone();
+    let floors = v["held_out_part"]["floors_um"].as_array_mut().unwrap();
+    *floors.last_mut().unwrap() = 10.0.into();
 }
 
-fn held_out_share_of_possible_raised(v: &mut Value, _: &str) {
-    v["report"]["held_out"]["worst_share_of_possible"]["share"] = 1.0.into();
+/// A held-out summary of the worker's own beside its part: the server's to join.
+fn held_out_summary_of_its_own(v: &mut Value, _: &str) {
+    v["report"]["held_out"] = serde_json::json!({
+        "nominal_pct": 50.0, "worst_pct": 50.0, "worst_variant": "none", "median_pct": 50.0,
+        "worst_share": 1.0, "cases": [],
+    });
 }
 
 fn held_out_dropped(v: &mut Value, _: &str) {
-    v["report"].as_object_mut().unwrap().remove("held_out");
+    v.as_object_mut().unwrap().remove("held_out_part");
+}
+
+/// The robustness task's held-out replays said to start at the first model, which the verify
+/// replays.
+fn held_out_replays_from_the_first_model(v: &mut Value, _: &str) {
+    v["held_out"]["from"] = 0.into();
 }
 
 fn plots_of_its_own(v: &mut Value, _: &str) {
@@ -227,17 +239,17 @@ fn tampers(kind: TaskKind) -> &'static [Tamper] {
             (
                 "held-out OGA 1e-6 µm",
                 held_out_flattered,
-                "result.report.held_out.cases[0].oga_mean_abs_um",
+                "result.held_out_part.cases[0].oga_mean_abs_um",
             ),
             (
-                "held-out floor raised to OGA's mean",
+                "held-out floor raised on the lost-motion model",
                 held_out_floor_raised,
-                "result.report.held_out.cases[8].floor_um",
+                "result.held_out_part.floors_um[8]",
             ),
             (
-                "held-out share of the possible raised to 100 %",
-                held_out_share_of_possible_raised,
-                "result.report.held_out.worst_share_of_possible.share",
+                "a held-out summary of the worker's own",
+                held_out_summary_of_its_own,
+                "result.report.held_out",
             ),
             (
                 "held-out figures left out",
@@ -255,7 +267,12 @@ fn tampers(kind: TaskKind) -> &'static [Tamper] {
                 "result.plots",
             ),
         ],
-        TaskKind::Reference | TaskKind::Robustness => &[],
+        TaskKind::Robustness => &[(
+            "held-out replays from the first model",
+            held_out_replays_from_the_first_model,
+            "result.held_out.from",
+        )],
+        TaskKind::Reference => &[],
     }
 }
 
@@ -342,6 +359,7 @@ fn tampered_results_are_refused_naming_the_field_and_the_job_ends_with_the_offli
         TaskKind::Calibrate,
         TaskKind::Prepare,
         TaskKind::Segment,
+        TaskKind::Robustness,
         TaskKind::Verify,
     ] {
         for (what, ..) in tampers(kind) {

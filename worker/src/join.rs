@@ -752,6 +752,7 @@ fn compute(
                 schedule: job::schedule_doc(&outcome.prepared.machine, &outcome.schedule),
                 plots: None,
                 on_models: outcome.on_models.clone(),
+                held_out_part: outcome.held_out_part.clone(),
             };
             Ok(Computed::Result(
                 serde_json::to_string(&artifact).expect("artefacts serialise"),

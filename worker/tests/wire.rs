@@ -203,7 +203,8 @@ fn every_received_object_refuses_an_unknown_field() {
             "RobustnessShare",
             refuses_unknown::<oga_api::wire::RobustnessShare>(
                 "RobustnessShare",
-                json!({"schedule": "ab", "on_models": {"from": 0, "mean_abs_um": [1.0]}}),
+                json!({"schedule": "ab", "on_models": {"from": 0, "mean_abs_um": [1.0]},
+                    "held_out": {"from": 5, "mean_abs_um": [1.0]}}),
             ),
         ),
         (
@@ -276,6 +277,14 @@ fn every_received_object_refuses_an_unknown_field() {
                 json!({"nominal_pct": 80.0, "worst_pct": 40.0, "worst_variant": "v",
                     "median_pct": 70.0, "worst_share": 0.5, "cases": [{"variant": "v",
                     "ref_mean_abs_um": 1.0, "oga_mean_abs_um": 0.6, "improvement_pct": 40.0}]}),
+            ),
+        ),
+        (
+            "HeldOutPart",
+            refuses_unknown::<oga_engine::heldout::HeldOutPart>(
+                "HeldOutPart",
+                json!({"cases": [{"variant": "v", "ref_mean_abs_um": 1.0,
+                    "oga_mean_abs_um": 0.6, "improvement_pct": 40.0}], "floors_um": [0.0]}),
             ),
         ),
         (

@@ -18,6 +18,7 @@ pub mod drive;
 use crate::axis::{Axis, Gains, PerAxis};
 use crate::contour::improvement_pct;
 use crate::drive::DriveParams;
+use crate::robustness::ScheduleOnModels;
 use crate::trajectory::{Machine, Run};
 use drive::{Friction, PerKind, StateSpaceDrive, Structure};
 use rayon::prelude::*;
@@ -308,22 +309,96 @@ pub fn held_out(
     schedule: &[PerAxis<Gains>],
     nominal_pct: f64,
 ) -> Option<HeldOut> {
-    let models = variants();
-    if reference.len() != models.len() {
+    let part = held_out_part(machine, reference, schedule, variants().len())?;
+    Some(summarize(part.cases, nominal_pct))
+}
+
+/// The held-out models a server's `robustness` task replays the schedule on: those from this
+/// one on (Stribeck friction, the encoder, the lost motion and the slower velocity loop, about
+/// 3.5 nominal replays' worth of the nine's eight), beside the verify task, which replays the
+/// first ones. A held-out replay costs about four nominal ones, so the verify's nine outweighed
+/// the robustness task's twelve perturbed ones (docs/design/tasks-and-leases.md).
+pub const TASK_HELD_OUT_FROM: usize = 5;
+
+/// The held-out replays of a verify task: its cases (the first `cases.len()` models) and every
+/// model's floor, which [`join`] completes with the rest of the models' replays.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct HeldOutPart {
+    pub cases: Vec<HeldOutCase>,
+    /// [`floors_um`]: every model's, µm.
+    pub floors_um: Vec<f64>,
+}
+
+/// The schedule replayed on the first `models` held-out models against REF there
+/// (`reference`: every model's, from [`reference_means`]), with every model's floor. `None`
+/// when `reference` does not have one mean per model or `models` exceeds them.
+pub fn held_out_part(
+    machine: &Machine,
+    reference: &[f64],
+    schedule: &[PerAxis<Gains>],
+    models: usize,
+) -> Option<HeldOutPart> {
+    let all = variants();
+    if reference.len() != all.len() || models > all.len() {
         return None;
     }
-    let (oga, floors): (Vec<f64>, _) = rayon::join(
+    let (oga, floors_um): (Vec<f64>, Vec<f64>) = rayon::join(
         || {
-            models
+            all[..models]
                 .par_iter()
                 .map(|v| mean_on(machine, v, |k| schedule[k]))
                 .collect()
         },
         || floors_um(machine),
     );
-    let cases: Vec<HeldOutCase> = (models.iter().zip(reference).zip(oga).zip(floors))
-        .map(|(((v, &r), o), floor)| case_of(v, r, o, floor))
+    let cases = (all.iter().zip(reference).zip(oga).zip(&floors_um))
+        .map(|(((v, &r), o), &floor)| case_of(v, r, o, floor))
         .collect();
+    Some(HeldOutPart { cases, floors_um })
+}
+
+/// The schedule replayed on the held-out models `models` of [`variants`]: the mean |ε_C| over
+/// the cutting samples of each, µm, side by side on the cores.
+pub fn schedule_on_held_out(
+    machine: &Machine,
+    schedule: &[PerAxis<Gains>],
+    models: std::ops::Range<usize>,
+) -> ScheduleOnModels {
+    ScheduleOnModels {
+        from: models.start,
+        mean_abs_um: variants()[models]
+            .par_iter()
+            .map(|v| mean_on(machine, v, |k| schedule[k]))
+            .collect(),
+    }
+}
+
+/// The held-out summary of a verify task's `part` and the rest of the models' replays (`rest`,
+/// from [`schedule_on_held_out`]), against REF on every model (`reference`) and `nominal_pct`:
+/// bit for bit what [`held_out`] gives in one process. `None` when the parts do not cover every
+/// model once, in order, or `reference` and the floors do not have one entry per model.
+pub fn join(
+    part: HeldOutPart,
+    rest: &ScheduleOnModels,
+    reference: &[f64],
+    nominal_pct: f64,
+) -> Option<HeldOut> {
+    let all = variants();
+    let n = all.len();
+    let covered = part.cases.len() == rest.from && rest.from + rest.mean_abs_um.len() == n;
+    if !covered || reference.len() != n || part.floors_um.len() != n {
+        return None;
+    }
+    let mut cases = part.cases;
+    cases.extend((rest.from..n).map(|i| {
+        case_of(
+            &all[i],
+            reference[i],
+            rest.mean_abs_um[i - rest.from],
+            part.floors_um[i],
+        )
+    }));
     Some(summarize(cases, nominal_pct))
 }
 

@@ -10,7 +10,7 @@ use oga_api::spec::JobSpec;
 use oga_api::wire::{JobStatus, PreparedArtifact, RobustnessShare, TaskKind, VerifyArtifact};
 use oga_api::workflow::{self, Completed, Step};
 use oga_engine::calibrate::Descent;
-use oga_engine::heldout;
+use oga_engine::heldout::{self, TASK_HELD_OUT_FROM};
 use oga_engine::robustness::{self, ReferenceOnModels, ScheduleOnModels, TASK_MODELS};
 use oga_engine::search::{combine_prepasses, prepass_searches, PrepassOutcome};
 use oga_engine::search::{SegmentResult, SegmentSpec};
@@ -46,37 +46,44 @@ fn check_means(means: &[f64], expected: usize, field: &str, what: &str) -> Resul
     Ok(())
 }
 
-/// Refuses a report whose REF on the held-out models is not the job's reference task's
-/// (`reference`; empty in a result stored before that task replayed them).
-fn check_held_out_reference(held_out: &heldout::HeldOut, reference: &[f64]) -> Result<()> {
+/// Refuses held-out cases (`field`: the whole report's, or a verify's part) that are not the
+/// first `models` held-out models or whose REF is not the job's reference task's (`reference`;
+/// empty in a result stored before that task replayed them).
+fn check_held_out_reference(
+    cases: &[heldout::HeldOutCase],
+    models: usize,
+    field: &str,
+    reference: &[f64],
+) -> Result<()> {
     if reference.is_empty() {
         return Ok(());
     }
-    let wrong = (held_out.cases.iter().map(|c| c.ref_mean_abs_um))
+    let wrong = (cases.iter().map(|c| c.ref_mean_abs_um))
         .zip(reference)
         .position(|(reported, &r)| reported != r);
     match wrong {
-        _ if held_out.cases.len() != reference.len() => Err(StoreError::invalid(
-            "result.report.held_out.cases",
+        _ if cases.len() != models => Err(StoreError::invalid(
+            field,
             format!(
-                "has {} entries for the {} held-out models",
-                held_out.cases.len(),
-                reference.len()
+                "has {} entries for the {models} held-out models replayed here",
+                cases.len()
             ),
         )),
         Some(i) => Err(StoreError::invalid(
-            format!("result.report.held_out.cases[{i}].ref_mean_abs_um"),
+            format!("{field}[{i}].ref_mean_abs_um"),
             "is not REF on that model as the job's reference task replayed it",
         )),
         None => Ok(()),
     }
 }
 
-/// Refuses a replay of the schedule that is not on the perturbed models `models`.
+/// Refuses a replay of the schedule that is not on the models `models` (of `what`: the
+/// perturbed or the held-out ones).
 fn check_on_models(
     part: &ScheduleOnModels,
     models: std::ops::Range<usize>,
     field: &str,
+    what: &str,
 ) -> Result<()> {
     if part.from != models.start {
         return Err(StoreError::invalid(
@@ -91,7 +98,7 @@ fn check_on_models(
         &part.mean_abs_um,
         models.len(),
         &format!("{field}.mean_abs_um"),
-        "perturbed models replayed here",
+        &format!("{what} replayed here"),
     )
 }
 
@@ -207,7 +214,18 @@ impl Store {
             }
             TaskKind::Robustness => {
                 let done: RobustnessShare = parse(result, "robustness share")?;
-                check_on_models(&done.on_models, 0..TASK_MODELS, "result.on_models")?;
+                check_on_models(
+                    &done.on_models,
+                    0..TASK_MODELS,
+                    "result.on_models",
+                    "perturbed models",
+                )?;
+                check_on_models(
+                    &done.held_out,
+                    TASK_HELD_OUT_FROM..heldout::variants().len(),
+                    "result.held_out",
+                    "held-out models",
+                )?;
                 let verified: Option<VerifyArtifact> =
                     Self::done_artifact(tx, &task.job_id, "verify").await?;
                 if verified
@@ -275,9 +293,6 @@ impl Store {
                 }
                 let reference: Option<ReferenceOnModels> =
                     Self::done_artifact(tx, &task.job_id, "reference").await?;
-                if let (Some(reference), Some(held_out)) = (&reference, &verified.report.held_out) {
-                    check_held_out_reference(held_out, &reference.held_out_um)?;
-                }
                 let robustness_task = Self::task_state(tx, &task.job_id, "robustness")
                     .await?
                     .is_some();
@@ -288,6 +303,7 @@ impl Store {
                             part,
                             TASK_MODELS..robustness::cases().len(),
                             "result.on_models",
+                            "perturbed models",
                         )?;
                         if verified.report.robustness.is_some() {
                             return Err(StoreError::invalid(
@@ -329,6 +345,68 @@ impl Store {
                         ))
                     }
                     (None, false) => {}
+                }
+                let held_out_cases =
+                    match (&verified.held_out_part, robustness_task) {
+                        (Some(part), true) => {
+                            if verified.report.held_out.is_some() {
+                                return Err(StoreError::invalid(
+                                    "result.report.held_out",
+                                    "is joined by the server from the job's robustness task",
+                                ));
+                            }
+                            if part.cases.len() != TASK_HELD_OUT_FROM {
+                                return Err(StoreError::invalid(
+                                    "result.held_out_part.cases",
+                                    format!(
+                                        "has {} cases; the verify replays the first \
+                                     {TASK_HELD_OUT_FROM} held-out models",
+                                        part.cases.len()
+                                    ),
+                                ));
+                            }
+                            if part.floors_um.len() != heldout::variants().len() {
+                                return Err(StoreError::invalid(
+                                    "result.held_out_part.floors_um",
+                                    "needs one floor per held-out model",
+                                ));
+                            }
+                            (
+                                &part.cases,
+                                TASK_HELD_OUT_FROM,
+                                "result.held_out_part.cases",
+                            )
+                        }
+                        (None, true) => {
+                            return Err(StoreError::invalid(
+                                "result.held_out_part",
+                                "is missing: the job has a robustness task, and the verify task \
+                             replays the schedule on the held-out models that task does not",
+                            ))
+                        }
+                        (Some(_), false) => return Err(StoreError::invalid(
+                            "result.held_out_part",
+                            "the job has no robustness task: the report's held-out figures are \
+                             whole",
+                        )),
+                        (None, false) => {
+                            match &verified.report.held_out {
+                                Some(h) => (
+                                    &h.cases,
+                                    heldout::variants().len(),
+                                    "result.report.held_out.cases",
+                                ),
+                                None => return Err(StoreError::invalid(
+                                    "result.report.held_out",
+                                    "is missing: the job has no robustness task, so the verify \
+                                 replays the schedule on every held-out model",
+                                )),
+                            }
+                        }
+                    };
+                if let Some(reference) = &reference {
+                    let (cases, models, field) = held_out_cases;
+                    check_held_out_reference(cases, models, field, &reference.held_out_um)?;
                 }
                 Ok(Checked::Verified(Box::new(verified), share.map(Box::new)))
             }
@@ -600,9 +678,13 @@ impl Store {
             let first = share.ok_or_else(|| corrupt("the robustness task is not done"))?;
             let nominal = verified.report.oga.improvement_pct;
             let joined = robustness::summarize(&reference, &[first.on_models, own], nominal);
-            verified.report.robustness = Some(joined.ok_or_else(|| {
-                StoreError::Corrupt(format!("job {}: the replays miss a model", task.job_id))
-            })?);
+            verified.report.robustness =
+                Some(joined.ok_or_else(|| corrupt("the replays miss a perturbed model"))?);
+            if let Some(part) = verified.held_out_part.take() {
+                let joined = heldout::join(part, &first.held_out, &reference.held_out_um, nominal);
+                verified.report.held_out =
+                    Some(joined.ok_or_else(|| corrupt("the replays miss a held-out model"))?);
+            }
         }
         let report = serde_json::to_string(&verified.report).expect("reports serialise");
         let report_hash =

@@ -30,7 +30,9 @@ use oga_engine::calibrate::{
     Calibration, Descent,
 };
 use oga_engine::error::FieldError;
-use oga_engine::heldout::{held_out, variants};
+use oga_engine::heldout::{
+    held_out, held_out_part, schedule_on_held_out, variants, HeldOutPart, TASK_HELD_OUT_FROM,
+};
 use oga_engine::plan::PlanSummary;
 use oga_engine::profile::MachineProfile;
 use oga_engine::program::Notes;
@@ -353,16 +355,20 @@ pub struct JobOutcome {
     pub run: Run,
     /// With [`Replays::VerifyShare`]: the schedule on the verify's share of the perturbed models.
     pub on_models: Option<ScheduleOnModels>,
+    /// With [`Replays::VerifyShare`]: the verify's share of the held-out replays.
+    pub held_out_part: Option<HeldOutPart>,
 }
 
 /// The models the verify task replays the schedule on, against REF there (the reference task's
-/// replays): every held-out model, and the robustness check's perturbed models as follows.
+/// replays), as follows.
 #[derive(Clone, Copy, Debug)]
 pub enum Replays<'a> {
-    /// Every perturbed model: the report's robustness is whole.
+    /// Every perturbed and every held-out model: the report's robustness and held-out figures
+    /// are whole.
     All(&'a ReferenceOnModels),
     /// A job with a robustness task: the perturbed models that task leaves (`TASK_MODELS..`,
-    /// now none); the report's robustness is left to the server, which joins both.
+    /// now none) and the held-out models before `TASK_HELD_OUT_FROM`; the report's robustness
+    /// and held-out figures are left to the server, which joins both tasks' replays.
     VerifyShare(&'a ReferenceOnModels),
 }
 
@@ -562,7 +568,8 @@ pub struct Concluded {
 /// A robustness task: the segments handed over and stitched as the verify task does (the same
 /// pure function, so the same schedule: a replay of the true run, plus the seam searches at inner
 /// seams and where a kept gain change breaks §7 from the true state), and the schedule on the
-/// first [`TASK_MODELS`] perturbed models, named by the schedule it replayed.
+/// first [`TASK_MODELS`] perturbed models and on the held-out models from
+/// [`TASK_HELD_OUT_FROM`] on, named by the schedule it replayed.
 pub fn robustness_share(
     prepared: &Prepared,
     results: Vec<SegmentResult>,
@@ -578,27 +585,33 @@ pub fn robustness_share(
     let n = prepared.machine.trajectory.len();
     let schedule =
         stitch(&prepared.problem, n, &results).map_err(|e| FieldError::new("segments", e))?;
+    let on_models = schedule_on_models(&prepared.machine, &schedule, 0..TASK_MODELS);
+    on(Event::StageDone);
     Ok(RobustnessShare {
         schedule: schedule_doc(&prepared.machine, &schedule).content_hash(),
-        on_models: schedule_on_models(&prepared.machine, &schedule, 0..TASK_MODELS),
+        on_models,
+        held_out: schedule_on_held_out(
+            &prepared.machine,
+            &schedule,
+            TASK_HELD_OUT_FROM..variants().len(),
+        ),
     })
 }
 
-/// The stages of a robustness task: the hand-over, then the schedule on the first
-/// [`TASK_MODELS`] perturbed models (a pass each).
+/// The stages of a robustness task: the hand-over, the schedule on the first [`TASK_MODELS`]
+/// perturbed models (a pass each), then on its held-out models.
 pub fn robustness_stages() -> Vec<Stage> {
     vec![
         Stage::stepped(Some(HAND_OVER_PRIOR_PASSES)),
         Stage::passes(TASK_MODELS as f64),
+        Stage::passes(held_out_passes(variants().len() - TASK_HELD_OUT_FROM)),
     ]
 }
 
-/// Passes of the replays on every held-out model, side by side on the worker's threads: one
+/// Passes of the replays on `models` held-out models, side by side on the worker's threads: one
 /// round per model on each thread.
-fn held_out_passes() -> f64 {
-    let rounds = variants()
-        .len()
-        .div_ceil(rayon::current_num_threads().max(1));
+fn held_out_passes(models: usize) -> f64 {
+    let rounds = models.div_ceil(rayon::current_num_threads().max(1));
     HELD_OUT_PASSES * rounds as f64
 }
 
@@ -611,13 +624,16 @@ pub fn verify_stages(replays: Replays<'_>) -> Vec<Stage> {
         Stage::stepped(Some(HAND_OVER_PRIOR_PASSES)),
         Stage::passes(VERIFY_PASSES),
     ];
-    let perturbed = match replays {
-        Replays::All(_) => cases().len(),
-        Replays::VerifyShare(_) => cases().len().saturating_sub(TASK_MODELS),
+    let (perturbed, held_out) = match replays {
+        Replays::All(_) => (cases().len(), variants().len()),
+        Replays::VerifyShare(_) => (
+            cases().len().saturating_sub(TASK_MODELS),
+            TASK_HELD_OUT_FROM,
+        ),
     };
     stages.push(Stage::passes(perturbed as f64));
     stages.push(Stage::passes(DENSE_PASSES));
-    stages.push(Stage::passes(held_out_passes()));
+    stages.push(Stage::passes(held_out_passes(held_out)));
     stages.push(Stage::passes(DELIVERY_PASSES));
     stages
 }
@@ -676,13 +692,28 @@ pub fn conclude(
     };
     let dense = report::dense_metrics(spec, &prepared, &run)?;
     on(Event::StageDone);
-    let held_out = held_out(
-        &prepared.machine,
-        &replays.reference().held_out_um,
-        &schedule,
-        verification.improvement_pct,
-    )
-    .ok_or_else(|| FieldError::new("reference.held_out_um", "needs one mean per held-out model"))?;
+    let reference_um = &replays.reference().held_out_um;
+    let missing = || FieldError::new("reference.held_out_um", "needs one mean per held-out model");
+    let (held_out, held_out_part) = match replays {
+        Replays::All(_) => {
+            let whole = held_out(
+                &prepared.machine,
+                reference_um,
+                &schedule,
+                verification.improvement_pct,
+            );
+            (Some(whole.ok_or_else(missing)?), None)
+        }
+        Replays::VerifyShare(_) => {
+            let part = held_out_part(
+                &prepared.machine,
+                reference_um,
+                &schedule,
+                TASK_HELD_OUT_FROM,
+            );
+            (None, Some(part.ok_or_else(missing)?))
+        }
+    };
     on(Event::StageDone);
     let t_verify = t2.elapsed().as_secs_f64() + approximation_s;
 
@@ -698,7 +729,7 @@ pub fn conclude(
             run: &run,
             verification: &verification,
             robustness,
-            held_out: Some(held_out),
+            held_out,
             gain_activity: schedule_activity(
                 &schedule,
                 prepared.problem.tuned(),
@@ -716,5 +747,6 @@ pub fn conclude(
         prepared,
         run,
         on_models,
+        held_out_part,
     })
 }
