@@ -464,8 +464,10 @@ pub struct RobustnessShare {
     /// with a verification of the same schedule.
     pub schedule: String,
     pub on_models: oga_engine::robustness::ScheduleOnModels,
-    /// The schedule on the held-out models from `oga_engine::heldout::TASK_HELD_OUT_FROM` on.
-    pub held_out: oga_engine::robustness::ScheduleOnModels,
+    /// The schedule on the held-out models from `oga_engine::heldout::TASK_HELD_OUT_FROM` on;
+    /// `None` only in a result stored before protocol 11 (a server takes none from a worker).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub held_out: Option<oga_engine::robustness::ScheduleOnModels>,
 }
 
 /// Why `name` cannot name a worker, `None` when it can: 1–64 printable characters, no path

@@ -1474,7 +1474,7 @@ async fn the_robustness_task_replays_beside_the_verify_and_the_later_of_the_two_
                 serde_json::to_string(&RobustnessShare {
                     schedule: schedule.to_string(),
                     on_models: on_models.clone(),
-                    held_out: held_out.clone(),
+                    held_out: Some(held_out.clone()),
                 })
                 .unwrap()
             };
@@ -1489,6 +1489,10 @@ async fn the_robustness_task_replays_beside_the_verify_and_the_later_of_the_two_
             s.complete(&r.token, r.attempt, &share_with(&schedule, &first, &early))
                 .await,
         );
+        let mut none: serde_json::Value =
+            serde_json::from_str(&share_with(&schedule, &first, &rest)).unwrap();
+        none.as_object_mut().unwrap().remove("held_out");
+        refused("result.held_out")(s.complete(&r.token, r.attempt, &none.to_string()).await);
         let mut short = rest.clone();
         short.mean_abs_um.pop();
         refused("result.held_out.mean_abs_um")(

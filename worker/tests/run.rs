@@ -320,3 +320,32 @@ fn the_verify_task_hears_the_end_of_every_stage_it_plans_but_the_last() {
         assert_eq!(ends, verify_stages(replays).len() - 3, "{replays:?}");
     }
 }
+
+#[test]
+fn the_robustness_task_hears_the_end_of_every_stage_it_plans_but_the_last() {
+    use oga_worker::eta::Event;
+    use oga_worker::job::{
+        prepare_base, robustness_share, robustness_stages, run_segment, segments,
+    };
+    let spec = one_search(Case::Kf);
+    let profile = spec.validate().unwrap();
+    let prepared = std::sync::Arc::new(prepare_base(&spec, profile, None).unwrap());
+    let results: Vec<_> = segments(&prepared)
+        .into_iter()
+        .map(|s| run_segment(&prepared, s, &mut || {}))
+        .collect();
+    let mut ends = 0;
+    let share = robustness_share(&prepared, results, &mut |e| {
+        ends += usize::from(e == Event::StageDone)
+    })
+    .unwrap();
+    assert_eq!(ends, robustness_stages().len() - 1);
+    let held_out = share
+        .held_out
+        .expect("a robustness task replays held-out models");
+    assert_eq!(held_out.from, oga_engine::heldout::TASK_HELD_OUT_FROM);
+    assert_eq!(
+        held_out.from + held_out.mean_abs_um.len(),
+        oga_engine::heldout::variants().len()
+    );
+}

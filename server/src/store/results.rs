@@ -220,8 +220,15 @@ impl Store {
                     "result.on_models",
                     "perturbed models",
                 )?;
+                let Some(held_out) = &done.held_out else {
+                    return Err(StoreError::invalid(
+                        "result.held_out",
+                        "is missing: a robustness task replays the schedule on the last held-out \
+                         models",
+                    ));
+                };
                 check_on_models(
-                    &done.held_out,
+                    held_out,
                     TASK_HELD_OUT_FROM..heldout::variants().len(),
                     "result.held_out",
                     "held-out models",
@@ -680,10 +687,16 @@ impl Store {
             let joined = robustness::summarize(&reference, &[first.on_models, own], nominal);
             verified.report.robustness =
                 Some(joined.ok_or_else(|| corrupt("the replays miss a perturbed model"))?);
-            if let Some(part) = verified.held_out_part.take() {
-                let joined = heldout::join(part, &first.held_out, &reference.held_out_um, nominal);
-                verified.report.held_out =
-                    Some(joined.ok_or_else(|| corrupt("the replays miss a held-out model"))?);
+            match (verified.held_out_part.take(), &first.held_out) {
+                (Some(part), Some(rest)) => {
+                    let joined = heldout::join(part, rest, &reference.held_out_um, nominal);
+                    verified.report.held_out =
+                        Some(joined.ok_or_else(|| corrupt("the replays miss a held-out model"))?);
+                }
+                // A robustness result stored before protocol 11 replayed no held-out model: the
+                // job ends without held-out figures rather than not at all.
+                (Some(_), None) => verified.report.held_out = None,
+                (None, _) => {}
             }
         }
         let report = serde_json::to_string(&verified.report).expect("reports serialise");

@@ -590,11 +590,11 @@ pub fn robustness_share(
     Ok(RobustnessShare {
         schedule: schedule_doc(&prepared.machine, &schedule).content_hash(),
         on_models,
-        held_out: schedule_on_held_out(
+        held_out: Some(schedule_on_held_out(
             &prepared.machine,
             &schedule,
             TASK_HELD_OUT_FROM..variants().len(),
-        ),
+        )),
     })
 }
 
