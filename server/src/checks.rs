@@ -176,15 +176,17 @@ pub fn check_plan(spec: &JobSpec, delivered: &Trajectory) -> Result<(), FieldErr
 
 /// Simulates the schedule and `K*` once more, on the nominal model and on the first held-out
 /// model, and checks the report's REF, OGA, improvement and held-out figures against them: the
-/// report's own, or with a robustness task the verify's `part` of them, which the server
-/// joins with that task's replays later. Returns the series of those two nominal runs that the
-/// job page plots: the server draws them itself.
+/// report's own, or with a robustness task (`beside_robustness`: the verify sent its share of
+/// the perturbed models) the verify's `part` of them, which the server joins with that task's
+/// replays later. Returns the series of those two nominal runs that the job page plots: the
+/// server draws them itself.
 pub fn check_figures(
     spec: &JobSpec,
     prepared: &PreparedArtifact,
     schedule: &ScheduleDoc,
     report: &Report,
     part: Option<&HeldOutPart>,
+    beside_robustness: bool,
 ) -> Result<Figures, FieldError> {
     let profile = spec.validate()?;
     let tool = spec.tool(&profile)?;
@@ -255,6 +257,13 @@ pub fn check_figures(
             return Err(FieldError::new(
                 "report.held_out",
                 "is the server's to join from the verify's part and the robustness task's replays",
+            ))
+        }
+        (None, None) if beside_robustness => {
+            return Err(FieldError::new(
+                "held_out_part",
+                "is missing: beside a robustness task a verify task replays the schedule on the \
+                 first held-out models",
             ))
         }
         (None, None) => {
@@ -591,6 +600,7 @@ fn fits(
                 &verified.schedule,
                 &verified.report,
                 verified.held_out_part.as_ref(),
+                verified.on_models.is_some(),
             )
             .map(Some)
             .map_err(|e| e.within("result"))

@@ -1532,6 +1532,17 @@ async fn the_robustness_task_replays_beside_the_verify_and_the_later_of_the_two_
             )
             .await,
         );
+        let mut floors_short: VerifyArtifact =
+            serde_json::from_str(&verified_share(1, &own)).unwrap();
+        floors_short.held_out_part.as_mut().unwrap().floors_um.pop();
+        refused("result.held_out_part.floors_um")(
+            s.complete(
+                &v.token,
+                v.attempt,
+                &serde_json::to_string(&floors_short).unwrap(),
+            )
+            .await,
+        );
         refused("result.on_models.mean_abs_um")(
             s.complete(&r.token, r.attempt, &json(&on_models(0, TASK_MODELS - 1)))
                 .await,

@@ -345,13 +345,21 @@ pub fn long_job() -> oga_api::spec::JobSpec {
 
 /// The schedule CSV `oga-worker run --schedule` writes for `spec`, as rows of f64.
 pub fn offline_schedule(spec: &oga_api::spec::JobSpec, dir: &Path) -> Vec<Vec<f64>> {
+    offline_run(spec, dir).0
+}
+
+/// [`offline_schedule`] and the report of the same `oga-worker run`.
+pub fn offline_run(
+    spec: &oga_api::spec::JobSpec,
+    dir: &Path,
+) -> (Vec<Vec<f64>>, oga_api::report::Report) {
     let job = dir.join("job.json");
     std::fs::write(&job, serde_json::to_string(spec).unwrap()).unwrap();
     let csv = dir.join("offline.csv");
     let out = Command::new(binary("oga-worker"))
         .arg("run")
         .arg(&job)
-        .args(["--threads", "1", "--schedule"])
+        .args(["--threads", "1", "--json", "--schedule"])
         .arg(&csv)
         .output()
         .unwrap();
@@ -360,7 +368,8 @@ pub fn offline_schedule(spec: &oga_api::spec::JobSpec, dir: &Path) -> Vec<Vec<f6
         "{}",
         String::from_utf8_lossy(&out.stderr)
     );
-    parse_csv(&std::fs::read_to_string(csv).unwrap())
+    let report = serde_json::from_slice(&out.stdout).expect("`run --json` prints the report");
+    (parse_csv(&std::fs::read_to_string(csv).unwrap()), report)
 }
 
 /// Rows of a schedule CSV (comment and header lines skipped).

@@ -106,7 +106,7 @@ fn a_job_of_independent_segments_gives_the_offline_schedule_bit_for_bit_with_one
     spec.name = Some("wave --passes 3".into());
     spec.trajectory = oga_api::spec::JobSpec::wave_example(3).trajectory;
     let body = serde_json::to_string(&spec).unwrap();
-    let offline = offline_schedule(&spec, &dir);
+    let (offline, offline_report) = offline_run(&spec, &dir);
     let mut workers = vec![TestWorker::start(&server, "w1")];
     for count in [1, 3] {
         while workers.len() < count {
@@ -122,6 +122,14 @@ fn a_job_of_independent_segments_gives_the_offline_schedule_bit_for_bit_with_one
         );
         let report = client.report(&job.id).unwrap();
         let report: Report = serde_json::from_value(report).unwrap();
+        // Through the server the held-out replays are split between the verify and robustness
+        // tasks and joined by the server; offline one process makes them all.
+        assert!(report.held_out.is_some());
+        assert_eq!(report.held_out, offline_report.held_out, "{count} workers");
+        assert_eq!(
+            report.robustness, offline_report.robustness,
+            "{count} workers"
+        );
         let segments = &report.segments;
         assert_eq!(segments.count, 6, "three pieces, two searches each");
         assert_eq!(segments.independent_boundaries, 2);

@@ -254,7 +254,7 @@ fn tampers(kind: TaskKind) -> &'static [Tamper] {
             (
                 "held-out figures left out",
                 held_out_dropped,
-                "result.report.held_out",
+                "result.held_out_part",
             ),
             (
                 "tuned axes [x,c]",

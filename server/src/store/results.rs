@@ -687,15 +687,17 @@ impl Store {
             let joined = robustness::summarize(&reference, &[first.on_models, own], nominal);
             verified.report.robustness =
                 Some(joined.ok_or_else(|| corrupt("the replays miss a perturbed model"))?);
+            let models = heldout::variants().len();
             match (verified.held_out_part.take(), &first.held_out) {
-                (Some(part), Some(rest)) => {
+                (Some(part), Some(rest)) if reference.held_out_um.len() == models => {
                     let joined = heldout::join(part, rest, &reference.held_out_um, nominal);
                     verified.report.held_out =
                         Some(joined.ok_or_else(|| corrupt("the replays miss a held-out model"))?);
                 }
-                // A robustness result stored before protocol 11 replayed no held-out model: the
+                // Stored before the protocol that made them: a robustness result (before 11)
+                // replayed no held-out model, a reference result (before 8) has no REF there. The
                 // job ends without held-out figures rather than not at all.
-                (Some(_), None) => verified.report.held_out = None,
+                (Some(_), _) => verified.report.held_out = None,
                 (None, _) => {}
             }
         }
