@@ -22,6 +22,16 @@ fn default_gains(machine: &Machine) -> PerAxis<Gains> {
     machine.profile.axes.map(|_, p| p.default_gains)
 }
 
+/// A "schedule" of `reference` with KF raised at every sample: not a search, just another gain
+/// sequence.
+fn raised_kf(machine: &Machine, reference: PerAxis<Gains>) -> Vec<PerAxis<Gains>> {
+    let raised = reference.map(|_, g| Gains {
+        kp: g.kp,
+        kf: (g.kf + 0.05).min(1.0),
+    });
+    vec![raised; machine.trajectory.len()]
+}
+
 #[test]
 fn the_independent_simulator_agrees_with_the_nominal_one_within_half_a_percent_on_wave() {
     let m = wave_machine();
@@ -186,12 +196,7 @@ fn the_share_of_what_a_model_allows_caps_the_nominal_by_the_floor_s_ceiling() {
 fn the_held_out_summary_names_the_model_that_hurts_most_and_keeps_the_order_of_the_variants() {
     let m = wave_machine();
     let reference = default_gains(&m);
-    // A "schedule" of the same gains with KF raised: not a search, just another gain sequence.
-    let raised = reference.map(|_, g| Gains {
-        kp: g.kp,
-        kf: (g.kf + 0.05).min(1.0),
-    });
-    let schedule = vec![raised; m.trajectory.len()];
+    let schedule = raised_kf(&m, reference);
     let h =
         held_out(&m, &reference_means(&m, reference), &schedule, 10.0).expect("a mean per model");
     assert_eq!(
@@ -233,11 +238,7 @@ fn the_held_out_summary_names_the_model_that_hurts_most_and_keeps_the_order_of_t
 fn held_out_replays_split_between_two_tasks_join_to_the_one_process_summary_bit_for_bit() {
     let m = wave_machine();
     let reference = default_gains(&m);
-    let raised = reference.map(|_, g| Gains {
-        kp: g.kp,
-        kf: (g.kf + 0.05).min(1.0),
-    });
-    let schedule = vec![raised; m.trajectory.len()];
+    let schedule = raised_kf(&m, reference);
     let ref_um = reference_means(&m, reference);
     let whole = held_out(&m, &ref_um, &schedule, 10.0).expect("a mean per model");
     let n = variants().len();

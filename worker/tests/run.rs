@@ -279,21 +279,30 @@ fn objective_path_searches_and_reports_against_the_planned_path() {
     assert!(r.to_string().contains("against the 6 ms polyline"), "{r}");
 }
 
+/// `spec` prepared, and each of its segments searched as a segment task searches it.
+fn prepared_and_searched(
+    spec: &oga_api::spec::JobSpec,
+) -> (
+    std::sync::Arc<oga_worker::job::Prepared>,
+    Vec<oga_engine::search::SegmentResult>,
+) {
+    use oga_worker::job::{prepare_base, run_segment, segments};
+    let profile = spec.validate().unwrap();
+    let prepared = std::sync::Arc::new(prepare_base(spec, profile, None).unwrap());
+    let results = segments(&prepared)
+        .into_iter()
+        .map(|s| run_segment(&prepared, s, &mut || {}))
+        .collect();
+    (prepared, results)
+}
+
 #[test]
 fn the_verify_task_hears_the_end_of_every_stage_it_plans_but_the_last() {
     use oga_engine::robustness::reference_on_models;
     use oga_worker::eta::Event;
-    use oga_worker::job::{
-        conclude, hand_over, prepare_base, run_segment, segments, verify_stages, Concluded,
-        Replays, Timing,
-    };
+    use oga_worker::job::{conclude, hand_over, verify_stages, Concluded, Replays, Timing};
     let spec = one_search(Case::Kf);
-    let profile = spec.validate().unwrap();
-    let prepared = std::sync::Arc::new(prepare_base(&spec, profile, None).unwrap());
-    let results: Vec<_> = segments(&prepared)
-        .into_iter()
-        .map(|s| run_segment(&prepared, s, &mut || {}))
-        .collect();
+    let (prepared, results) = prepared_and_searched(&spec);
     let reference = reference_on_models(&prepared.machine, prepared.reference_gains);
     for replays in [Replays::All(&reference), Replays::VerifyShare(&reference)] {
         let (mut h, portfolio) = hand_over(&prepared, results.clone(), None).unwrap();
@@ -324,16 +333,9 @@ fn the_verify_task_hears_the_end_of_every_stage_it_plans_but_the_last() {
 #[test]
 fn the_robustness_task_hears_the_end_of_every_stage_it_plans_but_the_last() {
     use oga_worker::eta::Event;
-    use oga_worker::job::{
-        prepare_base, robustness_share, robustness_stages, run_segment, segments,
-    };
+    use oga_worker::job::{robustness_share, robustness_stages};
     let spec = one_search(Case::Kf);
-    let profile = spec.validate().unwrap();
-    let prepared = std::sync::Arc::new(prepare_base(&spec, profile, None).unwrap());
-    let results: Vec<_> = segments(&prepared)
-        .into_iter()
-        .map(|s| run_segment(&prepared, s, &mut || {}))
-        .collect();
+    let (prepared, results) = prepared_and_searched(&spec);
     let mut ends = 0;
     let share = robustness_share(&prepared, results, &mut |e| {
         ends += usize::from(e == Event::StageDone)

@@ -343,18 +343,17 @@ pub fn held_out_part(
     if reference.len() != all.len() || models > all.len() {
         return None;
     }
-    let (oga, floors_um): (Vec<f64>, Vec<f64>) = rayon::join(
-        || {
-            all[..models]
-                .par_iter()
-                .map(|v| mean_on(machine, v, |k| schedule[k]))
-                .collect()
-        },
+    let (oga, floors_um) = rayon::join(
+        || schedule_on_held_out(machine, schedule, 0..models),
         || floors_um(machine),
     );
-    let cases = (all.iter().zip(reference).zip(oga).zip(&floors_um))
-        .map(|(((v, &r), o), &floor)| case_of(v, r, o, floor))
-        .collect();
+    let cases = (all
+        .iter()
+        .zip(reference)
+        .zip(oga.mean_abs_um)
+        .zip(&floors_um))
+    .map(|(((v, &r), o), &floor)| case_of(v, r, o, floor))
+    .collect();
     Some(HeldOutPart { cases, floors_um })
 }
 
