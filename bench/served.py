@@ -13,7 +13,9 @@ remaining time (bench/loopback.py: eta_table, phase_eta_table).
 Usage: python3 bench/served.py PART
   PART: waveN (`wave --passes N`, calibrated K*, case kf), or the path of a G-code program
         (bench/loopback.py, job_spec; FIRST=n keeps its first n lines, CASE=both the case).
-  WORKERS="1 2" (the default) the worker counts to run, in order; with one count no ratio."""
+  WORKERS="1 2" (the default) the worker counts to run, in order; with one count no ratio.
+  POLLS=FILE writes every poll (seconds since submission, phase, steps done, steps total, eta_s)
+  of each run there as JSON, by worker count."""
 import json, os, sqlite3, subprocess, sys, tempfile, urllib.request
 import loopback
 
@@ -62,6 +64,9 @@ def served(workers, d):
 counts = [int(n) for n in os.environ.get("WORKERS", "1 2").split()]
 with tempfile.TemporaryDirectory() as d:
     runs = {n: served(n, d) for n in counts}
+if os.environ.get("POLLS"):
+    with open(os.environ["POLLS"], "w") as f:
+        json.dump({n: run[4] for n, run in runs.items()}, f)
 r = runs[counts[-1]][2]
 print(f"{part}: {r['trajectory']['samples']} samples, case {spec['search']['case']}, "
       f"{r['segments']['count']} segments; phases known to ±1 s (the poll period)")

@@ -467,6 +467,7 @@ fn a_pre_pass_makes_at_most_the_steps_it_announces_and_all_of_them_in_one_run() 
             let outcome = member_prepass(m, &p, None, &mut || steps += 1);
             let bound = prepass_steps(m, &p, None);
             assert!(steps <= bound, "{steps} > {bound}");
+
             // Each run it made searched the whole window.
             assert_eq!(
                 steps * runs,
@@ -475,6 +476,26 @@ fn a_pre_pass_makes_at_most_the_steps_it_announces_and_all_of_them_in_one_run() 
             );
         }
     }
+}
+
+#[test]
+fn a_pre_pass_does_not_announce_the_return_steps_of_its_approach_to_the_first_cut() {
+    // They cost next to nothing: announced, they would make its first rate (the pre-pass task's
+    // ETA, worker::eta) too fast. Here the first 300 samples of `wave` are taken as an approach.
+    let mut m = two_passes().clone();
+    m.trajectory.cutting[..300].fill(false);
+    let mut o = options(Case::Kf, Restart::Prepass);
+    o.prepass_runs = Some(1);
+    let p = problem(&m, &o);
+    let cut = m.trajectory.first_cutting_run().unwrap();
+    assert_eq!(cut.start, 300);
+    let window = cut.start + cut.len().min(oga_engine::search::PREPASS_WINDOW_STEPS) - 1;
+    let bound = prepass_steps(&m, &p, None);
+    // The approach's steps whose horizon reaches no cut return.
+    assert_eq!(bound, window - (cut.start - o.horizon), "{window}");
+    let mut steps = 0;
+    member_prepass(&m, &p, None, &mut || steps += 1);
+    assert_eq!(steps, bound);
 }
 
 #[test]
@@ -526,6 +547,54 @@ fn a_hand_over_resumed_from_its_checkpoint_is_bit_identical() {
     let mut cp = other.checkpoint();
     cp.search.as_mut().unwrap().segment.start += 1;
     assert!(HandOver::resume(m, &p, parts, true, cp).is_err());
+}
+
+#[test]
+fn a_hand_over_with_inner_seams_counts_its_progress_in_seam_search_steps_within_its_bound() {
+    // Its seam searches are what a hand-over's time goes to, so its progress (a verify or
+    // robustness task's ETA, worker::eta) counts them, of at most what the inner seams allow.
+    let m = two_passes();
+    let mut o = options(Case::Kf, Restart::Reference);
+    o.segment_steps = 300;
+    o.warmup_steps = 20;
+    let p = problem(m, &o);
+    let parts = run_all(m, &p);
+    let inner: usize = parts
+        .iter()
+        .filter(|s| s.segment.boundary == Boundary::Inner)
+        .map(|s| s.segment.end - s.segment.start)
+        .sum();
+    assert!(inner > 0);
+    let mut h = HandOver::new(m, &p, parts.clone(), true);
+    assert_eq!(h.progress(), (0, inner), "the bound at the start");
+    let mut searched = 0;
+    let mut last = h.progress();
+    while let Some(s) = h.step() {
+        searched += s as usize;
+        let (done, total) = h.progress();
+        assert_eq!(done, searched, "one seam-search step a search step");
+        assert!(done <= total, "{done}/{total}");
+        // Only a search that starts where a kept change breaks §7 was not foreseen.
+        assert!(
+            total <= last.1 || h.checkpoint().after_violation,
+            "{last:?} → {done}/{total}"
+        );
+        last = (done, total);
+    }
+    assert!(searched > 20, "{searched}");
+    assert_eq!(last, (searched, searched), "done: nothing left");
+    let (_, seams) = h.finish();
+    assert_eq!(seams.iter().map(|r| r.steps).sum::<usize>(), searched);
+
+    // Without inner seams the hand-over replays: its progress counts the samples handed over.
+    let p = problem(m, &options(Case::Kf, Restart::Reference));
+    let whole = run_all(m, &p);
+    assert!(whole.iter().all(|s| s.segment.boundary != Boundary::Inner));
+    let samples = whole.iter().map(|s| s.segment.end).max().unwrap();
+    let mut h = HandOver::new(m, &p, whole, true);
+    assert_eq!(h.progress(), (0, samples));
+    while h.step().is_some() {}
+    assert_eq!(h.progress(), (samples, samples));
 }
 
 #[test]

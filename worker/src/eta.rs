@@ -34,7 +34,8 @@ pub const HELD_OUT_PASSES: f64 = 4.5;
 pub const DELIVERY_PASSES: f64 = 6.0;
 /// Passes of a whole hand-over, its estimate until it has a rate of its own: a hand-over without
 /// seam searches replays the true run and checks each kept gain change (1.7 and 1.5 measured as
-/// above).
+/// above). One with inner seams counts its seam-search steps (`engine::search::HandOver::progress`),
+/// so its rate is that of its searches from their first step on.
 pub const HAND_OVER_PRIOR_PASSES: f64 = 1.6;
 
 /// What a task's computation tells its clock.
@@ -93,8 +94,10 @@ pub struct TaskClock {
     stage_started: Instant,
     /// The current stage's steps done and in all (stepped stages).
     steps: (usize, usize),
-    /// The first steps done the current stage reported and when: its rate is measured from
-    /// there (a hand-over resumed from a checkpoint starts with steps done).
+    /// The first report of the current stage with a step done, and when: its rate is measured
+    /// from there. What comes before its first step is not a step (a hand-over's replay up to
+    /// its first seam search, a pre-pass's non-cutting approach), and a stage resumed from a
+    /// checkpoint starts with an earlier attempt's steps done.
     origin: Option<(usize, Instant)>,
     /// Predicted passes and measured time of the finished unstepped stages.
     finished_passes: f64,
@@ -127,7 +130,22 @@ impl TaskClock {
     /// The current stage's progress at `now`: `done` of `total` steps.
     pub fn steps(&mut self, done: usize, total: usize, now: Instant) {
         self.steps = (done, total);
-        self.origin.get_or_insert((done, now));
+        if done > 0 {
+            self.origin.get_or_insert((done, now));
+        }
+    }
+
+    /// What the estimate now rests on: the current stage, and whether that stage's part of it
+    /// is its own measured rate (else a prediction). A heartbeat goes out soon after it changes
+    /// (`join::heartbeats`), so a phase's ETA does not show a prior for a whole period.
+    pub fn basis(&self) -> (usize, bool) {
+        (self.current, self.measured())
+    }
+
+    /// Whether the current stage is stepped and has a rate of its own.
+    fn measured(&self) -> bool {
+        let stepped = self.stages.get(self.current).is_some_and(|s| s.stepped);
+        stepped && self.origin.is_some_and(|(first, _)| self.steps.0 > first)
     }
 
     /// The current stage ended at `now`; the next one starts.
@@ -161,15 +179,9 @@ impl TaskClock {
         let predicted = |stage: &Stage| stage.passes.map(|p| scale * p * self.pass_s);
         let current = self.stages.get(self.current)?;
         let (done, total) = self.steps;
-        // From the stage's start when it reported no steps done at first; from its first report
-        // otherwise (a stage that reports after each step, a resumed one).
-        let origin = match self.origin {
-            Some((0, _)) | None => (0, self.stage_started),
-            Some(first) => first,
-        };
-        let now_left = if current.stepped && done > origin.0 {
-            let since_s = now.saturating_duration_since(origin.1).as_secs_f64();
-            since_s * total.saturating_sub(done) as f64 / (done - origin.0) as f64
+        let now_left = if let (true, Some((first, at))) = (self.measured(), self.origin) {
+            let since_s = now.saturating_duration_since(at).as_secs_f64();
+            since_s * total.saturating_sub(done) as f64 / (done - first) as f64
         } else {
             (predicted(current)? - in_stage_s).max(0.0)
         };
@@ -208,9 +220,18 @@ mod tests {
             "the prior before the first step"
         );
         clock.steps(0, 100, t0);
+        // The first step ends 6 s in (a hand-over replayed up to its first seam): the rate is
+        // measured from there, and until a second step the prior, less the time spent, holds.
+        clock.steps(1, 100, at(t0, 6.0));
+        assert_eq!(clock.remaining_s(at(t0, 1.0)), Some(5.0));
+        assert_eq!(
+            clock.remaining_s(at(t0, 6.0)),
+            Some(4.0),
+            "the prior overrun"
+        );
         clock.steps(25, 100, at(t0, 10.0));
-        // 25 steps in 10 s: 30 s for the 75 left, then the 4 passes.
-        assert_eq!(clock.remaining_s(at(t0, 10.0)), Some(34.0));
+        // 24 steps in 4 s: 12.5 s for the 75 left, then the 4 passes.
+        assert_eq!(clock.remaining_s(at(t0, 10.0)), Some(16.5));
     }
 
     #[test]
@@ -263,6 +284,26 @@ mod tests {
         // Seam searches made the hand-over 50 times its prior; replays are not slower for it.
         clock.next_stage(at(t0, 50.0));
         assert_eq!(clock.remaining_s(at(t0, 50.0)), Some(3.0));
+    }
+
+    #[test]
+    fn the_basis_of_the_estimate_changes_with_each_stage_and_with_a_stages_first_rate() {
+        // Each change sends a heartbeat within a second (join::heartbeats).
+        let t0 = Instant::now();
+        let stages = vec![Stage::passes(1.0), Stage::stepped(None), Stage::passes(1.0)];
+        let mut clock = TaskClock::new(1.0, stages, t0);
+        assert_eq!(clock.basis(), (0, false));
+        clock.next_stage(at(t0, 1.0));
+        assert_eq!(clock.basis(), (1, false));
+        clock.steps(0, 10, at(t0, 1.0));
+        clock.steps(1, 10, at(t0, 3.0));
+        assert_eq!(clock.basis(), (1, false), "one step: no rate yet");
+        clock.steps(2, 10, at(t0, 4.0));
+        assert_eq!(clock.basis(), (1, true), "a rate of its own");
+        clock.steps(5, 10, at(t0, 7.0));
+        assert_eq!(clock.basis(), (1, true), "the same basis, a newer figure");
+        clock.next_stage(at(t0, 9.0));
+        assert_eq!(clock.basis(), (2, false));
     }
 
     #[test]

@@ -217,6 +217,12 @@ impl Shared {
         }
     }
 
+    /// What the task's estimate rests on now (`TaskClock::basis`); `None` without a clock.
+    fn basis(&self) -> Option<(usize, bool)> {
+        let clock = self.clock.lock().expect("no panics while holding");
+        clock.as_ref().map(TaskClock::basis)
+    }
+
     /// The task's remaining seconds now, when its clock has an estimate.
     fn remaining_s(&self) -> Option<f64> {
         let clock = self.clock.lock().expect("no panics while holding");
@@ -486,20 +492,24 @@ fn deliver(
     }
 }
 
-/// How soon a task's first estimate of its remaining time goes out once it has one, instead of a
-/// whole heartbeat period later: a phase shows no ETA until every task in it has reported.
-const FIRST_ESTIMATE_AFTER: Duration = Duration::from_secs(1);
+/// How soon a task's estimate of its remaining time goes out once it rests on something new (its
+/// first estimate, a new stage, a stage's first measured rate; `TaskClock::basis`), instead of
+/// a whole heartbeat period later: a phase shows no ETA until every task in it has reported, and
+/// a prior it has outgrown for up to a period (15 s with `bench/served.py`'s leases: the whole
+/// impeller's verify phase showed 57 s left for its first 15 s, where 98 s were).
+const NEW_ESTIMATE_AFTER: Duration = Duration::from_secs(1);
 
 fn heartbeats(client: &Client, lease: &Lease, shared: &Shared) {
     let period = Duration::from_millis(lease.heartbeat_ms.max(50) as u64);
     let mut last = Instant::now();
-    let mut estimated = false;
+    let mut sent_basis = None;
     while !shared.finished.load(Ordering::SeqCst) {
         std::thread::sleep(Duration::from_millis(20));
         let since = last.elapsed();
-        let first_estimate =
-            !estimated && since >= FIRST_ESTIMATE_AFTER && shared.remaining_s().is_some();
-        if since < period && !first_estimate {
+        let basis = shared.basis();
+        let new_estimate =
+            since >= NEW_ESTIMATE_AFTER && basis != sent_basis && shared.remaining_s().is_some();
+        if since < period && !new_estimate {
             continue;
         }
         last = Instant::now();
@@ -514,7 +524,9 @@ fn heartbeats(client: &Client, lease: &Lease, shared: &Shared) {
                 .expect("no panics while holding")
                 .take(),
         };
-        estimated |= body.remaining_s.is_some();
+        if body.remaining_s.is_some() {
+            sent_basis = basis;
+        }
         let t = Instant::now();
         let reply = client.heartbeat(&lease.token, &body);
         shared
@@ -667,7 +679,8 @@ fn compute(
             // (about 70 s of the whole impeller), so an interrupted one runs again from its start.
             let prepared = cache.prepared(client, lease)?;
             let results = segment_results(client, lease, cache)?;
-            shared.start_clock(prepared.pass_s, job::robustness_stages());
+            let hand_over = job::hand_over_stage(&prepared, &results);
+            shared.start_clock(prepared.pass_s, job::robustness_stages(hand_over));
             let share = job::robustness_share(&prepared, results, &mut |e| shared.tell(e))?;
             if interrupted(shared) {
                 return Ok(Computed::Dropped);
@@ -701,7 +714,8 @@ fn compute(
             } else {
                 Replays::All(&reference)
             };
-            shared.start_clock(prepared.pass_s, job::verify_stages(replays));
+            let hand_over = job::hand_over_stage(&prepared, &results);
+            shared.start_clock(prepared.pass_s, job::verify_stages(hand_over, replays));
             let t = Instant::now();
             let approximation = job::approximation(&prepared);
             let approximation_s = t.elapsed().as_secs_f64();
@@ -711,10 +725,11 @@ fn compute(
             let (results, seams, portfolio) = {
                 let (mut h, portfolio) = job::hand_over(&prepared, results, checkpoint)?;
                 if resuming {
+                    let (done, total) = h.progress();
                     eprintln!(
-                        "oga-worker: resuming verify task {} from its checkpoint at step {}",
+                        "oga-worker: resuming verify task {} from its checkpoint at {done} of \
+                         {total} (seam-search steps where it searches, else samples)",
                         lease.task_id,
-                        h.progress().0
                     );
                 }
                 if let Some(stopped) = drive(

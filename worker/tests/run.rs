@@ -300,11 +300,14 @@ fn prepared_and_searched(
 fn the_verify_task_hears_the_end_of_every_stage_it_plans_but_the_last() {
     use oga_engine::robustness::reference_on_models;
     use oga_worker::eta::Event;
-    use oga_worker::job::{conclude, hand_over, verify_stages, Concluded, Replays, Timing};
+    use oga_worker::job::{
+        conclude, hand_over, hand_over_stage, verify_stages, Concluded, Replays, Timing,
+    };
     let spec = one_search(Case::Kf);
     let (prepared, results) = prepared_and_searched(&spec);
     let reference = reference_on_models(&prepared.machine, prepared.reference_gains);
     for replays in [Replays::All(&reference), Replays::VerifyShare(&reference)] {
+        let stages = verify_stages(hand_over_stage(&prepared, &results), replays);
         let (mut h, portfolio) = hand_over(&prepared, results.clone(), None).unwrap();
         while h.step().is_some() {}
         let (results, seams) = h.finish();
@@ -326,22 +329,23 @@ fn the_verify_task_hears_the_end_of_every_stage_it_plans_but_the_last() {
         )
         .unwrap();
         // The task itself ends the approximation check and the hand-over; the delivery is last.
-        assert_eq!(ends, verify_stages(replays).len() - 3, "{replays:?}");
+        assert_eq!(ends, stages.len() - 3, "{replays:?}");
     }
 }
 
 #[test]
 fn the_robustness_task_hears_the_end_of_every_stage_it_plans_but_the_last() {
     use oga_worker::eta::Event;
-    use oga_worker::job::{robustness_share, robustness_stages};
+    use oga_worker::job::{hand_over_stage, robustness_share, robustness_stages};
     let spec = one_search(Case::Kf);
     let (prepared, results) = prepared_and_searched(&spec);
+    let stages = robustness_stages(hand_over_stage(&prepared, &results));
     let mut ends = 0;
     let share = robustness_share(&prepared, results, &mut |e| {
         ends += usize::from(e == Event::StageDone)
     })
     .unwrap();
-    assert_eq!(ends, robustness_stages().len() - 1);
+    assert_eq!(ends, stages.len() - 1);
     let held_out = share
         .held_out
         .expect("a robustness task replays held-out models");

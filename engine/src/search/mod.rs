@@ -56,8 +56,8 @@ pub use segment::{
 };
 pub use training::{training_drives, TrainingModel, TRAINING_MODELS};
 pub use verify::{
-    check_constraints, repair_seams, stitch, stitch_offsets, verify, Exceedances, HandOver,
-    HandOverCheckpoint, Schedule, SeamRepair, Verification, Violation,
+    check_constraints, hand_over_searches, repair_seams, stitch, stitch_offsets, verify,
+    Exceedances, HandOver, HandOverCheckpoint, Schedule, SeamRepair, Verification, Violation,
 };
 
 /// The evaluator that runs for a problem: its options' kind, `auto` resolved by the problem's

@@ -30,8 +30,14 @@ pub fn prepass(
     let cutting = &machine.trajectory.cutting;
     let segment = prepass_segment(machine)?;
     let mut run = SegmentRun::start(machine, problem, segment);
-    while run.step(evaluator).is_some() {
-        on_step();
+    loop {
+        let searching = run.searches_next();
+        if run.step(evaluator).is_none() {
+            break;
+        }
+        if searching {
+            on_step();
+        }
     }
     let end = run.checkpoint().state.offsets;
     let result = run.finish();
@@ -60,13 +66,19 @@ fn prepass_segment(machine: &Machine) -> Option<SegmentSpec> {
 }
 
 /// The most search steps [`member_prepass`] of `member` makes (the calls of its `on_step`): its
-/// runs of [`prepass_segment`], each a step per receding step of samples (it stops early when a
-/// run ends where it started).
+/// runs of [`prepass_segment`], each a step per receding step of samples that searches
+/// ([`super::segment::searches_at`]; it stops early when a run ends where it started). The
+/// return steps of the approach before the first cut are left out: they cost next to nothing,
+/// so counted they would make a pre-pass's first rate (a worker's ETA, worker::eta) too fast.
 pub fn prepass_steps(machine: &Machine, problem: &Problem, member: Option<Member>) -> usize {
     let p = problem.member(member);
     let options = p.options();
     prepass_segment(machine).map_or(0, |s| {
-        options.prepass_runs() * s.steps().div_ceil(options.receding_step.max(1))
+        let searched = (s.origin()..s.end)
+            .step_by(options.receding_step.max(1))
+            .filter(|&k| super::segment::searches_at(machine, &p, &s, k))
+            .count();
+        options.prepass_runs() * searched
     })
 }
 

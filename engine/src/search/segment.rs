@@ -74,6 +74,16 @@ fn is_zero(v: &usize) -> bool {
     *v == 0
 }
 
+/// Whether the step of `segment` at sample `k` searches (evaluates the candidates), or is a
+/// return step towards the restart point: over an anchored seam's last `anchor` steps, and
+/// where the search returns (`restart` other than `carry`) and no sample of the horizon cuts.
+/// A return step costs a few drive steps per axis; a search step, the horizon over every
+/// combination.
+pub fn searches_at(machine: &Machine, problem: &Problem, segment: &SegmentSpec, k: usize) -> bool {
+    let anchoring = segment.anchor > 0 && k + segment.anchor >= segment.end;
+    !(anchoring || problem.returns() && !horizon_cuts(machine, problem, k))
+}
+
 impl SegmentSpec {
     /// The first searched step.
     pub fn origin(&self) -> usize {
@@ -383,19 +393,25 @@ impl<'a> SegmentRun<'a> {
         &self.problem
     }
 
+    /// Whether the next step searches ([`searches_at`]), or returns towards the restart point.
+    pub fn searches_next(&self) -> bool {
+        searches_at(
+            self.machine,
+            &self.problem,
+            &self.cp.segment,
+            self.cp.state.k,
+        )
+    }
+
     /// Searches one step and applies its choice for the receding step; `None` once done.
     pub fn step(&mut self, evaluator: &mut dyn Evaluator) -> Option<StepOutcome> {
         if self.is_done() {
             return None;
         }
-        let s = &self.cp.segment;
-        let anchoring = s.anchor > 0 && self.cp.state.k + s.anchor >= s.end;
-        let outcome = if anchoring
-            || self.problem.returns() && !horizon_cuts(self.machine, &self.problem, self.cp.state.k)
-        {
-            return_step(self.machine, &self.problem, &self.cp.state)
-        } else {
+        let outcome = if self.searches_next() {
             evaluator.evaluate(self.machine, &self.problem, &self.cp.state)
+        } else {
+            return_step(self.machine, &self.problem, &self.cp.state)
         };
         let state = &mut self.cp.state;
         for axis in Axis::ALL {

@@ -167,6 +167,9 @@ pub struct HandOver<'a> {
     search: Option<SegmentRun<'a>>,
     evaluator: Option<Box<dyn Evaluator>>,
     after_violation: bool,
+    /// Whether some boundary may start a seam search: [`HandOver::progress`] then counts
+    /// seam-search steps, else samples.
+    searches: bool,
 }
 
 impl<'a> HandOver<'a> {
@@ -186,7 +189,7 @@ impl<'a> HandOver<'a> {
             },
             |s| s.start_state,
         );
-        HandOver {
+        let mut h = HandOver {
             machine,
             problem,
             merge,
@@ -198,7 +201,10 @@ impl<'a> HandOver<'a> {
             search: None,
             evaluator: None,
             after_violation: false,
-        }
+            searches: false,
+        };
+        h.searches = hand_over_searches(&h.segments, merge);
+        h
     }
 
     /// The problem a segment was searched with: the job's, or its portfolio member's.
@@ -284,8 +290,20 @@ impl<'a> HandOver<'a> {
         self.next >= self.segments.len()
     }
 
-    /// Steps handed over (a seam search counts as far as it got) and in all.
+    /// The hand-over's progress, done and in all, counted in what its time goes to. Where a
+    /// seam search may start at some boundary ([`HandOver::may_search`]): seam-search steps,
+    /// of at most as many as [`HandOver::search_bound`] allows (a search that merges early ends
+    /// the hand-over below it; one after a broken rule adds to it as it starts). A search step
+    /// costs a whole receding-horizon search, hundreds of times a replayed sample: on the whole
+    /// impeller the replay is about a second of a hand-over of 70 s, so counting samples made
+    /// its early rate, over the replayed stretches before the first seams, 43 % short. Elsewhere
+    /// (every boundary independent or anchored): samples handed over, a seam search counting
+    /// as far as it got.
     pub fn progress(&self) -> (usize, usize) {
+        if self.searches {
+            let done = self.searched();
+            return (done, done + self.search_bound());
+        }
         let total = self.segments.last().map_or(0, |s| s.segment.end);
         let done = match &self.search {
             Some(run) => run.checkpoint().state.k,
@@ -293,6 +311,48 @@ impl<'a> HandOver<'a> {
             None => self.truth.k,
         };
         (done, total)
+    }
+
+    /// Whether a seam search may start at the boundary of the segment at `index` (start order).
+    fn may_search(&self, index: usize) -> bool {
+        index > 0 && may_search_at(self.segments[index].segment.boundary, self.merge)
+    }
+
+    /// Seam-search steps made so far, those of an earlier attempt resumed from included.
+    fn searched(&self) -> usize {
+        let concluded: usize = self.repairs.iter().map(|r| r.steps).sum();
+        let current = self.search.as_ref().map_or(0, |run| {
+            let cp = run.checkpoint();
+            cp.state.k - cp.segment.start
+        });
+        concluded + current
+    }
+
+    /// The most seam-search steps still to come at the boundaries known now: the search under
+    /// way runs at most to its segment's end, and a search at a later boundary that may search
+    /// at most over its whole segment.
+    fn search_bound(&self) -> usize {
+        if self.is_done() {
+            return 0;
+        }
+        let (current, later) = match &self.search {
+            // At an independent boundary a few nanometres from the true state the gains already
+            // stand on the segment's own: the search ends at its next step with none made.
+            Some(_) if self.merges_now() => (0, self.next + 1),
+            Some(run) => {
+                let k = run.checkpoint().state.k;
+                (self.segments[self.next].segment.end - k, self.next + 1)
+            }
+            None => (0, self.next),
+        };
+        current
+            + (later..self.segments.len())
+                .filter(|&i| self.may_search(i))
+                .map(|i| {
+                    let s = &self.segments[i].segment;
+                    s.end - s.start
+                })
+                .sum::<usize>()
     }
 
     pub fn checkpoint(&self) -> HandOverCheckpoint {
@@ -312,25 +372,16 @@ impl<'a> HandOver<'a> {
         if self.is_done() {
             return None;
         }
-        if let Some(run) = self.search.as_mut() {
-            let evaluator = self
-                .evaluator
-                .as_deref_mut()
-                .expect("a seam search has its evaluator");
-            let segment = &self.segments[self.next];
-            let cp = run.checkpoint();
-            let (k, began) = (cp.state.k, cp.segment.start);
-            let i = k - segment.segment.start;
-            let own = if i == 0 {
-                segment.start_state.offsets
-            } else {
-                segment.offsets[i - 1]
-            };
-            let may_merge = self.merge && !(self.after_violation && k == began);
-            if may_merge && cp.state.offsets == own {
+        if self.search.is_some() {
+            if self.merges_now() {
                 self.conclude(true);
                 return Some(false);
             }
+            let (Some(run), Some(evaluator)) =
+                (self.search.as_mut(), self.evaluator.as_deref_mut())
+            else {
+                unreachable!("a seam search has its evaluator");
+            };
             if run.step(evaluator).is_none() {
                 self.conclude(false);
                 return Some(false);
@@ -357,6 +408,25 @@ impl<'a> HandOver<'a> {
         }
         self.advance_truth();
         Some(false)
+    }
+
+    /// Whether the seam search under way stands on the segment's own gains at its sample, so it
+    /// ends there, merged (not at the first sample of a search that began where a kept change
+    /// broke the rule: it must make a step first).
+    fn merges_now(&self) -> bool {
+        let Some(run) = &self.search else {
+            return false;
+        };
+        let segment = &self.segments[self.next];
+        let cp = run.checkpoint();
+        let (k, began) = (cp.state.k, cp.segment.start);
+        let i = k - segment.segment.start;
+        let own = if i == 0 {
+            segment.start_state.offsets
+        } else {
+            segment.offsets[i - 1]
+        };
+        self.merge && !(self.after_violation && k == began) && cp.state.offsets == own
     }
 
     /// Whether the boundary of segment `next` is recorded.
@@ -469,6 +539,27 @@ impl<'a> HandOver<'a> {
         assert!(self.is_done(), "the hand-over finished before its end");
         (self.segments, self.repairs)
     }
+}
+
+/// Whether a seam search starts at a boundary of this kind, after the first segment, unless the
+/// true state already equals the segment's own start: at an inner seam, whose own start was
+/// warmed up from the restart prefix and so never is the true state; with `merge` false
+/// (`reconcile`), at every boundary.
+fn may_search_at(boundary: Boundary, merge: bool) -> bool {
+    match boundary {
+        Boundary::Inner => true,
+        Boundary::Start => false,
+        Boundary::Independent | Boundary::Anchored => !merge,
+    }
+}
+
+/// Whether a [`HandOver`] of `segments` (any order) may search at some boundary: it then counts
+/// its progress in seam-search steps ([`HandOver::progress`]), and its time is theirs.
+pub fn hand_over_searches(segments: &[SegmentResult], merge: bool) -> bool {
+    let first = segments.iter().map(|s| s.segment.start).min();
+    segments
+        .iter()
+        .any(|s| Some(s.segment.start) != first && may_search_at(s.segment.boundary, merge))
 }
 
 /// Whether changing the gains to `offsets` for the sample after `state` breaks the rule of

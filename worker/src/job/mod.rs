@@ -45,8 +45,9 @@ use oga_engine::search::{approximation_window, measure_approximation, Approximat
 use oga_engine::search::{combinations_over_limit, MAX_COMBINATIONS};
 use oga_engine::search::{combine_prepasses, member_prepass, prepass_searches, PrepassOutcome};
 use oga_engine::search::{
-    evaluator_for, plan_segments, stitch, verify, Case, HandOver, HandOverCheckpoint, Problem,
-    Restart, Schedule, SeamRepair, SegmentResult, SegmentRun, SegmentSpec,
+    evaluator_for, hand_over_searches, plan_segments, stitch, verify, Case, HandOver,
+    HandOverCheckpoint, Problem, Restart, Schedule, SeamRepair, SegmentResult, SegmentRun,
+    SegmentSpec,
 };
 use oga_engine::search::{keep_best, segment_task_result, Portfolio};
 use oga_engine::trajectory::{Machine, Run};
@@ -598,11 +599,25 @@ pub fn robustness_share(
     })
 }
 
-/// The stages of a robustness task: the hand-over, the schedule on the first [`TASK_MODELS`]
-/// perturbed models (a pass each), then on its held-out models.
-pub fn robustness_stages() -> Vec<Stage> {
+/// The hand-over's stage of a verify or robustness task that hands `results` over. One that
+/// will search has no estimate until its searches have a rate of their own: their cost is a
+/// search step's, which a pass does not predict (on the whole impeller 70 s, against the 2.6 s
+/// of [`HAND_OVER_PRIOR_PASSES`]). One that only replays starts from that prior.
+pub fn hand_over_stage(prepared: &Prepared, results: &[SegmentResult]) -> Stage {
+    let merge = !prepared.problem.options().reconcile;
+    if hand_over_searches(results, merge) {
+        Stage::stepped(None)
+    } else {
+        Stage::stepped(Some(HAND_OVER_PRIOR_PASSES))
+    }
+}
+
+/// The stages of a robustness task: the hand-over (`hand_over`, [`hand_over_stage`]), the
+/// schedule on the first [`TASK_MODELS`] perturbed models (a pass each), then on its held-out
+/// models.
+pub fn robustness_stages(hand_over: Stage) -> Vec<Stage> {
     vec![
-        Stage::stepped(Some(HAND_OVER_PRIOR_PASSES)),
+        hand_over,
         Stage::passes(TASK_MODELS as f64),
         Stage::passes(held_out_passes(variants().len() - TASK_HELD_OUT_FROM)),
     ]
@@ -616,14 +631,11 @@ fn held_out_passes(models: usize) -> f64 {
 }
 
 /// The stages of a verify task, in the order it runs them: the approximation check (no
-/// estimate) and the hand-over, whose ends the task reports, then [`conclude`]'s, which reports
-/// [`Event::StageDone`] after each, and last the delivery of the result.
-pub fn verify_stages(replays: Replays<'_>) -> Vec<Stage> {
-    let mut stages = vec![
-        Stage::unknown(),
-        Stage::stepped(Some(HAND_OVER_PRIOR_PASSES)),
-        Stage::passes(VERIFY_PASSES),
-    ];
+/// estimate) and the hand-over (`hand_over`, [`hand_over_stage`]), whose ends the task reports,
+/// then [`conclude`]'s, which reports [`Event::StageDone`] after each, and last the delivery of
+/// the result.
+pub fn verify_stages(hand_over: Stage, replays: Replays<'_>) -> Vec<Stage> {
+    let mut stages = vec![Stage::unknown(), hand_over, Stage::passes(VERIFY_PASSES)];
     let (perturbed, held_out) = match replays {
         Replays::All(_) => (cases().len(), variants().len()),
         Replays::VerifyShare(_) => (
