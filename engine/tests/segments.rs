@@ -546,6 +546,15 @@ fn a_hand_over_resumed_from_its_checkpoint_is_bit_identical() {
     }
     let mut cp = other.checkpoint();
     cp.search.as_mut().unwrap().segment.start += 1;
+    assert!(HandOver::resume(m, &p, parts.clone(), true, cp).is_err());
+    // So is a seam search that stands before where it began, or one with a warm-up: a seam
+    // search starts from the true state.
+    let mut cp = other.checkpoint();
+    let search = cp.search.as_mut().unwrap();
+    search.state.k = search.segment.start - 1;
+    assert!(HandOver::resume(m, &p, parts.clone(), true, cp).is_err());
+    let mut cp = other.checkpoint();
+    cp.search.as_mut().unwrap().segment.warmup = 1;
     assert!(HandOver::resume(m, &p, parts, true, cp).is_err());
 }
 

@@ -271,9 +271,11 @@ fn a_verify_killed_during_an_inner_seam_search_resumes_from_its_checkpoint() {
         lowest_after_restart != i64::MAX,
         "the second attempt was never seen leased"
     );
-    // Where the checkpoint the second attempt was given stands.
-    let at = cp.search.as_ref().map_or(cp.truth.k, |s| s.state.k) as i64;
-    assert!(cp.search.is_some(), "killed inside a seam search");
+    // Where the checkpoint the second attempt was given stands: a hand-over with inner seams
+    // counts its progress in seam-search steps (the boundaries' and the one under way).
+    let search = cp.search.as_ref().expect("killed inside a seam search");
+    let concluded: usize = cp.repairs.iter().map(|r| r.steps).sum();
+    let at = (concluded + search.state.k - search.segment.start) as i64;
     eprintln!(
         "verify killed at step {}, checkpoint at {at}, second attempt seen from {lowest_after_restart}",
         at_kill.steps_done
@@ -285,7 +287,7 @@ fn a_verify_killed_during_an_inner_seam_search_resumes_from_its_checkpoint() {
     let said = std::fs::read_to_string(&log).unwrap();
     assert!(
         said.contains(&format!(
-            "resuming verify task {} from its checkpoint at step {at}",
+            "resuming verify task {} from its checkpoint at {at} of ",
             at_kill.id
         )),
         "the second worker did not resume the verify task from its checkpoint:\n{said}"

@@ -6,7 +6,8 @@
 //! loaded the prepared job ([`crate::job::Prepared::pass_s`]). A replay on a perturbed model
 //! costs one pass by construction (the same simulation with other parameters); the other
 //! stages' costs in passes were measured (see the constants). A stage with step progress (a
-//! hand-over, a pre-pass) is extrapolated from its own rate once it has made a step. The stages
+//! hand-over, a pre-pass) is extrapolated from its own rate once it has one: from its first
+//! report of a step done to a later one. The stages
 //! done so far correct the rest: their measured time over their predicted time scales what is
 //! left (a worker sharing its cores runs every stage slower alike), except the stepped stages,
 //! whose cost a pass does not model (a hand-over's seam searches).
@@ -34,8 +35,8 @@ pub const HELD_OUT_PASSES: f64 = 4.5;
 pub const DELIVERY_PASSES: f64 = 6.0;
 /// Passes of a whole hand-over, its estimate until it has a rate of its own: a hand-over without
 /// seam searches replays the true run and checks each kept gain change (1.7 and 1.5 measured as
-/// above). One with inner seams counts its seam-search steps (`engine::search::HandOver::progress`),
-/// so its rate is that of its searches from their first step on.
+/// above). One that searches (inner seams, or `reconcile`) counts its seam-search steps
+/// (`engine::search::HandOver::progress`) and has no prior: its rate is that of its searches.
 pub const HAND_OVER_PRIOR_PASSES: f64 = 1.6;
 
 /// What a task's computation tells its clock.
@@ -50,8 +51,8 @@ pub enum Event {
 /// One stage of a task.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Stage {
-    /// Its predicted cost in passes; for a stepped stage, the prior before its first step
-    /// (`None`: no estimate until then).
+    /// Its predicted cost in passes; for a stepped stage, the prior until it has a rate of its
+    /// own (`None`: no estimate until then).
     passes: Option<f64>,
     /// It reports step progress ([`TaskClock::steps`]).
     stepped: bool,
@@ -74,8 +75,8 @@ impl Stage {
         }
     }
 
-    /// A stage that reports its steps, extrapolated from its own rate; `prior` passes before its
-    /// first step.
+    /// A stage that reports its steps, extrapolated from its own rate; `prior` passes until it
+    /// has one (two reports with steps done).
     pub fn stepped(prior: Option<f64>) -> Stage {
         Stage {
             passes: prior.map(|p| p.max(0.0)),
@@ -117,6 +118,11 @@ impl TaskClock {
             finished_passes: 0.0,
             finished: Duration::ZERO,
         }
+    }
+
+    /// One pass on this worker, s.
+    pub fn pass_s(&self) -> f64 {
+        self.pass_s
     }
 
     /// Hears `event` at `now`.

@@ -395,8 +395,20 @@ fn execute_accounted(
     let outcome = deliver(client, lease, &shared, computed, spool, stop);
     let deliver_s = t.elapsed().as_secs_f64();
     account.deliver_s += deliver_s;
+    // In passes too where the task has a clock: what its delivery stage is foreseen in
+    // (`eta::DELIVERY_PASSES` for a verify task).
+    let in_passes = shared
+        .clock
+        .lock()
+        .expect("no panics while holding")
+        .as_ref()
+        .map(TaskClock::pass_s)
+        .filter(|&p| p > 0.0)
+        .map_or(String::new(), |p| {
+            format!(" ({:.1} passes of {p:.2} s)", deliver_s / p)
+        });
     eprintln!(
-        "oga-worker: task {} ({}) fetched in {fetch:.1} s, computed in {compute_s:.1} s, delivered in {deliver_s:.1} s",
+        "oga-worker: task {} ({}) fetched in {fetch:.1} s, computed in {compute_s:.1} s, delivered in {deliver_s:.1} s{in_passes}",
         lease.task_id,
         lease.kind.as_str()
     );

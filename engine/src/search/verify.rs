@@ -267,6 +267,8 @@ impl<'a> HandOver<'a> {
                 search.segment.index == o.index
                     && search.segment.end == o.end
                     && (o.start..o.end).contains(&search.segment.start)
+                    && search.segment.warmup == 0
+                    && (search.segment.start..=o.end).contains(&search.state.k)
             });
             if !fits {
                 return Err(FieldError::new(
