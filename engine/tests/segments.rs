@@ -99,6 +99,14 @@ fn run_all(machine: &Machine, problem: &Problem) -> Vec<SegmentResult> {
         .collect()
 }
 
+/// `options` with `wave`'s passes split at inner seams every 300 steps, each with a warm-up of 20:
+/// the hand-over then searches again from the true state.
+fn at_inner_seams(mut options: SearchOptions) -> SearchOptions {
+    options.segment_steps = 300;
+    options.warmup_steps = 20;
+    options
+}
+
 /// The segments' results and what each step decided, in order.
 fn run_all_logged(machine: &Machine, problem: &Problem) -> (Vec<SegmentResult>, Vec<StepOutcome>) {
     let mut ev = Separable::new(problem);
@@ -502,10 +510,7 @@ fn a_pre_pass_does_not_announce_the_return_steps_of_its_approach_to_the_first_cu
 fn a_hand_over_resumed_from_its_checkpoint_is_bit_identical() {
     // One pass split at inner seams, so the hand-over searches again from the true state.
     let m = two_passes();
-    let mut o = options(Case::Kf, Restart::Reference);
-    o.segment_steps = 300;
-    o.warmup_steps = 20;
-    let p = problem(m, &o);
+    let p = problem(m, &at_inner_seams(options(Case::Kf, Restart::Reference)));
     let parts = run_all(m, &p);
     assert!(parts.iter().any(|s| s.segment.boundary == Boundary::Inner));
 
@@ -563,10 +568,7 @@ fn a_hand_over_with_inner_seams_counts_its_progress_in_seam_search_steps_within_
     // Its seam searches are what a hand-over's time goes to, so its progress (a verify or
     // robustness task's ETA, worker::eta) counts them, of at most what the inner seams allow.
     let m = two_passes();
-    let mut o = options(Case::Kf, Restart::Reference);
-    o.segment_steps = 300;
-    o.warmup_steps = 20;
-    let p = problem(m, &o);
+    let p = problem(m, &at_inner_seams(options(Case::Kf, Restart::Reference)));
     let parts = run_all(m, &p);
     let inner: usize = parts
         .iter()
@@ -611,10 +613,8 @@ fn a_kept_portfolio_search_is_searched_again_at_an_inner_seam_with_its_own_candi
     // Case both with the portfolio, one pass split at inner seams; keep the `kp_coarse` search
     // of every piece. Its seam searches must be `kp_coarse` searches too: KF never moves.
     let m = two_passes();
-    let mut o = options(Case::Both, Restart::Reference);
+    let mut o = at_inner_seams(options(Case::Both, Restart::Reference));
     o.preset = Preset::Extended;
-    o.segment_steps = 300;
-    o.warmup_steps = 20;
     let p = problem(m, &o);
     let mut parts: Vec<SegmentResult> = plan_segments(&m.trajectory, &o)
         .into_iter()

@@ -217,6 +217,12 @@ impl Shared {
         }
     }
 
+    /// One pass on this worker for the task's clock (`TaskClock::pass_s`); `None` without one.
+    fn pass_s(&self) -> Option<f64> {
+        let clock = self.clock.lock().expect("no panics while holding");
+        clock.as_ref().map(TaskClock::pass_s)
+    }
+
     /// What the task's estimate rests on now (`TaskClock::basis`); `None` without a clock.
     fn basis(&self) -> Option<(usize, bool)> {
         let clock = self.clock.lock().expect("no panics while holding");
@@ -398,11 +404,7 @@ fn execute_accounted(
     // In passes too where the task has a clock: what its delivery stage is foreseen in
     // (`eta::DELIVERY_PASSES` for a verify task).
     let in_passes = shared
-        .clock
-        .lock()
-        .expect("no panics while holding")
-        .as_ref()
-        .map(TaskClock::pass_s)
+        .pass_s()
         .filter(|&p| p > 0.0)
         .map_or(String::new(), |p| {
             format!(" ({:.1} passes of {p:.2} s)", deliver_s / p)

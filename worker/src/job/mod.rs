@@ -338,7 +338,7 @@ pub fn hand_over(
     results: Vec<SegmentResult>,
     checkpoint: Option<HandOverCheckpoint>,
 ) -> Result<(HandOver<'_>, Portfolio), WorkerError> {
-    let merge = !prepared.problem.options().reconcile;
+    let merge = merges(prepared);
     let (m, p) = (&prepared.machine, &prepared.problem);
     let (results, portfolio) = keep_best(m, p, results);
     let h = match checkpoint {
@@ -346,6 +346,12 @@ pub fn hand_over(
         None => HandOver::new(m, p, results, merge),
     };
     Ok((h, portfolio))
+}
+
+/// Whether the job's hand-over keeps a segment's choices from where a seam search meets them
+/// (every job but one with `reconcile`).
+fn merges(prepared: &Prepared) -> bool {
+    !prepared.problem.options().reconcile
 }
 
 /// Everything `run` produces.
@@ -604,8 +610,7 @@ pub fn robustness_share(
 /// search step's, which a pass does not predict (on the whole impeller 70 s, against the 2.6 s
 /// of [`HAND_OVER_PRIOR_PASSES`]). One that only replays starts from that prior.
 pub fn hand_over_stage(prepared: &Prepared, results: &[SegmentResult]) -> Stage {
-    let merge = !prepared.problem.options().reconcile;
-    if hand_over_searches(results, merge) {
+    if hand_over_searches(results, merges(prepared)) {
         Stage::stepped(None)
     } else {
         Stage::stepped(Some(HAND_OVER_PRIOR_PASSES))
