@@ -5,8 +5,8 @@ mod common;
 
 use oga_engine::axis::{Axis, PerAxis};
 use oga_engine::calibrate::{
-    best_descent, calibrate_with, calibration_descent, check_descent, join_descents, Descent,
-    Method,
+    best_descent, calibrate_with, calibration, calibration_descent, check_descent, join_descents,
+    Descent, Method,
 };
 use oga_engine::search::Case;
 use oga_engine::trajectory::Machine;
@@ -108,6 +108,42 @@ fn descents_computed_apart_and_in_any_order_join_into_the_calibration_of_one_pro
     for d in &descents {
         check_descent(&m.profile, d).unwrap();
     }
+}
+
+#[test]
+fn descents_sharing_one_calibrations_responses_end_as_alone_and_simulate_each_response_once() {
+    let m = wave_machine();
+    let tuned = [Axis::Y, Axis::Z, Axis::A];
+    let start: PerAxis<_> = m.profile.axes.map(|_, p| p.default_gains);
+    let alone: Vec<_> = (0..3)
+        .map(|i| calibration_descent(&m, &tuned, start, Case::Both, i).unwrap())
+        .collect();
+    // As one worker runs the calibrate tasks it is given, in the order they come.
+    let shared = calibration(&m, &tuned, start, Case::Both).unwrap();
+    assert_eq!(shared.simulated(), 0);
+    let mut made = Vec::new();
+    for i in [2, 0, 1] {
+        let before = shared.simulated();
+        let d = shared.descent(&m, i);
+        assert_eq!(d, alone[i], "descent {i}");
+        made.push(shared.simulated() - before);
+    }
+    // The first simulates all it scores on; the later ones find the coarse grids kept.
+    assert_eq!(made[0], alone[2].simulations);
+    for (k, i) in [(1, 0), (2, 1)] {
+        assert!(
+            made[k] < alone[i].simulations,
+            "descent {i} simulated {} of {}",
+            made[k],
+            alone[i].simulations
+        );
+    }
+    let sum: usize = alone.iter().map(|d| d.simulations).sum();
+    assert!(
+        shared.simulated() < sum,
+        "{} shared, {sum} alone",
+        shared.simulated()
+    );
 }
 
 #[test]

@@ -83,11 +83,16 @@ impl Accounting {
     }
 }
 
-/// Artefacts by hash, and the last prepared job.
+/// Artefacts by hash, the last prepared job, and the calibration of the last job whose
+/// descents this worker ran.
 #[derive(Default)]
 pub struct Cache {
     artifacts: HashMap<String, String>,
     prepared: Option<(String, Arc<Prepared>)>,
+    /// By spec hash: kept while this worker runs calibrate tasks, dropped at its first task of
+    /// another kind (the job's prepare task follows its last descent, and the responses are
+    /// hundreds of MB on a long part).
+    calibrating: Option<(String, job::Calibrating)>,
     /// Time spent downloading artefacts, s.
     fetch_s: f64,
     /// How long a download is sent again while the server cannot be reached: the current
@@ -136,6 +141,27 @@ impl Cache {
     fn spec(&mut self, client: &Client, hash: &str) -> Result<JobSpec, TaskError> {
         let text = self.artifact(client, hash)?;
         Ok(JobSpec::from_json(&text)?)
+    }
+
+    /// The calibration of the job of `spec_hash`, taken out of the cache (so a descent that
+    /// fails or panics leaves none behind); [`Cache::keep_calibrating`] puts it back.
+    fn take_calibrating(
+        &mut self,
+        client: &Client,
+        spec_hash: &str,
+    ) -> Result<job::Calibrating, TaskError> {
+        if let Some((hash, c)) = self.calibrating.take() {
+            if hash == spec_hash {
+                return Ok(c);
+            }
+        }
+        let spec = self.spec(client, spec_hash)?;
+        let profile = spec.validate()?;
+        Ok(job::Calibrating::new(&spec, profile)?)
+    }
+
+    fn keep_calibrating(&mut self, spec_hash: &str, calibrating: job::Calibrating) {
+        self.calibrating = Some((spec_hash.to_string(), calibrating));
     }
 
     fn prepared(&mut self, client: &Client, lease: &Lease) -> Result<Arc<Prepared>, TaskError> {
@@ -577,16 +603,28 @@ fn compute(
     shared: &Shared,
     cache: &mut Cache,
 ) -> Result<Computed, TaskError> {
+    if lease.kind != TaskKind::Calibrate {
+        cache.calibrating = None;
+    }
     match lease.kind {
         TaskKind::Calibrate => {
             // Not checkpointed: a descent on the windows takes seconds to a minute, so an
-            // interrupted one is run again from its start.
-            let spec = cache.spec(client, &lease.spec_hash)?;
-            let profile = spec.validate()?;
+            // interrupted one is run again from its start (the responses it simulated stay).
             let start = lease.calibration_start.ok_or(TaskError::Fatal(
                 "a calibrate lease without its start".into(),
             ))?;
-            let descent = job::setup(&spec, profile)?.calibration_descent(start)?;
+            let calibrating = cache.take_calibrating(client, &lease.spec_hash)?;
+            let before = calibrating.simulated();
+            let descent = calibrating.descent(start);
+            let made = calibrating.simulated() - before;
+            eprintln!(
+                "oga-worker: calibrate task {} (descent {start}) simulated {made} of the {} \
+                 responses it scored on ({} kept from this job's earlier descents on this worker)",
+                lease.task_id,
+                descent.simulations,
+                descent.simulations - made
+            );
+            cache.keep_calibrating(&lease.spec_hash, calibrating);
             if interrupted(shared) {
                 return Ok(Computed::Dropped);
             }

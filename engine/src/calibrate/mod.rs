@@ -29,7 +29,7 @@ use serde::{Deserialize, Serialize};
 
 mod windowed;
 
-pub use windowed::{best as best_descent, Descent, WindowsSummary};
+pub use windowed::{best as best_descent, Descent, Descents, WindowsSummary};
 
 /// Grid step of KP, (m/min)/mm (Table 3).
 pub const KP_STEP: f64 = 0.1;
@@ -146,11 +146,7 @@ pub fn calibration_descent(
     case: Case,
     index: usize,
 ) -> Result<Descent, FieldError> {
-    Ok(
-        calibration_descents(machine, tuned, start, case, index..=index)?
-            .pop()
-            .expect("one descent"),
-    )
+    Ok(calibration(machine, tuned, start, case)?.descent(machine, index))
 }
 
 /// The descents `indices` of the windowed calibration of `tuned`, in one process: the same
@@ -163,11 +159,26 @@ pub fn calibration_descents(
     case: Case,
     indices: impl IntoIterator<Item = usize>,
 ) -> Result<Vec<Descent>, FieldError> {
+    let calibration = calibration(machine, tuned, start, case)?;
+    Ok(indices
+        .into_iter()
+        .map(|i| calibration.descent(machine, i))
+        .collect())
+}
+
+/// The windowed calibration of `tuned` on `machine`, ready for its descents, which share its
+/// responses ([`Descents`]). Refuses a KP range beyond the stability bound.
+pub fn calibration(
+    machine: &Machine,
+    tuned: &[Axis],
+    start: PerAxis<Gains>,
+    case: Case,
+) -> Result<Descents, FieldError> {
     check_ranges(&machine.profile, tuned)?;
     let mut tuned = tuned.to_vec();
     tuned.sort();
     tuned.dedup();
-    Ok(windowed::descents(machine, &tuned, start, case, indices))
+    Ok(Descents::new(machine, &tuned, start, case))
 }
 
 /// `K*` from every descent of one windowed calibration, in start order (0, 1, …), checked on the

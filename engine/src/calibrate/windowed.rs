@@ -149,20 +149,19 @@ type Point = (usize, usize);
 type Cache = BTreeMap<(Axis, Point), std::sync::Arc<Vec<f64>>>;
 
 /// Responses of the axes over the windows, simulated for each grid value visited, kept.
-struct Responses<'a> {
-    machine: &'a Machine,
-    spans: &'a [Span],
-    states: &'a [PerAxis<DriveState>],
+struct Responses {
+    spans: Vec<Span>,
+    states: Vec<PerAxis<DriveState>>,
     cache: Mutex<Cache>,
 }
 
-impl Responses<'_> {
+impl Responses {
     /// Positions of `axis` with `gains` over every window, warm-up included, concatenated.
-    fn simulate(&self, axis: Axis, gains: Gains) -> Vec<f64> {
-        let drive = &self.machine.drives[axis];
-        let setpoints = &self.machine.trajectory.setpoints;
+    fn simulate(&self, machine: &Machine, axis: Axis, gains: Gains) -> Vec<f64> {
+        let drive = &machine.drives[axis];
+        let setpoints = &machine.trajectory.setpoints;
         let mut out = Vec::new();
-        for (span, states) in self.spans.iter().zip(self.states) {
+        for (span, states) in self.spans.iter().zip(&self.states) {
             let mut state = states[axis];
             out.push(state.prev_position);
             for q in &setpoints[span.warm + 1..span.end] {
@@ -173,7 +172,12 @@ impl Responses<'_> {
     }
 
     /// Makes sure the responses of `points` exist, simulating the missing ones in parallel.
-    fn ensure(&self, grids: &PerAxis<AxisGrid>, points: &[(Axis, (usize, usize))]) {
+    fn ensure(
+        &self,
+        machine: &Machine,
+        grids: &PerAxis<AxisGrid>,
+        points: &[(Axis, (usize, usize))],
+    ) {
         let missing: Vec<(Axis, (usize, usize))> = {
             let cache = self.cache.lock().expect("no panic holds the lock");
             let mut m: Vec<_> = points
@@ -190,7 +194,7 @@ impl Responses<'_> {
             .map(|&(axis, at)| {
                 (
                     (axis, at),
-                    std::sync::Arc::new(self.simulate(axis, grids[axis].gains(at))),
+                    std::sync::Arc::new(self.simulate(machine, axis, grids[axis].gains(at))),
                 )
             })
             .collect();
@@ -205,13 +209,17 @@ impl Responses<'_> {
     }
 
     /// Mean |ε_C| over the windows' cutting samples with `pick` on every axis, µm.
-    fn mean_abs_um(&self, pick: &PerAxis<(usize, usize)>, poses: &mut Vec<Pose>) -> f64 {
-        let m = self.machine;
+    fn mean_abs_um(
+        &self,
+        m: &Machine,
+        pick: &PerAxis<(usize, usize)>,
+        poses: &mut Vec<Pose>,
+    ) -> f64 {
         let table = m.profile.table_height_mm;
         let positions = Axis::ALL.map(|a| self.get(a, pick[a]));
         let (mut sum, mut count) = (0.0, 0);
         let mut offset = 0;
-        for span in self.spans {
+        for span in &self.spans {
             let len = span.end - span.warm;
             poses.clear();
             poses.extend((offset..offset + len).map(|i| {
@@ -255,6 +263,7 @@ struct Found {
 }
 
 fn descend(
+    machine: &Machine,
     responses: &Responses,
     grids: &PerAxis<AxisGrid>,
     tuned: &[Axis],
@@ -268,14 +277,16 @@ fn descend(
             .iter()
             .flat_map(|p| Axis::ALL.map(|a| (a, p[a])))
             .collect();
-        responses.ensure(grids, &points);
+        responses.ensure(machine, grids, &points);
         used.lock()
             .expect("no panic holds the lock")
             .extend(points.iter().copied());
         *evaluations += picks.len();
         picks
             .par_iter()
-            .map_init(Vec::new, |poses, p| responses.mean_abs_um(p, poses))
+            .map_init(Vec::new, |poses, p| {
+                responses.mean_abs_um(machine, p, poses)
+            })
             .collect()
     };
     let mut mean = score(&[current], &mut evaluations)[0];
@@ -450,51 +461,79 @@ pub struct Descent {
     pub windows: WindowsSummary,
 }
 
-/// The descents of `tuned` (sorted, without repeats) from the starts `indices` (module docs),
-/// one after the other on one set of windows and responses: what a calibrate task computes for
-/// its one start, and `oga-worker run` for all of them. Each descent is the same whichever
-/// others share its responses.
-pub(super) fn descents(
-    machine: &Machine,
-    tuned: &[Axis],
+/// One windowed calibration between its descents: the grids, the windows and every axis response
+/// simulated on them so far (module docs). Its descents share the responses: a later one
+/// simulates only what no earlier one did, and each ends where it would alone, since a response
+/// is a pure function of its axis and grid point. What `oga-worker run` keeps for all of a job's
+/// descents, and a worker between the calibrate tasks of one job. It holds about
+/// 220 kB per response (at most [`MAX_WINDOW_SAMPLES`] samples and their warm-ups); the whole
+/// impeller's three descents simulate about 2 000.
+pub struct Descents {
+    tuned: Vec<Axis>,
     start: PerAxis<Gains>,
-    case: Case,
-    indices: impl IntoIterator<Item = usize>,
-) -> Vec<Descent> {
-    let grids = grids(machine, tuned, start, case);
-    let (spans, states, start_mean_um) = windows(machine, &start);
-    let responses = Responses {
-        machine,
-        spans: &spans,
-        states: &states,
-        cache: Mutex::new(BTreeMap::new()),
-    };
-    let windows = WindowsSummary {
-        count: spans.len(),
-        samples: spans.iter().map(|s| s.end - s.start).sum(),
-        trajectory_samples: machine.trajectory.len(),
-        start_mean_abs_um: start_mean_um,
-    };
-    indices
-        .into_iter()
-        .map(|index| {
-            let from = match index {
-                0 => PerAxis::from_fn(|a| grids[a].nearest(start[a])),
-                i => check_start(&grids, tuned, i),
-            };
-            let found = descend(&responses, &grids, tuned, from);
-            Descent {
-                start: index,
-                axes: tuned.to_vec(),
-                gains: PerAxis::from_fn(|a| grids[a].gains(found.pick[a])),
-                windows_mean_abs_um: found.mean,
-                sweeps: found.sweeps,
-                evaluations: found.evaluations,
-                simulations: found.responses,
-                windows,
-            }
-        })
-        .collect()
+    grids: PerAxis<AxisGrid>,
+    responses: Responses,
+    windows: WindowsSummary,
+}
+
+impl Descents {
+    /// The calibration of `tuned` (sorted, without repeats) from `start` for `case` on
+    /// `machine`: its windows chosen, no response simulated yet.
+    pub(super) fn new(
+        machine: &Machine,
+        tuned: &[Axis],
+        start: PerAxis<Gains>,
+        case: Case,
+    ) -> Self {
+        let grids = grids(machine, tuned, start, case);
+        let (spans, states, start_mean_um) = windows(machine, &start);
+        let windows = WindowsSummary {
+            count: spans.len(),
+            samples: spans.iter().map(|s| s.end - s.start).sum(),
+            trajectory_samples: machine.trajectory.len(),
+            start_mean_abs_um: start_mean_um,
+        };
+        Descents {
+            tuned: tuned.to_vec(),
+            start,
+            grids,
+            responses: Responses {
+                spans,
+                states,
+                cache: Mutex::new(BTreeMap::new()),
+            },
+            windows,
+        }
+    }
+
+    /// Descent `index` (0: from the starting gains; i ≥ 1: the i-th seeded start) on `machine`,
+    /// the machine this calibration was made for.
+    pub fn descent(&self, machine: &Machine, index: usize) -> Descent {
+        let from = match index {
+            0 => PerAxis::from_fn(|a| self.grids[a].nearest(self.start[a])),
+            i => check_start(&self.grids, &self.tuned, i),
+        };
+        let found = descend(machine, &self.responses, &self.grids, &self.tuned, from);
+        Descent {
+            start: index,
+            axes: self.tuned.clone(),
+            gains: PerAxis::from_fn(|a| self.grids[a].gains(found.pick[a])),
+            windows_mean_abs_um: found.mean,
+            sweeps: found.sweeps,
+            evaluations: found.evaluations,
+            simulations: found.responses,
+            windows: self.windows,
+        }
+    }
+
+    /// Axis responses simulated so far, by every descent together.
+    pub fn simulated(&self) -> usize {
+        self.responses
+            .cache
+            .lock()
+            .expect("no panic holds the lock")
+            .len()
+    }
 }
 
 /// The descent `K*` is taken from: the one from the starting gains unless a check start ends

@@ -26,8 +26,7 @@ use oga_engine::activity::schedule_activity;
 use oga_engine::axis::Gains;
 use oga_engine::axis::{Axis, PerAxis};
 use oga_engine::calibrate::{
-    calibrate, calibrate_gains, calibration_descent, calibration_descents, join_descents,
-    Calibration, Descent,
+    calibrate, calibrate_gains, calibration, join_descents, Calibration, Descent, Descents,
 };
 use oga_engine::error::FieldError;
 use oga_engine::heldout::{
@@ -124,29 +123,55 @@ pub fn setup(spec: &JobSpec, profile: MachineProfile) -> Result<Setup, WorkerErr
 }
 
 impl Setup {
-    /// Descent `index` of the calibration of `K*` (0: from the starting gains; i: the check's
-    /// i-th seeded start): a `calibrate` task. With no axis to calibrate it descends on none and
-    /// ends where it starts.
-    pub fn calibration_descent(&self, index: usize) -> Result<Descent, WorkerError> {
-        Ok(calibration_descent(
+    /// The calibration of `K*` on the axes without reference gains, ready for its descents
+    /// (`Case::Both`: `K*` is the best fixed pair whatever the search's case). With no axis to
+    /// calibrate each descent descends on none and ends where it starts.
+    fn calibration(&self) -> Result<Descents, WorkerError> {
+        Ok(calibration(
             &self.machine,
             &self.to_calibrate,
             self.start,
             Case::Both,
-            index,
         )?)
     }
 
     /// Descents `0 .. n` in one process: the calibrate tasks' descents, bit for bit, sharing
     /// the responses they simulate.
     pub fn calibration_descents(&self, n: usize) -> Result<Vec<Descent>, WorkerError> {
-        Ok(calibration_descents(
-            &self.machine,
-            &self.to_calibrate,
-            self.start,
-            Case::Both,
-            0..n,
-        )?)
+        let calibration = self.calibration()?;
+        Ok((0..n)
+            .map(|i| calibration.descent(&self.machine, i))
+            .collect())
+    }
+}
+
+/// A job's calibration kept by a worker between its calibrate tasks: the planned machine and
+/// every response its descents simulated. A worker that runs several descents of one job (the
+/// first free worker takes the next descent) simulates each response once, as `oga-worker run`
+/// does; each descent is the same bits either way, since a response is a pure function of its
+/// axis and grid point.
+pub struct Calibrating {
+    setup: Setup,
+    descents: Descents,
+}
+
+impl Calibrating {
+    /// Plans the job and chooses its calibration's windows.
+    pub fn new(spec: &JobSpec, profile: MachineProfile) -> Result<Self, WorkerError> {
+        let setup = setup(spec, profile)?;
+        let descents = setup.calibration()?;
+        Ok(Calibrating { setup, descents })
+    }
+
+    /// Descent `index` (0: from the starting gains; i: the check's i-th seeded start): a
+    /// `calibrate` task.
+    pub fn descent(&self, index: usize) -> Descent {
+        self.descents.descent(&self.setup.machine, index)
+    }
+
+    /// Axis responses simulated so far, by every descent run here.
+    pub fn simulated(&self) -> usize {
+        self.descents.simulated()
     }
 }
 
