@@ -48,6 +48,10 @@ def served(workers, d):
     ends = [l.split("oga-worker: ")[1].strip() for l in open(os.path.join(d, f"w{workers}.log"))
             if "oga-worker: task" in l and any(k in l for k in ("(prepass)", "(verify)", "(robustness)"))]
     print(f"{workers} worker(s): " + "; ".join(ends))
+    # Each descent's responses, simulated or kept from the same worker's earlier descents.
+    for l in open(os.path.join(d, f"w{workers}.log")):
+        if "oga-worker: calibrate task" in l:
+            print("  " + l.split("oga-worker: ")[1].strip())
     busy = {}
     with sqlite3.connect(os.path.join(d, f"w{workers}.db")) as db:
         for kind, ms in db.execute("SELECT kind, SUM(finished_ms - started_ms) FROM tasks "

@@ -2,9 +2,12 @@
 //! benchmark): `cargo run --release -p oga-worker --example calibration -- job.json [whole]`.
 //! Prints, per method, the wall time, the simulations and contour evaluations, `K*` of the tuned
 //! axes and its mean |ε_C| on the whole trajectory; with both, the gap between them. Then each
-//! descent of the windowed method alone on one thread, as a calibrate task runs it.
+//! descent of the windowed method alone on one thread, as a calibrate task runs it on a worker
+//! of one thread that has run no other descent of the job; then the descents in turn on one
+//! thread sharing their responses, as such a worker runs them when it is given several of one
+//! job's descents (it keeps the responses between them).
 
-use oga_engine::calibrate::{calibrate_with, calibration_descent, Method};
+use oga_engine::calibrate::{calibrate_with, calibration, calibration_descent, Method};
 use oga_worker::offline::{build_machine, load_job};
 use std::time::Instant;
 
@@ -77,12 +80,31 @@ fn main() {
             seconds[i], d.evaluations, d.windows_mean_abs_um
         );
     }
-    let sum: f64 = seconds.iter().sum();
+    let alone: f64 = seconds.iter().sum();
     let longest = seconds.iter().copied().fold(0.0, f64::max);
+    // In turn on one thread, sharing: the cost of each after the ones before it (the first
+    // with the choice of the windows, as each descent alone has).
+    let t = Instant::now();
+    let shared = one
+        .install(|| calibration(&machine, &tuned, start, oga_engine::search::Case::Both))
+        .expect("admissible ranges");
+    let mut windows_s = t.elapsed().as_secs_f64();
+    let mut in_turn = Vec::new();
+    for i in 0..=spec.search.calibration_starts {
+        let t = Instant::now();
+        let before = shared.simulated();
+        one.install(|| shared.descent(&machine, i));
+        in_turn.push(t.elapsed().as_secs_f64() + std::mem::take(&mut windows_s));
+        println!(
+            "descent {i} on one thread after those before it: {:.1} s, simulated {} responses",
+            in_turn[i],
+            shared.simulated() - before
+        );
+    }
+    let sharing: f64 = in_turn.iter().sum();
     println!(
-        "calibrate tasks on workers of one thread: {sum:.1} s on one, {longest:.1} s with one per \
-         descent ({:.2}×)",
-        sum / longest
+        "calibrate tasks on workers of one thread: {sharing:.1} s on one (each descent alone: \
+         {alone:.1} s), {longest:.1} s with one per descent"
     );
     if let [windowed, whole] = means[..] {
         println!(
