@@ -28,11 +28,12 @@ pub const DENSE_PASSES: f64 = 0.5;
 pub const HELD_OUT_PASSES: f64 = 4.5;
 /// Passes of a verify task's end after its last replay: the report and the artefact built and
 /// serialised (the schedule of every sample), sent, and checked by the server (which simulates
-/// the schedule again and checks it, and draws the plots) before the phase ends. Two runs of the
-/// whole impeller through the server on workers of one thread ended their verify phase about
-/// 10 s after the estimate without this stage, at a pass of 1.6 s: 6 passes. bench/served.py
-/// prints each run's delivery.
-pub const DELIVERY_PASSES: f64 = 6.0;
+/// the schedule again and checks it, and draws the plots) before the phase ends. Four runs of
+/// the whole impeller through the server on two workers of one thread: 6.2, 6.2, 8.3 and 9.4
+/// passes (10, 10, 13.6 and 15.4 s at a pass of about 1.6 s; the server's check shares the two
+/// cores with the robustness task when that ends last). bench/served.py prints each run's
+/// delivery.
+pub const DELIVERY_PASSES: f64 = 8.0;
 /// Passes of a whole hand-over, its estimate until it has a rate of its own: a hand-over without
 /// seam searches replays the true run and checks each kept gain change (1.7 and 1.5 measured as
 /// above). One that searches (inner seams, or `reconcile`) counts its seam-search steps

@@ -89,9 +89,10 @@ impl Accounting {
 pub struct Cache {
     artifacts: HashMap<String, String>,
     prepared: Option<(String, Arc<Prepared>)>,
-    /// By spec hash: kept while this worker runs calibrate tasks, dropped at its first task of
-    /// another kind (the job's prepare task follows its last descent, and the responses are
-    /// hundreds of MB on a long part).
+    /// By spec hash: kept while this worker runs calibrate tasks of the job, dropped at its
+    /// first task of another kind (the job's prepare task follows its last descent, and the
+    /// responses are hundreds of MB on a long part), replaced by another job's calibration, and
+    /// not kept for a cancelled job.
     calibrating: Option<(String, job::Calibrating)>,
     /// Time spent downloading artefacts, s.
     fetch_s: f64,
@@ -624,7 +625,10 @@ fn compute(
                 descent.simulations,
                 descent.simulations - made
             );
-            cache.keep_calibrating(&lease.spec_hash, calibrating);
+            // Kept after a lost lease (the descent may come back here), not for a cancelled job.
+            if !shared.cancel.load(Ordering::SeqCst) {
+                cache.keep_calibrating(&lease.spec_hash, calibrating);
+            }
             if interrupted(shared) {
                 return Ok(Computed::Dropped);
             }

@@ -438,7 +438,7 @@ pub struct WindowsSummary {
 /// One coordinate descent of the windowed method (module docs): from the starting gains
 /// (`start` 0) or from the seeded grid point of check start `start` (1 ..= `starts`). Each is a
 /// pure function of the job, so the descents of one calibration run apart, as the `calibrate`
-/// tasks of several workers, or in turn in one process sharing their responses ([`descents`]);
+/// tasks of several workers, or in turn sharing their responses ([`Descents`]);
 /// [`join`] takes them.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
