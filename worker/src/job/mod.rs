@@ -26,7 +26,8 @@ use oga_engine::activity::schedule_activity;
 use oga_engine::axis::Gains;
 use oga_engine::axis::{Axis, PerAxis};
 use oga_engine::calibrate::{
-    calibrate, calibrate_gains, calibration, join_descents, Calibration, Descent, Descents,
+    calibrate, calibrate_gains, calibration, calibration_descents, join_descents, Calibration,
+    Descent, Descents,
 };
 use oga_engine::error::FieldError;
 use oga_engine::heldout::{
@@ -138,10 +139,13 @@ impl Setup {
     /// Descents `0 .. n` in one process: the calibrate tasks' descents, bit for bit, sharing
     /// the responses they simulate.
     pub fn calibration_descents(&self, n: usize) -> Result<Vec<Descent>, WorkerError> {
-        let calibration = self.calibration()?;
-        Ok((0..n)
-            .map(|i| calibration.descent(&self.machine, i))
-            .collect())
+        Ok(calibration_descents(
+            &self.machine,
+            &self.to_calibrate,
+            self.start,
+            Case::Both,
+            0..n,
+        )?)
     }
 }
 
