@@ -7,7 +7,7 @@ use oga_api::spec::{JobSpec, PartialAxes};
 use oga_engine::axis::Gains;
 use oga_engine::axis::PerAxis;
 use oga_engine::profile::MachineProfile;
-use oga_engine::search::{Case, Member, Preset, Schedule};
+use oga_engine::search::{Case, Member, Objective, Preset, Schedule};
 use oga_worker::job::{run_job, JobOutcome};
 use oga_worker::offline::example_wave;
 
@@ -59,8 +59,10 @@ fn short_both() -> JobSpec {
 fn the_paper_preset_gives_the_schedule_of_the_search_before_presets_bit_for_bit() {
     let mut spec = short_both();
     spec.search.preset = Preset::Paper;
+    // Measured at commit dcbf513, the last one before presets existed, when every search
+    // measured against the chords.
+    spec.search.objective = Objective::Chords;
     let o = run(&spec);
-    // Measured at commit dcbf513, the last one before presets existed.
     assert_eq!(digest(&o.schedule), 0x5a63_03a6_5d92_a6b4);
     assert_eq!(o.report.oga.mean_abs_um.to_bits(), 0x3fed_16a0_19f0_3ca1);
     assert_eq!(o.report.search.searches_per_segment, 1);

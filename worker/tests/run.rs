@@ -2,7 +2,7 @@
 
 use oga_api::report::GainsSource;
 use oga_api::spec::{JobSpec, PartialAxes};
-use oga_engine::search::{Case, Preset};
+use oga_engine::search::{Case, Objective, Preset};
 use oga_worker::job::{run_job, JobOutcome};
 use oga_worker::offline::example_wave;
 use std::sync::OnceLock;
@@ -246,9 +246,9 @@ fn the_report_measures_the_contour_error_against_the_planned_path_as_well() {
 }
 
 #[test]
-fn objective_path_searches_and_reports_against_the_planned_path() {
-    let mut spec = with_k_star(Case::Kf);
-    spec.search.objective = oga_engine::search::Objective::Path;
+fn the_default_objective_searches_and_reports_against_the_planned_path() {
+    let spec = with_k_star(Case::Kf);
+    assert_eq!(spec.search.objective, Objective::Path);
     let outcome = run(&spec);
     let r = &outcome.report;
     assert!(outcome
@@ -264,8 +264,12 @@ fn objective_path_searches_and_reports_against_the_planned_path() {
     ] {
         assert!((headline - path).abs() <= 1e-9, "{headline} vs {path}");
     }
-    // With the same K*, REF against the path is the chords' REF moved by at most the sag.
-    let (_, chords) = calibrated();
+    // The same K* searched against the chords: REF against the path is the same run measured
+    // the same way.
+    let mut spec = with_k_star(Case::Kf);
+    spec.search.objective = Objective::Chords;
+    let chords = run(&spec);
+    assert!(!chords.prepared.machine.reference.is_measured_against_path());
     let chords_ref = chords.report.dense.as_ref().unwrap().reference.mean_abs_um;
     assert!((r.reference.mean_abs_um - chords_ref).abs() <= 1e-9);
     assert!(r.oga.mean_abs_um < r.reference.mean_abs_um, "{r}");

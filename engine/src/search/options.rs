@@ -120,11 +120,11 @@ impl EvaluatorKind {
 pub enum Objective {
     /// The 6 ms polyline of the reference contact points, as the paper measures. It lies inside a
     /// curved path by its chord sag, so a schedule can bend the tool toward the chords.
-    #[default]
     Chords,
     /// The planned path itself, at [`crate::contour::PATH_POINTS_PER_SAMPLE`] points per IPO
-    /// sample. For a program or a tool path; setpoints given directly have no path between their
-    /// samples and are measured against their chords.
+    /// sample (the default: docs/design/objective.md). For a program or a tool path; setpoints
+    /// given directly have no path between their samples and are measured against their chords.
+    #[default]
     Path,
 }
 
@@ -388,7 +388,7 @@ impl Default for SearchOptions {
             anchor_steps: 100,
             reconcile: false,
             evaluator: EvaluatorKind::Auto,
-            objective: Objective::Chords,
+            objective: Objective::Path,
             approximation_steps: 4,
         }
     }
