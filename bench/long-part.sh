@@ -3,7 +3,7 @@
 # see bench/impeller.sh) planned with the default path tolerance, ball end r 3 mm, case CASE
 # (default kf) with all five axes tuned, preset PRESET (default paper), horizon HORIZON (default
 # 75: the default 25 diverges on this part, docs/design/long-parts.md), calibrated K*, on every
-# core (`oga-worker run`), ε_C against OBJECTIVE (default chords; or path, the planned path).
+# core (`oga-worker run`), ε_C against OBJECTIVE (default: the job's, path, the planned path; or chords).
 # FIRST=n keeps the first n program lines; ANCHOR_EVERY, ANCHOR_STEPS and SEGMENT_STEPS set the seams
 # (search options anchor_every, anchor_steps, segment_steps; default: the job's). Prints the wall time and its
 # phases, the calibration's evaluations, REF with K* and OGA, the segments (independent,
@@ -28,8 +28,9 @@ spec["search"].update({
     "preset": os.environ.get("PRESET", "paper"),
     "axes": ["x", "y", "z", "a", "c"],
     "horizon": int(os.environ.get("HORIZON", "75")),
-    "objective": os.environ.get("OBJECTIVE", "chords"),
 })
+if os.environ.get("OBJECTIVE"):
+    spec["search"]["objective"] = os.environ["OBJECTIVE"]
 for option in ("anchor_every", "anchor_steps", "segment_steps"):
     if os.environ.get(option.upper()):
         spec["search"][option] = int(os.environ[option.upper()])

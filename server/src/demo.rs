@@ -189,6 +189,19 @@ fn print_table(r: &Report) {
         r.segments.count,
         r.segments.independent_boundaries
     );
+    if let Some(d) = &r.dense {
+        match &d.chords {
+            Some(c) => println!(
+                "measured     against the planned path; against the 6 ms chords (the paper's \
+                 measure) {:.3} %",
+                c.improvement_pct
+            ),
+            None => println!(
+                "measured     against the 6 ms chords; against the planned path {:.3} %",
+                d.improvement_pct
+            ),
+        }
+    }
     if let Some(h) = &r.held_out {
         let ceiling = h.worst_ceiling().map_or_else(String::new, |(floor, ceiling)| {
                 format!("; its floor {floor:.3} µm, which no gain removes: perfect tracking would show {ceiling:.2} %")
