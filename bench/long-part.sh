@@ -3,7 +3,7 @@
 # see bench/impeller.sh) planned with the default path tolerance, ball end r 3 mm, case CASE
 # (default kf) with all five axes tuned, preset PRESET (default paper), horizon HORIZON (default
 # 75: the default 25 diverges on this part, docs/design/long-parts.md), calibrated K*, on every
-# core (`oga-worker run`), ε_C against OBJECTIVE (default: the job's, path, the planned path; or chords).
+# core (`oga-worker run`), ε_C against OBJECTIVE (default: the job's, `path`; or `chords`).
 # FIRST=n keeps the first n program lines; ANCHOR_EVERY, ANCHOR_STEPS and SEGMENT_STEPS set the seams
 # (search options anchor_every, anchor_steps, segment_steps; default: the job's). Prints the wall time and its
 # phases, the calibration's evaluations, REF with K* and OGA, the segments (independent,

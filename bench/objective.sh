@@ -42,7 +42,7 @@ d, h = r["dense"], r["held_out"]
 if objective == "chords":
     chords = f"{r['oga']['improvement_pct']:.2f} %"
 else:
-    chords = "(the headline is the path's)"
+    chords = f"{d['chords']['improvement_pct']:.2f} %" if d.get("chords") else "–"
 print(f"| {part} | {case} | {objective} | {d['ref']['mean_abs_um']:.3f} → {d['oga']['mean_abs_um']:.3f} µm | "
       f"**{d['improvement_pct']:.2f} %** | {chords} | {h['worst_pct']:.2f} % ({h['median_pct']:.2f} %) | {t1 - t0:.1f} |")
 PY

@@ -100,9 +100,10 @@ impl OgaMetrics {
     }
 }
 
-/// `ε_C` against the planned path itself, resampled between the IPO samples, beside the 6 ms
-/// reference polyline the search minimises and the other figures use: the polyline's chord sag
-/// is of the size of sub-µm results, so this is the figure to quote for them.
+/// `ε_C` against the planned path itself, resampled between the IPO samples: with `objective:
+/// path` (the default) the headline's own figures, with `chords` the check beside the 6 ms
+/// polyline the search minimised. The polyline's chord sag is of the size of sub-µm results, so
+/// this is the figure to quote for them.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 #[serde(deny_unknown_fields)]
 pub struct DenseMetrics {
@@ -137,6 +138,13 @@ pub struct ChordFigures {
     pub improvement_pct: f64,
 }
 
+/// What a stored report without `search.objective` was measured against: it was written before
+/// the option existed, when every search measured against the 6 ms chords. Every report written
+/// since names its objective.
+fn objective_before_the_option() -> Objective {
+    Objective::Chords
+}
+
 /// How the search ran.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 #[serde(deny_unknown_fields)]
@@ -160,8 +168,8 @@ pub struct SearchMetrics {
     pub evaluator: EvaluatorKind,
     /// What every `ε_C` of this report (and of the search) is measured against: `chords` (the
     /// 6 ms polyline) or `path` (the planned path; then the "on the path" figures are the
-    /// headline's). Reports from before the option: `chords`.
-    #[serde(default)]
+    /// headline's). Reports from before the option measured against the chords, and read so.
+    #[serde(default = "objective_before_the_option")]
     #[schema(value_type = String)]
     pub objective: Objective,
     /// With an approximate evaluator: its measured gap to the exact search on a window of steps.

@@ -364,9 +364,9 @@ impl ReferencePath {
 }
 
 /// The reference contact path between the IPO samples: the [`ReferencePath`] of the planned path
-/// at `per_sample` points per sample ([`crate::plan::dense_path`]). The 6 ms polyline the search
-/// measures against cuts the path's curves by its chord sag (0.1–0.35 µm on `wave`), the size of
-/// sub-µm results; this measures `ε_C` against the path itself.
+/// at `per_sample` points per sample ([`crate::plan::dense_path`]). The 6 ms polyline of the
+/// samples (`objective: chords`) cuts the path's curves by its chord sag (0.1–0.35 µm on `wave`),
+/// the size of sub-µm results; this measures `ε_C` against the path itself.
 #[derive(Clone, Debug)]
 pub struct DenseReference {
     path: ReferencePath,

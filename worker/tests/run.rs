@@ -219,10 +219,12 @@ fn the_report_measures_the_contour_error_against_the_planned_path_as_well() {
         "{:?}",
         d.chord_sag
     );
-    // Against the path, a sample's error differs from the polyline's by at most the sag there.
+    // Against the path, a sample's error differs from the polyline's by at most the sag there
+    // (the default objective is the path, so the polyline's figures are the secondary line).
+    let chords = d.chords.expect("objective path reports the chords' figure");
     for (path, polyline) in [
-        (d.reference.mean_abs_um, r.reference.mean_abs_um),
-        (d.oga.mean_abs_um, r.oga.mean_abs_um),
+        (d.reference.mean_abs_um, chords.ref_mean_abs_um),
+        (d.oga.mean_abs_um, chords.oga_mean_abs_um),
     ] {
         assert!(
             (path - polyline).abs() <= d.chord_sag.max_abs_um,
@@ -281,6 +283,17 @@ fn the_default_objective_searches_and_reports_against_the_planned_path() {
     assert!(secondary.ref_mean_abs_um != r.reference.mean_abs_um);
     assert!(chords.report.dense.as_ref().unwrap().chords.is_none());
     assert!(r.to_string().contains("against the 6 ms polyline"), "{r}");
+}
+
+#[test]
+fn a_stored_report_without_an_objective_reads_as_measured_against_the_chords() {
+    let (_, outcome) = calibrated();
+    assert_eq!(outcome.report.search.objective, Objective::Path);
+    let mut json = serde_json::to_value(&outcome.report).unwrap();
+    let search = json["search"].as_object_mut().unwrap();
+    assert!(search.remove("objective").is_some());
+    let old: oga_api::report::Report = serde_json::from_value(json).unwrap();
+    assert_eq!(old.search.objective, Objective::Chords);
 }
 
 /// `spec` prepared, and each of its segments searched as a segment task searches it.

@@ -150,7 +150,7 @@ fn contour_metrics(summary: &ErrorSummary, run: &Run, cutting: &[bool]) -> Conto
     }
 }
 
-/// Points per IPO sample of the planned path that `ε_C` is also measured against.
+/// Points per IPO sample of the planned path that `ε_C` is measured against in `report.dense`.
 pub const DENSE_POINTS_PER_SAMPLE: usize = oga_engine::contour::PATH_POINTS_PER_SAMPLE;
 
 /// REF's and OGA's `ε_C` against the planned path itself; `None` for setpoints given directly.
