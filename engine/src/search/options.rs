@@ -388,7 +388,7 @@ impl Default for SearchOptions {
             anchor_steps: 100,
             reconcile: false,
             evaluator: EvaluatorKind::Auto,
-            objective: Objective::Path,
+            objective: Objective::default(),
             approximation_steps: 4,
         }
     }
