@@ -9,6 +9,7 @@
 # phases, the calibration's evaluations, REF with K* and OGA, the segments (independent,
 # anchored, inner) and the samples searched again, the search's cost per step, and the windows of
 # 1 000 samples where OGA loses most against REF (sums of |ε_C| over their cutting samples).
+# SCHEDULE=file.json (or .csv) writes the schedule, REPORT=file the JSON report, JOB=file the job.
 # Usage: bench/long-part.sh path/to/impeller-7bl-xyzac.ngc
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -40,7 +41,13 @@ with tempfile.TemporaryDirectory() as d:
     json.dump(spec, open(job, "w"))
     t0 = time.time()
     figures = os.path.join(d, "figures.json")
-    r = json.loads(subprocess.check_output([W, "run", job, "--json", "--figures", figures]))
+    keep = ["--schedule", os.environ["SCHEDULE"]] if os.environ.get("SCHEDULE") else []
+    out = subprocess.check_output([W, "run", job, "--json", "--figures", figures] + keep)
+    r = json.loads(out)
+    if os.environ.get("REPORT"):
+        open(os.environ["REPORT"], "wb").write(out)
+    if os.environ.get("JOB"):
+        json.dump(spec, open(os.environ["JOB"], "w"))
     f = json.load(open(figures))
     wall = time.time() - t0
 s, e, c = r["segments"], r["elapsed_s"], r["calibration"] or {}
