@@ -9,11 +9,15 @@
 # phases, the calibration's evaluations, REF with K* and OGA, the segments (independent,
 # anchored, inner) and the samples searched again, the search's cost per step, and the windows of
 # 1 000 samples where OGA loses most against REF (sums of |ε_C| over their cutting samples).
-# SCHEDULE=file.json (or .csv) writes the schedule, REPORT=file the JSON report, JOB=file the job.
+# SCHEDULE=file.json (or .csv) writes the schedule, REPORT=file the JSON report, JOB=file the job
+# (bench/segments.py reads these three, the schedule as .json). Paths are the caller's.
 # Usage: bench/long-part.sh path/to/impeller-7bl-xyzac.ngc
 set -euo pipefail
+program=$(realpath "${1:?give the path of impeller-7bl-xyzac.ngc}")
+for v in SCHEDULE REPORT JOB; do
+  if [ -n "${!v:-}" ]; then export "$v=$(realpath -m "${!v}")"; fi
+done
 cd "$(dirname "$0")/.."
-program=${1:?give the path of impeller-7bl-xyzac.ngc}
 cargo build --release -p oga-worker >/dev/null
 python3 - "$program" <<'PY'
 import json, os, subprocess, sys, tempfile, time

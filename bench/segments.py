@@ -3,7 +3,7 @@ robust-schedules issue: where does one search lose against another?). Each sched
 with `oga-worker simulate --schedule --trace` on the job with objective `path`, and so is its
 K* held (the same rows with K*'s gains), so every figure is against the path whatever objective
 the schedule was searched with. Give two runs of `bench/long-part.sh` with SCHEDULE=, REPORT= and
-JOB= set (A first), on the same part and segment plan:
+JOB= set (A first; the schedules as .json), on the same part and segment plan:
 
   SCHEDULE=a.json REPORT=a-report.json JOB=a-job.json bash bench/long-part.sh impeller.ngc
   OBJECTIVE=chords SCHEDULE=b.json REPORT=b-report.json bash bench/long-part.sh impeller.ngc
@@ -43,13 +43,14 @@ def replay(tmp, k_star, schedule, held):
     return [v for v, _ in out], [k for _, k in out]
 
 
+runs = []
 with tempfile.TemporaryDirectory() as tmp:
-    runs = []
     for report, schedule in ((reports[0], schedule_a), (reports[1], schedule_b)):
         k_star = report["reference_gains"]
-        ref, cutting = replay(tmp, k_star, schedule, True)
+        ref, flags = replay(tmp, k_star, schedule, True)
         oga, _ = replay(tmp, k_star, schedule, False)
         runs.append((ref, oga))
+cutting = flags  # the same job, so the same cutting samples in every replay
 
 
 def mean(values, a, b):
