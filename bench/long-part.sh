@@ -47,13 +47,13 @@ with tempfile.TemporaryDirectory() as d:
     figures = os.path.join(d, "figures.json")
     keep = ["--schedule", os.environ["SCHEDULE"]] if os.environ.get("SCHEDULE") else []
     out = subprocess.check_output([W, "run", job, "--json", "--figures", figures] + keep)
-    r = json.loads(out)
-    if os.environ.get("REPORT"):
-        open(os.environ["REPORT"], "wb").write(out)
-    if os.environ.get("JOB"):
-        json.dump(spec, open(os.environ["JOB"], "w"))
-    f = json.load(open(figures))
     wall = time.time() - t0
+    r = json.loads(out)
+    f = json.load(open(figures))
+if os.environ.get("REPORT"):
+    open(os.environ["REPORT"], "wb").write(out)
+if os.environ.get("JOB"):
+    json.dump(spec, open(os.environ["JOB"], "w"))
 s, e, c = r["segments"], r["elapsed_s"], r["calibration"] or {}
 steps = r["search"]["steps"]
 print(f"{r['trajectory']['samples']} samples ({r['trajectory']['cutting_samples']} cutting), case {spec['search']['case']}, "

@@ -53,14 +53,22 @@ with tempfile.TemporaryDirectory() as tmp:
 cutting = flags  # the same job, so the same cutting samples in every replay
 
 
-def mean(values, a, b):
-    ks = [k for k in range(a, b) if cutting[k]]
-    return sum(values[k] for k in ks) / max(len(ks), 1), len(ks)
+def cutting_in(a, b):
+    """The cutting samples of `a … b`."""
+    return [k for k in range(a, b) if cutting[k]]
 
 
-n = len(cutting)
+def mean(values, ks):
+    return sum(values[k] for k in ks) / max(len(ks), 1)
+
+
+def kept(segment):
+    return {True: "K* held", False: "search", None: "–"}[(segment.get("safeguard") or {}).get("fell_back")]
+
+
+whole = cutting_in(0, len(cutting))
 for name, report, (ref, oga) in zip("AB", reports, runs):
-    r, o = mean(ref, 0, n)[0], mean(oga, 0, n)[0]
+    r, o = mean(ref, whole), mean(oga, whole)
     print(f"{name} ({report['search']['objective']}): K* {json.dumps(report['reference_gains'])}; "
           f"against the path REF {r:.4f} → OGA {o:.4f} µm, {100 * (1 - o / r):.2f} %")
 segments = [s["per_segment"] for s in (reports[0]["segments"], reports[1]["segments"])]
@@ -69,10 +77,10 @@ if [(s["start"], s["end"]) for s in segments[0]] != [(s["start"], s["end"]) for 
 rows = []
 for sa, sb in zip(*segments):
     a, b = sa["start"], sa["end"]
-    (ref_a, m), (oga_a, _) = mean(runs[0][0], a, b), mean(runs[0][1], a, b)
-    (ref_b, _), (oga_b, _) = mean(runs[1][0], a, b), mean(runs[1][1], a, b)
-    held = lambda s: {True: "K* held", False: "search", None: "–"}[(s.get("safeguard") or {}).get("fell_back")]
-    rows.append(((oga_a - oga_b) * m / 1000.0, sa["index"], a, b, m, ref_a, oga_a, ref_b, oga_b, sa["boundary"], held(sa), held(sb)))
+    ks = cutting_in(a, b)
+    ref_a, oga_a, ref_b, oga_b = (mean(v, ks) for v in (*runs[0], *runs[1]))
+    m = len(ks)
+    rows.append(((oga_a - oga_b) * m / 1000.0, sa["index"], a, b, m, ref_a, oga_a, ref_b, oga_b, sa["boundary"], kept(sa), kept(sb)))
 worse = [r for r in rows if r[0] > 0]
 print(f"A worse than B in {len(worse)} of {len(rows)} segments by {sum(r[0] for r in worse):.3f} mm·samples, "
       f"better in {sum(1 for r in rows if r[0] < 0)} by {-sum(r[0] for r in rows if r[0] < 0):.3f}")
