@@ -3,7 +3,8 @@
 # see bench/impeller.sh) planned with the default path tolerance, ball end r 3 mm, case CASE
 # (default kf) with all five axes tuned, preset PRESET (default paper), horizon HORIZON (default
 # 75: the default 25 diverges on this part, docs/design/long-parts.md), calibrated K*, on every
-# core (`oga-worker run`), ε_C against OBJECTIVE (default: the job's, `path`; or `chords`).
+# core (`oga-worker run`), ε_C against OBJECTIVE (default: the job's, `path`; or `chords`);
+# MEMBERS=kf,kf_chords names the portfolio's searches (with PRESET=extended or robust).
 # FIRST=n keeps the first n program lines; ANCHOR_EVERY, ANCHOR_STEPS and SEGMENT_STEPS set the seams
 # (search options anchor_every, anchor_steps, segment_steps; default: the job's). Prints the wall time and its
 # phases, the calibration's evaluations, REF with K* and OGA, the segments (independent,
@@ -36,6 +37,8 @@ spec["search"].update({
 })
 if os.environ.get("OBJECTIVE"):
     spec["search"]["objective"] = os.environ["OBJECTIVE"]
+if os.environ.get("MEMBERS"):
+    spec["search"]["members"] = os.environ["MEMBERS"].split(",")
 for option in ("anchor_every", "anchor_steps", "segment_steps"):
     if os.environ.get(option.upper()):
         spec["search"][option] = int(os.environ[option.upper()])
@@ -67,6 +70,12 @@ print(f"segments {s['count']}: {s['independent_boundaries']} independent, {s.get
       f"(residual {s.get('max_anchored_residual_nm')} nm), {s['inner_seams']} inner; {s['seam_steps']} of {steps} samples "
       f"searched again ({100 * s['seam_steps'] / max(steps, 1):.1f} %); {s.get('fallbacks', 0)} of "
       f"{s.get('safeguarded', 0)} whole pieces keep K* held (the search lost on them)")
+kept = {}
+for p in s.get("per_segment", []):
+    if p.get("member"):
+        kept[p["member"]] = kept.get(p["member"], 0) + 1
+if kept:
+    print("pieces kept per search: " + ", ".join(f"{m} {n}" for m, n in kept.items()))
 h = r.get("held_out")
 if h:
     print(f"held out on {len(h['cases'])} models: worst {h['worst_pct']:.2f} % ({h['worst_variant']}), "

@@ -157,9 +157,15 @@ pub struct SearchMetrics {
     #[schema(value_type = String)]
     pub preset: Preset,
     /// Searches run per segment: with `extended`, 5 for `both` (`both`, `kf`, `kp`,
-    /// `kf_coarse`, `kp_coarse`) and 2 for `kp` or `kf` (with `levels` and `coarse_levels`);
-    /// with `paper`, 1.
+    /// `kf_coarse`, `kp_coarse`) and 2 for `kp` or `kf` (with `levels` and `coarse_levels`),
+    /// unless the job names its `members`; with `paper`, 1.
     pub searches_per_segment: usize,
+    /// With a portfolio: its searches, in order of preference on a tie; empty with one search
+    /// per segment. Reports from before the field leave it out, and their portfolio was the
+    /// preset's.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    #[schema(value_type = Vec<String>)]
+    pub members: Vec<Member>,
     #[schema(value_type = Vec<String>)]
     pub tuned_axes: Vec<Axis>,
     /// The evaluator that ran for the job's own case (`auto` resolved): `separable`,
@@ -532,13 +538,16 @@ impl std::fmt::Display for Report {
 }
 
 impl Report {
-    /// With several searches per segment: how many pieces kept each search, in the preset's
+    /// With several searches per segment: how many pieces kept each search, in the portfolio's
     /// member order; empty with one search per segment.
     pub fn kept_per_search(&self) -> Vec<(Member, usize)> {
         let pieces = &self.segments.per_segment;
-        self.search
-            .preset
-            .members(self.search.case)
+        let members = if self.search.members.is_empty() {
+            self.search.preset.members(self.search.case)
+        } else {
+            self.search.members.iter().copied().map(Some).collect()
+        };
+        members
             .into_iter()
             .flatten()
             .map(|m| (m, pieces.iter().filter(|s| s.member == Some(m)).count()))

@@ -84,6 +84,22 @@ fn each_bad_field_gets_its_own_error() {
         ("unknown case", "search.case", |v| {
             v["search"]["case"] = json!("all")
         }),
+        ("an unknown portfolio member", "search.members[1]", |v| {
+            v["search"]["members"] = json!(["kf", "kf_fine"])
+        }),
+        ("members with preset paper", "search.members", |v| {
+            v["search"]["preset"] = json!("paper");
+            v["search"]["members"] = json!(["kf", "kf_chords"])
+        }),
+        ("no members", "search.members", |v| {
+            v["search"]["members"] = json!([])
+        }),
+        ("a member named twice", "search.members[2]", |v| {
+            v["search"]["members"] = json!(["kf", "kf_chords", "kf"])
+        }),
+        ("a member of another case", "search.members[1]", |v| {
+            v["search"]["members"] = json!(["kf", "kp_chords"])
+        }),
         (
             "too many approximation steps",
             "search.approximation_steps",

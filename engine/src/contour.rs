@@ -279,6 +279,20 @@ impl ReferencePath {
         self
     }
 
+    /// This path with `ε_C` measured against the 6 ms polyline of its contact points again,
+    /// as [`ReferencePath::new`] built it.
+    pub fn against_chords(&self) -> ReferencePath {
+        ReferencePath {
+            cl: self.cl.clone(),
+            u: self.u.clone(),
+            f: self.f.clone(),
+            n: self.n.clone(),
+            cc: self.cc.clone(),
+            s_mm: self.s_mm.clone(),
+            measured: None,
+        }
+    }
+
     /// Whether `ε_C` is measured against a path finer than the samples.
     pub fn is_measured_against_path(&self) -> bool {
         self.measured.is_some()

@@ -12,8 +12,10 @@ use crate::error::FieldError;
 use crate::kinematics::Joints;
 use crate::plan::PlannedTrajectory;
 use crate::profile::MachineProfile;
+use crate::search::Objective;
 use crate::tool::Tool;
 use serde::{Deserialize, Serialize};
+use std::borrow::Cow;
 use std::ops::Range;
 
 /// Samples at rest appended after the planned motion so the drives settle inside the run.
@@ -165,6 +167,25 @@ impl Machine {
         );
         self.reference = self.reference.measured_against(&dense);
         self
+    }
+
+    /// What a search measures `ε_C` against, as `objective` names it: this machine, or a copy of
+    /// it measured against the 6 ms chords where `objective` is `chords` and this machine
+    /// measures against the path (a portfolio's `…_chords` members). Setpoints given directly
+    /// have no path, so a machine without one serves both.
+    pub fn measuring(&self, objective: Objective) -> Cow<'_, Machine> {
+        if objective == Objective::Chords && self.reference.is_measured_against_path() {
+            Cow::Owned(Machine {
+                profile: self.profile.clone(),
+                drives: self.drives,
+                tool: self.tool,
+                window: self.window,
+                trajectory: self.trajectory.clone(),
+                reference: self.reference.against_chords(),
+            })
+        } else {
+            Cow::Borrowed(self)
+        }
     }
 
     /// Every drive at rest at the first setpoint.

@@ -265,7 +265,7 @@ fn the_extended_preset_plans_each_piece_once_per_search_with_consecutive_indices
     let paper = plan_segments(&m.trajectory, &plan_options());
     let extended = plan_segments(&m.trajectory, &SearchOptions::default());
     assert_eq!(SearchOptions::default().preset, Preset::Extended);
-    let n = Member::ALL.len();
+    let n = Member::BOTH_PORTFOLIO.len();
     assert_eq!(extended.len(), n * paper.len());
     for (i, s) in extended.iter().enumerate() {
         let piece = paper[i / n];
@@ -274,7 +274,7 @@ fn the_extended_preset_plans_each_piece_once_per_search_with_consecutive_indices
             (s.start, s.end, s.warmup, s.boundary),
             (piece.start, piece.end, piece.warmup, piece.boundary)
         );
-        assert_eq!(s.member, Some(Member::ALL[i % n]));
+        assert_eq!(s.member, Some(Member::BOTH_PORTFOLIO[i % n]));
     }
     // kp and kf: the case with `levels` and with `coarse_levels`.
     for (case, members) in [

@@ -100,7 +100,10 @@ fn extended_both_is_never_worse_than_kp_or_kf_on_wave() {
             "{name}: extended both {e} µm, kp {kp}, kf {kf}, paper's both {paper}"
         );
         assert_eq!(extended.oga.violations, 0, "{name}");
-        assert_eq!(extended.search.searches_per_segment, Member::ALL.len());
+        assert_eq!(
+            extended.search.searches_per_segment,
+            Member::BOTH_PORTFOLIO.len()
+        );
         for s in &extended.segments.per_segment {
             let kept = s.member.expect("every segment names the search kept");
             let best = s
@@ -111,7 +114,7 @@ fn extended_both_is_never_worse_than_kp_or_kf_on_wave() {
             let members: Vec<Member> = s.searches.iter().map(|m| m.member).collect();
             assert_eq!(
                 members,
-                Member::ALL,
+                Member::BOTH_PORTFOLIO,
                 "{name}: every search, in member order"
             );
             assert_eq!(kept, best.member, "{name}: the lowest error is kept");

@@ -200,14 +200,15 @@ impl Problem {
         self
     }
 
-    /// The problem of one search of a portfolio ([`super::options::Preset::members`]): the
-    /// member's case and candidate changes (with `levels`, the changes of `both` whose other
-    /// level is 0, in the same order), the same restart point, unmasked, so a gain the member
+    /// The problem of one search of a portfolio ([`SearchOptions::members`]): the member's
+    /// case, candidate changes (with `levels`, the changes of `both` whose other level is 0, in
+    /// the same order) and objective, the same restart point, unmasked, so a gain the member
     /// does not tune stays at the restart point's value. `None` is the problem itself.
     pub fn member(&self, member: Option<Member>) -> Problem {
         let mut p = self.clone();
         if let Some(m) = member {
             p.options.case = m.case();
+            p.options.objective = m.objective(&self.options);
             p.candidates = Candidates::new(m.case(), m.levels(&self.options));
         }
         p

@@ -219,7 +219,7 @@ impl Preset {
     pub fn members(self, case: Case) -> Vec<Option<Member>> {
         let members: &[Member] = match (self, case) {
             (Preset::Paper, _) => return vec![None],
-            (Preset::Extended | Preset::Robust, Case::Both) => &Member::ALL,
+            (Preset::Extended | Preset::Robust, Case::Both) => &Member::BOTH_PORTFOLIO,
             (Preset::Extended | Preset::Robust, Case::Kf) => &[Member::Kf, Member::KfCoarse],
             (Preset::Extended | Preset::Robust, Case::Kp) => &[Member::Kp, Member::KpCoarse],
         };
@@ -227,8 +227,9 @@ impl Preset {
     }
 }
 
-/// One search of a portfolio ([`Preset::members`]): the gains it tunes and the candidate
-/// changes it tries.
+/// One search of a portfolio ([`SearchOptions::members`]): the gains it tunes, the candidate
+/// changes it tries, and what it measures `ε_C` against while it searches. Whatever it searched
+/// against, the portfolio keeps a piece's search by its error against the job's `objective`.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum Member {
@@ -242,11 +243,17 @@ pub enum Member {
     KfCoarse,
     /// `KP` alone, `coarse_levels` (multi-rate).
     KpCoarse,
+    /// Both gains, `levels`, searched against the chords (`objective: chords`).
+    BothChords,
+    /// `KF` alone, `levels`, searched against the chords.
+    KfChords,
+    /// `KP` alone, `levels`, searched against the chords.
+    KpChords,
 }
 
 impl Member {
-    /// Every member, in order of preference on a tie.
-    pub const ALL: [Member; 5] = [
+    /// The default portfolio of `both` ([`Preset::members`]), in order of preference on a tie.
+    pub const BOTH_PORTFOLIO: [Member; 5] = [
         Member::Both,
         Member::Kf,
         Member::Kp,
@@ -254,20 +261,41 @@ impl Member {
         Member::KpCoarse,
     ];
 
+    /// Every member.
+    pub const ALL: [Member; 8] = [
+        Member::Both,
+        Member::Kf,
+        Member::Kp,
+        Member::KfCoarse,
+        Member::KpCoarse,
+        Member::BothChords,
+        Member::KfChords,
+        Member::KpChords,
+    ];
+
     /// The gains the member tunes.
     pub fn case(self) -> Case {
         match self {
-            Member::Both => Case::Both,
-            Member::Kf | Member::KfCoarse => Case::Kf,
-            Member::Kp | Member::KpCoarse => Case::Kp,
+            Member::Both | Member::BothChords => Case::Both,
+            Member::Kf | Member::KfCoarse | Member::KfChords => Case::Kf,
+            Member::Kp | Member::KpCoarse | Member::KpChords => Case::Kp,
         }
     }
 
     /// The candidate changes the member tries, in steps of `δ0`.
     pub fn levels(self, options: &SearchOptions) -> &[i32] {
         match self {
-            Member::Both | Member::Kf | Member::Kp => &options.levels,
             Member::KfCoarse | Member::KpCoarse => &options.coarse_levels,
+            _ => &options.levels,
+        }
+    }
+
+    /// What the member's search measures `ε_C` against: the chords for the `…_chords`
+    /// members, else the job's `objective`.
+    pub fn objective(self, options: &SearchOptions) -> Objective {
+        match self {
+            Member::BothChords | Member::KfChords | Member::KpChords => Objective::Chords,
+            _ => options.objective,
         }
     }
 
@@ -278,6 +306,9 @@ impl Member {
             Member::Kp => "kp",
             Member::KfCoarse => "kf_coarse",
             Member::KpCoarse => "kp_coarse",
+            Member::BothChords => "both_chords",
+            Member::KfChords => "kf_chords",
+            Member::KpChords => "kp_chords",
         }
     }
 
@@ -285,7 +316,15 @@ impl Member {
     pub fn from_name(name: &str) -> Option<Member> {
         Member::ALL.into_iter().find(|m| m.name() == name)
     }
+
+    /// Whether a job of `case` may run this member: it tunes no gain the case leaves at `K*`.
+    pub fn fits(self, case: Case) -> bool {
+        case == Case::Both || self.case() == case
+    }
 }
+
+/// Most searches a portfolio given by `members` may name.
+pub const MAX_MEMBERS: usize = 8;
 
 /// Largest horizon `N` accepted, samples.
 pub const MAX_HORIZON: usize = 100;
@@ -303,6 +342,10 @@ pub struct SearchOptions {
     /// `paper` (Eq. 21 alone), `extended` (the best of several searches per segment) or
     /// `robust` (`extended` scored on training models too); see [`Preset`].
     pub preset: Preset,
+    /// The searches of the portfolio of `preset: extended` or `robust`, in order of preference
+    /// on a tie, instead of the preset's own ([`Preset::members`]); each tunes only gains of the
+    /// job's `case`, and each is named once; 1 … [`MAX_MEMBERS`]. `None`: the preset's.
+    pub members: Option<Vec<Member>>,
     /// Tuned axes; by default the axes that move while cutting.
     pub axes: Option<Vec<Axis>>,
     /// Horizon `N`, IPO samples (Eq. 15); 1 … 100.
@@ -370,6 +413,7 @@ impl Default for SearchOptions {
         SearchOptions {
             case: Case::Both,
             preset: Preset::Extended,
+            members: None,
             axes: None,
             horizon: 25,
             delta0: 0.001,
@@ -395,6 +439,17 @@ impl Default for SearchOptions {
 }
 
 impl SearchOptions {
+    /// The searches each segment runs ([`Preset::members`], or `members` where the job names
+    /// them); `[None]`: the job's own search alone.
+    pub fn members(&self) -> Vec<Option<Member>> {
+        match (&self.members, self.preset) {
+            (Some(members), Preset::Extended | Preset::Robust) => {
+                members.iter().copied().map(Some).collect()
+            }
+            _ => self.preset.members(self.case),
+        }
+    }
+
     /// Pre-pass runs of `restart: prepass` (see [`SearchOptions::prepass_runs`]).
     pub fn prepass_runs(&self) -> usize {
         self.prepass_runs.unwrap_or(match self.case {
@@ -516,6 +571,9 @@ impl SearchOptions {
                  separable, coordinate or surrogate",
             ));
         }
+        if let Some(members) = &self.members {
+            validate_members(members, self.case, self.preset)?;
+        }
         if let Some(axes) = &self.axes {
             if axes.is_empty() {
                 return Err(FieldError::new("axes", "name at least one axis to tune"));
@@ -538,6 +596,41 @@ pub fn combinations_over_limit(combos: usize) -> String {
         "{combos} combinations per step exceed the exact evaluators' limit {MAX_COMBINATIONS}; \
          use `evaluator: auto`, `surrogate` or `coordinate` (approximate, its gap to the exact search measured)"
     )
+}
+
+/// A portfolio named by the job: 1 … [`MAX_MEMBERS`] distinct members, each of the job's case,
+/// with a preset that runs a portfolio.
+fn validate_members(members: &[Member], case: Case, preset: Preset) -> Result<(), FieldError> {
+    if preset == Preset::Paper {
+        return Err(FieldError::new(
+            "members",
+            "preset paper runs one search per segment; name members with preset extended or robust",
+        ));
+    }
+    if members.is_empty() || members.len() > MAX_MEMBERS {
+        return Err(FieldError::new(
+            "members",
+            format!("needs 1 … {MAX_MEMBERS} searches, got {}", members.len()),
+        ));
+    }
+    if let Some(i) = (1..members.len()).find(|&i| members[..i].contains(&members[i])) {
+        return Err(FieldError::new(
+            format!("members[{i}]"),
+            format!("`{}` is named twice", members[i].name()),
+        ));
+    }
+    if let Some(i) = members.iter().position(|m| !m.fits(case)) {
+        return Err(FieldError::new(
+            format!("members[{i}]"),
+            format!(
+                "`{}` tunes {} but the job's case is {}",
+                members[i].name(),
+                members[i].case().name(),
+                case.name()
+            ),
+        ));
+    }
+    Ok(())
 }
 
 /// A set of candidate changes: 1 … `MAX_LEVELS` strictly increasing levels in −100 … 100, 0

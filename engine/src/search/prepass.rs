@@ -266,8 +266,7 @@ pub fn prepass_searches(options: &SearchOptions) -> Vec<Option<Member>> {
         return Vec::new();
     }
     let searches: Vec<Option<Member>> = options
-        .preset
-        .members(options.case)
+        .members()
         .into_iter()
         .filter(Option::is_some)
         .collect();

@@ -169,7 +169,7 @@ pub fn plan_segments(trajectory: &Trajectory, options: &SearchOptions) -> Vec<Se
             }
         }
     }
-    let members = options.preset.members(options.case);
+    let members = options.members();
     pieces
         .into_iter()
         .filter(|p| p.1 > p.0)
@@ -276,9 +276,12 @@ impl SegmentResult {
     }
 }
 
-/// A segment being searched.
+/// A segment being searched, on the machine its problem's objective measures against
+/// ([`Machine::measuring`]): a portfolio's `…_chords` member searches against the chords, and
+/// everything after the search (its error, the safeguard, the choice, the hand-over) measures
+/// its schedule against the job's objective.
 pub struct SegmentRun<'a> {
-    machine: &'a Machine,
+    machine: Cow<'a, Machine>,
     /// Borrowed from the caller, or owned where the hand-over searches a portfolio member's
     /// segment again (the member's problem exists only for that search).
     problem: Cow<'a, Problem>,
@@ -300,11 +303,12 @@ impl<'a> SegmentRun<'a> {
         segment: SegmentSpec,
         state: SearchState,
     ) -> Self {
+        let problem = problem.into();
         let start_state = (state.k == segment.start).then_some(state);
         let steps = segment.end - segment.origin();
         SegmentRun {
-            machine,
-            problem: problem.into(),
+            machine: machine.measuring(problem.options().objective),
+            problem,
             cp: Checkpoint {
                 segment,
                 state,
@@ -368,7 +372,7 @@ impl<'a> SegmentRun<'a> {
             }
         }
         Ok(SegmentRun {
-            machine,
+            machine: machine.measuring(problem.options().objective),
             problem,
             cp: checkpoint,
         })
@@ -396,7 +400,7 @@ impl<'a> SegmentRun<'a> {
     /// Whether the next step searches ([`searches_at`]), or returns towards the restart point.
     pub fn searches_next(&self) -> bool {
         searches_at(
-            self.machine,
+            &self.machine,
             &self.problem,
             &self.cp.segment,
             self.cp.state.k,
@@ -409,9 +413,9 @@ impl<'a> SegmentRun<'a> {
             return None;
         }
         let outcome = if self.searches_next() {
-            evaluator.evaluate(self.machine, &self.problem, &self.cp.state)
+            evaluator.evaluate(&self.machine, &self.problem, &self.cp.state)
         } else {
-            return_step(self.machine, &self.problem, &self.cp.state)
+            return_step(&self.machine, &self.problem, &self.cp.state)
         };
         let state = &mut self.cp.state;
         for axis in Axis::ALL {

@@ -104,7 +104,8 @@ pub(super) fn build(
         search: SearchMetrics {
             case: o.case,
             preset: o.preset,
-            searches_per_segment: o.preset.members(o.case).len(),
+            searches_per_segment: o.members().len(),
+            members: o.members().into_iter().flatten().collect(),
             tuned_axes: prepared.problem.tuned().to_vec(),
             evaluator: evaluator_kind(&prepared.problem),
             // As measured: setpoints given directly keep the chords whatever the option says.
