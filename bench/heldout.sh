@@ -5,7 +5,8 @@
 # model (the independent simulator first), REF and OGA in µm, and the wall time.
 # Usage: [PRESETS="paper extended robust"] [CASES="kf both"] bench/heldout.sh [part ...]
 #        parts: wave1 wave10 cone1 (default: all three); PRESETS: the search presets side by
-#        side (default: the job's default); CASES (default: kf both)
+#        side (default: the job's default); CASES (default: kf both); MEMBERS_KF, MEMBERS_BOTH:
+#        the portfolio of that case (search.members, comma-separated; default: the preset's)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 cargo build --release -q -p oga-worker
@@ -25,19 +26,22 @@ for part in ${parts[*]}; do
   for c in ${CASES:-kf both}; do
   for preset in ${presets[*]}; do
     python3 - "$tmp/part.json" "$tmp/job.json" "$c" "$preset" <<'PY'
-import json, sys
+import json, os, sys
 src, dst, case, preset = sys.argv[1:]
 s = json.load(open(src))
 s["search"]["case"] = case
 if preset != "default":
     s["search"]["preset"] = preset
+members = os.environ.get("MEMBERS_" + case.upper())
+if members:
+    s["search"]["members"] = members.split(",")
 json.dump(s, open(dst, "w"))
 PY
     start=$(date +%s.%N)
     $W run "$tmp/job.json" --json > "$tmp/r.json"
     end=$(date +%s.%N)
     python3 - "$tmp/r.json" "$part" "$c" "$start" "$end" <<'PY'
-import json, sys
+import json, os, sys
 r = json.load(open(sys.argv[1]))
 part, case, t0, t1 = sys.argv[2], sys.argv[3], float(sys.argv[4]), float(sys.argv[5])
 h = r["held_out"]
@@ -48,7 +52,10 @@ if any(c.get("floor_um") is None for c in h["cases"]) or h.get("worst_share_of_p
 lm = max(h["cases"], key=lambda c: c["floor_um"])
 p = h["worst_share_of_possible"]
 ceiling = 100.0 * (1.0 - lm["floor_um"] / lm["ref_mean_abs_um"])
-print(f"| {part} | {case} | {r['search']['preset']} | {r['ref']['mean_abs_um']:.3f} → {r['oga']['mean_abs_um']:.3f} µm, "
+preset = r['search']['preset']
+if os.environ.get("MEMBERS_" + case.upper()):
+    preset += " (" + ", ".join(r["search"]["members"]) + ")"
+print(f"| {part} | {case} | {preset} | {r['ref']['mean_abs_um']:.3f} → {r['oga']['mean_abs_um']:.3f} µm, "
       f"{h['nominal_pct']:.2f} % | {first['ref_mean_abs_um']:.3f} → {first['oga_mean_abs_um']:.3f} µm, "
       f"{first['improvement_pct']:.2f} % | {h['worst_pct']:.2f} % ({h['worst_variant']}) | "
       f"{h['median_pct']:.2f} % | {lm['floor_um']:.3f} µm, {ceiling:.2f} %, "

@@ -242,10 +242,11 @@ pub struct Accepted {
 /// task's remaining seconds, `Heartbeat::remaining_s`. 11: a robustness task also replays the
 /// schedule on the last held-out models, `oga_engine::heldout::TASK_HELD_OUT_FROM` on, and the
 /// verify task beside it on the first ones, `VerifyArtifact::held_out_part`; the server joins
-/// the two).
+/// the two. 12: a job's `search.members`, and the portfolio members `both_chords`, `kf_chords`
+/// and `kp_chords` that a lease's segment or pre-pass may name).
 /// A server leases work only to workers of its own protocol, so a worker of another version
 /// is told so at its claim instead of taking a lease it cannot run.
-pub const WORKER_PROTOCOL: u32 = 11;
+pub const WORKER_PROTOCOL: u32 = 12;
 
 /// `POST /v1/leases`: a worker asks for work.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
@@ -264,7 +265,7 @@ pub struct ClaimRequest {
     /// The worker's [`WORKER_PROTOCOL`]; it must be the server's. Absent (a worker from before
     /// protocols) reads as 0 and is refused like any other.
     #[serde(default)]
-    #[schema(required = true, minimum = 11, maximum = 11)]
+    #[schema(required = true, minimum = 12, maximum = 12)]
     pub protocol: u32,
     /// Names this claim (1–64 letters, digits or `-`). A worker that gets no answer sends the
     /// claim again with the same key, and is answered with the lease that claim already

@@ -151,3 +151,33 @@ fn the_coarse_search_lets_kp_climb_further_than_the_paper_search_on_wave() {
     assert!(e < 0.5 * p, "extended kp {e} µm vs the paper's kp {p}");
     assert_eq!(extended.oga.violations, 0);
 }
+
+#[test]
+fn a_jobs_own_members_replace_the_presets_and_the_report_names_them() {
+    let mut spec = example_wave(1);
+    spec.reference_gains = Some(calibrated_gains());
+    spec.search.case = Case::Kf;
+    spec.search.members = Some(vec![Member::KfChords, Member::Kf]);
+    let o = run(&spec);
+    let r = &o.report;
+    assert_eq!(r.search.searches_per_segment, 2);
+    assert_eq!(r.search.members, [Member::KfChords, Member::Kf]);
+    assert_eq!(r.search.objective, Objective::Path);
+    for s in &r.segments.per_segment {
+        let members: Vec<Member> = s.searches.iter().map(|m| m.member).collect();
+        assert_eq!(members, [Member::KfChords, Member::Kf], "in the job's order");
+        let best = s
+            .searches
+            .iter()
+            .min_by(|a, b| a.mean_abs_um.total_cmp(&b.mean_abs_um))
+            .unwrap();
+        assert_eq!(s.member, Some(best.member), "the lowest error is kept");
+    }
+    let kept: Vec<Member> = r.kept_per_search().into_iter().map(|(m, _)| m).collect();
+    assert_eq!(kept, [Member::KfChords, Member::Kf]);
+    let prepass = o.prepared.prepass.as_ref().expect("restart: prepass");
+    let searched: Vec<Member> = prepass.members.iter().map(|m| m.member).collect();
+    assert_eq!(searched, [Member::KfChords, Member::Kf]);
+    assert!(r.oga.mean_abs_um < r.reference.mean_abs_um, "{r}");
+    assert_eq!(r.oga.violations, 0);
+}
