@@ -165,7 +165,11 @@ fn a_jobs_own_members_replace_the_presets_and_the_report_names_them() {
     assert_eq!(r.search.objective, Objective::Path);
     for s in &r.segments.per_segment {
         let members: Vec<Member> = s.searches.iter().map(|m| m.member).collect();
-        assert_eq!(members, [Member::KfChords, Member::Kf], "in the job's order");
+        assert_eq!(
+            members,
+            [Member::KfChords, Member::Kf],
+            "in the job's order"
+        );
         let best = s
             .searches
             .iter()
