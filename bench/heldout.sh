@@ -5,8 +5,9 @@
 # model (the independent simulator first), REF and OGA in µm, and the wall time.
 # Usage: [PRESETS="paper extended robust"] [CASES="kf both"] bench/heldout.sh [part ...]
 #        parts: wave1 wave10 cone1 (default: all three); PRESETS: the search presets side by
-#        side (default: the job's default); CASES (default: kf both); MEMBERS_KF, MEMBERS_BOTH:
-#        the portfolio of that case (search.members, comma-separated; default: the preset's)
+#        side (default: the job's default); CASES (default: kf both); MEMBERS_KP, MEMBERS_KF,
+#        MEMBERS_BOTH: the portfolio of that case (search.members, comma-separated; default: the
+#        preset's; not with `paper`, which runs one search)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 cargo build --release -q -p oga-worker
@@ -33,7 +34,7 @@ s["search"]["case"] = case
 if preset != "default":
     s["search"]["preset"] = preset
 members = os.environ.get("MEMBERS_" + case.upper())
-if members:
+if members and s["search"].get("preset", "extended") != "paper":
     s["search"]["members"] = members.split(",")
 json.dump(s, open(dst, "w"))
 PY
@@ -53,7 +54,7 @@ lm = max(h["cases"], key=lambda c: c["floor_um"])
 p = h["worst_share_of_possible"]
 ceiling = 100.0 * (1.0 - lm["floor_um"] / lm["ref_mean_abs_um"])
 preset = r['search']['preset']
-if os.environ.get("MEMBERS_" + case.upper()):
+if r["search"].get("members") and os.environ.get("MEMBERS_" + case.upper()):
     preset += " (" + ", ".join(r["search"]["members"]) + ")"
 print(f"| {part} | {case} | {preset} | {r['ref']['mean_abs_um']:.3f} → {r['oga']['mean_abs_um']:.3f} µm, "
       f"{h['nominal_pct']:.2f} % | {first['ref_mean_abs_um']:.3f} → {first['oga_mean_abs_um']:.3f} µm, "

@@ -23,11 +23,12 @@ def job_spec(worker_bin, part):
     """The job spec of a benchmark PART: `waveN` (`wave --passes N`, calibrated K*, case kf), or
     the path of a G-code program (LinuxCNC's impeller, say: ball end r 3 mm, case kf, five tuned
     axes, horizon 75, as bench/long-part.sh; FIRST=n keeps its first n lines, CASE=kp|kf|both
-    sets the case, kf unless given)."""
+    sets the case, kf unless given). Either part: MEMBERS=kf,kf_chords names the portfolio's
+    searches, with PRESET=extended (the program's preset is paper unless given)."""
     if part.startswith("wave"):
         spec = json.loads(subprocess.check_output([worker_bin, "example", "wave", "--passes", part[4:]]))
         spec["search"]["case"] = "kf"
-        return spec
+        return with_portfolio(spec)
     text = open(part).read()
     if os.environ.get("FIRST"):
         text = "\n".join(text.splitlines()[: int(os.environ["FIRST"])]) + "\n"
@@ -35,6 +36,15 @@ def job_spec(worker_bin, part):
     spec["tool"] = {"torus_radius_mm": 0.0, "tube_radius_mm": 3.0}
     spec["search"].update({"case": os.environ.get("CASE", "kf"), "preset": "paper", "axes": ["x", "y", "z", "a", "c"], "horizon": 75})
     spec["trajectory"] = {"program": {"format": "gcode", "text": text}}
+    return with_portfolio(spec)
+
+
+def with_portfolio(spec):
+    """`spec` with the PRESET and MEMBERS of the environment, where given."""
+    if os.environ.get("PRESET"):
+        spec["search"]["preset"] = os.environ["PRESET"]
+    if os.environ.get("MEMBERS"):
+        spec["search"]["members"] = os.environ["MEMBERS"].split(",")
     return spec
 
 

@@ -160,9 +160,9 @@ pub struct SearchMetrics {
     /// `kf_coarse`, `kp_coarse`) and 2 for `kp` or `kf` (with `levels` and `coarse_levels`),
     /// unless the job names its `members`; with `paper`, 1.
     pub searches_per_segment: usize,
-    /// With a portfolio: its searches, in order of preference on a tie; empty with one search
-    /// per segment. Reports from before the field leave it out, and their portfolio was the
-    /// preset's.
+    /// With a portfolio (`extended`, `robust`): its searches, in order of preference on a tie;
+    /// empty without one (`paper`). Reports from before the field leave it out, and their
+    /// portfolio was the preset's.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     #[schema(value_type = Vec<String>)]
     pub members: Vec<Member>,
@@ -286,8 +286,8 @@ pub struct SegmentReport {
     pub merged: bool,
     pub ref_mean_abs_um: f64,
     pub oga_mean_abs_um: f64,
-    /// With a portfolio: the search kept for this segment (`both`, `kf`, `kp`, `kf_coarse` or
-    /// `kp_coarse`).
+    /// With a portfolio: the search kept for this segment (`both`, `kf`, `kp`, `kf_coarse`,
+    /// `kp_coarse`, `both_chords`, `kf_chords` or `kp_chords`).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     #[schema(value_type = Option<String>)]
     pub member: Option<Member>,

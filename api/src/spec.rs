@@ -398,6 +398,21 @@ impl JobSpec {
             }
         }
         self.search.validate().map_err(|e| e.within("search"))?;
+        if let (TrajectorySpec::Setpoints(_), Some(members)) =
+            (&self.trajectory, &self.search.members)
+        {
+            if let Some(i) = members.iter().position(|m| m.is_chords()) {
+                return Err(FieldError::new(
+                    format!("search.members[{i}]"),
+                    format!(
+                        "`{}` searches against the chords where the job measures against the \
+                         planned path, but setpoints given directly have none; name it without \
+                         `_chords`",
+                        members[i].name()
+                    ),
+                ));
+            }
+        }
         if let Some(gains) = &self.reference_gains {
             for axis in Axis::ALL {
                 if let Some(g) = gains.get(axis) {

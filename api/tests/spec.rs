@@ -101,6 +101,22 @@ fn each_bad_field_gets_its_own_error() {
             v["search"]["members"] = json!(["kf", "kp_chords"])
         }),
         (
+            "a chords member on a job measured against the chords",
+            "search.members[1]",
+            |v| {
+                v["search"]["objective"] = json!("chords");
+                v["search"]["members"] = json!(["kf", "kf_chords"])
+            },
+        ),
+        (
+            "a chords member on setpoints given directly",
+            "search.members[0]",
+            |v| {
+                v["search"]["members"] = json!(["kf_chords", "kf"]);
+                v["trajectory"] = json!({"setpoints": {"samples": [[0,0,0,0,0],[0,0.1,0,0,0]]}})
+            },
+        ),
+        (
             "too many approximation steps",
             "search.approximation_steps",
             |v| v["search"]["approximation_steps"] = json!(201),

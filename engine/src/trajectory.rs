@@ -15,8 +15,8 @@ use crate::profile::MachineProfile;
 use crate::search::Objective;
 use crate::tool::Tool;
 use serde::{Deserialize, Serialize};
-use std::borrow::Cow;
 use std::ops::Range;
+use std::sync::OnceLock;
 
 /// Samples at rest appended after the planned motion so the drives settle inside the run.
 pub const SETTLE_SAMPLES: usize = 25;
@@ -125,7 +125,7 @@ impl Trajectory {
 }
 
 /// A machine ready to simulate one trajectory: drives, tool, reference path, error window.
-#[derive(Clone, Debug)]
+#[derive(Debug)]
 pub struct Machine {
     pub profile: MachineProfile,
     pub drives: PerAxis<DriveParams>,
@@ -133,6 +133,24 @@ pub struct Machine {
     pub window: Window,
     pub trajectory: Trajectory,
     pub reference: ReferencePath,
+    /// This machine measured against the chords, built on first use ([`Machine::measuring`])
+    /// from the fields as they are then; a clone starts without it, so a copy whose drives or
+    /// path are changed builds its own.
+    chords: OnceLock<Box<Machine>>,
+}
+
+impl Clone for Machine {
+    fn clone(&self) -> Self {
+        Machine {
+            profile: self.profile.clone(),
+            drives: self.drives,
+            tool: self.tool,
+            window: self.window,
+            trajectory: self.trajectory.clone(),
+            reference: self.reference.clone(),
+            chords: OnceLock::new(),
+        }
+    }
 }
 
 impl Machine {
@@ -151,6 +169,7 @@ impl Machine {
             window,
             trajectory,
             reference,
+            chords: OnceLock::new(),
         }
     }
 
@@ -166,25 +185,29 @@ impl Machine {
             self.trajectory.len(),
         );
         self.reference = self.reference.measured_against(&dense);
+        self.chords = OnceLock::new();
         self
     }
 
-    /// What a search measures `ε_C` against, as `objective` names it: this machine, or a copy of
-    /// it measured against the 6 ms chords where `objective` is `chords` and this machine
-    /// measures against the path (a portfolio's `…_chords` members). Setpoints given directly
-    /// have no path, so a machine without one serves both.
-    pub fn measuring(&self, objective: Objective) -> Cow<'_, Machine> {
+    /// What a search measures `ε_C` against, as `objective` names it: this machine, or its copy
+    /// measured against the 6 ms chords where `objective` is `chords` and this machine measures
+    /// against the path (a portfolio's `…_chords` members), built on first use and kept.
+    /// Setpoints given directly have no path, so a machine without one serves both.
+    pub fn measuring(&self, objective: Objective) -> &Machine {
         if objective == Objective::Chords && self.reference.is_measured_against_path() {
-            Cow::Owned(Machine {
-                profile: self.profile.clone(),
-                drives: self.drives,
-                tool: self.tool,
-                window: self.window,
-                trajectory: self.trajectory.clone(),
-                reference: self.reference.against_chords(),
+            self.chords.get_or_init(|| {
+                Box::new(Machine {
+                    profile: self.profile.clone(),
+                    drives: self.drives,
+                    tool: self.tool,
+                    window: self.window,
+                    trajectory: self.trajectory.clone(),
+                    reference: self.reference.against_chords(),
+                    chords: OnceLock::new(),
+                })
             })
         } else {
-            Cow::Borrowed(self)
+            self
         }
     }
 

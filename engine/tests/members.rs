@@ -13,7 +13,6 @@ use oga_engine::search::{
 };
 use oga_engine::trajectory::Machine;
 use oga_engine::wave::{self, WaveOptions};
-use std::borrow::Cow;
 use std::sync::OnceLock;
 
 const TUNED: [Axis; 3] = [Axis::Y, Axis::Z, Axis::A];
@@ -99,10 +98,14 @@ fn a_chords_member_searches_as_a_chords_job_would_and_is_kept_by_its_error_again
     assert!(machine.reference.is_measured_against_path());
     let chords = machine.measuring(Objective::Chords);
     assert!(!chords.reference.is_measured_against_path());
-    assert!(matches!(
-        machine.measuring(Objective::Path),
-        Cow::Borrowed(_)
-    ));
+    assert!(std::ptr::eq(machine.measuring(Objective::Path), machine));
+    // Built once and kept: every chords search of the job shares one copy.
+    assert!(std::ptr::eq(machine.measuring(Objective::Chords), chords));
+    // A clone builds its own, from its own fields.
+    let clone = machine.clone();
+    assert!(!std::ptr::eq(clone.measuring(Objective::Chords), chords));
+    // A machine without a path (this copy, or setpoints given directly) measures as itself.
+    assert!(std::ptr::eq(chords.measuring(Objective::Chords), chords));
 
     let options = options();
     let problem = Problem::new(&machine.profile, &options, &TUNED, paper_gains(machine));
@@ -116,7 +119,7 @@ fn a_chords_member_searches_as_a_chords_job_would_and_is_kept_by_its_error_again
     // The chords member's schedule is, bit for bit, the `kf` search on the machine measured
     // against the chords; and not the `kf` search against the path.
     let member = searched(machine, &kf_chords, chords_spec);
-    let on_chords = searched(&chords, &kf, kf_spec);
+    let on_chords = searched(chords, &kf, kf_spec);
     let on_path = searched(machine, &kf, kf_spec);
     assert_eq!(member, on_chords);
     assert_ne!(
@@ -133,7 +136,7 @@ fn a_chords_member_searches_as_a_chords_job_would_and_is_kept_by_its_error_again
         .iter()
         .map(|r| segment_error_um(machine, &problem, r))
         .collect();
-    let on_chords_um = segment_error_um(&chords, &problem, &results[1]);
+    let on_chords_um = segment_error_um(chords, &problem, &results[1]);
     assert_ne!(
         on_path_um[1], on_chords_um,
         "the two measures differ on wave"

@@ -18,7 +18,10 @@ fn a_submitted_job_finishes_with_the_schedule_of_oga_worker_run() {
     let server = TestServer::start(&dir.join("oga.db"), ServerOptions::default());
     let _w1 = TestWorker::start(&server, "w1");
     let _w2 = TestWorker::start(&server, "w2");
-    let spec = wave_job(Case::Kf, 300);
+    // The portfolio named by the job: `kf` and `kf_chords`, which searches against the chords
+    // and is measured, as `kf` is, against the path.
+    let mut spec = wave_job(Case::Kf, 300);
+    spec.search.members = Some(vec![Member::Kf, Member::KfChords]);
     let job = server
         .client()
         .submit_json(&serde_json::to_string(&spec).unwrap(), None)
@@ -37,9 +40,10 @@ fn a_submitted_job_finishes_with_the_schedule_of_oga_worker_run() {
     let report = server.client().report(&job.id).unwrap();
     let report: Report = serde_json::from_value(report).unwrap();
     assert_eq!(report.oga.violations, 0);
-    // Three pieces, each searched as `kf` and `kf_coarse` (the default preset, `extended`).
+    // Three pieces, each searched as `kf` and `kf_chords`.
     assert_eq!(report.segments.per_segment.len(), 3);
     assert_eq!(report.search.searches_per_segment, 2);
+    assert_eq!(report.search.members, [Member::Kf, Member::KfChords]);
     assert_eq!(report.segments.count, 6);
     let json = server.client().schedule(&job.id).unwrap();
     assert_eq!(json["rows"].as_array().unwrap().len(), served.len());

@@ -177,6 +177,15 @@ fn a_jobs_own_members_replace_the_presets_and_the_report_names_them() {
             .unwrap();
         assert_eq!(s.member, Some(best.member), "the lowest error is kept");
     }
+    // The two searches are not one: against the chords, `kf_chords` chooses otherwise, and
+    // its piece measures otherwise against the path.
+    assert!(
+        r.segments
+            .per_segment
+            .iter()
+            .any(|s| s.searches[0].mean_abs_um != s.searches[1].mean_abs_um),
+        "{r}"
+    );
     let kept: Vec<Member> = r.kept_per_search().into_iter().map(|(m, _)| m).collect();
     assert_eq!(kept, [Member::KfChords, Member::Kf]);
     let prepass = o.prepared.prepass.as_ref().expect("restart: prepass");

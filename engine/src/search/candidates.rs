@@ -209,6 +209,8 @@ impl Problem {
         if let Some(m) = member {
             p.options.case = m.case();
             p.options.objective = m.objective(&self.options);
+            // One search, not a portfolio: the job's members name gains of the job's case.
+            p.options.members = None;
             p.candidates = Candidates::new(m.case(), m.levels(&self.options));
         }
         p

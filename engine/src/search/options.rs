@@ -290,12 +290,22 @@ impl Member {
         }
     }
 
+    /// Whether the member searches against the chords whatever the job's objective (the
+    /// `…_chords` members).
+    pub fn is_chords(self) -> bool {
+        matches!(
+            self,
+            Member::BothChords | Member::KfChords | Member::KpChords
+        )
+    }
+
     /// What the member's search measures `ε_C` against: the chords for the `…_chords`
     /// members, else the job's `objective`.
     pub fn objective(self, options: &SearchOptions) -> Objective {
-        match self {
-            Member::BothChords | Member::KfChords | Member::KpChords => Objective::Chords,
-            _ => options.objective,
+        if self.is_chords() {
+            Objective::Chords
+        } else {
+            options.objective
         }
     }
 
@@ -572,7 +582,7 @@ impl SearchOptions {
             ));
         }
         if let Some(members) = &self.members {
-            validate_members(members, self.case, self.preset)?;
+            validate_members(members, self.case, self.preset, self.objective)?;
         }
         if let Some(axes) = &self.axes {
             if axes.is_empty() {
@@ -599,8 +609,14 @@ pub fn combinations_over_limit(combos: usize) -> String {
 }
 
 /// A portfolio named by the job: 1 … [`MAX_MEMBERS`] distinct members, each of the job's case,
-/// with a preset that runs a portfolio.
-fn validate_members(members: &[Member], case: Case, preset: Preset) -> Result<(), FieldError> {
+/// with a preset that runs a portfolio; a `…_chords` member only where the job measures
+/// against the path (against the chords it would repeat the member without `_chords`).
+fn validate_members(
+    members: &[Member],
+    case: Case,
+    preset: Preset,
+    objective: Objective,
+) -> Result<(), FieldError> {
     if preset == Preset::Paper {
         return Err(FieldError::new(
             "members",
@@ -629,6 +645,18 @@ fn validate_members(members: &[Member], case: Case, preset: Preset) -> Result<()
                 case.name()
             ),
         ));
+    }
+    if let Some(i) = members.iter().position(|m| m.is_chords()) {
+        if objective == Objective::Chords {
+            return Err(FieldError::new(
+                format!("members[{i}]"),
+                format!(
+                    "`{}` searches against the chords, as every search of a job with objective \
+                     chords does; name it without `_chords`",
+                    members[i].name()
+                ),
+            ));
+        }
     }
     Ok(())
 }

@@ -118,7 +118,7 @@ pub fn independent_boundaries(trajectory: &Trajectory, options: &SearchOptions) 
 /// `segment_steps` only is split into nearly equal inner segments with a warm-up of at most
 /// `warmup_steps` (inside the run). With
 /// `restart: carry`, every `segment_steps` steps with a warm-up, as before independent segments.
-/// With several searches per segment ([`super::options::Preset::members`]), each piece is listed
+/// With several searches per segment ([`SearchOptions::members`]), each piece is listed
 /// once per search, in member order, with consecutive indices.
 pub fn plan_segments(trajectory: &Trajectory, options: &SearchOptions) -> Vec<SegmentSpec> {
     let steps = trajectory.len().saturating_sub(1);
@@ -277,11 +277,12 @@ impl SegmentResult {
 }
 
 /// A segment being searched, on the machine its problem's objective measures against
-/// ([`Machine::measuring`]): a portfolio's `…_chords` member searches against the chords, and
-/// everything after the search (its error, the safeguard, the choice, the hand-over) measures
-/// its schedule against the job's objective.
+/// ([`Machine::measuring`]): a portfolio's `…_chords` member searches against the chords
+/// (at a seam of the hand-over too); what is measured after a search (its error, the
+/// safeguard, the choice, the hand-over's true run and rule check) is measured against the
+/// job's objective.
 pub struct SegmentRun<'a> {
-    machine: Cow<'a, Machine>,
+    machine: &'a Machine,
     /// Borrowed from the caller, or owned where the hand-over searches a portfolio member's
     /// segment again (the member's problem exists only for that search).
     problem: Cow<'a, Problem>,
@@ -400,7 +401,7 @@ impl<'a> SegmentRun<'a> {
     /// Whether the next step searches ([`searches_at`]), or returns towards the restart point.
     pub fn searches_next(&self) -> bool {
         searches_at(
-            &self.machine,
+            self.machine,
             &self.problem,
             &self.cp.segment,
             self.cp.state.k,
@@ -413,9 +414,9 @@ impl<'a> SegmentRun<'a> {
             return None;
         }
         let outcome = if self.searches_next() {
-            evaluator.evaluate(&self.machine, &self.problem, &self.cp.state)
+            evaluator.evaluate(self.machine, &self.problem, &self.cp.state)
         } else {
-            return_step(&self.machine, &self.problem, &self.cp.state)
+            return_step(self.machine, &self.problem, &self.cp.state)
         };
         let state = &mut self.cp.state;
         for axis in Axis::ALL {
