@@ -4,7 +4,7 @@
 
 mod common;
 
-use oga_engine::axis::{Axis, Gains, PerAxis};
+use oga_engine::axis::{Axis, PerAxis};
 use oga_engine::contour::PATH_POINTS_PER_SAMPLE;
 use oga_engine::plan::dense_path;
 use oga_engine::search::{
@@ -29,14 +29,7 @@ fn on_the_path() -> &'static Machine {
     })
 }
 
-/// The paper's fixed gains as `K*`.
-fn paper_gains(machine: &Machine) -> PerAxis<Gains> {
-    let mut g = machine.profile.axes.map(|_, p| p.default_gains);
-    g.y = Gains { kp: 1.2, kf: 0.9 };
-    g.z = Gains { kp: 1.8, kf: 0.8 };
-    g.a = Gains { kp: 1.0, kf: 0.9 };
-    g
-}
+use common::paper_gains;
 
 /// Case `kf` searched by `kf` and `kf_chords` from `K*`.
 fn options() -> SearchOptions {
@@ -108,7 +101,7 @@ fn a_chords_member_searches_as_a_chords_job_would_and_is_kept_by_its_error_again
     assert!(std::ptr::eq(chords.measuring(Objective::Chords), chords));
 
     let options = options();
-    let problem = Problem::new(&machine.profile, &options, &TUNED, paper_gains(machine));
+    let problem = Problem::new(&machine.profile, &options, &TUNED, paper_gains());
     let plan = plan_segments(&machine.trajectory, &options);
     let (kf_spec, chords_spec) = (plan[0], plan[1]);
     let kf = problem.member(Some(Member::Kf));

@@ -3,9 +3,7 @@
 
 mod common;
 
-use oga_engine::axis::Gains;
 use oga_engine::axis::{Axis, PerAxis};
-use oga_engine::profile::MachineProfile;
 use oga_engine::search::independent_boundaries;
 use oga_engine::search::{check_constraints, stitch_offsets};
 use oga_engine::search::{
@@ -44,16 +42,7 @@ fn three_passes() -> &'static Machine {
     MACHINE.get_or_init(|| wave_machine(3))
 }
 
-/// The paper's fixed gains as `K*`.
-fn paper_gains() -> PerAxis<Gains> {
-    let mut g = MachineProfile::mikron_ucp710()
-        .axes
-        .map(|_, p| p.default_gains);
-    g.y = Gains { kp: 1.2, kf: 0.9 };
-    g.z = Gains { kp: 1.8, kf: 0.8 };
-    g.a = Gains { kp: 1.0, kf: 0.9 };
-    g
-}
+use common::paper_gains;
 
 /// The default options with one search per segment (`preset: paper`), for the plan's pieces.
 fn plan_options() -> SearchOptions {
